@@ -1,0 +1,196 @@
+"""`Thymio2`: a pyenki-compatible face on one row of a `World`'s arrays."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .robot import MAX_PAYLOAD, N_SENSORS
+from .world import ProxCommEvent, World, _check_finite
+
+
+class Thymio2:
+    """A Thymio II robot with the attributes of pyenki's `Thymio2` (positions in cm).
+
+    Before `World.add_object(robot)` the attributes are stored on the robot; afterwards they are
+    views of the world's arrays. Subclasses may override `controlStep(dt)`, which the world calls
+    at the start of every step, as pyenki does.
+
+    Attributes:
+        position: (x, y) of the middle of the wheel axis, cm.
+        angle: heading, rad, counter-clockwise from the x-axis.
+        motor_left_target, motor_right_target: wheel speed targets, cm/s (clamped to ±16.6).
+        motor_left_speed, motor_right_speed: the wheel speeds of the last step, with noise (read-only).
+        prox_values: the 7 proximity readings, 0 or 1000 ... 4505 (read-only).
+        prox_comm_enable: whether the robot broadcasts `prox_comm_tx` (0 ... 2047).
+        prox_comm_events: the messages received in the last step (read-only).
+    """
+
+    def __init__(self, position: tuple[float, float] = (0.0, 0.0), angle: float = 0.0) -> None:
+        self._world: World | None = None
+        self._index = -1
+        self._detached: dict[str, Any] = {
+            "position": (float(position[0]), float(position[1])),
+            "angle": float(angle),
+            "motor_left_target": 0.0,
+            "motor_right_target": 0.0,
+            "prox_comm_enable": False,
+            "prox_comm_tx": 0,
+            "led_top": (0.0, 0.0, 0.0),
+        }
+
+    @classmethod
+    def _attached(cls, world: World, index: int) -> Thymio2:
+        robot = cls.__new__(cls)
+        robot._world, robot._index, robot._detached = world, index, {}
+        return robot
+
+    def _attach(self, world: World, index: int) -> None:
+        init = self._detached
+        self._world, self._index, self._detached = world, index, {}
+        self.motor_left_target = init["motor_left_target"]
+        self.motor_right_target = init["motor_right_target"]
+        self.prox_comm_enable = init["prox_comm_enable"]
+        self.prox_comm_tx = init["prox_comm_tx"]
+        self.set_led_top(*init["led_top"])
+
+    def controlStep(self, dt: float) -> None:  # noqa: N802 (pyenki's name)
+        """Called by the world at the start of each step; override it to write a controller."""
+
+    @property
+    def index(self) -> int:
+        """Row of this robot in its world's arrays (-1 before it is added)."""
+        return self._index
+
+    # ---------------------------------------------------------------- pose
+    @property
+    def position(self) -> tuple[float, float]:
+        if self._world is None:
+            return self._detached["position"]
+        x, y = self._world.positions[self._index]
+        return (float(x), float(y))
+
+    @position.setter
+    def position(self, value: tuple[float, float]) -> None:
+        value = np.asarray(value, dtype=float)
+        if value.shape != (2,):
+            raise ValueError(f"position must be (x, y), got shape {value.shape}")
+        _check_finite("position", value[None])
+        if self._world is None:
+            self._detached["position"] = (float(value[0]), float(value[1]))
+        else:
+            self._world.set_poses(self._index, value)
+
+    @property
+    def angle(self) -> float:
+        if self._world is None:
+            return self._detached["angle"]
+        return float(self._world.angles[self._index])
+
+    @angle.setter
+    def angle(self, value: float) -> None:
+        value = float(value)
+        _check_finite("angle", np.array([value]))
+        if self._world is None:
+            self._detached["angle"] = value
+        else:
+            self._world.set_poses(self._index, self._world.positions[self._index], value)
+
+    # ---------------------------------------------------------------- motors
+    def _set_motor(self, side: int, key: str, value: float) -> None:
+        value = float(value)
+        if not np.isfinite(value):
+            raise ValueError(f"{key} must be a finite speed in cm/s, got {value}")
+        if self._world is None:
+            self._detached[key] = value
+        else:
+            self._world.motor_targets[self._index, side] = value
+
+    @property
+    def motor_left_target(self) -> float:
+        if self._world is None:
+            return self._detached["motor_left_target"]
+        return float(self._world.motor_targets[self._index, 0])
+
+    @motor_left_target.setter
+    def motor_left_target(self, value: float) -> None:
+        self._set_motor(0, "motor_left_target", value)
+
+    @property
+    def motor_right_target(self) -> float:
+        if self._world is None:
+            return self._detached["motor_right_target"]
+        return float(self._world.motor_targets[self._index, 1])
+
+    @motor_right_target.setter
+    def motor_right_target(self, value: float) -> None:
+        self._set_motor(1, "motor_right_target", value)
+
+    @property
+    def motor_left_speed(self) -> float:
+        return float(self._world.wheel_speeds[self._index, 0]) if self._world is not None else 0.0
+
+    @property
+    def motor_right_speed(self) -> float:
+        return float(self._world.wheel_speeds[self._index, 1]) if self._world is not None else 0.0
+
+    # ---------------------------------------------------------------- sensors
+    @property
+    def prox_values(self) -> list[float]:
+        if self._world is None:
+            return [0.0] * N_SENSORS
+        return self._world.prox_values[self._index].tolist()
+
+    @property
+    def prox_comm_events(self) -> list[ProxCommEvent]:
+        if self._world is None:
+            return []
+        return self._world.events_of(self._index)
+
+    # ---------------------------------------------------------------- communication
+    @property
+    def prox_comm_enable(self) -> bool:
+        if self._world is None:
+            return self._detached["prox_comm_enable"]
+        return bool(self._world.comm_enabled[self._index])
+
+    @prox_comm_enable.setter
+    def prox_comm_enable(self, value: bool) -> None:
+        if self._world is None:
+            self._detached["prox_comm_enable"] = bool(value)
+        else:
+            self._world.comm_enabled[self._index] = bool(value)
+
+    @property
+    def prox_comm_tx(self) -> int:
+        if self._world is None:
+            return self._detached["prox_comm_tx"]
+        return int(self._world.comm_tx[self._index])
+
+    @prox_comm_tx.setter
+    def prox_comm_tx(self, value: int) -> None:
+        if isinstance(value, float) and not value.is_integer() or not 0 <= value <= MAX_PAYLOAD:
+            raise ValueError(f"prox_comm_tx must be an integer in 0 ... {MAX_PAYLOAD}, got {value!r}")
+        if self._world is None:
+            self._detached["prox_comm_tx"] = int(value)
+        else:
+            self._world.comm_tx[self._index] = int(value)
+
+    # ---------------------------------------------------------------- LEDs
+    def set_led_top(self, red: float = 0.0, green: float = 0.0, blue: float = 0.0) -> None:
+        """Set the top RGB LED, each channel in [0, 1]."""
+        rgb = np.array([red, green, blue], dtype=float)
+        if not np.all(np.isfinite(rgb)) or np.any((rgb < 0) | (rgb > 1)):
+            raise ValueError(f"set_led_top: each channel must be in [0, 1], got {rgb.tolist()}")
+        if self._world is None:
+            self._detached["led_top"] = tuple(rgb.tolist())
+        else:
+            self._world.led_top[self._index] = rgb
+
+    @property
+    def led_top(self) -> tuple[float, float, float]:
+        if self._world is None:
+            return self._detached["led_top"]
+        r, g, b = self._world.led_top[self._index]
+        return (float(r), float(g), float(b))

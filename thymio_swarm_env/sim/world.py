@@ -1,0 +1,416 @@
+"""A world of Thymio II robots on an unbounded plane, with pymunk physics.
+
+The state of every robot lives in numpy arrays (one row per robot), so that sensing and
+communication are computed for all robots at once. `Thymio2` objects are a pyenki-compatible face
+on those arrays.
+
+One step, `World.step(dt)` (SPEC 2.7):
+
+1. Motion: the wheel targets set before the step, with motor noise and the ±16.6 cm/s clamp, give
+   each robot a velocity along its mid-step heading; pymunk integrates it and finds the hulls that
+   now overlap; overlapping robots are separated along the minimum translation vector, half each,
+   as Enki does.
+2. Proximity sensing of the new configuration.
+3. Communication: every robot with communication enabled broadcasts the payload set before this
+   step, and every robot receives.
+
+Timing differs from Enki in one way: Enki applies a wheel target one step late, while here a target
+set before `step(dt)` moves the robot during that same step (observe, act, advance, observe).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+import pymunk
+import pymunk.batch
+
+from . import communication, proximity
+from .geometry import cast_rays, neighbour_pairs, rotate
+from .robot import (
+    BACK_SENSORS,
+    COMM_RANGE_CM,
+    HULL_BOUNDING_RADIUS_CM,
+    HULL_CM,
+    MASS,
+    MAX_PAYLOAD,
+    MAX_WHEEL_SPEED_CM_S,
+    MOTOR_NOISE_FRACTION,
+    N_RAYS,
+    N_SENSORS,
+    RAY_LENGTH_CM,
+    RAY_OFFSETS_RAD,
+    SENSOR_AXIS_RAD,
+    SENSOR_NOISE_SD,
+    SENSOR_POS_CM,
+    WHEEL_DISTANCE_CM,
+)
+
+if TYPE_CHECKING:
+    from .thymio import Thymio2
+
+#: Robots whose centres are farther apart than this cannot see or hear each other: a sensor sits
+#: within the bounding radius of its centre, and rays and messages reach 48 cm.
+INTERACTION_RANGE_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM) + 2 * HULL_BOUNDING_RADIUS_CM
+#: Overlaps that survive the separation passes are left for the next step.
+COLLISION_PASSES = 4
+#: Penetration depth (cm) below which hulls count as touching.
+CONTACT_TOLERANCE_CM = 1e-9
+
+_VELOCITY_FIELDS = pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
+_POSE_FIELDS = pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
+_ARBITER_FIELDS = (
+    pymunk.batch.ArbiterFields.BODY_A_ID
+    | pymunk.batch.ArbiterFields.BODY_B_ID
+    | pymunk.batch.ArbiterFields.CONTACT_COUNT
+    | pymunk.batch.ArbiterFields.NORMAL
+    | pymunk.batch.ArbiterFields.DISTANCE_1
+    | pymunk.batch.ArbiterFields.DISTANCE_2
+)
+
+
+@dataclass(frozen=True)
+class ProxCommEvent:
+    """A message received in the last step, as pyenki has it.
+
+    Attributes:
+        rx: the payload.
+        payloads: the payload on each of the 7 sensors that received it, 0 elsewhere.
+        intensities: the received intensity on each of the 7 sensors (0 or 1400 ... 4600).
+    """
+
+    rx: int
+    payloads: tuple[int, ...]
+    intensities: tuple[int, ...]
+
+
+def _check_finite(name: str, value: np.ndarray) -> None:
+    if not np.all(np.isfinite(value)):
+        bad = np.flatnonzero(~np.isfinite(np.asarray(value, dtype=float).reshape(len(value), -1)).all(axis=1))
+        raise ValueError(f"{name} must be finite; robot(s) {bad.tolist()} have {np.asarray(value)[bad].tolist()}")
+
+
+class World:
+    """A 2-D world of Thymio II robots: physics, proximity sensing and infrared communication.
+
+    Args:
+        seed: seeds the world's single random generator, from which all noise is drawn.
+        sensor_noise: add N(0, 2.87) to every proximity and communication reading.
+        motor_noise: multiply every wheel speed by 1 + U(-0.027, 0.027) each step.
+        comm_angular_weights: use the angular weights that Enki's source intends
+            (cos^18 at the emitter, cos^9 at the receiver) instead of the weights of 1 that the
+            thesis's build of Enki had. Off by default, as in the reference data.
+
+    Array interface (one row per robot, in the order they were added): `positions` (N, 2) cm,
+    `angles` (N,) rad, `motor_targets` (N, 2) cm/s (left, right; writable), `wheel_speeds`
+    (N, 2) cm/s, `prox_values` (N, 7), `ray_distances` (N, 7, 5) cm, `comm_enabled` (N,) bool
+    (writable), `comm_tx` (N,) int (writable), `led_top` (N, 3) in [0, 1] (writable),
+    `prox_comm` (N, 7), and the events of the last step as parallel arrays `comm_receiver`,
+    `comm_sender`, `comm_payload` (E,) and `comm_intensities` (E, 7).
+    """
+
+    def __init__(
+        self,
+        *,
+        seed: int | None = None,
+        sensor_noise: bool = True,
+        motor_noise: bool = True,
+        comm_angular_weights: bool = False,
+    ) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.sensor_noise = bool(sensor_noise)
+        self.motor_noise = bool(motor_noise)
+        self.comm_angular_weights = bool(comm_angular_weights)
+        self.time = 0.0
+        self._space = pymunk.Space()
+        # No bias velocity: the solver must not move bodies, overlaps are resolved the Enki way.
+        self._space.collision_bias = 1.0
+        self._bodies: list[pymunk.Body] = []
+        self._robots: list[Thymio2 | None] = []
+        self._controlled: list[Thymio2] = []
+        self._body_ids = np.empty(0, dtype=np.int64)
+        self._native_order = np.empty(0, dtype=np.intp)
+        self.positions = np.empty((0, 2))
+        self.angles = np.empty(0)
+        self.motor_targets = np.empty((0, 2))
+        self.wheel_speeds = np.empty((0, 2))
+        self.comm_enabled = np.empty(0, dtype=bool)
+        self.comm_tx = np.empty(0, dtype=np.int64)
+        self.led_top = np.empty((0, 3))
+        self.ray_distances = np.empty((0, N_SENSORS, N_RAYS))
+        self.prox_values = np.empty((0, N_SENSORS))
+        self.prox_comm = np.empty((0, N_SENSORS))
+        self._clear_events()
+
+    # ------------------------------------------------------------------ building the world
+    @property
+    def n_robots(self) -> int:
+        """Number of robots in the world."""
+        return len(self.angles)
+
+    @property
+    def robots(self) -> list[Thymio2]:
+        """The robots as pyenki-style `Thymio2` objects (created on demand for array-added robots)."""
+        from .thymio import Thymio2
+
+        for i, robot in enumerate(self._robots):
+            if robot is None:
+                self._robots[i] = Thymio2._attached(self, i)
+        return list(self._robots)  # type: ignore[arg-type]
+
+    def add_robots(self, positions: np.ndarray | Sequence, angles: np.ndarray | Sequence | float = 0.0) -> np.ndarray:
+        """Add robots at the given poses, positions (K, 2) in cm and angles (K,) in rad.
+
+        Returns the indices of the new robots. Sensing is updated at once, so the new robots'
+        readings are valid before the first step.
+        """
+        positions = np.asarray(positions, dtype=float)
+        if positions.ndim != 2 or positions.shape[1] != 2:
+            raise ValueError(f"positions must have shape (K, 2), got {positions.shape}")
+        k = len(positions)
+        angles = np.broadcast_to(np.asarray(angles, dtype=float), (k,)).copy()
+        _check_finite("position", positions)
+        _check_finite("angle", angles)
+        first = self.n_robots
+        for p, a in zip(positions, angles):
+            body = pymunk.Body(MASS, math.inf)
+            body.position = (float(p[0]), float(p[1]))
+            body.angle = float(a)
+            shape = pymunk.Poly(body, [tuple(v) for v in HULL_CM])
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            self._space.add(body, shape)
+            self._bodies.append(body)
+            self._robots.append(None)
+        self.positions = np.concatenate([self.positions, positions])
+        self.angles = np.concatenate([self.angles, angles])
+        self.motor_targets = np.concatenate([self.motor_targets, np.zeros((k, 2))])
+        self.wheel_speeds = np.concatenate([self.wheel_speeds, np.zeros((k, 2))])
+        self.comm_enabled = np.concatenate([self.comm_enabled, np.zeros(k, dtype=bool)])
+        self.comm_tx = np.concatenate([self.comm_tx, np.zeros(k, dtype=np.int64)])
+        self.led_top = np.concatenate([self.led_top, np.zeros((k, 3))])
+        self._index_bodies()
+        self._sense()
+        return np.arange(first, first + k)
+
+    def add_object(self, robot: Thymio2) -> None:
+        """Add a `Thymio2` (pyenki's name for it). The robot's attributes then live in this world."""
+        from .thymio import Thymio2
+
+        if not isinstance(robot, Thymio2):
+            raise TypeError(f"robot must be a Thymio2, got {type(robot).__name__}")
+        if robot._world is not None:
+            raise ValueError("robot is already in a world")
+        init = robot._detached
+        (index,) = self.add_robots([init["position"]], [init["angle"]])
+        robot._attach(self, int(index))
+        self._robots[index] = robot
+        if type(robot).controlStep is not Thymio2.controlStep:
+            self._controlled.append(robot)
+
+    def set_poses(self, indices: np.ndarray | Sequence[int] | int, positions: np.ndarray | Sequence, angles: np.ndarray | Sequence | float | None = None) -> None:
+        """Move robots to new poses (teleport). Sensing is updated at once."""
+        idx = np.atleast_1d(np.asarray(indices, dtype=np.intp))
+        if np.any((idx < 0) | (idx >= self.n_robots)):
+            raise IndexError(f"robot index out of range 0 ... {self.n_robots - 1}: {idx.tolist()}")
+        pos = np.broadcast_to(np.asarray(positions, dtype=float), (len(idx), 2))
+        _check_finite("position", pos)
+        self.positions[idx] = pos
+        if angles is not None:
+            ang = np.broadcast_to(np.asarray(angles, dtype=float), (len(idx),))
+            _check_finite("angle", ang)
+            self.angles[idx] = ang
+        self._push_poses()
+        self._sense()
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, dt: float) -> None:
+        """Advance the world by dt seconds: motion, collisions, proximity sensing, communication."""
+        dt = float(dt)
+        if not math.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be a finite number of seconds > 0, got {dt}")
+        for robot in self._controlled:
+            robot.controlStep(dt)
+        self._validate_inputs()
+        self._move(dt)
+        self._sense()
+        self.time += dt
+
+    def _validate_inputs(self) -> None:
+        _check_finite("motor target", self.motor_targets)
+        tx = self.comm_tx
+        bad = np.flatnonzero((tx < 0) | (tx > MAX_PAYLOAD))
+        if len(bad):
+            raise ValueError(
+                f"prox_comm_tx must be an integer in 0 ... {MAX_PAYLOAD}; robot(s) {bad.tolist()} have {tx[bad].tolist()}"
+            )
+        _check_finite("led_top", self.led_top)
+
+    def _move(self, dt: float) -> None:
+        n = self.n_robots
+        if n == 0:
+            return
+        speeds = self.motor_targets
+        if self.motor_noise:
+            speeds = speeds * (1 + self.rng.uniform(-MOTOR_NOISE_FRACTION, MOTOR_NOISE_FRACTION, (n, 2)))
+        speeds = np.clip(speeds, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+        self.wheel_speeds = speeds
+        v = speeds.mean(axis=1)
+        omega = (speeds[:, 1] - speeds[:, 0]) / WHEEL_DISTANCE_CM
+        # pymunk moves a body in a straight line at its velocity: aim it at the mid-step heading.
+        heading = self.angles + omega * dt / 2
+        velocity = np.empty((n, 3))
+        velocity[:, 0] = v * np.cos(heading)
+        velocity[:, 1] = v * np.sin(heading)
+        velocity[:, 2] = omega
+        self._set_bodies(_VELOCITY_FIELDS, velocity)
+        self._space.step(dt)
+        self._pull_poses()
+        self._separate(dt)
+
+    def _separate(self, dt: float) -> None:
+        """Push overlapping robots apart along the minimum translation vector, half each."""
+        for _ in range(COLLISION_PASSES):
+            a, b, shift = self._overlaps()
+            if len(a) == 0:
+                return
+            moved = np.zeros_like(self.positions)
+            np.add.at(moved, a, -shift)
+            np.add.at(moved, b, shift)
+            self.positions += moved
+            self._push_poses()
+            # Detect again at the separated poses without moving anything.
+            self._set_bodies(_VELOCITY_FIELDS, np.zeros((self.n_robots, 3)))
+            self._space.step(dt)
+
+    def _overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
+        ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
+        floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
+        if len(ints) == 0:
+            empty = np.empty(0, dtype=np.intp)
+            return empty, empty, np.empty((0, 2))
+        count = ints[:, 2]
+        depth = -np.where(count > 1, np.minimum(floats[:, 2], floats[:, 3]), floats[:, 2])
+        keep = (count > 0) & (depth > CONTACT_TOLERANCE_CM)
+        order = np.argsort(self._body_ids)
+        a = order[np.searchsorted(self._body_ids, ints[keep, 0], sorter=order)]
+        b = order[np.searchsorted(self._body_ids, ints[keep, 1], sorter=order)]
+        shift = floats[keep, :2] * (depth[keep, None] / 2)
+        return a, b, shift
+
+    # ------------------------------------------------------------------ pymunk bookkeeping
+    def _index_bodies(self) -> None:
+        self._body_ids = np.array([b.id for b in self._bodies], dtype=np.int64)
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self._space, pymunk.batch.BodyFields.BODY_ID, buf)
+        native_ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
+        lookup = {int(body_id): i for i, body_id in enumerate(self._body_ids)}
+        self._native_order = np.array([lookup[int(i)] for i in native_ids], dtype=np.intp)
+
+    def _set_bodies(self, fields: pymunk.batch.BodyFields, values: np.ndarray) -> None:
+        buf = pymunk.batch.Buffer()
+        data = np.ascontiguousarray(values[self._native_order], dtype=np.float64)
+        buf.set_float_buf(data.reshape(-1))
+        pymunk.batch.set_space_bodies(self._space, fields, buf)
+
+    def _push_poses(self) -> None:
+        self._set_bodies(_POSE_FIELDS, np.column_stack([self.angles, self.positions]))
+
+    def _pull_poses(self) -> None:
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self._space, _POSE_FIELDS, buf)
+        pose = np.empty((self.n_robots, 3))
+        pose[self._native_order] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 3)
+        self.angles = pose[:, 0].copy()
+        self.positions = pose[:, 1:].copy()
+
+    # ------------------------------------------------------------------ sensing
+    def sensor_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (N, 7, 2) and axis directions (N, 7) of every robot's sensors."""
+        cos, sin = np.cos(self.angles)[:, None], np.sin(self.angles)[:, None]
+        points = self.positions[:, None, :] + rotate(SENSOR_POS_CM[None], cos, sin)
+        return points, self.angles[:, None] + SENSOR_AXIS_RAD
+
+    def _sense(self) -> None:
+        n = self.n_robots
+        points, axes = self.sensor_frames()
+        pairs = neighbour_pairs(self.positions, INTERACTION_RANGE_CM)
+        ray_angles = axes[:, :, None] + RAY_OFFSETS_RAD
+        origins = np.broadcast_to(points[:, :, None, :], (n, N_SENSORS, N_RAYS, 2)).reshape(n, -1, 2)
+        directions = np.stack([np.cos(ray_angles), np.sin(ray_angles)], axis=-1).reshape(n, -1, 2)
+        self.ray_distances = cast_rays(origins, directions, self.positions, self.angles, pairs, RAY_LENGTH_CM).reshape(
+            n, N_SENSORS, N_RAYS
+        )
+        prox = proximity.proximity_response(self.ray_distances)
+        if self.sensor_noise:
+            prox = prox + self.rng.normal(0.0, SENSOR_NOISE_SD, prox.shape)
+        self.prox_values = proximity.apply_cutoff(prox)
+        self._communicate(points, axes, pairs)
+
+    def _clear_events(self) -> None:
+        self.comm_receiver = np.empty(0, dtype=np.intp)
+        self.comm_sender = np.empty(0, dtype=np.intp)
+        self.comm_payload = np.empty(0, dtype=np.int64)
+        self.comm_intensities = np.empty((0, N_SENSORS))
+        self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
+
+    def _communicate(self, points: np.ndarray, axes: np.ndarray, pairs: np.ndarray) -> None:
+        if not self.comm_enabled.any():
+            self._clear_events()
+            return
+        receiver, sender, intensities = communication.transmit(
+            points, axes, self.ray_distances, pairs, self.comm_enabled, self.comm_angular_weights
+        )
+        if self.sensor_noise and len(receiver):
+            noisy = np.clip(intensities + self.rng.normal(0.0, SENSOR_NOISE_SD, intensities.shape), 0.0, communication.COMM_MAX)
+            intensities = np.where(noisy < communication.COMM_CUTOFF, 0.0, noisy)
+        # Receivers report integer intensities.
+        intensities = np.trunc(intensities)
+        order = np.lexsort((sender, receiver))
+        self.comm_receiver = receiver[order]
+        self.comm_sender = sender[order]
+        self.comm_payload = self.comm_tx[self.comm_sender].copy()
+        self.comm_intensities = intensities[order]
+        self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
+        np.maximum.at(self.prox_comm, self.comm_receiver, self.comm_intensities)
+
+    def events_of(self, index: int) -> list[ProxCommEvent]:
+        """The messages robot `index` received in the last step, as pyenki-style events."""
+        rows = np.flatnonzero(self.comm_receiver == index)
+        events = []
+        for row in rows:
+            intensities = self.comm_intensities[row]
+            payload = int(self.comm_payload[row])
+            events.append(
+                ProxCommEvent(
+                    rx=payload,
+                    payloads=tuple(payload if i > 0 else 0 for i in intensities),
+                    intensities=tuple(int(i) for i in intensities),
+                )
+            )
+        return events
+
+    def received_messages(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per robot, the payload from the neighbour behind and from the neighbour in front, (N,) each.
+
+        An event with a non-zero intensity on a back sensor (5 or 6) comes from behind; any other
+        event from the front. Where several events qualify, the strongest (largest summed
+        intensity) wins. 0 where nothing arrived.
+        """
+        behind = np.zeros(self.n_robots, dtype=np.int64)
+        front = np.zeros(self.n_robots, dtype=np.int64)
+        if len(self.comm_receiver):
+            from_back = (self.comm_intensities[:, list(BACK_SENSORS)] > 0).any(axis=1)
+            strength = self.comm_intensities.sum(axis=1)
+            for target, mask in ((behind, from_back), (front, ~from_back)):
+                rows = np.flatnonzero(mask)
+                rows = rows[np.lexsort((strength[rows], self.comm_receiver[rows]))]
+                receivers = self.comm_receiver[rows]
+                last = np.append(receivers[1:] != receivers[:-1], True)
+                target[receivers[last]] = self.comm_payload[rows[last]]
+        return behind, front
