@@ -1,0 +1,13 @@
+"""Imitation learning of communication-aware Thymio II controllers (SPEC section 5).
+
+The pipeline: `collect` demonstrations of an expert with a torchrl collector over a batched
+environment of many rows (`imitation.batched_env`), store them as memory-mapped tensordicts
+(`imitation.dataset`), `train` the distributed, communication and colour networks by behavioural
+cloning (`imitation.models`, `imitation.training`), `evaluate` them in closed loop on the same
+initial rows as the experts (`imitation.evaluation`), and `reproduce` the thesis's experiment grid
+(`imitation.experiments`, `imitation.cli`).
+"""
+
+from thymio_swarm_env import __version__
+
+__all__ = ["__version__"]

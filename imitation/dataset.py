@@ -1,0 +1,313 @@
+"""Demonstration datasets: collected with a torchrl `Collector`, stored as memory-mapped tensordicts.
+
+A dataset is a folder::
+
+    <root>/<name>/
+        meta.json      format version, configuration, seed, package version, split, checksum
+        data/          TensorDict.memmap of batch shape (runs, steps): one entry per run and step
+
+Per (run, step): `run_id`, `step`, `n_robots`, `valid` (the step was recorded: the thesis stopped a
+"distribute" run once solved, SPEC 3.4) and `solved`; per robot (runs, steps, n_max, ...):
+`index`, `mask` (real robot, not padding), `inner` (agent), `position` (x, y), `angle`, `goal`,
+`distance`, `prox_values` and `prox_comm` (raw readings, 7 each; `all_sensors` is their
+concatenation, see `sensing`), `messages` (payloads received from behind and front), `speed`
+(the expert's command, cm/s; 0 in task "colour"), `message` (payload sent), `colour` (shown, -1 none)
+and `goal_colour` (SPEC 5.1).
+
+Collection runs in chunks of `batch_rows` runs, each written atomically into `<name>.partial/`, so an
+interrupted collection resumes where it stopped; the finished dataset is assembled in a temporary
+folder and renamed into place, so a dataset folder is either complete or absent.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tqdm.auto import tqdm
+
+from thymio_swarm_env import __version__
+
+from .batched_env import DEFAULT_MAX_STEPS, TASKS, RowConfig, RowsEnv
+
+FORMAT_VERSION = 1
+SPLITS = ("train", "val", "test")
+SPLIT_FRACTIONS = (0.6, 0.2, 0.2)
+INPUTS = ("prox_values", "prox_comm", "all_sensors")
+CONTROLLERS = ("omniscient", "manual")
+#: Networks read sensor values divided by this (SPEC 3.3).
+SENSOR_SCALE = 1000.0
+#: Networks read a payload p as p / MESSAGE_SCALE (SPEC 5.3).
+MESSAGE_SCALE = 1024.0
+
+
+class DatasetError(ValueError):
+    """A dataset folder is missing, corrupt, or made for another task or configuration."""
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What to collect.
+
+    Attributes:
+        task: "distribute" or "colour".
+        rows: how the initial rows are drawn.
+        controller: the demonstrating expert, "omniscient" (SPEC 4.1, 4.2) or "manual" (4.3, 4.4).
+        runs: number of runs (>= 3, so that each split gets one).
+        seed: seeds the rows, the noise and the split.
+        max_steps: steps per run (40 = 4 s at dt 0.1).
+        stop_when_done: record a run only until it is solved, as the thesis did; by default for
+            task "distribute" only (colour demonstrations run the full episode, SPEC 3.4).
+        batch_rows: rows simulated together in one world (a chunk of the collection).
+    """
+
+    task: Literal["distribute", "colour"]
+    rows: RowConfig = field(default_factory=RowConfig)
+    controller: Literal["omniscient", "manual"] = "omniscient"
+    runs: int = 1000
+    seed: int = 0
+    max_steps: int = DEFAULT_MAX_STEPS
+    stop_when_done: bool | None = None
+    batch_rows: int = 100
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if not isinstance(self.runs, int) or self.runs < 3:
+            raise ValueError(f"runs must be an integer >= 3 (one run at least per split), got {self.runs!r}")
+        if not isinstance(self.max_steps, int) or self.max_steps < 2:
+            raise ValueError(f"max_steps must be an integer >= 2, got {self.max_steps!r}")
+        if not isinstance(self.batch_rows, int) or self.batch_rows < 1:
+            raise ValueError(f"batch_rows must be an integer >= 1, got {self.batch_rows!r}")
+        if self.stop_when_done is None:
+            object.__setattr__(self, "stop_when_done", self.task == "distribute")
+
+    @property
+    def name(self) -> str:
+        """The dataset's folder name: every setting that changes the data is in it."""
+        stop = "" if self.stop_when_done == (self.task == "distribute") else ("_stop" if self.stop_when_done else "_full")
+        return (
+            f"{self.task}_{self.controller}_{self.rows.label()}_runs{self.runs}_steps{self.max_steps}"
+            f"_b{self.batch_rows}_seed{self.seed}{stop}_v{FORMAT_VERSION}"
+        )
+
+    def to_json(self) -> dict:
+        """The configuration as JSON-able values (ranges as lists)."""
+        d = asdict(self)
+        d["rows"] = {k: list(v) if isinstance(v, tuple) else v for k, v in d["rows"].items()}
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> DatasetConfig:
+        """Inverse of `to_json`."""
+        rows = RowConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rows"].items()})
+        return cls(**{**d, "rows": rows})
+
+
+def split_runs(runs: int, seed: int) -> dict[str, np.ndarray]:
+    """Assign runs to train / val / test, 60 / 20 / 20 by run, for any runs >= 3 (each split non-empty)."""
+    if runs < 3:
+        raise ValueError(f"runs must be >= 3 to split into {SPLITS}, got {runs}")
+    order = np.random.default_rng([seed, 7]).permutation(runs)
+    n_val = max(1, round(SPLIT_FRACTIONS[1] * runs))
+    n_test = max(1, round(SPLIT_FRACTIONS[2] * runs))
+    n_train = runs - n_val - n_test
+    bounds = np.cumsum([0, n_train, n_val, n_test])
+    return {s: np.sort(order[bounds[i] : bounds[i + 1]]) for i, s in enumerate(SPLITS)}
+
+
+def expert_policy(task: str, controller: str):
+    """The expert as a torchrl policy module for `RowsEnv`."""
+    from . import experts
+
+    if controller == "omniscient":
+        return experts.omniscient_distribute() if task == "distribute" else experts.omniscient_colour()
+    return experts.manual_distribute() if task == "distribute" else experts.manual_colour()
+
+
+def end_payload(task: str, controller: str) -> int:
+    """What the end robots transmit: 1 for the manual colour protocol ("informed"), else 0 (SPEC 3.2)."""
+    return 1 if (task, controller) == ("colour", "manual") else 0
+
+
+def _record(batch: TensorDict, stop_when_done: bool) -> TensorDict:
+    """Turn a collector batch (rows, steps) into dataset entries: observation S(t) with action V(t)."""
+    keys = [
+        "prox_values", "prox_comm", "messages", "position", "angle", "goal", "distance", "goal_colour",
+        "index", "mask", "inner", "n_robots", "run_id", "step", "solved", "message",
+    ]  # fmt: skip
+    out = batch.select(*keys).clone()
+    if "speed" in batch.keys():
+        out["speed"] = batch["speed"].clone()
+        out["colour"] = torch.full_like(out["goal_colour"], -1)
+    else:
+        out["speed"] = torch.zeros_like(out["goal"])
+        out["colour"] = batch["colour"].clone()
+    solved_before = torch.cumsum(out["solved"].long(), dim=1) > 0
+    out["valid"] = ~solved_before if stop_when_done else torch.ones_like(out["solved"])
+    return out
+
+
+def _checksum(folder: Path) -> str:
+    digest = hashlib.sha256()
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        digest.update(str(path.relative_to(folder)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def collect(config: DatasetConfig, root: str | Path, *, force: bool = False, progress: bool = True) -> Path:
+    """Collect a dataset into `root/config.name` (or reuse a complete one there) and return its path.
+
+    With `force`, an existing dataset is replaced. An interrupted collection resumes from its
+    finished chunks.
+    """
+    root = Path(root)
+    final = root / config.name
+    if final.exists() and not force:
+        load_dataset(final)  # raises if it is not a sound dataset
+        return final
+    partial = root / f"{config.name}.partial"
+    partial.mkdir(parents=True, exist_ok=True)
+    chunk = min(config.batch_rows, config.runs)
+    n_chunks = math.ceil(config.runs / chunk)
+    done = [k for k in range(n_chunks) if (partial / f"chunk_{k:05d}").is_dir()]
+    first = len(done)
+    if done != list(range(first)):
+        raise DatasetError(f"{partial} holds non-consecutive chunks {done}; delete it and collect again")
+    if first < n_chunks:
+        from torchrl.collectors import Collector
+
+        env = RowsEnv(
+            config.task,
+            config.rows,
+            chunk,
+            config.seed,
+            first_run=first * chunk,
+            max_steps=config.max_steps,
+            end_payload=end_payload(config.task, config.controller),
+        )
+        collector = Collector(
+            env,
+            expert_policy(config.task, config.controller),
+            frames_per_batch=chunk * config.max_steps,
+            total_frames=(n_chunks - first) * chunk * config.max_steps,
+            auto_register_policy_transforms=False,
+        )
+        bar = tqdm(total=config.runs, initial=min(first * chunk, config.runs), unit="run", disable=not progress,
+                   desc=f"collect {config.name}")  # fmt: skip
+        try:
+            for k, batch in enumerate(collector, start=first):
+                entries = _record(batch, config.stop_when_done)[: config.runs - k * chunk]
+                tmp = partial / f"tmp_{k:05d}"
+                shutil.rmtree(tmp, ignore_errors=True)
+                entries.memmap_(tmp)
+                tmp.rename(partial / f"chunk_{k:05d}")
+                bar.update(len(entries))
+        finally:
+            collector.shutdown()
+            bar.close()
+    chunks = [TensorDict.load_memmap(partial / f"chunk_{k:05d}") for k in range(n_chunks)]
+    data = torch.cat([c.to_tensordict() for c in chunks], dim=0)
+    staging = root / f"{config.name}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    data.memmap_(staging / "data")
+    split = split_runs(config.runs, config.seed)
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "name": config.name,
+        "config": config.to_json(),
+        "seed": config.seed,
+        "package_version": __version__,
+        "shape": list(data.batch_size) + [int(data["mask"].shape[-1])],
+        "split": {s: v.tolist() for s, v in split.items()},
+        "checksum_sha256": _checksum(staging / "data"),
+    }
+    (staging / "meta.json").write_text(json.dumps(meta, indent=1))
+    if final.exists():
+        shutil.rmtree(final)
+    staging.rename(final)
+    shutil.rmtree(partial)
+    return final
+
+
+class Dataset:
+    """A loaded demonstration dataset.
+
+    Attributes:
+        path: its folder. meta: the contents of meta.json. config: its `DatasetConfig`.
+        data: the memory-mapped TensorDict, batch shape (runs, steps).
+    """
+
+    def __init__(self, path: Path, meta: dict, data: TensorDict) -> None:
+        self.path = path
+        self.meta = meta
+        self.config = DatasetConfig.from_json(meta["config"])
+        self.data = data
+
+    @property
+    def task(self) -> str:
+        """The dataset's task."""
+        return self.config.task
+
+    def split(self, name: str) -> TensorDict:
+        """The runs of split `name` ("train", "val" or "test"), batch shape (runs, steps)."""
+        if name not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {name!r}")
+        return self.data[torch.as_tensor(self.meta["split"][name])]
+
+
+def load_dataset(path: str | Path, *, task: str | None = None, verify: bool = True) -> Dataset:
+    """Load the dataset in folder `path`, checking its format, checksum and (if given) its task."""
+    path = Path(path)
+    hint = "collect it with `thymio-swarm collect` (add --force to replace a broken one)"
+    if not path.is_dir():
+        raise DatasetError(f"no dataset at {path}: {hint}")
+    meta_path = path / "meta.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{path} has no meta.json, so it is not a complete dataset: {hint}") from None
+    except json.JSONDecodeError as err:
+        raise DatasetError(f"{meta_path} is not valid JSON ({err}): {hint}") from None
+    if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{path} has dataset format {meta.get('format_version') if isinstance(meta, dict) else None!r}, "
+            f"this version reads format {FORMAT_VERSION}: {hint}"
+        )
+    if task is not None and meta["config"]["task"] != task:
+        raise DatasetError(f"{path} holds task {meta['config']['task']!r} demonstrations, expected task {task!r}")
+    if verify and _checksum(path / "data") != meta["checksum_sha256"]:
+        raise DatasetError(f"{path}/data does not match the checksum in meta.json, so it is corrupt: {hint}")
+    try:
+        data = TensorDict.load_memmap(path / "data")
+    except Exception as err:  # tensordict raises many kinds of errors for broken files
+        raise DatasetError(f"cannot read {path}/data ({type(err).__name__}: {err}): {hint}") from err
+    expected = tuple(meta["shape"][:2])
+    if tuple(data.batch_size) != expected:
+        raise DatasetError(f"{path}/data has shape {tuple(data.batch_size)}, meta.json says {expected}: {hint}")
+    return Dataset(path, meta, data)
+
+
+def sensing(td: TensorDict, input_name: str) -> torch.Tensor:
+    """The network input `input_name` (SPEC 5.2), divided by 1000: (..., 7) or (..., 14) for all_sensors."""
+    if input_name == "prox_values":
+        x = td["prox_values"]
+    elif input_name == "prox_comm":
+        x = td["prox_comm"]
+    elif input_name == "all_sensors":
+        x = torch.cat([td["prox_values"], td["prox_comm"]], dim=-1)
+    else:
+        raise ValueError(f"input must be one of {INPUTS}, got {input_name!r}")
+    return x.float() / SENSOR_SCALE
