@@ -1,4 +1,4 @@
-"""Vectorised geometry: neighbour search and rays against robot hulls."""
+"""Vectorised geometry: neighbour search, cone culling and rays against robot hulls."""
 
 from __future__ import annotations
 
@@ -8,17 +8,28 @@ from scipy.spatial import cKDTree
 from .robot import HULL_BOUNDING_RADIUS_CM, hull_edges
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
+#: A disc inside the hull (centre on the robot's x-axis, cm): touches the back and the sides and
+#: stays clear of the chords of the front arc.
+_INNER_X, _INNER_R = 2.5, 5.0
+#: Below this many robots a dense distance matrix is cheaper than building a k-d tree.
+DENSE_NEIGHBOUR_LIMIT = 64
 
 
-def neighbour_pairs(positions: np.ndarray, radius: float) -> np.ndarray:
-    """Ordered pairs (i, j), i != j, of robots whose centres are at most `radius` apart, shape (P, 2).
+def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ordered pairs (i, j), i != j, of robots whose centres are at most `radius` apart.
 
-    A k-d tree keeps the cost proportional to the number of close pairs rather than N^2.
+    Returns the two index arrays. The cost grows with the number of close pairs, not with N^2
+    (a k-d tree above `DENSE_NEIGHBOUR_LIMIT` robots).
     """
-    if len(positions) < 2:
-        return np.empty((0, 2), dtype=np.intp)
+    n = len(positions)
+    if n <= DENSE_NEIGHBOUR_LIMIT:
+        dx = positions[:, None, 0] - positions[None, :, 0]
+        dy = positions[:, None, 1] - positions[None, :, 1]
+        close = dx * dx + dy * dy <= radius * radius
+        np.fill_diagonal(close, False)
+        return np.nonzero(close)
     pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").astype(np.intp)
-    return np.concatenate([pairs, pairs[:, ::-1]])
+    return np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
 
 
 def rotate(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
@@ -27,53 +38,94 @@ def rotate(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
     return np.stack([cos * x - sin * y, sin * x + cos * y], axis=-1)
 
 
+def cone_may_reach(
+    apex: np.ndarray,
+    axis: np.ndarray,
+    centre: np.ndarray,
+    half_angle: float,
+    length: np.ndarray | float,
+    radius: float,
+) -> np.ndarray:
+    """Conservative test: may a disc of `radius` around `centre` meet the cone at `apex`?
+
+    The cone opens `half_angle` either side of the unit vector `axis` and is `length` long. False
+    means certainly not; True means perhaps (the exact test comes later). Broadcasts over leading
+    dimensions; the last dimension of apex, axis and centre is (x, y).
+    """
+    w = centre - apex
+    wx, wy, ax, ay = w[..., 0], w[..., 1], axis[..., 0], axis[..., 1]
+    along = wx * ax + wy * ay
+    across = np.abs(wx * ay - wy * ax)
+    reach = length + radius
+    # Distance from the centre to the line of the cone's nearer edge.
+    return (across * np.cos(half_angle) - along * np.sin(half_angle) <= radius) & (
+        wx * wx + wy * wy <= reach * reach
+    )
+
+
 def cast_rays(
-    origins: np.ndarray,
-    directions: np.ndarray,
+    ox: np.ndarray,
+    oy: np.ndarray,
+    ux: np.ndarray,
+    uy: np.ndarray,
+    ray_id: np.ndarray,
+    n_rays: int,
     centres: np.ndarray,
-    angles: np.ndarray,
-    pairs: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
+    targets: np.ndarray,
     max_range: float,
 ) -> np.ndarray:
-    """Distance along each robot's rays to the nearest hull of another robot.
+    """Distance along each ray to the nearest of its candidate target hulls.
 
     Args:
-        origins: ray origins in the world frame, shape (N, R, 2), R rays per robot.
-        directions: unit ray directions, shape (N, R, 2).
-        centres: robot positions, shape (N, 2); angles: robot headings, shape (N,).
-        pairs: ordered pairs (ray owner i, target robot j) that are close enough to matter.
-        max_range: ray length; rays that hit nothing read this.
+        ox, oy, ux, uy: origins and unit directions in the world frame of the (ray, target)
+            candidates, (K,) each.
+        ray_id: the ray (0 ... n_rays - 1) of each candidate; a ray may have several targets.
+        centres: robot positions (N, 2); cos, sin: of the robot headings (N,).
+        targets: the robot each candidate is tested against (K,), never the robot that casts it.
+        max_range: ray length.
 
     Returns:
-        Distances, shape (N, R): 0 where the origin lies inside another hull.
+        (n_rays,) distances: 0 where the origin lies inside a hull, max_range where nothing is hit.
     """
-    n, r = origins.shape[:2]
-    dist = np.full((n, r), max_range)
-    if len(pairs) == 0:
-        return dist
-    owner, target = pairs[:, 0], pairs[:, 1]
+    cx, cy = centres[targets, 0], centres[targets, 1]
     # Cheap rejection first: the ray must pass within the hull's bounding circle.
-    to_centre = centres[target][:, None, :] - origins[owner]
-    along = np.einsum("prk,prk->pr", to_centre, directions[owner])
-    perp2 = np.einsum("prk,prk->pr", to_centre, to_centre) - along * along
-    radius = HULL_BOUNDING_RADIUS_CM
-    near = (perp2 <= radius * radius) & (along >= -radius) & (along <= max_range + radius)
-    pair_idx, ray_idx = np.nonzero(near)
-    if len(pair_idx) == 0:
-        return dist
-    own, tgt = owner[pair_idx], target[pair_idx]
-    cos, sin = np.cos(angles[tgt]), np.sin(angles[tgt])
-    # Into the target's frame, where the hull's edges are constants (Cyrus-Beck clipping).
-    o = rotate(origins[own, ray_idx] - centres[tgt], cos, -sin)
-    u = rotate(directions[own, ray_idx], cos, -sin)
-    num = _HULL_OFFSETS - o @ _HULL_NORMALS.T
-    den = u @ _HULL_NORMALS.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = num / den
-    t_enter = np.where(den < 0, t, -np.inf).max(axis=1)
-    t_exit = np.where(den > 0, t, np.inf).min(axis=1)
-    outside_parallel = ((den == 0) & (num < 0)).any(axis=1)
-    hit = (t_enter <= t_exit) & (t_exit >= 0) & ~outside_parallel
-    d = np.where(hit, np.maximum(t_enter, 0.0), np.inf)
-    np.minimum.at(dist.reshape(-1), own * r + ray_idx, d)
+    along = (cx - ox) * ux + (cy - oy) * uy
+    perp2 = (cx - ox) ** 2 + (cy - oy) ** 2 - along * along
+    outer = HULL_BOUNDING_RADIUS_CM**2 - perp2
+    near = (outer >= 0) & (along >= -HULL_BOUNDING_RADIUS_CM) & (along <= max_range + HULL_BOUNDING_RADIUS_CM)
+    # Occlusion: a ray that enters a target's inscribed disc hits that hull no farther away, so
+    # targets whose bounding circle starts beyond that bound cannot be the nearest hit.
+    c, s = cos[targets], sin[targets]
+    ix, iy = cx + c * _INNER_X - ox, cy + s * _INNER_X - oy
+    inner_along = ix * ux + iy * uy
+    inner = _INNER_R**2 - (ix * ix + iy * iy - inner_along**2)
+    bound = np.full(n_rays, np.inf)
+    sure = near & (inner >= 0) & (inner_along >= -_INNER_R)
+    np.minimum.at(bound, ray_id[sure], np.maximum(inner_along[sure] - np.sqrt(inner[sure]), 0.0))
+    near &= along - np.sqrt(np.maximum(outer, 0.0)) <= bound[ray_id]
+    near = np.flatnonzero(near)
+    c, s = c[near], s[near]
+    rx, ry = ox[near] - cx[near], oy[near] - cy[near]
+    ux, uy = ux[near], uy[near]
+    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. Arrays are
+    # (edge, ray) so that the reductions over the 13 edges run along contiguous memory.
+    local = np.empty((4, len(near)))
+    local[0], local[1] = c * rx + s * ry, c * ry - s * rx
+    local[2], local[3] = c * ux + s * uy, c * uy - s * ux
+    num = _HULL_OFFSETS[:, None] - _HULL_NORMALS @ local[:2]
+    den = _HULL_NORMALS @ local[2:]
+    # A ray parallel to an edge is unconstrained by it if it starts inside the edge's half-plane
+    # (t = -inf, an entry that never binds) and misses the hull otherwise (t = +inf).
+    parallel = den == 0
+    den[parallel] = -1.0
+    num[parallel] = np.where(num[parallel] < 0, -np.inf, np.inf)
+    t = num / den
+    entering = den < 0
+    t_enter = np.where(entering, t, -np.inf).max(axis=0)
+    t_exit = np.where(entering, np.inf, t).min(axis=0)
+    hit = (t_enter <= t_exit) & (t_exit >= 0)
+    dist = np.full(n_rays, max_range)
+    np.minimum.at(dist, ray_id[near], np.where(hit, np.clip(t_enter, 0.0, max_range), max_range))
     return dist

@@ -29,7 +29,7 @@ import pymunk
 import pymunk.batch
 
 from . import communication, proximity
-from .geometry import cast_rays, neighbour_pairs, rotate
+from .geometry import neighbour_pairs, rotate
 from .robot import (
     BACK_SENSORS,
     COMM_RANGE_CM,
@@ -42,7 +42,6 @@ from .robot import (
     N_RAYS,
     N_SENSORS,
     RAY_LENGTH_CM,
-    RAY_OFFSETS_RAD,
     SENSOR_AXIS_RAD,
     SENSOR_NOISE_SD,
     SENSOR_POS_CM,
@@ -55,10 +54,11 @@ if TYPE_CHECKING:
 #: Robots whose centres are farther apart than this cannot see or hear each other: a sensor sits
 #: within the bounding radius of its centre, and rays and messages reach 48 cm.
 INTERACTION_RANGE_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM) + 2 * HULL_BOUNDING_RADIUS_CM
-#: Overlaps that survive the separation passes are left for the next step.
-COLLISION_PASSES = 4
+#: Separating one overlap can create another (a robot pushing a chain); each pass resolves all
+#: current overlaps at once, and what survives the last pass is left for the next step.
+COLLISION_PASSES = 20
 #: Penetration depth (cm) below which hulls count as touching.
-CONTACT_TOLERANCE_CM = 1e-9
+CONTACT_TOLERANCE_CM = 1e-4
 
 _VELOCITY_FIELDS = pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
 _POSE_FIELDS = pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
@@ -333,24 +333,23 @@ class World:
     def sensor_frames(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (N, 7, 2) and axis directions (N, 7) of every robot's sensors."""
         cos, sin = np.cos(self.angles)[:, None], np.sin(self.angles)[:, None]
-        points = self.positions[:, None, :] + rotate(SENSOR_POS_CM[None], cos, sin)
+        points = self.positions[:, None, :] + rotate(SENSOR_POS_CM, cos, sin)
         return points, self.angles[:, None] + SENSOR_AXIS_RAD
 
     def _sense(self) -> None:
-        n = self.n_robots
         points, axes = self.sensor_frames()
-        pairs = neighbour_pairs(self.positions, INTERACTION_RANGE_CM)
-        ray_angles = axes[:, :, None] + RAY_OFFSETS_RAD
-        origins = np.broadcast_to(points[:, :, None, :], (n, N_SENSORS, N_RAYS, 2)).reshape(n, -1, 2)
-        directions = np.stack([np.cos(ray_angles), np.sin(ray_angles)], axis=-1).reshape(n, -1, 2)
-        self.ray_distances = cast_rays(origins, directions, self.positions, self.angles, pairs, RAY_LENGTH_CM).reshape(
-            n, N_SENSORS, N_RAYS
-        )
+        axis_vectors = np.stack([np.cos(axes), np.sin(axes)], axis=-1)
+        cos, sin = np.cos(self.angles), np.sin(self.angles)
+        owner, target = neighbour_pairs(self.positions, INTERACTION_RANGE_CM)
+        self.ray_distances = proximity.ray_distances(points, axes, axis_vectors, self.positions, cos, sin, owner, target)
         prox = proximity.proximity_response(self.ray_distances)
         if self.sensor_noise:
             prox = prox + self.rng.normal(0.0, SENSOR_NOISE_SD, prox.shape)
         self.prox_values = proximity.apply_cutoff(prox)
-        self._communicate(points, axes, pairs)
+        if self.comm_enabled.any():
+            self._communicate(points, axes, axis_vectors, owner, target)
+        else:
+            self._clear_events()
 
     def _clear_events(self) -> None:
         self.comm_receiver = np.empty(0, dtype=np.intp)
@@ -359,12 +358,12 @@ class World:
         self.comm_intensities = np.empty((0, N_SENSORS))
         self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
 
-    def _communicate(self, points: np.ndarray, axes: np.ndarray, pairs: np.ndarray) -> None:
-        if not self.comm_enabled.any():
-            self._clear_events()
-            return
+    def _communicate(
+        self, points: np.ndarray, axes: np.ndarray, axis_vectors: np.ndarray, sender: np.ndarray, receiver: np.ndarray
+    ) -> None:
         receiver, sender, intensities = communication.transmit(
-            points, axes, self.ray_distances, pairs, self.comm_enabled, self.comm_angular_weights
+            points, axes, axis_vectors, self.positions, self.ray_distances, sender, receiver, self.comm_enabled,
+            self.comm_angular_weights,
         )
         if self.sensor_noise and len(receiver):
             noisy = np.clip(intensities + self.rng.normal(0.0, SENSOR_NOISE_SD, intensities.shape), 0.0, communication.COMM_MAX)
