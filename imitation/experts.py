@@ -35,3 +35,37 @@ def omniscient_distribute() -> TensorDictModule:
 def omniscient_colour() -> TensorDictModule:
     """The omniscient "colour" expert (SPEC 4.2): shows the goal colour from the first step; message 0."""
     return TensorDictModule(_OmniscientColour(), in_keys=["goal_colour", "inner"], out_keys=["colour", "message"])
+
+
+class _ManualDistribute(nn.Module):
+    def __init__(self, sensing: str) -> None:
+        super().__init__()
+        self.sensing = sensing
+
+    def forward(self, prox_values: torch.Tensor, prox_comm: torch.Tensor, inner: torch.Tensor):
+        from thymio_swarm_env.controllers import manual_distribute_speed
+
+        shape = inner.shape
+        speed = manual_distribute_speed(prox_values.reshape(-1, 7).numpy(), prox_comm.reshape(-1, 7).numpy(), self.sensing)
+        speed = torch.as_tensor(speed, dtype=torch.float32).reshape(shape) * inner
+        return speed, torch.zeros(shape, dtype=torch.int64)
+
+
+class _ManualColour(nn.Module):
+    def forward(self, messages: torch.Tensor, n_robots: torch.Tensor, inner: torch.Tensor):
+        from thymio_swarm_env.controllers import counting_protocol
+
+        n = n_robots[..., None].expand(inner.shape)
+        colour, sent = counting_protocol(messages[..., 0].numpy(), messages[..., 1].numpy(), n.numpy())
+        colour = torch.where(inner, torch.as_tensor(colour), torch.full(inner.shape, -1))
+        return colour, torch.as_tensor(sent) * inner
+
+
+def manual_distribute(sensing: str = "all_sensors") -> TensorDictModule:
+    """The hand-written proportional controller (SPEC 4.3) reading `sensing`; message 0."""
+    return TensorDictModule(_ManualDistribute(sensing), in_keys=["prox_values", "prox_comm", "inner"], out_keys=["speed", "message"])
+
+
+def manual_colour() -> TensorDictModule:
+    """The counting protocol (SPEC 4.4); the environment's ends must transmit 1."""
+    return TensorDictModule(_ManualColour(), in_keys=["messages", "n_robots", "inner"], out_keys=["colour", "message"])

@@ -1,0 +1,197 @@
+"""Evaluation (SPEC 5.5): offline fit on the demonstrations, and closed-loop runs on the same rows.
+
+Every controller of a comparison runs through `closed_loop` with the same seed and first run, so
+each sees the same initial rows (SPEC 6: the original code gave each controller its own rows).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy import stats
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from . import experts
+from .batched_env import DEFAULT_MAX_STEPS, RowConfig, RowsEnv
+from .dataset import end_payload
+from .models import DistributedNet, deploy, needs_random_start
+from .training import distributed_samples, sequence_samples
+
+CONTROLLER_NAMES = ("omniscient", "manual", "distributed", "communication", "colour")
+STATE_KEYS = ("position", "angle", "goal", "distance", "goal_colour", "inner", "mask", "n_robots", "run_id", "solved", "messages")
+PERCENTILES = (10, 25, 50, 75, 90)
+
+
+@dataclass(frozen=True)
+class Controller:
+    """A controller ready to run in `RowsEnv`: its policy and how the environment must start it."""
+
+    name: str
+    policy: TensorDictModule
+    initial_message: str = "zero"
+    end_payload: int = 0
+
+
+def make_controller(name: str, task: str, *, model: torch.nn.Module | None = None, sensing: str = "all_sensors") -> Controller:
+    """The controller `name` for `task`: an expert ("omniscient", "manual") or a trained `model`."""
+    if name in ("omniscient", "manual"):
+        policy = {
+            ("omniscient", "distribute"): experts.omniscient_distribute,
+            ("omniscient", "colour"): experts.omniscient_colour,
+            ("manual", "distribute"): lambda: experts.manual_distribute(sensing),
+            ("manual", "colour"): experts.manual_colour,
+        }[(name, task)]()
+        return Controller(name, policy, "zero", end_payload(task, name))
+    if model is None:
+        raise ValueError(f"controller must be one of {CONTROLLER_NAMES}; a learned controller ({name!r}) needs its model")
+    return Controller(name, deploy(model), "random" if needs_random_start(model) else "zero", 0)
+
+
+def closed_loop(
+    controller: Controller,
+    task: str,
+    rows: RowConfig,
+    runs: int,
+    seed: int,
+    *,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    batch_rows: int = 100,
+    n_max: int | None = None,
+) -> TensorDict:
+    """Run `controller` on `runs` rows (the same rows for the same seed) for `max_steps` steps.
+
+    Returns a TensorDict of batch (runs, max_steps + 1): the state at every step 0 ... max_steps
+    (`STATE_KEYS`), and the action taken there (`speed` or `colour`, `message`, and `p_blue` for the
+    colour network), 0 (colour -1) at the last state, which has no action.
+    """
+    if not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    chunk = min(batch_rows, runs)
+    parts = []
+    for first in range(0, runs, chunk):
+        env = RowsEnv(task, rows, chunk, seed, first_run=first, max_steps=max_steps, n_max=n_max,
+                      end_payload=controller.end_payload, initial_message=controller.initial_message)  # fmt: skip
+        with torch.no_grad():
+            td = env.rollout(max_steps, controller.policy, break_when_any_done=False)
+        states = torch.cat([td.select(*STATE_KEYS), td["next"].select(*STATE_KEYS)[:, -1:]], dim=1)
+        action_keys = [k for k in ("speed", "colour", "message", "p_blue") if k in td.keys()]
+        for key in action_keys:
+            last = torch.full_like(td[key][:, :1], -1 if key == "colour" else 0)
+            states[key] = torch.cat([td[key], last], dim=1)
+        parts.append(states[: runs - first])
+    return torch.cat(parts, dim=0)
+
+
+# ---------------------------------------------------------------------- closed-loop metrics
+def run_distance(td: TensorDict) -> np.ndarray:
+    """(runs, steps) the median |x - goal| over each run's agents (SPEC 5.5)."""
+    d = td["distance"].numpy().astype(float)
+    d = np.where(td["inner"].numpy(), d, np.nan)
+    return np.nanmedian(d, axis=-1)
+
+
+def finish_step(td: TensorDict) -> np.ndarray:
+    """(runs,) the first step at which a run was solved, -1 if never."""
+    solved = td["solved"].numpy()
+    return np.where(solved.any(1), solved.argmax(1), -1)
+
+
+def distance_over_time(td: TensorDict, statistic: str = "honest") -> dict[str, list[float]]:
+    """Per step, the median and the 10 / 25 / 75 / 90 % percentiles over runs of `run_distance`.
+
+    statistic "honest": a finished run keeps its distance at the step it finished. "original" drops a
+    run from the statistics after it finished, as the thesis's code did, so late steps describe only
+    the runs still going (NaN once every run finished).
+    """
+    if statistic not in ("honest", "original"):
+        raise ValueError(f"statistic must be 'honest' or 'original', got {statistic!r}")
+    d = run_distance(td)
+    fin = finish_step(td)
+    steps = np.arange(d.shape[1])[None, :]
+    after = (fin[:, None] >= 0) & (steps > fin[:, None])
+    if statistic == "honest":
+        at_finish = d[np.arange(len(d)), np.maximum(fin, 0)][:, None]
+        d = np.where(after, at_finish, d)
+    else:
+        d = np.where(after, np.nan, d)
+    out: dict[str, list[float]] = {}
+    for p in PERCENTILES:
+        with np.errstate(all="ignore"):
+            values = np.full(d.shape[1], np.nan) if np.isnan(d).all() else _nanpercentile(d, p)
+        out[f"p{p}"] = [float(v) for v in values]
+    return out
+
+
+def _nanpercentile(d: np.ndarray, p: float) -> np.ndarray:
+    col_all_nan = np.isnan(d).all(axis=0)
+    filled = np.where(col_all_nan[None, :], 0.0, d)
+    return np.where(col_all_nan, np.nan, np.nanpercentile(filled, p, axis=0))
+
+
+def wrong_colours(td: TensorDict) -> np.ndarray:
+    """(runs, steps) the number of agents not showing their goal colour (no colour counts as wrong)."""
+    wrong = (td["colour"] != td["goal_colour"]) & td["inner"]
+    return wrong.sum(-1).numpy()[:, :-1]
+
+
+# ---------------------------------------------------------------------- offline metrics
+def offline_predictions(model: torch.nn.Module, td: TensorDict, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(prediction, target) over every agent and recorded step of the runs in `td`.
+
+    The distributed network predicts each sample; the communicating networks are unrolled over
+    whole runs from random initial messages, as they run on the robots. Targets are the expert's
+    speed, or the goal colour with the colour network predicting P(blue).
+    """
+    td = td.to_tensordict()
+    model.eval()
+    with torch.no_grad():
+        if isinstance(model, DistributedNet):
+            samples = distributed_samples(td, model.input_name)
+            return model(samples["observation"]).numpy(), samples["action"].numpy()
+        samples = sequence_samples(td, model.input_name, None)
+        generator = torch.Generator().manual_seed(seed)
+        out, _ = model.unroll(samples.get("sensing", None), samples["inner"], samples["target"].shape[1], generator)
+    keep = (samples["inner"][:, None, :] & samples["step_mask"][:, :, None]).numpy()
+    return out.numpy()[keep], samples["target"].numpy()[keep]
+
+
+def thesis_r2(prediction: np.ndarray, target: np.ndarray) -> float:
+    """The thesis's "R²": the score of a linear regression of the prediction on the target, the
+    squared correlation, blind to any offset or scale error."""
+    if np.std(prediction) == 0 or np.std(target) == 0:
+        return 0.0
+    return float(stats.linregress(target, prediction).rvalue ** 2)
+
+
+def plain_r2(prediction: np.ndarray, target: np.ndarray) -> float:
+    """The coefficient of determination of the prediction against the identity line (can be < 0)."""
+    ss_tot = float(((target - target.mean()) ** 2).sum())
+    return 1.0 - float(((prediction - target) ** 2).sum()) / ss_tot if ss_tot > 0 else math.nan
+
+
+def roc_curve(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """False- and true-positive rates of `scores` for binary `labels`, one point per distinct threshold."""
+    labels = labels.astype(bool)
+    order = np.argsort(-scores, kind="stable")
+    s, y = scores[order], labels[order]
+    distinct = np.r_[np.flatnonzero(np.diff(s)), len(s) - 1]
+    tp = np.cumsum(y)[distinct]
+    fp = np.cumsum(~y)[distinct]
+    pos, neg = max(int(y.sum()), 1), max(int((~y).sum()), 1)
+    return np.r_[0.0, fp / neg], np.r_[0.0, tp / pos]
+
+
+def auc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Area under the ROC curve (the probability that a blue robot scores above a red one)."""
+    fpr, tpr = roc_curve(scores, labels)
+    return float(np.trapezoid(tpr, fpr))
+
+
+def colour_accuracy(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Fraction of samples with (P(blue) > 0.5) == label."""
+    return float(((scores > 0.5) == labels.astype(bool)).mean())
+

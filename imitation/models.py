@@ -1,0 +1,228 @@
+"""The thesis's networks (SPEC 5.2 - 5.4) and their deployment as torchrl policies.
+
+Tensors are laid out (batch, [time,] robot, features), with the robot axis padded to the largest row
+and masks marking the agents (`inner`): the ends and the padding never produce a speed, a colour or
+a message, and carry the fixed message slot 0.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from .dataset import INPUTS, MESSAGE_SCALE, sensing
+
+MODEL_KINDS = ("distributed", "communication", "colour")
+MODEL_FORMAT_VERSION = 1
+HIDDEN = 10
+
+
+def _mlp(n_in: int, n_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, n_out))
+
+
+def input_size(input_name: str) -> int:
+    """Number of sensing inputs: 7 for prox_values or prox_comm, 14 for all_sensors."""
+    if input_name not in INPUTS:
+        raise ValueError(f"input must be one of {INPUTS}, got {input_name!r}")
+    return 14 if input_name == "all_sensors" else 7
+
+
+class DistributedNet(nn.Module):
+    """Per-robot speed from local sensing only (SPEC 5.2): Linear(S,10)-Tanh-Linear(10,10)-Tanh-Linear(10,1).
+
+    `forward(x)` maps sensing (..., S), already divided by 1000, to the speed (...) in cm/s.
+    """
+
+    kind = "distributed"
+
+    def __init__(self, input_name: str = "all_sensors") -> None:
+        super().__init__()
+        self.input_name = input_name
+        self.net = _mlp(input_size(input_name), 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x).squeeze(-1)
+
+
+class _RowRecurrentNet(nn.Module):
+    """A per-robot module shared by all robots and unrolled over the row and over time (SPEC 5.3).
+
+    At every step each agent reads [its inputs, message of the robot behind, message of the robot
+    in front] from the previous step and outputs (output 0, message); all agents update together.
+    """
+
+    def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def cell(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step for every robot: (output 0 (..., M), message in (0, 1) (..., M))."""
+        out = self.net(self.cell_inputs(sensing, incoming))
+        return self.output(out[..., 0]), torch.sigmoid(out[..., 1])
+
+    def output(self, raw: torch.Tensor) -> torch.Tensor:
+        return raw
+
+    @staticmethod
+    def neighbours(messages: torch.Tensor) -> torch.Tensor:
+        """(..., M) messages sent -> (..., M, 2) received from behind (i - 1) and front (i + 1), 0 past the row."""
+        zero = torch.zeros_like(messages[..., :1])
+        behind = torch.cat([zero, messages[..., :-1]], dim=-1)
+        front = torch.cat([messages[..., 1:], zero], dim=-1)
+        return torch.stack([behind, front], dim=-1)
+
+    def unroll(
+        self,
+        sensing: torch.Tensor | None,
+        inner: torch.Tensor,
+        steps: int,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Unroll over `steps` steps of sequences of rows.
+
+        Args:
+            sensing: (B, L, M, S) inputs per step (None for the colour network).
+            inner: (B, M) bool, the agents. The ends and padding send the fixed message 0.
+            steps: L.
+            generator: draws the agents' initial messages from U(0, 1).
+
+        Returns:
+            (outputs, messages), each (B, L, M): output 0 and the message sent at every step
+            (0 outside the agents).
+        """
+        messages = torch.rand(inner.shape, generator=generator) * inner
+        outputs, sent = [], []
+        for t in range(steps):
+            out, messages = self.cell(None if sensing is None else sensing[:, t], self.neighbours(messages))
+            messages = messages * inner
+            outputs.append(out * inner)
+            sent.append(messages)
+        return torch.stack(outputs, dim=1), torch.stack(sent, dim=1)
+
+
+class CommunicationNet(_RowRecurrentNet):
+    """Speed and a latent message per robot (SPEC 5.3): Linear(S+2,10)-Tanh-Linear(10,10)-Tanh-Linear(10,2).
+
+    Output 0 is the speed (cm/s, linear); output 1 through a sigmoid is the message in (0, 1).
+    """
+
+    kind = "communication"
+
+    def __init__(self, input_name: str = "all_sensors") -> None:
+        super().__init__()
+        self.input_name = input_name
+        self.net = _mlp(input_size(input_name) + 2, 2)
+
+    def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
+        return torch.cat([sensing, incoming], dim=-1)
+
+
+class ColourNet(_RowRecurrentNet):
+    """P(blue) and a latent message from the two received messages only (SPEC 5.4).
+
+    Linear(2,10)-Tanh-Linear(10,10)-Tanh-Linear(10,2)-Sigmoid: output 0 is P(blue), output 1 the message.
+    """
+
+    kind = "colour"
+    input_name = "messages"
+
+    def __init__(self, input_name: str = "messages") -> None:
+        super().__init__()
+        if input_name != "messages":
+            raise ValueError(f"the colour network reads only the messages; input must be 'messages', got {input_name!r}")
+        self.net = _mlp(2, 2)
+
+    def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
+        return incoming
+
+    def output(self, raw: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(raw)
+
+
+NETWORKS: dict[str, type[nn.Module]] = {"distributed": DistributedNet, "communication": CommunicationNet, "colour": ColourNet}
+
+
+def make_model(kind: str, input_name: str) -> nn.Module:
+    """A fresh network of `kind` ("distributed", "communication" or "colour") reading `input_name`."""
+    if kind not in NETWORKS:
+        raise ValueError(f"model must be one of {MODEL_KINDS}, got {kind!r}")
+    return NETWORKS[kind](input_name)
+
+
+def save_model(model: nn.Module, path: str | Path, extra: dict | None = None) -> None:
+    """Save weights with the network's kind and input, atomically (temporary file, then rename)."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    payload = {
+        "format_version": MODEL_FORMAT_VERSION,
+        "kind": model.kind,
+        "input": model.input_name,
+        "state_dict": model.state_dict(),
+        **(extra or {}),
+    }
+    torch.save(payload, tmp)
+    tmp.replace(path)
+
+
+def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
+    """Load a model saved by `save_model`, checking that it matches its network (and `kind` if given)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no model file at {path}: train one with `thymio-swarm train`")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises several kinds of errors for files that are not checkpoints
+        raise ValueError(f"{path} is not a model file ({type(err).__name__}: {err})") from err
+    if not isinstance(payload, dict) or payload.get("format_version") != MODEL_FORMAT_VERSION:
+        raise ValueError(f"{path} is not a model file of format {MODEL_FORMAT_VERSION}")
+    if kind is not None and payload["kind"] != kind:
+        raise ValueError(f"{path} holds a {payload['kind']!r} network, expected {kind!r}")
+    model = make_model(payload["kind"], payload["input"])
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as err:
+        raise ValueError(f"{path} does not match the {payload['kind']} network reading {payload['input']}: {err}") from err
+    return model
+
+
+# ---------------------------------------------------------------------- deployment
+def quantise(message: torch.Tensor) -> torch.Tensor:
+    """A message in [0, 1] as the payload the robot sends, int(m * 1024) (SPEC 5.3)."""
+    return torch.clamp((message * MESSAGE_SCALE).to(torch.int64), 0, 2047)
+
+
+class _Deployed(nn.Module):
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, prox_values, prox_comm, messages, inner):
+        td = {"prox_values": prox_values, "prox_comm": prox_comm}
+        incoming = messages.float() / MESSAGE_SCALE
+        with torch.no_grad():
+            if isinstance(self.model, DistributedNet):
+                out, message = self.model(sensing(td, self.model.input_name)), torch.zeros_like(inner, dtype=torch.float32)
+            else:
+                x = None if isinstance(self.model, ColourNet) else sensing(td, self.model.input_name)
+                out, message = self.model.cell(x, incoming)
+        message = quantise(message) * inner
+        if isinstance(self.model, ColourNet):
+            colour = torch.where(inner, (out > 0.5).long(), torch.full_like(message, -1))
+            return colour, message, out * inner
+        return out * inner, message
+
+
+def deploy(model: nn.Module) -> TensorDictModule:
+    """The network as a policy for `RowsEnv`: reads the sensing and the received payloads (/1024),
+    writes `speed` (or `colour` and `p_blue`) and the quantised `message` for the agents."""
+    in_keys = ["prox_values", "prox_comm", "messages", "inner"]
+    out_keys = ["colour", "message", "p_blue"] if isinstance(model, ColourNet) else ["speed", "message"]
+    return TensorDictModule(_Deployed(model), in_keys=in_keys, out_keys=out_keys)
+
+
+def needs_random_start(model: nn.Module) -> bool:
+    """Whether the network's agents start from random messages (the communicating networks, SPEC 5.3)."""
+    return isinstance(model, _RowRecurrentNet)
+

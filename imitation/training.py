@@ -1,0 +1,300 @@
+"""Behavioural cloning of the expert: the distributed, communication and colour networks.
+
+A run writes into its output folder:
+
+    train_config.json   the configuration and the dataset it was trained on
+    losses.csv          epoch, train_loss, val_loss, seconds
+    checkpoint.pt       the latest epoch (weights, optimiser, random state, history), to resume
+    model.pt            the weights with the lowest validation loss so far
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.objectives import BCLoss
+from tqdm.auto import tqdm
+
+from .dataset import INPUTS, Dataset, sensing
+from .models import MODEL_KINDS, make_model, save_model
+
+#: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4. "fast" trains the
+#: sequence networks with larger batches and a larger learning rate, for the same quality in a
+#: fraction of the time. "quick" is a smoke run of a few minutes for the whole pipeline.
+PRESETS: dict[str, dict[str, dict]] = {
+    "thesis": {
+        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
+        "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500},
+        "colour": {"lr": 0.001, "batch_size": 10, "epochs": 100},
+    },
+    "fast": {
+        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 100},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 30},
+    },
+    "quick": {
+        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 25},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 15},
+    },
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train one network.
+
+    Attributes:
+        model: "distributed", "communication" or "colour".
+        input: the sensing the network reads, "prox_values", "prox_comm" or "all_sensors"
+            ("messages" for the colour network, which reads nothing else).
+        epochs, batch_size, lr: Adam's schedule.
+        seed: seeds the weights, the shuffling and the initial messages.
+        unroll: steps per training sequence of the communicating networks (2 in the thesis, stride
+            1); None unrolls over whole runs.
+    """
+
+    model: str
+    input: str = "all_sensors"
+    epochs: int = 50
+    batch_size: int = 100
+    lr: float = 0.01
+    seed: int = 0
+    unroll: int | None = 2
+
+    def __post_init__(self) -> None:
+        if self.model not in MODEL_KINDS:
+            raise ValueError(f"model must be one of {MODEL_KINDS}, got {self.model!r}")
+        allowed = ("messages",) if self.model == "colour" else INPUTS
+        if self.input not in allowed:
+            raise ValueError(f"input for the {self.model} network must be one of {allowed}, got {self.input!r}")
+        for name in ("epochs", "batch_size"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (isinstance(self.lr, (int, float)) and 0 < self.lr < 10):
+            raise ValueError(f"lr must be a number in (0, 10), got {self.lr!r}")
+        if self.unroll is not None and (not isinstance(self.unroll, int) or self.unroll < 1):
+            raise ValueError(f"unroll must be an integer >= 1 or None (whole runs), got {self.unroll!r}")
+
+    @classmethod
+    def preset(cls, preset: str, model: str, input: str, **overrides) -> TrainConfig:
+        """The configuration of `preset` ("thesis", "fast", "quick") for `model`, with overrides."""
+        if preset not in PRESETS:
+            raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
+        if model not in MODEL_KINDS:
+            raise ValueError(f"model must be one of {MODEL_KINDS}, got {model!r}")
+        values = {**PRESETS[preset][model], **{k: v for k, v in overrides.items() if v is not None}}
+        return cls(model=model, input=input, **values)
+
+    @property
+    def task(self) -> str:
+        """The task whose demonstrations train this network."""
+        return "colour" if self.model == "colour" else "distribute"
+
+
+@dataclass
+class TrainResult:
+    """What a training run produced."""
+
+    model_path: Path
+    best_epoch: int
+    best_val_loss: float
+    history: list[dict]
+    seconds: float
+
+
+# ---------------------------------------------------------------------- samples
+def distributed_samples(td: TensorDict, input_name: str) -> TensorDict:
+    """Every (agent, recorded step) as one sample: `observation` (K, S) and expert `action` (K,)."""
+    keep = td["inner"] & td["valid"][..., None]
+    return TensorDict(
+        {"observation": sensing(td, input_name)[keep], "action": td["speed"][keep].float()},
+        batch_size=[int(keep.sum())],
+    )
+
+
+def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> TensorDict:
+    """Sequences of `unroll` consecutive recorded steps (stride 1) of whole rows.
+
+    A run with fewer recorded steps than `unroll` (or every run, with unroll None) gives one
+    sequence from its start, with `step_mask` hiding the steps after its end.
+
+    Returns a TensorDict of batch (K,) with `sensing` (K, L, M, S) (absent for the colour task),
+    `target` (K, L, M) (the expert's speed, or the goal colour), `inner` (K, M), `step_mask` (K, L).
+    """
+    runs, steps = td.batch_size
+    length = steps if unroll is None else unroll
+    valid = td["valid"]
+    padded = torch.cat([valid, torch.zeros(runs, length - 1, dtype=torch.bool)], dim=1) if length > 1 else valid
+    windows = padded.unfold(1, length, 1)[:, :steps]  # (R, T, L)
+    start = torch.arange(steps)[None, :]
+    keep = windows[..., 0] & (windows.all(-1) | (start == 0))
+    run_idx, t0 = keep.nonzero(as_tuple=True)
+    t = (t0[:, None] + torch.arange(length)[None, :]).clamp(max=steps - 1)
+    r = run_idx[:, None]
+    step_mask = padded[r, t0[:, None] + torch.arange(length)[None, :]]
+    colour = "speed" not in td.keys() or input_name == "messages"
+    out = {
+        "inner": td["inner"][run_idx, 0],
+        "step_mask": step_mask,
+        "target": (td["goal_colour"] if colour else td["speed"])[r, t].float(),
+    }
+    if not colour:
+        out["sensing"] = sensing(td, input_name)[r, t]
+    return TensorDict(out, batch_size=[len(run_idx)])
+
+
+# ---------------------------------------------------------------------- losses
+def sequence_loss(model: torch.nn.Module, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
+    """Supervise output 0 at every step of the unrolled sequence; the message stays latent (SPEC 5.3).
+
+    MSE on the speed for the communication network, BCE on P(blue) for the colour network, averaged
+    over the agents and the recorded steps only (padding, ends and steps past a run's end are masked).
+    """
+    target = batch["target"]
+    out, _ = model.unroll(batch.get("sensing", None), batch["inner"], target.shape[1], generator)
+    weight = (batch["inner"][:, None, :] & batch["step_mask"][:, :, None]).float()
+    if model.kind == "colour":
+        per = F.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), target, reduction="none")
+    else:
+        per = (out - target) ** 2
+    return (per * weight).sum() / weight.sum().clamp(min=1)
+
+
+class _Objective:
+    """The loss of one network: torchrl's BCLoss for the distributed network, the masked sequence loss otherwise."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        self.model = model
+        with warnings.catch_warnings():
+            # torchrl warns about a target-network attribute that behavioural cloning has no use for.
+            warnings.simplefilter("ignore", UserWarning)
+            # BCLoss reads the expert's action, then lets the actor overwrite "action" with its prediction.
+            self.bc = (
+                BCLoss(TensorDictModule(model, in_keys=["observation"], out_keys=["action"]), loss_function="mse")
+                if model.kind == "distributed"
+                else None
+            )
+
+    def parameters(self):
+        return (self.bc if self.bc is not None else self.model).parameters()
+
+    def __call__(self, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
+        if self.bc is not None:
+            return self.bc(batch)["loss_bc"]
+        return sequence_loss(self.model, batch, generator)
+
+
+def _samples(dataset: Dataset, split: str, config: TrainConfig) -> TensorDict:
+    td = dataset.split(split).to_tensordict()
+    if config.model == "distributed":
+        return distributed_samples(td, config.input)
+    return sequence_samples(td, config.input, config.unroll)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def train(
+    dataset: Dataset,
+    config: TrainConfig,
+    out_dir: str | Path,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+) -> TrainResult:
+    """Train `config.model` on `dataset`'s train split, keeping the best model on its val split."""
+    if dataset.task != config.task:
+        raise ValueError(
+            f"the {config.model} network learns task {config.task!r}, but {dataset.path} holds {dataset.task!r} demonstrations"
+        )
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    record = {"config": asdict(config), "dataset": dataset.meta["name"], "dataset_checksum": dataset.meta["checksum_sha256"]}
+    ckpt_path = out_dir / "checkpoint.pt"
+    torch.manual_seed(config.seed)
+    model = make_model(config.model, config.input)
+    objective = _Objective(model)
+    optimiser = torch.optim.Adam(objective.parameters(), lr=config.lr)
+    generator = torch.Generator().manual_seed(config.seed)
+    train_set, val_set = _samples(dataset, "train", config), _samples(dataset, "val", config)
+    history: list[dict] = []
+    best = (float("inf"), -1)
+    start = 0
+    if resume and ckpt_path.is_file():
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        if ckpt["record"] != record:
+            raise ValueError(f"{ckpt_path} was trained with another configuration or dataset; use a new output folder")
+        model.load_state_dict(ckpt["model"])
+        optimiser.load_state_dict(ckpt["optimiser"])
+        generator.set_state(ckpt["generator"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        history, best, start = ckpt["history"], tuple(ckpt["best"]), ckpt["epoch"] + 1
+    elif not resume:
+        for stale in ("checkpoint.pt", "model.pt", "losses.csv"):
+            (out_dir / stale).unlink(missing_ok=True)
+    _write_atomic(out_dir / "train_config.json", json.dumps(record, indent=1))
+    t_start = time.perf_counter() - sum(h["seconds"] for h in history)
+    bar = tqdm(range(start, config.epochs), total=config.epochs, initial=start, disable=not progress,
+               desc=f"train {config.model}/{config.input}", unit="epoch")  # fmt: skip
+    for epoch in bar:
+        t0 = time.perf_counter()
+        model.train()
+        order = torch.randperm(len(train_set), generator=generator)
+        total = 0.0
+        for first in range(0, len(order), config.batch_size):
+            batch = train_set[order[first : first + config.batch_size]]
+            loss = objective(batch, generator)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(batch)
+        val_loss = validation_loss(model, val_set, config.seed)
+        row = {"epoch": epoch, "train_loss": total / len(train_set), "val_loss": val_loss, "seconds": time.perf_counter() - t0}
+        history.append(row)
+        if val_loss < best[0]:
+            best = (val_loss, epoch)
+            save_model(model, out_dir / "model.pt", {"train": record, "epoch": epoch, "val_loss": val_loss})
+        torch.save(
+            {
+                "record": record, "model": model.state_dict(), "optimiser": optimiser.state_dict(),
+                "generator": generator.get_state(), "torch_rng": torch.get_rng_state(),
+                "history": history, "best": list(best), "epoch": epoch,
+            },
+            ckpt_path.with_suffix(".tmp"),
+        )  # fmt: skip
+        ckpt_path.with_suffix(".tmp").replace(ckpt_path)
+        _write_losses(out_dir / "losses.csv", history)
+        bar.set_postfix(train=f"{row['train_loss']:.4g}", val=f"{val_loss:.4g}")
+    bar.close()
+    return TrainResult(out_dir / "model.pt", best[1], best[0], history, time.perf_counter() - t_start)
+
+
+def validation_loss(model: torch.nn.Module, samples: TensorDict, seed: int) -> float:
+    """The loss over `samples` at once, with fixed initial messages so that epochs compare."""
+    model.eval()
+    with torch.no_grad():
+        return float(_Objective(model)(samples, torch.Generator().manual_seed(seed + 1)))
+
+
+def _write_losses(path: Path, history: list[dict]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["epoch", "train_loss", "val_loss", "seconds"])
+        writer.writeheader()
+        writer.writerows(history)
+    tmp.replace(path)
+
