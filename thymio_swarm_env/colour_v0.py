@@ -1,0 +1,23 @@
+"""Task "colour", version 0, in PettingZoo's module convention: `parallel_env`, `env`, `raw_env`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pettingzoo import AECEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from .colour import ColourEnv
+
+
+def parallel_env(**kwargs: Any) -> ColourEnv:
+    """The parallel env; the keyword arguments are those of `ColourEnv`."""
+    return ColourEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any) -> AECEnv:
+    """The AEC form (agents act in turn, the row advances after the last one)."""
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+env = raw_env

@@ -1,0 +1,105 @@
+"""The tasks in torchrl: a `PettingZooWrapper` with the right options, and the controllers as torchrl policies.
+
+    from thymio_swarm_env.torchrl_adapter import make_torchrl_env, TorchRLPolicy
+    env = make_torchrl_env("distribute", n_robots=5, avg_gap=8)
+    rollout = env.rollout(40, policy=TorchRLPolicy(OmniscientDistribute(), env))
+
+All agents form one group, ``"thymio"``, of ``len(possible_agents)`` agents; observations are at
+``("thymio", "observation", key)`` (Dict observations) or ``("thymio", "observation")`` (flat),
+actions at ``("thymio", "action", field)`` or ``("thymio", "action")``, and the global state at
+``"state"``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+from .colour import ColourEnv
+from .distribute import DistributeEnv
+from .rollout import Policy
+from .row import AGENT_PREFIX, ThymioRowEnv
+
+TASKS = {"distribute": DistributeEnv, "colour": ColourEnv}
+
+
+def make_torchrl_env(task: Literal["distribute", "colour"], device: str = "cpu", **kwargs: Any) -> ThymioPettingZooWrapper:
+    """A task wrapped for torchrl; `kwargs` go to the task's constructor.
+
+    With a variable `n_robots` the absent agents are masked (``("thymio", "mask")``) and their
+    actions ignored; the episode ends when all agents are done.
+    """
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+    variable = "n_robots" in kwargs and not isinstance(kwargs["n_robots"], (int, np.integer))
+    env = TASKS[task](ignore_inactive_agent_actions=variable, **kwargs)
+    return ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
+
+
+class ThymioPettingZooWrapper(PettingZooWrapper):
+    """torchrl's `PettingZooWrapper`, which at reset needs an observation for every agent of
+    `possible_agents`: the agents absent from an episode with fewer robots get zeros (and are
+    masked out)."""
+
+    def _reset_parallel(self, **kwargs: Any) -> tuple[dict, dict]:
+        observations, infos = super()._reset_parallel(**kwargs)
+        task = self._env.unwrapped
+        template = infos[task.agents[0]]
+        for agent in task.possible_agents:
+            if agent not in observations:
+                observations[agent] = _zeros(task.observation_space(agent).sample())
+                infos[agent] = _zeros(template)
+        return observations, infos
+
+
+def _zeros(example: Any) -> Any:
+    """Zeros shaped like an observation or an info (a dict of arrays or numbers, or an array)."""
+    if isinstance(example, dict):
+        return {k: _zeros(v) for k, v in example.items()}
+    return np.zeros_like(np.asarray(example))
+
+
+class TorchRLPolicy:
+    """Runs a ``policy(observations, env)`` controller as a torchrl policy (``td -> td``) on a
+    `PettingZooWrapper` of a task.
+
+    The observations are read from the tensordict; the omniscient controllers also read the state
+    of the wrapped env, so the policy must run on the same env instance as the wrapper (as in
+    ``env.rollout`` or a single-env `Collector`). Absent agents (variable N) get zero actions.
+    """
+
+    def __init__(self, policy: Policy, env: PettingZooWrapper, group: str = AGENT_PREFIX) -> None:
+        self.policy = policy
+        self.env = env
+        self.group = group
+
+    @property
+    def _task(self) -> ThymioRowEnv:
+        # torchrl keeps the wrapped env in `_env`; it has no public accessor.
+        return self.env._env.unwrapped
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        task = self._task
+        observation = td.get((self.group, "observation"))
+        rows = [task.possible_agents.index(a) for a in task.agents]
+        if task.flat_observation:
+            obs = {a: observation[r].cpu().numpy() for a, r in zip(task.agents, rows)}
+        else:
+            obs = {a: {k: v[r].cpu().numpy() for k, v in observation.items()} for a, r in zip(task.agents, rows)}
+        actions = self.policy(obs, task)
+        spec = self.env.full_action_spec[self.group, "action"]
+        action = spec.zero()
+        if task.flat_action:
+            values = torch.as_tensor(np.stack([actions[a] for a in task.agents]), dtype=action.dtype)
+            action[rows] = values.to(action.device)
+        else:
+            for field in action.keys():
+                values = np.stack([np.asarray(actions[a][field]).reshape(-1) for a in task.agents])
+                target = action.get(field)
+                target[rows] = torch.as_tensor(values, dtype=target.dtype, device=target.device).reshape(target[rows].shape)
+        td.set((self.group, "action"), action)
+        return td
