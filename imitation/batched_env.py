@@ -321,8 +321,8 @@ class RowsEnv(EnvBase):
         else:
             solved = ~np.any(self.inner & (self.colour != self.goal_colour), axis=1)
         b, m = mask.shape
-        as_f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
-        as_i = lambda a: torch.as_tensor(a, dtype=torch.int64)  # noqa: E731
+        as_f = lambda a: torch.as_tensor(a, dtype=torch.float32)
+        as_i = lambda a: torch.as_tensor(a, dtype=torch.int64)
         return TensorDict(
             {
                 "prox_values": as_f(prox),

@@ -8,6 +8,7 @@ a message, and carry the fixed message slot 0.
 from __future__ import annotations
 
 from pathlib import Path
+
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn

@@ -143,7 +143,7 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> Ten
     t = (t0[:, None] + torch.arange(length)[None, :]).clamp(max=steps - 1)
     r = run_idx[:, None]
     step_mask = padded[r, t0[:, None] + torch.arange(length)[None, :]]
-    colour = "speed" not in td.keys() or input_name == "messages"
+    colour = input_name == "messages"
     out = {
         "inner": td["inner"][run_idx, 0],
         "step_mask": step_mask,

@@ -1,0 +1,210 @@
+"""The `thymio-swarm` command (also `python -m imitation`): collect, train, evaluate, plot, export, reproduce.
+
+    thymio-swarm reproduce all --quick          # the whole grid, small, in a few minutes
+    thymio-swarm reproduce c1 d1 --preset fast  # two experiments at full size
+    thymio-swarm collect --task distribute --n-robots 5 --avg-gap 8
+    thymio-swarm train --dataset runs/datasets/<name> --model communication --input prox_values
+    thymio-swarm evaluate --model runs/models/<name>/model.pt --avg-gap 8
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .batched_env import RowConfig
+from .dataset import CONTROLLERS, INPUTS, DatasetConfig, DatasetError, collect, load_dataset
+from .experiments import PRESETS as RUN_PRESETS
+from .experiments import reproduce, resolve
+from .models import MODEL_KINDS
+from .training import PRESETS as TRAIN_PRESETS
+from .training import TrainConfig, train
+
+DEFAULT_ROOT = Path("runs")
+
+
+def _int_or_range(text: str, name: str, integer: bool) -> int | float | tuple[int, int]:
+    try:
+        if "-" in text[1:]:  # a range LO-HI (a leading '-' is a sign)
+            lo, hi = (int(v) for v in text.split("-"))
+            return (lo, hi)
+        return int(text) if integer else float(text)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise argparse.ArgumentTypeError(f"{name} must be {kind} or an integer range LO-HI (e.g. 5-10), got {text!r}") from None
+
+
+def _rows(args: argparse.Namespace) -> RowConfig:
+    return RowConfig(args.n_robots, args.avg_gap)
+
+
+def _add_rows(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n-robots", type=lambda t: _int_or_range(t, "--n-robots", True), default=5,
+                   help="robots per row, ends included: an integer >= 3, or a range LO-HI drawn per run (default 5)")  # fmt: skip
+    p.add_argument("--avg-gap", type=lambda t: _int_or_range(t, "--avg-gap", False), default=8.0,
+                   help="mean free gap between robots in cm, or an integer range LO-HI drawn per run (default 8)")  # fmt: skip
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="thymio-swarm",
+        description="Imitation learning of communication-aware Thymio II controllers (SPEC section 5).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("collect", help="collect expert demonstrations into a dataset folder",
+                       description="Collect demonstrations with a torchrl collector and store them as a memory-mapped dataset.")  # fmt: skip
+    p.add_argument("--task", choices=("distribute", "colour"), required=True, help="the task to demonstrate")
+    _add_rows(p)
+    p.add_argument("--controller", choices=CONTROLLERS, default="omniscient", help="the demonstrating expert (default omniscient)")
+    p.add_argument("--runs", type=int, default=1000, help="number of runs, >= 3 (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the rows, the noise and the train/val/test split (default 0)")
+    p.add_argument("--max-steps", type=int, default=40, help="steps of 0.1 s per run (default 40)")
+    p.add_argument("--batch-rows", type=int, default=100, help="rows simulated together, one chunk of the collection (default 100)")
+    p.add_argument("--root", type=Path, default=DEFAULT_ROOT / "datasets", help="folder of datasets (default runs/datasets)")
+    p.add_argument("--force", action="store_true", help="replace an existing dataset of the same configuration")
+
+    p = sub.add_parser("train", help="train a network on a dataset",
+                       description="Behavioural cloning of the expert; writes losses.csv, checkpoint.pt and the best model.pt.")  # fmt: skip
+    p.add_argument("--dataset", type=Path, required=True, help="a dataset folder made by `collect`")
+    p.add_argument("--model", choices=MODEL_KINDS, required=True, help="the network to train")
+    p.add_argument("--input", choices=(*INPUTS, "messages"), default=None,
+                   help="the sensing the network reads (default all_sensors; the colour network reads messages)")  # fmt: skip
+    p.add_argument("--preset", choices=tuple(TRAIN_PRESETS), default="thesis", help="hyper-parameters (default thesis, SPEC 5.2-5.4)")
+    p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
+    p.add_argument("--batch-size", type=int, help="override the preset's batch size")
+    p.add_argument("--lr", type=float, help="override the preset's learning rate")
+    p.add_argument("--unroll", type=int, default=2, help="steps per training sequence of the communicating networks (default 2); 0 = whole runs")
+    p.add_argument("--seed", type=int, default=0, help="seeds weights, shuffling and initial messages (default 0)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)")
+    p.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint.pt")
+
+    p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
+                       description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
+    p.add_argument("--model", type=Path, required=True, help="a model.pt made by `train`")
+    _add_rows(p)
+    p.add_argument("--runs", type=int, default=200, help="closed-loop runs per controller (default 200)")
+    p.add_argument("--seed", type=int, default=10_000, help="seeds the evaluation rows (default 10000)")
+    p.add_argument("--max-steps", type=int, default=40, help="steps per run (default 40)")
+    p.add_argument("--out", type=Path, help="output folder (default: next to the model, evaluation/)")
+
+    p = sub.add_parser("plot", help="redraw the plots of an evaluation or experiment from its results.json",
+                       description="Redraw distance-over-time, wrong-colour and scaling plots from a results.json.")  # fmt: skip
+    p.add_argument("results", type=Path, help="a results.json written by `evaluate` or `reproduce`")
+
+    p = sub.add_parser("export", help="export a trained model's per-robot step to ONNX",
+                       description="Export the per-robot control step of a model.pt to ONNX, as the thesis ran it on the robots.")  # fmt: skip
+    p.add_argument("--model", type=Path, required=True, help="a model.pt made by `train`")
+    p.add_argument("--out", type=Path, help="the .onnx file (default: model.onnx next to the model)")
+
+    p = sub.add_parser("reproduce", help="run experiments of the thesis's grid by name and write a report",
+                       description="Collect, train and evaluate experiments of SPEC 5.6 and write <root>/report.md "
+                                   "with our figures beside the thesis's (SPEC 5.7).")  # fmt: skip
+    p.add_argument("experiments", nargs="+", metavar="NAME", help="d1 ... d18, c1 ... c18, v1 ... v9, or all")
+    p.add_argument("--preset", choices=tuple(RUN_PRESETS), default="fast",
+                   help="sizes: thesis (SPEC hyper-parameters), fast (default: same data, faster training), quick (a few minutes)")  # fmt: skip
+    p.add_argument("--quick", action="store_true", help="shorthand for --preset quick")
+    p.add_argument("--seed", type=int, default=0, help="seeds everything (default 0)")
+    p.add_argument("--root", type=Path, help="output folder (default runs/<preset>)")
+    return parser
+
+
+def _cmd_collect(args: argparse.Namespace) -> None:
+    config = DatasetConfig(args.task, _rows(args), args.controller, args.runs, args.seed, args.max_steps, batch_rows=args.batch_rows)
+    path = collect(config, args.root, force=args.force)
+    print(path)
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    dataset = load_dataset(args.dataset)
+    input_name = args.input or ("messages" if args.model == "colour" else "all_sensors")
+    config = TrainConfig.preset(
+        args.preset, args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+        seed=args.seed, unroll=None if args.unroll == 0 else args.unroll,
+    )  # fmt: skip
+    out = args.out or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
+    result = train(dataset, config, out, resume=args.resume)
+    print(f"best epoch {result.best_epoch}, validation loss {result.best_val_loss:.5g}, {result.seconds:.1f} s: {result.model_path}")
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> None:
+    from .evaluation import closed_loop, make_controller
+    from .experiments import _closed_loop_summary
+    from .models import load_model
+
+    model = load_model(args.model)
+    task = "colour" if model.kind == "colour" else "distribute"
+    rows = _rows(args)
+    sensing = model.input_name if task == "distribute" else "all_sensors"
+    out = args.out or args.model.parent / "evaluation"
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = {}
+    for name in ("omniscient", "manual", model.kind):
+        ctrl = make_controller(name, task, model=model, sensing=sensing)
+        td = closed_loop(ctrl, task, rows, args.runs, args.seed, max_steps=args.max_steps)
+        summaries[name] = _closed_loop_summary(name, td, task)
+    results = {"model": str(args.model), "task": task, "rows": rows.label(), "closed_loop": summaries}
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    _plot(results, out)
+    for name, s in summaries.items():
+        key = "final_distance_median" if task == "distribute" else "final_wrong_fraction"
+        print(f"{name}: {key} {s[key]:.3f}")
+    print(out / "results.json")
+
+
+def _plot(results: dict, out: Path) -> None:
+    from . import plots
+
+    cl = results["closed_loop"]
+    if "honest" in next(iter(cl.values())):
+        plots.distance_over_time({k: v["honest"] for k, v in cl.items()}, out / "distance.png", "honest")
+        plots.distance_over_time({k: v["original"] for k, v in cl.items()}, out / "distance_original.png", "original")
+    else:
+        plots.wrong_colours({k: (v["wrong_mean"], v["wrong_std"]) for k, v in cl.items()}, out / "wrong_colours.png")
+    if "scaling" in results:
+        plots.scaling(results["scaling"], results.get("task", ""), out / "scaling.png")
+
+
+def _cmd_plot(args: argparse.Namespace) -> None:
+    if not args.results.is_file():
+        raise FileNotFoundError(f"no results file at {args.results}: run `thymio-swarm evaluate` or `reproduce` first")
+    results = json.loads(args.results.read_text())
+    _plot(results, args.results.parent)
+    print(args.results.parent)
+
+
+def _cmd_export(args: argparse.Namespace) -> None:
+    from .export import export_onnx
+    from .models import load_model
+
+    out = args.out or args.model.with_suffix(".onnx")
+    print(export_onnx(load_model(args.model), out))
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> None:
+    preset = RUN_PRESETS["quick" if args.quick else args.preset]
+    names = resolve(args.experiments)
+    root = args.root or DEFAULT_ROOT / preset.name
+    report = reproduce(names, preset, root, seed=args.seed)
+    print(report)
+
+
+COMMANDS = {"collect": _cmd_collect, "train": _cmd_train, "evaluate": _cmd_evaluate, "plot": _cmd_plot,
+            "export": _cmd_export, "reproduce": _cmd_reproduce}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `thymio-swarm`; returns the exit status (2 for bad input, with a message)."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        COMMANDS[args.command](args)
+    except (ValueError, FileNotFoundError, DatasetError) as err:
+        parser.exit(2, f"thymio-swarm {args.command}: error: {err}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""ONNX export of a trained network's per-robot module, as the thesis ran it on the real robots.
+
+The exported graph is one robot's control step: input `x` (batch, S) for the distributed network,
+(batch, S + 2) [sensing / 1000, message from behind, message from front] for the communication
+network, (batch, 2) [messages] for the colour network; outputs `speed` (or `p_blue`) and, for the
+communicating networks, `message` in (0, 1) (send int(message * 1024)).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from .models import DistributedNet, input_size
+
+
+class _Step(nn.Module):
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor):
+        if isinstance(self.model, DistributedNet):
+            return self.model(x)
+        out = self.model.net(x)
+        return self.model.output(out[..., 0]), torch.sigmoid(out[..., 1])
+
+
+def step_input_size(model: nn.Module) -> int:
+    """Width of the exported graph's input."""
+    if isinstance(model, DistributedNet):
+        return input_size(model.input_name)
+    return 2 if model.kind == "colour" else input_size(model.input_name) + 2
+
+
+def export_onnx(model: nn.Module, path: str | Path) -> Path:
+    """Write the network's per-robot step to `path` (ONNX), atomically, and check the file."""
+    import onnx
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    outputs = ["speed"] if isinstance(model, DistributedNet) else (["p_blue", "message"] if model.kind == "colour" else ["speed", "message"])
+    example = torch.zeros(1, step_input_size(model))
+    torch.onnx.export(
+        _Step(model).eval(),
+        (example,),
+        str(tmp),
+        input_names=["x"],
+        output_names=outputs,
+        dynamic_axes={"x": {0: "batch"}, **{o: {0: "batch"} for o in outputs}},
+        dynamo=False,
+    )
+    onnx.checker.check_model(onnx.load(str(tmp)))
+    tmp.replace(path)
+    return path

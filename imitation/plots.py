@@ -1,0 +1,173 @@
+"""The thesis's plots (SPEC 5.5), as PNG files, each with the numbers behind it in a CSV of the same name."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from tensordict import TensorDict
+
+
+def _save(fig, path: Path, columns: dict[str, list | np.ndarray]) -> None:
+    """Write the figure and a CSV with one column per entry of `columns` (padded with blanks)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    names = list(columns)
+    values = [list(np.asarray(v).ravel()) for v in columns.values()]
+    length = max((len(v) for v in values), default=0)
+    with path.with_suffix(".csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for i in range(length):
+            writer.writerow([v[i] if i < len(v) else "" for v in values])
+
+
+def losses(history: list[dict], path: Path) -> None:
+    """Training and validation loss per epoch."""
+    epochs = [h["epoch"] for h in history]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot(epochs, [h["train_loss"] for h in history], label="train")
+    ax.plot(epochs, [h["val_loss"] for h in history], label="validation")
+    ax.set(xlabel="epoch", ylabel="loss", yscale="log")
+    ax.legend()
+    _save(fig, path, {"epoch": epochs, "train_loss": [h["train_loss"] for h in history], "val_loss": [h["val_loss"] for h in history]})
+
+
+def prediction_scatter(prediction: np.ndarray, target: np.ndarray, path: Path) -> None:
+    """Predicted against expert speed on the validation runs."""
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    ax.scatter(target, prediction, s=2, alpha=0.3)
+    ax.plot([-16.6, 16.6], [-16.6, 16.6], "k--", lw=1)
+    ax.set(xlabel="omniscient speed (cm/s)", ylabel="predicted speed (cm/s)")
+    _save(fig, path, {"target": target, "prediction": prediction})
+
+
+def roc(fpr: np.ndarray, tpr: np.ndarray, area: float, path: Path) -> None:
+    """ROC curve of P(blue) on the validation runs."""
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    ax.plot(fpr, tpr, label=f"AUC {area:.3f}")
+    ax.plot([0, 1], [0, 1], "k--", lw=1)
+    ax.set(xlabel="false positive rate", ylabel="true positive rate")
+    ax.legend()
+    _save(fig, path, {"fpr": fpr, "tpr": tpr})
+
+
+def distance_over_time(stats: dict[str, dict[str, list[float]]], path: Path, statistic: str) -> None:
+    """Median distance from goal per step with the 25 - 75 % and 10 - 90 % bands, per controller."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    columns: dict[str, list] = {}
+    for i, (name, s) in enumerate(stats.items()):
+        steps = np.arange(len(s["p50"]))
+        colour = f"C{i}"
+        ax.plot(steps, s["p50"], color=colour, label=name)
+        ax.fill_between(steps, s["p25"], s["p75"], color=colour, alpha=0.25)
+        ax.fill_between(steps, s["p10"], s["p90"], color=colour, alpha=0.1)
+        for key, values in s.items():
+            columns[f"{name}_{key}"] = values
+    ax.set(xlabel="step", ylabel="distance from goal (cm)", title=f"closed loop ({statistic} statistic)")
+    ax.legend()
+    _save(fig, path, {"step": list(range(max(len(v) for v in columns.values()))), **columns})
+
+
+def trajectories(td: TensorDict, path: Path, *, run: int = 0, colour_by_message: bool = False) -> None:
+    """Position of every robot of one run over time (coloured by the message sent, for communication)."""
+    x = td["position"][run, :, :, 0].numpy()
+    mask = td["mask"][run, 0].numpy()
+    goal = td["goal"][run, 0].numpy()
+    msg = td["message"][run].numpy() / 1024.0
+    fig, ax = plt.subplots(figsize=(6, 4))
+    steps = np.arange(x.shape[0])
+    columns: dict[str, np.ndarray] = {"step": steps}
+    for i in np.flatnonzero(mask):
+        ax.plot(steps, x[:, i], color="0.6", lw=1)
+        ax.axhline(goal[i], color="k", ls=":", lw=0.5)
+        columns[f"x_{i}"] = x[:, i]
+        if colour_by_message:
+            sc = ax.scatter(steps[:-1], x[:-1, i], c=msg[:-1, i], cmap="viridis", vmin=0, vmax=1, s=10)
+            columns[f"message_{i}"] = msg[:, i]
+    if colour_by_message:
+        fig.colorbar(sc, ax=ax, label="message")
+    ax.set(xlabel="step", ylabel="x (cm)", title=f"run {int(td['run_id'][run, 0])}")
+    _save(fig, path, columns)
+
+
+def control_over_time(td: TensorDict, path: Path, *, run: int = 0) -> None:
+    """The speed each agent of one run commands over time."""
+    speed = td["speed"][run].numpy()[:-1]
+    inner = td["inner"][run, 0].numpy()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    columns: dict[str, np.ndarray] = {"step": np.arange(len(speed))}
+    for i in np.flatnonzero(inner):
+        ax.plot(speed[:, i], label=f"robot {i}")
+        columns[f"speed_{i}"] = speed[:, i]
+    ax.set(xlabel="step", ylabel="speed (cm/s)")
+    ax.legend(fontsize=7)
+    _save(fig, path, columns)
+
+
+def messages_over_time(td: TensorDict, path: Path, *, run: int = 0) -> None:
+    """The message each agent of one run sends over time (and its colour)."""
+    msg = td["message"][run].numpy()[:-1] / 1024.0
+    inner = td["inner"][run, 0].numpy()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    columns: dict[str, np.ndarray] = {"step": np.arange(len(msg))}
+    for i in np.flatnonzero(inner):
+        ax.plot(msg[:, i], label=f"robot {i}")
+        columns[f"message_{i}"] = msg[:, i]
+    ax.set(xlabel="step", ylabel="message")
+    ax.legend(fontsize=7)
+    _save(fig, path, columns)
+
+
+def response_to_sensing(x: np.ndarray, responses: dict[str, np.ndarray], path: Path) -> None:
+    """The speed against a front or back reading x."""
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for name, y in responses.items():
+        ax.plot(x, y, label=name)
+    ax.set(xlabel="reading x", ylabel="speed (cm/s)")
+    ax.legend()
+    _save(fig, path, {"x": x, **responses})
+
+
+def response_to_position(xs: np.ndarray, r: dict[str, np.ndarray], path: Path) -> None:
+    """The middle robot's speed against its position, mean ± std over pose perturbations."""
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot(xs, r["model_mean"], label="model")
+    ax.fill_between(xs, r["model_mean"] - r["model_std"], r["model_mean"] + r["model_std"], alpha=0.3)
+    ax.plot(xs, r["omniscient_mean"], "k--", label="omniscient")
+    ax.set(xlabel="x of the middle robot (cm)", ylabel="speed (cm/s)")
+    ax.legend()
+    _save(fig, path, {"x": xs, **r})
+
+
+def wrong_colours(stats: dict[str, tuple[list[float], list[float]]], path: Path) -> None:
+    """Wrong colours per step, mean ± std over runs, per controller."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    columns: dict[str, list] = {}
+    for name, (mean, std) in stats.items():
+        mean, std = np.asarray(mean), np.asarray(std)
+        ax.plot(mean, label=name)
+        ax.fill_between(np.arange(len(mean)), mean - std, mean + std, alpha=0.2)
+        columns[f"{name}_mean"], columns[f"{name}_std"] = mean, std
+    ax.set(xlabel="step", ylabel="wrong colours")
+    ax.legend()
+    _save(fig, path, {"step": np.arange(len(mean)), **columns})
+
+
+def scaling(s: dict, task: str, path: Path) -> None:
+    """Final figure of the model and the manual controller against N."""
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    series = {k: v for k, v in s.items() if k not in ("n", "metric")}
+    for name, values in series.items():
+        ax.plot(s["n"], values, "o-", label=name)
+    ax.set(xlabel="N", ylabel=s["metric"], title=f"scaling, task {task}")
+    ax.legend()
+    _save(fig, path, {"n": s["n"], **series})
