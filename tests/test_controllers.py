@@ -7,15 +7,22 @@ import math
 import numpy as np
 import pytest
 
-from thymio_swarm_env import ColourEnv, DistributeEnv, ManualColour, ManualDistribute, OmniscientColour, OmniscientDistribute
+from thymio_swarm_env import (
+    ColourEnv,
+    DistributeEnv,
+    ManualColour,
+    ManualDistribute,
+    OmniscientColour,
+    OmniscientDistribute,
+)
 from thymio_swarm_env.controllers import (
     counting_protocol,
     manual_distribute_speed,
     omniscient_distribute_speed,
     response_tables,
 )
-from thymio_swarm_env.row import goal_colours
 from thymio_swarm_env.rollout import run_episode
+from thymio_swarm_env.row import goal_colours
 
 
 # ---------------------------------------------------------------------------------------- distribute, omniscient

@@ -80,7 +80,7 @@ def test_supersuit_vector_env(flat: bool) -> None:
         actions = {"speed": np.ones((6, 1), np.float32), "message": np.zeros(6, dtype=np.int64)}
     truncated = 0
     for _ in range(10):
-        obs, rewards, terminations, truncations, infos = vec.step(actions)
+        obs, rewards, _, truncations, infos = vec.step(actions)
         truncated += truncations.sum()
     assert rewards.shape == (6,) and truncated == 6
     assert {"position", "goal", "distance_to_goal"} <= set(infos[0])

@@ -185,7 +185,7 @@ def test_colour_robots_stay_put_and_score_their_colours() -> None:
     # The ends show their goal colours from the start; LED blue = (0, 0, 1), red = (1, 0, 0).
     np.testing.assert_array_equal(env.world.led_top[[0, -1]], [[0, 0, 1], [1, 0, 0]])
     colours = np.array([1, 0, 0, 1])  # goal colours of the inner robots are [1, 1, 0, 0]
-    _, rewards, terminations, _, infos = env.step(env.make_actions(colour=colours, message=np.zeros(4, dtype=int)))
+    _, rewards, _, _, infos = env.step(env.make_actions(colour=colours, message=np.zeros(4, dtype=int)))
     assert [rewards[a] for a in env.agents] == [1.0, 0.0, 1.0, 0.0]
     assert [infos[a]["colour"] for a in env.agents] == colours.tolist()
     np.testing.assert_array_equal(env.world.led_top[1:-1], [[0, 0, 1], [1, 0, 0], [1, 0, 0], [0, 0, 1]])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import numpy as np
 
 from .row import BLUE, MESSAGE_FIELD, ActionField, ThymioRowEnv
@@ -59,7 +61,7 @@ class ColourEnv(ThymioRowEnv):
     * v0: first version, on the Enki-faithful pymunk simulator.
     """
 
-    metadata = {**ThymioRowEnv.metadata, "name": "thymio_colour_v0"}
+    metadata: ClassVar[dict[str, Any]] = {**ThymioRowEnv.metadata, "name": "thymio_colour_v0"}
     ACTION_FIELDS = (ActionField("colour", 0, BLUE, True, "(0 red, 1 blue)"), MESSAGE_FIELD)
 
     def _reset_task(self) -> None:

@@ -34,7 +34,7 @@ Sensing = Literal["prox_values", "prox_comm", "all_sensors"]
 def _unwrapped(env: Any) -> ThymioRowEnv:
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, ThymioRowEnv):
-        raise ValueError(f"env must be a thymio_swarm_env task (or a wrapper of one), got {type(base).__name__}")
+        raise ValueError(f"env must be a thymio_swarm_env task (or a wrapper of one), got {type(base).__name__}")  # noqa: TRY004
     return base
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -77,7 +77,7 @@ class DistributeEnv(ThymioRowEnv):
     * v0: first version, on the Enki-faithful pymunk simulator.
     """
 
-    metadata = {**ThymioRowEnv.metadata, "name": "thymio_distribute_v0"}
+    metadata: ClassVar[dict[str, Any]] = {**ThymioRowEnv.metadata, "name": "thymio_distribute_v0"}
     ACTION_FIELDS = (ActionField("speed", -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S, False, "cm/s"), MESSAGE_FIELD)
 
     def __init__(self, *args, reward: Literal["progress", "distance"] = "progress", **kwargs) -> None:

@@ -16,7 +16,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import numpy as np
@@ -110,7 +110,7 @@ def _gap_range(value: Any) -> tuple[float, float, bool]:
         low, high = _int_range("avg_gap", value, 0)
         return float(low), float(high), True
     if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool):
-        raise ValueError(f"avg_gap must be a finite number >= 0 (cm) or a (low, high) pair of ints, got {value!r}")
+        raise ValueError(f"avg_gap must be a finite number >= 0 (cm) or a (low, high) pair of ints, got {value!r}")  # noqa: TRY004 (bad input is a ValueError throughout)
     if not math.isfinite(value) or value < 0:
         raise ValueError(f"avg_gap must be a finite number >= 0 (cm), got {value!r}")
     return float(value), float(value), False
@@ -163,8 +163,8 @@ class ThymioRowEnv(ParallelEnv):
         render_messages: write each robot's transmitted payload above it.
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10, "is_parallelizable": True}
-    ACTION_FIELDS: tuple[ActionField, ...] = ()
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 10, "is_parallelizable": True}
+    ACTION_FIELDS: ClassVar[tuple[ActionField, ...]] = ()
 
     def __init__(
         self,
@@ -310,7 +310,7 @@ class ThymioRowEnv(ParallelEnv):
         if options is None:
             return None
         if not isinstance(options, Mapping):
-            raise ValueError(f"options must be a dict with 'positions' or 'gaps', got {type(options).__name__}")
+            raise ValueError(f"options must be a dict with 'positions' or 'gaps', got {type(options).__name__}")  # noqa: TRY004
         unknown = set(options) - {"positions", "gaps"}
         if unknown:
             warnings.warn(f"reset options {sorted(unknown)} are ignored; the known options are 'positions' and 'gaps'", stacklevel=3)
@@ -385,7 +385,7 @@ class ThymioRowEnv(ParallelEnv):
     def _parse_actions(self, actions: dict[str, Any]) -> np.ndarray:
         """The actions as one (N-2, fields) array in row order, after checking every one of them."""
         if not isinstance(actions, Mapping):
-            raise ValueError(f"actions must be a dict from agent name to action, got {type(actions).__name__}")
+            raise ValueError(f"actions must be a dict from agent name to action, got {type(actions).__name__}")  # noqa: TRY004
         active = set(self.agents)
         for agent in actions:
             if agent not in active:

@@ -97,7 +97,8 @@ class TorchRLPolicy:
             values = torch.as_tensor(np.stack([actions[a] for a in task.agents]), dtype=action.dtype)
             action[rows] = values.to(action.device)
         else:
-            for field in action.keys():
+            # Iterating a TensorDict runs over its batch dimension: ask for the keys.
+            for field in action.keys():  # noqa: SIM118
                 values = np.stack([np.asarray(actions[a][field]).reshape(-1) for a in task.agents])
                 target = action.get(field)
                 target[rows] = torch.as_tensor(values, dtype=target.dtype, device=target.device).reshape(target[rows].shape)
