@@ -15,21 +15,13 @@ from .robot import (
     N_SENSORS,
     RAY_OFFSETS_RAD,
     RECEIVER_HALF_ANGLE_RAD,
-    SENSOR_POS_CM,
     SLICE_MARGIN_CM,
 )
-from .geometry import cone_may_reach
+from .geometry import reverse_pairs
 
-_SLICE_LO = RAY_OFFSETS_RAD[:-1]
-_SLICE_HI = RAY_OFFSETS_RAD[1:]
-_SLICE_SPREAD = float(np.abs(RAY_OFFSETS_RAD).max())
-#: Radius of the circle around a robot's centre that holds all its sensors (cm).
-SENSOR_RADIUS_CM = float(np.hypot(SENSOR_POS_CM[:, 0], SENSOR_POS_CM[:, 1]).max())
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
+#: Each sensor emits in the 4 slices between its 5 ray directions.
+_SLICE_EDGES = RAY_OFFSETS_RAD
+N_SLICES = len(_SLICE_EDGES) - 1
 
 
 def slice_radii(ray_distances: np.ndarray) -> np.ndarray:
@@ -38,30 +30,37 @@ def slice_radii(ray_distances: np.ndarray) -> np.ndarray:
     return np.maximum(ray_distances[..., :-1], ray_distances[..., 1:]) + SLICE_MARGIN_CM
 
 
+def apply_cutoff(i: np.ndarray) -> np.ndarray:
+    """Clamp to 0 ... 4600 and receive nothing below the threshold of 1400."""
+    i = np.clip(i, 0.0, COMM_MAX)
+    return np.where(i < COMM_CUTOFF, 0.0, i)
+
+
 def intensity(s: np.ndarray) -> np.ndarray:
     """Received intensity from the summed slice weights S, with the cut-off at 1400 applied."""
-    i = COMM_MAX / (1 + np.divide(1.0, s * COMM_GAIN, out=np.full_like(s, np.inf), where=s > 0))
-    return np.where(i < COMM_CUTOFF, 0.0, i)
+    return apply_cutoff(COMM_MAX / (1 + np.divide(1.0, s * COMM_GAIN, out=np.full_like(s, np.inf), where=s > 0)))
 
 
 def transmit(
     sensor_points: np.ndarray,
-    sensor_axes: np.ndarray,
     axis_vectors: np.ndarray,
-    centres: np.ndarray,
     ray_distances: np.ndarray,
     sender: np.ndarray,
     receiver: np.ndarray,
+    emits: np.ndarray,
+    hears: np.ndarray,
     enabled: np.ndarray,
     angular_weights: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Noise-free reception of every enabled robot's broadcast by its neighbours.
 
     Args:
-        sensor_points: world positions of the sensors, (N, 7, 2); sensor_axes: their axes, (N, 7);
-            axis_vectors: the axes as unit vectors, (N, 7, 2); centres: robot positions, (N, 2).
+        sensor_points: world positions of the sensors, (N, 7, 2); axis_vectors: the sensors' axes
+            as unit vectors, (N, 7, 2).
         ray_distances: the proximity rays' distances (N, 7, 5), which bound the emitter slices.
-        sender, receiver: ordered candidate pairs of robots close enough to matter.
+        sender, receiver: the robot pairs of `geometry.neighbour_pairs`.
+        emits, hears: (P, 7), False where sensor k of pair p's first robot certainly cannot emit to
+            (or hear) the second robot (conservative culls, see `geometry.cone_may_reach`).
         enabled: which robots transmit, (N,).
         angular_weights: use Enki's intended cos^18 * cos^9 weights instead of the weights of 1
             that the thesis's build had.
@@ -70,37 +69,43 @@ def transmit(
         (receiver, sender, intensities): one row per sender heard by a receiver on at least one
         sensor, intensities of shape (E, 7), 0 on the sensors that did not receive.
     """
-    keep = enabled[sender]
-    sender, receiver = sender[keep], receiver[keep]
-    radii = slice_radii(ray_distances)
-    reach = np.minimum(radii.max(axis=-1), COMM_RANGE_CM)
-    # Cull (emitter sensor, receiving sensor) combinations that cannot meet before the
-    # trigonometry, which is where the time goes.
-    emits = cone_may_reach(
-        sensor_points[sender], axis_vectors[sender], centres[receiver][:, None, :], _SLICE_SPREAD,
-        reach[sender], SENSOR_RADIUS_CM,
-    )
-    accepts = cone_may_reach(
-        sensor_points[receiver], axis_vectors[receiver], centres[sender][:, None, :],
-        RECEIVER_HALF_ANGLE_RAD, COMM_RANGE_CM, SENSOR_RADIUS_CM,
-    )
-    p, e, r = np.nonzero(emits[:, :, None] & accepts[:, None, :])
-    s_robot, r_robot = sender[p], receiver[p]
-    v = sensor_points[r_robot, r] - sensor_points[s_robot, e]
-    d = np.hypot(v[:, 0], v[:, 1])
-    direction = np.arctan2(v[:, 1], v[:, 0])
-    a_emit = wrap_angle(direction - sensor_axes[s_robot, e])
-    a_recv = wrap_angle(direction + np.pi - sensor_axes[r_robot, r])
-    in_slice = (a_emit[:, None] >= _SLICE_LO) & (a_emit[:, None] <= _SLICE_HI) & (d[:, None] <= radii[s_robot, e])
-    weight = in_slice.sum(axis=1) * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
+    pairs = np.flatnonzero(enabled[sender])
+    reverse = reverse_pairs(len(sender))[pairs]
+    sender, receiver = sender[pairs], receiver[pairs]
+    # Candidate (pair, emitting sensor, receiving sensor) triples: the emitter faces the receiving
+    # robot and the receiving sensor faces the sender.
+    candidate = np.flatnonzero(emits[pairs][:, :, None] & hears[reverse][:, None, :])
+    p, er = np.divmod(candidate, N_SENSORS * N_SENSORS)
+    e, r = np.divmod(er, N_SENSORS)
+    emitter = sender[p] * N_SENSORS + e
+    receiving = receiver[p] * N_SENSORS + r
+    points = sensor_points.reshape(-1, 2)
+    axes = axis_vectors.reshape(-1, 2)
+    vx = points[receiving, 0] - points[emitter, 0]
+    vy = points[receiving, 1] - points[emitter, 1]
+    ex, ey = axes[emitter, 0], axes[emitter, 1]
+    rx, ry = axes[receiving, 0], axes[receiving, 1]
+    # Angles of the line between the two sensors in each sensor's own frame, in (-pi, pi].
+    a_emit = np.arctan2(ex * vy - ey * vx, ex * vx + ey * vy)
+    a_recv = np.arctan2(ry * vx - rx * vy, -(rx * vx + ry * vy))
+    d = np.sqrt(vx * vx + vy * vy)
+    # The slice that holds a_emit (edges inclusive: an angle on an inner edge is in two slices).
+    upper = np.searchsorted(_SLICE_EDGES, a_emit, side="right")
+    radii = slice_radii(ray_distances).reshape(-1, N_SLICES)
+    inside = (upper >= 1) & (upper <= N_SLICES)
+    main = np.minimum(np.maximum(upper - 1, 0), N_SLICES - 1)
+    on_edge = (upper >= 2) & (upper <= N_SLICES + 1) & (a_emit == _SLICE_EDGES[np.minimum(upper - 1, N_SLICES)])
+    previous = np.maximum(main - 1, 0)
+    count = (inside & (d <= radii[emitter, main])).astype(float) + (on_edge & (d <= radii[emitter, previous]))
+    weight = count * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
     if angular_weights:
         weight = weight * (
             np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT
         )
     # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
     gap = np.maximum(d - COMM_D_OFFSET_CM, 1e-9)
-    s = np.zeros((len(sender), N_SENSORS))
-    np.add.at(s, (p, r), weight / gap**2)
-    intensities = intensity(s)
+    s = np.bincount(p * N_SENSORS + r, weights=weight / (gap * gap), minlength=len(pairs) * N_SENSORS)
+    # (bincount of nothing is an integer array)
+    intensities = intensity(s.astype(np.float64, copy=False).reshape(-1, N_SENSORS))
     heard = (intensities > 0).any(axis=1)
     return receiver[heard], sender[heard], intensities[heard]

@@ -18,18 +18,23 @@ DENSE_NEIGHBOUR_LIMIT = 64
 def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs (i, j), i != j, of robots whose centres are at most `radius` apart.
 
-    Returns the two index arrays. The cost grows with the number of close pairs, not with N^2
-    (a k-d tree above `DENSE_NEIGHBOUR_LIMIT` robots).
+    Returns the two index arrays, of even length 2M: the first M pairs have i < j and the last M
+    are the same pairs reversed, so pair q and pair (q + M) % 2M look at each other. The cost grows
+    with the number of close pairs, not with N^2 (a k-d tree above `DENSE_NEIGHBOUR_LIMIT` robots).
     """
     n = len(positions)
     if n <= DENSE_NEIGHBOUR_LIMIT:
         dx = positions[:, None, 0] - positions[None, :, 0]
         dy = positions[:, None, 1] - positions[None, :, 1]
-        close = dx * dx + dy * dy <= radius * radius
-        np.fill_diagonal(close, False)
-        return np.nonzero(close)
-    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").astype(np.intp)
-    return np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+        i, j = np.nonzero(np.triu(dx * dx + dy * dy <= radius * radius, 1))
+    else:
+        i, j = cKDTree(positions).query_pairs(radius, output_type="ndarray").astype(np.intp).T
+    return np.concatenate([i, j]), np.concatenate([j, i])
+
+
+def reverse_pairs(n_pairs: int) -> np.ndarray:
+    """Index of the reverse of each pair in the layout of `neighbour_pairs`."""
+    return (np.arange(n_pairs) + n_pairs // 2) % max(n_pairs, 1)
 
 
 def rotate(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
@@ -42,25 +47,24 @@ def cone_may_reach(
     apex: np.ndarray,
     axis: np.ndarray,
     centre: np.ndarray,
-    half_angle: float,
-    length: np.ndarray | float,
+    half_angles: tuple[float, ...],
+    length: float,
     radius: float,
-) -> np.ndarray:
-    """Conservative test: may a disc of `radius` around `centre` meet the cone at `apex`?
+) -> list[np.ndarray]:
+    """Conservative tests: may a disc of `radius` around `centre` meet the cone at `apex`?
 
-    The cone opens `half_angle` either side of the unit vector `axis` and is `length` long. False
-    means certainly not; True means perhaps (the exact test comes later). Broadcasts over leading
-    dimensions; the last dimension of apex, axis and centre is (x, y).
+    The cone opens each of `half_angles` either side of the unit vector `axis` and is `length`
+    long; one mask is returned per half-angle. False means certainly not; True means perhaps (the
+    exact test comes later). Broadcasts over leading dimensions; the last one is (x, y).
     """
     w = centre - apex
     wx, wy, ax, ay = w[..., 0], w[..., 1], axis[..., 0], axis[..., 1]
     along = wx * ax + wy * ay
     across = np.abs(wx * ay - wy * ax)
     reach = length + radius
+    near = wx * wx + wy * wy <= reach * reach
     # Distance from the centre to the line of the cone's nearer edge.
-    return (across * np.cos(half_angle) - along * np.sin(half_angle) <= radius) & (
-        wx * wx + wy * wy <= reach * reach
-    )
+    return [near & (across * np.cos(h) - along * np.sin(h) <= radius) for h in half_angles]
 
 
 def cast_rays(

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import cast_rays, cone_may_reach
+from .geometry import cast_rays
 from .robot import (
     CENTRAL_RAY,
-    HULL_BOUNDING_RADIUS_CM,
     INCIDENCE_RANGE_CM,
     N_RAYS,
     N_SENSORS,
@@ -21,47 +20,40 @@ from .robot import (
 
 _RAY_STEP = float(RAY_OFFSETS_RAD[1] - RAY_OFFSETS_RAD[0])
 _SIN_STEP, _COS_STEP = np.sin(_RAY_STEP), np.cos(_RAY_STEP)
-_RAY_SPREAD = float(np.abs(RAY_OFFSETS_RAD).max())
 _RAY_INDEX = np.arange(N_RAYS)
+_COS_OFFSETS, _SIN_OFFSETS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
 
 
 def ray_distances(
     sensor_points: np.ndarray,
-    sensor_axes: np.ndarray,
     axis_vectors: np.ndarray,
     centres: np.ndarray,
     cos: np.ndarray,
     sin: np.ndarray,
     owner: np.ndarray,
     target: np.ndarray,
+    sees: np.ndarray,
 ) -> np.ndarray:
     """Distance (N, 7, 5) along each sensor's five rays to the nearest hull of another robot.
 
     48 where nothing is hit, 0 where the sensor lies inside another hull. Only the robot pairs
-    (owner, target) given are tested, and only the sensors whose cone may reach the target.
+    (owner, target) are tested, and of those only the sensors that may see the target, `sees` (P, 7).
     """
-    dist = np.full((len(centres), N_SENSORS, N_RAYS), RAY_LENGTH_CM)
-    p, k = np.nonzero(
-        cone_may_reach(
-            sensor_points[owner],
-            axis_vectors[owner],
-            centres[target][:, None, :],
-            _RAY_SPREAD,
-            RAY_LENGTH_CM,
-            HULL_BOUNDING_RADIUS_CM,
-        )
-    )
+    n = len(centres)
+    p, k = np.nonzero(sees)
     if len(p) == 0:
-        return dist
-    robot = owner[p]
-    angle = (sensor_axes[robot, k][:, None] + RAY_OFFSETS_RAD).reshape(-1)
-    origin = sensor_points[robot, k]
-    ox, oy = np.repeat(origin[:, 0], N_RAYS), np.repeat(origin[:, 1], N_RAYS)
-    ray_id = ((robot * N_SENSORS + k)[:, None] * N_RAYS + _RAY_INDEX).reshape(-1)
+        return np.full((n, N_SENSORS, N_RAYS), RAY_LENGTH_CM)
+    sensor = owner[p] * N_SENSORS + k
+    # Ray directions: each sensor's axis turned by the five fixed offsets.
+    ax, ay = axis_vectors[..., 0].reshape(-1, 1), axis_vectors[..., 1].reshape(-1, 1)
+    ux = (ax * _COS_OFFSETS - ay * _SIN_OFFSETS)[sensor].reshape(-1)
+    uy = (ay * _COS_OFFSETS + ax * _SIN_OFFSETS)[sensor].reshape(-1)
+    points = sensor_points.reshape(-1, 2)
+    ox, oy = np.repeat(points[sensor, 0], N_RAYS), np.repeat(points[sensor, 1], N_RAYS)
+    ray_id = (sensor[:, None] * N_RAYS + _RAY_INDEX).reshape(-1)
     return cast_rays(
-        ox, oy, np.cos(angle), np.sin(angle), ray_id, dist.size, centres, cos, sin, np.repeat(target[p], N_RAYS),
-        RAY_LENGTH_CM,
-    ).reshape(dist.shape)
+        ox, oy, ux, uy, ray_id, n * N_SENSORS * N_RAYS, centres, cos, sin, np.repeat(target[p], N_RAYS), RAY_LENGTH_CM
+    ).reshape(n, N_SENSORS, N_RAYS)
 
 
 def central_incidence(d: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ import pymunk
 import pymunk.batch
 
 from . import communication, proximity
-from .geometry import neighbour_pairs, rotate
+from .geometry import cone_may_reach, neighbour_pairs, rotate
 from .robot import (
     BACK_SENSORS,
     COMM_RANGE_CM,
@@ -42,6 +42,8 @@ from .robot import (
     N_RAYS,
     N_SENSORS,
     RAY_LENGTH_CM,
+    RAY_OFFSETS_RAD,
+    RECEIVER_HALF_ANGLE_RAD,
     SENSOR_AXIS_RAD,
     SENSOR_NOISE_SD,
     SENSOR_POS_CM,
@@ -54,6 +56,8 @@ if TYPE_CHECKING:
 #: Robots whose centres are farther apart than this cannot see or hear each other: a sensor sits
 #: within the bounding radius of its centre, and rays and messages reach 48 cm.
 INTERACTION_RANGE_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM) + 2 * HULL_BOUNDING_RADIUS_CM
+#: Every sensor's rays and emitter slices lie within this angle of its axis.
+RAY_SPREAD_RAD = float(np.abs(RAY_OFFSETS_RAD).max())
 #: Separating one overlap can create another (a robot pushing a chain); each pass resolves all
 #: current overlaps at once, and what survives the last pass is left for the next step.
 COLLISION_PASSES = 20
@@ -341,15 +345,32 @@ class World:
         axis_vectors = np.stack([np.cos(axes), np.sin(axes)], axis=-1)
         cos, sin = np.cos(self.angles), np.sin(self.angles)
         owner, target = neighbour_pairs(self.positions, INTERACTION_RANGE_CM)
-        self.ray_distances = proximity.ray_distances(points, axes, axis_vectors, self.positions, cos, sin, owner, target)
+        # Conservative culls: which sensors of each robot may see (rays, emitter slices) and hear
+        # (receiver sectors) each of its neighbours.
+        sees, hears = cone_may_reach(
+            points[owner], axis_vectors[owner], self.positions[target][:, None, :],
+            (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD), max(RAY_LENGTH_CM, COMM_RANGE_CM), HULL_BOUNDING_RADIUS_CM,
+        )
+        self.ray_distances = proximity.ray_distances(points, axis_vectors, self.positions, cos, sin, owner, target, sees)
         prox = proximity.proximity_response(self.ray_distances)
-        if self.sensor_noise:
-            prox = prox + self.rng.normal(0.0, SENSOR_NOISE_SD, prox.shape)
-        self.prox_values = proximity.apply_cutoff(prox)
+        self.prox_values = proximity.apply_cutoff(self._noisy(prox))
         if self.comm_enabled.any():
-            self._communicate(points, axes, axis_vectors, owner, target)
+            self._communicate(points, axis_vectors, owner, target, sees, hears)
         else:
             self._clear_events()
+
+    def _noisy(self, values: np.ndarray) -> np.ndarray:
+        """Add the sensor noise N(0, 2.87) to the non-zero readings.
+
+        A zero reading plus noise stays far below both cut-offs (1000 and 1400) and reads 0
+        again, so drawing noise for it would change nothing but the cost.
+        """
+        if not self.sensor_noise:
+            return values
+        values = values.copy()
+        nonzero = values > 0
+        values[nonzero] += self.rng.normal(0.0, SENSOR_NOISE_SD, int(nonzero.sum()))
+        return values
 
     def _clear_events(self) -> None:
         self.comm_receiver = np.empty(0, dtype=np.intp)
@@ -359,17 +380,20 @@ class World:
         self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
 
     def _communicate(
-        self, points: np.ndarray, axes: np.ndarray, axis_vectors: np.ndarray, sender: np.ndarray, receiver: np.ndarray
+        self,
+        points: np.ndarray,
+        axis_vectors: np.ndarray,
+        sender: np.ndarray,
+        receiver: np.ndarray,
+        sees: np.ndarray,
+        hears: np.ndarray,
     ) -> None:
         receiver, sender, intensities = communication.transmit(
-            points, axes, axis_vectors, self.positions, self.ray_distances, sender, receiver, self.comm_enabled,
+            points, axis_vectors, self.ray_distances, sender, receiver, sees, hears, self.comm_enabled,
             self.comm_angular_weights,
         )
-        if self.sensor_noise and len(receiver):
-            noisy = np.clip(intensities + self.rng.normal(0.0, SENSOR_NOISE_SD, intensities.shape), 0.0, communication.COMM_MAX)
-            intensities = np.where(noisy < communication.COMM_CUTOFF, 0.0, noisy)
         # Receivers report integer intensities.
-        intensities = np.trunc(intensities)
+        intensities = np.trunc(communication.apply_cutoff(self._noisy(intensities)))
         order = np.lexsort((sender, receiver))
         self.comm_receiver = receiver[order]
         self.comm_sender = sender[order]
