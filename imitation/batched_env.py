@@ -1,7 +1,7 @@
 """Many independent rows of Thymio II robots as one batched torchrl environment.
 
 Stepping one small world per row costs about 0.6 ms per step in Python overheads, so the rows of a
-batch share one `World`: row b lies on the line y = b * ROW_SPACING_CM, far beyond the 48 cm reach of
+batch share one `World`: row b lies on the line y = b * ROW_STRIDE_Y_CM, far beyond the 48 cm reach of
 the sensors and messages, so the rows cannot see or hear each other, and one vectorised world step
 advances them all. Every tensor has the batch shape (B,) for rows and (B, n_max) for robots, padded
 to `n_max` robots with `mask` marking real robots and `inner` the agents (SPEC 3).
@@ -25,22 +25,18 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from thymio_swarm_env.row import DT, NO_COLOUR, draw_gaps, goal_colours, goal_positions, row_from_gaps
 from thymio_swarm_env.sim import World
+from thymio_swarm_env.sim.robot import MAX_PAYLOAD
+from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S as MAX_SPEED_CM_S
 
-#: Centre spacing of two robots whose hulls touch (SPEC 3.1: L = 11.0, not the thesis's 10.9).
-ROBOT_LENGTH_CM = 11.0
-MAX_SPEED_CM_S = 16.6
-MAX_PAYLOAD = 2047
-DT = 0.1
 #: 4 s at dt = 0.1 (SPEC 3.4).
 DEFAULT_MAX_STEPS = 40
 #: A robot within this distance of its goal has reached it (SPEC 3.4).
 GOAL_TOLERANCE_CM = 0.1
 #: Distance between rows sharing one world: more than a 48 cm reach plus two hull radii.
-ROW_SPACING_CM = 200.0
+ROW_STRIDE_Y_CM = 200.0
 TASKS = ("distribute", "colour")
-#: Colours as the task has them (SPEC 2.6): red 0, blue 1; -1 for "no colour yet".
-NO_COLOUR = -1
 #: LED colour (r, g, b) of colour c at row c + 1: green for none, as the thesis showed it, red, blue.
 _LED = np.array([(0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)])
 
@@ -91,29 +87,7 @@ class RowConfig:
         rng = np.random.default_rng([int(seed), int(run_id)])
         n = int(rng.integers(self.n_robots[0], self.n_robots[1] + 1)) if isinstance(self.n_robots, tuple) else int(self.n_robots)
         gap = float(rng.integers(self.avg_gap[0], self.avg_gap[1] + 1)) if isinstance(self.avg_gap, tuple) else float(self.avg_gap)
-        return row_positions(rng, n, gap)
-
-
-def row_positions(rng: np.random.Generator, n_robots: int, avg_gap: float) -> np.ndarray:
-    """x positions of a row (SPEC 3.1): N-1 free gaps from U(0, 2 avg_gap), rescaled to mean avg_gap."""
-    gaps = rng.uniform(0.0, 2.0 * avg_gap, n_robots - 1)
-    mean = gaps.mean()
-    # avg_gap = 0 (or an all-zero draw) means touching robots; avoid 0/0.
-    gaps = gaps * (avg_gap / mean) if mean > 0 else np.full(n_robots - 1, avg_gap)
-    return np.concatenate([[0.0], np.cumsum(ROBOT_LENGTH_CM + gaps)])
-
-
-def goal_positions(x: np.ndarray) -> np.ndarray:
-    """Goals equally spaced between the two ends (SPEC 3.1)."""
-    n = len(x)
-    return x[0] + np.arange(n) * (x[-1] - x[0]) / (n - 1)
-
-
-def goal_colours(n_robots: int) -> np.ndarray:
-    """The first ceil(N/2) robots are blue (1), the rest red (0) (SPEC 3.1)."""
-    colours = np.zeros(n_robots, dtype=np.int64)
-    colours[: (n_robots + 1) // 2] = 1
-    return colours
+        return row_from_gaps(draw_gaps(rng, n, gap))
 
 
 class RowsEnv(EnvBase):
@@ -235,7 +209,7 @@ class RowsEnv(EnvBase):
         offsets = np.concatenate([[0], np.cumsum(self.n)[:-1]])
         # Flat world index of every (row, robot) slot; padding points at robot 0 and is masked out.
         self.flat = np.where(self.mask, offsets[:, None] + np.arange(m)[None, :], 0)
-        self.row_y = (np.arange(b) * ROW_SPACING_CM)[:, None]
+        self.row_y = (np.arange(b) * ROW_STRIDE_Y_CM)[:, None]
         self.goal = np.zeros((b, m))
         self.goal_colour = np.zeros((b, m), dtype=np.int64)
         for i, x in enumerate(xs):
@@ -247,7 +221,7 @@ class RowsEnv(EnvBase):
             motor_noise=self.motor_noise,
         )
         positions = np.concatenate(
-            [np.column_stack([x, np.full(len(x), i * ROW_SPACING_CM)]) for i, x in enumerate(xs)]
+            [np.column_stack([x, np.full(len(x), i * ROW_STRIDE_Y_CM)]) for i, x in enumerate(xs)]
         )
         w = self.world
         w.add_robots(positions, np.zeros(len(positions)))

@@ -14,6 +14,8 @@ import json
 import sys
 from pathlib import Path
 
+import torch
+
 from .batched_env import RowConfig
 from .dataset import CONTROLLERS, INPUTS, DatasetConfig, DatasetError, collect, load_dataset
 from .experiments import PRESETS as RUN_PRESETS
@@ -199,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `thymio-swarm`; returns the exit status (2 for bad input, with a message)."""
     parser = _parser()
     args = parser.parse_args(argv)
+    # Every tensor here is small: one thread is fastest, and leaves the other core to the simulator.
+    torch.set_num_threads(1)
     try:
         COMMANDS[args.command](args)
     except (ValueError, FileNotFoundError, DatasetError) as err:

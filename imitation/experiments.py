@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from . import plots
-from .batched_env import RowConfig
+from .batched_env import ROW_STRIDE_Y_CM, RowConfig
 from .dataset import INPUTS, DatasetConfig, collect, load_dataset, sensing
 from .evaluation import (
     auc,
@@ -300,7 +300,7 @@ def response_to_position(model: torch.nn.Module, *, seed: int = 0, samples: int 
     world = World(seed=seed)
     base = np.repeat(xs, samples)
     rows = len(base)
-    y0 = np.arange(rows) * 200.0
+    y0 = np.arange(rows) * ROW_STRIDE_Y_CM
     poses = np.zeros((rows, 3, 3))
     poses[:, 0, 0], poses[:, 1, 0], poses[:, 2, 0] = 0.0, base, 69.8
     poses[:, :, 1] = y0[:, None]

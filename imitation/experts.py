@@ -6,18 +6,19 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from .batched_env import MAX_SPEED_CM_S
-
-#: Gain of the omniscient controller (SPEC 4.1): full speed until 1.66 cm from the goal.
-OMNISCIENT_GAIN = 10.0
+from thymio_swarm_env.controllers import (
+    counting_protocol,
+    manual_distribute_speed,
+    omniscient_distribute_speed,
+)
 
 
 class _OmniscientDistribute(nn.Module):
     def forward(self, position: torch.Tensor, angle: torch.Tensor, goal: torch.Tensor, inner: torch.Tensor):
-        # Signed distance to the goal (goal_x, 0) along the heading (SPEC 4.1).
-        along = (goal - position[..., 0]) * torch.cos(angle) - position[..., 1] * torch.sin(angle)
-        speed = torch.clamp(OMNISCIENT_GAIN * along, -MAX_SPEED_CM_S, MAX_SPEED_CM_S) * inner
-        return speed, torch.zeros_like(speed, dtype=torch.int64)
+        speed = omniscient_distribute_speed(position.reshape(-1, 2).double().numpy(), angle.reshape(-1).double().numpy(),
+                                            goal.reshape(-1).double().numpy())  # fmt: skip
+        speed = torch.as_tensor(speed, dtype=torch.float32).reshape(inner.shape) * inner
+        return speed, torch.zeros(inner.shape, dtype=torch.int64)
 
 
 class _OmniscientColour(nn.Module):
@@ -43,8 +44,6 @@ class _ManualDistribute(nn.Module):
         self.sensing = sensing
 
     def forward(self, prox_values: torch.Tensor, prox_comm: torch.Tensor, inner: torch.Tensor):
-        from thymio_swarm_env.controllers import manual_distribute_speed
-
         shape = inner.shape
         speed = manual_distribute_speed(prox_values.reshape(-1, 7).numpy(), prox_comm.reshape(-1, 7).numpy(), self.sensing)
         speed = torch.as_tensor(speed, dtype=torch.float32).reshape(shape) * inner
@@ -53,8 +52,6 @@ class _ManualDistribute(nn.Module):
 
 class _ManualColour(nn.Module):
     def forward(self, messages: torch.Tensor, n_robots: torch.Tensor, inner: torch.Tensor):
-        from thymio_swarm_env.controllers import counting_protocol
-
         n = n_robots[..., None].expand(inner.shape)
         colour, sent = counting_protocol(messages[..., 0].numpy(), messages[..., 1].numpy(), n.numpy())
         colour = torch.where(inner, torch.as_tensor(colour), torch.full(inner.shape, -1))

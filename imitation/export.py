@@ -50,8 +50,9 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
         str(tmp),
         input_names=["x"],
         output_names=outputs,
-        dynamic_axes={"x": {0: "batch"}, **{o: {0: "batch"} for o in outputs}},
-        dynamo=False,
+        dynamic_shapes=({0: torch.export.Dim("batch")},),
+        dynamo=True,
+        verbose=False,
     )
     onnx.checker.check_model(onnx.load(str(tmp)))
     tmp.replace(path)

@@ -217,6 +217,16 @@ def train(
     progress: bool = True,
 ) -> TrainResult:
     """Train `config.model` on `dataset`'s train split, keeping the best model on its val split."""
+    # The networks are tiny: intra-op threads only add synchronisation, up to 20x slower on 2 busy cores.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _train(dataset, config, out_dir, resume=resume, progress=progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume: bool, progress: bool) -> TrainResult:
     if dataset.task != config.task:
         raise ValueError(
             f"the {config.model} network learns task {config.task!r}, but {dataset.path} holds {dataset.task!r} demonstrations"

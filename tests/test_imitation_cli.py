@@ -1,0 +1,80 @@
+"""The thymio-swarm command line and the experiment grid (imitation.cli, imitation.experiments)."""
+
+import json
+
+import pytest
+
+from imitation.cli import main
+from imitation.experiments import EXPERIMENTS, Preset, reproduce, resolve
+
+TINY = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
+
+
+def _fails(argv, capsys) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_grid_has_the_45_experiments_of_spec_5_6():
+    assert len(EXPERIMENTS) == 45
+    assert (EXPERIMENTS["d6"].input, EXPERIMENTS["d6"].rows.avg_gap) == ("prox_comm", 24.0)
+    assert (EXPERIMENTS["c15"].rows.n_robots, EXPERIMENTS["c15"].rows.avg_gap) == (8, (5, 24))
+    assert EXPERIMENTS["v3"].rows.n_robots == 5 and EXPERIMENTS["v9"].rows.n_robots == (5, 10)
+    assert resolve(["c1", "d1"]) == ["d1", "c1"] and len(resolve(["all"])) == 45
+
+
+def test_unknown_experiment_is_an_error(capsys):
+    err = _fails(["reproduce", "d19", "--quick"], capsys)
+    assert "unknown experiment 'd19'" in err and "d1 ... d18" in err
+
+
+@pytest.mark.parametrize("command", ["collect", "train", "evaluate", "plot", "export", "reproduce"])
+def test_every_command_explains_its_options(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--help"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    assert "--" in out and "help" in out
+
+
+def test_bad_values_name_the_option(capsys, tmp_path):
+    err = _fails(["collect", "--task", "distribute", "--n-robots", "five"], capsys)
+    assert "--n-robots must be an integer or an integer range" in err
+    err = _fails(["collect", "--task", "distribute", "--n-robots", "2", "--root", str(tmp_path)], capsys)
+    assert "n_robots must be an integer >= 3" in err
+    err = _fails(["train", "--dataset", str(tmp_path / "none"), "--model", "distributed"], capsys)
+    assert "no dataset at" in err
+    assert not any(tmp_path.iterdir())  # nothing left behind
+
+
+def test_collect_train_evaluate_export(tmp_path, capsys):
+    root = tmp_path / "datasets"
+    assert main(["collect", "--task", "distribute", "--runs", "6", "--batch-rows", "6", "--root", str(root)]) == 0
+    (dataset,) = root.iterdir()
+    out = tmp_path / "model"
+    main(["train", "--dataset", str(dataset), "--model", "communication", "--input", "prox_comm", "--preset", "quick",
+          "--epochs", "2", "--out", str(out)])  # fmt: skip
+    assert (out / "model.pt").is_file() and (out / "losses.csv").is_file()
+    main(["evaluate", "--model", str(out / "model.pt"), "--runs", "3", "--max-steps", "5"])
+    results = json.loads((out / "evaluation" / "results.json").read_text())
+    assert set(results["closed_loop"]) == {"omniscient", "manual", "communication"}
+    assert (out / "evaluation" / "distance.png").is_file() and (out / "evaluation" / "distance.csv").is_file()
+    main(["plot", str(out / "evaluation" / "results.json")])
+    main(["export", "--model", str(out / "model.pt")])
+    assert (out / "model.onnx").is_file()
+    err = _fails(["train", "--dataset", str(dataset), "--model", "colour", "--out", str(tmp_path / "c")], capsys)
+    assert "learns task 'colour'" in err
+
+
+def test_reproduce_writes_report_with_figures(tmp_path):
+    report = reproduce(["d1", "c1"], TINY, tmp_path, progress=False)
+    text = report.read_text()
+    assert "| [d1](experiments/d1/)" in text and "R² 0.59" in text and "d1 / c1" in text
+    for name in ("d1", "c1"):
+        folder = tmp_path / "experiments" / name
+        results = json.loads((folder / "results.json").read_text())
+        assert {"thesis_r2", "plain_r2", "closed_loop"} <= set(results)
+        for plot in ("distance", "distance_original", "trajectories", "control", "response_sensing", "response_position"):
+            assert (folder / f"{plot}.png").is_file() and (folder / f"{plot}.csv").is_file()

@@ -1,0 +1,109 @@
+"""Demonstration datasets: collection, storage, splits, resume and bad input (imitation.dataset)."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from imitation.batched_env import RowConfig
+from imitation.dataset import DatasetConfig, DatasetError, collect, load_dataset, split_runs
+
+CONFIG = DatasetConfig("distribute", RowConfig((5, 6), 8.0), runs=10, seed=3, batch_rows=5)
+
+
+@pytest.fixture(scope="module")
+def dataset_path(tmp_path_factory):
+    return collect(CONFIG, tmp_path_factory.mktemp("datasets"), progress=False)
+
+
+def test_fields_of_spec_5_1(dataset_path):
+    ds = load_dataset(dataset_path, task="distribute")
+    data = ds.data
+    assert tuple(data.batch_size) == (10, 40)
+    for key in ("run_id", "step", "index", "n_robots", "position", "angle", "goal", "prox_values", "prox_comm",
+                "messages", "speed", "message", "colour", "goal_colour", "mask", "inner", "valid"):
+        assert key in data.keys()
+    assert data["run_id"][:, 0].tolist() == list(range(10))
+    assert data["step"][0].tolist() == list(range(40))
+    # The thesis stopped recording a run once solved: recorded steps form a prefix, ending unsolved.
+    valid = data["valid"]
+    assert (valid[:, 0]).all() and not valid[:, -1].any()
+    assert not data["solved"][valid].any()
+    meta = json.loads((dataset_path / "meta.json").read_text())
+    assert meta["package_version"] and meta["seed"] == 3 and len(meta["checksum_sha256"]) == 64
+
+
+def test_reload_and_recollect_are_identical(dataset_path, tmp_path):
+    again = load_dataset(collect(CONFIG, tmp_path, progress=False))
+    first = load_dataset(dataset_path)
+    assert (first.data == again.data).all()
+    assert first.meta["checksum_sha256"] == again.meta["checksum_sha256"]
+    other_seed = load_dataset(collect(DatasetConfig(**{**CONFIG.__dict__, "seed": 4}), tmp_path, progress=False))
+    assert not torch.equal(other_seed.data["goal"], first.data["goal"])
+
+
+@pytest.mark.parametrize("runs", [3, 7, 10, 1000])
+def test_split_by_run_60_20_20(runs):
+    split = split_runs(runs, seed=1)
+    everything = np.concatenate(list(split.values()))
+    assert sorted(everything.tolist()) == list(range(runs))
+    assert all(len(v) >= 1 for v in split.values())
+    if runs == 1000:
+        assert [len(split[s]) for s in ("train", "val", "test")] == [600, 200, 200]
+    assert all(np.array_equal(split_runs(runs, 1)[s], split[s]) for s in split)
+
+
+def test_too_few_runs_is_refused():
+    with pytest.raises(ValueError, match="runs must be an integer >= 3"):
+        DatasetConfig("distribute", runs=2)
+
+
+def test_resume_reuses_finished_chunks(dataset_path, tmp_path):
+    reference = load_dataset(dataset_path).data
+    partial = tmp_path / f"{CONFIG.name}.partial"
+    partial.mkdir()
+    chunk = reference[:5].to_tensordict()
+    chunk["speed"][0, 0, 1] = 123.0  # a mark: only a reused chunk can carry it
+    chunk.memmap_(partial / "chunk_00000")
+    resumed = load_dataset(collect(CONFIG, tmp_path, progress=False)).data
+    assert float(resumed["speed"][0, 0, 1]) == 123.0
+    assert (resumed[5:] == reference[5:]).all()
+    assert not partial.exists()
+
+
+def test_broken_data_file_is_reported(dataset_path, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(dataset_path, broken)
+    target = broken / "data" / "speed.memmap"
+    raw = bytearray(target.read_bytes())
+    raw[:4] = b"\xff\xff\xff\xff"
+    target.write_bytes(bytes(raw))
+    with pytest.raises(DatasetError, match="corrupt"):
+        load_dataset(broken)
+
+
+def test_missing_or_wrong_datasets_are_reported(dataset_path, tmp_path):
+    with pytest.raises(DatasetError, match="no dataset at"):
+        load_dataset(tmp_path / "nothing")
+    with pytest.raises(DatasetError, match="holds task 'distribute'"):
+        load_dataset(dataset_path, task="colour")
+    no_meta = tmp_path / "no_meta"
+    shutil.copytree(dataset_path, no_meta)
+    (no_meta / "meta.json").unlink()
+    with pytest.raises(DatasetError, match="no meta.json"):
+        load_dataset(no_meta)
+    bad_meta = tmp_path / "bad_meta"
+    shutil.copytree(dataset_path, bad_meta)
+    (bad_meta / "meta.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="not valid JSON"):
+        load_dataset(bad_meta)
+
+
+def test_colour_demonstrations_run_the_full_episode(tmp_path):
+    ds = load_dataset(collect(DatasetConfig("colour", RowConfig(5, 8.0), runs=3, batch_rows=3), tmp_path, progress=False))
+    assert ds.data["valid"].all()
+    inner = ds.data["inner"]
+    assert (ds.data["colour"][inner] == ds.data["goal_colour"][inner]).all()
+

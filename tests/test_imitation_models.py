@@ -1,0 +1,150 @@
+"""Networks, masks, losses, saving and ONNX export (imitation.models, imitation.training, imitation.export)."""
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from imitation.export import export_onnx
+from imitation.models import ColourNet, CommunicationNet, DistributedNet, load_model, make_model, save_model
+from imitation.training import distributed_samples, sequence_loss, sequence_samples
+
+
+def _batch(n_max=7, steps=3, seed=0):
+    """Two rows padded to n_max robots: one of N = 5 and one of N = n_max."""
+    g = torch.Generator().manual_seed(seed)
+    inner = torch.zeros(2, n_max, dtype=torch.bool)
+    inner[0, 1:4] = True
+    inner[1, 1 : n_max - 1] = True
+    return TensorDict(
+        {
+            "sensing": torch.rand(2, steps, n_max, 7, generator=g),
+            "target": torch.randn(2, steps, n_max, generator=g),
+            "inner": inner,
+            "step_mask": torch.ones(2, steps, dtype=torch.bool),
+        },
+        batch_size=[2],
+    )
+
+
+def test_architectures_follow_spec():
+    sizes = lambda m: [tuple(p.shape) for p in m.parameters()]  # noqa: E731
+    assert sizes(DistributedNet("all_sensors")) == [(10, 14), (10,), (10, 10), (10,), (1, 10), (1,)]
+    assert sizes(CommunicationNet("prox_values")) == [(10, 9), (10,), (10, 10), (10,), (2, 10), (2,)]
+    assert sizes(ColourNet()) == [(10, 2), (10,), (10, 10), (10,), (2, 10), (2,)]
+
+
+@torch.no_grad()
+def test_masks_hide_padding_ends_and_finished_steps():
+    torch.manual_seed(0)
+    model = CommunicationNet("prox_values")
+    batch = _batch()
+    garbage = batch.clone()
+    pad = ~batch["inner"]  # the ends and the padding
+    garbage["sensing"][:, :, :, :][pad[:, None, :].expand(-1, 3, -1)] = 1e3
+    garbage["target"][pad[:, None, :].expand(-1, 3, -1)] = -1e3
+    out, msg = model.unroll(batch["sensing"], batch["inner"], 3, torch.Generator().manual_seed(1))
+    out_g, msg_g = model.unroll(garbage["sensing"], garbage["inner"], 3, torch.Generator().manual_seed(1))
+    inner = batch["inner"][:, None, :].expand(-1, 3, -1)
+    torch.testing.assert_close(out[inner], out_g[inner])
+    assert (out[~inner] == 0).all() and (msg[~inner] == 0).all()
+    loss = sequence_loss(model, batch, torch.Generator().manual_seed(1))
+    assert float(loss) == pytest.approx(float(sequence_loss(model, garbage, torch.Generator().manual_seed(1))))
+    # A step past the end of a run does not count either.
+    cut = batch.clone()
+    cut["step_mask"][0, 2] = False
+    cut["target"][0, 2] = 1e3
+    late = batch.clone()
+    late["step_mask"][0, 2] = False
+    assert float(sequence_loss(model, cut, torch.Generator().manual_seed(1))) == pytest.approx(
+        float(sequence_loss(model, late, torch.Generator().manual_seed(1)))
+    )
+
+
+def test_messages_flow_between_neighbours_only():
+    torch.manual_seed(0)
+    model = CommunicationNet("prox_values")
+    batch = _batch()
+    changed = batch.clone()
+    changed["sensing"][1, 0, 1] += 1.0  # robot 1 of row 1 senses something else at step 0
+    a, _ = model.unroll(batch["sensing"], batch["inner"], 3, torch.Generator().manual_seed(2))
+    b, _ = model.unroll(changed["sensing"], changed["inner"], 3, torch.Generator().manual_seed(2))
+    moved = (a - b).abs() > 0
+    assert moved[1, 0].nonzero().flatten().tolist() == [1]  # step 0: itself only
+    # Step 1: its message reaches its front neighbour (robot 0 is an end); step 2: back to it, and on.
+    assert moved[1, 1].nonzero().flatten().tolist() == [2]
+    assert moved[1, 2].nonzero().flatten().tolist() == [1, 3]
+    assert not moved[0].any()  # the other row never hears it
+
+
+def _dataset_td(runs=3, steps=6, n_max=6):
+    g = torch.Generator().manual_seed(0)
+    inner = torch.zeros(runs, steps, n_max, dtype=torch.bool)
+    inner[..., 1:4] = True
+    valid = torch.ones(runs, steps, dtype=torch.bool)
+    valid[0, 4:] = False
+    valid[1, 1:] = False
+    return TensorDict(
+        {
+            "prox_values": torch.rand(runs, steps, n_max, 7, generator=g) * 4000,
+            "prox_comm": torch.rand(runs, steps, n_max, 7, generator=g) * 4000,
+            "speed": torch.randn(runs, steps, n_max, generator=g),
+            "goal_colour": torch.zeros(runs, steps, n_max, dtype=torch.int64),
+            "inner": inner,
+            "valid": valid,
+        },
+        batch_size=[runs, steps],
+    )
+
+
+def test_samples_take_agents_and_recorded_steps_only():
+    td = _dataset_td()
+    samples = distributed_samples(td, "all_sensors")
+    assert len(samples) == 3 * (4 + 1 + 6)
+    assert samples["observation"].shape[-1] == 14 and float(samples["observation"].max()) <= 4.0
+    seqs = sequence_samples(td, "prox_values", 2)
+    # Windows of 2 recorded steps, stride 1: 3 + 0 + 5, and the 1-step run as one masked window.
+    assert len(seqs) == 3 + 1 + 5
+    assert seqs["step_mask"].sum(1).tolist().count(1) == 1
+    whole = sequence_samples(td, "prox_values", None)
+    assert len(whole) == 3 and whole["step_mask"].sum(1).tolist() == [4, 1, 6]
+
+
+@pytest.mark.parametrize("kind,input_name", [("distributed", "prox_comm"), ("communication", "all_sensors"), ("colour", "messages")])
+def test_saved_model_reloads_identically(tmp_path, kind, input_name):
+    torch.manual_seed(3)
+    model = make_model(kind, input_name)
+    save_model(model, tmp_path / "m.pt")
+    again = load_model(tmp_path / "m.pt", kind=kind)
+    for (k, v), (k2, v2) in zip(model.state_dict().items(), again.state_dict().items()):
+        assert k == k2 and torch.equal(v, v2)
+
+
+def test_model_file_that_does_not_match_is_reported(tmp_path):
+    save_model(DistributedNet("all_sensors"), tmp_path / "m.pt")
+    with pytest.raises(ValueError, match="holds a 'distributed' network, expected 'communication'"):
+        load_model(tmp_path / "m.pt", kind="communication")
+    payload = torch.load(tmp_path / "m.pt", weights_only=True)
+    payload["input"] = "prox_values"  # 7 inputs, but the weights have 14
+    torch.save(payload, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="does not match the distributed network reading prox_values"):
+        load_model(tmp_path / "bad.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="not a model file"):
+        load_model(tmp_path / "junk.pt")
+    with pytest.raises(FileNotFoundError, match="no model file"):
+        load_model(tmp_path / "absent.pt")
+
+
+def test_onnx_export_computes_the_same_step(tmp_path):
+    from onnx.reference import ReferenceEvaluator
+
+    torch.manual_seed(0)
+    model = CommunicationNet("prox_values")
+    path = export_onnx(model, tmp_path / "c.onnx")
+    x = np.random.default_rng(0).random((5, 9), dtype=np.float32)
+    speed, message = ReferenceEvaluator(str(path)).run(None, {"x": x})
+    with torch.no_grad():
+        expected_speed, expected_message = model.cell(torch.as_tensor(x[:, :7]), torch.as_tensor(x[:, 7:]))
+    np.testing.assert_allclose(speed, expected_speed.numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(message, expected_message.numpy(), rtol=1e-5, atol=1e-5)

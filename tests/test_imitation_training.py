@@ -1,0 +1,132 @@
+"""Training and closed-loop evaluation on small real datasets (imitation.training, imitation.evaluation)."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from imitation.batched_env import RowConfig
+from imitation.dataset import DatasetConfig, collect, load_dataset
+from imitation.evaluation import (
+    auc,
+    closed_loop,
+    distance_over_time,
+    make_controller,
+    offline_predictions,
+    plain_r2,
+    run_distance,
+    thesis_r2,
+)
+from imitation.models import load_model, make_model
+from imitation.training import TrainConfig, train
+
+ROWS = RowConfig(5, 8.0)
+
+
+@pytest.fixture(scope="module")
+def distribute(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    return load_dataset(collect(DatasetConfig("distribute", ROWS, runs=60, seed=0, batch_rows=60), root, progress=False))
+
+
+@pytest.fixture(scope="module")
+def colour(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    return load_dataset(collect(DatasetConfig("colour", ROWS, runs=20, seed=0, batch_rows=20), root, progress=False))
+
+
+def _config(model, input_name="prox_values", epochs=6, **kw):
+    return TrainConfig.preset("quick", model, input_name, epochs=epochs, **kw)
+
+
+def test_loss_falls_and_is_logged(distribute, tmp_path):
+    result = train(distribute, _config("communication", epochs=20), tmp_path, progress=False)
+    losses = [h["val_loss"] for h in result.history]
+    assert losses[-1] < 0.8 * losses[0]
+    with (tmp_path / "losses.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["val_loss"]) for r in rows] == pytest.approx(losses)
+    assert result.best_val_loss == min(losses) and result.best_epoch == int(np.argmin(losses))
+    assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "train_config.json").is_file()
+
+
+def test_training_is_seeded_and_resumes_exactly(distribute, tmp_path):
+    straight = train(distribute, _config("distributed", epochs=4), tmp_path / "a", progress=False)
+    again = train(distribute, _config("distributed", epochs=4), tmp_path / "b", progress=False)
+    train(distribute, _config("distributed", epochs=2), tmp_path / "c", progress=False)
+    # The checkpoint of a shorter run continues to the same weights as one straight run of 4 epochs.
+    ckpt = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
+    ckpt["record"]["config"]["epochs"] = 4
+    torch.save(ckpt, tmp_path / "c" / "checkpoint.pt")
+    resumed = train(distribute, _config("distributed", epochs=4), tmp_path / "c", resume=True, progress=False)
+    a, b, c = (load_model(r.model_path).state_dict() for r in (straight, again, resumed))
+    for k in a:
+        assert torch.equal(a[k], b[k]) and torch.equal(a[k], c[k])
+    assert [h["val_loss"] for h in resumed.history] == [h["val_loss"] for h in straight.history]
+    other = train(distribute, _config("distributed", epochs=4, seed=1), tmp_path / "d", progress=False)
+    assert not torch.equal(load_model(other.model_path).state_dict()["net.0.weight"], a["net.0.weight"])
+
+
+def test_wrong_task_or_values_are_refused(distribute, colour, tmp_path):
+    with pytest.raises(ValueError, match="learns task 'colour'"):
+        train(distribute, TrainConfig("colour", "messages", epochs=1), tmp_path, progress=False)
+    with pytest.raises(ValueError, match="epochs must be an integer >= 1"):
+        TrainConfig("distributed", "all_sensors", epochs=0)
+    with pytest.raises(ValueError, match="input for the colour network must be one of"):
+        TrainConfig("colour", "prox_values")
+    with pytest.raises(ValueError, match="preset must be one of"):
+        TrainConfig.preset("huge", "colour", "messages")
+
+
+def test_trained_model_beats_untrained_in_closed_loop(distribute, tmp_path):
+    result = train(distribute, _config("distributed", epochs=15), tmp_path, progress=False)
+    trained = load_model(result.model_path)
+    torch.manual_seed(0)
+    untrained = make_model("distributed", "prox_values")
+    final = {}
+    for name, model in (("trained", trained), ("untrained", untrained)):
+        td = closed_loop(make_controller("distributed", "distribute", model=model), "distribute", ROWS, 20, seed=500)
+        final[name] = float(np.median(run_distance(td)[:, -1]))
+    assert final["trained"] < 0.5 * final["untrained"]
+    pred, target = offline_predictions(trained, distribute.split("val"))
+    assert thesis_r2(pred, target) > 0.3
+
+
+def test_colour_network_learns_from_messages(colour, tmp_path):
+    result = train(colour, TrainConfig.preset("quick", "colour", "messages", epochs=8), tmp_path, progress=False)
+    pred, target = offline_predictions(load_model(result.model_path), colour.split("val"))
+    assert auc(pred, target) > 0.9
+
+
+def test_controllers_see_the_same_rows():
+    a = closed_loop(make_controller("omniscient", "distribute"), "distribute", ROWS, 6, seed=7, max_steps=3)
+    b = closed_loop(make_controller("manual", "distribute"), "distribute", ROWS, 6, seed=7, max_steps=3)
+    torch.testing.assert_close(a["position"][:, 0], b["position"][:, 0])
+    assert not torch.equal(a["position"][:, -1], b["position"][:, -1])
+
+
+def test_metrics():
+    target = np.linspace(-10, 10, 50)
+    assert thesis_r2(target * 0.5 + 3, target) == pytest.approx(1.0)  # blind to scale and offset
+    assert plain_r2(target * 0.5 + 3, target) < 0.8
+    assert plain_r2(target, target) == pytest.approx(1.0)
+    labels = np.r_[np.zeros(20), np.ones(20)]
+    assert auc(np.r_[np.zeros(20), np.ones(20)] * 0.8 + 0.1, labels) == pytest.approx(1.0)
+    assert auc(np.ones(40) * 0.5, labels) == pytest.approx(0.5)
+
+
+def test_honest_and_original_distance_statistics():
+    # Two runs: one finishes at step 1 and stays at 0.05; one never finishes and stays at 4.
+    from tensordict import TensorDict
+
+    distance = torch.tensor([[[0.0, 2.0, 0.0], [0.0, 0.05, 0.0], [0.0, 0.05, 0.0]], [[0.0, 4.0, 0.0]] * 3])
+    inner = torch.tensor([False, True, False]).expand(2, 3, 3)
+    solved = torch.tensor([[False, True, True], [False, False, False]])
+    td = TensorDict({"distance": distance, "inner": inner, "solved": solved}, batch_size=[2, 3])
+    honest = distance_over_time(td, "honest")
+    original = distance_over_time(td, "original")
+    assert honest["p50"] == pytest.approx([3.0, 2.025, 2.025])
+    assert original["p50"] == pytest.approx([3.0, 2.025, 4.0])  # the finished run has left
+    with pytest.raises(ValueError, match="statistic must be"):
+        distance_over_time(td, "median")
