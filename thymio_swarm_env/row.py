@@ -301,7 +301,7 @@ class ThymioRowEnv(ParallelEnv):
         self.num_cycles = 0
         self._distances = np.abs(w.positions[:, 0] - self.goals)
         self.agents = [agent_name(i) for i in self.inner]
-        observations, infos = self._observations(), self._infos()
+        observations, infos = self._observe()
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -372,7 +372,7 @@ class ThymioRowEnv(ParallelEnv):
         terminated = self.terminate_when_solved and self._solved()
         truncated = self.num_cycles >= self.max_cycles
         agents = self.agents
-        observations, infos = self._observations(), self._infos()
+        observations, infos = self._observe()
         rewards = dict(zip(agents, rewards_array.tolist()))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
@@ -484,10 +484,14 @@ class ThymioRowEnv(ParallelEnv):
         self.world.led_top[:] = _LED_TABLE[self.colours]
 
     # ------------------------------------------------------------------ observing
-    def _observations(self) -> dict[str, Any]:
+    def _observe(self) -> tuple[dict[str, Any], dict[str, dict]]:
+        """Observations and infos of the agents, from the world after the last sensing."""
+        behind, front = self.world.received_messages()
+        return self._observations(behind, front), self._infos(behind, front)
+
+    def _observations(self, behind: np.ndarray, front: np.ndarray) -> dict[str, Any]:
         w = self.world
         inner = self.inner
-        behind, front = w.received_messages()
         parts = {
             "prox_values": w.prox_values[inner].astype(np.float32),
             "prox_comm": w.prox_comm[inner].astype(np.float32),
@@ -498,10 +502,8 @@ class ThymioRowEnv(ParallelEnv):
             return dict(zip(self.agents, flat))
         return {a: {k: v[j] for k, v in parts.items()} for j, a in enumerate(self.agents)}
 
-    def _infos(self) -> dict[str, dict]:
-        w = self.world
-        x = w.positions[:, 0]
-        behind, front = w.received_messages()
+    def _infos(self, behind: np.ndarray, front: np.ndarray) -> dict[str, dict]:
+        x = self.world.positions[:, 0]
         return {
             a: {
                 "index": int(i),
