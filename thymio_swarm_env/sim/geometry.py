@@ -82,42 +82,43 @@ def cast_rays(
 ) -> np.ndarray:
     """Distance along each ray to the nearest of its candidate target hulls.
 
+    The rays come in fans: fan f has its origin (ox[f], oy[f]), R unit directions (ux[f], uy[f])
+    and one target robot, targets[f]. A ray may be in several fans (one per candidate target).
+
     Args:
-        ox, oy, ux, uy: origins and unit directions in the world frame of the (ray, target)
-            candidates, (K,) each.
-        ray_id: the ray (0 ... n_rays - 1) of each candidate; a ray may have several targets.
+        ox, oy: fan origins in the world frame, (F,); ux, uy: ray directions, (F, R).
+        ray_id: the ray (0 ... n_rays - 1) of each direction, (F, R).
         centres: robot positions (N, 2); cos, sin: of the robot headings (N,).
-        targets: the robot each candidate is tested against (K,), never the robot that casts it.
+        targets: the robot each fan is tested against (F,), never the robot that casts it.
         max_range: ray length.
 
     Returns:
         (n_rays,) distances: 0 where the origin lies inside a hull, max_range where nothing is hit.
     """
-    cx, cy = centres[targets, 0], centres[targets, 1]
+    c, s = cos[targets], sin[targets]
+    # From each fan's origin to its target's centre and to the centre of its inscribed disc.
+    wx, wy = centres[targets, 0] - ox, centres[targets, 1] - oy
+    ix, iy = wx + c * _INNER_X, wy + s * _INNER_X
     # Cheap rejection first: the ray must pass within the hull's bounding circle.
-    along = (cx - ox) * ux + (cy - oy) * uy
-    perp2 = (cx - ox) ** 2 + (cy - oy) ** 2 - along * along
-    outer = HULL_BOUNDING_RADIUS_CM**2 - perp2
+    along = wx[:, None] * ux + wy[:, None] * uy
+    outer = HULL_BOUNDING_RADIUS_CM**2 - ((wx * wx + wy * wy)[:, None] - along * along)
     near = (outer >= 0) & (along >= -HULL_BOUNDING_RADIUS_CM) & (along <= max_range + HULL_BOUNDING_RADIUS_CM)
     # Occlusion: a ray that enters a target's inscribed disc hits that hull no farther away, so
     # targets whose bounding circle starts beyond that bound cannot be the nearest hit.
-    c, s = cos[targets], sin[targets]
-    ix, iy = cx + c * _INNER_X - ox, cy + s * _INNER_X - oy
-    inner_along = ix * ux + iy * uy
-    inner = _INNER_R**2 - (ix * ix + iy * iy - inner_along**2)
-    bound = np.full(n_rays, np.inf)
+    inner_along = ix[:, None] * ux + iy[:, None] * uy
+    inner = _INNER_R**2 - ((ix * ix + iy * iy)[:, None] - inner_along * inner_along)
     sure = near & (inner >= 0) & (inner_along >= -_INNER_R)
+    bound = np.full(n_rays, np.inf)
     np.minimum.at(bound, ray_id[sure], np.maximum(inner_along[sure] - np.sqrt(inner[sure]), 0.0))
     near &= along - np.sqrt(np.maximum(outer, 0.0)) <= bound[ray_id]
-    near = np.flatnonzero(near)
-    c, s = c[near], s[near]
-    rx, ry = ox[near] - cx[near], oy[near] - cy[near]
-    ux, uy = ux[near], uy[near]
+    fan, ray = np.nonzero(near)
     # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. Arrays are
     # (edge, ray) so that the reductions over the 13 edges run along contiguous memory.
-    local = np.empty((4, len(near)))
-    local[0], local[1] = c * rx + s * ry, c * ry - s * rx
-    local[2], local[3] = c * ux + s * uy, c * uy - s * ux
+    c, s, wx, wy = c[fan], s[fan], wx[fan], wy[fan]
+    dx, dy = ux[fan, ray], uy[fan, ray]
+    local = np.empty((4, len(fan)))
+    local[0], local[1] = -(c * wx + s * wy), s * wx - c * wy
+    local[2], local[3] = c * dx + s * dy, c * dy - s * dx
     num = _HULL_OFFSETS[:, None] - _HULL_NORMALS @ local[:2]
     den = _HULL_NORMALS @ local[2:]
     # A ray parallel to an edge is unconstrained by it if it starts inside the edge's half-plane
@@ -131,5 +132,5 @@ def cast_rays(
     t_exit = np.where(entering, np.inf, t).min(axis=0)
     hit = (t_enter <= t_exit) & (t_exit >= 0)
     dist = np.full(n_rays, max_range)
-    np.minimum.at(dist, ray_id[near], np.where(hit, np.clip(t_enter, 0.0, max_range), max_range))
+    np.minimum.at(dist, ray_id[fan, ray], np.where(hit, np.clip(t_enter, 0.0, max_range), max_range))
     return dist

@@ -44,15 +44,15 @@ def ray_distances(
     if len(p) == 0:
         return np.full((n, N_SENSORS, N_RAYS), RAY_LENGTH_CM)
     sensor = owner[p] * N_SENSORS + k
-    # Ray directions: each sensor's axis turned by the five fixed offsets.
+    # Each candidate sensor casts a fan of five rays: its axis turned by the fixed offsets.
     ax, ay = axis_vectors[..., 0].reshape(-1, 1), axis_vectors[..., 1].reshape(-1, 1)
-    ux = (ax * _COS_OFFSETS - ay * _SIN_OFFSETS)[sensor].reshape(-1)
-    uy = (ay * _COS_OFFSETS + ax * _SIN_OFFSETS)[sensor].reshape(-1)
+    ux = (ax * _COS_OFFSETS - ay * _SIN_OFFSETS)[sensor]
+    uy = (ay * _COS_OFFSETS + ax * _SIN_OFFSETS)[sensor]
     points = sensor_points.reshape(-1, 2)
-    ox, oy = np.repeat(points[sensor, 0], N_RAYS), np.repeat(points[sensor, 1], N_RAYS)
-    ray_id = (sensor[:, None] * N_RAYS + _RAY_INDEX).reshape(-1)
+    ray_id = sensor[:, None] * N_RAYS + _RAY_INDEX
     return cast_rays(
-        ox, oy, ux, uy, ray_id, n * N_SENSORS * N_RAYS, centres, cos, sin, np.repeat(target[p], N_RAYS), RAY_LENGTH_CM
+        points[sensor, 0], points[sensor, 1], ux, uy, ray_id, n * N_SENSORS * N_RAYS, centres, cos, sin, target[p],
+        RAY_LENGTH_CM,
     ).reshape(n, N_SENSORS, N_RAYS)
 
 
