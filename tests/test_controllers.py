@@ -90,7 +90,18 @@ def test_manual_speed_follows_the_gap_difference() -> None:
     assert abs(speed[2]) < 0.5 and speed[3] == 0.0
 
 
-@pytest.mark.parametrize("sensing", ["prox_values", "all_sensors"])
+def test_manual_comm_reads_a_silent_centre_sensor_as_a_close_robot() -> None:
+    # A robot 3 cm in front: sensors 1 and 3 hear it, sensor 2 does not (SPEC 2.5 geometry).
+    env = DistributeEnv(n_robots=3, sensor_noise=False, motor_noise=False)
+    obs, _ = env.reset(options={"gaps": [20.0, 3.0]})
+    comm = obs["thymio_1"]["prox_comm"]
+    assert comm[2] == 0 and comm[1] > 0 and comm[3] > 0 and comm[5] > 0
+    # 3 cm in front and 20 cm behind: it must back off, not drive into the robot in front.
+    speed = manual_distribute_speed(obs["thymio_1"]["prox_values"][None], comm[None], "prox_comm")
+    assert speed[0] == pytest.approx(-16.6)
+
+
+@pytest.mark.parametrize("sensing", ["prox_values", "prox_comm", "all_sensors"])
 def test_manual_distribute_ends_within_2_cm_for_5_robots_gap_8(sensing: str) -> None:
     # SPEC 5.5: per run the median |x - goal| over the inner robots at the end, then the median over runs.
     env = DistributeEnv(n_robots=5, avg_gap=8, terminate_when_solved=False)

@@ -28,6 +28,7 @@ OMNISCIENT_GAIN = 10.0
 #: Gain of the manual proportional controller (SPEC 4.3).
 MANUAL_GAIN = 5.0
 FRONT_SENSOR = 2
+FRONT_SENSORS = [0, 1, 2, 3, 4]
 Sensing = Literal["prox_values", "prox_comm", "all_sensors"]
 
 
@@ -103,10 +104,10 @@ class ResponseTables:
         return np.where(reading > 0, d, np.nan)
 
     @staticmethod
-    def range_limit(table: np.ndarray, distance: np.ndarray) -> float:
-        """The farthest distance at which `table` still reads something: a sensor that reads 0 has
-        nothing within it."""
-        return float(distance[np.flatnonzero(table > 0)[-1]])
+    def reach(table: np.ndarray, distance: np.ndarray) -> tuple[float, float]:
+        """The nearest and the farthest distance (cm) at which `table` reads something."""
+        seen = np.flatnonzero(table > 0)
+        return float(distance[seen[0]]), float(distance[seen[-1]])
 
 
 @functools.cache
@@ -163,8 +164,11 @@ def manual_distribute_speed(prox_values: np.ndarray, prox_comm: np.ndarray, sens
 
     ``speed = clip(5 e, ±16.6)`` with ``e = d_front - (d_back - 0.5385)``, d_front estimated from
     sensor 2 and d_back from the mean of sensors 5 and 6 by inverting the simulated response
-    curves. A side that senses nothing counts as the sensor's range limit (it is at least that far);
-    a robot that senses nothing at all does not move.
+    curves. A side that senses nothing counts as the farthest distance its curve reaches (it is at
+    least that far), except in front when another front sensor senses something: sensor 2 does not
+    hear a robot less than about 6 cm in front (its emitting rear sensors are 2.95 cm off the axis),
+    so the robot is then nearer than the near end of the curve and counts as that near. A robot that
+    senses nothing at all does not move.
 
     Args:
         prox_values, prox_comm: (K, 7) readings.
@@ -177,12 +181,15 @@ def manual_distribute_speed(prox_values: np.ndarray, prox_comm: np.ndarray, sens
     back = list(BACK_SENSORS)
     d_front = _estimate(prox_values[:, FRONT_SENSOR], prox_comm[:, FRONT_SENSOR], t.prox_front, t.comm_front, t.front_distance, sensing)
     d_back = _estimate(prox_values[:, back].mean(axis=1), prox_comm[:, back].mean(axis=1), t.prox_back, t.comm_back, t.back_distance, sensing)
-    # The range limit of the readings in use: the farthest a side that reads 0 can be sensed.
+    # The reach of the readings in use (with all_sensors, communication reaches farther).
     front_table, back_table = (t.prox_front, t.prox_back) if sensing == "prox_values" else (t.comm_front, t.comm_back)
-    front_limit = t.range_limit(front_table, t.front_distance)
-    back_limit = t.range_limit(back_table, t.back_distance)
-    nothing = np.isnan(d_front) & np.isnan(d_back)
-    e = np.nan_to_num(d_front, nan=front_limit) - (np.nan_to_num(d_back, nan=back_limit) - BACK_CORRECTION_CM)
+    front_near, front_far = t.reach(front_table, t.front_distance)
+    _, back_far = t.reach(back_table, t.back_distance)
+    readings = {"prox_values": prox_values, "prox_comm": prox_comm, "all_sensors": np.maximum(prox_values, prox_comm)}[sensing]
+    front_heard = (readings[:, FRONT_SENSORS] > 0).any(axis=1)
+    nothing = np.isnan(d_front) & np.isnan(d_back) & ~front_heard
+    d_front = np.where(np.isnan(d_front), np.where(front_heard, front_near, front_far), d_front)
+    e = d_front - (np.nan_to_num(d_back, nan=back_far) - BACK_CORRECTION_CM)
     return np.where(nothing, 0.0, np.clip(MANUAL_GAIN * e, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S))
 
 
