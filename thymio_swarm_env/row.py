@@ -54,11 +54,6 @@ def agent_name(index: int) -> str:
     return f"{AGENT_PREFIX}_{index}"
 
 
-def agent_index(agent: str) -> int:
-    """The row index of an agent name such as ``thymio_3``."""
-    return int(agent.rsplit("_", 1)[1])
-
-
 # ---------------------------------------------------------------------------------------- the row
 def draw_gaps(rng: np.random.Generator, n_robots: int, avg_gap: float) -> np.ndarray:
     """The N-1 free gaps of a random row (SPEC 3.1): U(0, 2 avg_gap), rescaled to mean exactly avg_gap."""
@@ -205,6 +200,10 @@ class ThymioRowEnv(ParallelEnv):
         self.max_n_robots = self.n_robots_range[1]
         self.possible_agents = [agent_name(i) for i in range(1, self.max_n_robots - 1)]
         self.agents: list[str] = []
+        # Bounds as the float32 spaces hold them, so that a sampled 16.6f passes the range check.
+        self._action_low = np.array([f.low for f in self.ACTION_FIELDS], dtype=np.float32).astype(float)
+        self._action_high = np.array([f.high for f in self.ACTION_FIELDS], dtype=np.float32).astype(float)
+        self._discrete = np.array([f.discrete for f in self.ACTION_FIELDS], dtype=bool)
         # One space object per agent, so that seeding one agent's space does not reseed another's.
         self._observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
         self._action_spaces = {a: self._make_action_space() for a in self.possible_agents}
@@ -212,12 +211,12 @@ class ThymioRowEnv(ParallelEnv):
         low = np.concatenate([np.full(w * self.max_n_robots, lo) for _, w, lo, _ in STATE_FIELDS])
         high = np.concatenate([np.full(w * self.max_n_robots, hi) for _, w, _, hi in STATE_FIELDS])
         self.state_space = gymnasium.spaces.Box(low.astype(np.float32), high.astype(np.float32), (width * self.max_n_robots,), np.float32)
-        self._action_low = np.array([f.low for f in self.ACTION_FIELDS], dtype=np.float32).astype(float)
-        self._action_high = np.array([f.high for f in self.ACTION_FIELDS], dtype=np.float32).astype(float)
-        self._discrete = np.array([f.discrete for f in self.ACTION_FIELDS], dtype=bool)
 
         self._np_random, self._np_random_seed = seeding.np_random(None)
         self.world: World | None = None
+        self.goals = np.empty(0)
+        self.goal_colours = np.empty(0, dtype=np.int64)
+        self.colours = np.empty(0, dtype=np.int64)
         self.num_cycles = 0
         self._renderer = None
 
@@ -237,9 +236,7 @@ class ThymioRowEnv(ParallelEnv):
 
     def _make_action_space(self) -> gymnasium.Space:
         if self.flat_action:
-            low = np.array([f.low for f in self.ACTION_FIELDS], np.float32)
-            high = np.array([f.high for f in self.ACTION_FIELDS], np.float32)
-            return gymnasium.spaces.Box(low, high, dtype=np.float32)
+            return gymnasium.spaces.Box(self._action_low.astype(np.float32), self._action_high.astype(np.float32), dtype=np.float32)
         return gymnasium.spaces.Dict({f.name: f.space() for f in self.ACTION_FIELDS})
 
     def observation_space(self, agent: str) -> gymnasium.Space:
@@ -525,6 +522,8 @@ class ThymioRowEnv(ParallelEnv):
         each robot broadcast in the last step, and ``n_robots``, ``step``.
         """
         w = self.world
+        if w is None:
+            raise ValueError("the env has no state before the first reset(): call reset() first")
         return {
             "positions": w.positions.copy(),
             "angles": (w.angles + np.pi) % (2 * np.pi) - np.pi,
