@@ -8,6 +8,12 @@ from pettingzoo import AECEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from .colour import ColourEnv
+from .controllers import ManualColour, OmniscientColour
+
+#: The task's controllers (SPEC 4), shipped with it as VMAS scenarios ship a heuristic policy:
+#: the omniscient expert (reads the state) and the hand-written one (local sensing only).
+ExpertPolicy = OmniscientColour
+HeuristicPolicy = ManualColour
 
 
 def parallel_env(**kwargs: Any) -> ColourEnv:

@@ -7,7 +7,13 @@ from typing import Any
 from pettingzoo import AECEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from .controllers import ManualDistribute, OmniscientDistribute
 from .distribute import DistributeEnv
+
+#: The task's controllers (SPEC 4), shipped with it as VMAS scenarios ship a heuristic policy:
+#: the omniscient expert (reads the state) and the hand-written one (local sensing only).
+ExpertPolicy = OmniscientDistribute
+HeuristicPolicy = ManualDistribute
 
 
 def parallel_env(**kwargs: Any) -> DistributeEnv:
