@@ -77,6 +77,10 @@ class ColourEnv(ThymioRowEnv):
         inner = self.inner
         return (self.colours[inner] == self.goal_colours[inner]).astype(np.float64)
 
+    def _goal_marker_x(self) -> np.ndarray:
+        # The robots do not move: mark each one's goal colour under the robot itself.
+        return self.world.positions[:, 0]
+
     def _solved(self) -> bool:
         inner = self.inner
         return bool(np.all(self.colours[inner] == self.goal_colours[inner]))

@@ -65,6 +65,7 @@ class RowRenderer:
         rays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
         show_messages: bool = True,
         title: str = "",
+        goal_x: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """Draw one frame from a `state_dict()`; returns it as (H, W, 3) uint8, or None in human mode.
 
@@ -74,6 +75,7 @@ class RowRenderer:
             rays: (sensor points (N, 7, 2), sensor axes (N, 7), ray distances (N, 7, 5)) to draw
                 each sensor's central ray up to its first hit.
             show_messages: write each robot's broadcast payload above it.
+            goal_x: where to draw the goal markers (in their goal colours); the goals by default.
         """
         ax = self.ax
         ax.clear()
@@ -83,7 +85,7 @@ class RowRenderer:
         for hull, colour in zip(hull_polygons(positions, state["angles"]), led):
             face = HULL_OFF if not np.any(colour) else tuple(colour)
             ax.add_patch(Polygon(hull, closed=True, facecolor=face, edgecolor="black", linewidth=0.8))
-        for goal, colour in zip(goals, state["goal_colours"]):
+        for goal, colour in zip(goals if goal_x is None else goal_x, state["goal_colours"]):
             ax.plot([goal], [-8.0], marker="^", color=GOAL_COLOURS[int(colour)], markersize=5)
         if rays is not None:
             points, axes, distances = rays

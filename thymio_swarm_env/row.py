@@ -568,7 +568,13 @@ class ThymioRowEnv(ParallelEnv):
             points, axes = w.sensor_frames()
             rays = (points, axes, w.ray_distances)
         title = f"{self.metadata['name']}  step {self.num_cycles}"
-        return self._renderer.draw(self.state_dict(), led=w.led_top, rays=rays, show_messages=self.render_messages, title=title)
+        return self._renderer.draw(
+            self.state_dict(), led=w.led_top, rays=rays, show_messages=self.render_messages, title=title, goal_x=self._goal_marker_x()
+        )
+
+    def _goal_marker_x(self) -> np.ndarray:
+        """Where the rendering marks each robot's goal (in its goal colour): at the goal position."""
+        return self.goals
 
     def close(self) -> None:
         if self._renderer is not None:
