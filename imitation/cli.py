@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -79,6 +80,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
     p.add_argument("--lr", type=float, help="override the preset's learning rate")
     p.add_argument("--unroll", type=int, default=2, help="steps per training sequence of the communicating networks (default 2); 0 = whole runs")
+    p.add_argument("--quantise", action=argparse.BooleanOptionalAction, default=None,
+                   help="quantise messages in training as the robots do, int(m*1024)/1024 with a straight-through "
+                        "gradient (default: off for the thesis preset, on for fast and quick)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seeds weights, shuffling and initial messages (default 0)")
     p.add_argument("--out", type=Path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)")
     p.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint.pt")
@@ -110,6 +114,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="shorthand for --preset quick")
     p.add_argument("--seed", type=int, default=0, help="seeds everything (default 0)")
     p.add_argument("--root", type=Path, help="output folder (default runs/<preset>)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="experiments run in parallel processes (default: the number of cores)")  # fmt: skip
     return parser
 
 
@@ -124,7 +130,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
     input_name = args.input or ("messages" if args.model == "colour" else "all_sensors")
     config = TrainConfig.preset(
         args.preset, args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-        seed=args.seed, unroll=None if args.unroll == 0 else args.unroll,
+        seed=args.seed, unroll=None if args.unroll == 0 else args.unroll, quantise=args.quantise,
     )  # fmt: skip
     out = args.out or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
     result = train(dataset, config, out, resume=args.resume)
@@ -189,7 +195,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
     preset = RUN_PRESETS["quick" if args.quick else args.preset]
     names = resolve(args.experiments)
     root = args.root or DEFAULT_ROOT / preset.name
-    report = reproduce(names, preset, root, seed=args.seed)
+    report = reproduce(names, preset, root, seed=args.seed, jobs=args.jobs)
     print(report)
 
 

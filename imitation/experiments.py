@@ -12,12 +12,15 @@ omniscient and the manual controllers on the same closed-loop rows. Results go u
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from . import plots
 from .batched_env import ROW_STRIDE_Y_CM, RowConfig
@@ -169,14 +172,13 @@ def _closed_loop_summary(name: str, td, task: str) -> dict:
             "unfinished_runs": int((~td["solved"].any(1)).sum()),
         }
     wrong = wrong_colours(td)
-    agents = td["inner"][:, 0].sum(-1).numpy()[:, None]
-    mean = wrong.mean(0)
+    fraction = (wrong / td["inner"][:, 0].sum(-1).numpy()[:, None]).mean(0)
     return {
         "controller": name,
-        "wrong_mean": mean.tolist(),
+        "wrong_mean": wrong.mean(0).tolist(),
         "wrong_std": wrong.std(0).tolist(),
-        "final_wrong_fraction": float((wrong[:, -1:] / agents).mean()),
-        "steps_to_all_right": _steps_to(mean.tolist(), 0.0),
+        "final_wrong_fraction": float(fraction[-1]),
+        "steps_to_99pct_right": _steps_to(fraction.tolist(), 0.01),
         "unfinished_runs": int((wrong[:, -1] > 0).sum()),
     }
 
@@ -336,7 +338,7 @@ def summary_rows(results: dict[str, dict]) -> list[dict]:
         else:
             model = cl["colour"]
             row["ours"] = (
-                f"AUC {r['auc']:.2f}, accuracy {r['accuracy']:.2f}; all right after {model['steps_to_all_right']} steps, "
+                f"AUC {r['auc']:.2f}, accuracy {r['accuracy']:.2f}; 99 % right after {model['steps_to_99pct_right']} steps, "
                 f"{100 * model['final_wrong_fraction']:.1f} % wrong at the end (manual {100 * cl['manual']['final_wrong_fraction']:.1f} %)"
             )
         if "scaling" in r:
@@ -391,17 +393,48 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
     return path
 
 
-def reproduce(names: list[str], preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True) -> Path:
-    """Run the named experiments and write `root/report.md` (also with earlier results found under root)."""
+def _worker_init() -> None:
+    # Two processes on two cores: each keeps to one thread.
+    torch.set_num_threads(1)
+
+
+def _collect(config: DatasetConfig, root: Path) -> Path:
+    return collect(config, root / "datasets", progress=False)
+
+
+def reproduce(
+    names: list[str] | tuple[str, ...],
+    preset: Preset,
+    root: str | Path,
+    *,
+    seed: int = 0,
+    progress: bool = True,
+    jobs: int = 1,
+) -> Path:
+    """Run the named experiments, `jobs` at a time, and write `root/report.md` (with earlier results of
+    the same preset found under root)."""
     names = resolve(names)
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     root = Path(root)
     t0 = time.perf_counter()
-    results = {}
-    for name in names:
-        results[name] = run_experiment(name, preset, root, seed=seed, progress=progress)
-    for done in (root / "experiments").glob("*/results.json"):
-        r = json.loads(done.read_text())
+    results: dict[str, dict] = {}
+    if jobs == 1:
+        for name in names:
+            results[name] = run_experiment(name, preset, root, seed=seed, progress=progress)
+    else:
+        # Datasets first, each once (experiments share them), so that no two workers write one dataset.
+        configs = list(dict.fromkeys(dataset_config(EXPERIMENTS[n], preset, seed) for n in names))
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init) as pool:
+            done = pool.map(_collect, configs, [root] * len(configs))
+            for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
+                pass
+            futures = {pool.submit(run_experiment, n, preset, root, seed=seed, progress=False): n for n in names}
+            for future in tqdm(as_completed(futures), total=len(futures), desc="experiments", unit="exp", disable=not progress):
+                results[futures[future]] = future.result()
+    for done_file in (root / "experiments").glob("*/results.json"):
+        r = json.loads(done_file.read_text())
         if r.get("preset") == preset.name:
             results.setdefault(r["experiment"], r)
     return write_report(results, root, preset, time.perf_counter() - t0)
-

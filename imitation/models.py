@@ -80,6 +80,7 @@ class _RowRecurrentNet(nn.Module):
         inner: torch.Tensor,
         steps: int,
         generator: torch.Generator | None = None,
+        quantise: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Unroll over `steps` steps of sequences of rows.
 
@@ -88,16 +89,22 @@ class _RowRecurrentNet(nn.Module):
             inner: (B, M) bool, the agents. The ends and padding send the fixed message 0.
             steps: L.
             generator: draws the agents' initial messages from U(0, 1).
+            quantise: pass every message through the robots' payload, int(m * 1024) / 1024, with
+                a straight-through gradient, so that training sees what deployment does.
 
         Returns:
             (outputs, messages), each (B, L, M): output 0 and the message sent at every step
             (0 outside the agents).
         """
         messages = torch.rand(inner.shape, generator=generator) * inner
+        if quantise:
+            messages = quantise_straight_through(messages)
         outputs, sent = [], []
         for t in range(steps):
             out, messages = self.cell(None if sensing is None else sensing[:, t], self.neighbours(messages))
             messages = messages * inner
+            if quantise:
+                messages = quantise_straight_through(messages)
             outputs.append(out * inner)
             sent.append(messages)
         return torch.stack(outputs, dim=1), torch.stack(sent, dim=1)
@@ -192,6 +199,12 @@ def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
 def quantise(message: torch.Tensor) -> torch.Tensor:
     """A message in [0, 1] as the payload the robot sends, int(m * 1024) (SPEC 5.3)."""
     return torch.clamp((message * MESSAGE_SCALE).to(torch.int64), 0, 2047)
+
+
+def quantise_straight_through(message: torch.Tensor) -> torch.Tensor:
+    """The message as the receiver reads it, payload / 1024, with the gradient of the identity."""
+    received = quantise(message).to(message.dtype) / MESSAGE_SCALE
+    return message + (received - message).detach()
 
 
 class _Deployed(nn.Module):

@@ -38,13 +38,13 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
     "fast": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 100},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 30},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 100, "quantise": True},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 30, "quantise": True},
     },
     "quick": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 25},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 15},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 25, "quantise": True},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 15, "quantise": True},
     },
 }
 
@@ -61,6 +61,9 @@ class TrainConfig:
         seed: seeds the weights, the shuffling and the initial messages.
         unroll: steps per training sequence of the communicating networks (2 in the thesis, stride
             1); None unrolls over whole runs.
+        quantise: quantise the messages in training as the robots do (int(m * 1024) / 1024, with a
+            straight-through gradient). The thesis trained on unquantised messages; the colour
+            network then learns codes finer than 1/1024 that deployment destroys.
     """
 
     model: str
@@ -70,6 +73,7 @@ class TrainConfig:
     lr: float = 0.01
     seed: int = 0
     unroll: int | None = 2
+    quantise: bool = False
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -155,14 +159,16 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> Ten
 
 
 # ---------------------------------------------------------------------- losses
-def sequence_loss(model: torch.nn.Module, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
+def sequence_loss(
+    model: torch.nn.Module, batch: TensorDict, generator: torch.Generator | None, quantise: bool = False
+) -> torch.Tensor:
     """Supervise output 0 at every step of the unrolled sequence; the message stays latent (SPEC 5.3).
 
     MSE on the speed for the communication network, BCE on P(blue) for the colour network, averaged
     over the agents and the recorded steps only (padding, ends and steps past a run's end are masked).
     """
     target = batch["target"]
-    out, _ = model.unroll(batch.get("sensing", None), batch["inner"], target.shape[1], generator)
+    out, _ = model.unroll(batch.get("sensing", None), batch["inner"], target.shape[1], generator, quantise)
     weight = (batch["inner"][:, None, :] & batch["step_mask"][:, :, None]).float()
     if model.kind == "colour":
         per = F.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), target, reduction="none")
@@ -174,8 +180,9 @@ def sequence_loss(model: torch.nn.Module, batch: TensorDict, generator: torch.Ge
 class _Objective:
     """The loss of one network: torchrl's BCLoss for the distributed network, the masked sequence loss otherwise."""
 
-    def __init__(self, model: torch.nn.Module) -> None:
+    def __init__(self, model: torch.nn.Module, quantise: bool = False) -> None:
         self.model = model
+        self.quantise = quantise
         with warnings.catch_warnings():
             # torchrl warns about a target-network attribute that behavioural cloning has no use for.
             warnings.simplefilter("ignore", UserWarning)
@@ -192,7 +199,7 @@ class _Objective:
     def __call__(self, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
         if self.bc is not None:
             return self.bc(batch)["loss_bc"]
-        return sequence_loss(self.model, batch, generator)
+        return sequence_loss(self.model, batch, generator, self.quantise)
 
 
 def _samples(dataset: Dataset, split: str, config: TrainConfig) -> TensorDict:
@@ -237,7 +244,7 @@ def _train(dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume
     ckpt_path = out_dir / "checkpoint.pt"
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input)
-    objective = _Objective(model)
+    objective = _Objective(model, config.quantise)
     optimiser = torch.optim.Adam(objective.parameters(), lr=config.lr)
     generator = torch.Generator().manual_seed(config.seed)
     train_set, val_set = _samples(dataset, "train", config), _samples(dataset, "val", config)
@@ -272,7 +279,7 @@ def _train(dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume
             loss.backward()
             optimiser.step()
             total += float(loss.detach()) * len(batch)
-        val_loss = validation_loss(model, val_set, config.seed)
+        val_loss = validation_loss(model, val_set, config.seed, config.quantise)
         row = {"epoch": epoch, "train_loss": total / len(train_set), "val_loss": val_loss, "seconds": time.perf_counter() - t0}
         history.append(row)
         if val_loss < best[0]:
@@ -293,11 +300,11 @@ def _train(dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume
     return TrainResult(out_dir / "model.pt", best[1], best[0], history, time.perf_counter() - t_start)
 
 
-def validation_loss(model: torch.nn.Module, samples: TensorDict, seed: int) -> float:
+def validation_loss(model: torch.nn.Module, samples: TensorDict, seed: int, quantise: bool = False) -> float:
     """The loss over `samples` at once, with fixed initial messages so that epochs compare."""
     model.eval()
     with torch.no_grad():
-        return float(_Objective(model)(samples, torch.Generator().manual_seed(seed + 1)))
+        return float(_Objective(model, quantise)(samples, torch.Generator().manual_seed(seed + 1)))
 
 
 def _write_losses(path: Path, history: list[dict]) -> None:

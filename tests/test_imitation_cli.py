@@ -69,7 +69,7 @@ def test_collect_train_evaluate_export(tmp_path, capsys):
 
 
 def test_reproduce_writes_report_with_figures(tmp_path):
-    report = reproduce(["d1", "c1"], TINY, tmp_path, progress=False)
+    report = reproduce(["d1", "c1"], TINY, tmp_path, progress=False, jobs=2)
     text = report.read_text()
     assert "| [d1](experiments/d1/)" in text and "R² 0.59" in text and "d1 / c1" in text
     for name in ("d1", "c1"):

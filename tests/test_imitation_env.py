@@ -39,7 +39,7 @@ def test_same_seed_same_rows_whatever_the_batch():
 def test_padding_is_masked_and_rows_do_not_interact():
     # Without noise, a row simulated in a batch of other (longer) rows reads exactly as when alone.
     rows = RowConfig((5, 9), 8.0)
-    kwargs = dict(sensor_noise=False, motor_noise=False, max_steps=5)
+    kwargs = {"sensor_noise": False, "motor_noise": False, "max_steps": 5}
     alone = RowsEnv("distribute", rows, 1, seed=1, first_run=2, n_max=9, **kwargs)
     batch = RowsEnv("distribute", rows, 4, seed=1, first_run=0, **kwargs)
     a = alone.rollout(5, omniscient_distribute(), break_when_any_done=False)

@@ -27,11 +27,14 @@ def _batch(n_max=7, steps=3, seed=0):
     )
 
 
+def _sizes(model):
+    return [tuple(p.shape) for p in model.parameters()]
+
+
 def test_architectures_follow_spec():
-    sizes = lambda m: [tuple(p.shape) for p in m.parameters()]  # noqa: E731
-    assert sizes(DistributedNet("all_sensors")) == [(10, 14), (10,), (10, 10), (10,), (1, 10), (1,)]
-    assert sizes(CommunicationNet("prox_values")) == [(10, 9), (10,), (10, 10), (10,), (2, 10), (2,)]
-    assert sizes(ColourNet()) == [(10, 2), (10,), (10, 10), (10,), (2, 10), (2,)]
+    assert _sizes(DistributedNet("all_sensors")) == [(10, 14), (10,), (10, 10), (10,), (1, 10), (1,)]
+    assert _sizes(CommunicationNet("prox_values")) == [(10, 9), (10,), (10, 10), (10,), (2, 10), (2,)]
+    assert _sizes(ColourNet()) == [(10, 2), (10,), (10, 10), (10,), (2, 10), (2,)]
 
 
 @torch.no_grad()
@@ -44,7 +47,7 @@ def test_masks_hide_padding_ends_and_finished_steps():
     garbage["sensing"][:, :, :, :][pad[:, None, :].expand(-1, 3, -1)] = 1e3
     garbage["target"][pad[:, None, :].expand(-1, 3, -1)] = -1e3
     out, msg = model.unroll(batch["sensing"], batch["inner"], 3, torch.Generator().manual_seed(1))
-    out_g, msg_g = model.unroll(garbage["sensing"], garbage["inner"], 3, torch.Generator().manual_seed(1))
+    out_g, _ = model.unroll(garbage["sensing"], garbage["inner"], 3, torch.Generator().manual_seed(1))
     inner = batch["inner"][:, None, :].expand(-1, 3, -1)
     torch.testing.assert_close(out[inner], out_g[inner])
     assert (out[~inner] == 0).all() and (msg[~inner] == 0).all()
@@ -148,3 +151,14 @@ def test_onnx_export_computes_the_same_step(tmp_path):
         expected_speed, expected_message = model.cell(torch.as_tensor(x[:, :7]), torch.as_tensor(x[:, 7:]))
     np.testing.assert_allclose(speed, expected_speed.numpy(), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(message, expected_message.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_straight_through_quantisation_is_the_payload_with_identity_gradient():
+    from imitation.models import quantise, quantise_straight_through
+
+    m = torch.tensor([0.0, 0.0004, 0.3, 0.99999], requires_grad=True)
+    q = quantise_straight_through(m)
+    assert quantise(m).tolist() == [0, 0, 307, 1023]
+    assert q.tolist() == pytest.approx([0.0, 0.0, 307 / 1024, 1023 / 1024])
+    q.sum().backward()
+    assert m.grad.tolist() == [1.0, 1.0, 1.0, 1.0]

@@ -1,0 +1,87 @@
+"""Demonstration collection speed: seconds per 1000 runs of 40 steps with the omniscient expert.
+
+Compares torchrl's `PettingZooWrapper` over one row (``env.rollout``, the baseline the issue
+mentions) with `imitation.batched_env.RowsEnv`, which steps many rows in one world, under a torchrl
+`Collector` for several batch sizes; and times `imitation.dataset.collect` end to end (simulation,
+memory-mapped writes, checksum) for a full 1000-run dataset. The original code needed 12 - 86 s per
+1000-run dataset.
+
+    python benchmarks/collect_speed.py              # about a minute
+    python benchmarks/collect_speed.py --runs 1000  # the baselines on more runs
+
+Prints a table and writes ``benchmarks/results/collect_speed.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from torchrl.collectors import Collector
+
+from imitation.batched_env import RowConfig, RowsEnv
+from imitation.dataset import DatasetConfig, collect
+from imitation.experts import omniscient_distribute
+from thymio_swarm_env import OmniscientDistribute
+from thymio_swarm_env.torchrl_adapter import TorchRLPolicy, make_torchrl_env
+
+STEPS = 40
+
+
+def pettingzoo_wrapper(rows: RowConfig, runs: int) -> float:
+    """Seconds per 1000 runs with torchrl's PettingZooWrapper, one row at a time."""
+    env = make_torchrl_env("distribute", n_robots=rows.n_robots, avg_gap=rows.avg_gap, max_cycles=STEPS,
+                           terminate_when_solved=False)  # fmt: skip
+    policy = TorchRLPolicy(OmniscientDistribute(), env)
+    env.set_seed(0)
+    start = time.perf_counter()
+    for _ in range(runs):
+        env.rollout(STEPS, policy, break_when_any_done=False)
+    return (time.perf_counter() - start) / runs * 1000
+
+
+def rows_env(rows: RowConfig, batch_rows: int, runs: int) -> float:
+    """Seconds per 1000 runs with RowsEnv under a torchrl Collector."""
+    env = RowsEnv("distribute", rows, batch_rows, seed=0, max_steps=STEPS)
+    batches = max(1, runs // batch_rows)
+    collector = Collector(env, omniscient_distribute(), frames_per_batch=batch_rows * STEPS,
+                          total_frames=batches * batch_rows * STEPS, auto_register_policy_transforms=False)  # fmt: skip
+    start = time.perf_counter()
+    for _ in collector:
+        pass
+    seconds = time.perf_counter() - start
+    collector.shutdown()
+    return seconds / (batches * batch_rows) * 1000
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", type=int, default=200, help="runs timed per configuration (default 200)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    results = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__, "rows": []}
+    print(f"{'rows':<16}{'method':<34}{'s / 1000 runs':>14}")
+    for rows in (RowConfig(5, 8.0), RowConfig((5, 10), (5, 24))):
+        timings = {"PettingZooWrapper, 1 row": pettingzoo_wrapper(rows, max(10, args.runs // 10))}
+        for b in (1, 10, 100, 250):
+            timings[f"RowsEnv + Collector, {b} rows"] = rows_env(rows, b, max(args.runs, b))
+        with tempfile.TemporaryDirectory() as root:
+            start = time.perf_counter()
+            collect(DatasetConfig("distribute", rows, runs=1000, seed=0), root, progress=False)
+            timings["collect() to disk, 1000 runs"] = time.perf_counter() - start
+        for method, seconds in timings.items():
+            print(f"{rows.label():<16}{method:<34}{seconds:>14.2f}")
+        results["rows"].append({"rows": rows.label(), "seconds_per_1000_runs": timings})
+    out = Path(__file__).parent / "results" / "collect_speed.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(results, indent=1))
+    print(out)
+
+
+if __name__ == "__main__":
+    main()
