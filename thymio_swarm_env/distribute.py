@@ -9,7 +9,7 @@ import numpy as np
 from .row import MESSAGE_FIELD, ActionField, ThymioRowEnv
 from .sim.robot import MAX_WHEEL_SPEED_CM_S
 
-#: An inner robot within this distance of its goal has reached it (SPEC 3.4).
+#: An inner robot closer than this to its goal has reached it (SPEC 3.4).
 GOAL_TOLERANCE_CM = 0.1
 
 
@@ -99,4 +99,5 @@ class DistributeEnv(ThymioRowEnv):
         return -distances[inner]
 
     def _solved(self) -> bool:
-        return bool(np.all(self._distances[self.inner] <= GOAL_TOLERANCE_CM))
+        # Strictly below, as imitation's batched env counts a run as solved.
+        return bool(np.all(self._distances[self.inner] < GOAL_TOLERANCE_CM))
