@@ -7,6 +7,7 @@ import pytest
 import supersuit as ss
 import torch
 from torchrl.collectors import Collector
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from torchrl.envs.utils import check_env_specs
 
 from thymio_swarm_env import ColourEnv, DistributeEnv, ManualColour, OmniscientDistribute
@@ -27,6 +28,27 @@ def test_torchrl_specs(task: str, kwargs: dict) -> None:
     env.set_seed(0)
     check_env_specs(env)
     assert env.group_map == {"thymio": env._env.possible_agents}
+
+
+@pytest.mark.parametrize(
+    ("task", "kwargs"),
+    [
+        ("distribute", {"n_robots": (5, 8), "avg_gap": (5, 24)}),
+        ("distribute", {"flat_observation": True, "flat_action": True}),
+        ("colour", {"n_robots": (5, 10), "end_message": 1}),
+    ],
+)
+def test_batched_step_gives_what_torchrls_own_step_gives(task: str, kwargs: dict) -> None:
+    fast, reference = make_torchrl_env(task, **kwargs), make_torchrl_env(task, **kwargs)
+    # The reference steps with torchrl's PettingZooWrapper._step, one agent at a time.
+    reference._step = lambda td: PettingZooWrapper._step(reference, td)
+    policy = OmniscientDistribute() if task == "distribute" else ManualColour()
+    out = []
+    for env in (fast, reference):
+        env.set_seed(5)
+        out.append(env.rollout(60, policy=TorchRLPolicy(policy, env), break_when_any_done=False))
+    assert out[0]["next", "done"].sum() >= 2
+    assert (out[0] == out[1]).all()
 
 
 def test_torchrl_rollout_with_the_omniscient_policy_reaches_the_goals() -> None:

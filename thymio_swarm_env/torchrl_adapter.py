@@ -41,9 +41,15 @@ def make_torchrl_env(task: Literal["distribute", "colour"], device: str = "cpu",
 
 
 class ThymioPettingZooWrapper(PettingZooWrapper):
-    """torchrl's `PettingZooWrapper`, which at reset needs an observation for every agent of
-    `possible_agents`: the agents absent from an episode with fewer robots get zeros (and are
-    masked out)."""
+    """torchrl's `PettingZooWrapper`, fitted to the row tasks.
+
+    * At reset torchrl needs an observation for every agent of `possible_agents`: the agents absent
+      from an episode with fewer robots get zeros (and are masked out).
+    * `_step` fills the group's tensors from arrays stacked over the agents, where torchrl's encodes
+      and copies every agent's observation, reward, flags and infos one at a time through its specs
+      (3 to 28 ms per step for 5 to 50 robots). The output is the same; the tests compare the two.
+      The tasks have no action masks, which torchrl's step also handles.
+    """
 
     def _reset_parallel(self, **kwargs: Any) -> tuple[dict, dict]:
         observations, infos = super()._reset_parallel(**kwargs)
@@ -51,9 +57,50 @@ class ThymioPettingZooWrapper(PettingZooWrapper):
         template = infos[task.agents[0]]
         for agent in task.possible_agents:
             if agent not in observations:
-                observations[agent] = _zeros(task.observation_space(agent).sample())
+                observations[agent] = _zeros(observations[task.agents[0]])
                 infos[agent] = _zeros(template)
         return observations, infos
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        observations, rewards, terminations, truncations, infos = self._step_parallel(tensordict)
+        out = self.cached_step_output_zero.clone()
+        self._update_agent_mask(out)
+        for group, names in self.group_map.items():
+            live = [a for a in names if a in observations]
+            rows = torch.as_tensor([names.index(a) for a in live], dtype=torch.long)
+            data = out.get(group)
+            obs = data.get("observation")
+            if isinstance(obs, TensorDictBase):
+                for key in obs.keys():  # noqa: SIM118 (iterating a TensorDict runs over its batch)
+                    obs.get(key)[rows] = _stack(obs.get(key), [observations[a][key] for a in live])
+            else:
+                obs[rows] = _stack(obs, [observations[a] for a in live])
+            data.get("reward")[rows] = _stack(data.get("reward"), [rewards[a] for a in live])
+            terminated = torch.as_tensor([bool(terminations[a]) for a in live]).reshape(-1, 1)
+            truncated = torch.as_tensor([bool(truncations[a]) for a in live]).reshape(-1, 1)
+            # Agents absent from this episode (masked) count as done, as in torchrl's step.
+            data.get("terminated")[:] = True
+            data.get("truncated")[:] = True
+            data.get("done")[:] = True
+            data.get("terminated")[rows] = terminated
+            data.get("truncated")[rows] = truncated
+            data.get("done")[rows] = terminated | truncated
+            info = data.get("info", None)
+            if info is not None:
+                for key in info.keys():  # noqa: SIM118
+                    info.get(key)[rows] = _stack(info.get(key), [infos[a][key] for a in live])
+        done, terminated, truncated = self._aggregate_done(out, use_any=self.done_on_any)
+        out.set("done", done)
+        out.set("terminated", terminated)
+        out.set("truncated", truncated)
+        if self.return_state:
+            out.set("state", self.observation_spec["state"].encode(self.state()))
+        return out
+
+
+def _stack(target: torch.Tensor, values: list) -> torch.Tensor:
+    """Per-agent values as one tensor shaped and typed for `target`'s rows of those agents."""
+    return torch.as_tensor(np.asarray(values), dtype=target.dtype, device=target.device).reshape((len(values), *target.shape[1:]))
 
 
 def _zeros(example: Any) -> Any:
