@@ -1,7 +1,9 @@
 """Environment speed: env steps/s and agent-steps/s of task "distribute" with the omniscient policy.
 
 For N = 5, 10, 50 robots, the raw PettingZoo env (policy and action checks included) and the same
-env wrapped by torchrl's PettingZooWrapper (``env.rollout`` with the expert as a torchrl policy).
+env wrapped for torchrl (``env.rollout`` with the expert as a torchrl policy), with the wrapper's
+batched step ("torchrl") and with torchrl's own per-agent `PettingZooWrapper._step`
+("torchrl-own-step").
 Episodes run the full 40 steps (``terminate_when_solved=False``) and the resets are timed with
 them, as in data collection. Each figure is the median of several repetitions.
 
@@ -13,6 +15,7 @@ Prints a table and writes ``benchmarks/results/env_speed.json``.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import platform
 import statistics
@@ -40,9 +43,9 @@ def time_raw(n_robots: int, steps: int, seed: int) -> float:
     return time.perf_counter() - start
 
 
-def time_torchrl(n_robots: int, steps: int, seed: int) -> float:
+def time_torchrl(n_robots: int, steps: int, seed: int, batched_step: bool = True) -> float:
     """Seconds for `steps` steps of the torchrl-wrapped env, resetting when an episode ends."""
-    env = make_torchrl_env("distribute", n_robots=n_robots, **ENV_KWARGS)
+    env = make_torchrl_env("distribute", batched_step=batched_step, n_robots=n_robots, **ENV_KWARGS)
     env.set_seed(seed)
     policy = TorchRLPolicy(OmniscientDistribute(), env)
     start = time.perf_counter()
@@ -61,7 +64,12 @@ def main() -> None:
 
     rows = []
     for n in args.sizes:
-        for name, timer in (("raw", time_raw), ("torchrl", time_torchrl)):
+        timers = {
+            "raw": time_raw,
+            "torchrl": time_torchrl,
+            "torchrl-own-step": functools.partial(time_torchrl, batched_step=False),
+        }
+        for name, timer in timers.items():
             timer(n, 20, seed=0)  # warm up: imports, lookup tables, first allocations
             seconds = [timer(n, args.steps, seed=r) for r in range(args.repeats)]
             steps_per_s = args.steps / statistics.median(seconds)
@@ -75,9 +83,9 @@ def main() -> None:
                 }
             )
 
-    print(f"{'N':>3}  {'env':8} {'env steps/s':>12} {'agent-steps/s':>14}")
+    print(f"{'N':>3}  {'env':17} {'env steps/s':>12} {'agent-steps/s':>14}")
     for r in rows:
-        print(f"{r['n_robots']:>3}  {r['env']:8} {r['env_steps_per_s']:>12.0f} {r['agent_steps_per_s']:>14.0f}")
+        print(f"{r['n_robots']:>3}  {r['env']:17} {r['env_steps_per_s']:>12.0f} {r['agent_steps_per_s']:>14.0f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {
         "steps": args.steps,

@@ -7,7 +7,6 @@ import pytest
 import supersuit as ss
 import torch
 from torchrl.collectors import Collector
-from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from torchrl.envs.utils import check_env_specs
 
 from thymio_swarm_env import ColourEnv, DistributeEnv, ManualColour, OmniscientDistribute
@@ -39,9 +38,9 @@ def test_torchrl_specs(task: str, kwargs: dict) -> None:
     ],
 )
 def test_batched_step_gives_what_torchrls_own_step_gives(task: str, kwargs: dict) -> None:
-    fast, reference = make_torchrl_env(task, **kwargs), make_torchrl_env(task, **kwargs)
+    fast = make_torchrl_env(task, **kwargs)
     # The reference steps with torchrl's PettingZooWrapper._step, one agent at a time.
-    reference._step = lambda td: PettingZooWrapper._step(reference, td)
+    reference = make_torchrl_env(task, batched_step=False, **kwargs)
     policy = OmniscientDistribute() if task == "distribute" else ManualColour()
     out = []
     for env in (fast, reference):

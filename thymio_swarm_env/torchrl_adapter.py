@@ -27,17 +27,22 @@ from .row import AGENT_PREFIX, ThymioRowEnv
 TASKS = {"distribute": DistributeEnv, "colour": ColourEnv}
 
 
-def make_torchrl_env(task: Literal["distribute", "colour"], device: str = "cpu", **kwargs: Any) -> ThymioPettingZooWrapper:
+def make_torchrl_env(
+    task: Literal["distribute", "colour"], device: str = "cpu", batched_step: bool = True, **kwargs: Any
+) -> ThymioPettingZooWrapper:
     """A task wrapped for torchrl; `kwargs` go to the task's constructor.
 
     With a variable `n_robots` the absent agents are masked (``("thymio", "mask")``) and their
-    actions ignored; the episode ends when all agents are done.
+    actions ignored; the episode ends when all agents are done. ``batched_step=False`` steps with
+    torchrl's own per-agent code instead (the same output, slower).
     """
     if task not in TASKS:
         raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
     variable = "n_robots" in kwargs and not isinstance(kwargs["n_robots"], (int, np.integer))
     env = TASKS[task](ignore_inactive_agent_actions=variable, **kwargs)
-    return ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
+    wrapper = ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
+    wrapper.batched_step = batched_step
+    return wrapper
 
 
 class ThymioPettingZooWrapper(PettingZooWrapper):
@@ -61,7 +66,12 @@ class ThymioPettingZooWrapper(PettingZooWrapper):
                 infos[agent] = _zeros(template)
         return observations, infos
 
+    #: Fill the outputs from stacked arrays; False steps with torchrl's own per-agent code.
+    batched_step = True
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not self.batched_step:
+            return super()._step(tensordict)
         observations, rewards, terminations, truncations, infos = self._step_parallel(tensordict)
         out = self.cached_step_output_zero.clone()
         self._update_agent_mask(out)
