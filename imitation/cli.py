@@ -79,7 +79,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
     p.add_argument("--lr", type=float, help="override the preset's learning rate")
-    p.add_argument("--unroll", type=int, default=2, help="steps per training sequence of the communicating networks (default 2); 0 = whole runs")
+    p.add_argument("--unroll", type=int, default=None,
+                   help="steps per training sequence of the communicating networks, 0 = whole runs "
+                        "(default: the preset's; 2 in the thesis)")  # fmt: skip
     p.add_argument("--quantise", action=argparse.BooleanOptionalAction, default=None,
                    help="quantise messages in training as the robots do, int(m*1024)/1024 with a straight-through "
                         "gradient (default: off for the thesis preset, on for fast and quick)")  # fmt: skip
@@ -130,7 +132,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
     input_name = args.input or ("messages" if args.model == "colour" else "all_sensors")
     config = TrainConfig.preset(
         args.preset, args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-        seed=args.seed, unroll=None if args.unroll == 0 else args.unroll, quantise=args.quantise,
+        seed=args.seed, quantise=args.quantise, **({} if args.unroll is None else {"unroll": args.unroll or None}),
     )  # fmt: skip
     out = args.out or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
     result = train(dataset, config, out, resume=args.resume)

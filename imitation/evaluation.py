@@ -18,7 +18,7 @@ from tensordict.nn import TensorDictModule
 from . import experts
 from .batched_env import DEFAULT_MAX_STEPS, RowConfig, RowsEnv
 from .dataset import end_payload
-from .models import DistributedNet, deploy, needs_random_start
+from .models import ColourNet, DistributedNet, deploy, needs_random_start
 from .training import distributed_samples, sequence_samples
 
 CONTROLLER_NAMES = ("omniscient", "manual", "distributed", "communication", "colour")
@@ -140,13 +140,17 @@ def wrong_colours(td: TensorDict) -> np.ndarray:
 
 # ---------------------------------------------------------------------- offline metrics
 def offline_predictions(model: torch.nn.Module, td: TensorDict, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(prediction, target) over every agent and recorded step of the runs in `td`.
+    """(prediction, target) over every agent and every step of the runs in `td` that the thesis recorded.
 
     The distributed network predicts each sample; the communicating networks are unrolled over
     whole runs from random initial messages, as they run on the robots. Targets are the expert's
-    speed, or the goal colour with the colour network predicting P(blue).
+    speed, or the goal colour with the colour network predicting P(blue). For task "distribute" only
+    the steps before a run is solved count, also in a dataset that recorded whole episodes, so that
+    "R²" compares with the thesis's.
     """
     td = td.to_tensordict()
+    if not isinstance(model, ColourNet):
+        td["valid"] = td["valid"] & ~(torch.cumsum(td["solved"].long(), dim=1) > 0)
     model.eval()
     with torch.no_grad():
         if isinstance(model, DistributedNet):

@@ -109,7 +109,12 @@ THESIS = {
 
 @dataclass(frozen=True)
 class Preset:
-    """Sizes of a reproduction: demonstration runs, training preset, closed-loop runs, scaling study."""
+    """Sizes of a reproduction: demonstration runs, training preset, closed-loop runs, scaling study.
+
+    `full_episodes` records "distribute" demonstrations for the whole episode instead of stopping
+    once solved as the thesis did: the networks then also see the expert hold the goal, which the
+    thesis's data never shows them. "R²" is always computed on the steps the thesis recorded.
+    """
 
     name: str
     runs: int
@@ -117,12 +122,13 @@ class Preset:
     eval_runs: int
     scaling_ns: tuple[int, ...]
     scaling_runs: int
+    full_episodes: bool = False
 
 
 PRESETS = {
     "thesis": Preset("thesis", 1000, "thesis", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
-    "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
-    "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20),
+    "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
+    "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True),
 }
 
 
@@ -147,7 +153,8 @@ def _order() -> list[str]:
 
 def dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig:
     """The demonstrations an experiment trains on."""
-    return DatasetConfig(exp.task, exp.rows, runs=preset.runs, seed=seed)
+    stop = False if preset.full_episodes else None
+    return DatasetConfig(exp.task, exp.rows, runs=preset.runs, seed=seed, stop_when_done=stop)
 
 
 def _final(values: list[float]) -> float:

@@ -28,8 +28,9 @@ from .dataset import INPUTS, Dataset, sensing
 from .models import MODEL_KINDS, make_model, save_model
 
 #: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4. "fast" trains the
-#: sequence networks with larger batches and a larger learning rate, for the same quality in a
-#: fraction of the time. "quick" is a smoke run of a few minutes for the whole pipeline.
+#: communicating networks on whole runs (trained on 2-step sequences their messages drift over an
+#: episode) with a larger learning rate for fewer epochs, with the messages quantised as on the
+#: robots. "quick" is a smoke run of the whole grid in a few minutes.
 PRESETS: dict[str, dict[str, dict]] = {
     "thesis": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
@@ -38,13 +39,13 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
     "fast": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 100, "quantise": True},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 30, "quantise": True},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 30, "quantise": True, "unroll": None},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
     },
     "quick": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 25, "quantise": True},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 15, "quantise": True},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 15, "quantise": True, "unroll": None},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 10, "quantise": True, "unroll": None},
     },
 }
 
@@ -97,7 +98,8 @@ class TrainConfig:
             raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
         if model not in MODEL_KINDS:
             raise ValueError(f"model must be one of {MODEL_KINDS}, got {model!r}")
-        values = {**PRESETS[preset][model], **{k: v for k, v in overrides.items() if v is not None}}
+        # None means "the preset's value"; pass unroll=None explicitly in the preset for whole runs.
+        values = {**PRESETS[preset][model], **{k: v for k, v in overrides.items() if v is not None or k == "unroll"}}
         return cls(model=model, input=input, **values)
 
     @property

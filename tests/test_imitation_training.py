@@ -94,7 +94,7 @@ def test_trained_model_beats_untrained_in_closed_loop(distribute, tmp_path):
 
 
 def test_colour_network_learns_from_messages(colour, tmp_path):
-    result = train(colour, TrainConfig.preset("quick", "colour", "messages", epochs=8), tmp_path, progress=False)
+    result = train(colour, TrainConfig.preset("quick", "colour", "messages", epochs=8, unroll=2), tmp_path, progress=False)
     pred, target = offline_predictions(load_model(result.model_path), colour.split("val"))
     assert auc(pred, target) > 0.9
 

@@ -1,0 +1,62 @@
+"""Training speed of the thesis's networks on a 1000-run dataset (N = 5, avg_gap 8).
+
+Times a few epochs of each network with the thesis's hyper-parameters and extrapolates to the
+thesis's epoch counts (the original code needed about 20 minutes for the 500 epochs of one
+communication network on this kind of machine), and times the `fast` preset's communication and
+colour training in full.
+
+    python benchmarks/train_speed.py            # about 2 minutes
+    python benchmarks/train_speed.py --epochs 10
+
+Prints a table and writes ``benchmarks/results/train_speed.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from imitation.batched_env import RowConfig
+from imitation.dataset import DatasetConfig, collect, load_dataset
+from imitation.training import PRESETS, TrainConfig, train
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--epochs", type=int, default=5, help="epochs timed per thesis network (default 5)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = RowConfig(5, 8.0)
+    results = []
+    with tempfile.TemporaryDirectory() as root:
+        datasets = {task: load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0), root, progress=False))
+                    for task in ("distribute", "colour")}  # fmt: skip
+        jobs = [("thesis", "distributed", "prox_values"), ("thesis", "communication", "prox_values"), ("thesis", "colour", "messages"),
+                ("fast", "communication", "prox_values"), ("fast", "colour", "messages")]  # fmt: skip
+        for preset, model, input_name in jobs:
+            full_epochs = PRESETS[preset][model]["epochs"]
+            epochs = min(args.epochs, full_epochs) if preset == "thesis" else full_epochs
+            config = TrainConfig.preset(preset, model, input_name, epochs=epochs)
+            dataset = datasets[config.task]
+            start = time.perf_counter()
+            result = train(dataset, config, Path(root) / f"{preset}_{model}", progress=False)
+            seconds = time.perf_counter() - start
+            row = {"preset": preset, "model": model, "epochs_timed": epochs, "seconds": seconds,
+                   "seconds_for_preset": seconds / epochs * full_epochs, "preset_epochs": full_epochs,
+                   "best_val_loss": result.best_val_loss}  # fmt: skip
+            results.append(row)
+            print(f"{preset:<7}{model:<14}{epochs:>4} epochs {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
+                  f"val loss {result.best_val_loss:.4g}")  # fmt: skip
+    out = Path(__file__).parent / "results" / "train_speed.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(results, indent=1))
+    print(out)
+
+
+if __name__ == "__main__":
+    main()
