@@ -133,6 +133,8 @@ class TorchRLPolicy:
         self.policy = policy
         self.env = env
         self.group = group
+        # Made once: building a zero action from the spec costs more than the controller.
+        self._zero_action = env.full_action_spec[group, "action"].zero()
 
     @property
     def _task(self) -> ThymioRowEnv:
@@ -144,20 +146,18 @@ class TorchRLPolicy:
         observation = td.get((self.group, "observation"))
         rows = [task.possible_agents.index(a) for a in task.agents]
         if task.flat_observation:
-            obs = {a: observation[r].cpu().numpy() for a, r in zip(task.agents, rows)}
+            flat = observation.cpu().numpy()
+            obs = {a: flat[r] for a, r in zip(task.agents, rows)}
         else:
-            obs = {a: {k: v[r].cpu().numpy() for k, v in observation.items()} for a, r in zip(task.agents, rows)}
+            arrays = {k: v.cpu().numpy() for k, v in observation.items()}
+            obs = {a: {k: v[r] for k, v in arrays.items()} for a, r in zip(task.agents, rows)}
         actions = self.policy(obs, task)
-        spec = self.env.full_action_spec[self.group, "action"]
-        action = spec.zero()
+        action = self._zero_action.clone()
         if task.flat_action:
-            values = torch.as_tensor(np.stack([actions[a] for a in task.agents]), dtype=action.dtype)
-            action[rows] = values.to(action.device)
+            action[rows] = _stack(action, [actions[a] for a in task.agents])
         else:
-            # Iterating a TensorDict runs over its batch dimension: ask for the keys.
-            for field in action.keys():  # noqa: SIM118
-                values = np.stack([np.asarray(actions[a][field]).reshape(-1) for a in task.agents])
+            for field in action.keys():  # noqa: SIM118 (iterating a TensorDict runs over its batch)
                 target = action.get(field)
-                target[rows] = torch.as_tensor(values, dtype=target.dtype, device=target.device).reshape(target[rows].shape)
+                target[rows] = _stack(target, [actions[a][field] for a in task.agents])
         td.set((self.group, "action"), action)
         return td
