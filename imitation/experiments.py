@@ -123,12 +123,13 @@ class Preset:
     scaling_ns: tuple[int, ...]
     scaling_runs: int
     full_episodes: bool = False
+    response_samples: int = 100
 
 
 PRESETS = {
     "thesis": Preset("thesis", 1000, "thesis", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
     "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
-    "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True),
+    "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
 }
 
 
@@ -237,7 +238,7 @@ def run_experiment(name: str, preset: Preset, root: str | Path, *, seed: int = 0
         plots.trajectories(td, out / "trajectories.png", colour_by_message=exp.model == "communication")
         plots.control_over_time(td, out / "control.png")
         plots.response_to_sensing(*response_to_sensing(model), out / "response_sensing.png")
-        plots.response_to_position(*response_to_position(model, seed=seed), out / "response_position.png")
+        plots.response_to_position(*response_to_position(model, seed=seed, samples=preset.response_samples), out / "response_position.png")
     else:
         plots.wrong_colours({k: (v["wrong_mean"], v["wrong_std"]) for k, v in results["closed_loop"].items()}, out / "wrong_colours.png")
         plots.messages_over_time(tds[exp.model], out / "messages.png")
