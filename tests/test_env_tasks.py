@@ -248,3 +248,14 @@ def test_whole_episodes_are_deterministic(cls) -> None:
     x = first.state_dict()["positions"]
     first.reset()
     assert not np.array_equal(x, first.state_dict()["positions"])
+
+
+def test_the_ends_are_walls_that_inner_robots_cannot_push() -> None:
+    env = DistributeEnv(n_robots=3, avg_gap=2, max_cycles=20, **NOISELESS)
+    env.reset(seed=0, options={"positions": [0.0, 12.0, 26.0]})
+    for speed in (-16.6, 16.6):
+        for _ in range(5):
+            env.step(zero_actions(env, speed))
+        x = env.state_dict()["positions"][:, 0]
+        assert x[0] == 0.0 and x[2] == 26.0
+        assert 11.0 - 1e-6 <= x[1] - x[0] and 11.0 - 1e-6 <= x[2] - x[1]

@@ -127,3 +127,26 @@ def test_robots_collide_at_any_angle():
         world.motor_targets[0] = (8.0, 9.0)
         world.step(0.1)
         assert hulls_overlap(world, 0, 1) < 1e-3
+
+
+def test_a_fixed_robot_is_a_wall():
+    world = World(seed=0, sensor_noise=False, motor_noise=False)
+    world.add_robots([(0.0, 0.0), (11.5, 0.0)], fixed=[False, True])
+    world.motor_targets[:] = 10.0  # the fixed robot's own wheels are ignored too
+    for _ in range(10):
+        world.step(0.1)
+        assert hulls_overlap(world, 0, 1) < 1e-6
+    np.testing.assert_allclose(world.positions, [(0.5, 0.0), (11.5, 0.0)], atol=1e-6)
+    assert np.all(world.wheel_speeds[1] == 0)
+
+
+def test_sense_updates_readings_without_moving():
+    world = World(seed=0, sensor_noise=False, motor_noise=False)
+    world.add_robots([(0.0, 0.0), (20.0, 0.0)])
+    world.comm_enabled[:] = True
+    world.comm_tx[:] = [3, 4]
+    assert len(world.comm_receiver) == 0
+    world.motor_targets[:] = 5.0
+    world.sense()
+    assert sorted(world.comm_payload.tolist()) == [3, 4]
+    np.testing.assert_array_equal(world.positions, [(0.0, 0.0), (20.0, 0.0)])

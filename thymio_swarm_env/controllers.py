@@ -124,8 +124,7 @@ def response_tables() -> ResponseTables:
         x = np.array([0.0, ROW_SPACING_CM + g, 2 * (ROW_SPACING_CM + g)])
         world.add_robots(np.column_stack([x, np.zeros(3)]), np.zeros(3))
         world.comm_enabled[:] = True
-        # Teleporting in place senses again, now with every robot broadcasting.
-        world.set_poses(np.arange(3), world.positions, world.angles)
+        world.sense()
         back = list(BACK_SENSORS)
         rows.append(
             (

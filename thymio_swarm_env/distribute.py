@@ -63,8 +63,8 @@ class DistributeEnv(ThymioRowEnv):
     4 s; the thesis recorded at most 38). Agents leave `agents` when the episode ends.
 
     ## End robots
-    Their motors are at 0 and they broadcast `end_message`. They are ordinary simulated robots, as
-    in the thesis's Enki setup: an inner robot that drives into an end pushes it (SPEC 2.3).
+    They never move and broadcast `end_message` (SPEC 3.2): they are fixed in the simulator, so an
+    inner robot that drives into an end is stopped by it as by a wall.
 
     ## Infos (per agent)
     ``index``, ``position`` (x, cm), ``goal`` (x, cm), ``distance_to_goal`` (cm), ``goal_colour``

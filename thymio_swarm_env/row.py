@@ -285,7 +285,10 @@ class ThymioRowEnv(ParallelEnv):
         self.goal_colours = goal_colours(n)
         self.world = World(seed=int(rng.integers(2**63)), sensor_noise=self.sensor_noise, motor_noise=self.motor_noise)
         positions = np.column_stack([x, np.zeros(n)])
-        self.world.add_robots(positions, np.zeros(n))
+        # The ends are passive walls (SPEC 3.2): a robot that runs into one cannot move it.
+        ends = np.zeros(n, dtype=bool)
+        ends[[0, -1]] = True
+        self.world.add_robots(positions, np.zeros(n), fixed=ends)
         self.colours = np.full(n, NO_COLOUR, dtype=np.int64)
         self._reset_task()
         # Every robot has broadcast once before the first observation: the ends their end_message,
@@ -294,7 +297,7 @@ class ThymioRowEnv(ParallelEnv):
         w.comm_enabled[:] = True
         w.comm_tx[[0, -1]] = self.end_message
         self._show_colours()
-        w.set_poses(np.arange(n), positions, np.zeros(n))
+        w.sense()
         self.num_cycles = 0
         self._distances = np.abs(w.positions[:, 0] - self.goals)
         self.agents = [agent_name(i) for i in self.inner]

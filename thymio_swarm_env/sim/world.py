@@ -111,8 +111,8 @@ class World:
     Array interface (one row per robot, in the order they were added): `positions` (N, 2) cm,
     `angles` (N,) rad, `motor_targets` (N, 2) cm/s (left, right; writable), `wheel_speeds`
     (N, 2) cm/s, `prox_values` (N, 7), `ray_distances` (N, 7, 5) cm, `comm_enabled` (N,) bool
-    (writable), `comm_tx` (N,) int (writable), `led_top` (N, 3) in [0, 1] (writable),
-    `prox_comm` (N, 7), and the events of the last step as parallel arrays `comm_receiver`,
+    (writable), `comm_tx` (N,) int (writable), `led_top` (N, 3) in [0, 1] (writable), `fixed`
+    (N,) bool (writable: fixed robots never move), `prox_comm` (N, 7), and the events of the last step as parallel arrays `comm_receiver`,
     `comm_sender`, `comm_payload` (E,) and `comm_intensities` (E, 7).
     """
 
@@ -144,6 +144,7 @@ class World:
         self.comm_enabled = np.empty(0, dtype=bool)
         self.comm_tx = np.empty(0, dtype=np.int64)
         self.led_top = np.empty((0, 3))
+        self.fixed = np.empty(0, dtype=bool)
         self.ray_distances = np.empty((0, N_SENSORS, N_RAYS))
         self.prox_values = np.empty((0, N_SENSORS))
         self.prox_comm = np.empty((0, N_SENSORS))
@@ -165,8 +166,16 @@ class World:
                 self._robots[i] = Thymio2._attached(self, i)
         return list(self._robots)  # type: ignore[arg-type]
 
-    def add_robots(self, positions: np.ndarray | Sequence, angles: np.ndarray | Sequence | float = 0.0) -> np.ndarray:
+    def add_robots(
+        self,
+        positions: np.ndarray | Sequence,
+        angles: np.ndarray | Sequence | float = 0.0,
+        fixed: np.ndarray | Sequence | bool = False,
+    ) -> np.ndarray:
         """Add robots at the given poses, positions (K, 2) in cm and angles (K,) in rad.
+
+        `fixed` robots never move: their wheels are ignored and a robot that runs into one is
+        pushed back the whole overlap, as by a wall (the passive ends of a row, SPEC 3.2).
 
         Returns the indices of the new robots. Sensing is updated at once, so the new robots'
         readings are valid before the first step.
@@ -175,7 +184,11 @@ class World:
         if positions.ndim != 2 or positions.shape[1] != 2:
             raise ValueError(f"positions must have shape (K, 2), got {positions.shape}")
         k = len(positions)
-        angles = np.broadcast_to(np.asarray(angles, dtype=float), (k,)).copy()
+        try:
+            angles = np.broadcast_to(np.asarray(angles, dtype=float), (k,)).copy()
+            fixed = np.broadcast_to(np.asarray(fixed, dtype=bool), (k,)).copy()
+        except ValueError as error:
+            raise ValueError(f"angles and fixed must be scalars or have shape ({k},): {error}") from None
         _check_finite("position", positions)
         _check_finite("angle", angles)
         first = self.n_robots
@@ -196,6 +209,7 @@ class World:
         self.comm_enabled = np.concatenate([self.comm_enabled, np.zeros(k, dtype=bool)])
         self.comm_tx = np.concatenate([self.comm_tx, np.zeros(k, dtype=np.int64)])
         self.led_top = np.concatenate([self.led_top, np.zeros((k, 3))])
+        self.fixed = np.concatenate([self.fixed, fixed])
         self._index_bodies()
         self._sense()
         return np.arange(first, first + k)
@@ -260,7 +274,7 @@ class World:
         speeds = self.motor_targets
         if self.motor_noise:
             speeds = speeds * (1 + self.rng.uniform(-MOTOR_NOISE_FRACTION, MOTOR_NOISE_FRACTION, (n, 2)))
-        speeds = np.clip(speeds, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+        speeds = np.where(self.fixed[:, None], 0.0, np.clip(speeds, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S))
         self.wheel_speeds = speeds
         v = speeds.mean(axis=1)
         omega = (speeds[:, 1] - speeds[:, 0]) / WHEEL_DISTANCE_CM
@@ -276,14 +290,17 @@ class World:
         self._separate(dt)
 
     def _separate(self, dt: float) -> None:
-        """Push overlapping robots apart along the minimum translation vector, half each."""
+        """Push overlapping robots apart along the minimum translation vector: half each (equal
+        masses), or all of it for the one that is not fixed."""
+        movable = (~self.fixed).astype(float)
         for _ in range(COLLISION_PASSES):
             a, b, shift = self._overlaps()
             if len(a) == 0:
                 return
+            share_a = movable[a] / (movable[a] + movable[b])
             moved = np.zeros_like(self.positions)
-            np.add.at(moved, a, -shift)
-            np.add.at(moved, b, shift)
+            np.add.at(moved, a, -shift * share_a[:, None])
+            np.add.at(moved, b, shift * (1 - share_a)[:, None])
             self.positions += moved
             self._push_poses()
             # Detect again at the separated poses without moving anything.
@@ -291,6 +308,7 @@ class World:
             self._space.step(dt)
 
     def _overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pairs (a, b) of overlapping robots, not both fixed, and the translation of b out of a."""
         buf = pymunk.batch.Buffer()
         pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
         ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
@@ -304,8 +322,9 @@ class World:
         order = np.argsort(self._body_ids)
         a = order[np.searchsorted(self._body_ids, ints[keep, 0], sorter=order)]
         b = order[np.searchsorted(self._body_ids, ints[keep, 1], sorter=order)]
-        shift = floats[keep, :2] * (depth[keep, None] / 2)
-        return a, b, shift
+        movable = ~(self.fixed[a] & self.fixed[b])
+        shift = floats[keep, :2] * depth[keep, None]
+        return a[movable], b[movable], shift[movable]
 
     # ------------------------------------------------------------------ pymunk bookkeeping
     def _index_bodies(self) -> None:
@@ -339,6 +358,15 @@ class World:
         cos, sin = np.cos(self.angles)[:, None], np.sin(self.angles)[:, None]
         points = self.positions[:, None, :] + rotate(SENSOR_POS_CM, cos, sin)
         return points, self.angles[:, None] + SENSOR_AXIS_RAD
+
+    def sense(self) -> None:
+        """Sense and communicate again in the current configuration, without moving anything.
+
+        For a change that should show before the next step, such as enabling communication after
+        building a world (new noise is drawn).
+        """
+        self._validate_inputs()
+        self._sense()
 
     def _sense(self) -> None:
         points, axes = self.sensor_frames()
