@@ -141,7 +141,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
     from .evaluation import closed_loop, make_controller
-    from .experiments import _closed_loop_summary
+    from .experiments import closed_loop_summary
     from .models import load_model
 
     model = load_model(args.model)
@@ -154,7 +154,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     for name in ("omniscient", "manual", model.kind):
         ctrl = make_controller(name, task, model=model, sensing=sensing)
         td = closed_loop(ctrl, task, rows, args.runs, args.seed, max_steps=args.max_steps)
-        summaries[name] = _closed_loop_summary(name, td, task)
+        summaries[name] = closed_loop_summary(name, td, task)
     results = {"model": str(args.model), "task": task, "rows": rows.label(), "closed_loop": summaries}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     _plot(results, out)

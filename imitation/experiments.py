@@ -167,7 +167,9 @@ def _steps_to(values: list[float], threshold: float) -> int | None:
     return below[0] if below else None
 
 
-def _closed_loop_summary(name: str, td, task: str) -> dict:
+def closed_loop_summary(name: str, td, task: str) -> dict:
+    """The closed-loop figures of one controller: distance statistics over time (honest and
+    original), final distance and steps to 1 cm; or wrong colours per step and the final fraction."""
     if task == "distribute":
         honest = distance_over_time(td, "honest")
         original = distance_over_time(td, "original")
@@ -230,7 +232,7 @@ def run_experiment(name: str, preset: Preset, root: str | Path, *, seed: int = 0
         "manual": closed_loop(make_controller("manual", exp.task, sensing=sensing_name), exp.task, exp.rows, runs, eval_seed),
         exp.model: closed_loop(make_controller(exp.model, exp.task, model=model), exp.task, exp.rows, runs, eval_seed),
     }
-    results["closed_loop"] = {k: _closed_loop_summary(k, td, exp.task) for k, td in tds.items()}
+    results["closed_loop"] = {k: closed_loop_summary(k, td, exp.task) for k, td in tds.items()}
     if exp.task == "distribute":
         plots.distance_over_time({k: v["honest"] for k, v in results["closed_loop"].items()}, out / "distance.png", "honest")
         plots.distance_over_time({k: v["original"] for k, v in results["closed_loop"].items()}, out / "distance_original.png", "original")

@@ -28,9 +28,10 @@ from .dataset import INPUTS, Dataset, sensing
 from .models import MODEL_KINDS, make_model, save_model
 
 #: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4. "fast" trains the
-#: communicating networks on whole runs (trained on 2-step sequences their messages drift over an
-#: episode) with a larger learning rate for fewer epochs, with the messages quantised as on the
-#: robots. "quick" is a smoke run of the whole grid in a few minutes.
+#: communication network on the thesis's 2-step sequences with batches of 100 at lr 0.01 for 30
+#: epochs, and the colour network on whole runs (trained on 2-step sequences its messages drift
+#: over an episode), both with the messages quantised as on the robots. "quick" is a smoke run of
+#: the whole grid in a few minutes.
 PRESETS: dict[str, dict[str, dict]] = {
     "thesis": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
@@ -39,12 +40,12 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
     "fast": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 30, "quantise": True, "unroll": None},
+        "communication": {"lr": 0.01, "batch_size": 100, "epochs": 30, "quantise": True},
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
     },
     "quick": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 15, "quantise": True, "unroll": None},
+        "communication": {"lr": 0.01, "batch_size": 100, "epochs": 15, "quantise": True},
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 10, "quantise": True, "unroll": None},
     },
 }
