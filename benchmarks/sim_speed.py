@@ -44,7 +44,9 @@ def steps_per_second(world: World, seconds: float) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 50, 200], help="row sizes N")
     parser.add_argument("--repeats", type=int, default=7, help="timed runs per figure (the median is kept)")
     parser.add_argument("--seconds", type=float, default=0.5, help="minimum duration of one timed run")

@@ -24,7 +24,12 @@ def run(world: World, steps: int = 40) -> list[np.ndarray]:
     for t in range(steps):
         world.motor_targets[:] = np.sin(t + np.arange(world.n_robots))[:, None] * 12.0
         world.step(0.1)
-        trace += [world.positions.copy(), world.angles.copy(), world.prox_values.copy(), world.prox_comm.copy()]
+        trace += [
+            world.positions.copy(),
+            world.angles.copy(),
+            world.prox_values.copy(),
+            world.prox_comm.copy(),
+        ]
     return trace
 
 
@@ -63,7 +68,7 @@ def test_pyenki_face_reads_and_writes_the_world():
 
 def test_control_step_is_called_each_step_like_pyenki():
     class Forward(Thymio2):
-        def controlStep(self, dt: float) -> None:  # noqa: N802
+        def controlStep(self, dt: float) -> None:
             self.motor_left_target = self.motor_right_target = 10.0
 
     world = World(seed=0, sensor_noise=False, motor_noise=False)

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import read_csv
+
 from thymio_swarm_env.sim import World
 
 SIDES = {"front": 1.0, "back": -1.0}
@@ -49,7 +49,10 @@ def test_communication_matches_enki_without_noise(enki_dir, side):
     assert len(rows) == 221
     for row in rows:
         world = pair_world(row["gap_cm"], side, comm=True)
-        for receiver, prefix, n_col, sender_tx in ((0, "int", "n_events_A", 222), (1, "B_int", "n_events_B", 111)):
+        for receiver, prefix, n_col, sender_tx in (
+            (0, "int", "n_events_A", 222),
+            (1, "B_int", "n_events_B", 111),
+        ):
             n_events, ours, payload = event_from(world, receiver)
             enki = np.array([row[f"{prefix}{i}"] for i in range(7)])
             where = f"{side} gap {row['gap_cm']} receiver {receiver}"
@@ -69,6 +72,7 @@ def test_communication_matches_enki_without_noise(enki_dir, side):
 def test_proximity_range_limits(side):
     """SPEC 2.4: side sensors see a robot ahead up to 7.5 cm, the centre one up to 11.25 cm, the
     back ones up to 10.5 cm."""
+
     def last_seen(sensor: int) -> float:
         gaps = np.arange(0, 20.01, 0.25)
         seen = [g for g in gaps if pair_world(g, side).prox_values[0, sensor] > 0]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import reverse_pairs
 from .robot import (
     COMM_CUTOFF,
     COMM_D_OFFSET_CM,
@@ -17,7 +18,6 @@ from .robot import (
     RECEIVER_HALF_ANGLE_RAD,
     SLICE_MARGIN_CM,
 )
-from .geometry import reverse_pairs
 
 #: Each sensor emits in the 4 slices between its 5 ray directions.
 _SLICE_EDGES = RAY_OFFSETS_RAD
@@ -38,7 +38,9 @@ def apply_cutoff(i: np.ndarray) -> np.ndarray:
 
 def intensity(s: np.ndarray) -> np.ndarray:
     """Received intensity from the summed slice weights S, with the cut-off at 1400 applied."""
-    return apply_cutoff(COMM_MAX / (1 + np.divide(1.0, s * COMM_GAIN, out=np.full_like(s, np.inf), where=s > 0)))
+    return apply_cutoff(
+        COMM_MAX / (1 + np.divide(1.0, s * COMM_GAIN, out=np.full_like(s, np.inf), where=s > 0))
+    )
 
 
 def transmit(
@@ -94,14 +96,14 @@ def transmit(
     radii = slice_radii(ray_distances).reshape(-1, N_SLICES)
     inside = (upper >= 1) & (upper <= N_SLICES)
     main = np.minimum(np.maximum(upper - 1, 0), N_SLICES - 1)
-    on_edge = (upper >= 2) & (upper <= N_SLICES + 1) & (a_emit == _SLICE_EDGES[np.minimum(upper - 1, N_SLICES)])
+    on_edge = (
+        (upper >= 2) & (upper <= N_SLICES + 1) & (a_emit == _SLICE_EDGES[np.minimum(upper - 1, N_SLICES)])
+    )
     previous = np.maximum(main - 1, 0)
     count = (inside & (d <= radii[emitter, main])).astype(float) + (on_edge & (d <= radii[emitter, previous]))
     weight = count * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
     if angular_weights:
-        weight = weight * (
-            np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT
-        )
+        weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)
     # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
     gap = np.maximum(d - COMM_D_OFFSET_CM, 1e-9)
     s = np.bincount(p * N_SENSORS + r, weights=weight / (gap * gap), minlength=len(pairs) * N_SENSORS)

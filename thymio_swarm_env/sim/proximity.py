@@ -51,7 +51,16 @@ def ray_distances(
     points = sensor_points.reshape(-1, 2)
     ray_id = sensor[:, None] * N_RAYS + _RAY_INDEX
     return cast_rays(
-        points[sensor, 0], points[sensor, 1], ux, uy, ray_id, n * N_SENSORS * N_RAYS, centres, cos, sin, target[p],
+        points[sensor, 0],
+        points[sensor, 1],
+        ux,
+        uy,
+        ray_id,
+        n * N_SENSORS * N_RAYS,
+        centres,
+        cos,
+        sin,
+        target[p],
         RAY_LENGTH_CM,
     ).reshape(n, N_SENSORS, N_RAYS)
 
@@ -75,7 +84,9 @@ def proximity_response(d: np.ndarray) -> np.ndarray:
     """Noise-free reading (0 ... 4505) of each sensor from its five ray distances (..., 5), in cm."""
     z = central_incidence(d)
     denominator = PROX_M * z
-    ratio = np.divide(2 * (d[..., CENTRAL_RAY] - PROX_C_CM) ** 2, denominator, out=np.zeros_like(z), where=z > 0)
+    ratio = np.divide(
+        2 * (d[..., CENTRAL_RAY] - PROX_C_CM) ** 2, denominator, out=np.zeros_like(z), where=z > 0
+    )
     v = np.where(z > 0, PROX_MAX / (1 + ratio), 0.0)
     return np.where((d <= PROX_C_CM).any(axis=-1), PROX_MAX, v)
 

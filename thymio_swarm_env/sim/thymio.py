@@ -55,7 +55,7 @@ class Thymio2:
         self.prox_comm_tx = init["prox_comm_tx"]
         self.set_led_top(*init["led_top"])
 
-    def controlStep(self, dt: float) -> None:  # noqa: N802 (pyenki's name)
+    def controlStep(self, dt: float) -> None:
         """Called by the world at the start of each step; override it to write a controller."""
 
     @property

@@ -21,8 +21,9 @@ set before `step(dt)` moves the robot during that same step (observe, act, advan
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pymunk
@@ -94,7 +95,9 @@ class ProxCommEvent:
 def _check_finite(name: str, value: np.ndarray) -> None:
     if not np.all(np.isfinite(value)):
         bad = np.flatnonzero(~np.isfinite(np.asarray(value, dtype=float).reshape(len(value), -1)).all(axis=1))
-        raise ValueError(f"{name} must be finite; robot(s) {bad.tolist()} have {np.asarray(value)[bad].tolist()}")
+        raise ValueError(
+            f"{name} must be finite; robot(s) {bad.tolist()} have {np.asarray(value)[bad].tolist()}"
+        )
 
 
 class World:
@@ -229,7 +232,12 @@ class World:
         if type(robot).controlStep is not Thymio2.controlStep:
             self._controlled.append(robot)
 
-    def set_poses(self, indices: np.ndarray | Sequence[int] | int, positions: np.ndarray | Sequence, angles: np.ndarray | Sequence | float | None = None) -> None:
+    def set_poses(
+        self,
+        indices: np.ndarray | Sequence[int] | int,
+        positions: np.ndarray | Sequence,
+        angles: np.ndarray | Sequence | float | None = None,
+    ) -> None:
         """Move robots to new poses (teleport). Sensing is updated at once."""
         idx = np.atleast_1d(np.asarray(indices, dtype=np.intp))
         if np.any((idx < 0) | (idx >= self.n_robots)):
@@ -274,7 +282,9 @@ class World:
         speeds = self.motor_targets
         if self.motor_noise:
             speeds = speeds * (1 + self.rng.uniform(-MOTOR_NOISE_FRACTION, MOTOR_NOISE_FRACTION, (n, 2)))
-        speeds = np.where(self.fixed[:, None], 0.0, np.clip(speeds, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S))
+        speeds = np.where(
+            self.fixed[:, None], 0.0, np.clip(speeds, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+        )
         self.wheel_speeds = speeds
         v = speeds.mean(axis=1)
         omega = (speeds[:, 1] - speeds[:, 0]) / WHEEL_DISTANCE_CM
@@ -376,10 +386,16 @@ class World:
         # Conservative culls: which sensors of each robot may see (rays, emitter slices) and hear
         # (receiver sectors) each of its neighbours.
         sees, hears = cone_may_reach(
-            points[owner], axis_vectors[owner], self.positions[target][:, None, :],
-            (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD), max(RAY_LENGTH_CM, COMM_RANGE_CM), HULL_BOUNDING_RADIUS_CM,
+            points[owner],
+            axis_vectors[owner],
+            self.positions[target][:, None, :],
+            (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD),
+            max(RAY_LENGTH_CM, COMM_RANGE_CM),
+            HULL_BOUNDING_RADIUS_CM,
         )
-        self.ray_distances = proximity.ray_distances(points, axis_vectors, self.positions, cos, sin, owner, target, sees)
+        self.ray_distances = proximity.ray_distances(
+            points, axis_vectors, self.positions, cos, sin, owner, target, sees
+        )
         prox = proximity.proximity_response(self.ray_distances)
         self.prox_values = proximity.apply_cutoff(self._noisy(prox))
         if self.comm_enabled.any():
@@ -417,7 +433,14 @@ class World:
         hears: np.ndarray,
     ) -> None:
         receiver, sender, intensities = communication.transmit(
-            points, axis_vectors, self.ray_distances, sender, receiver, sees, hears, self.comm_enabled,
+            points,
+            axis_vectors,
+            self.ray_distances,
+            sender,
+            receiver,
+            sees,
+            hears,
+            self.comm_enabled,
             self.comm_angular_weights,
         )
         # Receivers report integer intensities.
