@@ -170,6 +170,9 @@ def test_bad_led_and_shapes_are_rejected():
     world.add_object(robot)
     with pytest.raises(ValueError, match="set_led_top"):
         robot.set_led_top(red=1.5)
+    world.led_top[0] = (0.0, math.nan, 0.0)
+    with pytest.raises(ValueError, match="led_top"):
+        world.step(0.1)
     with pytest.raises(ValueError, match=r"shape \(K, 2\)"):
         world.add_robots([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="already in a world"):

@@ -115,8 +115,9 @@ class World:
     `angles` (N,) rad, `motor_targets` (N, 2) cm/s (left, right; writable), `wheel_speeds`
     (N, 2) cm/s, `prox_values` (N, 7), `ray_distances` (N, 7, 5) cm, `comm_enabled` (N,) bool
     (writable), `comm_tx` (N,) int (writable), `led_top` (N, 3) in [0, 1] (writable), `fixed`
-    (N,) bool (writable: fixed robots never move), `prox_comm` (N, 7), and the events of the last step as parallel arrays `comm_receiver`,
-    `comm_sender`, `comm_payload` (E,) and `comm_intensities` (E, 7).
+    (N,) bool (writable: fixed robots never move), `prox_comm` (N, 7), and the events of the last
+    step as parallel arrays `comm_receiver`, `comm_sender`, `comm_payload` (E,) and
+    `comm_intensities` (E, 7). The arrays are rebound at every step: read them from the world.
     """
 
     def __init__(
@@ -273,7 +274,10 @@ class World:
             raise ValueError(
                 f"prox_comm_tx must be an integer in 0 ... {MAX_PAYLOAD}; robot(s) {bad.tolist()} have {tx[bad].tolist()}"
             )
-        _check_finite("led_top", self.led_top)
+        led = self.led_top
+        bad = np.flatnonzero(~((led >= 0) & (led <= 1)).all(axis=1))
+        if len(bad):
+            raise ValueError(f"led_top channels must be in [0, 1]; robot(s) {bad.tolist()} have {led[bad].tolist()}")
 
     def _move(self, dt: float) -> None:
         n = self.n_robots
