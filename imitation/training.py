@@ -45,7 +45,7 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
     "quick": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
-        "communication": {"lr": 0.01, "batch_size": 100, "epochs": 15, "quantise": True},
+        "communication": {"lr": 0.01, "batch_size": 100, "epochs": 40, "quantise": True},
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 10, "quantise": True, "unroll": None},
     },
 }
