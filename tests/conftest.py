@@ -1,4 +1,4 @@
-"""Shared fixtures: the Enki reference data in ../shared/reference/enki/."""
+"""Shared fixtures: the Enki reference data (a copy of shared/reference/enki in tests/data/enki)."""
 
 from __future__ import annotations
 
@@ -13,17 +13,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def _reference_dir() -> Path:
+    """Enki's ground truth: a copy ships in tests/data/enki (from shared/reference/enki)."""
     env = os.environ.get("THYMIO_SWARM_ENKI_REFERENCE")
-    candidates = [Path(env)] if env else []
-    here = Path(__file__).resolve().parent.parent
-    candidates += [here.parent / "shared" / "reference" / "enki", here / "shared" / "reference" / "enki"]
-    for candidate in candidates:
-        if (candidate / "enki_prox_front_nonoise.csv").is_file():
-            return candidate
-    raise FileNotFoundError(
-        "Enki reference data not found; set THYMIO_SWARM_ENKI_REFERENCE to the folder with enki_*.csv "
-        f"(looked in {[str(c) for c in candidates]})"
-    )
+    candidate = Path(env) if env else Path(__file__).resolve().parent / "data" / "enki"
+    if not (candidate / "enki_prox_front_nonoise.csv").is_file():
+        raise FileNotFoundError(f"Enki reference data not found in {candidate} (THYMIO_SWARM_ENKI_REFERENCE overrides it)")
+    return candidate
 
 
 @pytest.fixture(scope="session")
