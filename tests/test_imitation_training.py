@@ -37,7 +37,8 @@ def colour(tmp_path_factory):
 
 
 def _config(model, input_name="prox_values", epochs=6, **kw):
-    return TrainConfig.preset("quick", model, input_name, epochs=epochs, **kw)
+    # Small batches: these datasets hold only a few hundred samples.
+    return TrainConfig(model, input_name, epochs=epochs, batch_size=10, lr=0.003, **kw)
 
 
 def test_loss_falls_and_is_logged(distribute, tmp_path):
