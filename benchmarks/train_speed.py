@@ -1,9 +1,9 @@
 """Training speed of the thesis's networks on a 1000-run dataset (N = 5, avg_gap 8).
 
-Times a few epochs of each network with the thesis's hyper-parameters and extrapolates to the
-thesis's epoch counts (the original code needed about 20 minutes for the 500 epochs of one
-communication network on this kind of machine), and times the `fast` preset's communication and
-colour training in full.
+Times a few epochs of each network with the thesis's hyper-parameters on the thesis's data (runs
+recorded until solved) and extrapolates to the thesis's epoch counts (the original code needed
+about 20 minutes for the 500 epochs of one communication network on this kind of machine), and
+times the `fast` preset's communication and colour training in full, on its whole-episode data.
 
     python benchmarks/train_speed.py            # about 2 minutes
     python benchmarks/train_speed.py --epochs 10
@@ -34,15 +34,17 @@ def main() -> None:
     rows = RowConfig(5, 8.0)
     results = []
     with tempfile.TemporaryDirectory() as root:
-        datasets = {task: load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0), root, progress=False))
-                    for task in ("distribute", "colour")}  # fmt: skip
+        # The fast preset's demonstrations record whole episodes (imitation.experiments.PRESETS).
+        datasets = {(task, preset): load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0, stop_when_done=stop),
+                                                         root, progress=False))
+                    for task in ("distribute", "colour") for preset, stop in (("thesis", None), ("fast", False))}  # fmt: skip
         jobs = [("thesis", "distributed", "prox_values"), ("thesis", "communication", "prox_values"), ("thesis", "colour", "messages"),
                 ("fast", "communication", "prox_values"), ("fast", "colour", "messages")]  # fmt: skip
         for preset, model, input_name in jobs:
             full_epochs = PRESETS[preset][model]["epochs"]
             epochs = min(args.epochs, full_epochs) if preset == "thesis" else full_epochs
             config = TrainConfig.preset(preset, model, input_name, epochs=epochs)
-            dataset = datasets[config.task]
+            dataset = datasets[config.task, preset]
             start = time.perf_counter()
             result = train(dataset, config, Path(root) / f"{preset}_{model}", progress=False)
             seconds = time.perf_counter() - start
