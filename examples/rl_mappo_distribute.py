@@ -26,7 +26,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from thymio_swarm_env.torchrl_adapter import make_torchrl_env
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--iterations", type=int, default=30, help="collect-and-train iterations")
+parser.add_argument("--iterations", type=int, default=20, help="collect-and-train iterations")
 parser.add_argument("--frames", type=int, default=2000, help="environment steps per iteration")
 parser.add_argument("--ippo", action="store_true", help="decentralised critic (IPPO) instead of MAPPO's")
 parser.add_argument("--seed", type=int, default=0)
