@@ -209,6 +209,7 @@ def run_experiment(name: str, preset: Preset, root: str | Path, *, seed: int = 0
     results: dict = {
         "experiment": exp.name,
         "description": exp.describe(),
+        "task": exp.task,
         "preset": preset.name,
         "dataset": ds.meta["name"],
         "train": {"epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "unroll": config.unroll,

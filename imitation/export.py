@@ -8,6 +8,7 @@ communicating networks, `message` in (0, 1) (send int(message * 1024)).
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import torch
@@ -44,16 +45,23 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     tmp = path.with_name(path.name + ".tmp")
     outputs = ["speed"] if isinstance(model, DistributedNet) else (["p_blue", "message"] if model.kind == "colour" else ["speed", "message"])
     example = torch.zeros(1, step_input_size(model))
-    torch.onnx.export(
-        _Step(model).eval(),
-        (example,),
-        str(tmp),
-        input_names=["x"],
-        output_names=outputs,
-        dynamic_shapes=({0: torch.export.Dim("batch")},),
-        dynamo=True,
-        verbose=False,
-    )
+    # The exporter logs a warning for every torchvision operator it cannot register; none is used here.
+    onnx_logger = logging.getLogger("torch.onnx")
+    level = onnx_logger.level
+    onnx_logger.setLevel(logging.ERROR)
+    try:
+        torch.onnx.export(
+            _Step(model).eval(),
+            (example,),
+            str(tmp),
+            input_names=["x"],
+            output_names=outputs,
+            dynamic_shapes=({0: torch.export.Dim("batch")},),
+            dynamo=True,
+            verbose=False,
+        )
+    finally:
+        onnx_logger.setLevel(level)
     onnx.checker.check_model(onnx.load(str(tmp)))
     tmp.replace(path)
     return path
