@@ -60,7 +60,9 @@ def rows_env(rows: RowConfig, batch_rows: int, runs: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--runs", type=int, default=200, help="runs timed per configuration (default 200)")
     args = parser.parse_args()
     torch.set_num_threads(1)

@@ -27,7 +27,9 @@ from imitation.training import PRESETS, TrainConfig, train
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--epochs", type=int, default=5, help="epochs timed per thesis network (default 5)")
     args = parser.parse_args()
     torch.set_num_threads(1)

@@ -15,7 +15,14 @@ import torch
 
 from imitation.batched_env import RowConfig
 from imitation.dataset import DatasetConfig, collect, load_dataset
-from imitation.evaluation import auc, closed_loop, colour_accuracy, make_controller, offline_predictions, wrong_colours
+from imitation.evaluation import (
+    auc,
+    closed_loop,
+    colour_accuracy,
+    make_controller,
+    offline_predictions,
+    wrong_colours,
+)
 from imitation.models import load_model
 from imitation.training import TrainConfig, train
 
@@ -32,7 +39,9 @@ rows = RowConfig(n_robots=args.n_robots, avg_gap=(5, 24))
 dataset = load_dataset(collect(DatasetConfig("colour", rows, runs=args.runs, seed=0), args.out / "datasets"))
 
 # BCE on P(blue) at every step of the unrolled sequence; the message stays latent.
-result = train(dataset, TrainConfig.preset("fast", "colour", "messages", epochs=args.epochs), args.out / "model")
+result = train(
+    dataset, TrainConfig.preset("fast", "colour", "messages", epochs=args.epochs), args.out / "model"
+)
 model = load_model(result.model_path)
 p_blue, blue = offline_predictions(model, dataset.split("val"))
 print(f"validation AUC {auc(p_blue, blue):.3f}, accuracy {colour_accuracy(p_blue, blue):.3f}")

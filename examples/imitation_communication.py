@@ -15,7 +15,13 @@ import torch
 
 from imitation.batched_env import RowConfig
 from imitation.dataset import DatasetConfig, collect, load_dataset
-from imitation.evaluation import closed_loop, distance_over_time, make_controller, offline_predictions, thesis_r2
+from imitation.evaluation import (
+    closed_loop,
+    distance_over_time,
+    make_controller,
+    offline_predictions,
+    thesis_r2,
+)
 from imitation.export import export_onnx
 from imitation.models import load_model
 from imitation.training import TrainConfig, sequence_samples, train
@@ -31,7 +37,9 @@ args = parser.parse_args()
 torch.set_num_threads(1)
 
 rows = RowConfig(n_robots=5, avg_gap=8.0)
-dataset = load_dataset(collect(DatasetConfig("distribute", rows, runs=args.runs, seed=0), args.out / "datasets"))
+dataset = load_dataset(
+    collect(DatasetConfig("distribute", rows, runs=args.runs, seed=0), args.out / "datasets")
+)
 
 # What one training sample looks like: a sequence of `unroll` steps of a whole row, padded to the
 # largest row, with masks for the agents and for the steps that were recorded.
@@ -48,9 +56,19 @@ print(f'"R²" on validation runs (unrolled over whole runs): {thesis_r2(pred, ta
 
 # Deployed, the message m is sent as the payload int(m * 1024) and read back as payload / 1024.
 for name in ("omniscient", "manual", "communication"):
-    td = closed_loop(make_controller(name, "distribute", model=model, sensing=args.input), "distribute", rows, 100, seed=12345)
+    td = closed_loop(
+        make_controller(name, "distribute", model=model, sensing=args.input),
+        "distribute",
+        rows,
+        100,
+        seed=12345,
+    )
     median = distance_over_time(td)["p50"]
-    print(f"{name:>13}: median distance at steps 0/3/5/40: " + " / ".join(f"{median[t]:.2f}" for t in (0, 3, 5, 40)) + " cm")
+    print(
+        f"{name:>13}: median distance at steps 0/3/5/40: "
+        + " / ".join(f"{median[t]:.2f}" for t in (0, 3, 5, 40))
+        + " cm"
+    )
 
 # The per-robot step as ONNX, the form the thesis ran on the real Thymios.
 print("ONNX:", export_onnx(model, args.out / "communication.onnx"))

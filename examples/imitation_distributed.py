@@ -15,7 +15,14 @@ import torch
 
 from imitation.batched_env import RowConfig
 from imitation.dataset import DatasetConfig, collect, load_dataset
-from imitation.evaluation import closed_loop, distance_over_time, make_controller, offline_predictions, plain_r2, thesis_r2
+from imitation.evaluation import (
+    closed_loop,
+    distance_over_time,
+    make_controller,
+    offline_predictions,
+    plain_r2,
+    thesis_r2,
+)
 from imitation.models import load_model
 from imitation.training import TrainConfig, train
 
@@ -31,14 +38,20 @@ torch.set_num_threads(1)
 # 1. Demonstrations: N = 5 robots, the omniscient expert, every run on its own seeded row. The
 #    dataset is a folder of memory-mapped tensors; a second run of this script reuses it.
 rows = RowConfig(n_robots=5, avg_gap=args.avg_gap)
-dataset = load_dataset(collect(DatasetConfig("distribute", rows, runs=args.runs, seed=0), args.out / "datasets"))
-print("dataset:", dataset.path, "- recorded steps per run:", float(dataset.data["valid"].sum(1).float().mean()))
+dataset = load_dataset(
+    collect(DatasetConfig("distribute", rows, runs=args.runs, seed=0), args.out / "datasets")
+)
+print(
+    "dataset:", dataset.path, "- recorded steps per run:", float(dataset.data["valid"].sum(1).float().mean())
+)
 
 # 2. Behavioural cloning with torchrl's BCLoss: each (agent, step) is one sample, MSE on the speed.
 config = TrainConfig.preset("thesis", "distributed", args.input, epochs=args.epochs)
 result = train(dataset, config, args.out / "model")
 model = load_model(result.model_path)
-print(f"best epoch {result.best_epoch}, validation MSE {result.best_val_loss:.2f} (cm/s)^2, {result.seconds:.1f} s")
+print(
+    f"best epoch {result.best_epoch}, validation MSE {result.best_val_loss:.2f} (cm/s)^2, {result.seconds:.1f} s"
+)
 
 # 3. How well does it fit the expert on the validation runs? The thesis's "R²" is the squared
 #    correlation; the plain R² also punishes offset and scale errors.
@@ -50,5 +63,9 @@ for name in ("omniscient", "manual", "distributed"):
     controller = make_controller(name, "distribute", model=model, sensing=args.input)
     td = closed_loop(controller, "distribute", rows, runs=100, seed=12345)
     median = distance_over_time(td)["p50"]
-    print(f"{name:>12}: median distance from goal at steps 0/5/10/40: " + " / ".join(f"{median[t]:.2f}" for t in (0, 5, 10, 40)) + " cm")
+    print(
+        f"{name:>12}: median distance from goal at steps 0/5/10/40: "
+        + " / ".join(f"{median[t]:.2f}" for t in (0, 5, 10, 40))
+        + " cm"
+    )
     np.save(args.out / f"distance_{name}.npy", np.asarray(median))

@@ -35,7 +35,9 @@ torch.manual_seed(args.seed)
 torch.set_num_threads(1)
 
 # The environment: 5 robots (3 agents), avg_gap 8, one flat Box observation and action per agent.
-env = make_torchrl_env("distribute", n_robots=5, avg_gap=8, max_cycles=40, flat_observation=True, flat_action=True)
+env = make_torchrl_env(
+    "distribute", n_robots=5, avg_gap=8, max_cycles=40, flat_observation=True, flat_action=True
+)
 group = "thymio"
 env = TransformedEnv(env, RewardSum(in_keys=[(group, "reward")], out_keys=[(group, "episode_reward")]))
 env.set_seed(args.seed)
@@ -59,7 +61,9 @@ actor_net = nn.Sequential(
     NormalParamExtractor(),
 )  # fmt: skip
 policy = ProbabilisticActor(
-    TensorDictModule(actor_net, in_keys=[(group, "observation")], out_keys=[(group, "loc"), (group, "scale")]),
+    TensorDictModule(
+        actor_net, in_keys=[(group, "observation")], out_keys=[(group, "loc"), (group, "scale")]
+    ),
     spec=act_spec,
     in_keys=[(group, "loc"), (group, "scale")],
     out_keys=[(group, "action")],
@@ -76,10 +80,23 @@ critic_net = nn.Sequential(
 )  # fmt: skip
 critic = TensorDictModule(critic_net, in_keys=[(group, "observation")], out_keys=[(group, "state_value")])
 
-collector = Collector(env, policy, frames_per_batch=args.frames, total_frames=args.frames * args.iterations,
-                      auto_register_policy_transforms=False)
-buffer = ReplayBuffer(storage=LazyTensorStorage(args.frames), sampler=SamplerWithoutReplacement(), batch_size=400)
-loss = ClipPPOLoss(actor_network=policy, critic_network=critic, clip_epsilon=0.2, entropy_coeff=1e-3, normalize_advantage=False)
+collector = Collector(
+    env,
+    policy,
+    frames_per_batch=args.frames,
+    total_frames=args.frames * args.iterations,
+    auto_register_policy_transforms=False,
+)
+buffer = ReplayBuffer(
+    storage=LazyTensorStorage(args.frames), sampler=SamplerWithoutReplacement(), batch_size=400
+)
+loss = ClipPPOLoss(
+    actor_network=policy,
+    critic_network=critic,
+    clip_epsilon=0.2,
+    entropy_coeff=1e-3,
+    normalize_advantage=False,
+)
 loss.set_keys(reward=(group, "reward"), action=(group, "action"), value=(group, "state_value"),
               done=(group, "done"), terminated=(group, "terminated"))  # fmt: skip
 loss.make_value_estimator(ValueEstimators.GAE, gamma=0.95, lmbda=0.9)
@@ -88,7 +105,9 @@ optimiser = torch.optim.Adam(loss.parameters(), lr=3e-4)
 start = time.perf_counter()
 for i, batch in enumerate(collector):
     with torch.no_grad():
-        loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
+        loss.value_estimator(
+            batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params
+        )
     buffer.extend(batch.reshape(-1))
     for _ in range(4):  # PPO epochs over the batch
         for _ in range(args.frames // 400):

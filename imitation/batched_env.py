@@ -85,8 +85,16 @@ class RowConfig:
     def draw(self, seed: int, run_id: int) -> np.ndarray:
         """The x positions (N,) of run `run_id`'s initial row; the same (seed, run_id) gives the same row."""
         rng = np.random.default_rng([int(seed), int(run_id)])
-        n = int(rng.integers(self.n_robots[0], self.n_robots[1] + 1)) if isinstance(self.n_robots, tuple) else int(self.n_robots)
-        gap = float(rng.integers(self.avg_gap[0], self.avg_gap[1] + 1)) if isinstance(self.avg_gap, tuple) else float(self.avg_gap)
+        n = (
+            int(rng.integers(self.n_robots[0], self.n_robots[1] + 1))
+            if isinstance(self.n_robots, tuple)
+            else int(self.n_robots)
+        )
+        gap = (
+            float(rng.integers(self.avg_gap[0], self.avg_gap[1] + 1))
+            if isinstance(self.avg_gap, tuple)
+            else float(self.avg_gap)
+        )
         return row_from_gaps(draw_gaps(rng, n, gap))
 
 
@@ -250,7 +258,9 @@ class RowsEnv(EnvBase):
             raise ValueError(f"message must be a payload in 0 ... {MAX_PAYLOAD}")
         w.comm_tx[agents] = message[self.inner]
         if self.task == "distribute":
-            speed = np.clip(tensordict["speed"].detach().numpy().astype(float), -MAX_SPEED_CM_S, MAX_SPEED_CM_S)
+            speed = np.clip(
+                tensordict["speed"].detach().numpy().astype(float), -MAX_SPEED_CM_S, MAX_SPEED_CM_S
+            )
             w.motor_targets[agents] = speed[self.inner][:, None]
         else:
             colour = tensordict["colour"].numpy()

@@ -1,10 +1,10 @@
 """The `thymio-swarm` command (also `python -m imitation`): collect, train, evaluate, plot, export, reproduce.
 
-    thymio-swarm reproduce all --quick          # the whole grid, small, in a few minutes
-    thymio-swarm reproduce c1 d1 --preset fast  # two experiments at full size
-    thymio-swarm collect --task distribute --n-robots 5 --avg-gap 8
-    thymio-swarm train --dataset runs/datasets/<name> --model communication --input prox_values
-    thymio-swarm evaluate --model runs/models/<name>/model.pt --avg-gap 8
+thymio-swarm reproduce all --quick          # the whole grid, small, in a few minutes
+thymio-swarm reproduce c1 d1 --preset fast  # two experiments at full size
+thymio-swarm collect --task distribute --n-robots 5 --avg-gap 8
+thymio-swarm train --dataset runs/datasets/<name> --model communication --input prox_values
+thymio-swarm evaluate --model runs/models/<name>/model.pt --avg-gap 8
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ def _int_or_range(text: str, name: str, integer: bool) -> int | float | tuple[in
         return int(text) if integer else float(text)
     except ValueError:
         kind = "an integer" if integer else "a number"
-        raise argparse.ArgumentTypeError(f"{name} must be {kind} or an integer range LO-HI (e.g. 5-10), got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"{name} must be {kind} or an integer range LO-HI (e.g. 5-10), got {text!r}"
+        ) from None
 
 
 def _rows(args: argparse.Namespace) -> RowConfig:
@@ -61,13 +63,35 @@ def _parser() -> argparse.ArgumentParser:
                        description="Collect demonstrations with a torchrl collector and store them as a memory-mapped dataset.")  # fmt: skip
     p.add_argument("--task", choices=("distribute", "colour"), required=True, help="the task to demonstrate")
     _add_rows(p)
-    p.add_argument("--controller", choices=CONTROLLERS, default="omniscient", help="the demonstrating expert (default omniscient)")
+    p.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        default="omniscient",
+        help="the demonstrating expert (default omniscient)",
+    )
     p.add_argument("--runs", type=int, default=1000, help="number of runs, >= 3 (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seeds the rows, the noise and the train/val/test split (default 0)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seeds the rows, the noise and the train/val/test split (default 0)",
+    )
     p.add_argument("--max-steps", type=int, default=40, help="steps of 0.1 s per run (default 40)")
-    p.add_argument("--batch-rows", type=int, default=100, help="rows simulated together, one chunk of the collection (default 100)")
-    p.add_argument("--root", type=Path, default=DEFAULT_ROOT / "datasets", help="folder of datasets (default runs/datasets)")
-    p.add_argument("--force", action="store_true", help="replace an existing dataset of the same configuration")
+    p.add_argument(
+        "--batch-rows",
+        type=int,
+        default=100,
+        help="rows simulated together, one chunk of the collection (default 100)",
+    )
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=DEFAULT_ROOT / "datasets",
+        help="folder of datasets (default runs/datasets)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing dataset of the same configuration"
+    )
 
     p = sub.add_parser("train", help="train a network on a dataset",
                        description="Behavioural cloning of the expert; writes losses.csv, checkpoint.pt and the best model.pt.")  # fmt: skip
@@ -75,7 +99,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--model", choices=MODEL_KINDS, required=True, help="the network to train")
     p.add_argument("--input", choices=(*INPUTS, "messages"), default=None,
                    help="the sensing the network reads (default all_sensors; the colour network reads messages)")  # fmt: skip
-    p.add_argument("--preset", choices=tuple(TRAIN_PRESETS), default="thesis", help="hyper-parameters (default thesis, SPEC 5.2-5.4)")
+    p.add_argument(
+        "--preset",
+        choices=tuple(TRAIN_PRESETS),
+        default="thesis",
+        help="hyper-parameters (default thesis, SPEC 5.2-5.4)",
+    )
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
     p.add_argument("--lr", type=float, help="override the preset's learning rate")
@@ -85,8 +114,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quantise", action=argparse.BooleanOptionalAction, default=None,
                    help="quantise messages in training as the robots do, int(m*1024)/1024 with a straight-through "
                         "gradient (default: off for the thesis preset, on for fast and quick)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="seeds weights, shuffling and initial messages (default 0)")
-    p.add_argument("--out", type=Path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seeds weights, shuffling and initial messages (default 0)"
+    )
+    p.add_argument(
+        "--out", type=Path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)"
+    )
     p.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint.pt")
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
@@ -122,7 +155,15 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _cmd_collect(args: argparse.Namespace) -> None:
-    config = DatasetConfig(args.task, _rows(args), args.controller, args.runs, args.seed, args.max_steps, batch_rows=args.batch_rows)
+    config = DatasetConfig(
+        args.task,
+        _rows(args),
+        args.controller,
+        args.runs,
+        args.seed,
+        args.max_steps,
+        batch_rows=args.batch_rows,
+    )
     path = collect(config, args.root, force=args.force)
     print(path)
 
@@ -134,9 +175,14 @@ def _cmd_train(args: argparse.Namespace) -> None:
         args.preset, args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
         seed=args.seed, quantise=args.quantise, **({} if args.unroll is None else {"unroll": args.unroll or None}),
     )  # fmt: skip
-    out = args.out or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
+    out = (
+        args.out
+        or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
+    )
     result = train(dataset, config, out, resume=args.resume)
-    print(f"best epoch {result.best_epoch}, validation loss {result.best_val_loss:.5g}, {result.seconds:.1f} s: {result.model_path}")
+    print(
+        f"best epoch {result.best_epoch}, validation loss {result.best_val_loss:.5g}, {result.seconds:.1f} s: {result.model_path}"
+    )
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
@@ -170,16 +216,22 @@ def _plot(results: dict, out: Path) -> None:
     cl = results["closed_loop"]
     if "honest" in next(iter(cl.values())):
         plots.distance_over_time({k: v["honest"] for k, v in cl.items()}, out / "distance.png", "honest")
-        plots.distance_over_time({k: v["original"] for k, v in cl.items()}, out / "distance_original.png", "original")
+        plots.distance_over_time(
+            {k: v["original"] for k, v in cl.items()}, out / "distance_original.png", "original"
+        )
     else:
-        plots.wrong_colours({k: (v["wrong_mean"], v["wrong_std"]) for k, v in cl.items()}, out / "wrong_colours.png")
+        plots.wrong_colours(
+            {k: (v["wrong_mean"], v["wrong_std"]) for k, v in cl.items()}, out / "wrong_colours.png"
+        )
     if "scaling" in results:
         plots.scaling(results["scaling"], results.get("task", ""), out / "scaling.png")
 
 
 def _cmd_plot(args: argparse.Namespace) -> None:
     if not args.results.is_file():
-        raise FileNotFoundError(f"no results file at {args.results}: run `thymio-swarm evaluate` or `reproduce` first")
+        raise FileNotFoundError(
+            f"no results file at {args.results}: run `thymio-swarm evaluate` or `reproduce` first"
+        )
     results = json.loads(args.results.read_text())
     _plot(results, args.results.parent)
     print(args.results.parent)

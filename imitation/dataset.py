@@ -95,7 +95,11 @@ class DatasetConfig:
     @property
     def name(self) -> str:
         """The dataset's folder name: every setting that changes the data is in it."""
-        stop = "" if self.stop_when_done == (self.task == "distribute") else ("_stop" if self.stop_when_done else "_full")
+        stop = (
+            ""
+            if self.stop_when_done == (self.task == "distribute")
+            else ("_stop" if self.stop_when_done else "_full")
+        )
         return (
             f"{self.task}_{self.controller}_{self.rows.label()}_runs{self.runs}_steps{self.max_steps}"
             f"_b{self.batch_rows}_seed{self.seed}{stop}_v{FORMAT_VERSION}"
@@ -287,7 +291,9 @@ def load_dataset(path: str | Path, *, task: str | None = None, verify: bool = Tr
             f"this version reads format {FORMAT_VERSION}: {hint}"
         )
     if task is not None and meta["config"]["task"] != task:
-        raise DatasetError(f"{path} holds task {meta['config']['task']!r} demonstrations, expected task {task!r}")
+        raise DatasetError(
+            f"{path} holds task {meta['config']['task']!r} demonstrations, expected task {task!r}"
+        )
     if verify and _checksum(path / "data") != meta["checksum_sha256"]:
         raise DatasetError(f"{path}/data does not match the checksum in meta.json, so it is corrupt: {hint}")
     try:
@@ -296,7 +302,9 @@ def load_dataset(path: str | Path, *, task: str | None = None, verify: bool = Tr
         raise DatasetError(f"cannot read {path}/data ({type(err).__name__}: {err}): {hint}") from err
     expected = tuple(meta["shape"][:2])
     if tuple(data.batch_size) != expected:
-        raise DatasetError(f"{path}/data has shape {tuple(data.batch_size)}, meta.json says {expected}: {hint}")
+        raise DatasetError(
+            f"{path}/data has shape {tuple(data.batch_size)}, meta.json says {expected}: {hint}"
+        )
     return Dataset(path, meta, data)
 
 

@@ -22,7 +22,19 @@ from .models import ColourNet, DistributedNet, deploy, needs_random_start
 from .training import distributed_samples, sequence_samples
 
 CONTROLLER_NAMES = ("omniscient", "manual", "distributed", "communication", "colour")
-STATE_KEYS = ("position", "angle", "goal", "distance", "goal_colour", "inner", "mask", "n_robots", "run_id", "solved", "messages")
+STATE_KEYS = (
+    "position",
+    "angle",
+    "goal",
+    "distance",
+    "goal_colour",
+    "inner",
+    "mask",
+    "n_robots",
+    "run_id",
+    "solved",
+    "messages",
+)
 PERCENTILES = (10, 25, 50, 75, 90)
 
 
@@ -36,7 +48,9 @@ class Controller:
     end_payload: int = 0
 
 
-def make_controller(name: str, task: str, *, model: torch.nn.Module | None = None, sensing: str = "all_sensors") -> Controller:
+def make_controller(
+    name: str, task: str, *, model: torch.nn.Module | None = None, sensing: str = "all_sensors"
+) -> Controller:
     """The controller `name` for `task`: an expert ("omniscient", "manual") or a trained `model`."""
     if name in ("omniscient", "manual"):
         policy = {
@@ -47,7 +61,9 @@ def make_controller(name: str, task: str, *, model: torch.nn.Module | None = Non
         }[(name, task)]()
         return Controller(name, policy, "zero", end_payload(task, name))
     if model is None:
-        raise ValueError(f"controller must be one of {CONTROLLER_NAMES}; a learned controller ({name!r}) needs its model")
+        raise ValueError(
+            f"controller must be one of {CONTROLLER_NAMES}; a learned controller ({name!r}) needs its model"
+        )
     return Controller(name, deploy(model), "random" if needs_random_start(model) else "zero", 0)
 
 
@@ -139,7 +155,9 @@ def wrong_colours(td: TensorDict) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- offline metrics
-def offline_predictions(model: torch.nn.Module, td: TensorDict, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def offline_predictions(
+    model: torch.nn.Module, td: TensorDict, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """(prediction, target) over every agent and every step of the runs in `td` that the thesis recorded.
 
     The distributed network predicts each sample; the communicating networks are unrolled over
@@ -158,7 +176,9 @@ def offline_predictions(model: torch.nn.Module, td: TensorDict, seed: int = 0) -
             return model(samples["observation"]).numpy(), samples["action"].numpy()
         samples = sequence_samples(td, model.input_name, None)
         generator = torch.Generator().manual_seed(seed)
-        out, _ = model.unroll(samples.get("sensing", None), samples["inner"], samples["target"].shape[1], generator)
+        out, _ = model.unroll(
+            samples.get("sensing", None), samples["inner"], samples["target"].shape[1], generator
+        )
     keep = (samples["inner"][:, None, :] & samples["step_mask"][:, :, None]).numpy()
     return out.numpy()[keep], samples["target"].numpy()[keep]
 
@@ -198,4 +218,3 @@ def auc(scores: np.ndarray, labels: np.ndarray) -> float:
 def colour_accuracy(scores: np.ndarray, labels: np.ndarray) -> float:
     """Fraction of samples with (P(blue) > 0.5) == label."""
     return float(((scores > 0.5) == labels.astype(bool)).mean())
-

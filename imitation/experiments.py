@@ -144,7 +144,9 @@ def resolve(names: list[str] | tuple[str, ...]) -> list[str]:
         elif name in EXPERIMENTS:
             wanted.add(name)
         else:
-            raise ValueError(f"unknown experiment {name!r}: choose from d1 ... d18, c1 ... c18, v1 ... v9, or 'all'")
+            raise ValueError(
+                f"unknown experiment {name!r}: choose from d1 ... d18, c1 ... c18, v1 ... v9, or 'all'"
+            )
     return [n for n in _order() if n in wanted]
 
 
@@ -193,14 +195,18 @@ def closed_loop_summary(name: str, td, task: str) -> dict:
     }
 
 
-def run_experiment(name: str, preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True) -> dict:
+def run_experiment(
+    name: str, preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True
+) -> dict:
     """Collect, train and evaluate experiment `name`; write its results and plots; return the results."""
     exp = EXPERIMENTS[resolve([name])[0]]
     root = Path(root)
     out = root / "experiments" / exp.name
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    ds = load_dataset(collect(dataset_config(exp, preset, seed), root / "datasets", progress=progress), task=exp.task)
+    ds = load_dataset(
+        collect(dataset_config(exp, preset, seed), root / "datasets", progress=progress), task=exp.task
+    )
     t_collect = time.perf_counter() - t0
     config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
     result = train(ds, config, out / "model", progress=progress)
@@ -229,21 +235,39 @@ def run_experiment(name: str, preset: Preset, root: str | Path, *, seed: int = 0
     runs, eval_seed = preset.eval_runs, seed + EVAL_SEED_OFFSET
     sensing_name = exp.input if exp.task == "distribute" else "all_sensors"
     tds = {
-        "omniscient": closed_loop(make_controller("omniscient", exp.task), exp.task, exp.rows, runs, eval_seed),
-        "manual": closed_loop(make_controller("manual", exp.task, sensing=sensing_name), exp.task, exp.rows, runs, eval_seed),
-        exp.model: closed_loop(make_controller(exp.model, exp.task, model=model), exp.task, exp.rows, runs, eval_seed),
+        "omniscient": closed_loop(
+            make_controller("omniscient", exp.task), exp.task, exp.rows, runs, eval_seed
+        ),
+        "manual": closed_loop(
+            make_controller("manual", exp.task, sensing=sensing_name), exp.task, exp.rows, runs, eval_seed
+        ),
+        exp.model: closed_loop(
+            make_controller(exp.model, exp.task, model=model), exp.task, exp.rows, runs, eval_seed
+        ),
     }
     results["closed_loop"] = {k: closed_loop_summary(k, td, exp.task) for k, td in tds.items()}
     if exp.task == "distribute":
-        plots.distance_over_time({k: v["honest"] for k, v in results["closed_loop"].items()}, out / "distance.png", "honest")
-        plots.distance_over_time({k: v["original"] for k, v in results["closed_loop"].items()}, out / "distance_original.png", "original")
+        plots.distance_over_time(
+            {k: v["honest"] for k, v in results["closed_loop"].items()}, out / "distance.png", "honest"
+        )
+        plots.distance_over_time(
+            {k: v["original"] for k, v in results["closed_loop"].items()},
+            out / "distance_original.png",
+            "original",
+        )
         td = tds[exp.model]
         plots.trajectories(td, out / "trajectories.png", colour_by_message=exp.model == "communication")
         plots.control_over_time(td, out / "control.png")
         plots.response_to_sensing(*response_to_sensing(model), out / "response_sensing.png")
-        plots.response_to_position(*response_to_position(model, seed=seed, samples=preset.response_samples), out / "response_position.png")
+        plots.response_to_position(
+            *response_to_position(model, seed=seed, samples=preset.response_samples),
+            out / "response_position.png",
+        )
     else:
-        plots.wrong_colours({k: (v["wrong_mean"], v["wrong_std"]) for k, v in results["closed_loop"].items()}, out / "wrong_colours.png")
+        plots.wrong_colours(
+            {k: (v["wrong_mean"], v["wrong_std"]) for k, v in results["closed_loop"].items()},
+            out / "wrong_colours.png",
+        )
         plots.messages_over_time(tds[exp.model], out / "messages.png")
     if exp.name in SCALING:
         results["scaling"] = scaling(exp, model, preset, eval_seed)
@@ -257,7 +281,9 @@ def scaling(exp: Experiment, model: torch.nn.Module, preset: Preset, seed: int) 
     """Final closed-loop figures of the model and the manual controller for N = 5 ... 50 (gap 5 - 24)."""
     out: dict = {"n": list(preset.scaling_ns)}
     for name in (exp.model, "manual"):
-        ctrl = make_controller(name, exp.task, model=model if name == exp.model else None, sensing="all_sensors")
+        ctrl = make_controller(
+            name, exp.task, model=model if name == exp.model else None, sensing="all_sensors"
+        )
         finals = []
         for n in preset.scaling_ns:
             rows = RowConfig(n, VARIABLE_GAP)
@@ -268,7 +294,9 @@ def scaling(exp: Experiment, model: torch.nn.Module, preset: Preset, seed: int) 
                 wrong = wrong_colours(td)
                 finals.append(float((wrong[:, -1] / (n - 2)).mean()))
         out[name] = finals
-    out["metric"] = "final median distance (cm)" if exp.task == "distribute" else "final fraction of wrong colours"
+    out["metric"] = (
+        "final median distance (cm)" if exp.task == "distribute" else "final fraction of wrong colours"
+    )
     return out
 
 
@@ -300,10 +328,15 @@ def response_to_sensing(model: torch.nn.Module) -> tuple[np.ndarray, dict[str, n
     x = torch.as_tensor(RESPONSE_X, dtype=torch.float32) / 1000.0
     front[:, 2] = x
     back[:, 5] = back[:, 6] = x
-    return RESPONSE_X, {"front [0,0,x,0,0,0,0]": _speed_from_inputs(model, front), "back [0,0,0,0,0,x,x]": _speed_from_inputs(model, back)}
+    return RESPONSE_X, {
+        "front [0,0,x,0,0,0,0]": _speed_from_inputs(model, front),
+        "back [0,0,0,0,0,x,x]": _speed_from_inputs(model, back),
+    }
 
 
-def response_to_position(model: torch.nn.Module, *, seed: int = 0, samples: int = 100, points: int = 40) -> tuple[np.ndarray, dict]:
+def response_to_position(
+    model: torch.nn.Module, *, seed: int = 0, samples: int = 100, points: int = 40
+) -> tuple[np.ndarray, dict]:
     """The middle robot of three (ends at 0 and 69.8 cm, avg_gap 24) swept over the gap; mean and std
     of the output over `samples` pose perturbations U(-0.5, 0.5) on x, y and heading."""
     rng = np.random.default_rng(seed)
@@ -372,7 +405,7 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
         "",
         (
             "Distances are the closed-loop median over runs of each run's median |x - goal| over its agents, with "
-            "finished runs kept at their final value (the honest statistic). \"R²\" is the thesis's score (squared "
+            'finished runs kept at their final value (the honest statistic). "R²" is the thesis\'s score (squared '
             "correlation of predicted and expert speed on the validation runs); plain is the coefficient of "
             "determination."
         ),
@@ -381,7 +414,9 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
         "|---|---|---|---|",
     ]
     for row in summary_rows(results):
-        lines.append(f"| [{row['experiment']}](experiments/{row['experiment']}/) | {row['description']} | {row['ours']} | {row['thesis']} |")
+        lines.append(
+            f"| [{row['experiment']}](experiments/{row['experiment']}/) | {row['description']} | {row['ours']} | {row['thesis']} |"
+        )
     pairs = [(f"d{k}", f"c{k}") for k in range(1, 19) if f"d{k}" in results and f"c{k}" in results]
     if pairs:
         lines += ["", "## Communication against its distributed twin", "",
@@ -391,7 +426,9 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
             fd = rd["closed_loop"]["distributed"]["final_distance_median"]
             fc = rc["closed_loop"]["communication"]["final_distance_median"]
             better = rc["thesis_r2"] > rd["thesis_r2"] and fc < fd
-            lines.append(f"| {d} / {c} | {rd['thesis_r2']:.2f} → {rc['thesis_r2']:.2f} | {fd:.2f} → {fc:.2f} | {'yes' if better else 'no'} |")
+            lines.append(
+                f"| {d} / {c} | {rd['thesis_r2']:.2f} → {rc['thesis_r2']:.2f} | {fd:.2f} → {fc:.2f} | {'yes' if better else 'no'} |"
+            )
     lines += ["", "## Figures", ""]
     for name in (n for n in _order() if n in results):
         lines.append(f"### {name}: {results[name]['description']}")
@@ -441,8 +478,16 @@ def reproduce(
             done = pool.map(_collect, configs, [root] * len(configs))
             for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
                 pass
-            futures = {pool.submit(run_experiment, n, preset, root, seed=seed, progress=False): n for n in names}
-            for future in tqdm(as_completed(futures), total=len(futures), desc="experiments", unit="exp", disable=not progress):
+            futures = {
+                pool.submit(run_experiment, n, preset, root, seed=seed, progress=False): n for n in names
+            }
+            for future in tqdm(
+                as_completed(futures),
+                total=len(futures),
+                desc="experiments",
+                unit="exp",
+                disable=not progress,
+            ):
                 results[futures[future]] = future.result()
     for done_file in (root / "experiments").glob("*/results.json"):
         r = json.loads(done_file.read_text())

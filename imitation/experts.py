@@ -23,7 +23,9 @@ class _OmniscientDistribute(nn.Module):
 
 class _OmniscientColour(nn.Module):
     def forward(self, goal_colour: torch.Tensor, inner: torch.Tensor):
-        return torch.where(inner, goal_colour, torch.full_like(goal_colour, -1)), torch.zeros_like(goal_colour)
+        return torch.where(inner, goal_colour, torch.full_like(goal_colour, -1)), torch.zeros_like(
+            goal_colour
+        )
 
 
 def omniscient_distribute() -> TensorDictModule:
@@ -35,7 +37,9 @@ def omniscient_distribute() -> TensorDictModule:
 
 def omniscient_colour() -> TensorDictModule:
     """The omniscient "colour" expert (SPEC 4.2): shows the goal colour from the first step; message 0."""
-    return TensorDictModule(_OmniscientColour(), in_keys=["goal_colour", "inner"], out_keys=["colour", "message"])
+    return TensorDictModule(
+        _OmniscientColour(), in_keys=["goal_colour", "inner"], out_keys=["colour", "message"]
+    )
 
 
 class _ManualDistribute(nn.Module):
@@ -45,7 +49,9 @@ class _ManualDistribute(nn.Module):
 
     def forward(self, prox_values: torch.Tensor, prox_comm: torch.Tensor, inner: torch.Tensor):
         shape = inner.shape
-        speed = manual_distribute_speed(prox_values.reshape(-1, 7).numpy(), prox_comm.reshape(-1, 7).numpy(), self.sensing)
+        speed = manual_distribute_speed(
+            prox_values.reshape(-1, 7).numpy(), prox_comm.reshape(-1, 7).numpy(), self.sensing
+        )
         speed = torch.as_tensor(speed, dtype=torch.float32).reshape(shape) * inner
         return speed, torch.zeros(shape, dtype=torch.int64)
 
@@ -60,9 +66,15 @@ class _ManualColour(nn.Module):
 
 def manual_distribute(sensing: str = "all_sensors") -> TensorDictModule:
     """The hand-written proportional controller (SPEC 4.3) reading `sensing`; message 0."""
-    return TensorDictModule(_ManualDistribute(sensing), in_keys=["prox_values", "prox_comm", "inner"], out_keys=["speed", "message"])
+    return TensorDictModule(
+        _ManualDistribute(sensing),
+        in_keys=["prox_values", "prox_comm", "inner"],
+        out_keys=["speed", "message"],
+    )
 
 
 def manual_colour() -> TensorDictModule:
     """The counting protocol (SPEC 4.4); the environment's ends must transmit 1."""
-    return TensorDictModule(_ManualColour(), in_keys=["messages", "n_robots", "inner"], out_keys=["colour", "message"])
+    return TensorDictModule(
+        _ManualColour(), in_keys=["messages", "n_robots", "inner"], out_keys=["colour", "message"]
+    )

@@ -43,7 +43,11 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    outputs = ["speed"] if isinstance(model, DistributedNet) else (["p_blue", "message"] if model.kind == "colour" else ["speed", "message"])
+    outputs = (
+        ["speed"]
+        if isinstance(model, DistributedNet)
+        else (["p_blue", "message"] if model.kind == "colour" else ["speed", "message"])
+    )
     example = torch.zeros(1, step_input_size(model))
     # The exporter logs a warning for every torchvision operator it cannot register; none is used here.
     onnx_logger = logging.getLogger("torch.onnx")

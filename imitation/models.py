@@ -21,7 +21,9 @@ HIDDEN = 10
 
 
 def _mlp(n_in: int, n_out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(n_in, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, n_out))
+    return nn.Sequential(
+        nn.Linear(n_in, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, n_out)
+    )
 
 
 def input_size(input_name: str) -> int:
@@ -139,7 +141,9 @@ class ColourNet(_RowRecurrentNet):
     def __init__(self, input_name: str = "messages") -> None:
         super().__init__()
         if input_name != "messages":
-            raise ValueError(f"the colour network reads only the messages; input must be 'messages', got {input_name!r}")
+            raise ValueError(
+                f"the colour network reads only the messages; input must be 'messages', got {input_name!r}"
+            )
         self.net = _mlp(2, 2)
 
     def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
@@ -149,7 +153,11 @@ class ColourNet(_RowRecurrentNet):
         return torch.sigmoid(raw)
 
 
-NETWORKS: dict[str, type[nn.Module]] = {"distributed": DistributedNet, "communication": CommunicationNet, "colour": ColourNet}
+NETWORKS: dict[str, type[nn.Module]] = {
+    "distributed": DistributedNet,
+    "communication": CommunicationNet,
+    "colour": ColourNet,
+}
 
 
 def make_model(kind: str, input_name: str) -> nn.Module:
@@ -191,7 +199,9 @@ def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
     try:
         model.load_state_dict(payload["state_dict"])
     except RuntimeError as err:
-        raise ValueError(f"{path} does not match the {payload['kind']} network reading {payload['input']}: {err}") from err
+        raise ValueError(
+            f"{path} does not match the {payload['kind']} network reading {payload['input']}: {err}"
+        ) from err
     return model
 
 
@@ -217,7 +227,10 @@ class _Deployed(nn.Module):
         incoming = messages.float() / MESSAGE_SCALE
         with torch.no_grad():
             if isinstance(self.model, DistributedNet):
-                out, message = self.model(sensing(td, self.model.input_name)), torch.zeros_like(inner, dtype=torch.float32)
+                out, message = (
+                    self.model(sensing(td, self.model.input_name)),
+                    torch.zeros_like(inner, dtype=torch.float32),
+                )
             else:
                 x = None if isinstance(self.model, ColourNet) else sensing(td, self.model.input_name)
                 out, message = self.model.cell(x, incoming)
@@ -239,4 +252,3 @@ def deploy(model: nn.Module) -> TensorDictModule:
 def needs_random_start(model: nn.Module) -> bool:
     """Whether the network's agents start from random messages (the communicating networks, SPEC 5.3)."""
     return isinstance(model, _RowRecurrentNet)
-

@@ -38,7 +38,15 @@ def losses(history: list[dict], path: Path) -> None:
     ax.plot(epochs, [h["val_loss"] for h in history], label="validation")
     ax.set(xlabel="epoch", ylabel="loss", yscale="log")
     ax.legend()
-    _save(fig, path, {"epoch": epochs, "train_loss": [h["train_loss"] for h in history], "val_loss": [h["val_loss"] for h in history]})
+    _save(
+        fig,
+        path,
+        {
+            "epoch": epochs,
+            "train_loss": [h["train_loss"] for h in history],
+            "val_loss": [h["val_loss"] for h in history],
+        },
+    )
 
 
 def prediction_scatter(prediction: np.ndarray, target: np.ndarray, path: Path) -> None:

@@ -82,7 +82,9 @@ class TrainConfig:
             raise ValueError(f"model must be one of {MODEL_KINDS}, got {self.model!r}")
         allowed = ("messages",) if self.model == "colour" else INPUTS
         if self.input not in allowed:
-            raise ValueError(f"input for the {self.model} network must be one of {allowed}, got {self.input!r}")
+            raise ValueError(
+                f"input for the {self.model} network must be one of {allowed}, got {self.input!r}"
+            )
         for name in ("epochs", "batch_size"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -100,7 +102,10 @@ class TrainConfig:
         if model not in MODEL_KINDS:
             raise ValueError(f"model must be one of {MODEL_KINDS}, got {model!r}")
         # None means "the preset's value"; pass unroll=None explicitly in the preset for whole runs.
-        values = {**PRESETS[preset][model], **{k: v for k, v in overrides.items() if v is not None or k == "unroll"}}
+        values = {
+            **PRESETS[preset][model],
+            **{k: v for k, v in overrides.items() if v is not None or k == "unroll"},
+        }
         return cls(model=model, input=input, **values)
 
     @property
@@ -142,7 +147,9 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> Ten
     runs, steps = td.batch_size
     length = steps if unroll is None else unroll
     valid = td["valid"]
-    padded = torch.cat([valid, torch.zeros(runs, length - 1, dtype=torch.bool)], dim=1) if length > 1 else valid
+    padded = (
+        torch.cat([valid, torch.zeros(runs, length - 1, dtype=torch.bool)], dim=1) if length > 1 else valid
+    )
     windows = padded.unfold(1, length, 1)[:, :steps]  # (R, T, L)
     start = torch.arange(steps)[None, :]
     keep = windows[..., 0] & (windows.all(-1) | (start == 0))
@@ -191,7 +198,9 @@ class _Objective:
             warnings.simplefilter("ignore", UserWarning)
             # BCLoss reads the expert's action, then lets the actor overwrite "action" with its prediction.
             self.bc = (
-                BCLoss(TensorDictModule(model, in_keys=["observation"], out_keys=["action"]), loss_function="mse")
+                BCLoss(
+                    TensorDictModule(model, in_keys=["observation"], out_keys=["action"]), loss_function="mse"
+                )
                 if model.kind == "distributed"
                 else None
             )
@@ -236,14 +245,20 @@ def train(
         torch.set_num_threads(threads)
 
 
-def _train(dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume: bool, progress: bool) -> TrainResult:
+def _train(
+    dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume: bool, progress: bool
+) -> TrainResult:
     if dataset.task != config.task:
         raise ValueError(
             f"the {config.model} network learns task {config.task!r}, but {dataset.path} holds {dataset.task!r} demonstrations"
         )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    record = {"config": asdict(config), "dataset": dataset.meta["name"], "dataset_checksum": dataset.meta["checksum_sha256"]}
+    record = {
+        "config": asdict(config),
+        "dataset": dataset.meta["name"],
+        "dataset_checksum": dataset.meta["checksum_sha256"],
+    }
     ckpt_path = out_dir / "checkpoint.pt"
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input)
@@ -257,7 +272,9 @@ def _train(dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume
     if resume and ckpt_path.is_file():
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         if ckpt["record"] != record:
-            raise ValueError(f"{ckpt_path} was trained with another configuration or dataset; use a new output folder")
+            raise ValueError(
+                f"{ckpt_path} was trained with another configuration or dataset; use a new output folder"
+            )
         model.load_state_dict(ckpt["model"])
         optimiser.load_state_dict(ckpt["optimiser"])
         generator.set_state(ckpt["generator"])
@@ -283,7 +300,12 @@ def _train(dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume
             optimiser.step()
             total += float(loss.detach()) * len(batch)
         val_loss = validation_loss(model, val_set, config.seed, config.quantise)
-        row = {"epoch": epoch, "train_loss": total / len(train_set), "val_loss": val_loss, "seconds": time.perf_counter() - t0}
+        row = {
+            "epoch": epoch,
+            "train_loss": total / len(train_set),
+            "val_loss": val_loss,
+            "seconds": time.perf_counter() - t0,
+        }
         history.append(row)
         if val_loss < best[0]:
             best = (val_loss, epoch)
@@ -317,4 +339,3 @@ def _write_losses(path: Path, history: list[dict]) -> None:
         writer.writeheader()
         writer.writerows(history)
     tmp.replace(path)
-

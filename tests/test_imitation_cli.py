@@ -51,7 +51,10 @@ def test_bad_values_name_the_option(capsys, tmp_path):
 
 def test_collect_train_evaluate_export(tmp_path, capsys):
     root = tmp_path / "datasets"
-    assert main(["collect", "--task", "distribute", "--runs", "6", "--batch-rows", "6", "--root", str(root)]) == 0
+    assert (
+        main(["collect", "--task", "distribute", "--runs", "6", "--batch-rows", "6", "--root", str(root)])
+        == 0
+    )
     (dataset,) = root.iterdir()
     out = tmp_path / "model"
     main(["train", "--dataset", str(dataset), "--model", "communication", "--input", "prox_comm", "--preset", "quick",
@@ -64,7 +67,9 @@ def test_collect_train_evaluate_export(tmp_path, capsys):
     main(["plot", str(out / "evaluation" / "results.json")])
     main(["export", "--model", str(out / "model.pt")])
     assert (out / "model.onnx").is_file()
-    err = _fails(["train", "--dataset", str(dataset), "--model", "colour", "--out", str(tmp_path / "c")], capsys)
+    err = _fails(
+        ["train", "--dataset", str(dataset), "--model", "colour", "--out", str(tmp_path / "c")], capsys
+    )
     assert "learns task 'colour'" in err
 
 
@@ -76,5 +81,12 @@ def test_reproduce_writes_report_with_figures(tmp_path):
         folder = tmp_path / "experiments" / name
         results = json.loads((folder / "results.json").read_text())
         assert {"thesis_r2", "plain_r2", "closed_loop"} <= set(results)
-        for plot in ("distance", "distance_original", "trajectories", "control", "response_sensing", "response_position"):
+        for plot in (
+            "distance",
+            "distance_original",
+            "trajectories",
+            "control",
+            "response_sensing",
+            "response_position",
+        ):
             assert (folder / f"{plot}.png").is_file() and (folder / f"{plot}.csv").is_file()

@@ -22,8 +22,25 @@ def test_fields_of_spec_5_1(dataset_path):
     ds = load_dataset(dataset_path, task="distribute")
     data = ds.data
     assert tuple(data.batch_size) == (10, 40)
-    for key in ("run_id", "step", "index", "n_robots", "position", "angle", "goal", "prox_values", "prox_comm",
-                "messages", "speed", "message", "colour", "goal_colour", "mask", "inner", "valid"):
+    for key in (
+        "run_id",
+        "step",
+        "index",
+        "n_robots",
+        "position",
+        "angle",
+        "goal",
+        "prox_values",
+        "prox_comm",
+        "messages",
+        "speed",
+        "message",
+        "colour",
+        "goal_colour",
+        "mask",
+        "inner",
+        "valid",
+    ):
         assert key in data.keys()
     assert data["run_id"][:, 0].tolist() == list(range(10))
     assert data["step"][0].tolist() == list(range(40))
@@ -40,7 +57,9 @@ def test_reload_and_recollect_are_identical(dataset_path, tmp_path):
     first = load_dataset(dataset_path)
     assert (first.data == again.data).all()
     assert first.meta["checksum_sha256"] == again.meta["checksum_sha256"]
-    other_seed = load_dataset(collect(DatasetConfig(**{**CONFIG.__dict__, "seed": 4}), tmp_path, progress=False))
+    other_seed = load_dataset(
+        collect(DatasetConfig(**{**CONFIG.__dict__, "seed": 4}), tmp_path, progress=False)
+    )
     assert not torch.equal(other_seed.data["goal"], first.data["goal"])
 
 
@@ -102,8 +121,9 @@ def test_missing_or_wrong_datasets_are_reported(dataset_path, tmp_path):
 
 
 def test_colour_demonstrations_run_the_full_episode(tmp_path):
-    ds = load_dataset(collect(DatasetConfig("colour", RowConfig(5, 8.0), runs=3, batch_rows=3), tmp_path, progress=False))
+    ds = load_dataset(
+        collect(DatasetConfig("colour", RowConfig(5, 8.0), runs=3, batch_rows=3), tmp_path, progress=False)
+    )
     assert ds.data["valid"].all()
     inner = ds.data["inner"]
     assert (ds.data["colour"][inner] == ds.data["goal_colour"][inner]).all()
-

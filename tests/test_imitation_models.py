@@ -52,7 +52,9 @@ def test_masks_hide_padding_ends_and_finished_steps():
     torch.testing.assert_close(out[inner], out_g[inner])
     assert (out[~inner] == 0).all() and (msg[~inner] == 0).all()
     loss = sequence_loss(model, batch, torch.Generator().manual_seed(1))
-    assert float(loss) == pytest.approx(float(sequence_loss(model, garbage, torch.Generator().manual_seed(1))))
+    assert float(loss) == pytest.approx(
+        float(sequence_loss(model, garbage, torch.Generator().manual_seed(1)))
+    )
     # A step past the end of a run does not count either.
     cut = batch.clone()
     cut["step_mask"][0, 2] = False
@@ -113,7 +115,10 @@ def test_samples_take_agents_and_recorded_steps_only():
     assert len(whole) == 3 and whole["step_mask"].sum(1).tolist() == [4, 1, 6]
 
 
-@pytest.mark.parametrize("kind,input_name", [("distributed", "prox_comm"), ("communication", "all_sensors"), ("colour", "messages")])
+@pytest.mark.parametrize(
+    "kind,input_name",
+    [("distributed", "prox_comm"), ("communication", "all_sensors"), ("colour", "messages")],
+)
 def test_saved_model_reloads_identically(tmp_path, kind, input_name):
     torch.manual_seed(3)
     model = make_model(kind, input_name)

@@ -27,13 +27,17 @@ ROWS = RowConfig(5, 8.0)
 @pytest.fixture(scope="module")
 def distribute(tmp_path_factory):
     root = tmp_path_factory.mktemp("ds")
-    return load_dataset(collect(DatasetConfig("distribute", ROWS, runs=60, seed=0, batch_rows=60), root, progress=False))
+    return load_dataset(
+        collect(DatasetConfig("distribute", ROWS, runs=60, seed=0, batch_rows=60), root, progress=False)
+    )
 
 
 @pytest.fixture(scope="module")
 def colour(tmp_path_factory):
     root = tmp_path_factory.mktemp("ds")
-    return load_dataset(collect(DatasetConfig("colour", ROWS, runs=20, seed=0, batch_rows=20), root, progress=False))
+    return load_dataset(
+        collect(DatasetConfig("colour", ROWS, runs=20, seed=0, batch_rows=20), root, progress=False)
+    )
 
 
 def _config(model, input_name="prox_values", epochs=6, **kw):
@@ -87,7 +91,9 @@ def test_trained_model_beats_untrained_in_closed_loop(distribute, tmp_path):
     untrained = make_model("distributed", "prox_values")
     final = {}
     for name, model in (("trained", trained), ("untrained", untrained)):
-        td = closed_loop(make_controller("distributed", "distribute", model=model), "distribute", ROWS, 20, seed=500)
+        td = closed_loop(
+            make_controller("distributed", "distribute", model=model), "distribute", ROWS, 20, seed=500
+        )
         final[name] = float(np.median(run_distance(td)[:, -1]))
     assert final["trained"] < 0.5 * final["untrained"]
     pred, target = offline_predictions(trained, distribute.split("val"))
@@ -95,7 +101,12 @@ def test_trained_model_beats_untrained_in_closed_loop(distribute, tmp_path):
 
 
 def test_colour_network_learns_from_messages(colour, tmp_path):
-    result = train(colour, TrainConfig.preset("quick", "colour", "messages", epochs=8, unroll=2), tmp_path, progress=False)
+    result = train(
+        colour,
+        TrainConfig.preset("quick", "colour", "messages", epochs=8, unroll=2),
+        tmp_path,
+        progress=False,
+    )
     pred, target = offline_predictions(load_model(result.model_path), colour.split("val"))
     assert auc(pred, target) > 0.9
 
