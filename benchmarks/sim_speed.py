@@ -2,10 +2,17 @@
 
     python benchmarks/sim_speed.py [--repeats 7] [--seconds 0.5] [--sizes 5 10 50 200]
 
-The row is Enki's benchmark row: N robots on the x-axis, centre spacing 20 cm, facing +x, motors
-at 0, sensor and motor noise on. Each figure is the median over `--repeats` timed runs of at least
-`--seconds` each, after a warm-up. Enki's figures (measured on this kind of machine for the same
-row) are printed beside ours. Results go to benchmarks/results/sim_speed.json.
+The row is Enki's benchmark row: N robots on the x-axis, centre spacing 20 cm, facing +x, sensor
+and motor noise on. Two cases:
+
+* "moving": every robot drives forward at 5 cm/s, so every step senses a new configuration. This
+  is the work Enki does at every step, and the figure to compare with Enki's.
+* "static": motors at 0. The world notices that nothing moved and only redraws the noise
+  (task "colour" runs like this).
+
+Each figure is the median over `--repeats` timed runs of at least `--seconds` each, after a
+warm-up. Enki's figures (measured on this kind of machine for the same row) are printed beside the
+moving ones. Results go to benchmarks/results/sim_speed.json.
 """
 
 from __future__ import annotations
@@ -26,11 +33,16 @@ from thymio_swarm_env.sim import World
 ENKI_STEPS_PER_S = {5: (44_000, 14_000), 10: (18_000, 5_000), 50: (3_800, 390), 200: (575, 28)}
 
 
-def make_row(n: int, comm: bool, seed: int = 0) -> World:
+#: Wheel speed of the robots in the "moving" case (cm/s).
+MOVING_SPEED_CM_S = 5.0
+
+
+def make_row(n: int, comm: bool, moving: bool, seed: int = 0) -> World:
     world = World(seed=seed, sensor_noise=True, motor_noise=True)
     world.add_robots(np.column_stack([np.arange(n) * 20.0, np.zeros(n)]))
     world.comm_enabled[:] = comm
     world.comm_tx[:] = np.arange(n) % 2048
+    world.motor_targets[:] = MOVING_SPEED_CM_S if moving else 0.0
     return world
 
 
@@ -56,28 +68,31 @@ def main() -> None:
     rows = []
     for n in args.sizes:
         for comm in (False, True):
-            world = make_row(n, comm)
-            steps_per_second(world, 0.1)  # warm-up
-            runs = [steps_per_second(world, args.seconds) for _ in range(args.repeats)]
-            median = statistics.median(runs)
-            enki = ENKI_STEPS_PER_S.get(n, (None, None))[comm]
-            rows.append(
-                {
-                    "n_robots": n,
-                    "comm": comm,
-                    "steps_per_s": median,
-                    "agent_steps_per_s": median * n,
-                    "runs_steps_per_s": runs,
-                    "enki_steps_per_s": enki,
-                    "ratio_to_enki": median / enki if enki else None,
-                }
-            )
-    print(f"{'N':>4} {'comm':>5} {'steps/s':>10} {'agent-steps/s':>14} {'Enki steps/s':>13} {'vs Enki':>8}")
+            for moving in (True, False):
+                world = make_row(n, comm, moving)
+                steps_per_second(world, 0.1)  # warm-up
+                runs = [steps_per_second(world, args.seconds) for _ in range(args.repeats)]
+                median = statistics.median(runs)
+                enki = ENKI_STEPS_PER_S.get(n, (None, None))[comm] if moving else None
+                rows.append(
+                    {
+                        "n_robots": n,
+                        "comm": comm,
+                        "case": "moving" if moving else "static",
+                        "steps_per_s": median,
+                        "agent_steps_per_s": median * n,
+                        "runs_steps_per_s": runs,
+                        "enki_steps_per_s": enki,
+                        "ratio_to_enki": median / enki if enki else None,
+                    }
+                )
+    header = f"{'N':>4} {'comm':>5} {'case':>7} {'steps/s':>10} {'agent-steps/s':>14} {'Enki steps/s':>13} {'vs Enki':>8}"
+    print(header)
     for r in rows:
         enki = f"{r['enki_steps_per_s']:,}" if r["enki_steps_per_s"] else "-"
         ratio = f"{r['ratio_to_enki']:.2f}x" if r["ratio_to_enki"] else "-"
         print(
-            f"{r['n_robots']:>4} {'on' if r['comm'] else 'off':>5} {r['steps_per_s']:>10,.0f} "
+            f"{r['n_robots']:>4} {'on' if r['comm'] else 'off':>5} {r['case']:>7} {r['steps_per_s']:>10,.0f} "
             f"{r['agent_steps_per_s']:>14,.0f} {enki:>13} {ratio:>8}"
         )
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -177,3 +177,24 @@ def test_bad_led_and_shapes_are_rejected():
         world.add_robots([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="already in a world"):
         world.add_object(robot)
+
+
+def test_standing_still_redraws_noise_and_follows_changes_in_who_transmits():
+    world = World(seed=1, sensor_noise=True, motor_noise=True)
+    world.add_robots([(0, 0), (18, 0)])
+    world.step(0.1)
+    assert len(world.comm_receiver) == 0
+    first = world.prox_values.copy()
+    world.comm_enabled[:] = [True, False]
+    world.step(0.1)
+    assert world.comm_receiver.tolist() == [1] and world.comm_sender.tolist() == [0]
+    # Nothing moved, but every non-zero reading got fresh noise.
+    seen = first > 0
+    assert seen.any() and np.all(world.prox_values[seen] != first[seen])
+    np.testing.assert_array_equal(world.prox_values == 0, first == 0)
+    world.comm_enabled[:] = False
+    world.step(0.1)
+    assert len(world.comm_receiver) == 0 and not world.prox_comm.any()
+    exact = World(seed=1, sensor_noise=False, motor_noise=False)
+    exact.add_robots([(0, 0), (18, 0)])
+    np.testing.assert_array_equal(world.ray_distances, exact.ray_distances)

@@ -152,6 +152,7 @@ class World:
         self.ray_distances = np.empty((0, N_SENSORS, N_RAYS))
         self.prox_values = np.empty((0, N_SENSORS))
         self.prox_comm = np.empty((0, N_SENSORS))
+        self._exact: tuple | None = None
         self._clear_events()
 
     # ------------------------------------------------------------------ building the world
@@ -277,7 +278,9 @@ class World:
         led = self.led_top
         bad = np.flatnonzero(~((led >= 0) & (led <= 1)).all(axis=1))
         if len(bad):
-            raise ValueError(f"led_top channels must be in [0, 1]; robot(s) {bad.tolist()} have {led[bad].tolist()}")
+            raise ValueError(
+                f"led_top channels must be in [0, 1]; robot(s) {bad.tolist()} have {led[bad].tolist()}"
+            )
 
     def _move(self, dt: float) -> None:
         n = self.n_robots
@@ -383,6 +386,28 @@ class World:
         self._sense()
 
     def _sense(self) -> None:
+        """Publish the readings of the current configuration: the exact model, then the noise."""
+        key = (self.positions, self.angles, self.comm_enabled, self.comm_angular_weights)
+        cached = self._exact
+        # Sensing depends on the poses and on who transmits only: robots that stand still (all of
+        # them in task "colour") reuse it, and only the noise is drawn anew.
+        if cached is None or not all(np.array_equal(a, b) for a, b in zip(cached[0], key)):
+            cached = self._exact = (tuple(np.copy(k) for k in key), *self._sense_exactly())
+        _, self.ray_distances, prox, receiver, sender, intensities = cached
+        self.prox_values = proximity.apply_cutoff(self._noisy(prox))
+        if len(receiver) == 0:
+            self._clear_events()
+            return
+        # Receivers report integer intensities.
+        self.comm_intensities = np.trunc(communication.apply_cutoff(self._noisy(intensities)))
+        self.comm_receiver, self.comm_sender = receiver, sender
+        self.comm_payload = self.comm_tx[sender]
+        self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
+        np.maximum.at(self.prox_comm, receiver, self.comm_intensities)
+
+    def _sense_exactly(self) -> tuple[np.ndarray, ...]:
+        """Noise-free ray distances, proximity readings and communication events (sorted by
+        receiver, then sender) of the current configuration."""
         points, axes = self.sensor_frames()
         axis_vectors = np.stack([np.cos(axes), np.sin(axes)], axis=-1)
         cos, sin = np.cos(self.angles), np.sin(self.angles)
@@ -397,15 +422,26 @@ class World:
             max(RAY_LENGTH_CM, COMM_RANGE_CM),
             HULL_BOUNDING_RADIUS_CM,
         )
-        self.ray_distances = proximity.ray_distances(
+        ray_distances = proximity.ray_distances(
             points, axis_vectors, self.positions, cos, sin, owner, target, sees
         )
-        prox = proximity.proximity_response(self.ray_distances)
-        self.prox_values = proximity.apply_cutoff(self._noisy(prox))
-        if self.comm_enabled.any():
-            self._communicate(points, axis_vectors, owner, target, sees, hears)
-        else:
-            self._clear_events()
+        prox = proximity.proximity_response(ray_distances)
+        receiver, sender, intensities = communication.transmit(
+            points,
+            axis_vectors,
+            ray_distances,
+            owner,
+            target,
+            sees,
+            hears,
+            self.comm_enabled,
+            self.comm_angular_weights,
+        )
+        order = np.lexsort((sender, receiver))
+        exact = ray_distances, prox, receiver[order], sender[order], intensities[order]
+        for array in exact:
+            array.flags.writeable = False  # shared with later steps while nothing moves
+        return exact
 
     def _noisy(self, values: np.ndarray) -> np.ndarray:
         """Add the sensor noise N(0, 2.87) to the non-zero readings.
@@ -426,36 +462,6 @@ class World:
         self.comm_payload = np.empty(0, dtype=np.int64)
         self.comm_intensities = np.empty((0, N_SENSORS))
         self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
-
-    def _communicate(
-        self,
-        points: np.ndarray,
-        axis_vectors: np.ndarray,
-        sender: np.ndarray,
-        receiver: np.ndarray,
-        sees: np.ndarray,
-        hears: np.ndarray,
-    ) -> None:
-        receiver, sender, intensities = communication.transmit(
-            points,
-            axis_vectors,
-            self.ray_distances,
-            sender,
-            receiver,
-            sees,
-            hears,
-            self.comm_enabled,
-            self.comm_angular_weights,
-        )
-        # Receivers report integer intensities.
-        intensities = np.trunc(communication.apply_cutoff(self._noisy(intensities)))
-        order = np.lexsort((sender, receiver))
-        self.comm_receiver = receiver[order]
-        self.comm_sender = sender[order]
-        self.comm_payload = self.comm_tx[self.comm_sender].copy()
-        self.comm_intensities = intensities[order]
-        self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
-        np.maximum.at(self.prox_comm, self.comm_receiver, self.comm_intensities)
 
     def events_of(self, index: int) -> list[ProxCommEvent]:
         """The messages robot `index` received in the last step, as pyenki-style events."""
