@@ -363,6 +363,10 @@ def response_to_position(
     return xs, {"model_mean": speed.mean(1), "model_std": speed.std(1), "omniscient_mean": expert.mean(1)}
 
 
+def _after(steps: int | None, what: str) -> str:
+    return f"{what} after {steps} steps" if steps is not None else f"never {what}"
+
+
 def summary_rows(results: dict[str, dict]) -> list[dict]:
     """One row per experiment for the report's table."""
     rows = []
@@ -376,13 +380,13 @@ def summary_rows(results: dict[str, dict]) -> list[dict]:
             model = cl[EXPERIMENTS[name].model]
             row["ours"] = (
                 f"R² {r['thesis_r2']:.2f} (plain {r['plain_r2']:.2f}); final distance {model['final_distance_median']:.2f} cm, "
-                f"1 cm after {model['steps_to_1cm']} steps; omniscient {cl['omniscient']['final_distance_median']:.2f} cm "
-                f"({cl['omniscient']['steps_to_1cm']} steps), manual {cl['manual']['final_distance_median']:.2f} cm"
+                f"{_after(model['steps_to_1cm'], 'within 1 cm')}; omniscient {cl['omniscient']['final_distance_median']:.2f} cm "
+                f"({_after(cl['omniscient']['steps_to_1cm'], 'within 1 cm')}), manual {cl['manual']['final_distance_median']:.2f} cm"
             )
         else:
             model = cl["colour"]
             row["ours"] = (
-                f"AUC {r['auc']:.2f}, accuracy {r['accuracy']:.2f}; 99 % right after {model['steps_to_99pct_right']} steps, "
+                f"AUC {r['auc']:.2f}, accuracy {r['accuracy']:.2f}; {_after(model['steps_to_99pct_right'], '99 % right')}, "
                 f"{100 * model['final_wrong_fraction']:.1f} % wrong at the end (manual {100 * cl['manual']['final_wrong_fraction']:.1f} %)"
             )
         if "scaling" in r:
