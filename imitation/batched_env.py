@@ -232,7 +232,8 @@ class RowsEnv(EnvBase):
             [np.column_stack([x, np.full(len(x), i * ROW_STRIDE_Y_CM)]) for i, x in enumerate(xs)]
         )
         w = self.world
-        w.add_robots(positions, np.zeros(len(positions)))
+        # The ends are walls (SPEC 3.2): fixed robots, which a robot running into cannot push.
+        w.add_robots(positions, np.zeros(len(positions)), fixed=(self.mask & ~self.inner)[self.mask])
         w.comm_enabled[:] = True
         tx = np.zeros((b, m), dtype=np.int64)
         tx[self.mask & ~self.inner] = self.end_payload
@@ -244,7 +245,7 @@ class RowsEnv(EnvBase):
         self.colour[~self.mask] = NO_COLOUR
         self._show_colours()
         # The initial broadcast: sense and communicate at the initial poses without moving.
-        w.set_poses(np.arange(w.n_robots), w.positions, w.angles)
+        w.sense()
         self.step_count = 0
         return self._observe()
 

@@ -351,9 +351,11 @@ def response_to_position(
     poses[:, 0, 0], poses[:, 1, 0], poses[:, 2, 0] = 0.0, base, 69.8
     poses[:, :, 1] = y0[:, None]
     poses += rng.uniform(-0.5, 0.5, poses.shape)
-    world.add_robots(poses[..., :2].reshape(-1, 2), poses[..., 2].reshape(-1))
+    world.add_robots(
+        poses[..., :2].reshape(-1, 2), poses[..., 2].reshape(-1), fixed=np.tile([True, False, True], rows)
+    )
     world.comm_enabled[:] = True
-    world.set_poses(np.arange(world.n_robots), world.positions, world.angles)
+    world.sense()
     middle = np.arange(rows) * 3 + 1
     td = {"prox_values": torch.as_tensor(world.prox_values[middle], dtype=torch.float32),
           "prox_comm": torch.as_tensor(world.prox_comm[middle], dtype=torch.float32)}  # fmt: skip

@@ -66,3 +66,16 @@ def test_bad_configuration_names_the_parameter():
         RowConfig(5, -1.0)
     with pytest.raises(ValueError, match="task"):
         RowsEnv("dance", RowConfig(), 1, seed=0)
+
+
+def test_ends_are_walls():
+    env = RowsEnv("distribute", RowConfig(5, 2.0), 2, seed=0, max_steps=20)
+    td = env.reset()
+    start = td["position"][..., 0].clone()
+    for _ in range(20):
+        td["speed"] = torch.full(td["goal"].shape, -16.6)
+        td["message"] = torch.zeros(td["goal"].shape, dtype=torch.int64)
+        td = env.step(td)["next"]
+    ends = ~td["inner"] & td["mask"]
+    torch.testing.assert_close(td["position"][..., 0][ends], start[ends])
+    assert (td["position"][..., 0][td["inner"]] < start[td["inner"]]).all()
