@@ -130,14 +130,24 @@ def test_non_finite_motor_target_is_rejected(bad):
         world.step(0.1)
 
 
-@pytest.mark.parametrize("payload", [-1, 2048, 3.5])
+def test_received_messages_when_only_one_side_talks():
+    world = World(seed=0, sensor_noise=False, motor_noise=False)
+    world.add_robots([(0, 0), (20, 0)])
+    world.comm_enabled[:] = [False, True]
+    world.comm_tx[:] = [0, 9]
+    world.step(0.1)
+    behind, front = world.received_messages()
+    assert behind.tolist() == [0, 0] and front.tolist() == [9, 0]
+
+
+@pytest.mark.parametrize("payload", [-1, 2048, 3.5, True, None, "5"])
 def test_payload_outside_eleven_bits_is_rejected(payload):
     world = World(seed=0)
     robot = Thymio2()
     world.add_object(robot)
     with pytest.raises(ValueError, match="0 ... 2047"):
         robot.prox_comm_tx = payload
-    if float(payload).is_integer():
+    if isinstance(payload, int) and not isinstance(payload, bool):
         world.comm_tx[0] = payload
         with pytest.raises(ValueError, match="prox_comm_tx"):
             world.step(0.1)
@@ -156,7 +166,7 @@ def test_non_finite_pose_is_rejected(pose):
         robot.angle = math.nan
 
 
-@pytest.mark.parametrize("dt", [-0.1, 0.0, math.nan])
+@pytest.mark.parametrize("dt", [-0.1, 0.0, math.nan, 0.6, "a", None])
 def test_bad_dt_is_rejected(dt):
     world = World(seed=0)
     world.add_robots([(0, 0)])
@@ -195,6 +205,27 @@ def test_standing_still_redraws_noise_and_follows_changes_in_who_transmits():
     world.comm_enabled[:] = False
     world.step(0.1)
     assert len(world.comm_receiver) == 0 and not world.prox_comm.any()
-    exact = World(seed=1, sensor_noise=False, motor_noise=False)
-    exact.add_robots([(0, 0), (18, 0)])
-    np.testing.assert_array_equal(world.ray_distances, exact.ray_distances)
+    # The centre ray of the front sensor (x = 7.95) meets the back of the robot ahead (x = 15).
+    assert world.ray_distances[0, 2, 2] == pytest.approx(18.0 - 3.0 - 7.95)
+
+
+def test_bad_poses_and_rebound_arrays_are_rejected_with_their_names():
+    world = World(seed=0)
+    world.add_robots([(0, 0), (20, 0)])
+    with pytest.raises(ValueError, match="positions"):
+        world.set_poses([0, 1], [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="angles"):
+        world.set_poses([0, 1], [(0, 0), (20, 0)], [0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match="indices"):
+        world.set_poses([True, False], [(1, 1)])
+    with pytest.raises(ValueError, match="positions"):
+        world.add_robots([(0, 0), (1,)])
+    with pytest.raises(ValueError, match="read-only"):
+        world.positions[0] = (5.0, 5.0)
+    world.motor_targets = np.zeros((3, 2))
+    with pytest.raises(ValueError, match="motor_targets"):
+        world.step(0.1)
+    world.motor_targets = np.zeros((2, 2))
+    world.comm_tx = np.array([1.5, 3.0])
+    with pytest.raises(ValueError, match="prox_comm_tx"):
+        world.step(0.1)

@@ -114,8 +114,8 @@ NOISE_CASES = [("prox", side, g) for side in SIDES for g in (0.0, 0.5, 2.0, 5.0,
 def test_noise_spread_matches_enki(enki_noise, kind, side, gap):
     """Repeated noisy readings: zeros stay 0, and the spread is Enki's sd of 2.87.
 
-    Enki's own reference has 20 samples per sensor (sd 1.6 ... 3.8); we take 400 and check both
-    against the model's 2.87, and the means against each other.
+    Enki's own reference has 20 samples per sensor (sd 1.6 ... 3.8), too few to pin the sd down;
+    we take 400 and check their sd against the model's 2.87 and their mean against Enki's.
     """
     enki = enki_noise[f"{kind}_{side}_g{gap}"]["same_world_steps"]
     world = World(seed=11, sensor_noise=True, motor_noise=False)
@@ -127,7 +127,7 @@ def test_noise_spread_matches_enki(enki_noise, kind, side, gap):
         world.step(0.1)
         samples.append(world.prox_values[0] if kind == "prox" else event_from(world, 0)[1])
     samples = np.array(samples)
-    enki_mean, enki_std = np.array(enki["mean"]), np.array(enki["std"])
+    enki_mean = np.array(enki["mean"])
     zero = enki_mean == 0
     assert np.all(samples[:, zero] == 0)
     max_value = 4505 if kind == "prox" else 4600
@@ -137,6 +137,5 @@ def test_noise_spread_matches_enki(enki_noise, kind, side, gap):
         if enki_mean[i] < max_value - 10:
             # 400 samples: the sd of the sd is about 0.1; comm readings are truncated to ints.
             assert 2.87 - 0.4 < ours.std() < 2.87 + 0.4, (i, ours.std())
-            assert 1.5 < enki_std[i] < 4.0
         else:
             assert ours.std() < 2.87 + 0.4

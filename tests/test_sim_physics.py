@@ -150,3 +150,16 @@ def test_sense_updates_readings_without_moving():
     world.sense()
     assert sorted(world.comm_payload.tolist()) == [3, 4]
     np.testing.assert_array_equal(world.positions, [(0.0, 0.0), (20.0, 0.0)])
+
+
+def test_a_row_squeezed_between_fixed_ends_does_not_interpenetrate():
+    world = World(seed=0, sensor_noise=False, motor_noise=True)
+    n = 7
+    world.add_robots(
+        np.column_stack([np.arange(n) * 12.0, np.zeros(n)]), fixed=[True] + [False] * (n - 2) + [True]
+    )
+    for _ in range(30):
+        world.motor_targets[:] = 16.6
+        world.step(0.1)
+        assert max(hulls_overlap(world, i, i + 1) for i in range(n - 1)) < 2e-3
+    assert world.positions[-1, 0] == 12.0 * (n - 1)

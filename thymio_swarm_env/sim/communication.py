@@ -20,8 +20,10 @@ from .robot import (
 )
 
 #: Each sensor emits in the 4 slices between its 5 ray directions.
-_SLICE_EDGES = RAY_OFFSETS_RAD
-N_SLICES = len(_SLICE_EDGES) - 1
+_SLICE_LO, _SLICE_HI = RAY_OFFSETS_RAD[:-1], RAY_OFFSETS_RAD[1:]
+N_SLICES = len(_SLICE_LO)
+#: An angle this close to a slice edge (rad) counts as on it.
+EDGE_TOLERANCE_RAD = 1e-9
 
 
 def slice_radii(ray_distances: np.ndarray) -> np.ndarray:
@@ -91,16 +93,15 @@ def transmit(
     a_emit = np.arctan2(ex * vy - ey * vx, ex * vx + ey * vy)
     a_recv = np.arctan2(ry * vx - rx * vy, -(rx * vx + ry * vy))
     d = np.sqrt(vx * vx + vy * vy)
-    # The slice that holds a_emit (edges inclusive: an angle on an inner edge is in two slices).
-    upper = np.searchsorted(_SLICE_EDGES, a_emit, side="right")
+    # The slices that hold a_emit, edges inclusive: an angle on an inner edge is in both slices.
+    # The tolerance keeps that independent of rounding (of sin(pi), say) in the rotation.
     radii = slice_radii(ray_distances).reshape(-1, N_SLICES)
-    inside = (upper >= 1) & (upper <= N_SLICES)
-    main = np.minimum(np.maximum(upper - 1, 0), N_SLICES - 1)
-    on_edge = (
-        (upper >= 2) & (upper <= N_SLICES + 1) & (a_emit == _SLICE_EDGES[np.minimum(upper - 1, N_SLICES)])
+    in_slice = (
+        (a_emit[:, None] >= _SLICE_LO - EDGE_TOLERANCE_RAD)
+        & (a_emit[:, None] <= _SLICE_HI + EDGE_TOLERANCE_RAD)
+        & (d[:, None] <= radii[emitter])
     )
-    previous = np.maximum(main - 1, 0)
-    count = (inside & (d <= radii[emitter, main])).astype(float) + (on_edge & (d <= radii[emitter, previous]))
+    count = in_slice.sum(axis=1)
     weight = count * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
     if angular_weights:
         weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)

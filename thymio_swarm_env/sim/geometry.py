@@ -107,9 +107,11 @@ def cast_rays(
     # targets whose bounding circle starts beyond that bound cannot be the nearest hit.
     inner_along = ix[:, None] * ux + iy[:, None] * uy
     inner = _INNER_R**2 - ((ix * ix + iy * iy)[:, None] - inner_along * inner_along)
-    sure = near & (inner >= 0) & (inner_along >= -_INNER_R)
+    inner_half = np.sqrt(np.maximum(inner, 0.0))
+    # The ray crosses the disc, and leaves it ahead of its origin.
+    sure = near & (inner >= 0) & (inner_along + inner_half >= 0)
     bound = np.full(n_rays, np.inf)
-    np.minimum.at(bound, ray_id[sure], np.maximum(inner_along[sure] - np.sqrt(inner[sure]), 0.0))
+    np.minimum.at(bound, ray_id[sure], np.maximum(inner_along[sure] - inner_half[sure], 0.0))
     near &= along - np.sqrt(np.maximum(outer, 0.0)) <= bound[ray_id]
     fan, ray = np.nonzero(near)
     # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. Arrays are

@@ -39,17 +39,10 @@ MAX_WHEEL_SPEED_CM_S = 16.6
 #: Each wheel's speed is multiplied by 1 + U(-MOTOR_NOISE, +MOTOR_NOISE) every step.
 MOTOR_NOISE_FRACTION = 0.027
 
-SENSOR_NAMES = (
-    "front left-left",
-    "front left",
-    "front centre",
-    "front right",
-    "front right-right",
-    "back left",
-    "back right",
-)
 N_SENSORS = 7
-#: Position of each proximity sensor on the body (cm) and the direction of its axis (rad).
+#: Position of each proximity sensor on the body (cm) and the direction of its axis (rad), in the
+#: order 0 front left-left, 1 front left, 2 front centre, 3 front right, 4 front right-right,
+#: 5 back left, 6 back right.
 SENSOR_POS_CM = np.array(
     [(6.2, 4.85), (7.5, 2.55), (7.95, 0.0), (7.5, -2.55), (6.2, -4.85), (-2.95, 2.95), (-2.95, -2.95)]
 )

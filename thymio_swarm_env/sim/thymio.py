@@ -99,7 +99,10 @@ class Thymio2:
 
     # ---------------------------------------------------------------- motors
     def _set_motor(self, side: int, key: str, value: float) -> None:
-        value = float(value)
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{key} must be a finite speed in cm/s, got {value!r}") from None
         if not np.isfinite(value):
             raise ValueError(f"{key} must be a finite speed in cm/s, got {value}")
         if self._world is None:
@@ -170,7 +173,10 @@ class Thymio2:
 
     @prox_comm_tx.setter
     def prox_comm_tx(self, value: int) -> None:
-        if isinstance(value, float) and not value.is_integer() or not 0 <= value <= MAX_PAYLOAD:
+        integral = isinstance(value, (int, np.integer)) or (
+            isinstance(value, (float, np.floating)) and float(value).is_integer()
+        )
+        if isinstance(value, (bool, np.bool_)) or not integral or not 0 <= value <= MAX_PAYLOAD:
             raise ValueError(f"prox_comm_tx must be an integer in 0 ... {MAX_PAYLOAD}, got {value!r}")
         if self._world is None:
             self._detached["prox_comm_tx"] = int(value)

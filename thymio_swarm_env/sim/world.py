@@ -61,7 +61,10 @@ INTERACTION_RANGE_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM) + 2 * HULL_BOUNDING_RAD
 RAY_SPREAD_RAD = float(np.abs(RAY_OFFSETS_RAD).max())
 #: Separating one overlap can create another (a robot pushing a chain); each pass resolves all
 #: current overlaps at once, and what survives the last pass is left for the next step.
-COLLISION_PASSES = 20
+COLLISION_PASSES = 200
+#: Longest step (s): at 16.6 cm/s a longer one can carry a robot through another between two
+#: collision checks.
+MAX_DT_S = 0.5
 #: Penetration depth (cm) below which hulls count as touching.
 CONTACT_TOLERANCE_CM = 1e-4
 
@@ -90,6 +93,27 @@ class ProxCommEvent:
     rx: int
     payloads: tuple[int, ...]
     intensities: tuple[int, ...]
+
+
+def _shaped(
+    name: str, value: object, shape: tuple[int, ...], dtype: type | None = float, strict: bool = False
+) -> np.ndarray:
+    """`value` as an array of `shape` (the same object if it already is one), broadcast from a
+    scalar or a smaller shape unless `strict`."""
+    try:
+        array = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers of shape {shape}, got {value!r}") from None
+    if array.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be numbers of shape {shape}, got {value!r}")
+    if array.shape == shape:
+        return array
+    if strict:
+        raise ValueError(f"{name} must have shape {shape} (one row per robot), got {array.shape}")
+    try:
+        return np.broadcast_to(array, shape)
+    except ValueError:
+        raise ValueError(f"{name} must have shape {shape}, got {array.shape}") from None
 
 
 def _check_finite(name: str, value: np.ndarray) -> None:
@@ -141,8 +165,7 @@ class World:
         self._controlled: list[Thymio2] = []
         self._body_ids = np.empty(0, dtype=np.int64)
         self._native_order = np.empty(0, dtype=np.intp)
-        self.positions = np.empty((0, 2))
-        self.angles = np.empty(0)
+        self._publish_poses(np.empty((0, 2)), np.empty(0))
         self.motor_targets = np.empty((0, 2))
         self.wheel_speeds = np.empty((0, 2))
         self.comm_enabled = np.empty(0, dtype=bool)
@@ -185,15 +208,15 @@ class World:
         Returns the indices of the new robots. Sensing is updated at once, so the new robots'
         readings are valid before the first step.
         """
-        positions = np.asarray(positions, dtype=float)
+        try:
+            positions = np.array(positions, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"positions must be numbers of shape (K, 2), got {positions!r}") from None
         if positions.ndim != 2 or positions.shape[1] != 2:
             raise ValueError(f"positions must have shape (K, 2), got {positions.shape}")
         k = len(positions)
-        try:
-            angles = np.broadcast_to(np.asarray(angles, dtype=float), (k,)).copy()
-            fixed = np.broadcast_to(np.asarray(fixed, dtype=bool), (k,)).copy()
-        except ValueError as error:
-            raise ValueError(f"angles and fixed must be scalars or have shape ({k},): {error}") from None
+        angles = _shaped("angles", angles, (k,)).copy()
+        fixed = _shaped("fixed", fixed, (k,), bool).copy()
         _check_finite("position", positions)
         _check_finite("angle", angles)
         first = self.n_robots
@@ -207,8 +230,9 @@ class World:
             self._space.add(body, shape)
             self._bodies.append(body)
             self._robots.append(None)
-        self.positions = np.concatenate([self.positions, positions])
-        self.angles = np.concatenate([self.angles, angles])
+        self._publish_poses(
+            np.concatenate([self.positions, positions]), np.concatenate([self.angles, angles])
+        )
         self.motor_targets = np.concatenate([self.motor_targets, np.zeros((k, 2))])
         self.wheel_speeds = np.concatenate([self.wheel_speeds, np.zeros((k, 2))])
         self.comm_enabled = np.concatenate([self.comm_enabled, np.zeros(k, dtype=bool)])
@@ -240,26 +264,39 @@ class World:
         positions: np.ndarray | Sequence,
         angles: np.ndarray | Sequence | float | None = None,
     ) -> None:
-        """Move robots to new poses (teleport). Sensing is updated at once."""
-        idx = np.atleast_1d(np.asarray(indices, dtype=np.intp))
+        """Move robots to new poses (teleport): `indices` (K,) of robots, `positions` (K, 2) cm and
+        optionally `angles` (K,) rad. Sensing is updated at once."""
+        idx = np.atleast_1d(np.asarray(indices))
+        if idx.dtype.kind not in "iu" or idx.ndim != 1:
+            raise ValueError(
+                f"indices must be robot indices (integers), got {np.asarray(indices).tolist()!r}"
+            )
         if np.any((idx < 0) | (idx >= self.n_robots)):
             raise IndexError(f"robot index out of range 0 ... {self.n_robots - 1}: {idx.tolist()}")
-        pos = np.broadcast_to(np.asarray(positions, dtype=float), (len(idx), 2))
+        pos = _shaped("positions", positions, (len(idx), 2))
         _check_finite("position", pos)
-        self.positions[idx] = pos
+        new_positions, new_angles = self.positions.copy(), self.angles.copy()
+        new_positions[idx] = pos
         if angles is not None:
-            ang = np.broadcast_to(np.asarray(angles, dtype=float), (len(idx),))
+            ang = _shaped("angles", angles, (len(idx),))
             _check_finite("angle", ang)
-            self.angles[idx] = ang
+            new_angles[idx] = ang
+        self._publish_poses(new_positions, new_angles)
         self._push_poses()
         self._sense()
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float) -> None:
         """Advance the world by dt seconds: motion, collisions, proximity sensing, communication."""
-        dt = float(dt)
-        if not math.isfinite(dt) or dt <= 0:
-            raise ValueError(f"dt must be a finite number of seconds > 0, got {dt}")
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt!r}") from None
+        if not 0 < dt <= MAX_DT_S:
+            raise ValueError(
+                f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt} (longer steps let robots pass "
+                "through each other: split them)"
+            )
         for robot in self._controlled:
             robot.controlStep(dt)
         self._validate_inputs()
@@ -268,14 +305,20 @@ class World:
         self.time += dt
 
     def _validate_inputs(self) -> None:
+        """Check the writable arrays, which users may also rebind, before they are used."""
+        n = self.n_robots
+        self.motor_targets = _shaped("motor_targets", self.motor_targets, (n, 2), strict=True)
         _check_finite("motor target", self.motor_targets)
-        tx = self.comm_tx
-        bad = np.flatnonzero((tx < 0) | (tx > MAX_PAYLOAD))
+        self.comm_enabled = _shaped("comm_enabled", self.comm_enabled, (n,), bool, strict=True)
+        self.fixed = _shaped("fixed", self.fixed, (n,), bool, strict=True)
+        tx = _shaped("comm_tx", self.comm_tx, (n,), None, strict=True)
+        bad = np.flatnonzero(~((tx >= 0) & (tx <= MAX_PAYLOAD) & (tx == np.round(tx))) | (tx.dtype == bool))
         if len(bad):
             raise ValueError(
                 f"prox_comm_tx must be an integer in 0 ... {MAX_PAYLOAD}; robot(s) {bad.tolist()} have {tx[bad].tolist()}"
             )
-        led = self.led_top
+        self.comm_tx = tx.astype(np.int64, copy=False)
+        led = self.led_top = _shaped("led_top", self.led_top, (n, 3), strict=True)
         bad = np.flatnonzero(~((led >= 0) & (led <= 1)).all(axis=1))
         if len(bad):
             raise ValueError(
@@ -318,7 +361,7 @@ class World:
             moved = np.zeros_like(self.positions)
             np.add.at(moved, a, -shift * share_a[:, None])
             np.add.at(moved, b, shift * (1 - share_a)[:, None])
-            self.positions += moved
+            self._publish_poses(self.positions + moved, self.angles)
             self._push_poses()
             # Detect again at the separated poses without moving anything.
             self._set_bodies(_VELOCITY_FIELDS, np.zeros((self.n_robots, 3)))
@@ -339,8 +382,15 @@ class World:
         order = np.argsort(self._body_ids)
         a = order[np.searchsorted(self._body_ids, ints[keep, 0], sorter=order)]
         b = order[np.searchsorted(self._body_ids, ints[keep, 1], sorter=order)]
-        movable = ~(self.fixed[a] & self.fixed[b])
         shift = floats[keep, :2] * depth[keep, None]
+        # pymunk's order of contacts, and which body of a pair is "a", follow memory addresses:
+        # put each pair and the list in robot order, so that the sums are the same on every run.
+        swap = a > b
+        a, b = np.where(swap, b, a), np.where(swap, a, b)
+        shift = np.where(swap[:, None], -shift, shift)
+        order = np.lexsort((b, a))
+        a, b, shift = a[order], b[order], shift[order]
+        movable = ~(self.fixed[a] & self.fixed[b])
         return a[movable], b[movable], shift[movable]
 
     # ------------------------------------------------------------------ pymunk bookkeeping
@@ -366,8 +416,13 @@ class World:
         pymunk.batch.get_space_bodies(self._space, _POSE_FIELDS, buf)
         pose = np.empty((self.n_robots, 3))
         pose[self._native_order] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 3)
-        self.angles = pose[:, 0].copy()
-        self.positions = pose[:, 1:].copy()
+        self._publish_poses(pose[:, 1:].copy(), pose[:, 0].copy())
+
+    def _publish_poses(self, positions: np.ndarray, angles: np.ndarray) -> None:
+        # Read-only: a pose written in place would never reach pymunk; `set_poses` teleports.
+        positions.flags.writeable = False
+        angles.flags.writeable = False
+        self.positions, self.angles = positions, angles
 
     # ------------------------------------------------------------------ sensing
     def sensor_frames(self) -> tuple[np.ndarray, np.ndarray]:
@@ -493,6 +548,8 @@ class World:
             strength = self.comm_intensities.sum(axis=1)
             for target, mask in ((behind, from_back), (front, ~from_back)):
                 rows = np.flatnonzero(mask)
+                if len(rows) == 0:
+                    continue
                 rows = rows[np.lexsort((strength[rows], self.comm_receiver[rows]))]
                 receivers = self.comm_receiver[rows]
                 last = np.append(receivers[1:] != receivers[:-1], True)
