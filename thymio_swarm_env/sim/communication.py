@@ -101,7 +101,7 @@ def transmit(
         & (a_emit[:, None] <= _SLICE_HI + EDGE_TOLERANCE_RAD)
         & (d[:, None] <= radii[emitter])
     )
-    count = in_slice.sum(axis=1)
+    count = in_slice.astype(np.float64) @ np.ones(N_SLICES)  # (a matrix product beats sum(axis=1) here)
     weight = count * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
     if angular_weights:
         weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)
