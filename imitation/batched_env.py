@@ -201,7 +201,7 @@ class RowsEnv(EnvBase):
         self.next_run = 0
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        if tensordict is not None and "_reset" in tensordict.keys():
+        if tensordict is not None and "_reset" in tensordict.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
             partial = tensordict["_reset"]
             if not bool(partial.all()):
                 raise RuntimeError("RowsEnv resets all rows together; its episodes all have the same length")

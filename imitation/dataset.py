@@ -151,7 +151,7 @@ def _record(batch: TensorDict, stop_when_done: bool) -> TensorDict:
         "index", "mask", "inner", "n_robots", "run_id", "step", "solved", "message",
     ]  # fmt: skip
     out = batch.select(*keys).clone()
-    if "speed" in batch.keys():
+    if "speed" in batch.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
         out["speed"] = batch["speed"].clone()
         out["colour"] = torch.full_like(out["goal_colour"], -1)
     else:

@@ -94,7 +94,7 @@ def closed_loop(
         with torch.no_grad():
             td = env.rollout(max_steps, controller.policy, break_when_any_done=False)
         states = torch.cat([td.select(*STATE_KEYS), td["next"].select(*STATE_KEYS)[:, -1:]], dim=1)
-        action_keys = [k for k in ("speed", "colour", "message", "p_blue") if k in td.keys()]
+        action_keys = [k for k in ("speed", "colour", "message", "p_blue") if k in td.keys()]  # noqa: SIM118 (a TensorDict iterates its batch)
         for key in action_keys:
             last = torch.full_like(td[key][:, :1], -1 if key == "colour" else 0)
             states[key] = torch.cat([td[key], last], dim=1)
