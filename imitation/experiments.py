@@ -257,7 +257,7 @@ def run_experiment(
         )
         td = tds[exp.model]
         plots.trajectories(td, out / "trajectories.png", colour_by_message=exp.model == "communication")
-        plots.control_over_time(td, out / "control.png")
+        plots.per_agent_over_time(td, "speed", out / "control.png", ylabel="speed (cm/s)")
         plots.response_to_sensing(*response_to_sensing(model), out / "response_sensing.png")
         plots.response_to_position(
             *response_to_position(model, seed=seed, samples=preset.response_samples),
@@ -268,7 +268,7 @@ def run_experiment(
             {k: (v["wrong_mean"], v["wrong_std"]) for k, v in results["closed_loop"].items()},
             out / "wrong_colours.png",
         )
-        plots.messages_over_time(tds[exp.model], out / "messages.png")
+        plots.per_agent_over_time(tds[exp.model], "message", out / "messages.png", ylabel="message", scale=1024.0)
     if exp.name in SCALING:
         results["scaling"] = scaling(exp, model, preset, eval_seed)
         plots.scaling(results["scaling"], exp.task, out / "scaling.png")

@@ -107,30 +107,17 @@ def trajectories(td: TensorDict, path: Path, *, run: int = 0, colour_by_message:
     _save(fig, path, columns)
 
 
-def control_over_time(td: TensorDict, path: Path, *, run: int = 0) -> None:
-    """The speed each agent of one run commands over time."""
-    speed = td["speed"][run].numpy()[:-1]
+def per_agent_over_time(td: TensorDict, key: str, path: Path, *, ylabel: str, scale: float = 1.0, run: int = 0) -> None:
+    """One field of one run per agent over time: the commanded `speed`, or the `message` sent
+    (payloads, shown divided by `scale`)."""
+    values = td[key][run].numpy()[:-1] / scale
     inner = td["inner"][run, 0].numpy()
     fig, ax = plt.subplots(figsize=(6, 4))
-    columns: dict[str, np.ndarray] = {"step": np.arange(len(speed))}
+    columns: dict[str, np.ndarray] = {"step": np.arange(len(values))}
     for i in np.flatnonzero(inner):
-        ax.plot(speed[:, i], label=f"robot {i}")
-        columns[f"speed_{i}"] = speed[:, i]
-    ax.set(xlabel="step", ylabel="speed (cm/s)")
-    ax.legend(fontsize=7)
-    _save(fig, path, columns)
-
-
-def messages_over_time(td: TensorDict, path: Path, *, run: int = 0) -> None:
-    """The message each agent of one run sends over time (and its colour)."""
-    msg = td["message"][run].numpy()[:-1] / 1024.0
-    inner = td["inner"][run, 0].numpy()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    columns: dict[str, np.ndarray] = {"step": np.arange(len(msg))}
-    for i in np.flatnonzero(inner):
-        ax.plot(msg[:, i], label=f"robot {i}")
-        columns[f"message_{i}"] = msg[:, i]
-    ax.set(xlabel="step", ylabel="message")
+        ax.plot(values[:, i], label=f"robot {i}")
+        columns[f"{key}_{i}"] = values[:, i]
+    ax.set(xlabel="step", ylabel=ylabel)
     ax.legend(fontsize=7)
     _save(fig, path, columns)
 
