@@ -15,13 +15,12 @@ Prints a table and writes ``benchmarks/results/collect_speed.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import tempfile
 import time
-from pathlib import Path
 
 import torch
+from results_file import write_results
 from torchrl.collectors import Collector
 
 from imitation.batched_env import RowConfig, RowsEnv
@@ -79,10 +78,7 @@ def main() -> None:
         for method, seconds in timings.items():
             print(f"{rows.label():<16}{method:<34}{seconds:>14.2f}")
         results["rows"].append({"rows": rows.label(), "seconds_per_1000_runs": timings})
-    out = Path(__file__).parent / "results" / "collect_speed.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(results, indent=1))
-    print(out)
+    print(write_results(results, name="collect_speed"))
 
 
 if __name__ == "__main__":

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import platform
 import statistics
 import time
 from pathlib import Path
 
 import torch
+from results_file import RESULTS_DIR, write_results
 
 from thymio_swarm_env import DistributeEnv, OmniscientDistribute
 from thymio_swarm_env.torchrl_adapter import TorchRLPolicy, make_torchrl_env
@@ -58,7 +58,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 50])
     parser.add_argument("--steps", type=int, default=400, help="env steps per repetition")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "env_speed.json")
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "env_speed.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
 
@@ -86,7 +86,6 @@ def main() -> None:
     print(f"{'N':>3}  {'env':17} {'env steps/s':>12} {'agent-steps/s':>14}")
     for r in rows:
         print(f"{r['n_robots']:>3}  {r['env']:17} {r['env_steps_per_s']:>12.0f} {r['agent_steps_per_s']:>14.0f}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {
         "steps": args.steps,
         "repeats": args.repeats,
@@ -96,8 +95,7 @@ def main() -> None:
         "machine": platform.processor() or platform.machine(),
         "torch_threads": 1,
     }
-    args.out.write_text(json.dumps({"meta": meta, "results": rows}, indent=2))
-    print(f"wrote {args.out}")
+    print(f"wrote {write_results({'meta': meta, 'results': rows}, args.out)}")
 
 
 if __name__ == "__main__":

@@ -18,13 +18,13 @@ moving ones. Results go to benchmarks/results/sim_speed.json.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
+from results_file import RESULTS_DIR, write_results
 
 import thymio_swarm_env
 from thymio_swarm_env.sim import World
@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 50, 200], help="row sizes N")
     parser.add_argument("--repeats", type=int, default=7, help="timed runs per figure (the median is kept)")
     parser.add_argument("--seconds", type=float, default=0.5, help="minimum duration of one timed run")
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "sim_speed.json")
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "sim_speed.json")
     args = parser.parse_args()
 
     rows = []
@@ -95,7 +95,6 @@ def main() -> None:
             f"{r['n_robots']:>4} {'on' if r['comm'] else 'off':>5} {r['case']:>7} {r['steps_per_s']:>10,.0f} "
             f"{r['agent_steps_per_s']:>14,.0f} {enki:>13} {ratio:>8}"
         )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     report = {
         "benchmark": "sim_speed",
         "version": thymio_swarm_env.__version__,
@@ -106,10 +105,7 @@ def main() -> None:
         "seconds_per_run": args.seconds,
         "results": rows,
     }
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(report, indent=2))
-    tmp.replace(args.out)
-    print(f"wrote {args.out}")
+    print(f"wrote {write_results(report, args.out)}")
 
 
 if __name__ == "__main__":

@@ -14,12 +14,12 @@ Prints a table and writes ``benchmarks/results/train_speed.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import torch
+from results_file import write_results
 
 from imitation.batched_env import RowConfig
 from imitation.dataset import DatasetConfig, collect, load_dataset
@@ -56,10 +56,7 @@ def main() -> None:
             results.append(row)
             print(f"{preset:<7}{model:<14}{epochs:>4} epochs {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
                   f"val loss {result.best_val_loss:.4g}")  # fmt: skip
-    out = Path(__file__).parent / "results" / "train_speed.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(results, indent=1))
-    print(out)
+    print(write_results(results, name="train_speed"))
 
 
 if __name__ == "__main__":
