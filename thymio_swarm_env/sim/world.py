@@ -9,7 +9,7 @@ One step, `World.step(dt)` (SPEC 2.7):
 1. Motion: the wheel targets set before the step, with motor noise and the ±16.6 cm/s clamp, give
    each robot a velocity along its mid-step heading; pymunk integrates it and finds the hulls that
    now overlap; overlapping robots are separated along the minimum translation vector, half each,
-   as Enki does.
+   as Enki does (a fixed robot does not move: the other takes all of it).
 2. Proximity sensing of the new configuration.
 3. Communication: every robot with communication enabled broadcasts the payload set before this
    step, and every robot receives.
