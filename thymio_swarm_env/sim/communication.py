@@ -24,6 +24,20 @@ _SLICE_LO, _SLICE_HI = RAY_OFFSETS_RAD[:-1], RAY_OFFSETS_RAD[1:]
 N_SLICES = len(_SLICE_LO)
 #: An angle this close to a slice edge (rad) counts as on it.
 EDGE_TOLERANCE_RAD = 1e-9
+#: Tangents of the widest emitter angle and of the receiver's half-angle, widened by a margin (rad)
+#: far above rounding, for the pre-test that must never drop a triple that counts.
+_PRETEST_MARGIN_RAD = 1e-6
+_EMIT_TAN = np.tan(float(np.abs(RAY_OFFSETS_RAD).max()) + EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
+_RECV_TAN = np.tan(RECEIVER_HALF_ANGLE_RAD + _PRETEST_MARGIN_RAD)
+#: Row c * 128 + h: the (emitter, receiver) sensor combinations, flattened, allowed by the 7-bit
+#: masks c (emitting sensors) and h (receiving sensors).
+_BIT_WEIGHTS = 1 << np.arange(N_SENSORS)
+#: The emitting and the receiving sensor of each of those 49 combinations.
+_EMITTING_SENSOR, _RECEIVING_SENSOR = np.divmod(np.arange(N_SENSORS * N_SENSORS), N_SENSORS)
+_MASK_BITS = ((np.arange(1 << N_SENSORS)[:, None] >> np.arange(N_SENSORS)) & 1).astype(bool)
+_COMBINATIONS = (_MASK_BITS[:, None, :, None] & _MASK_BITS[None, :, None, :]).reshape(
+    1 << (2 * N_SENSORS), N_SENSORS * N_SENSORS
+)
 
 
 def slice_radii(ray_distances: np.ndarray) -> np.ndarray:
@@ -77,11 +91,13 @@ def transmit(
     reverse = reverse_pairs(len(sender))[pairs]
     sender, receiver = sender[pairs], receiver[pairs]
     # Candidate (pair, emitting sensor, receiving sensor) triples: the emitter faces the receiving
-    # robot and the receiving sensor faces the sender.
-    candidate = np.flatnonzero(emits[pairs][:, :, None] & hears[reverse][:, None, :])
+    # robot and the receiving sensor faces the sender. (A table lookup on the two 7-bit masks is
+    # cheaper than broadcasting them against each other.)
+    codes = (emits[pairs] @ _BIT_WEIGHTS) * (1 << N_SENSORS) + hears[reverse] @ _BIT_WEIGHTS
+    candidate = np.flatnonzero(_COMBINATIONS[codes])
     p, er = np.divmod(candidate, N_SENSORS * N_SENSORS)
-    e, r = np.divmod(er, N_SENSORS)
-    emitter = sender[p] * N_SENSORS + e
+    r = _RECEIVING_SENSOR[er]
+    emitter = sender[p] * N_SENSORS + _EMITTING_SENSOR[er]
     receiving = receiver[p] * N_SENSORS + r
     points = sensor_points.reshape(-1, 2)
     axes = axis_vectors.reshape(-1, 2)
@@ -89,26 +105,40 @@ def transmit(
     vy = points[receiving, 1] - points[emitter, 1]
     ex, ey = axes[emitter, 0], axes[emitter, 1]
     rx, ry = axes[receiving, 0], axes[receiving, 1]
-    # Angles of the line between the two sensors in each sensor's own frame, in (-pi, pi].
-    a_emit = np.arctan2(ex * vy - ey * vx, ex * vx + ey * vy)
-    a_recv = np.arctan2(ry * vx - rx * vy, -(rx * vx + ry * vy))
+    # The line between the two sensors in the emitter's frame and in the receiver's (x towards the
+    # other sensor when it lies ahead).
+    emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
+    recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
     d = np.sqrt(vx * vx + vy * vy)
+    # One row per slice edge-pair: (4, N * 7), so that each slice's radii gather as one flat array.
+    radii = slice_radii(ray_distances).reshape(-1, N_SLICES).T.copy()
+    longest = np.maximum(np.maximum(radii[0], radii[1]), np.maximum(radii[2], radii[3]))
+    # Most triples fail the angle or range tests; a conservative pre-test on the tangents (with a
+    # margin far above rounding) drops them before the arctangents.
+    close = np.flatnonzero(
+        (np.abs(emit_y) <= _EMIT_TAN * emit_x)
+        & (np.abs(recv_y) <= _RECV_TAN * recv_x)
+        & (d <= COMM_RANGE_CM)
+        & (d <= longest[emitter])
+    )
+    p, r, emitter, d = p[close], r[close], emitter[close], d[close]
+    # Angles of the line between the two sensors in each sensor's own frame, in (-pi, pi].
+    a_emit = np.arctan2(emit_y[close], emit_x[close])
+    a_recv = np.arctan2(recv_y[close], recv_x[close])
     # The slices that hold a_emit, edges inclusive: an angle on an inner edge is in both slices.
     # The tolerance keeps that independent of rounding (of sin(pi), say) in the rotation.
-    radii = slice_radii(ray_distances).reshape(-1, N_SLICES)
-    in_slice = (
-        (a_emit[:, None] >= _SLICE_LO - EDGE_TOLERANCE_RAD)
-        & (a_emit[:, None] <= _SLICE_HI + EDGE_TOLERANCE_RAD)
-        & (d[:, None] <= radii[emitter])
-    )
-    count = in_slice.astype(np.float64) @ np.ones(N_SLICES)  # (a matrix product beats sum(axis=1) here)
-    weight = count * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
+    count = np.zeros(len(d))
+    for lo, hi, radius in zip(_SLICE_LO, _SLICE_HI, radii):
+        count += (a_emit >= lo - EDGE_TOLERANCE_RAD) & (a_emit <= hi + EDGE_TOLERANCE_RAD) & (d <= radius[emitter])
+    weight = count * (np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD)
     if angular_weights:
         weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)
     # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
     gap = np.maximum(d - COMM_D_OFFSET_CM, 1e-9)
     s = np.bincount(p * N_SENSORS + r, weights=weight / (gap * gap), minlength=len(pairs) * N_SENSORS)
-    # (bincount of nothing is an integer array)
-    intensities = intensity(s.astype(np.float64, copy=False).reshape(-1, N_SENSORS))
-    heard = (intensities > 0).any(axis=1)
-    return receiver[heard], sender[heard], intensities[heard]
+    # Only the pairs with some weight can be heard. (bincount of nothing is an integer array.)
+    reached = np.flatnonzero(np.bincount(p, weights=weight, minlength=len(pairs)) > 0)
+    intensities = intensity(s.astype(np.float64, copy=False).reshape(-1, N_SENSORS)[reached])
+    audible = (intensities > 0).any(axis=1)
+    heard = reached[audible]
+    return receiver[heard], sender[heard], intensities[audible]

@@ -96,29 +96,33 @@ def cast_rays(
         (n_rays,) distances: 0 where the origin lies inside a hull, max_range where nothing is hit.
     """
     c, s = cos[targets], sin[targets]
-    # From each fan's origin to its target's centre and to the centre of its inscribed disc.
     wx, wy = centres[targets, 0] - ox, centres[targets, 1] - oy
-    ix, iy = wx + c * _INNER_X, wy + s * _INNER_X
-    # Cheap rejection first: the ray must pass within the hull's bounding circle.
+    # Cheap rejection first: the ray must pass within the hull's bounding circle. Everything after
+    # works on the few rays that do, gathered into flat arrays.
     along = wx[:, None] * ux + wy[:, None] * uy
     outer = HULL_BOUNDING_RADIUS_CM**2 - ((wx * wx + wy * wy)[:, None] - along * along)
-    near = (outer >= 0) & (along >= -HULL_BOUNDING_RADIUS_CM) & (along <= max_range + HULL_BOUNDING_RADIUS_CM)
-    # Occlusion: a ray that enters a target's inscribed disc hits that hull no farther away, so
-    # targets whose bounding circle starts beyond that bound cannot be the nearest hit.
-    inner_along = ix[:, None] * ux + iy[:, None] * uy
-    inner = _INNER_R**2 - ((ix * ix + iy * iy)[:, None] - inner_along * inner_along)
+    fan, ray = np.nonzero(
+        (outer >= 0) & (along >= -HULL_BOUNDING_RADIUS_CM) & (along <= max_range + HULL_BOUNDING_RADIUS_CM)
+    )
+    along, outer = along[fan, ray], outer[fan, ray]
+    dx, dy, rid = ux[fan, ray], uy[fan, ray], ray_id[fan, ray]
+    c, s, wx, wy = c[fan], s[fan], wx[fan], wy[fan]
+    # Occlusion: a ray that enters a target's inscribed disc (centre ix, iy from the origin) hits
+    # that hull no farther away, so targets whose bounding circle starts beyond that bound cannot be
+    # the nearest hit.
+    ix, iy = wx + c * _INNER_X, wy + s * _INNER_X
+    inner_along = ix * dx + iy * dy
+    inner = _INNER_R**2 - ((ix * ix + iy * iy) - inner_along * inner_along)
     inner_half = np.sqrt(np.maximum(inner, 0.0))
     # The ray crosses the disc, and leaves it ahead of its origin.
-    sure = near & (inner >= 0) & (inner_along + inner_half >= 0)
+    sure = (inner >= 0) & (inner_along + inner_half >= 0)
     bound = np.full(n_rays, np.inf)
-    np.minimum.at(bound, ray_id[sure], np.maximum(inner_along[sure] - inner_half[sure], 0.0))
-    near &= along - np.sqrt(np.maximum(outer, 0.0)) <= bound[ray_id]
-    fan, ray = np.nonzero(near)
+    np.minimum.at(bound, rid[sure], np.maximum(inner_along[sure] - inner_half[sure], 0.0))
+    keep = np.flatnonzero(along - np.sqrt(np.maximum(outer, 0.0)) <= bound[rid])
+    c, s, wx, wy, dx, dy, rid = c[keep], s[keep], wx[keep], wy[keep], dx[keep], dy[keep], rid[keep]
     # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. Arrays are
     # (edge, ray) so that the reductions over the 13 edges run along contiguous memory.
-    c, s, wx, wy = c[fan], s[fan], wx[fan], wy[fan]
-    dx, dy = ux[fan, ray], uy[fan, ray]
-    local = np.empty((4, len(fan)))
+    local = np.empty((4, len(keep)))
     local[0], local[1] = -(c * wx + s * wy), s * wx - c * wy
     local[2], local[3] = c * dx + s * dy, c * dy - s * dx
     num = _HULL_OFFSETS[:, None] - _HULL_NORMALS @ local[:2]
@@ -126,13 +130,14 @@ def cast_rays(
     # A ray parallel to an edge is unconstrained by it if it starts inside the edge's half-plane
     # (t = -inf, an entry that never binds) and misses the hull otherwise (t = +inf).
     parallel = den == 0
-    den[parallel] = -1.0
-    num[parallel] = np.where(num[parallel] < 0, -np.inf, np.inf)
+    if parallel.any():
+        den[parallel] = -1.0
+        num[parallel] = np.where(num[parallel] < 0, -np.inf, np.inf)
     t = num / den
     entering = den < 0
     t_enter = np.where(entering, t, -np.inf).max(axis=0)
     t_exit = np.where(entering, np.inf, t).min(axis=0)
     hit = (t_enter <= t_exit) & (t_exit >= 0)
     dist = np.full(n_rays, max_range)
-    np.minimum.at(dist, ray_id[fan, ray], np.where(hit, np.clip(t_enter, 0.0, max_range), max_range))
+    np.minimum.at(dist, rid, np.where(hit, np.clip(t_enter, 0.0, max_range), max_range))
     return dist

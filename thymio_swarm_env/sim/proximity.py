@@ -45,9 +45,10 @@ def ray_distances(
         return np.full((n, N_SENSORS, N_RAYS), RAY_LENGTH_CM)
     sensor = owner[p] * N_SENSORS + k
     # Each candidate sensor casts a fan of five rays: its axis turned by the fixed offsets.
-    ax, ay = axis_vectors[..., 0].reshape(-1, 1), axis_vectors[..., 1].reshape(-1, 1)
-    ux = (ax * _COS_OFFSETS - ay * _SIN_OFFSETS)[sensor]
-    uy = (ay * _COS_OFFSETS + ax * _SIN_OFFSETS)[sensor]
+    axes = axis_vectors.reshape(-1, 2)
+    ax, ay = axes[sensor, 0, None], axes[sensor, 1, None]
+    ux = ax * _COS_OFFSETS - ay * _SIN_OFFSETS
+    uy = ay * _COS_OFFSETS + ax * _SIN_OFFSETS
     points = sensor_points.reshape(-1, 2)
     ray_id = sensor[:, None] * N_RAYS + _RAY_INDEX
     return cast_rays(
