@@ -110,7 +110,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, help="override the preset's learning rate")
     p.add_argument("--unroll", type=int, default=None,
                    help="steps per training sequence of the communicating networks, 0 = whole runs "
-                        "(default: the preset's; 2 in the thesis)")  # fmt: skip
+                        "(default: the preset's, whole runs for the thesis preset; the thesis used 2)")  # fmt: skip
     p.add_argument("--quantise", action=argparse.BooleanOptionalAction, default=None,
                    help="quantise messages in training as the robots do, int(m*1024)/1024 with a straight-through "
                         "gradient (default: off for the thesis preset, on for fast and quick)")  # fmt: skip

@@ -14,6 +14,7 @@ import csv
 import json
 import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -27,16 +28,20 @@ from tqdm.auto import tqdm
 from .dataset import INPUTS, Dataset, sensing
 from .models import MODEL_KINDS, make_model, save_model
 
-#: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4. "fast" trains the
-#: communication network on the thesis's 2-step sequences with batches of 100 at lr 0.01 for 30
-#: epochs, and the colour network on whole runs (trained on 2-step sequences its messages drift
-#: over an episode), both with the messages quantised as on the robots. "quick" is a smoke run of
-#: the whole grid in a few minutes.
+#: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4 (Adam's rate, batch and
+#: epochs) with one change: the communicating networks unroll over whole recorded runs, not over the
+#: thesis's 2-step windows. A 2-step window trains only the first update from random messages, never
+#: the messages the network itself sends; deployed, those collapse to a code the training never saw,
+#: and the robots drift away from their goals (c1 to 1 cm, twelve times d1) or half the colours
+#: flip (v6). `--unroll 2` restores the thesis's windows (docs/reproduction.md has both). "fast"
+#: trains the communication network on 2-step windows of whole-episode demonstrations with batches
+#: of 100 at lr 0.01 for 30 epochs, and the colour network on whole runs, both with the messages
+#: quantised as on the robots. "quick" is a smoke run of the whole grid in a few minutes.
 PRESETS: dict[str, dict[str, dict]] = {
     "thesis": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500},
-        "colour": {"lr": 0.001, "batch_size": 10, "epochs": 100},
+        "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500, "unroll": None},
+        "colour": {"lr": 0.001, "batch_size": 10, "epochs": 100, "unroll": None},
     },
     "fast": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
@@ -170,16 +175,22 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> Ten
 
 # ---------------------------------------------------------------------- losses
 def sequence_loss(
-    model: torch.nn.Module, batch: TensorDict, generator: torch.Generator | None, quantise: bool = False
+    model: torch.nn.Module, batch: TensorDict | dict, generator: torch.Generator | None, quantise: bool = False
 ) -> torch.Tensor:
     """Supervise output 0 at every step of the unrolled sequence; the message stays latent (SPEC 5.3).
 
     MSE on the speed for the communication network, BCE on P(blue) for the colour network, averaged
     over the agents and the recorded steps only (padding, ends and steps past a run's end are masked).
     """
-    target = batch["target"]
-    out, _ = model.unroll(batch.get("sensing", None), batch["inner"], target.shape[1], generator, quantise)
-    weight = (batch["inner"][:, None, :] & batch["step_mask"][:, :, None]).float()
+    # Steps past every sequence's end cannot change the loss (the unroll is causal): skip them.
+    step_mask = batch["step_mask"]
+    length = max(int(step_mask.sum(1).max()), 1)
+    step_mask, target = step_mask[:, :length], batch["target"][:, :length]
+    sensing = batch.get("sensing", None)
+    if sensing is not None:
+        sensing = sensing[:, :length]
+    out, _ = model.unroll(sensing, batch["inner"], length, generator, quantise)
+    weight = (batch["inner"][:, None, :] & step_mask[:, :, None]).float()
     if model.kind == "colour":
         per = F.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), target, reduction="none")
     else:
@@ -208,7 +219,18 @@ class _Objective:
     def parameters(self):
         return (self.bc if self.bc is not None else self.model).parameters()
 
-    def __call__(self, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
+    def batches(
+        self, samples: TensorDict, order: torch.Tensor, size: int
+    ) -> Iterator[tuple[int, TensorDict | dict]]:
+        """(count, batch) over `samples` in batches of `size` in `order`. The sequence loss reads a dict
+        of plain tensors, which index several times faster than a TensorDict: with networks this small
+        the indexing shows."""
+        fields = samples if self.bc is not None else {k: samples[k] for k in samples.keys()}  # noqa: SIM118 (a TensorDict iterates its batch)
+        for first in range(0, len(order), size):
+            index = order[first : first + size]
+            yield len(index), fields[index] if self.bc is not None else {k: v[index] for k, v in fields.items()}
+
+    def __call__(self, batch: TensorDict | dict, generator: torch.Generator | None) -> torch.Tensor:
         if self.bc is not None:
             return self.bc(batch)["loss_bc"]
         return sequence_loss(self.model, batch, generator, self.quantise)
@@ -263,7 +285,8 @@ def _train(
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input)
     objective = _Objective(model, config.quantise)
-    optimiser = torch.optim.Adam(objective.parameters(), lr=config.lr)
+    # One fused kernel for all parameters: Adam's per-tensor loop costs as much as these networks' backward pass.
+    optimiser = torch.optim.Adam(objective.parameters(), lr=config.lr, fused=True)
     generator = torch.Generator().manual_seed(config.seed)
     train_set, val_set = _samples(dataset, "train", config), _samples(dataset, "val", config)
     history: list[dict] = []
@@ -292,13 +315,12 @@ def _train(
         model.train()
         order = torch.randperm(len(train_set), generator=generator)
         total = 0.0
-        for first in range(0, len(order), config.batch_size):
-            batch = train_set[order[first : first + config.batch_size]]
+        for count, batch in objective.batches(train_set, order, config.batch_size):
             loss = objective(batch, generator)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss.detach()) * len(batch)
+            total += float(loss.detach()) * count
         val_loss = validation_loss(model, val_set, config.seed, config.quantise)
         row = {
             "epoch": epoch,
