@@ -103,17 +103,17 @@ def _parser() -> argparse.ArgumentParser:
         "--preset",
         choices=tuple(TRAIN_PRESETS),
         default="thesis",
-        help="hyper-parameters (default thesis, SPEC 5.2-5.4)",
+        help="hyper-parameters (default thesis, SPEC 5.2-5.4; thesis-bptt: the same over whole runs)",
     )
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
     p.add_argument("--lr", type=float, help="override the preset's learning rate")
     p.add_argument("--unroll", type=int, default=None,
                    help="steps per training sequence of the communicating networks, 0 = whole runs "
-                        "(default: the preset's, whole runs for the thesis preset; the thesis used 2)")  # fmt: skip
+                        "(default: the preset's; 2 for thesis, as the thesis; whole runs for thesis-bptt)")  # fmt: skip
     p.add_argument("--quantise", action=argparse.BooleanOptionalAction, default=None,
                    help="quantise messages in training as the robots do, int(m*1024)/1024 with a straight-through "
-                        "gradient (default: off for the thesis preset, on for fast and quick)")  # fmt: skip
+                        "gradient (default: off for the thesis presets, on for fast and quick)")  # fmt: skip
     p.add_argument(
         "--seed", type=int, default=0, help="seeds weights, shuffling and initial messages (default 0)"
     )
@@ -145,7 +145,8 @@ def _parser() -> argparse.ArgumentParser:
                                    "with our figures beside the thesis's (SPEC 5.7).")  # fmt: skip
     p.add_argument("experiments", nargs="+", metavar="NAME", help="d1 ... d18, c1 ... c18, v1 ... v9, or all")
     p.add_argument("--preset", choices=tuple(RUN_PRESETS), default="fast",
-                   help="sizes: thesis (SPEC hyper-parameters), fast (default: same data, faster training), quick (a few minutes)")  # fmt: skip
+                   help="sizes: thesis (SPEC hyper-parameters and data), thesis-bptt (the same, the communicating networks "
+                        "unrolled over whole runs), fast (default: whole-episode data, faster training), quick (a few minutes)")  # fmt: skip
     p.add_argument("--quick", action="store_true", help="shorthand for --preset quick")
     p.add_argument("--seed", type=int, default=0, help="seeds everything (default 0)")
     p.add_argument("--root", type=Path, help="output folder (default runs/<preset>)")

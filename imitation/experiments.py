@@ -128,6 +128,7 @@ class Preset:
 
 PRESETS = {
     "thesis": Preset("thesis", 1000, "thesis", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
+    "thesis-bptt": Preset("thesis-bptt", 1000, "thesis-bptt", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
     "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
     "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
 }

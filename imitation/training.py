@@ -28,20 +28,26 @@ from tqdm.auto import tqdm
 from .dataset import INPUTS, Dataset, sensing
 from .models import MODEL_KINDS, make_model, save_model
 
-#: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4 (Adam's rate, batch and
-#: epochs) with one change: the communicating networks unroll over whole recorded runs, not over the
-#: thesis's 2-step windows. A 2-step window trains only the first update from random messages, never
-#: the messages the network itself sends; deployed, those collapse to a code the training never saw,
-#: and the robots drift away from their goals (c1 to 1 cm, twelve times d1) or half the colours
-#: flip (v6). `--unroll 2` restores the thesis's windows (docs/reproduction.md has both). "fast"
-#: trains the communication network on 2-step windows of whole-episode demonstrations with batches
-#: of 100 at lr 0.01 for 30 epochs, and the colour network on whole runs, both with the messages
-#: quantised as on the robots. "quick" is a smoke run of the whole grid in a few minutes.
+#: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4 exactly, with the thesis's
+#: 2-step windows. "thesis-bptt" is the same with the communicating networks unrolled over whole
+#: recorded runs (full back-propagation through time). A 2-step window trains the first update from
+#: random messages and one update from the network's own, never the messages it settles into over an
+#: episode; deployed, those collapse to a code the training never saw, and the robots drift away
+#: from their goals (c1 to 1 cm, twelve times d1) or half the colours flip (v6). "fast" trains the
+#: communication network on 2-step windows of whole-episode demonstrations with batches of 100 at
+#: lr 0.01 for 30 epochs, and the colour network on whole runs, both with the messages quantised as
+#: on the robots. "quick" is a smoke run of the whole grid in a few minutes.
+_THESIS = {
+    "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
+    "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500},
+    "colour": {"lr": 0.001, "batch_size": 10, "epochs": 100},
+}
 PRESETS: dict[str, dict[str, dict]] = {
-    "thesis": {
-        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500, "unroll": None},
-        "colour": {"lr": 0.001, "batch_size": 10, "epochs": 100, "unroll": None},
+    "thesis": _THESIS,
+    "thesis-bptt": {
+        "distributed": _THESIS["distributed"],
+        "communication": {**_THESIS["communication"], "unroll": None},
+        "colour": {**_THESIS["colour"], "unroll": None},
     },
     "fast": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
