@@ -5,12 +5,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .robot import HULL_BOUNDING_RADIUS_CM, hull_edges
+from .robot import HULL_CM, hull_edges
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
 #: A disc inside the hull (centre on the robot's x-axis, cm): touches the back and the sides and
 #: stays clear of the chords of the front arc.
 _INNER_X, _INNER_R = 2.5, 5.0
+#: The hull's smallest enclosing circle (centre on the robot's x-axis, cm), widened by far more than
+#: rounding so that no ray that touches the hull is rejected.
+_OUTER_X = 1.4
+_OUTER_R = float(np.hypot(HULL_CM[:, 0] - _OUTER_X, HULL_CM[:, 1]).max()) + 1e-9
 #: Below this many robots a dense distance matrix is cheaper than building a k-d tree.
 DENSE_NEIGHBOUR_LIMIT = 64
 
@@ -97,16 +101,16 @@ def cast_rays(
     """
     c, s = cos[targets], sin[targets]
     wx, wy = centres[targets, 0] - ox, centres[targets, 1] - oy
-    # Cheap rejection first: the ray must pass within the hull's bounding circle. Everything after
-    # works on the few rays that do, gathered into flat arrays.
-    along = wx[:, None] * ux + wy[:, None] * uy
-    outer = HULL_BOUNDING_RADIUS_CM**2 - ((wx * wx + wy * wy)[:, None] - along * along)
-    fan, ray = np.nonzero(
-        (outer >= 0) & (along >= -HULL_BOUNDING_RADIUS_CM) & (along <= max_range + HULL_BOUNDING_RADIUS_CM)
-    )
-    along, outer = along[fan, ray], outer[fan, ray]
-    dx, dy, rid = ux[fan, ray], uy[fan, ray], ray_id[fan, ray]
-    c, s, wx, wy = c[fan], s[fan], wx[fan], wy[fan]
+    # Cheap rejection first: the ray must pass within the hull's smallest enclosing circle (centre
+    # qx, qy from the origin). Everything after works on the rays that do, gathered flat.
+    qx, qy = wx + c * _OUTER_X, wy + s * _OUTER_X
+    along = qx[:, None] * ux + qy[:, None] * uy
+    outer = _OUTER_R**2 - ((qx * qx + qy * qy)[:, None] - along * along)
+    near = np.flatnonzero((outer >= 0) & (along >= -_OUTER_R) & (along <= max_range + _OUTER_R))
+    fan = near // ux.shape[1]
+    along, outer = along.take(near), outer.take(near)
+    dx, dy, rid = ux.take(near), uy.take(near), ray_id.take(near)
+    c, s, wx, wy = c.take(fan), s.take(fan), wx.take(fan), wy.take(fan)
     # Occlusion: a ray that enters a target's inscribed disc (centre ix, iy from the origin) hits
     # that hull no farther away, so targets whose bounding circle starts beyond that bound cannot be
     # the nearest hit.
@@ -119,7 +123,7 @@ def cast_rays(
     bound = np.full(n_rays, np.inf)
     np.minimum.at(bound, rid[sure], np.maximum(inner_along[sure] - inner_half[sure], 0.0))
     keep = np.flatnonzero(along - np.sqrt(np.maximum(outer, 0.0)) <= bound[rid])
-    c, s, wx, wy, dx, dy, rid = c[keep], s[keep], wx[keep], wy[keep], dx[keep], dy[keep], rid[keep]
+    c, s, wx, wy, dx, dy, rid = (a.take(keep) for a in (c, s, wx, wy, dx, dy, rid))
     # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. Arrays are
     # (edge, ray) so that the reductions over the 13 edges run along contiguous memory.
     local = np.empty((4, len(keep)))
