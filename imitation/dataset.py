@@ -15,8 +15,10 @@ concatenation, see `sensing`), `messages` (payloads received from behind and fro
 and `goal_colour` (SPEC 5.1).
 
 Collection runs in chunks of `batch_rows` runs, each written atomically into `<name>.partial/`, so an
-interrupted collection resumes where it stopped; the finished dataset is assembled in a temporary
-folder and renamed into place, so a dataset folder is either complete or absent.
+interrupted collection resumes where it stopped (it collects whichever chunks are missing); the
+finished dataset is assembled in a temporary folder and renamed into place, so a dataset folder is
+either complete or absent. Several processes (`workers`) can share the chunks: each chunk is seeded
+from (seed, its first run, batch size) only, so the dataset is the same for any number of them.
 """
 
 from __future__ import annotations
@@ -24,7 +26,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import multiprocessing as mp
+import os
+import queue as queue_module
 import shutil
+import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -43,6 +49,8 @@ SPLITS = ("train", "val", "test")
 SPLIT_FRACTIONS = (0.6, 0.2, 0.2)
 INPUTS = ("prox_values", "prox_comm", "all_sensors")
 CONTROLLERS = ("omniscient", "manual")
+#: `collect` uses at most this many processes unless told otherwise.
+MAX_DEFAULT_WORKERS = 2
 #: Networks read sensor values divided by this (SPEC 3.3).
 SENSOR_SCALE = 1000.0
 #: Networks read a payload p as p / MESSAGE_SCALE (SPEC 5.3).
@@ -170,12 +178,115 @@ def _checksum(folder: Path) -> str:
     return digest.hexdigest()
 
 
-def collect(config: DatasetConfig, root: str | Path, *, force: bool = False, progress: bool = True) -> Path:
+def default_workers() -> int:
+    """Processes `collect` uses unless told: one per core, at most 2 (the gain flattens beyond)."""
+    return min(MAX_DEFAULT_WORKERS, os.cpu_count() or 1)
+
+
+def _check_workers(workers: object) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1 (processes that collect chunks), got {workers!r}")
+    return int(workers)
+
+
+def _collect_chunks(config: DatasetConfig, partial: Path, chunks: list[int], report) -> None:
+    """Simulate and write the given chunks; `report(k, runs)` after each chunk is on disk.
+
+    A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
+    chunks over processes gives the same data. Consecutive chunks share one environment and one
+    collector, which then simply runs on through them.
+    """
+    from torchrl.collectors import Collector
+
+    size = min(config.batch_rows, config.runs)
+    groups = np.split(np.asarray(chunks), np.flatnonzero(np.diff(chunks) != 1) + 1) if chunks else []
+    for group in groups:
+        env = RowsEnv(
+            config.task,
+            config.rows,
+            size,
+            config.seed,
+            first_run=int(group[0]) * size,
+            max_steps=config.max_steps,
+            end_payload=end_payload(config.task, config.controller),
+        )
+        collector = Collector(
+            env,
+            expert_policy(config.task, config.controller),
+            frames_per_batch=size * config.max_steps,
+            total_frames=len(group) * size * config.max_steps,
+            auto_register_policy_transforms=False,
+        )
+        try:
+            for k, batch in zip(group.tolist(), collector):
+                entries = _record(batch, config.stop_when_done)[: config.runs - k * size]
+                tmp = partial / f"tmp_{k:05d}"
+                shutil.rmtree(tmp, ignore_errors=True)
+                entries.memmap_(tmp)
+                tmp.rename(partial / f"chunk_{k:05d}")
+                report(k, len(entries))
+        finally:
+            collector.shutdown()
+
+
+def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue) -> None:
+    """A collecting process: its chunks, then ("done", None); ("error", traceback) if one fails."""
+    # One intra-op thread per process: the processes already use the cores, and a forked child must
+    # not enter the OpenMP pool that its parent may have started.
+    torch.set_num_threads(1)
+    try:
+        _collect_chunks(config, partial, chunks, lambda k, runs: queue.put(("chunk", runs)))
+        queue.put(("done", None))
+    except BaseException:
+        queue.put(("error", traceback.format_exc()))
+
+
+def _collect_in_processes(config: DatasetConfig, partial: Path, chunks: list[int], workers: int, bar) -> None:
+    """Split `chunks` into `workers` consecutive shares, one process each, and wait for them."""
+    # fork starts a worker in milliseconds; spawn re-imports torch (seconds) where fork is missing.
+    context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    queue = context.Queue()
+    shares = [s.tolist() for s in np.array_split(np.asarray(chunks), workers) if len(s)]
+    processes = [context.Process(target=_worker, args=(config, partial, s, queue), daemon=True) for s in shares]
+    for process in processes:
+        process.start()
+    try:
+        running = len(processes)
+        while running:
+            try:
+                kind, value = queue.get(timeout=1.0)
+            except queue_module.Empty:
+                if any(p.exitcode not in (None, 0) for p in processes):
+                    raise RuntimeError("a collecting process died without reporting; collect again to resume") from None
+                continue
+            if kind == "chunk":
+                bar.update(value)
+            elif kind == "done":
+                running -= 1
+            else:
+                raise RuntimeError(f"a collecting process failed; finished chunks are kept for resuming:\n{value}")
+    finally:
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+            process.join()
+
+
+def collect(
+    config: DatasetConfig,
+    root: str | Path,
+    *,
+    force: bool = False,
+    progress: bool = True,
+    workers: int | None = None,
+) -> Path:
     """Collect a dataset into `root/config.name` (or reuse a complete one there) and return its path.
 
     With `force`, an existing dataset is replaced. An interrupted collection resumes from its
-    finished chunks.
+    finished chunks. `workers` processes (default `default_workers()`) simulate the chunks; the
+    dataset is the same for any number of them.
     """
+    workers = default_workers() if workers is None else _check_workers(workers)
     root = Path(root)
     final = root / config.name
     if final.exists() and not force:
@@ -185,41 +296,17 @@ def collect(config: DatasetConfig, root: str | Path, *, force: bool = False, pro
     partial.mkdir(parents=True, exist_ok=True)
     chunk = min(config.batch_rows, config.runs)
     n_chunks = math.ceil(config.runs / chunk)
-    done = [k for k in range(n_chunks) if (partial / f"chunk_{k:05d}").is_dir()]
-    first = len(done)
-    if done != list(range(first)):
-        raise DatasetError(f"{partial} holds non-consecutive chunks {done}; delete it and collect again")
-    if first < n_chunks:
-        from torchrl.collectors import Collector
-
-        env = RowsEnv(
-            config.task,
-            config.rows,
-            chunk,
-            config.seed,
-            first_run=first * chunk,
-            max_steps=config.max_steps,
-            end_payload=end_payload(config.task, config.controller),
-        )
-        collector = Collector(
-            env,
-            expert_policy(config.task, config.controller),
-            frames_per_batch=chunk * config.max_steps,
-            total_frames=(n_chunks - first) * chunk * config.max_steps,
-            auto_register_policy_transforms=False,
-        )
-        bar = tqdm(total=config.runs, initial=min(first * chunk, config.runs), unit="run", disable=not progress,
+    missing = [k for k in range(n_chunks) if not (partial / f"chunk_{k:05d}").is_dir()]
+    if missing:
+        done_runs = config.runs - sum(min(chunk, config.runs - k * chunk) for k in missing)
+        bar = tqdm(total=config.runs, initial=done_runs, unit="run", disable=not progress,
                    desc=f"collect {config.name}")  # fmt: skip
         try:
-            for k, batch in enumerate(collector, start=first):
-                entries = _record(batch, config.stop_when_done)[: config.runs - k * chunk]
-                tmp = partial / f"tmp_{k:05d}"
-                shutil.rmtree(tmp, ignore_errors=True)
-                entries.memmap_(tmp)
-                tmp.rename(partial / f"chunk_{k:05d}")
-                bar.update(len(entries))
+            if workers == 1 or len(missing) == 1:
+                _collect_chunks(config, partial, missing, lambda k, runs: bar.update(runs))
+            else:
+                _collect_in_processes(config, partial, missing, min(workers, len(missing)), bar)
         finally:
-            collector.shutdown()
             bar.close()
     chunks = [TensorDict.load_memmap(partial / f"chunk_{k:05d}") for k in range(n_chunks)]
     data = torch.cat([c.to_tensordict() for c in chunks], dim=0)

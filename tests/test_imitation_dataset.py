@@ -127,3 +127,32 @@ def test_colour_demonstrations_run_the_full_episode(tmp_path):
     assert ds.data["valid"].all()
     inner = ds.data["inner"]
     assert (ds.data["colour"][inner] == ds.data["goal_colour"][inner]).all()
+
+
+def test_dataset_is_the_same_for_any_number_of_workers(dataset_path, tmp_path):
+    # Two workers: each simulates one of the two chunks in its own process.
+    two = load_dataset(collect(CONFIG, tmp_path / "two", progress=False, workers=2))
+    one = load_dataset(dataset_path)
+    assert (two.data == one.data).all()
+    assert two.meta["checksum_sha256"] == one.meta["checksum_sha256"]
+    # Three chunks over two workers (shares of 2 and 1) against one process running on through all three.
+    config = DatasetConfig("distribute", RowConfig(5, 8.0), runs=7, seed=5, batch_rows=3)
+    sequential = load_dataset(collect(config, tmp_path / "one", progress=False, workers=1))
+    parallel = load_dataset(collect(config, tmp_path / "three", progress=False, workers=3))
+    assert sequential.meta["checksum_sha256"] == parallel.meta["checksum_sha256"]
+
+
+def test_resume_collects_whichever_chunks_are_missing(dataset_path, tmp_path):
+    reference = load_dataset(dataset_path)
+    partial = tmp_path / f"{CONFIG.name}.partial"
+    partial.mkdir()
+    reference.data[5:].to_tensordict().memmap_(partial / "chunk_00001")  # the second chunk only
+    resumed = load_dataset(collect(CONFIG, tmp_path, progress=False, workers=2))
+    assert resumed.meta["checksum_sha256"] == reference.meta["checksum_sha256"]
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, "2", True])
+def test_bad_workers_are_refused(workers, tmp_path):
+    with pytest.raises(ValueError, match="workers must be an integer >= 1"):
+        collect(CONFIG, tmp_path, progress=False, workers=workers)
+    assert not any(tmp_path.iterdir())  # refused before anything was written
