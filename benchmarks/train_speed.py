@@ -1,7 +1,8 @@
 """Training speed of the thesis's networks on a 1000-run dataset (N = 5, avg_gap 8).
 
-Times a few epochs of each network with the thesis's hyper-parameters on the thesis's data (runs
-recorded until solved) and extrapolates to the thesis's epoch counts (the original code needed
+Times a few epochs of each network with the thesis preset on the thesis's data (runs recorded until
+solved; the communication network both over whole runs, the preset, and over the thesis's 2-step
+windows) and extrapolates to the thesis's epoch counts (the original code needed
 about 20 minutes for the 500 epochs of one communication network on this kind of machine), and
 times the `fast` preset's communication and colour training in full, on its whole-episode data.
 
@@ -40,21 +41,26 @@ def main() -> None:
         datasets = {(task, preset): load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0, stop_when_done=stop),
                                                          root, progress=False))
                     for task in ("distribute", "colour") for preset, stop in (("thesis", None), ("fast", False))}  # fmt: skip
-        jobs = [("thesis", "distributed", "prox_values"), ("thesis", "communication", "prox_values"), ("thesis", "colour", "messages"),
-                ("fast", "communication", "prox_values"), ("fast", "colour", "messages")]  # fmt: skip
-        for preset, model, input_name in jobs:
+        # (preset, network, input, overrides): the thesis preset's networks, the communication
+        # network also on the thesis's own 2-step windows, and the fast preset's.
+        jobs = [("thesis", "distributed", "prox_values", {}), ("thesis", "communication", "prox_values", {}),
+                ("thesis", "communication", "prox_values", {"unroll": 2}), ("thesis", "colour", "messages", {}),
+                ("fast", "communication", "prox_values", {}), ("fast", "colour", "messages", {})]  # fmt: skip
+        for preset, model, input_name, overrides in jobs:
             full_epochs = PRESETS[preset][model]["epochs"]
             epochs = min(args.epochs, full_epochs) if preset == "thesis" else full_epochs
-            config = TrainConfig.preset(preset, model, input_name, epochs=epochs)
+            config = TrainConfig.preset(preset, model, input_name, epochs=epochs, **overrides)
             dataset = datasets[config.task, preset]
             start = time.perf_counter()
             result = train(dataset, config, Path(root) / f"{preset}_{model}", progress=False)
             seconds = time.perf_counter() - start
-            row = {"preset": preset, "model": model, "epochs_timed": epochs, "seconds": seconds,
-                   "seconds_for_preset": seconds / epochs * full_epochs, "preset_epochs": full_epochs,
-                   "best_val_loss": result.best_val_loss}  # fmt: skip
+            unroll = "whole runs" if config.unroll is None else f"{config.unroll} steps"
+            row = {"preset": preset, "model": model, "unroll": unroll if model != "distributed" else None,
+                   "epochs_timed": epochs, "seconds": seconds, "seconds_for_preset": seconds / epochs * full_epochs,
+                   "preset_epochs": full_epochs, "best_val_loss": result.best_val_loss}  # fmt: skip
             results.append(row)
-            print(f"{preset:<7}{model:<14}{epochs:>4} epochs {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
+            label = f"{model} ({unroll})" if model != "distributed" else model
+            print(f"{preset:<7}{label:<30}{epochs:>4} epochs {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
                   f"val loss {result.best_val_loss:.4g}")  # fmt: skip
     print(write_results(results, name="train_speed"))
 

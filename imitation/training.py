@@ -14,7 +14,6 @@ import csv
 import json
 import time
 import warnings
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -181,7 +180,7 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> Ten
 
 # ---------------------------------------------------------------------- losses
 def sequence_loss(
-    model: torch.nn.Module, batch: TensorDict | dict, generator: torch.Generator | None, quantise: bool = False
+    model: torch.nn.Module, batch: TensorDict, generator: torch.Generator | None, quantise: bool = False
 ) -> torch.Tensor:
     """Supervise output 0 at every step of the unrolled sequence; the message stays latent (SPEC 5.3).
 
@@ -225,18 +224,7 @@ class _Objective:
     def parameters(self):
         return (self.bc if self.bc is not None else self.model).parameters()
 
-    def batches(
-        self, samples: TensorDict, order: torch.Tensor, size: int
-    ) -> Iterator[tuple[int, TensorDict | dict]]:
-        """(count, batch) over `samples` in batches of `size` in `order`. The sequence loss reads a dict
-        of plain tensors, which index several times faster than a TensorDict: with networks this small
-        the indexing shows."""
-        fields = samples if self.bc is not None else {k: samples[k] for k in samples.keys()}  # noqa: SIM118 (a TensorDict iterates its batch)
-        for first in range(0, len(order), size):
-            index = order[first : first + size]
-            yield len(index), fields[index] if self.bc is not None else {k: v[index] for k, v in fields.items()}
-
-    def __call__(self, batch: TensorDict | dict, generator: torch.Generator | None) -> torch.Tensor:
+    def __call__(self, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
         if self.bc is not None:
             return self.bc(batch)["loss_bc"]
         return sequence_loss(self.model, batch, generator, self.quantise)
@@ -291,7 +279,8 @@ def _train(
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input)
     objective = _Objective(model, config.quantise)
-    # One fused kernel for all parameters: Adam's per-tensor loop costs as much as these networks' backward pass.
+    # One fused kernel for all parameters: Adam's per-tensor loop costs a third of a training step of
+    # these small networks (about 0.4 ms against 0.15 ms fused).
     optimiser = torch.optim.Adam(objective.parameters(), lr=config.lr, fused=True)
     generator = torch.Generator().manual_seed(config.seed)
     train_set, val_set = _samples(dataset, "train", config), _samples(dataset, "val", config)
@@ -321,12 +310,13 @@ def _train(
         model.train()
         order = torch.randperm(len(train_set), generator=generator)
         total = 0.0
-        for count, batch in objective.batches(train_set, order, config.batch_size):
+        for first in range(0, len(order), config.batch_size):
+            batch = train_set[order[first : first + config.batch_size]]
             loss = objective(batch, generator)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss.detach()) * count
+            total += float(loss.detach()) * len(batch)
         val_loss = validation_loss(model, val_set, config.seed, config.quantise)
         row = {
             "epoch": epoch,

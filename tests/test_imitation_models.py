@@ -66,6 +66,28 @@ def test_masks_hide_padding_ends_and_finished_steps():
     )
 
 
+def test_loss_over_sequences_of_several_lengths_matches_the_full_unroll():
+    # Batches of whole runs mix lengths; the loss skips the steps past the longest sequence, which
+    # must give the loss and gradients of unrolling every padded step with the masks.
+    torch.manual_seed(0)
+    model = CommunicationNet("prox_values")
+    batch = _batch(steps=5)
+    batch["step_mask"][0, 2:] = False  # a run of 2 steps
+    batch["step_mask"][1, 3:] = False  # a run of 3 steps
+    loss = sequence_loss(model, batch, torch.Generator().manual_seed(1))
+    grads = torch.autograd.grad(loss, list(model.parameters()))
+    out, _ = model.unroll(batch["sensing"], batch["inner"], 5, torch.Generator().manual_seed(1))
+    weight = (batch["inner"][:, None, :] & batch["step_mask"][:, :, None]).float()
+    full = (((out - batch["target"]) ** 2) * weight).sum() / weight.sum()
+    torch.testing.assert_close(loss, full)
+    for a, b in zip(grads, torch.autograd.grad(full, list(model.parameters())), strict=True):
+        torch.testing.assert_close(a, b)
+    # The third step of the longer run counts: changing its target changes the loss.
+    changed = batch.clone()
+    changed["target"][1, 2] += 1.0
+    assert float(sequence_loss(model, changed, torch.Generator().manual_seed(1))) != pytest.approx(float(loss))
+
+
 def test_messages_flow_between_neighbours_only():
     torch.manual_seed(0)
     model = CommunicationNet("prox_values")
