@@ -74,8 +74,7 @@ class TrainConfig:
         unroll: steps per training sequence of the communicating networks (2 in the thesis, stride
             1); None unrolls over whole runs.
         quantise: quantise the messages in training as the robots do (int(m * 1024) / 1024, with a
-            straight-through gradient). The thesis trained on unquantised messages; the colour
-            network then learns codes finer than 1/1024 that deployment destroys.
+            straight-through gradient). The thesis trained on exact messages.
     """
 
     model: str
