@@ -1,4 +1,4 @@
-"""Demonstration datasets: collected with a torchrl `Collector`, stored as memory-mapped tensordicts.
+"""Demonstration datasets: collected with torchrl rollouts of `RowsEnv`, stored as memory-mapped tensordicts.
 
 A dataset is a folder::
 
@@ -193,12 +193,12 @@ def _collect_chunks(config: DatasetConfig, partial: Path, chunks: list[int], rep
     """Simulate and write the given chunks; `report(k, runs)` after each chunk is on disk.
 
     A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
-    chunks over processes gives the same data. Consecutive chunks share one environment and one
-    collector, which then simply runs on through them.
+    chunks over processes gives the same data. Consecutive chunks share one environment, whose
+    every reset starts the next chunk. Each chunk is one `env.rollout` of a whole episode: a
+    collector would add a copy of every batch and a reset after the last one.
     """
-    from torchrl.collectors import Collector
-
     size = min(config.batch_rows, config.runs)
+    policy = expert_policy(config.task, config.controller)
     groups = np.split(np.asarray(chunks), np.flatnonzero(np.diff(chunks) != 1) + 1) if chunks else []
     for group in groups:
         env = RowsEnv(
@@ -210,23 +210,15 @@ def _collect_chunks(config: DatasetConfig, partial: Path, chunks: list[int], rep
             max_steps=config.max_steps,
             end_payload=end_payload(config.task, config.controller),
         )
-        collector = Collector(
-            env,
-            expert_policy(config.task, config.controller),
-            frames_per_batch=size * config.max_steps,
-            total_frames=len(group) * size * config.max_steps,
-            auto_register_policy_transforms=False,
-        )
-        try:
-            for k, batch in zip(group.tolist(), collector):
-                entries = _record(batch, config.stop_when_done)[: config.runs - k * size]
-                tmp = partial / f"tmp_{k:05d}"
-                shutil.rmtree(tmp, ignore_errors=True)
-                entries.memmap_(tmp)
-                tmp.rename(partial / f"chunk_{k:05d}")
-                report(k, len(entries))
-        finally:
-            collector.shutdown()
+        for k in group.tolist():
+            with torch.no_grad():
+                batch = env.rollout(config.max_steps, policy, break_when_any_done=False)
+            entries = _record(batch, config.stop_when_done)[: config.runs - k * size]
+            tmp = partial / f"tmp_{k:05d}"
+            shutil.rmtree(tmp, ignore_errors=True)
+            entries.memmap_(tmp)
+            tmp.rename(partial / f"chunk_{k:05d}")
+            report(k, len(entries))
 
 
 def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue) -> None:
@@ -237,7 +229,7 @@ def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue) -> N
     try:
         _collect_chunks(config, partial, chunks, lambda k, runs: queue.put(("chunk", runs)))
         queue.put(("done", None))
-    except BaseException:
+    except Exception:  # noqa: BLE001 (any failure goes to the parent, which raises it)
         queue.put(("error", traceback.format_exc()))
 
 
@@ -247,7 +239,9 @@ def _collect_in_processes(config: DatasetConfig, partial: Path, chunks: list[int
     context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     queue = context.Queue()
     shares = [s.tolist() for s in np.array_split(np.asarray(chunks), workers) if len(s)]
-    processes = [context.Process(target=_worker, args=(config, partial, s, queue), daemon=True) for s in shares]
+    processes = [
+        context.Process(target=_worker, args=(config, partial, s, queue), daemon=True) for s in shares
+    ]
     for process in processes:
         process.start()
     try:
@@ -257,14 +251,18 @@ def _collect_in_processes(config: DatasetConfig, partial: Path, chunks: list[int
                 kind, value = queue.get(timeout=1.0)
             except queue_module.Empty:
                 if any(p.exitcode not in (None, 0) for p in processes):
-                    raise RuntimeError("a collecting process died without reporting; collect again to resume") from None
+                    raise RuntimeError(
+                        "a collecting process died without reporting; collect again to resume"
+                    ) from None
                 continue
             if kind == "chunk":
                 bar.update(value)
             elif kind == "done":
                 running -= 1
             else:
-                raise RuntimeError(f"a collecting process failed; finished chunks are kept for resuming:\n{value}")
+                raise RuntimeError(
+                    f"a collecting process failed; finished chunks are kept for resuming:\n{value}"
+                )
     finally:
         for process in processes:
             if process.is_alive():

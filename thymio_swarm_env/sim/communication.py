@@ -129,7 +129,9 @@ def transmit(
     # The tolerance keeps that independent of rounding (of sin(pi), say) in the rotation.
     count = np.zeros(len(d))
     for lo, hi, radius in zip(_SLICE_LO, _SLICE_HI, radii):
-        count += (a_emit >= lo - EDGE_TOLERANCE_RAD) & (a_emit <= hi + EDGE_TOLERANCE_RAD) & (d <= radius[emitter])
+        count += (
+            (a_emit >= lo - EDGE_TOLERANCE_RAD) & (a_emit <= hi + EDGE_TOLERANCE_RAD) & (d <= radius[emitter])
+        )
     weight = count * (np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD)
     if angular_weights:
         weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)
