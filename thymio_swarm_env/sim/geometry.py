@@ -15,6 +15,8 @@ _INNER_X, _INNER_R = 2.5, 5.0
 #: rounding so that no ray that touches the hull is rejected.
 _OUTER_X = 1.4
 _OUTER_R = float(np.hypot(HULL_CM[:, 0] - _OUTER_X, HULL_CM[:, 1]).max()) + 1e-9
+#: Rays clipped against the hull at once, so that the (13, block) temporaries stay in cache.
+CLIP_BLOCK = 4096
 #: Below this many robots a dense distance matrix is cheaper than building a k-d tree.
 DENSE_NEIGHBOUR_LIMIT = 64
 
@@ -71,6 +73,26 @@ def cone_may_reach(
     return [near & (across * np.cos(h) - along * np.sin(h) <= radius) for h in half_angles]
 
 
+def _clip(origin: np.ndarray, direction: np.ndarray, max_range: float) -> np.ndarray:
+    """Cyrus-Beck: distance along each ray (origins, directions (2, M) in the hull's frame) to the
+    hull, clipped to 0 ... max_range, max_range where it misses. Arrays are (edge, ray) so that the
+    reductions over the 13 edges run along contiguous memory."""
+    num = _HULL_OFFSETS[:, None] - _HULL_NORMALS @ origin
+    den = _HULL_NORMALS @ direction
+    # A ray parallel to an edge is unconstrained by it if it starts inside the edge's half-plane
+    # (t = -inf, an entry that never binds) and misses the hull otherwise (t = +inf).
+    parallel = den == 0
+    if parallel.any():
+        den[parallel] = -1.0
+        num[parallel] = np.where(num[parallel] < 0, -np.inf, np.inf)
+    t = num / den
+    entering = den < 0
+    t_enter = np.where(entering, t, -np.inf).max(axis=0)
+    t_exit = np.where(entering, np.inf, t).min(axis=0)
+    hit = (t_enter <= t_exit) & (t_exit >= 0)
+    return np.where(hit, np.clip(t_enter, 0.0, max_range), max_range)
+
+
 def cast_rays(
     ox: np.ndarray,
     oy: np.ndarray,
@@ -124,24 +146,15 @@ def cast_rays(
     np.minimum.at(bound, rid[sure], np.maximum(inner_along[sure] - inner_half[sure], 0.0))
     keep = np.flatnonzero(along - np.sqrt(np.maximum(outer, 0.0)) <= bound[rid])
     c, s, wx, wy, dx, dy, rid = (a.take(keep) for a in (c, s, wx, wy, dx, dy, rid))
-    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. Arrays are
-    # (edge, ray) so that the reductions over the 13 edges run along contiguous memory.
+    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants: in blocks,
+    # so that the (edge, ray) arrays stay in cache.
     local = np.empty((4, len(keep)))
     local[0], local[1] = -(c * wx + s * wy), s * wx - c * wy
     local[2], local[3] = c * dx + s * dy, c * dy - s * dx
-    num = _HULL_OFFSETS[:, None] - _HULL_NORMALS @ local[:2]
-    den = _HULL_NORMALS @ local[2:]
-    # A ray parallel to an edge is unconstrained by it if it starts inside the edge's half-plane
-    # (t = -inf, an entry that never binds) and misses the hull otherwise (t = +inf).
-    parallel = den == 0
-    if parallel.any():
-        den[parallel] = -1.0
-        num[parallel] = np.where(num[parallel] < 0, -np.inf, np.inf)
-    t = num / den
-    entering = den < 0
-    t_enter = np.where(entering, t, -np.inf).max(axis=0)
-    t_exit = np.where(entering, np.inf, t).min(axis=0)
-    hit = (t_enter <= t_exit) & (t_exit >= 0)
+    entry = np.empty(len(keep))
+    for start in range(0, len(keep), CLIP_BLOCK):
+        block = slice(start, start + CLIP_BLOCK)
+        entry[block] = _clip(local[:2, block], local[2:, block], max_range)
     dist = np.full(n_rays, max_range)
-    np.minimum.at(dist, rid, np.where(hit, np.clip(t_enter, 0.0, max_range), max_range))
+    np.minimum.at(dist, rid, entry)
     return dist
