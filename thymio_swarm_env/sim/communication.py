@@ -24,6 +24,8 @@ _SLICE_LO, _SLICE_HI = RAY_OFFSETS_RAD[:-1], RAY_OFFSETS_RAD[1:]
 N_SLICES = len(_SLICE_LO)
 #: An angle this close to a slice edge (rad) counts as on it.
 EDGE_TOLERANCE_RAD = 1e-9
+#: Robot pairs processed at once (about 8 candidate triples each).
+PAIR_BLOCK = 2048
 #: Tangents of the widest emitter angle and of the receiver's half-angle, widened by a margin (rad)
 #: far above rounding, for the pre-test that must never drop a triple that counts.
 _PRETEST_MARGIN_RAD = 1e-6
@@ -94,13 +96,38 @@ def transmit(
     # robot and the receiving sensor faces the sender. (A table lookup on the two 7-bit masks is
     # cheaper than broadcasting them against each other.)
     codes = (emits[pairs] @ _BIT_WEIGHTS) * (1 << N_SENSORS) + hears[reverse] @ _BIT_WEIGHTS
+    # One row per slice edge-pair: (4, N * 7), so that each slice's radii gather as one flat array.
+    radii = slice_radii(ray_distances).reshape(-1, N_SLICES).T.copy()
+    longest = np.maximum(np.maximum(radii[0], radii[1]), np.maximum(radii[2], radii[3]))
+    frames = (sensor_points.reshape(-1, 2), axis_vectors.reshape(-1, 2), radii, longest)
+    # Pairs are independent: blocks of them keep the per-triple temporaries in cache.
+    parts = [
+        _receive(*frames, sender[b], receiver[b], codes[b], angular_weights)
+        for b in (slice(start, start + PAIR_BLOCK) for start in range(0, len(codes), PAIR_BLOCK))
+    ]
+    if not parts:
+        return receiver, sender, np.empty((0, N_SENSORS))
+    return tuple(np.concatenate(part) for part in zip(*parts))
+
+
+def _receive(
+    points: np.ndarray,
+    axes: np.ndarray,
+    radii: np.ndarray,
+    longest: np.ndarray,
+    sender: np.ndarray,
+    receiver: np.ndarray,
+    codes: np.ndarray,
+    angular_weights: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`transmit` for some pairs: sensor points and axes (N * 7, 2), slice radii (4, N * 7) and
+    their maximum (N * 7,), the pairs' robots and their emitter / receiver masks as table rows
+    `codes` (P,)."""
     candidate = np.flatnonzero(_COMBINATIONS[codes])
     p, er = np.divmod(candidate, N_SENSORS * N_SENSORS)
     r = _RECEIVING_SENSOR[er]
     emitter = sender[p] * N_SENSORS + _EMITTING_SENSOR[er]
     receiving = receiver[p] * N_SENSORS + r
-    points = sensor_points.reshape(-1, 2)
-    axes = axis_vectors.reshape(-1, 2)
     vx = points[receiving, 0] - points[emitter, 0]
     vy = points[receiving, 1] - points[emitter, 1]
     ex, ey = axes[emitter, 0], axes[emitter, 1]
@@ -110,9 +137,6 @@ def transmit(
     emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
     recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
     d = np.sqrt(vx * vx + vy * vy)
-    # One row per slice edge-pair: (4, N * 7), so that each slice's radii gather as one flat array.
-    radii = slice_radii(ray_distances).reshape(-1, N_SLICES).T.copy()
-    longest = np.maximum(np.maximum(radii[0], radii[1]), np.maximum(radii[2], radii[3]))
     # Most triples fail the angle or range tests; a conservative pre-test on the tangents (with a
     # margin far above rounding) drops them before the arctangents.
     close = np.flatnonzero(
@@ -137,9 +161,9 @@ def transmit(
         weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)
     # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
     gap = np.maximum(d - COMM_D_OFFSET_CM, 1e-9)
-    s = np.bincount(p * N_SENSORS + r, weights=weight / (gap * gap), minlength=len(pairs) * N_SENSORS)
+    s = np.bincount(p * N_SENSORS + r, weights=weight / (gap * gap), minlength=len(codes) * N_SENSORS)
     # Only the pairs with some weight can be heard. (bincount of nothing is an integer array.)
-    reached = np.flatnonzero(np.bincount(p, weights=weight, minlength=len(pairs)) > 0)
+    reached = np.flatnonzero(np.bincount(p, weights=weight, minlength=len(codes)) > 0)
     intensities = intensity(s.astype(np.float64, copy=False).reshape(-1, N_SENSORS)[reached])
     audible = (intensities > 0).any(axis=1)
     heard = reached[audible]
