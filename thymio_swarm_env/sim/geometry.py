@@ -108,12 +108,13 @@ def cast_rays(
 ) -> np.ndarray:
     """Distance along each ray to the nearest of its candidate target hulls.
 
-    The rays come in fans: fan f has its origin (ox[f], oy[f]), R unit directions (ux[f], uy[f])
-    and one target robot, targets[f]. A ray may be in several fans (one per candidate target).
+    The rays come in fans: fan f has its origin (ox[f], oy[f]), R unit directions (ux[:, f],
+    uy[:, f]) and one target robot, targets[f]. A ray may be in several fans (one per candidate
+    target). Ray arrays are (R, F), so that operations broadcast along the long axis.
 
     Args:
-        ox, oy: fan origins in the world frame, (F,); ux, uy: ray directions, (F, R).
-        ray_id: the ray (0 ... n_rays - 1) of each direction, (F, R).
+        ox, oy: fan origins in the world frame, (F,); ux, uy: ray directions, (R, F).
+        ray_id: the ray (0 ... n_rays - 1) of each direction, (R, F).
         centres: robot positions (N, 2); cos, sin: of the robot headings (N,).
         targets: the robot each fan is tested against (F,), never the robot that casts it.
         max_range: ray length.
@@ -126,10 +127,10 @@ def cast_rays(
     # Cheap rejection first: the ray must pass within the hull's smallest enclosing circle (centre
     # qx, qy from the origin). Everything after works on the rays that do, gathered flat.
     qx, qy = wx + c * _OUTER_X, wy + s * _OUTER_X
-    along = qx[:, None] * ux + qy[:, None] * uy
-    outer = _OUTER_R**2 - ((qx * qx + qy * qy)[:, None] - along * along)
+    along = qx * ux + qy * uy
+    outer = _OUTER_R**2 - ((qx * qx + qy * qy) - along * along)
     near = np.flatnonzero((outer >= 0) & (along >= -_OUTER_R) & (along <= max_range + _OUTER_R))
-    fan = near // ux.shape[1]
+    fan = near % len(targets)
     along, outer = along.take(near), outer.take(near)
     dx, dy, rid = ux.take(near), uy.take(near), ray_id.take(near)
     c, s, wx, wy = c.take(fan), s.take(fan), wx.take(fan), wy.take(fan)

@@ -22,6 +22,8 @@ _RAY_STEP = float(RAY_OFFSETS_RAD[1] - RAY_OFFSETS_RAD[0])
 _SIN_STEP, _COS_STEP = np.sin(_RAY_STEP), np.cos(_RAY_STEP)
 _RAY_INDEX = np.arange(N_RAYS)
 _COS_OFFSETS, _SIN_OFFSETS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
+#: Fans (sensor, target) cast at once: larger worlds go in blocks that keep the temporaries in cache.
+FAN_BLOCK = 4096
 
 
 def ray_distances(
@@ -43,27 +45,51 @@ def ray_distances(
     p, k = np.nonzero(sees)
     if len(p) == 0:
         return np.full((n, N_SENSORS, N_RAYS), RAY_LENGTH_CM)
-    sensor = owner[p] * N_SENSORS + k
-    # Each candidate sensor casts a fan of five rays: its axis turned by the fixed offsets.
+    sensor, target = owner[p] * N_SENSORS + k, target[p]
+    n_rays = n * N_SENSORS * N_RAYS
+    if len(sensor) <= FAN_BLOCK:
+        return _cast_fans(sensor_points, axis_vectors, centres, cos, sin, sensor, target, n_rays).reshape(
+            n, N_SENSORS, N_RAYS
+        )
+    # Large worlds go in blocks of whole sensors (all the fans of a sensor in one block, so each
+    # block finds its rays' nearest hits), which keeps the temporaries in cache.
+    order = np.argsort(sensor, kind="stable")
+    sensor, target = sensor[order], target[order]
+    cuts = np.unique(np.searchsorted(sensor, sensor[FAN_BLOCK::FAN_BLOCK]))
+    cuts = cuts[cuts > 0]  # (a sensor with more than FAN_BLOCK fans stays whole)
+    d = np.full(n_rays, RAY_LENGTH_CM)
+    for block in np.split(np.arange(len(sensor)), cuts):
+        np.minimum(
+            d,
+            _cast_fans(sensor_points, axis_vectors, centres, cos, sin, sensor[block], target[block], n_rays),
+            out=d,
+        )
+    return d.reshape(n, N_SENSORS, N_RAYS)
+
+
+def _cast_fans(
+    sensor_points: np.ndarray,
+    axis_vectors: np.ndarray,
+    centres: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
+    sensor: np.ndarray,
+    target: np.ndarray,
+    n_rays: int,
+) -> np.ndarray:
+    """Flat ray distances (n_rays,) for the fans of five rays that `sensor` (flat sensor indices)
+    casts at `target` (robots), max range for the rays of other sensors."""
+    # Each fan's five rays are its sensor's axis turned by the fixed offsets, as (ray, fan) arrays:
+    # the long axis last.
     axes = axis_vectors.reshape(-1, 2)
-    ax, ay = axes[sensor, 0, None], axes[sensor, 1, None]
-    ux = ax * _COS_OFFSETS - ay * _SIN_OFFSETS
-    uy = ay * _COS_OFFSETS + ax * _SIN_OFFSETS
+    ax, ay = axes[sensor, 0], axes[sensor, 1]
+    ux = ax * _COS_OFFSETS[:, None] - ay * _SIN_OFFSETS[:, None]
+    uy = ay * _COS_OFFSETS[:, None] + ax * _SIN_OFFSETS[:, None]
     points = sensor_points.reshape(-1, 2)
-    ray_id = sensor[:, None] * N_RAYS + _RAY_INDEX
+    ray_id = sensor * N_RAYS + _RAY_INDEX[:, None]
     return cast_rays(
-        points[sensor, 0],
-        points[sensor, 1],
-        ux,
-        uy,
-        ray_id,
-        n * N_SENSORS * N_RAYS,
-        centres,
-        cos,
-        sin,
-        target[p],
-        RAY_LENGTH_CM,
-    ).reshape(n, N_SENSORS, N_RAYS)
+        points[sensor, 0], points[sensor, 1], ux, uy, ray_id, n_rays, centres, cos, sin, target, RAY_LENGTH_CM
+    )
 
 
 def central_incidence(d: np.ndarray) -> np.ndarray:
