@@ -63,8 +63,8 @@ def cone_may_reach(
     long; one mask is returned per half-angle. False means certainly not; True means perhaps (the
     exact test comes later). Broadcasts over leading dimensions; the last one is (x, y).
     """
-    w = centre - apex
-    wx, wy, ax, ay = w[..., 0], w[..., 1], axis[..., 0], axis[..., 1]
+    wx, wy = centre[..., 0] - apex[..., 0], centre[..., 1] - apex[..., 1]
+    ax, ay = axis[..., 0], axis[..., 1]
     along = wx * ax + wy * ay
     across = np.abs(wx * ay - wy * ax)
     reach = length + radius

@@ -115,7 +115,11 @@ def proximity_response(d: np.ndarray) -> np.ndarray:
         2 * (d[..., CENTRAL_RAY] - PROX_C_CM) ** 2, denominator, out=np.zeros_like(z), where=z > 0
     )
     v = np.where(z > 0, PROX_MAX / (1 + ratio), 0.0)
-    return np.where((d <= PROX_C_CM).any(axis=-1), PROX_MAX, v)
+    # (the nearest of the five rays, as elementwise minima: a reduction over 5 is slow in numpy)
+    nearest = np.minimum(
+        np.minimum(d[..., 0], d[..., 1]), np.minimum(np.minimum(d[..., 2], d[..., 3]), d[..., 4])
+    )
+    return np.where(nearest <= PROX_C_CM, PROX_MAX, v)
 
 
 def apply_cutoff(v: np.ndarray) -> np.ndarray:
