@@ -3,19 +3,23 @@
 Compares torchrl's `PettingZooWrapper` over one row (``env.rollout``, the baseline the issue
 mentions) with `imitation.batched_env.RowsEnv`, which steps many rows in one world, under a torchrl
 `Collector` for several batch sizes; and times `imitation.dataset.collect` end to end (simulation,
-memory-mapped writes, checksum) for a full 1000-run dataset. The original code needed 12 - 86 s per
-1000-run dataset.
+memory-mapped writes, checksum) for a full 1000-run dataset, in one process and in two, with the
+default 100 rows per world and with 250. The original code needed 12 - 86 s per 1000-run dataset.
 
-    python benchmarks/collect_speed.py              # about a minute
-    python benchmarks/collect_speed.py --runs 1000  # the baselines on more runs
+    python benchmarks/collect_speed.py                 # a few minutes
+    python benchmarks/collect_speed.py --quick         # collect() only
+    python benchmarks/collect_speed.py --runs 1000     # the baselines on more runs
 
-Prints a table and writes ``benchmarks/results/collect_speed.json``.
+Each collect() figure is the median of `--repeats` datasets; on a shared machine compare figures
+from the same run only. Prints a table and writes ``benchmarks/results/collect_speed.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import statistics
 import tempfile
 import time
 
@@ -58,25 +62,43 @@ def rows_env(rows: RowConfig, batch_rows: int, runs: int) -> float:
     return seconds / (batches * batch_rows) * 1000
 
 
+def collect_seconds(rows: RowConfig, workers: int, batch_rows: int, repeats: int) -> float:
+    """Median seconds of `collect` for a fresh 1000-run dataset."""
+    times = []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as root:
+            start = time.perf_counter()
+            collect(DatasetConfig("distribute", rows, runs=1000, seed=0, batch_rows=batch_rows), root,
+                    progress=False, workers=workers)  # fmt: skip
+            times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--runs", type=int, default=200, help="runs timed per configuration (default 200)")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="datasets timed per collect() figure (default 3)"
+    )
+    parser.add_argument("--quick", action="store_true", help="time collect() only, not the baselines")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    results = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__, "rows": []}
-    print(f"{'rows':<16}{'method':<34}{'s / 1000 runs':>14}")
-    for rows in (RowConfig(5, 8.0), RowConfig((5, 10), (5, 24))):
-        timings = {"PettingZooWrapper, 1 row": pettingzoo_wrapper(rows, max(10, args.runs // 10))}
-        for b in (1, 10, 100, 250):
-            timings[f"RowsEnv + Collector, {b} rows"] = rows_env(rows, b, max(args.runs, b))
-        with tempfile.TemporaryDirectory() as root:
-            start = time.perf_counter()
-            collect(DatasetConfig("distribute", rows, runs=1000, seed=0), root, progress=False)
-            timings["collect() to disk, 1000 runs"] = time.perf_counter() - start
+    results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+               "torch": torch.__version__, "repeats": args.repeats, "rows": []}  # fmt: skip
+    print(f"{'rows':<16}{'method':<40}{'s / 1000 runs':>14}")
+    for rows in (RowConfig(5, 8.0), RowConfig(8, 8.0), RowConfig((5, 10), (5, 24))):
+        timings = {}
+        if not args.quick:
+            timings["PettingZooWrapper, 1 row"] = pettingzoo_wrapper(rows, max(10, args.runs // 10))
+            for b in (1, 10, 100, 250):
+                timings[f"RowsEnv + Collector, {b} rows"] = rows_env(rows, b, max(args.runs, b))
+        for workers, batch_rows in ((1, 100), (2, 100), (1, 250), (2, 250)):
+            label = f"collect() to disk, b{batch_rows}, {workers} proc."
+            timings[label] = collect_seconds(rows, workers, batch_rows, args.repeats)
         for method, seconds in timings.items():
-            print(f"{rows.label():<16}{method:<34}{seconds:>14.2f}")
+            print(f"{rows.label():<16}{method:<40}{seconds:>14.2f}")
         results["rows"].append({"rows": rows.label(), "seconds_per_1000_runs": timings})
     print(write_results(results, name="collect_speed"))
 
