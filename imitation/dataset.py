@@ -49,7 +49,7 @@ SPLITS = ("train", "val", "test")
 SPLIT_FRACTIONS = (0.6, 0.2, 0.2)
 INPUTS = ("prox_values", "prox_comm", "all_sensors")
 CONTROLLERS = ("omniscient", "manual")
-#: `collect` uses at most this many processes unless told otherwise.
+#: `collect` uses at most this many processes unless told otherwise (the gain flattens beyond).
 MAX_DEFAULT_WORKERS = 2
 #: Networks read sensor values divided by this (SPEC 3.3).
 SENSOR_SCALE = 1000.0
@@ -179,8 +179,12 @@ def _checksum(folder: Path) -> str:
 
 
 def default_workers() -> int:
-    """Processes `collect` uses unless told: one per core, at most 2 (the gain flattens beyond)."""
-    return min(MAX_DEFAULT_WORKERS, os.cpu_count() or 1)
+    """Processes `collect` uses unless told: the cores that are idle (cores minus the load average
+    of the last minute), at least 1 and at most 2. On a machine that other jobs keep busy, a second
+    process only competes with them (measured: slower than one)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    idle = cores - (os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0)
+    return max(1, min(MAX_DEFAULT_WORKERS, cores, round(idle)))
 
 
 def _check_workers(workers: object) -> int:

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from imitation.batched_env import RowConfig
-from imitation.dataset import DatasetConfig, DatasetError, collect, load_dataset, split_runs
+from imitation.dataset import DatasetConfig, DatasetError, collect, default_workers, load_dataset, split_runs
 
 CONFIG = DatasetConfig("distribute", RowConfig((5, 6), 8.0), runs=10, seed=3, batch_rows=5)
 
@@ -156,3 +156,7 @@ def test_bad_workers_are_refused(workers, tmp_path):
     with pytest.raises(ValueError, match="workers must be an integer >= 1"):
         collect(CONFIG, tmp_path, progress=False, workers=workers)
     assert not any(tmp_path.iterdir())  # refused before anything was written
+
+
+def test_default_workers_is_one_or_two():
+    assert default_workers() in (1, 2)
