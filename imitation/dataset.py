@@ -31,6 +31,7 @@ import os
 import queue as queue_module
 import shutil
 import traceback
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -193,7 +194,9 @@ def _check_workers(workers: object) -> int:
     return int(workers)
 
 
-def _collect_chunks(config: DatasetConfig, partial: Path, chunks: list[int], report) -> None:
+def _collect_chunks(
+    config: DatasetConfig, partial: Path, chunks: list[int], report: Callable[[int, int], None]
+) -> None:
     """Simulate and write the given chunks; `report(k, runs)` after each chunk is on disk.
 
     A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
@@ -225,7 +228,7 @@ def _collect_chunks(config: DatasetConfig, partial: Path, chunks: list[int], rep
             report(k, len(entries))
 
 
-def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue) -> None:
+def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue) -> None:
     """A collecting process: its chunks, then ("done", None); ("error", traceback) if one fails."""
     # One intra-op thread per process: the processes already use the cores, and a forked child must
     # not enter the OpenMP pool that its parent may have started.
@@ -237,7 +240,9 @@ def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue) -> N
         queue.put(("error", traceback.format_exc()))
 
 
-def _collect_in_processes(config: DatasetConfig, partial: Path, chunks: list[int], workers: int, bar) -> None:
+def _collect_in_processes(
+    config: DatasetConfig, partial: Path, chunks: list[int], workers: int, bar: tqdm
+) -> None:
     """Split `chunks` into `workers` consecutive shares, one process each, and wait for them."""
     # fork starts a worker in milliseconds; spawn re-imports torch (seconds) where fork is missing.
     context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
