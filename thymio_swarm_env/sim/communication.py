@@ -24,6 +24,8 @@ _SLICE_LO, _SLICE_HI = RAY_OFFSETS_RAD[:-1], RAY_OFFSETS_RAD[1:]
 N_SLICES = len(_SLICE_LO)
 #: An angle this close to a slice edge (rad) counts as on it.
 EDGE_TOLERANCE_RAD = 1e-9
+#: Below this many candidate triples the pre-test costs more than it saves.
+PRETEST_MIN_TRIPLES = 512
 #: Robot pairs processed at once (about 8 candidate triples each).
 PAIR_BLOCK = 2048
 #: Tangents of the widest emitter angle and of the receiver's half-angle, widened by a margin (rad)
@@ -138,12 +140,16 @@ def _receive(
     recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
     d = np.sqrt(vx * vx + vy * vy)
     # Most triples fail the angle or range tests; a conservative pre-test on the tangents (with a
-    # margin far above rounding) drops them before the arctangents.
-    close = np.flatnonzero(
-        (np.abs(emit_y) <= _EMIT_TAN * emit_x)
-        & (np.abs(recv_y) <= _RECV_TAN * recv_x)
-        & (d <= COMM_RANGE_CM)
-        & (d <= longest[emitter])
+    # margin far above rounding) drops them before the arctangents. Few triples are cheaper to keep.
+    close = (
+        np.flatnonzero(
+            (np.abs(emit_y) <= _EMIT_TAN * emit_x)
+            & (np.abs(recv_y) <= _RECV_TAN * recv_x)
+            & (d <= COMM_RANGE_CM)
+            & (d <= longest[emitter])
+        )
+        if len(d) > PRETEST_MIN_TRIPLES
+        else slice(None)
     )
     p, r, emitter, d = p[close], r[close], emitter[close], d[close]
     # Angles of the line between the two sensors in each sensor's own frame, in (-pi, pi].
@@ -156,7 +162,7 @@ def _receive(
         count += (
             (a_emit >= lo - EDGE_TOLERANCE_RAD) & (a_emit <= hi + EDGE_TOLERANCE_RAD) & (d <= radius[emitter])
         )
-    weight = count * (np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD)
+    weight = count * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
     if angular_weights:
         weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)
     # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
