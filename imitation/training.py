@@ -28,14 +28,16 @@ from .dataset import INPUTS, Dataset, sensing
 from .models import MODEL_KINDS, make_model, save_model
 
 #: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4 exactly, with the thesis's
-#: 2-step windows. "thesis-bptt" is the same with the communicating networks unrolled over whole
-#: recorded runs (full back-propagation through time). A 2-step window trains the first update from
-#: random messages and one update from the network's own, never the messages it settles into over an
-#: episode; deployed, those collapse to a code the training never saw, and the robots drift away
-#: from their goals (c1 to 1 cm, twelve times d1) or half the colours flip (v6). "fast" trains the
-#: communication network on 2-step windows of whole-episode demonstrations with batches of 100 at
-#: lr 0.01 for 30 epochs, and the colour network on whole runs, both with the messages quantised as
-#: on the robots. "quick" is a smoke run of the whole grid in a few minutes.
+#: 2-step windows. A 2-step window trains the first update from random messages and one update from
+#: the network's own, never the messages it settles into over an episode; deployed, those collapse to
+#: a code the training never saw, and the robots drift away from their goals (c1 ends 1 cm away,
+#: twelve times d1) or half the colours flip (v6). "thesis-bptt" is the thesis with the
+#: communicating networks unrolled over whole recorded runs (full back-propagation through time),
+#: which fixes the colour network; the distribute data still stop once solved, so some
+#: communication networks still drift after the goal. "fast" trains on whole-episode demonstrations
+#: (imitation.experiments) and unrolls over whole runs, with batches of 10 at lr 0.003 for 30 or 20
+#: epochs and the messages quantised as on the robots. "quick" is a smoke run of the whole grid in a
+#: few minutes: fewer epochs, and 2-step windows with batches of 100 for the communication network.
 _THESIS = {
     "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
     "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500},
@@ -50,7 +52,7 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
     "fast": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.01, "batch_size": 100, "epochs": 30, "quantise": True},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 30, "quantise": True, "unroll": None},
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
     },
     "quick": {
