@@ -70,6 +70,8 @@ CONTACT_TOLERANCE_CM = 1e-4
 
 _VELOCITY_FIELDS = pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
 _POSE_FIELDS = pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
+#: The hull as pymunk takes it, converted once rather than for every robot added.
+_HULL_VERTICES = [(float(x), float(y)) for x, y in HULL_CM]
 _ARBITER_FIELDS = (
     pymunk.batch.ArbiterFields.BODY_A_ID
     | pymunk.batch.ArbiterFields.BODY_B_ID
@@ -224,7 +226,7 @@ class World:
             body = pymunk.Body(MASS, math.inf)
             body.position = (float(p[0]), float(p[1]))
             body.angle = float(a)
-            shape = pymunk.Poly(body, [tuple(v) for v in HULL_CM])
+            shape = pymunk.Poly(body, _HULL_VERTICES)
             shape.friction = 0.0
             shape.elasticity = 0.0
             self._space.add(body, shape)
