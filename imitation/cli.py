@@ -92,6 +92,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--force", action="store_true", help="replace an existing dataset of the same configuration"
     )
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes that simulate the chunks; the dataset is the same for any number "
+                        "(default: the idle cores, 1 or 2)")  # fmt: skip
 
     p = sub.add_parser("train", help="train a network on a dataset",
                        description="Behavioural cloning of the expert; writes losses.csv, checkpoint.pt and the best model.pt.")  # fmt: skip
@@ -165,7 +168,7 @@ def _cmd_collect(args: argparse.Namespace) -> None:
         args.max_steps,
         batch_rows=args.batch_rows,
     )
-    path = collect(config, args.root, force=args.force)
+    path = collect(config, args.root, force=args.force, workers=args.workers)
     print(path)
 
 

@@ -1,4 +1,4 @@
-"""Demonstration datasets: collected with torchrl rollouts of `RowsEnv`, stored as memory-mapped tensordicts.
+"""Demonstration datasets: collected with a torchrl `Collector`, stored as memory-mapped tensordicts.
 
 A dataset is a folder::
 
@@ -200,12 +200,12 @@ def _collect_chunks(
     """Simulate and write the given chunks; `report(k, runs)` after each chunk is on disk.
 
     A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
-    chunks over processes gives the same data. Consecutive chunks share one environment, whose
-    every reset starts the next chunk. Each chunk is one `env.rollout` of a whole episode: a
-    collector would add a copy of every batch and a reset after the last one.
+    chunks over processes gives the same data. Consecutive chunks share one environment and one
+    torchrl `Collector`, whose every batch is one whole episode of every row: one chunk.
     """
+    from torchrl.collectors import Collector
+
     size = min(config.batch_rows, config.runs)
-    policy = expert_policy(config.task, config.controller)
     groups = np.split(np.asarray(chunks), np.flatnonzero(np.diff(chunks) != 1) + 1) if chunks else []
     for group in groups:
         env = RowsEnv(
@@ -217,15 +217,23 @@ def _collect_chunks(
             max_steps=config.max_steps,
             end_payload=end_payload(config.task, config.controller),
         )
-        for k in group.tolist():
-            with torch.no_grad():
-                batch = env.rollout(config.max_steps, policy, break_when_any_done=False)
-            entries = _record(batch, config.stop_when_done)[: config.runs - k * size]
-            tmp = partial / f"tmp_{k:05d}"
-            shutil.rmtree(tmp, ignore_errors=True)
-            entries.memmap_(tmp)
-            tmp.rename(partial / f"chunk_{k:05d}")
-            report(k, len(entries))
+        collector = Collector(
+            env,
+            expert_policy(config.task, config.controller),
+            frames_per_batch=size * config.max_steps,
+            total_frames=len(group) * size * config.max_steps,
+            auto_register_policy_transforms=False,
+        )
+        try:
+            for k, batch in zip(group.tolist(), collector, strict=True):
+                entries = _record(batch, config.stop_when_done)[: config.runs - k * size]
+                tmp = partial / f"tmp_{k:05d}"
+                shutil.rmtree(tmp, ignore_errors=True)
+                entries.memmap_(tmp)
+                tmp.rename(partial / f"chunk_{k:05d}")
+                report(k, len(entries))
+        finally:
+            collector.shutdown()
 
 
 def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue) -> None:

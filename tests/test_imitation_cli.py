@@ -44,6 +44,8 @@ def test_bad_values_name_the_option(capsys, tmp_path):
     assert "--n-robots must be an integer or an integer range" in err
     err = _fails(["collect", "--task", "distribute", "--n-robots", "2", "--root", str(tmp_path)], capsys)
     assert "n_robots must be an integer >= 3" in err
+    err = _fails(["collect", "--task", "distribute", "--workers", "0", "--root", str(tmp_path)], capsys)
+    assert "workers must be an integer >= 1" in err
     err = _fails(["train", "--dataset", str(tmp_path / "none"), "--model", "distributed"], capsys)
     assert "no dataset at" in err
     assert not any(tmp_path.iterdir())  # nothing left behind
