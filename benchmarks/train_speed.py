@@ -1,10 +1,9 @@
 """Training speed of the thesis's networks on a 1000-run dataset (N = 5, avg_gap 8).
 
-Times a few epochs of each network with the thesis preset on the thesis's data (runs recorded until
-solved; the communication network both over whole runs, the preset, and over the thesis's 2-step
-windows) and extrapolates to the thesis's epoch counts (the original code needed
-about 20 minutes for the 500 epochs of one communication network on this kind of machine), and
-times the `fast` preset's communication and colour training in full, on its whole-episode data.
+Times a few epochs of each network with the thesis's hyper-parameters on the thesis's data (runs
+recorded until solved), on 2-step windows (`thesis`) and over whole runs (`thesis-bptt`), and
+extrapolates to the thesis's epoch counts (the original code needed about 20 minutes for the 500
+epochs of one communication network on this kind of machine), and times the `fast` preset's communication and colour training in full, on its whole-episode data.
 
     python benchmarks/train_speed.py            # about 2 minutes
     python benchmarks/train_speed.py --epochs 10
@@ -37,20 +36,21 @@ def main() -> None:
     rows = RowConfig(5, 8.0)
     results = []
     with tempfile.TemporaryDirectory() as root:
-        # The fast preset's demonstrations record whole episodes (imitation.experiments.PRESETS).
-        datasets = {(task, preset): load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0, stop_when_done=stop),
-                                                         root, progress=False))
-                    for task in ("distribute", "colour") for preset, stop in (("thesis", None), ("fast", False))}  # fmt: skip
-        # (preset, network, input, overrides): the thesis preset's networks, the communication
-        # network also on the thesis's own 2-step windows, and the fast preset's.
-        jobs = [("thesis", "distributed", "prox_values", {}), ("thesis", "communication", "prox_values", {}),
-                ("thesis", "communication", "prox_values", {"unroll": 2}), ("thesis", "colour", "messages", {}),
-                ("fast", "communication", "prox_values", {}), ("fast", "colour", "messages", {})]  # fmt: skip
-        for preset, model, input_name, overrides in jobs:
+        # The fast preset's demonstrations record whole episodes, the thesis presets' stop once
+        # solved (imitation.experiments.PRESETS).
+        datasets = {(task, full): load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0, stop_when_done=False if full else None),
+                                                       root, progress=False))
+                    for task in ("distribute", "colour") for full in (False, True)}  # fmt: skip
+        # (preset, network, input): the thesis's networks, the same unrolled over whole runs, and fast's.
+        jobs = [("thesis", "distributed", "prox_values"), ("thesis", "communication", "prox_values"),
+                ("thesis", "colour", "messages"), ("thesis-bptt", "communication", "prox_values"),
+                ("thesis-bptt", "colour", "messages"), ("fast", "communication", "prox_values"),
+                ("fast", "colour", "messages")]  # fmt: skip
+        for preset, model, input_name in jobs:
             full_epochs = PRESETS[preset][model]["epochs"]
-            epochs = min(args.epochs, full_epochs) if preset == "thesis" else full_epochs
-            config = TrainConfig.preset(preset, model, input_name, epochs=epochs, **overrides)
-            dataset = datasets[config.task, preset]
+            epochs = min(args.epochs, full_epochs) if preset.startswith("thesis") else full_epochs
+            config = TrainConfig.preset(preset, model, input_name, epochs=epochs)
+            dataset = datasets[config.task, preset == "fast"]
             start = time.perf_counter()
             result = train(dataset, config, Path(root) / f"{preset}_{model}", progress=False)
             seconds = time.perf_counter() - start
@@ -60,7 +60,7 @@ def main() -> None:
                    "preset_epochs": full_epochs, "best_val_loss": result.best_val_loss}  # fmt: skip
             results.append(row)
             label = f"{model} ({unroll})" if model != "distributed" else model
-            print(f"{preset:<7}{label:<30}{epochs:>4} epochs {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
+            print(f"{preset:<12}{label:<30}{epochs:>4} epochs {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
                   f"val loss {result.best_val_loss:.4g}")  # fmt: skip
     print(write_results(results, name="train_speed"))
 
