@@ -41,7 +41,7 @@ def test_fields_of_spec_5_1(dataset_path):
         "inner",
         "valid",
     ):
-        assert key in data.keys()
+        assert key in data.keys()  # noqa: SIM118 (a TensorDict iterates its batch)
     assert data["run_id"][:, 0].tolist() == list(range(10))
     assert data["step"][0].tolist() == list(range(40))
     # The thesis stopped recording a run once solved: recorded steps form a prefix, ending unsolved.
