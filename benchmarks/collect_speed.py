@@ -4,7 +4,9 @@ Compares torchrl's `PettingZooWrapper` over one row (``env.rollout``, the baseli
 mentions) with `imitation.batched_env.RowsEnv`, which steps many rows in one world, under a torchrl
 `Collector` for several batch sizes; and times `imitation.dataset.collect` end to end (simulation,
 memory-mapped writes, checksum) for a full 1000-run dataset, in one process and in two, with the
-default 100 rows per world and with 250. The original code needed 12 - 86 s per 1000-run dataset.
+default 100 rows per world and with 250: as the thesis recorded them (each run until it is solved,
+the default for task "distribute") and as whole 40-step episodes. The original code needed
+12 - 86 s per 1000-run dataset.
 
     python benchmarks/collect_speed.py                 # a few minutes
     python benchmarks/collect_speed.py --quick         # collect() only
@@ -17,6 +19,7 @@ from the same run only. Prints a table and writes ``benchmarks/results/collect_s
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import platform
 import statistics
@@ -62,14 +65,14 @@ def rows_env(rows: RowConfig, batch_rows: int, runs: int) -> float:
     return seconds / (batches * batch_rows) * 1000
 
 
-def collect_seconds(rows: RowConfig, workers: int, batch_rows: int, repeats: int) -> float:
+def collect_seconds(rows: RowConfig, workers: int, batch_rows: int, stop: bool, repeats: int) -> float:
     """Median seconds of `collect` for a fresh 1000-run dataset."""
+    config = DatasetConfig("distribute", rows, runs=1000, seed=0, batch_rows=batch_rows, stop_when_done=stop)
     times = []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as root:
             start = time.perf_counter()
-            collect(DatasetConfig("distribute", rows, runs=1000, seed=0, batch_rows=batch_rows), root,
-                    progress=False, workers=workers)  # fmt: skip
+            collect(config, root, progress=False, workers=workers)
             times.append(time.perf_counter() - start)
     return statistics.median(times)
 
@@ -87,18 +90,18 @@ def main() -> None:
     torch.set_num_threads(1)
     results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
                "torch": torch.__version__, "repeats": args.repeats, "rows": []}  # fmt: skip
-    print(f"{'rows':<16}{'method':<40}{'s / 1000 runs':>14}")
+    print(f"{'rows':<16}{'method':<44}{'s / 1000 runs':>14}")
     for rows in (RowConfig(5, 8.0), RowConfig(8, 8.0), RowConfig((5, 10), (5, 24))):
         timings = {}
         if not args.quick:
             timings["PettingZooWrapper, 1 row"] = pettingzoo_wrapper(rows, max(10, args.runs // 10))
             for b in (1, 10, 100, 250):
                 timings[f"RowsEnv + Collector, {b} rows"] = rows_env(rows, b, max(args.runs, b))
-        for workers, batch_rows in ((1, 100), (2, 100), (1, 250), (2, 250)):
-            label = f"collect() to disk, b{batch_rows}, {workers} proc."
-            timings[label] = collect_seconds(rows, workers, batch_rows, args.repeats)
+        for stop, workers, batch_rows in itertools.product((True, False), (1, 2), (100, 250)):
+            label = f"collect() {'until solved' if stop else 'whole'}, b{batch_rows}, {workers} proc."
+            timings[label] = collect_seconds(rows, workers, batch_rows, stop, args.repeats)
         for method, seconds in timings.items():
-            print(f"{rows.label():<16}{method:<40}{seconds:>14.2f}")
+            print(f"{rows.label():<16}{method:<44}{seconds:>14.2f}")
         results["rows"].append({"rows": rows.label(), "seconds_per_1000_runs": timings})
     print(write_results(results, name="collect_speed"))
 

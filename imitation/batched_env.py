@@ -112,7 +112,9 @@ class RowsEnv(EnvBase):
     task "distribute"; `colour` (0 red, 1 blue, -1 none) and `message` for task "colour".
 
     An episode lasts `max_steps` steps for every row (truncation); `solved` tells when the task was
-    done, so the thesis's early stop is applied when recording, not by ending the episode.
+    done. With `terminate_when_solved` the episode also ends (terminated) for every row once each row
+    has been solved at some step: the thesis stopped a run once it was solved, and rows that share a
+    world end together, at the slowest one.
 
     Before the first observation every robot broadcasts once without moving (the ends their
     `end_payload`, the agents 0, or a random payload int(U(0,1) * 1024) with
@@ -134,6 +136,7 @@ class RowsEnv(EnvBase):
         motor_noise: bool = True,
         end_payload: int = 0,
         initial_message: Literal["zero", "random"] = "zero",
+        terminate_when_solved: bool = False,
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
@@ -159,6 +162,7 @@ class RowsEnv(EnvBase):
         self.motor_noise = motor_noise
         self.end_payload = int(end_payload)
         self.initial_message = initial_message
+        self.terminate_when_solved = bool(terminate_when_solved)
         self.world: World | None = None
         self._make_specs()
 
@@ -247,7 +251,9 @@ class RowsEnv(EnvBase):
         # The initial broadcast: sense and communicate at the initial poses without moving.
         w.sense()
         self.step_count = 0
-        return self._observe()
+        out = self._observe()
+        self.solved_once = out["solved"].numpy().copy()
+        return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         w = self.world
@@ -279,9 +285,11 @@ class RowsEnv(EnvBase):
             reward = -(self.inner & (self.colour != self.goal_colour)).sum(1) / self.inner.sum(1)
         out["reward"] = torch.as_tensor(reward, dtype=torch.float32).reshape(b, 1)
         truncated = torch.full((b, 1), self.step_count >= self.max_steps)
-        out["truncated"] = truncated
-        out["terminated"] = torch.zeros((b, 1), dtype=torch.bool)
-        out["done"] = truncated.clone()
+        self.solved_once |= out["solved"].numpy()
+        terminated = torch.full((b, 1), self.terminate_when_solved and bool(self.solved_once.all()))
+        out["truncated"] = truncated & ~terminated
+        out["terminated"] = terminated
+        out["done"] = truncated | terminated
         return out
 
     # ------------------------------------------------------------------ helpers

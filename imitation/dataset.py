@@ -7,7 +7,8 @@ A dataset is a folder::
         data/          TensorDict.memmap of batch shape (runs, steps): one entry per run and step
 
 Per (run, step): `run_id`, `step`, `n_robots`, `valid` (the step was recorded: the thesis stopped a
-"distribute" run once solved, SPEC 3.4) and `solved`; per robot (runs, steps, n_max, ...):
+"distribute" run once solved, SPEC 3.4; a step not recorded keeps the run's fixed fields, has
+`solved` True and colour -1, and 0 elsewhere) and `solved`; per robot (runs, steps, n_max, ...):
 `index`, `mask` (real robot, not padding), `inner` (agent), `position` (x, y), `angle`, `goal`,
 `distance`, `prox_values` and `prox_comm` (raw readings, 7 each; `all_sensors` is their
 concatenation, see `sensing`), `messages` (payloads received from behind and front), `speed`
@@ -31,7 +32,7 @@ import os
 import queue as queue_module
 import shutil
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -153,8 +154,17 @@ def end_payload(task: str, controller: str) -> int:
     return 1 if (task, controller) == ("colour", "manual") else 0
 
 
-def _record(batch: TensorDict, stop_when_done: bool) -> TensorDict:
-    """Turn a collector batch (rows, steps) into dataset entries: observation S(t) with action V(t)."""
+#: Fields that stay the same over a run; the others are what was simulated.
+_FIXED = ("run_id", "step", "n_robots", "index", "mask", "inner", "goal", "goal_colour")
+
+
+def _record(batch: TensorDict, config: DatasetConfig) -> TensorDict:
+    """Turn an episode (rows, steps) into dataset entries: observation S(t) with action V(t).
+
+    With `stop_when_done` a run is recorded until it is solved, and the time axis is padded to
+    `max_steps`. Later steps, simulated or not, have `valid` False, `solved` True, colour -1 (none)
+    and the row's fixed fields (`_FIXED`); everything else there is 0.
+    """
     keys = [
         "prox_values", "prox_comm", "messages", "position", "angle", "goal", "distance", "goal_colour",
         "index", "mask", "inner", "n_robots", "run_id", "step", "solved", "message",
@@ -166,9 +176,22 @@ def _record(batch: TensorDict, stop_when_done: bool) -> TensorDict:
     else:
         out["speed"] = torch.zeros_like(out["goal"])
         out["colour"] = batch["colour"].clone()
-    solved_before = torch.cumsum(out["solved"].long(), dim=1) > 0
-    out["valid"] = ~solved_before if stop_when_done else torch.ones_like(out["solved"])
-    return out
+    if not config.stop_when_done:
+        out["valid"] = torch.ones_like(out["solved"])
+        return out
+    valid = ~(torch.cumsum(out["solved"].long(), dim=1) > 0)
+    runs, steps = out.batch_size
+    # The row and its goals are known without simulating; the rest of a step not recorded is "none".
+    fixed = out[:, :1].expand(runs, config.max_steps).select(*_FIXED).clone()
+    fixed["step"] = torch.arange(config.max_steps).expand(runs, -1).clone()
+    padded = out.exclude(*_FIXED).new_zeros(runs, config.max_steps)
+    padded["colour"].fill_(-1)
+    padded["solved"].fill_(True)
+    padded[:, :steps][valid] = out.exclude(*_FIXED)[valid]
+    padded.update(fixed)
+    padded["valid"] = torch.zeros(runs, config.max_steps, dtype=torch.bool)
+    padded["valid"][:, :steps] = valid
+    return padded
 
 
 def _checksum(folder: Path) -> str:
@@ -201,7 +224,9 @@ def _collect_chunks(
 
     A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
     chunks over processes gives the same data. Consecutive chunks share one environment and one
-    torchrl `Collector`, whose every batch is one whole episode of every row: one chunk.
+    torchrl `Collector`; each episode of the environment is one chunk. With `stop_when_done` the
+    episode ends once every row of the chunk has been solved, and the steps it did not simulate are
+    padded as not recorded.
     """
     from torchrl.collectors import Collector
 
@@ -216,17 +241,21 @@ def _collect_chunks(
             first_run=int(group[0]) * size,
             max_steps=config.max_steps,
             end_payload=end_payload(config.task, config.controller),
+            terminate_when_solved=config.stop_when_done,
         )
+        # Episodes that may end early are polled a step at a time (measured: no slower per step).
+        steps_per_batch = 1 if config.stop_when_done else config.max_steps
         collector = Collector(
             env,
             expert_policy(config.task, config.controller),
-            frames_per_batch=size * config.max_steps,
-            total_frames=len(group) * size * config.max_steps,
+            frames_per_batch=size * steps_per_batch,
+            total_frames=-1,
             auto_register_policy_transforms=False,
         )
         try:
-            for k, batch in zip(group.tolist(), collector, strict=True):
-                entries = _record(batch, config.stop_when_done)[: config.runs - k * size]
+            episodes = _episodes(iter(collector))
+            for k in group.tolist():
+                entries = _record(next(episodes), config)[: config.runs - k * size]
                 tmp = partial / f"tmp_{k:05d}"
                 shutil.rmtree(tmp, ignore_errors=True)
                 entries.memmap_(tmp)
@@ -234,6 +263,16 @@ def _collect_chunks(
                 report(k, len(entries))
         finally:
             collector.shutdown()
+
+
+def _episodes(batches: Iterator[TensorDict]) -> Iterator[TensorDict]:
+    """Join a collector's batches (rows, steps) into whole episodes of all rows, which end together."""
+    parts: list[TensorDict] = []
+    for batch in batches:
+        parts.append(batch)
+        if bool(batch["next", "done"][:, -1].all()):
+            yield torch.cat(parts, dim=1) if len(parts) > 1 else batch
+            parts = []
 
 
 def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue) -> None:

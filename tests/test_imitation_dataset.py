@@ -52,6 +52,28 @@ def test_fields_of_spec_5_1(dataset_path):
     assert meta["package_version"] and meta["seed"] == 3 and len(meta["checksum_sha256"]) == 64
 
 
+def test_stopping_at_solved_records_what_whole_episodes_record(dataset_path, tmp_path):
+    # The episodes of a stop_when_done dataset end once every row is solved, so the steps after a
+    # run is solved are not simulated: the recorded steps must equal those of whole episodes.
+    stopped = load_dataset(dataset_path).data
+    whole = load_dataset(
+        collect(DatasetConfig(**{**CONFIG.__dict__, "stop_when_done": False}), tmp_path, progress=False)
+    ).data
+    valid = stopped["valid"]
+    assert torch.equal(valid, ~(torch.cumsum(whole["solved"].long(), dim=1) > 0))
+    assert whole["valid"].all()
+    for key in stopped.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
+        if key != "valid":
+            assert torch.equal(stopped[key][valid], whole[key][valid]), key
+    # A step not recorded keeps the run's fixed fields; what was simulated reads "none".
+    for key in ("run_id", "step", "n_robots", "index", "mask", "inner", "goal", "goal_colour"):
+        assert torch.equal(stopped[key], whole[key]), key
+    gone = ~valid
+    assert stopped["solved"][gone].all() and (stopped["colour"][gone] == -1).all()
+    for key in ("prox_values", "prox_comm", "messages", "position", "distance", "speed", "message"):
+        assert (stopped[key][gone] == 0).all(), key
+
+
 def test_reload_and_recollect_are_identical(dataset_path, tmp_path):
     again = load_dataset(collect(CONFIG, tmp_path, progress=False))
     first = load_dataset(dataset_path)

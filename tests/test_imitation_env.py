@@ -59,6 +59,20 @@ def test_omniscient_solves_distribute():
     assert (td["next", "distance"][:, -1][td["inner"][:, 0]] < 0.1).all()
 
 
+def test_terminate_when_solved_ends_at_the_slowest_row():
+    rows, policy = RowConfig(5, 8.0), omniscient_distribute()
+    full = RowsEnv("distribute", rows, 8, seed=0).rollout(40, policy, break_when_any_done=False)
+    short = RowsEnv("distribute", rows, 8, seed=0, terminate_when_solved=True).rollout(40, policy)
+    solved = full["next", "solved"]
+    # The step after which every row has been solved at least once.
+    last = int((torch.cumsum(solved.long(), dim=1) > 0).all(0).float().argmax())
+    assert short.batch_size[1] == last + 1 < 40
+    assert short["next", "terminated"][:, -1].all() and not short["next", "truncated"].any()
+    assert not short["next", "done"][:, :-1].any()
+    # Ending early changes nothing before the end.
+    torch.testing.assert_close(short["position"], full["position"][:, : last + 1])
+
+
 def test_bad_configuration_names_the_parameter():
     with pytest.raises(ValueError, match="n_robots"):
         RowConfig(2, 8.0)
