@@ -35,7 +35,7 @@ from .models import MODEL_KINDS, make_model, save_model
 #: communicating networks unrolled over whole recorded runs (full back-propagation through time),
 #: which fixes the colour network; the distribute data still stop once solved, so some
 #: communication networks still drift after the goal. "fast" trains on whole-episode demonstrations
-#: (imitation.experiments) and unrolls over whole runs, with batches of 10 at lr 0.003 for 30 or 20
+#: (imitation.experiments) and unrolls over whole runs, with batches of 10 at lr 0.003 for 60 or 20
 #: epochs and the messages quantised as on the robots. "quick" is a smoke run of the whole grid in a
 #: few minutes: fewer epochs, and 2-step windows with batches of 100 for the communication network.
 _THESIS = {
@@ -52,7 +52,7 @@ PRESETS: dict[str, dict[str, dict]] = {
     },
     "fast": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 30, "quantise": True, "unroll": None},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
     },
     "quick": {
