@@ -46,7 +46,9 @@ from thymio_swarm_env import __version__
 
 from .batched_env import DEFAULT_MAX_STEPS, TASKS, RowConfig, RowsEnv
 
-FORMAT_VERSION = 1
+#: Version 2: the steps of a run after it is solved are padded, not simulated (with stop_when_done);
+#: version 1 held the simulated state there. Versions are not read across: collect again.
+FORMAT_VERSION = 2
 SPLITS = ("train", "val", "test")
 SPLIT_FRACTIONS = (0.6, 0.2, 0.2)
 INPUTS = ("prox_values", "prox_comm", "all_sensors")
