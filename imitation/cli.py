@@ -149,7 +149,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("experiments", nargs="+", metavar="NAME", help="d1 ... d18, c1 ... c18, v1 ... v9, or all")
     p.add_argument("--preset", choices=tuple(RUN_PRESETS), default="fast",
                    help="sizes: thesis (SPEC hyper-parameters and data), thesis-bptt (the same, the communicating networks "
-                        "unrolled over whole runs), fast (default: whole-episode data, faster training), quick (a few minutes)")  # fmt: skip
+                        "unrolled over whole runs), thesis-fixed (thesis-bptt on whole-episode data), fast (default: "
+                        "whole-episode data, faster training), quick (a few minutes)")  # fmt: skip
     p.add_argument("--quick", action="store_true", help="shorthand for --preset quick")
     p.add_argument("--seed", type=int, default=0, help="seeds everything (default 0)")
     p.add_argument("--root", type=Path, help="output folder (default runs/<preset>)")

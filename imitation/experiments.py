@@ -129,6 +129,11 @@ class Preset:
 PRESETS = {
     "thesis": Preset("thesis", 1000, "thesis", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
     "thesis-bptt": Preset("thesis-bptt", 1000, "thesis-bptt", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
+    # The thesis's hyper-parameters with both faults of its recipe fixed: whole-run unrolls, and
+    # demonstrations that show the expert hold the goal.
+    "thesis-fixed": Preset(
+        "thesis-fixed", 1000, "thesis-bptt", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True
+    ),
     "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
     "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
 }
