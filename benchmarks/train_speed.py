@@ -3,7 +3,8 @@
 Times a few epochs of each network with the thesis's hyper-parameters on the thesis's data (runs
 recorded until solved), on 2-step windows (`thesis`) and over whole runs (`thesis-bptt`), and
 extrapolates to the thesis's epoch counts (the original code needed about 20 minutes for the 500
-epochs of one communication network on this kind of machine), and times the `fast` preset's communication and colour training in full, on its whole-episode data.
+epochs of one communication network on this kind of machine), and times the `fast` preset's
+communication and colour training in full, on its whole-episode data.
 
     python benchmarks/train_speed.py            # about 2 minutes
     python benchmarks/train_speed.py --epochs 10
