@@ -80,6 +80,17 @@ _ARBITER_FIELDS = (
     | pymunk.batch.ArbiterFields.DISTANCE_1
     | pymunk.batch.ArbiterFields.DISTANCE_2
 )
+# pymunk 7.4 never frees the C arrays of a `pymunk.batch.Buffer`, so a new one per call leaks about
+# a kilobyte a step. One buffer reads (cleared and refilled by pymunk, which may grow it) and one
+# writes (pointed at a numpy array, never grown by pymunk), for every world of the process.
+_READ_BUFFER = pymunk.batch.Buffer()
+_WRITE_BUFFER = pymunk.batch.Buffer()
+
+
+def _read_buffer() -> pymunk.batch.Buffer:
+    """The shared read buffer, emptied: its contents are valid until the next call."""
+    _READ_BUFFER.clear()
+    return _READ_BUFFER
 
 
 @dataclass(frozen=True)
@@ -371,7 +382,7 @@ class World:
 
     def _overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pairs (a, b) of overlapping robots, not both fixed, and the translation of b out of a."""
-        buf = pymunk.batch.Buffer()
+        buf = _read_buffer()
         pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
         ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
         floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
@@ -398,23 +409,22 @@ class World:
     # ------------------------------------------------------------------ pymunk bookkeeping
     def _index_bodies(self) -> None:
         self._body_ids = np.array([b.id for b in self._bodies], dtype=np.int64)
-        buf = pymunk.batch.Buffer()
+        buf = _read_buffer()
         pymunk.batch.get_space_bodies(self._space, pymunk.batch.BodyFields.BODY_ID, buf)
         native_ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
         lookup = {int(body_id): i for i, body_id in enumerate(self._body_ids)}
         self._native_order = np.array([lookup[int(i)] for i in native_ids], dtype=np.intp)
 
     def _set_bodies(self, fields: pymunk.batch.BodyFields, values: np.ndarray) -> None:
-        buf = pymunk.batch.Buffer()
         data = np.ascontiguousarray(values[self._native_order], dtype=np.float64)
-        buf.set_float_buf(data.reshape(-1))
-        pymunk.batch.set_space_bodies(self._space, fields, buf)
+        _WRITE_BUFFER.set_float_buf(data.reshape(-1))
+        pymunk.batch.set_space_bodies(self._space, fields, _WRITE_BUFFER)
 
     def _push_poses(self) -> None:
         self._set_bodies(_POSE_FIELDS, np.column_stack([self.angles, self.positions]))
 
     def _pull_poses(self) -> None:
-        buf = pymunk.batch.Buffer()
+        buf = _read_buffer()
         pymunk.batch.get_space_bodies(self._space, _POSE_FIELDS, buf)
         pose = np.empty((self.n_robots, 3))
         pose[self._native_order] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 3)
