@@ -2,7 +2,7 @@
 
 Compares torchrl's `PettingZooWrapper` over one row (``env.rollout``, the baseline the issue
 mentions) with `imitation.batched_env.RowsEnv`, which steps many rows in one world, under a torchrl
-`Collector` for several batch sizes; and times `imitation.dataset.collect` end to end (simulation,
+`Collector` for several batch sizes; and times `imitation.collect.collect` end to end (simulation,
 memory-mapped writes, checksum) for a full 1000-run dataset, in one process and in two, with the
 default 100 rows per world and with 250: as the thesis recorded them (each run until it is solved,
 the default for task "distribute") and as whole 40-step episodes. The original code needed
@@ -31,7 +31,8 @@ from results_file import write_results
 from torchrl.collectors import Collector
 
 from imitation.batched_env import RowConfig, RowsEnv
-from imitation.dataset import DatasetConfig, collect
+from imitation.collect import collect
+from imitation.dataset import DatasetConfig
 from imitation.experts import omniscient_distribute
 from thymio_swarm_env import OmniscientDistribute
 from thymio_swarm_env.torchrl_adapter import TorchRLPolicy, make_torchrl_env

@@ -23,7 +23,8 @@ import torch
 from results_file import write_results
 
 from imitation.batched_env import RowConfig
-from imitation.dataset import DatasetConfig, collect, load_dataset
+from imitation.collect import collect
+from imitation.dataset import DatasetConfig, load_dataset
 from imitation.training import PRESETS, TrainConfig, train
 
 
@@ -38,7 +39,7 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory() as root:
         # The fast preset's demonstrations record whole episodes, the thesis presets' stop once
-        # solved (imitation.experiments.PRESETS).
+        # solved (imitation.experiments.grid.PRESETS).
         datasets = {(task, full): load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0, stop_when_done=False if full else None),
                                                        root, progress=False))
                     for task in ("distribute", "colour") for full in (False, True)}  # fmt: skip

@@ -14,7 +14,8 @@ import numpy as np
 import torch
 
 from imitation.batched_env import RowConfig
-from imitation.dataset import DatasetConfig, collect, load_dataset
+from imitation.collect import collect
+from imitation.dataset import DatasetConfig, load_dataset
 from imitation.evaluation import (
     closed_loop,
     distance_over_time,

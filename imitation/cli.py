@@ -18,9 +18,13 @@ from pathlib import Path
 import torch
 
 from .batched_env import RowConfig
-from .dataset import CONTROLLERS, INPUTS, DatasetConfig, DatasetError, collect, load_dataset
-from .experiments import PRESETS as RUN_PRESETS
-from .experiments import reproduce, resolve
+from .collect import collect
+from .dataset import DatasetConfig, DatasetError, load_dataset
+from .experiments.grid import PRESETS as RUN_PRESETS
+from .experiments.grid import resolve
+from .experiments.run import reproduce
+from .experts import CONTROLLERS
+from .features import INPUTS
 from .models import MODEL_KINDS
 from .training import PRESETS as TRAIN_PRESETS
 from .training import TrainConfig, train
@@ -191,8 +195,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
-    from .evaluation import closed_loop, make_controller
-    from .experiments import closed_loop_summary
+    from .evaluation import closed_loop, closed_loop_summary, make_controller
     from .models import load_model
 
     model = load_model(args.model)

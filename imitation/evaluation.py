@@ -17,7 +17,7 @@ from tensordict.nn import TensorDictModule
 
 from . import experts
 from .batched_env import DEFAULT_MAX_STEPS, RowConfig, RowsEnv
-from .dataset import end_payload
+from .experts import end_payload
 from .models import ColourNet, DistributedNet, deploy, needs_random_start
 from .training import distributed_samples, sequence_samples
 
@@ -152,6 +152,46 @@ def wrong_colours(td: TensorDict) -> np.ndarray:
     """(runs, steps) the number of agents not showing their goal colour (no colour counts as wrong)."""
     wrong = (td["colour"] != td["goal_colour"]) & td["inner"]
     return wrong.sum(-1).numpy()[:, :-1]
+
+
+def _final(values: list[float]) -> float:
+    return float(values[-1])
+
+
+def _steps_to(values: list[float], threshold: float) -> int | None:
+    below = [i for i, v in enumerate(values) if v <= threshold]
+    return below[0] if below else None
+
+
+def closed_loop_summary(name: str, td, task: str) -> dict:
+    """The closed-loop figures of one controller: distance statistics over time (honest and
+    original), final distance and steps to 1 cm; or wrong colours per step and the final fraction."""
+    if task == "distribute":
+        honest = distance_over_time(td, "honest")
+        original = distance_over_time(td, "original")
+        return {
+            "controller": name,
+            "honest": honest,
+            "original": original,
+            "final_distance_median": _final(honest["p50"]),
+            "steps_to_1cm": _steps_to(honest["p50"], 1.0),
+            "unfinished_runs": int((~td["solved"].any(1)).sum()),
+        }
+    wrong = wrong_colours(td)
+    fraction = (wrong / td["inner"][:, 0].sum(-1).numpy()[:, None]).mean(0)
+    return {
+        "controller": name,
+        "wrong_mean": wrong.mean(0).tolist(),
+        "wrong_std": wrong.std(0).tolist(),
+        "final_wrong_fraction": float(fraction[-1]),
+        "steps_to_99pct_right": _steps_to(fraction.tolist(), 0.01),
+        "unfinished_runs": int((wrong[:, -1] > 0).sum()),
+    }
+
+
+def distance_over_time_final(td) -> np.ndarray:
+    """(runs,) each run's final median distance of its agents to their goals."""
+    return run_distance(td)[:, -1]
 
 
 # ---------------------------------------------------------------------- offline metrics

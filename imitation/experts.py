@@ -1,4 +1,5 @@
-"""Expert controllers as torchrl policies (`TensorDictModule`s) over `RowsEnv` observations."""
+"""Expert controllers as torchrl policies (`TensorDictModule`s) over `RowsEnv` observations, and the
+choice of expert for a task."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from thymio_swarm_env.controllers import (
     manual_distribute_speed,
     omniscient_distribute_speed,
 )
+
+CONTROLLERS = ("omniscient", "manual")
 
 
 class _OmniscientDistribute(nn.Module):
@@ -78,3 +81,15 @@ def manual_colour() -> TensorDictModule:
     return TensorDictModule(
         _ManualColour(), in_keys=["messages", "n_robots", "inner"], out_keys=["colour", "message"]
     )
+
+
+def expert_policy(task: str, controller: str):
+    """The expert as a torchrl policy module for `RowsEnv`."""
+    if controller == "omniscient":
+        return omniscient_distribute() if task == "distribute" else omniscient_colour()
+    return manual_distribute() if task == "distribute" else manual_colour()
+
+
+def end_payload(task: str, controller: str) -> int:
+    """What the end robots transmit: 1 for the manual colour protocol ("informed"), else 0 (SPEC 3.2)."""
+    return 1 if (task, controller) == ("colour", "manual") else 0

@@ -13,7 +13,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from .dataset import INPUTS, MESSAGE_SCALE, sensing
+from .features import INPUTS, MESSAGE_SCALE, sensing
 
 MODEL_KINDS = ("distributed", "communication", "colour")
 MODEL_FORMAT_VERSION = 1

@@ -24,7 +24,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.objectives import BCLoss
 from tqdm.auto import tqdm
 
-from .dataset import INPUTS, Dataset, sensing
+from .dataset import Dataset
+from .features import INPUTS, sensing
 from .models import MODEL_KINDS, make_model, save_model
 
 #: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4 exactly, with the thesis's
@@ -35,7 +36,7 @@ from .models import MODEL_KINDS, make_model, save_model
 #: communicating networks unrolled over whole recorded runs (full back-propagation through time),
 #: which fixes the colour network; the distribute data still stop once solved, so some
 #: communication networks still drift after the goal. "fast" trains on whole-episode demonstrations
-#: (imitation.experiments) and unrolls over whole runs, with batches of 10 at lr 0.003 for 60 or 20
+#: (imitation.experiments.grid) and unrolls over whole runs, with batches of 10 at lr 0.003 for 60 or 20
 #: epochs and the messages quantised as on the robots. "quick" is a smoke run of the whole grid in a
 #: few minutes: fewer epochs, and 2-step windows with batches of 100 for the communication network.
 _THESIS = {

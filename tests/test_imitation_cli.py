@@ -5,7 +5,8 @@ import json
 import pytest
 
 from imitation.cli import main
-from imitation.experiments import EXPERIMENTS, Preset, reproduce, resolve
+from imitation.experiments.grid import EXPERIMENTS, Preset, resolve
+from imitation.experiments.run import reproduce
 
 TINY = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
 

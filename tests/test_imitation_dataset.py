@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from imitation.batched_env import RowConfig
-from imitation.dataset import DatasetConfig, DatasetError, collect, default_workers, load_dataset, split_runs
+from imitation.collect import collect, default_workers
+from imitation.dataset import DatasetConfig, DatasetError, load_dataset, split_runs
 
 CONFIG = DatasetConfig("distribute", RowConfig((5, 6), 8.0), runs=10, seed=3, batch_rows=5)
 

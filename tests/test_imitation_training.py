@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from imitation.batched_env import RowConfig
-from imitation.dataset import DatasetConfig, collect, load_dataset
+from imitation.collect import collect
+from imitation.dataset import DatasetConfig, load_dataset
 from imitation.evaluation import (
     auc,
     closed_loop,

@@ -1,0 +1,244 @@
+"""Collecting demonstration datasets (see `imitation.dataset` for the format) with a torchrl `Collector`.
+
+Collection runs in chunks of `batch_rows` runs, each written atomically into `<name>.partial/`, so an
+interrupted collection resumes where it stopped (it collects whichever chunks are missing); the
+finished dataset is assembled in a temporary folder and renamed into place, so a dataset folder is
+either complete or absent. Several processes (`workers`) can share the chunks: each chunk is seeded
+from (seed, its first run, batch size) only, so the dataset is the same for any number of them.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import queue as queue_module
+import shutil
+import traceback
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tqdm.auto import tqdm
+
+from .batched_env import RowsEnv
+from .dataset import DatasetConfig, load_dataset, write_dataset
+from .experts import end_payload, expert_policy
+
+#: `collect` uses at most this many processes unless told otherwise (the gain flattens beyond).
+MAX_DEFAULT_WORKERS = 2
+
+
+#: Fields that stay the same over a run; the others are what was simulated.
+_FIXED = ("run_id", "step", "n_robots", "index", "mask", "inner", "goal", "goal_colour")
+
+
+def _record(batch: TensorDict, config: DatasetConfig) -> TensorDict:
+    """Turn an episode (rows, steps) into dataset entries: observation S(t) with action V(t).
+
+    With `stop_when_done` a run is recorded until it is solved, and the time axis is padded to
+    `max_steps`. Later steps, simulated or not, have `valid` False, `solved` True, colour -1 (none)
+    and the row's fixed fields (`_FIXED`); everything else there is 0.
+    """
+    keys = [
+        "prox_values", "prox_comm", "messages", "position", "angle", "goal", "distance", "goal_colour",
+        "index", "mask", "inner", "n_robots", "run_id", "step", "solved", "message",
+    ]  # fmt: skip
+    out = batch.select(*keys).clone()
+    if "speed" in batch.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
+        out["speed"] = batch["speed"].clone()
+        out["colour"] = torch.full_like(out["goal_colour"], -1)
+    else:
+        out["speed"] = torch.zeros_like(out["goal"])
+        out["colour"] = batch["colour"].clone()
+    if not config.stop_when_done:
+        out["valid"] = torch.ones_like(out["solved"])
+        return out
+    valid = ~(torch.cumsum(out["solved"].long(), dim=1) > 0)
+    runs, steps = out.batch_size
+    # The row and its goals are known without simulating; the rest of a step not recorded is "none".
+    fixed = out[:, :1].expand(runs, config.max_steps).select(*_FIXED).clone()
+    fixed["step"] = torch.arange(config.max_steps).expand(runs, -1).clone()
+    padded = out.exclude(*_FIXED).new_zeros(runs, config.max_steps)
+    padded["colour"].fill_(-1)
+    padded["solved"].fill_(True)
+    padded[:, :steps][valid] = out.exclude(*_FIXED)[valid]
+    padded.update(fixed)
+    padded["valid"] = torch.zeros(runs, config.max_steps, dtype=torch.bool)
+    padded["valid"][:, :steps] = valid
+    return padded
+
+
+def default_workers() -> int:
+    """Processes `collect` uses unless told: the cores that are idle (cores minus the load average
+    of the last minute), at least 1 and at most 2. On a machine that other jobs keep busy, a second
+    process only competes with them (measured: slower than one)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    idle = cores - (os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0)
+    return max(1, min(MAX_DEFAULT_WORKERS, cores, round(idle)))
+
+
+def _check_workers(workers: object) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1 (processes that collect chunks), got {workers!r}")
+    return int(workers)
+
+
+def _collect_chunks(
+    config: DatasetConfig, partial: Path, chunks: list[int], report: Callable[[int, int], None]
+) -> None:
+    """Simulate and write the given chunks; `report(k, runs)` after each chunk is on disk.
+
+    A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
+    chunks over processes gives the same data. Consecutive chunks share one environment and one
+    torchrl `Collector`; each episode of the environment is one chunk. With `stop_when_done` the
+    episode ends once every row of the chunk has been solved, and the steps it did not simulate are
+    padded as not recorded.
+    """
+    from torchrl.collectors import Collector
+
+    size = min(config.batch_rows, config.runs)
+    groups = np.split(np.asarray(chunks), np.flatnonzero(np.diff(chunks) != 1) + 1) if chunks else []
+    for group in groups:
+        env = RowsEnv(
+            config.task,
+            config.rows,
+            size,
+            config.seed,
+            first_run=int(group[0]) * size,
+            max_steps=config.max_steps,
+            end_payload=end_payload(config.task, config.controller),
+            terminate_when_solved=config.stop_when_done,
+        )
+        # Episodes that may end early are polled a step at a time (measured: no slower per step).
+        steps_per_batch = 1 if config.stop_when_done else config.max_steps
+        collector = Collector(
+            env,
+            expert_policy(config.task, config.controller),
+            frames_per_batch=size * steps_per_batch,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+        )
+        try:
+            episodes = _episodes(iter(collector))
+            for k in group.tolist():
+                entries = _record(next(episodes), config)[: config.runs - k * size]
+                tmp = partial / f"tmp_{k:05d}"
+                shutil.rmtree(tmp, ignore_errors=True)
+                entries.memmap_(tmp)
+                tmp.rename(partial / f"chunk_{k:05d}")
+                report(k, len(entries))
+        finally:
+            collector.shutdown()
+
+
+def _episodes(batches: Iterator[TensorDict]) -> Iterator[TensorDict]:
+    """Join a collector's batches (rows, steps) into whole episodes of all rows, which end together."""
+    parts: list[TensorDict] = []
+    for batch in batches:
+        parts.append(batch)
+        if bool(batch["next", "done"][:, -1].all()):
+            yield torch.cat(parts, dim=1) if len(parts) > 1 else batch
+            parts = []
+
+
+def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue) -> None:
+    """A collecting process: its chunks, then ("done", None); ("error", traceback) if one fails."""
+    # One intra-op thread per process: the processes already use the cores, and a forked child must
+    # not enter the OpenMP pool that its parent may have started.
+    torch.set_num_threads(1)
+    try:
+        _collect_chunks(config, partial, chunks, lambda k, runs: queue.put(("chunk", runs)))
+        queue.put(("done", None))
+    except Exception:  # noqa: BLE001 (any failure goes to the parent, which raises it)
+        queue.put(("error", traceback.format_exc()))
+
+
+def _collect_in_processes(
+    config: DatasetConfig, partial: Path, chunks: list[int], workers: int, bar: tqdm
+) -> None:
+    """Split `chunks` into `workers` consecutive shares, one process each, and wait for them."""
+    # fork starts a worker in milliseconds; spawn re-imports torch (seconds) where fork is missing.
+    context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    queue = context.Queue()
+    shares = [s.tolist() for s in np.array_split(np.asarray(chunks), workers) if len(s)]
+    processes = [
+        context.Process(target=_worker, args=(config, partial, s, queue), daemon=True) for s in shares
+    ]
+    for process in processes:
+        process.start()
+    try:
+        running = len(processes)
+        while running:
+            try:
+                kind, value = queue.get(timeout=1.0)
+            except queue_module.Empty:
+                if any(p.exitcode not in (None, 0) for p in processes):
+                    raise RuntimeError(
+                        "a collecting process died without reporting; collect again to resume"
+                    ) from None
+                continue
+            if kind == "chunk":
+                bar.update(value)
+            elif kind == "done":
+                running -= 1
+            else:
+                raise RuntimeError(
+                    f"a collecting process failed; finished chunks are kept for resuming:\n{value}"
+                )
+    finally:
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+            process.join()
+
+
+def collect(
+    config: DatasetConfig,
+    root: str | Path,
+    *,
+    force: bool = False,
+    progress: bool = True,
+    workers: int | None = None,
+) -> Path:
+    """Collect a dataset into `root/config.name` (or reuse a complete one there) and return its path.
+
+    With `force`, an existing dataset is replaced. An interrupted collection resumes from its
+    finished chunks. `workers` processes (default `default_workers()`) simulate the chunks; the
+    dataset is the same for any number of them.
+    """
+    workers = default_workers() if workers is None else _check_workers(workers)
+    root = Path(root)
+    final = root / config.name
+    if final.exists() and not force:
+        load_dataset(final)  # raises if it is not a sound dataset
+        return final
+    partial = root / f"{config.name}.partial"
+    partial.mkdir(parents=True, exist_ok=True)
+    chunk = min(config.batch_rows, config.runs)
+    n_chunks = math.ceil(config.runs / chunk)
+    missing = [k for k in range(n_chunks) if not (partial / f"chunk_{k:05d}").is_dir()]
+    if missing:
+        done_runs = config.runs - sum(min(chunk, config.runs - k * chunk) for k in missing)
+        bar = tqdm(total=config.runs, initial=done_runs, unit="run", disable=not progress,
+                   desc=f"collect {config.name}")  # fmt: skip
+        try:
+            if workers == 1 or len(missing) == 1:
+                _collect_chunks(config, partial, missing, lambda k, runs: bar.update(runs))
+            else:
+                _collect_in_processes(config, partial, missing, min(workers, len(missing)), bar)
+        finally:
+            bar.close()
+    chunks = [TensorDict.load_memmap(partial / f"chunk_{k:05d}") for k in range(n_chunks)]
+    data = torch.cat([c.to_tensordict() for c in chunks], dim=0)
+    staging = root / f"{config.name}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    write_dataset(staging, config, data)
+    if final.exists():
+        shutil.rmtree(final)
+    staging.rename(final)
+    shutil.rmtree(partial)
+    return final

@@ -1,0 +1,117 @@
+"""The thesis's experiment grid (SPEC 5.6): the experiments by name, and the presets that size a reproduction."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..batched_env import RowConfig
+from ..dataset import DatasetConfig
+from ..features import INPUTS
+
+VARIABLE_N = (5, 10)
+VARIABLE_GAP = (5, 24)
+#: Closed-loop rows are drawn from another seed than the demonstrations'.
+EVAL_SEED_OFFSET = 10_000
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One cell of the grid: a network, its input and the rows of its dataset."""
+
+    name: str
+    model: str
+    input: str
+    rows: RowConfig
+
+    @property
+    def task(self) -> str:
+        """The experiment's task."""
+        return "colour" if self.model == "colour" else "distribute"
+
+    def describe(self) -> str:
+        """A one-line description, e.g. 'communication, prox_values, n5_gap8'."""
+        return f"{self.model}, {self.input}, {self.rows.label()}"
+
+
+def _grid() -> dict[str, Experiment]:
+    grid: dict[str, Experiment] = {}
+    # Table 1 of SPEC 5.6: N = 5, rows avg_gap 8 / 13 / 24, columns the inputs.
+    for j, input_name in enumerate(INPUTS):
+        for i, gap in enumerate((8, 13, 24)):
+            k = 3 * j + i + 1
+            for prefix, model in (("d", "distributed"), ("c", "communication")):
+                grid[f"{prefix}{k}"] = Experiment(f"{prefix}{k}", model, input_name, RowConfig(5, float(gap)))
+    # Table 2: all_sensors, rows avg_gap 8 / 20 / variable, columns N 5 / 8 / variable; colour v1 ... v9.
+    for j, n in enumerate((5, 8, VARIABLE_N)):
+        for i, gap in enumerate((8.0, 20.0, VARIABLE_GAP)):
+            rows = RowConfig(n, gap)
+            k = 3 * j + i
+            grid[f"d{10 + k}"] = Experiment(f"d{10 + k}", "distributed", "all_sensors", rows)
+            grid[f"c{10 + k}"] = Experiment(f"c{10 + k}", "communication", "all_sensors", rows)
+            grid[f"v{1 + k}"] = Experiment(f"v{1 + k}", "colour", "messages", rows)
+    return grid
+
+
+EXPERIMENTS = _grid()
+#: The experiments with variable N whose models also run the scaling study (SPEC 5.5).
+SCALING = ("d18", "c18", "v9")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of a reproduction: demonstration runs, training preset, closed-loop runs, scaling study.
+
+    `full_episodes` records "distribute" demonstrations for the whole episode instead of stopping
+    once solved as the thesis did: the networks then also see the expert hold the goal, which the
+    thesis's data never shows them. "R²" is always computed on the steps the thesis recorded.
+    """
+
+    name: str
+    runs: int
+    train: str
+    eval_runs: int
+    scaling_ns: tuple[int, ...]
+    scaling_runs: int
+    full_episodes: bool = False
+    response_samples: int = 100
+
+
+PRESETS = {
+    "thesis": Preset("thesis", 1000, "thesis", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
+    "thesis-bptt": Preset("thesis-bptt", 1000, "thesis-bptt", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
+    # The thesis's hyper-parameters with both faults of its recipe fixed: whole-run unrolls, and
+    # demonstrations that show the expert hold the goal.
+    "thesis-fixed": Preset(
+        "thesis-fixed", 1000, "thesis-bptt", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True
+    ),
+    "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
+    "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
+}
+
+
+def resolve(names: list[str] | tuple[str, ...]) -> list[str]:
+    """Expand "all" and check the names, keeping the grid's order."""
+    if not names:
+        raise ValueError("name at least one experiment (d1 ... d18, c1 ... c18, v1 ... v9) or 'all'")
+    wanted: set[str] = set()
+    for name in names:
+        if name == "all":
+            wanted.update(EXPERIMENTS)
+        elif name in EXPERIMENTS:
+            wanted.add(name)
+        else:
+            raise ValueError(
+                f"unknown experiment {name!r}: choose from d1 ... d18, c1 ... c18, v1 ... v9, or 'all'"
+            )
+    return [n for n in order() if n in wanted]
+
+
+def order() -> list[str]:
+    """Every experiment name in the grid's order: d1 ... d18, c1 ... c18, v1 ... v9."""
+    return [f"{p}{k}" for p, top in (("d", 18), ("c", 18), ("v", 9)) for k in range(1, top + 1)]
+
+
+def dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig:
+    """The demonstrations an experiment trains on."""
+    stop = False if preset.full_episodes else None
+    return DatasetConfig(exp.task, exp.rows, runs=preset.runs, seed=seed, stop_when_done=stop)
