@@ -5,6 +5,10 @@ thymio-swarm reproduce c1 d1 --preset fast  # two experiments at full size
 thymio-swarm collect --task distribute --n-robots 5 --avg-gap 8
 thymio-swarm train --dataset runs/datasets/<name> --model communication --input prox_values
 thymio-swarm evaluate --model runs/models/<name>/model.pt --avg-gap 8
+
+Exit status: 0 on success; 2 with one line on stderr for bad input, a missing, corrupt or foreign
+file, a folder another process is collecting into, a failed worker, or a disk that refuses a write
+(read-only, full, no permission). What each command guarantees on a crash: docs/cli.md.
 """
 
 from __future__ import annotations
@@ -18,16 +22,17 @@ from pathlib import Path
 import torch
 
 from .batched_env import RowConfig
-from .collect import collect
+from .collect import CollectError, collect
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
 from .experiments.grid import resolve
 from .experiments.run import reproduce
 from .experts import CONTROLLERS
 from .features import INPUTS
+from .files import WRITE_ERRNOS, write_atomic
 from .models import MODEL_KINDS
 from .training import PRESETS as TRAIN_PRESETS
-from .training import TrainConfig, train
+from .training import CheckpointError, TrainConfig, train
 
 DEFAULT_ROOT = Path("runs")
 
@@ -173,6 +178,7 @@ def _cmd_collect(args: argparse.Namespace) -> None:
         args.max_steps,
         batch_rows=args.batch_rows,
     )
+    args.writes_to = args.root
     path = collect(config, args.root, force=args.force, workers=args.workers)
     print(path)
 
@@ -188,6 +194,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         args.out
         or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
     )
+    args.writes_to = out
     result = train(dataset, config, out, resume=args.resume)
     print(
         f"best epoch {result.best_epoch}, validation loss {result.best_val_loss:.5g}, {result.seconds:.1f} s: {result.model_path}"
@@ -203,14 +210,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     rows = _rows(args)
     sensing = model.input_name if task == "distribute" else "all_sensors"
     out = args.out or args.model.parent / "evaluation"
-    out.mkdir(parents=True, exist_ok=True)
+    # Everything is computed (and so every value checked) before the output folder is made.
     summaries = {}
     for name in ("omniscient", "manual", model.kind):
         ctrl = make_controller(name, task, model=model, sensing=sensing)
         td = closed_loop(ctrl, task, rows, args.runs, args.seed, max_steps=args.max_steps)
         summaries[name] = closed_loop_summary(name, td, task)
     results = {"model": str(args.model), "task": task, "rows": rows.label(), "closed_loop": summaries}
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    args.writes_to = out
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "results.json", json.dumps(results, indent=1))
     _plot(results, out)
     for name, s in summaries.items():
         key = "final_distance_median" if task == "distribute" else "final_wrong_fraction"
@@ -235,12 +244,65 @@ def _plot(results: dict, out: Path) -> None:
         plots.scaling(results["scaling"], results.get("task", ""), out / "scaling.png")
 
 
+_PERCENTILE_KEYS = ("p10", "p25", "p50", "p75", "p90")
+
+
+def _numbers(values: object, length: int | None = None) -> bool:
+    """Whether `values` is a list of numbers (JSON null counts: NaN), of `length` if given."""
+    return (
+        isinstance(values, list)
+        and (length is None or len(values) == length)
+        and all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in values)
+    )
+
+
+def _results_problem(results: object) -> str | None:
+    """What keeps `results` from being plotted, or None: the shape that `evaluate` and `reproduce` write."""
+    if not isinstance(results, dict):
+        return f"it holds a JSON {type(results).__name__}, not an object"
+    cl = results.get("closed_loop")
+    if not isinstance(cl, dict) or not cl or not all(isinstance(v, dict) for v in cl.values()):
+        return "it has no 'closed_loop' object of controllers"
+    kinds = {"honest" in v for v in cl.values()}
+    if len(kinds) != 1:
+        return "its controllers mix distances and colours"
+    for name, v in cl.items():
+        if kinds == {True}:
+            for statistic in ("honest", "original"):
+                stats = v.get(statistic)
+                if not isinstance(stats, dict) or not all(k in stats for k in _PERCENTILE_KEYS):
+                    return f"controller {name!r} lacks {statistic!r} percentiles {_PERCENTILE_KEYS}"
+                if not all(_numbers(stats[k], len(stats["p50"])) for k in _PERCENTILE_KEYS):
+                    return f"the {statistic!r} percentiles of {name!r} are not lists of numbers of one length"
+        elif not _numbers(v.get("wrong_mean")) or not _numbers(v.get("wrong_std"), len(v["wrong_mean"])):
+            return f"controller {name!r} has neither distance percentiles nor 'wrong_mean' and 'wrong_std'"
+    scaling = results.get("scaling")
+    if scaling is not None:
+        if not isinstance(scaling, dict) or not _numbers(scaling.get("n")) or not isinstance(scaling.get("metric"), str):
+            return "its 'scaling' lacks 'n' (a list of numbers) or 'metric'"
+        for name, values in scaling.items():
+            if name not in ("n", "metric") and not _numbers(values, len(scaling["n"])):
+                return f"scaling of {name!r} is not a list of {len(scaling['n'])} numbers"
+    return None
+
+
+def _read_results(path: Path) -> dict:
+    """A results.json of `evaluate` or `reproduce`, checked so that plotting it cannot fail halfway."""
+    if not path.is_file():
+        raise FileNotFoundError(f"no results file at {path}: run `thymio-swarm evaluate` or `reproduce` first")
+    try:
+        results = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path} is not valid JSON ({err})") from None
+    problem = _results_problem(results)
+    if problem:
+        raise ValueError(f"{path} is not a results file of `evaluate` or `reproduce`: {problem}")
+    return results
+
+
 def _cmd_plot(args: argparse.Namespace) -> None:
-    if not args.results.is_file():
-        raise FileNotFoundError(
-            f"no results file at {args.results}: run `thymio-swarm evaluate` or `reproduce` first"
-        )
-    results = json.loads(args.results.read_text())
+    results = _read_results(args.results)
+    args.writes_to = args.results.parent
     _plot(results, args.results.parent)
     print(args.results.parent)
 
@@ -250,13 +312,16 @@ def _cmd_export(args: argparse.Namespace) -> None:
     from .models import load_model
 
     out = args.out or args.model.with_suffix(".onnx")
-    print(export_onnx(load_model(args.model), out))
+    model = load_model(args.model)
+    args.writes_to = out.parent
+    print(export_onnx(model, out))
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
     preset = RUN_PRESETS["quick" if args.quick else args.preset]
     names = resolve(args.experiments)
     root = args.root or DEFAULT_ROOT / preset.name
+    args.writes_to = root
     report = reproduce(names, preset, root, seed=args.seed, jobs=args.jobs)
     print(report)
 
@@ -265,17 +330,35 @@ COMMANDS = {"collect": _cmd_collect, "train": _cmd_train, "evaluate": _cmd_evalu
             "export": _cmd_export, "reproduce": _cmd_reproduce}  # fmt: skip
 
 
+def _os_error_line(err: OSError, writes_to: Path | None) -> str:
+    """One line for an error of the operating system: the folder (or file) and the problem."""
+    problem = err.strerror or str(err) or type(err).__name__
+    where = Path(err.filename) if err.filename else None
+    if writes_to is not None and err.errno in WRITE_ERRNOS:
+        detail = f" ({where})" if where is not None and where != Path(writes_to) else ""
+        return f"cannot write to {writes_to}: {problem}{detail}"
+    return f"{where}: {problem}" if where is not None else problem
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `thymio-swarm`; returns the exit status (2 for bad input, with a message)."""
+    """Entry point of `thymio-swarm`; returns the exit status: 0, or 2 with one line on stderr for bad
+    input, a bad file, a locked folder, a failed worker or a refused write."""
     parser = _parser()
     args = parser.parse_args(argv)
     # Every tensor here is small: one thread is fastest, and leaves the other core to the simulator.
     torch.set_num_threads(1)
     try:
         COMMANDS[args.command](args)
-    except (ValueError, FileNotFoundError, DatasetError) as err:
-        parser.exit(2, f"thymio-swarm {args.command}: error: {err}\n")
+    except (ValueError, FileNotFoundError, DatasetError, CheckpointError, CollectError) as err:
+        parser.exit(2, f"thymio-swarm {args.command}: error: {_one_line(err)}\n")
+    except OSError as err:
+        line = _os_error_line(err, getattr(args, "writes_to", None))
+        parser.exit(2, f"thymio-swarm {args.command}: error: {line}\n")
     return 0
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split("\n"))
 
 
 if __name__ == "__main__":

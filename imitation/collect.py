@@ -5,15 +5,28 @@ interrupted collection resumes where it stopped (it collects whichever chunks ar
 finished dataset is assembled in a temporary folder and renamed into place, so a dataset folder is
 either complete or absent. Several processes (`workers`) can share the chunks: each chunk is seeded
 from (seed, its first run, batch size) only, so the dataset is the same for any number of them.
+
+One process at a time collects into a dataset folder: it holds an exclusive lock (`flock`) on
+`<name>.partial/lock`, which the kernel releases when the process and its workers are gone, however
+they end. Workers die with the process that started them (on Linux the kernel kills them when it
+dies; elsewhere they notice within a second), so no orphan writes into `.partial/` after a kill -9.
+A full disk raises OSError (ENOSPC) before any memory map is written (see `imitation.files`), and
+removes the unfinished chunk and the staging folder; finished chunks stay for resuming.
 """
 
 from __future__ import annotations
 
+import ctypes
+import fcntl
 import math
 import multiprocessing as mp
 import os
 import queue as queue_module
 import shutil
+import signal
+import sys
+import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -26,9 +39,20 @@ from tqdm.auto import tqdm
 from .batched_env import RowsEnv
 from .dataset import DatasetConfig, load_dataset, write_dataset
 from .experts import end_payload, expert_policy
+from .files import removed_on_error, write_memmap
 
 #: `collect` uses at most this many processes unless told otherwise (the gain flattens beyond).
 MAX_DEFAULT_WORKERS = 2
+#: prctl(2) option: the signal the kernel sends a process when its parent dies (Linux).
+PR_SET_PDEATHSIG = 1
+
+
+class CollectError(RuntimeError):
+    """A collection could not finish: a worker failed or died, or another process holds the folder."""
+
+
+class DatasetLocked(CollectError):
+    """Another process is collecting into the same dataset folder."""
 
 
 #: Fields that stay the same over a run; the others are what was simulated.
@@ -127,8 +151,9 @@ def _collect_chunks(
                 entries = _record(next(episodes), config)[: config.runs - k * size]
                 tmp = partial / f"tmp_{k:05d}"
                 shutil.rmtree(tmp, ignore_errors=True)
-                entries.memmap_(tmp)
-                tmp.rename(partial / f"chunk_{k:05d}")
+                with removed_on_error(tmp):
+                    write_memmap(entries, tmp)
+                    tmp.rename(partial / f"chunk_{k:05d}")
                 report(k, len(entries))
         finally:
             collector.shutdown()
@@ -144,16 +169,39 @@ def _episodes(batches: Iterator[TensorDict]) -> Iterator[TensorDict]:
             parts = []
 
 
-def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue) -> None:
-    """A collecting process: its chunks, then ("done", None); ("error", traceback) if one fails."""
+def _die_with_parent(parent: int) -> None:
+    """Make this process end when `parent` does, however the parent ends (kill -9 included)."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    else:
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True).start()
+    # The parent may have died before the death signal was armed.
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue, parent: int) -> None:
+    """A collecting process: its chunks, then ("done", None); ("oserror", (errno, strerror, filename))
+    or ("error", (one line, traceback)) if one fails."""
+    _die_with_parent(parent)
     # One intra-op thread per process: the processes already use the cores, and a forked child must
     # not enter the OpenMP pool that its parent may have started.
     torch.set_num_threads(1)
     try:
         _collect_chunks(config, partial, chunks, lambda k, runs: queue.put(("chunk", runs)))
         queue.put(("done", None))
-    except Exception:  # noqa: BLE001 (any failure goes to the parent, which raises it)
-        queue.put(("error", traceback.format_exc()))
+    except OSError as err:
+        queue.put(("oserror", (err.errno, err.strerror, err.filename)))
+    except Exception as err:  # noqa: BLE001 (any failure goes to the parent, which raises it)
+        queue.put(("error", (f"{type(err).__name__}: {err}", traceback.format_exc())))
 
 
 def _collect_in_processes(
@@ -165,7 +213,8 @@ def _collect_in_processes(
     queue = context.Queue()
     shares = [s.tolist() for s in np.array_split(np.asarray(chunks), workers) if len(s)]
     processes = [
-        context.Process(target=_worker, args=(config, partial, s, queue), daemon=True) for s in shares
+        context.Process(target=_worker, args=(config, partial, s, queue, os.getpid()), daemon=True)
+        for s in shares
     ]
     for process in processes:
         process.start()
@@ -175,24 +224,69 @@ def _collect_in_processes(
             try:
                 kind, value = queue.get(timeout=1.0)
             except queue_module.Empty:
-                if any(p.exitcode not in (None, 0) for p in processes):
-                    raise RuntimeError(
-                        "a collecting process died without reporting; collect again to resume"
+                dead = [p for p in processes if p.exitcode not in (None, 0)]
+                if dead:
+                    raise CollectError(
+                        f"a collecting process (pid {dead[0].pid}) died with exit code {dead[0].exitcode} "
+                        f"without reporting; finished chunks are kept in {partial}: collect again to resume"
                     ) from None
                 continue
             if kind == "chunk":
                 bar.update(value)
             elif kind == "done":
                 running -= 1
+            elif kind == "oserror":
+                raise OSError(*value)
             else:
-                raise RuntimeError(
-                    f"a collecting process failed; finished chunks are kept for resuming:\n{value}"
+                error = CollectError(
+                    f"a collecting process failed ({value[0]}); finished chunks are kept in {partial} "
+                    "for resuming"
                 )
+                error.details = value[1]
+                raise error
     finally:
         for process in processes:
             if process.is_alive():
                 process.terminate()
             process.join()
+
+
+def _lock(partial: Path) -> int:
+    """Take the exclusive lock of a collection folder and return its file descriptor.
+
+    The lock is `flock` on `partial/lock`; it lasts as long as the descriptor is open in this
+    process or in a worker forked from it, so the kernel releases it when they end, kill -9 included.
+    Raises DatasetLocked if another process holds it.
+    """
+    path = partial / "lock"
+    for _ in range(5):
+        partial.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileNotFoundError:  # the holder removed the folder as it finished: look again
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip()
+            os.close(fd)
+            who = f"process {holder}" if holder.isdigit() else "process"
+            raise DatasetLocked(
+                f"another {who} is collecting into {partial} (it holds {path}); wait for it to finish, "
+                "or stop it and collect again to resume"
+            ) from None
+        # A holder that finished removed the folder after we opened the file: lock the new one.
+        try:
+            current = os.stat(path).st_ino
+        except FileNotFoundError:
+            current = None
+        if current != os.fstat(fd).st_ino:
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        return fd
+    raise DatasetLocked(f"could not lock {path}: other processes keep replacing it")
 
 
 def collect(
@@ -207,7 +301,8 @@ def collect(
 
     With `force`, an existing dataset is replaced. An interrupted collection resumes from its
     finished chunks. `workers` processes (default `default_workers()`) simulate the chunks; the
-    dataset is the same for any number of them.
+    dataset is the same for any number of them. Raises DatasetLocked if another process is
+    collecting the same dataset, OSError if the disk refuses a write (nothing half-written stays).
     """
     workers = default_workers() if workers is None else _check_workers(workers)
     root = Path(root)
@@ -216,29 +311,49 @@ def collect(
         load_dataset(final)  # raises if it is not a sound dataset
         return final
     partial = root / f"{config.name}.partial"
-    partial.mkdir(parents=True, exist_ok=True)
+    fd = _lock(partial)
+    try:
+        if final.exists() and not force:  # another process finished it while we waited
+            load_dataset(final)
+            shutil.rmtree(partial)
+            return final
+        try:
+            _collect_missing(config, partial, workers, progress)
+        except BaseException:
+            if not any(partial.glob("chunk_*")):
+                shutil.rmtree(partial, ignore_errors=True)
+            raise
+        chunk = min(config.batch_rows, config.runs)
+        chunks = [TensorDict.load_memmap(partial / f"chunk_{k:05d}") for k in range(math.ceil(config.runs / chunk))]
+        data = torch.cat([c.to_tensordict() for c in chunks], dim=0)
+        staging = root / f"{config.name}.tmp"
+        shutil.rmtree(staging, ignore_errors=True)
+        with removed_on_error(staging):
+            staging.mkdir(parents=True)
+            write_dataset(staging, config, data)
+        if final.exists():
+            shutil.rmtree(final)
+        staging.rename(final)
+        shutil.rmtree(partial)
+    finally:
+        os.close(fd)
+    return final
+
+
+def _collect_missing(config: DatasetConfig, partial: Path, workers: int, progress: bool) -> None:
+    """Collect the chunks that `partial` does not hold yet."""
     chunk = min(config.batch_rows, config.runs)
     n_chunks = math.ceil(config.runs / chunk)
     missing = [k for k in range(n_chunks) if not (partial / f"chunk_{k:05d}").is_dir()]
-    if missing:
-        done_runs = config.runs - sum(min(chunk, config.runs - k * chunk) for k in missing)
-        bar = tqdm(total=config.runs, initial=done_runs, unit="run", disable=not progress,
-                   desc=f"collect {config.name}")  # fmt: skip
-        try:
-            if workers == 1 or len(missing) == 1:
-                _collect_chunks(config, partial, missing, lambda k, runs: bar.update(runs))
-            else:
-                _collect_in_processes(config, partial, missing, min(workers, len(missing)), bar)
-        finally:
-            bar.close()
-    chunks = [TensorDict.load_memmap(partial / f"chunk_{k:05d}") for k in range(n_chunks)]
-    data = torch.cat([c.to_tensordict() for c in chunks], dim=0)
-    staging = root / f"{config.name}.tmp"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    write_dataset(staging, config, data)
-    if final.exists():
-        shutil.rmtree(final)
-    staging.rename(final)
-    shutil.rmtree(partial)
-    return final
+    if not missing:
+        return
+    done_runs = config.runs - sum(min(chunk, config.runs - k * chunk) for k in missing)
+    bar = tqdm(total=config.runs, initial=done_runs, unit="run", disable=not progress,
+               desc=f"collect {config.name}")  # fmt: skip
+    try:
+        if workers == 1 or len(missing) == 1:
+            _collect_chunks(config, partial, missing, lambda k, runs: bar.update(runs))
+        else:
+            _collect_in_processes(config, partial, missing, min(workers, len(missing)), bar)
+    finally:
+        bar.close()

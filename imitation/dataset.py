@@ -3,7 +3,8 @@
 A dataset is a folder::
 
     <root>/<name>/
-        meta.json      format version, configuration, seed, package version, split, checksum
+        meta.json      the manifest: format version, name, configuration, seed, package version,
+                       shape, split, and a checksum over the data and the rest of the manifest
         data/          TensorDict.memmap of batch shape (runs, steps): one entry per run and step
 
 Per (run, step): `run_id`, `step`, `n_robots`, `valid` (the step was recorded: the thesis stopped a
@@ -16,12 +17,15 @@ concatenation, see `imitation.features.sensing`), `messages` (payloads received 
 and `goal_colour` (SPEC 5.1).
 
 The folders are written by `imitation.collect`; this module defines their format and reads them.
+Loading checks every field of the manifest, and the checksum, so that an edited or damaged folder
+is refused with a `DatasetError` that names what is wrong.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -34,10 +38,24 @@ from thymio_swarm_env import __version__
 
 from .batched_env import DEFAULT_MAX_STEPS, TASKS, RowConfig
 from .experts import CONTROLLERS
+from .files import write_atomic, write_memmap
 
-#: Version 2: the steps of a run after it is solved are padded, not simulated (with stop_when_done);
-#: version 1 held the simulated state there. Versions are not read across: collect again.
-FORMAT_VERSION = 2
+#: Version 3: the checksum covers the manifest as well as the data (version 2 covered the data only,
+#: so an edited meta.json went unnoticed). Version 2: the steps of a run after it is solved are
+#: padded, not simulated (with stop_when_done); version 1 held the simulated state there. Versions
+#: are not read across: collect again.
+FORMAT_VERSION = 3
+#: The manifest's keys and the JSON types of their values.
+MANIFEST_KEYS = {
+    "format_version": int,
+    "name": str,
+    "config": dict,
+    "seed": int,
+    "package_version": str,
+    "shape": list,
+    "split": dict,
+    "checksum_sha256": str,
+}
 SPLITS = ("train", "val", "test")
 SPLIT_FRACTIONS = (0.6, 0.2, 0.2)
 
@@ -123,17 +141,20 @@ def split_runs(runs: int, seed: int) -> dict[str, np.ndarray]:
     return {s: np.sort(order[bounds[i] : bounds[i + 1]]) for i, s in enumerate(SPLITS)}
 
 
-def _checksum(folder: Path) -> str:
+def _checksum(folder: Path, meta: dict) -> str:
+    """SHA-256 of the data files (by relative path and content) and of the manifest without its checksum."""
     digest = hashlib.sha256()
     for path in sorted(p for p in folder.rglob("*") if p.is_file()):
         digest.update(str(path.relative_to(folder)).encode())
         digest.update(path.read_bytes())
+    manifest = {k: v for k, v in meta.items() if k != "checksum_sha256"}
+    digest.update(json.dumps(manifest, sort_keys=True, separators=(",", ":")).encode())
     return digest.hexdigest()
 
 
 def write_dataset(folder: Path, config: DatasetConfig, data: TensorDict) -> None:
     """Write `data`, batch shape (runs, steps), and its meta.json into the empty folder `folder`."""
-    data.memmap_(folder / "data")
+    write_memmap(data, folder / "data")
     split = split_runs(config.runs, config.seed)
     meta = {
         "format_version": FORMAT_VERSION,
@@ -143,9 +164,9 @@ def write_dataset(folder: Path, config: DatasetConfig, data: TensorDict) -> None
         "package_version": __version__,
         "shape": list(data.batch_size) + [int(data["mask"].shape[-1])],
         "split": {s: v.tolist() for s, v in split.items()},
-        "checksum_sha256": _checksum(folder / "data"),
     }
-    (folder / "meta.json").write_text(json.dumps(meta, indent=1))
+    meta["checksum_sha256"] = _checksum(folder / "data", meta)
+    write_atomic(folder / "meta.json", json.dumps(meta, indent=1))
 
 
 class Dataset:
@@ -175,36 +196,100 @@ class Dataset:
 
 
 def load_dataset(path: str | Path, *, task: str | None = None, verify: bool = True) -> Dataset:
-    """Load the dataset in folder `path`, checking its format, checksum and (if given) its task."""
+    """Load the dataset in folder `path`, checking its manifest, its checksum (unless `verify` is
+    False) and, if given, its task."""
     path = Path(path)
-    hint = "collect it with `thymio-swarm collect` (add --force to replace a broken one)"
     if not path.is_dir():
-        raise DatasetError(f"no dataset at {path}: {hint}")
+        raise DatasetError(f"no dataset at {path}: {_HINT}")
     meta_path = path / "meta.json"
     try:
         meta = json.loads(meta_path.read_text())
     except FileNotFoundError:
-        raise DatasetError(f"{path} has no meta.json, so it is not a complete dataset: {hint}") from None
-    except json.JSONDecodeError as err:
-        raise DatasetError(f"{meta_path} is not valid JSON ({err}): {hint}") from None
-    if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(f"{path} has no meta.json, so it is not a complete dataset: {_HINT}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DatasetError(f"{meta_path} is not valid JSON ({err}): {_HINT}") from None
+    config = check_manifest(meta, meta_path)
+    if task is not None and config.task != task:
+        raise DatasetError(f"{path} holds task {config.task!r} demonstrations, expected task {task!r}")
+    if verify and _checksum(path / "data", meta) != meta["checksum_sha256"]:
         raise DatasetError(
-            f"{path} has dataset format {meta.get('format_version') if isinstance(meta, dict) else None!r}, "
-            f"this version reads format {FORMAT_VERSION}: {hint}"
+            f"{path}: the data or meta.json do not match the checksum in meta.json, so the dataset is "
+            f"corrupt or was edited: {_HINT}"
         )
-    if task is not None and meta["config"]["task"] != task:
-        raise DatasetError(
-            f"{path} holds task {meta['config']['task']!r} demonstrations, expected task {task!r}"
-        )
-    if verify and _checksum(path / "data") != meta["checksum_sha256"]:
-        raise DatasetError(f"{path}/data does not match the checksum in meta.json, so it is corrupt: {hint}")
     try:
         data = TensorDict.load_memmap(path / "data")
     except Exception as err:  # tensordict raises many kinds of errors for broken files
-        raise DatasetError(f"cannot read {path}/data ({type(err).__name__}: {err}): {hint}") from err
+        raise DatasetError(f"cannot read {path}/data ({type(err).__name__}: {err}): {_HINT}") from err
     expected = tuple(meta["shape"][:2])
     if tuple(data.batch_size) != expected:
         raise DatasetError(
-            f"{path}/data has shape {tuple(data.batch_size)}, meta.json says {expected}: {hint}"
+            f"{path}/data has shape {tuple(data.batch_size)}, meta.json says {expected}: {_HINT}"
         )
     return Dataset(path, meta, data)
+
+
+_HINT = "collect it with `thymio-swarm collect` (add --force to replace a broken one)"
+
+
+def check_manifest(meta: object, meta_path: Path) -> DatasetConfig:
+    """Check every field of a dataset's manifest (meta.json) and return its configuration.
+
+    Raises DatasetError naming the first field that is missing, of the wrong type or inconsistent
+    with the others (the name against the configuration, the split against the number of runs).
+    """
+
+    def bad(what: str) -> DatasetError:
+        return DatasetError(f"{meta_path}: {what}: {_HINT}")
+
+    if not isinstance(meta, dict):
+        raise bad(f"the manifest must be a JSON object, got {type(meta).__name__}")
+    version = meta.get("format_version")
+    if version != FORMAT_VERSION:
+        raise DatasetError(
+            f"{meta_path.parent} has dataset format {version!r}, this version reads format "
+            f"{FORMAT_VERSION}: {_HINT}"
+        )
+    for key, kind in MANIFEST_KEYS.items():
+        if key not in meta:
+            raise bad(f"the key {key!r} is missing")
+        value = meta[key]
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise bad(f"{key!r} must be a JSON {kind.__name__}, got {value!r}")
+    try:
+        config = DatasetConfig.from_json(meta["config"])
+    except (TypeError, ValueError, KeyError, AttributeError) as err:
+        raise bad(f"'config' is not a dataset configuration ({type(err).__name__}: {err})") from None
+    if meta["name"] != config.name:
+        raise bad(f"'name' is {meta['name']!r}, but its configuration is named {config.name!r}")
+    if meta["seed"] != config.seed:
+        raise bad(f"'seed' is {meta['seed']}, but its configuration has seed {config.seed}")
+    shape = meta["shape"]
+    if (
+        len(shape) != 3
+        or not all(isinstance(v, int) and not isinstance(v, bool) for v in shape)
+        or shape[:2] != [config.runs, config.max_steps]
+        or shape[2] < config.rows.n_max
+    ):
+        raise bad(
+            f"'shape' must be [runs {config.runs}, steps {config.max_steps}, robots >= "
+            f"{config.rows.n_max}], got {shape!r}"
+        )
+    split = meta["split"]
+    if sorted(split) != sorted(SPLITS):
+        raise bad(f"'split' must have the keys {SPLITS}, got {sorted(split)}")
+    seen: set[int] = set()
+    for name in SPLITS:
+        runs = split[name]
+        if not isinstance(runs, list) or not runs:
+            raise bad(f"split {name!r} must be a non-empty list of run indices, got {runs!r}")
+        for run in runs:
+            if not isinstance(run, int) or isinstance(run, bool) or not 0 <= run < config.runs:
+                raise bad(f"split {name!r} holds {run!r}, not a run index in [0, {config.runs})")
+            if run in seen:
+                raise bad(f"run {run} is in more than one split")
+            seen.add(run)
+    if len(seen) != config.runs:
+        raise bad(f"the splits hold {len(seen)} runs, the dataset has {config.runs}")
+    if not re.fullmatch(r"[0-9a-f]{64}", meta["checksum_sha256"]):
+        raise bad(f"'checksum_sha256' must be 64 hexadecimal digits, got {meta['checksum_sha256']!r}")
+    return config

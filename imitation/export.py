@@ -8,12 +8,14 @@ communicating networks, `message` in (0, 1) (send int(message * 1024)).
 
 from __future__ import annotations
 
+import io
 import logging
 from pathlib import Path
 
 import torch
 from torch import nn
 
+from .files import write_atomic
 from .models import DistributedNet, input_size
 
 
@@ -41,8 +43,6 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     import onnx
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
     outputs = (
         ["speed"]
         if isinstance(model, DistributedNet)
@@ -54,10 +54,9 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     level = onnx_logger.level
     onnx_logger.setLevel(logging.ERROR)
     try:
-        torch.onnx.export(
+        program = torch.onnx.export(
             _Step(model).eval(),
             (example,),
-            str(tmp),
             input_names=["x"],
             output_names=outputs,
             dynamic_shapes=({0: torch.export.Dim("batch")},),
@@ -66,6 +65,9 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
         )
     finally:
         onnx_logger.setLevel(level)
-    onnx.checker.check_model(onnx.load(str(tmp)))
-    tmp.replace(path)
-    return path
+    # Built in memory and checked before anything is written, so a refused write leaves no file.
+    buffer = io.BytesIO()
+    program.save(buffer)
+    onnx.checker.check_model(onnx.load_from_string(buffer.getvalue()))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_atomic(path, buffer.getvalue())

@@ -14,6 +14,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from .features import INPUTS, MESSAGE_SCALE, sensing
+from .files import torch_bytes, write_atomic
 
 MODEL_KINDS = ("distributed", "communication", "colour")
 MODEL_FORMAT_VERSION = 1
@@ -169,8 +170,6 @@ def make_model(kind: str, input_name: str) -> nn.Module:
 
 def save_model(model: nn.Module, path: str | Path, extra: dict | None = None) -> None:
     """Save weights with the network's kind and input, atomically (temporary file, then rename)."""
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
     payload = {
         "format_version": MODEL_FORMAT_VERSION,
         "kind": model.kind,
@@ -178,8 +177,7 @@ def save_model(model: nn.Module, path: str | Path, extra: dict | None = None) ->
         "state_dict": model.state_dict(),
         **(extra or {}),
     }
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    write_atomic(path, torch_bytes(payload))
 
 
 def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
@@ -193,16 +191,40 @@ def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
         raise ValueError(f"{path} is not a model file ({type(err).__name__}: {err})") from err
     if not isinstance(payload, dict) or payload.get("format_version") != MODEL_FORMAT_VERSION:
         raise ValueError(f"{path} is not a model file of format {MODEL_FORMAT_VERSION}")
+    missing = [k for k in ("kind", "input", "state_dict") if k not in payload]
+    if missing:
+        raise ValueError(f"{path} is not a model file: it lacks {missing}")
     if kind is not None and payload["kind"] != kind:
         raise ValueError(f"{path} holds a {payload['kind']!r} network, expected {kind!r}")
-    model = make_model(payload["kind"], payload["input"])
     try:
-        model.load_state_dict(payload["state_dict"])
-    except RuntimeError as err:
-        raise ValueError(
-            f"{path} does not match the {payload['kind']} network reading {payload['input']}: {err}"
-        ) from err
+        model = make_model(payload["kind"], payload["input"])
+    except ValueError as err:
+        raise ValueError(f"{path} names no network of this package: {err}") from None
+    mismatch = state_dict_mismatch(model, payload["state_dict"])
+    if mismatch:
+        raise ValueError(f"{path} does not match the {payload['kind']} network reading {payload['input']}: {mismatch}")
+    model.load_state_dict(payload["state_dict"])
     return model
+
+
+def state_dict_mismatch(model: nn.Module, state: object) -> str | None:
+    """What keeps `state` from loading into `model`, in a few words, or None if it fits."""
+    if not isinstance(state, dict):
+        return f"its weights are a {type(state).__name__}, not a state dict"
+    expected = model.state_dict()
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    if missing or unexpected:
+        parts = ([f"{len(missing)} missing (first {missing[0]})"] if missing else []) + (
+            [f"{len(unexpected)} unexpected (first {unexpected[0]})"] if unexpected else []
+        )
+        return f"weights {', '.join(parts)}"
+    for k, v in expected.items():
+        got = state[k]
+        if not isinstance(got, torch.Tensor) or got.shape != v.shape:
+            shape = tuple(got.shape) if isinstance(got, torch.Tensor) else type(got).__name__
+            return f"{k} is {shape} in the file, the network needs {tuple(v.shape)}"
+    return None
 
 
 # ---------------------------------------------------------------------- deployment

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import matplotlib
@@ -12,22 +13,28 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tensordict import TensorDict
 
+from .files import write_atomic
+
 
 def _save(fig, path: Path, columns: dict[str, list | np.ndarray]) -> None:
-    """Write the figure and a CSV with one column per entry of `columns` (padded with blanks)."""
+    """Write the figure and a CSV with one column per entry of `columns` (padded with blanks), each
+    atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    image = io.BytesIO()
+    fig.savefig(image, dpi=110, format="png")
     plt.close(fig)
     names = list(columns)
     values = [list(np.asarray(v).ravel()) for v in columns.values()]
     length = max((len(v) for v in values), default=0)
-    with path.with_suffix(".csv").open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(names)
-        for i in range(length):
-            writer.writerow([v[i] if i < len(v) else "" for v in values])
+    table = io.StringIO(newline="")
+    writer = csv.writer(table)
+    writer.writerow(names)
+    for i in range(length):
+        writer.writerow([v[i] if i < len(v) else "" for v in values])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, image.getvalue())
+    write_atomic(path.with_suffix(".csv"), table.getvalue())
 
 
 def losses(history: list[dict], path: Path) -> None:

@@ -6,11 +6,16 @@ A run writes into its output folder:
     losses.csv          epoch, train_loss, val_loss, seconds
     checkpoint.pt       the latest epoch (weights, optimiser, random state, history), to resume
     model.pt            the weights with the lowest validation loss so far
+
+Each file is replaced atomically (`imitation.files.write_atomic`), so a run killed at any moment
+resumes from its last finished epoch. A resumed run may go on to more epochs than it first asked
+for; any other change of the configuration or the dataset makes it another run, which is refused.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import time
 import warnings
@@ -26,7 +31,8 @@ from tqdm.auto import tqdm
 
 from .dataset import Dataset
 from .features import INPUTS, sensing
-from .models import MODEL_KINDS, make_model, save_model
+from .files import torch_bytes, write_atomic
+from .models import MODEL_KINDS, make_model, save_model, state_dict_mismatch
 
 #: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4 exactly, with the thesis's
 #: 2-step windows. A 2-step window trains the first update from random messages and one update from
@@ -239,10 +245,49 @@ def _samples(dataset: Dataset, split: str, config: TrainConfig) -> TensorDict:
     return sequence_samples(td, config.input, config.unroll)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+#: Settings that a resumed run may change: it trains on to the new number of epochs.
+RESUMABLE = ("epochs",)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be resumed: it is missing, unreadable, or of another run."""
+
+
+def _load_checkpoint(path: Path, record: dict) -> dict:
+    """The checkpoint at `path`, checked against this run's `record` (epochs may differ)."""
+    if not path.is_file():
+        raise CheckpointError(
+            f"nothing to resume: {path.parent} has no checkpoint.pt; train without --resume to start afresh"
+        )
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        keys = {"record", "model", "optimiser", "generator", "torch_rng", "history", "best", "epoch"}
+        if not isinstance(ckpt, dict) or not keys <= set(ckpt):
+            raise ValueError(f"it lacks {sorted(keys - set(ckpt)) if isinstance(ckpt, dict) else keys}")
+    except Exception as err:  # noqa: BLE001 (torch raises many kinds of errors for broken files)
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise CheckpointError(
+            f"{path} is not a readable checkpoint ({type(err).__name__}: {first}); delete it to train "
+            "afresh, or use a new output folder"
+        ) from None
+    old = ckpt["record"]
+    if not isinstance(old, dict) or not isinstance(old.get("config"), dict):
+        raise CheckpointError(f"{path} does not record its configuration; use a new output folder")
+    same = {k: v for k, v in old["config"].items() if k not in RESUMABLE}
+    wanted = {k: v for k, v in record["config"].items() if k not in RESUMABLE}
+    changed = [f"{k} {same.get(k)!r} -> {wanted.get(k)!r}" for k in sorted(set(same) | set(wanted)) if same.get(k) != wanted.get(k)]
+    changed += [f"{k} {old.get(k)!r} -> {record[k]!r}" for k in ("dataset", "dataset_checksum") if old.get(k) != record[k]]
+    if changed:
+        raise CheckpointError(
+            f"{path} belongs to another run ({'; '.join(changed)}); only --epochs may change on resume: "
+            "use a new output folder"
+        )
+    if ckpt["epoch"] + 1 > record["config"]["epochs"]:
+        raise CheckpointError(
+            f"{path} has trained {ckpt['epoch'] + 1} epochs already, more than the {record['config']['epochs']} "
+            "asked for; ask for at least as many to resume"
+        )
+    return ckpt
 
 
 def train(
@@ -271,13 +316,15 @@ def _train(
             f"the {config.model} network learns task {config.task!r}, but {dataset.path} holds {dataset.task!r} demonstrations"
         )
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     record = {
         "config": asdict(config),
         "dataset": dataset.meta["name"],
         "dataset_checksum": dataset.meta["checksum_sha256"],
     }
     ckpt_path = out_dir / "checkpoint.pt"
+    # Checked before anything is written, so that a refused resume leaves the folder as it was.
+    ckpt = _load_checkpoint(ckpt_path, record) if resume else None
+    out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input)
     objective = _Objective(model, config.quantise)
@@ -289,21 +336,29 @@ def _train(
     history: list[dict] = []
     best = (float("inf"), -1)
     start = 0
-    if resume and ckpt_path.is_file():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if ckpt["record"] != record:
-            raise ValueError(
-                f"{ckpt_path} was trained with another configuration or dataset; use a new output folder"
+    if ckpt is not None:
+        mismatch = state_dict_mismatch(model, ckpt["model"])
+        if mismatch:
+            raise CheckpointError(
+                f"{ckpt_path} does not match the {config.model} network reading {config.input}: {mismatch}; "
+                "use a new output folder"
             )
-        model.load_state_dict(ckpt["model"])
-        optimiser.load_state_dict(ckpt["optimiser"])
-        generator.set_state(ckpt["generator"])
-        torch.set_rng_state(ckpt["torch_rng"])
+        try:
+            model.load_state_dict(ckpt["model"])
+            optimiser.load_state_dict(ckpt["optimiser"])
+            generator.set_state(ckpt["generator"])
+            torch.set_rng_state(ckpt["torch_rng"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise CheckpointError(
+                f"{ckpt_path} does not match the {config.model} network reading {config.input} ({first}); "
+                "use a new output folder"
+            ) from None
         history, best, start = ckpt["history"], tuple(ckpt["best"]), ckpt["epoch"] + 1
-    elif not resume:
+    else:
         for stale in ("checkpoint.pt", "model.pt", "losses.csv"):
             (out_dir / stale).unlink(missing_ok=True)
-    _write_atomic(out_dir / "train_config.json", json.dumps(record, indent=1))
+    write_atomic(out_dir / "train_config.json", json.dumps(record, indent=1))
     t_start = time.perf_counter() - sum(h["seconds"] for h in history)
     bar = tqdm(range(start, config.epochs), total=config.epochs, initial=start, disable=not progress,
                desc=f"train {config.model}/{config.input}", unit="epoch")  # fmt: skip
@@ -330,15 +385,12 @@ def _train(
         if val_loss < best[0]:
             best = (val_loss, epoch)
             save_model(model, out_dir / "model.pt", {"train": record, "epoch": epoch, "val_loss": val_loss})
-        torch.save(
-            {
-                "record": record, "model": model.state_dict(), "optimiser": optimiser.state_dict(),
-                "generator": generator.get_state(), "torch_rng": torch.get_rng_state(),
-                "history": history, "best": list(best), "epoch": epoch,
-            },
-            ckpt_path.with_suffix(".tmp"),
-        )  # fmt: skip
-        ckpt_path.with_suffix(".tmp").replace(ckpt_path)
+        checkpoint = {
+            "record": record, "model": model.state_dict(), "optimiser": optimiser.state_dict(),
+            "generator": generator.get_state(), "torch_rng": torch.get_rng_state(),
+            "history": history, "best": list(best), "epoch": epoch,
+        }  # fmt: skip
+        write_atomic(ckpt_path, torch_bytes(checkpoint))
         _write_losses(out_dir / "losses.csv", history)
         bar.set_postfix(train=f"{row['train_loss']:.4g}", val=f"{val_loss:.4g}")
     bar.close()
@@ -353,9 +405,8 @@ def validation_loss(model: torch.nn.Module, samples: TensorDict, seed: int, quan
 
 
 def _write_losses(path: Path, history: list[dict]) -> None:
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["epoch", "train_loss", "val_loss", "seconds"])
-        writer.writeheader()
-        writer.writerows(history)
-    tmp.replace(path)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=["epoch", "train_loss", "val_loss", "seconds"])
+    writer.writeheader()
+    writer.writerows(history)
+    write_atomic(path, text.getvalue())

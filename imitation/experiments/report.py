@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..files import write_atomic
 from .grid import EXPERIMENTS, Preset, order
 
 #: SPEC 5.7, what the thesis reports.
@@ -102,5 +103,5 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
             lines.append(f"![{name} {png.stem}](experiments/{name}/{png.name})")
         lines.append("")
     path = root / "report.md"
-    path.write_text("\n".join(lines) + "\n")
+    write_atomic(path, "\n".join(lines) + "\n")
     return path

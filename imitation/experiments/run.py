@@ -34,6 +34,7 @@ from ..evaluation import (
     roc_curve,
     thesis_r2,
 )
+from ..files import write_atomic
 from ..models import load_model
 from ..training import TrainConfig, train
 from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, SCALING, Preset, dataset_config, resolve
@@ -119,7 +120,7 @@ def run_experiment(
         results["scaling"] = scaling(exp, model, preset, eval_seed)
         plots.scaling(results["scaling"], exp.task, out / "scaling.png")
     results["seconds"] = time.perf_counter() - t0
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    write_atomic(out / "results.json", json.dumps(results, indent=1))
     return results
 
 

@@ -1,0 +1,85 @@
+"""Writing output files so that a crash, a kill or a full disk never leaves a half-written one.
+
+* `write_atomic` writes a file under a temporary name beside it and renames it into place: the file
+  is either the old one or the new one, and the temporary file is removed if the write fails.
+* `write_memmap` writes a TensorDict as memory-mapped files with their space reserved first. A
+  write into a memory map past the free space of a disk is not an error the program can catch: the
+  kernel kills the process with SIGBUS. Reserving the space with `posix_fallocate` turns a full disk
+  into an `OSError` (ENOSPC) before anything is mapped.
+"""
+
+from __future__ import annotations
+
+import errno
+import io
+import os
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+#: The errors a disk gives for a write it refuses, as the command line reports them.
+WRITE_ERRNOS = (errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG)
+
+
+def temporary_path(path: Path) -> Path:
+    """Where `write_atomic` writes `path` before renaming it into place."""
+    return path.with_name(path.name + ".tmp")
+
+
+def write_atomic(path: str | Path, data: bytes | str) -> Path:
+    """Write `data` to `path` atomically: to a temporary file beside it, then renamed over it."""
+    path = Path(path)
+    tmp = temporary_path(path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def torch_bytes(obj: object) -> bytes:
+    """`torch.save(obj)` as bytes. torch writes files through its own C++ writer, which reports a full
+    disk as a RuntimeError; writing the bytes from Python gives the OSError instead."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def write_memmap(td: TensorDict, folder: str | Path) -> None:
+    """`td.memmap_(folder)`, with the files' space reserved before the data goes into the maps, so that
+    a full disk raises OSError (ENOSPC) instead of killing the process with SIGBUS."""
+    folder = Path(folder)
+    empty = td.memmap_like(folder)
+    if hasattr(os, "posix_fallocate"):
+        for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+            fd = os.open(path, os.O_RDWR)
+            try:
+                size = os.fstat(fd).st_size
+                if size:
+                    os.posix_fallocate(fd, 0, size)
+            except OSError as err:
+                raise OSError(err.errno, err.strerror, str(path)) from None
+            finally:
+                os.close(fd)
+    empty.update_(td)
+
+
+@contextmanager
+def removed_on_error(*paths: Path) -> Iterator[None]:
+    """Remove `paths` (files or folders) if the block raises, then let the error go on."""
+    try:
+        yield
+    except BaseException:
+        for path in paths:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+        raise
