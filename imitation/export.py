@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import logging
+import warnings
 from pathlib import Path
 
 import torch
@@ -54,15 +55,18 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     level = onnx_logger.level
     onnx_logger.setLevel(logging.ERROR)
     try:
-        program = torch.onnx.export(
-            _Step(model).eval(),
-            (example,),
-            input_names=["x"],
-            output_names=outputs,
-            dynamic_shapes=({0: torch.export.Dim("batch")},),
-            dynamo=True,
-            verbose=False,
-        )
+        with warnings.catch_warnings():
+            # torch's exporter warns about its own use of a deprecated pytree class.
+            warnings.simplefilter("ignore", FutureWarning)
+            program = torch.onnx.export(
+                _Step(model).eval(),
+                (example,),
+                input_names=["x"],
+                output_names=outputs,
+                dynamic_shapes=({0: torch.export.Dim("batch")},),
+                dynamo=True,
+                verbose=False,
+            )
     finally:
         onnx_logger.setLevel(level)
     # Built in memory and checked before anything is written, so a refused write leaves no file.

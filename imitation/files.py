@@ -13,6 +13,7 @@ from __future__ import annotations
 import errno
 import io
 import os
+import re
 import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -56,7 +57,14 @@ def write_memmap(td: TensorDict, folder: str | Path) -> None:
     """`td.memmap_(folder)`, with the files' space reserved before the data goes into the maps, so that
     a full disk raises OSError (ENOSPC) instead of killing the process with SIGBUS."""
     folder = Path(folder)
-    empty = td.memmap_like(folder)
+    try:
+        empty = td.memmap_like(folder)
+    except RuntimeError as err:
+        # torch's file mapper reports a refused write as RuntimeError("...: <strerror> (<errno>)").
+        code = re.search(r"\((\d+)\)\s*$", str(err))
+        if code is None:
+            raise
+        raise OSError(int(code[1]), os.strerror(int(code[1])), str(folder)) from None
     if hasattr(os, "posix_fallocate"):
         for path in sorted(p for p in folder.rglob("*") if p.is_file()):
             fd = os.open(path, os.O_RDWR)

@@ -61,10 +61,7 @@ def test_training_is_seeded_and_resumes_exactly(distribute, tmp_path):
     straight = train(distribute, _config("distributed", epochs=4), tmp_path / "a", progress=False)
     again = train(distribute, _config("distributed", epochs=4), tmp_path / "b", progress=False)
     train(distribute, _config("distributed", epochs=2), tmp_path / "c", progress=False)
-    # The checkpoint of a shorter run continues to the same weights as one straight run of 4 epochs.
-    ckpt = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
-    ckpt["record"]["config"]["epochs"] = 4
-    torch.save(ckpt, tmp_path / "c" / "checkpoint.pt")
+    # A shorter run resumed to 4 epochs reaches the same weights as one straight run of 4 epochs.
     resumed = train(distribute, _config("distributed", epochs=4), tmp_path / "c", resume=True, progress=False)
     a, b, c = (load_model(r.model_path).state_dict() for r in (straight, again, resumed))
     for k in a:
