@@ -169,7 +169,7 @@ def _episodes(batches: Iterator[TensorDict]) -> Iterator[TensorDict]:
             parts = []
 
 
-def _die_with_parent(parent: int) -> None:
+def die_with_parent(parent: int) -> None:
     """Make this process end when `parent` does, however the parent ends (kill -9 included)."""
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL(None, use_errno=True)
@@ -191,7 +191,7 @@ def _die_with_parent(parent: int) -> None:
 def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue, parent: int) -> None:
     """A collecting process: its chunks, then ("done", None); ("oserror", (errno, strerror, filename))
     or ("error", (one line, traceback)) if one fails."""
-    _die_with_parent(parent)
+    die_with_parent(parent)
     # One intra-op thread per process: the processes already use the cores, and a forked child must
     # not enter the OpenMP pool that its parent may have started.
     torch.set_num_threads(1)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -21,7 +22,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .. import plots
-from ..collect import collect
+from ..collect import collect, die_with_parent
 from ..dataset import DatasetConfig, load_dataset
 from ..evaluation import (
     auc,
@@ -125,6 +126,8 @@ def run_experiment(
 
 
 def _worker_init() -> None:
+    # A pool process must not outlive a reproduce killed with kill -9.
+    die_with_parent(os.getppid())
     # Two processes on two cores: each keeps to one thread.
     torch.set_num_threads(1)
 
