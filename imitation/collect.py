@@ -222,22 +222,23 @@ def _collect_in_processes(
         running = len(processes)
         while running:
             try:
-                kind, value = queue.get(timeout=1.0)
+                kind, value = queue.get(timeout=0.5)
             except queue_module.Empty:
-                dead = [p for p in processes if p.exitcode not in (None, 0)]
-                if dead:
-                    raise CollectError(
-                        f"a collecting process (pid {dead[0].pid}) died with exit code {dead[0].exitcode} "
-                        f"without reporting; finished chunks are kept in {partial}: collect again to resume"
-                    ) from None
-                continue
+                kind = value = None
+            # Checked at every message too: the others' progress must not hide a dead worker.
+            dead = [p for p in processes if p.exitcode not in (None, 0)]
+            if dead:
+                raise CollectError(
+                    f"a collecting process (pid {dead[0].pid}) died with exit code {dead[0].exitcode} "
+                    f"without reporting; finished chunks are kept in {partial}: collect again to resume"
+                )
             if kind == "chunk":
                 bar.update(value)
             elif kind == "done":
                 running -= 1
             elif kind == "oserror":
                 raise OSError(*value)
-            else:
+            elif kind == "error":
                 error = CollectError(
                     f"a collecting process failed ({value[0]}); finished chunks are kept in {partial} "
                     "for resuming"
@@ -324,7 +325,7 @@ def collect(
                 shutil.rmtree(partial, ignore_errors=True)
             raise
         chunk = min(config.batch_rows, config.runs)
-        chunks = [TensorDict.load_memmap(partial / f"chunk_{k:05d}") for k in range(math.ceil(config.runs / chunk))]
+        chunks = [_load_chunk(partial / f"chunk_{k:05d}") for k in range(math.ceil(config.runs / chunk))]
         data = torch.cat([c.to_tensordict() for c in chunks], dim=0)
         staging = root / f"{config.name}.tmp"
         shutil.rmtree(staging, ignore_errors=True)
@@ -338,6 +339,15 @@ def collect(
     finally:
         os.close(fd)
     return final
+
+
+def _load_chunk(path: Path) -> TensorDict:
+    try:
+        return TensorDict.load_memmap(path)
+    except Exception as err:  # noqa: BLE001 (tensordict raises many kinds of errors for broken files)
+        raise CollectError(
+            f"{path} is damaged ({type(err).__name__}: {err}); delete it, and collect again to collect it anew"
+        ) from None
 
 
 def _collect_missing(config: DatasetConfig, partial: Path, workers: int, progress: bool) -> None:

@@ -180,6 +180,12 @@ def test_full_disk_while_training_leaves_no_temporary_file(small_disk, dataset_p
     assert not [f for f in _files(out) if f.endswith(".tmp")], _files(out)
 
 
+def test_damaged_chunk_is_named(tmp_path, capsys):
+    (tmp_path / f"{CONFIG.name}.partial" / "chunk_00000").mkdir(parents=True)  # no files: not a chunk
+    err = _fails(["collect", *CONFIG_ARGS, "--workers", "1", "--root", str(tmp_path)], capsys)
+    assert f"{tmp_path / CONFIG.name}.partial/chunk_00000 is damaged" in err
+
+
 # ---------------------------------------------------------------------- processes: kill -9 and locks
 def _children(pid: int) -> list[int]:
     """Live processes whose parent is `pid` (zombies are dead)."""
@@ -236,6 +242,31 @@ def test_kill_9_of_collect_kills_its_workers(tmp_path):
         before = _files(partial)
         time.sleep(0.5)
         assert _files(partial) == before  # nobody writes into .partial any more
+    finally:
+        for pid in [*workers, child.pid]:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        child.join(10)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to find the workers")
+def test_a_worker_killed_with_sigkill_ends_the_collection_with_one_line(tmp_path):
+    child = _start_long_collect(tmp_path / "datasets", tmp_path, workers=2)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 30
+        while len(workers) < 2 and time.monotonic() < deadline:
+            workers = _children(child.pid)
+            time.sleep(0.05)
+        assert len(workers) == 2, "the collection did not start its two workers"
+        os.kill(workers[0], signal.SIGKILL)
+        child.join(20)  # the other worker still has seconds of work: the death must not wait for it
+        assert child.exitcode == 2
+        line = (tmp_path / "stderr").read_text().splitlines()[-1]
+        assert f"a collecting process (pid {workers[0]}) died with exit code -9 without reporting" in line
+        assert not _alive(workers[1])  # stopped by the collection, not left running
+        # ... and stopped at once, not after finishing its share of the 300 chunks.
+        assert len(list((tmp_path / "datasets").glob("*.partial/chunk_*"))) < 150
     finally:
         for pid in [*workers, child.pid]:
             if _alive(pid):
