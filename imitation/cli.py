@@ -248,11 +248,11 @@ _PERCENTILE_KEYS = ("p10", "p25", "p50", "p75", "p90")
 
 
 def _numbers(values: object, length: int | None = None) -> bool:
-    """Whether `values` is a list of numbers (JSON null counts: NaN), of `length` if given."""
+    """Whether `values` is a list of numbers (NaN included, as json writes it), of `length` if given."""
     return (
         isinstance(values, list)
         and (length is None or len(values) == length)
-        and all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in values)
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
     )
 
 

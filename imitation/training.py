@@ -275,8 +275,14 @@ def _load_checkpoint(path: Path, record: dict) -> dict:
         raise CheckpointError(f"{path} does not record its configuration; use a new output folder")
     same = {k: v for k, v in old["config"].items() if k not in RESUMABLE}
     wanted = {k: v for k, v in record["config"].items() if k not in RESUMABLE}
-    changed = [f"{k} {same.get(k)!r} -> {wanted.get(k)!r}" for k in sorted(set(same) | set(wanted)) if same.get(k) != wanted.get(k)]
-    changed += [f"{k} {old.get(k)!r} -> {record[k]!r}" for k in ("dataset", "dataset_checksum") if old.get(k) != record[k]]
+    changed = [
+        f"{k} {same.get(k)!r} -> {wanted.get(k)!r}"
+        for k in sorted(set(same) | set(wanted))
+        if same.get(k) != wanted.get(k)
+    ]
+    changed += [
+        f"{k} {old.get(k)!r} -> {record[k]!r}" for k in ("dataset", "dataset_checksum") if old.get(k) != record[k]
+    ]
     if changed:
         raise CheckpointError(
             f"{path} belongs to another run ({'; '.join(changed)}); only --epochs may change on resume: "
