@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .files import write_atomic
+from .files import check_writable, write_atomic
 from .models import DistributedNet, input_size
 
 
@@ -44,6 +44,7 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     import onnx
 
     path = Path(path)
+    check_writable(path)  # in milliseconds, not after seconds of export
     outputs = (
         ["speed"]
         if isinstance(model, DistributedNet)
@@ -69,9 +70,8 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
             )
     finally:
         onnx_logger.setLevel(level)
-    # Built in memory and checked before anything is written, so a refused write leaves no file.
+    # Built and checked in memory, so that only a sound file is written.
     buffer = io.BytesIO()
     program.save(buffer)
     onnx.checker.check_model(onnx.load_from_string(buffer.getvalue()))
-    path.parent.mkdir(parents=True, exist_ok=True)
     return write_atomic(path, buffer.getvalue())

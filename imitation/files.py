@@ -45,6 +45,17 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     return path
 
 
+def check_writable(path: str | Path) -> None:
+    """Create `path`'s folder and create and remove its temporary file, so that a folder that refuses
+    writes fails with OSError before the work whose result would go there."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_path(path)
+    with open(tmp, "wb"):
+        pass
+    tmp.unlink()
+
+
 def torch_bytes(obj: object) -> bytes:
     """`torch.save(obj)` as bytes. torch writes files through its own C++ writer, which reports a full
     disk as a RuntimeError; writing the bytes from Python gives the OSError instead."""
