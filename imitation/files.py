@@ -39,6 +39,11 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
         with open(tmp, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)
         tmp.replace(path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        if err.filename is None:  # a refused write names no file
+            raise OSError(err.errno, err.strerror, str(path)) from None
+        raise
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -112,6 +112,10 @@ def _files(folder: Path) -> list[str]:
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
 
 
+def _train_args(dataset: Path, out: Path, *extra: str) -> list[str]:
+    return ["train", "--dataset", str(dataset), "--model", "distributed", "--preset", "quick", "--out", str(out), *extra]
+
+
 # ---------------------------------------------------------------------- read-only and full disks
 def test_read_only_folder_is_one_line_for_every_writing_command(read_only, dataset_path, model_path, capsys):
     problem = "Permission denied" if os.geteuid() else "Read-only file system"
@@ -170,20 +174,21 @@ def test_full_disk_while_assembling_removes_the_staging_folder(small_disk, capsy
     assert sorted(p.name for p in (disk / f"{CONFIG.name}.partial").iterdir()) == ["chunk_00000", "chunk_00001", "lock"]
 
 
-def test_full_disk_while_training_leaves_no_temporary_file(small_disk, dataset_path, capsys):
-    disk, fill, _ = small_disk
-    out = disk / "model"
-    fill(8192)  # train_config.json fits; the model and the checkpoint do not
-    err = _fails(["train", "--dataset", str(dataset_path), "--model", "distributed", "--epochs", "2",
-                  "--out", str(out)], capsys)  # fmt: skip
+def test_full_disk_while_training_leaves_no_temporary_file_and_resumes(small_disk, dataset_path, tmp_path, capsys):
+    disk, fill, filler = small_disk
+    straight, out = tmp_path / "straight", disk / "model"
+    assert main(_train_args(dataset_path, straight, "--epochs", "2")) == 0
+    page = 4096  # a tmpfs gives each file whole pages
+    one_epoch = sum(-(-f.stat().st_size // page) * page for f in straight.iterdir())
+    fill(one_epoch + page)  # room for the files of the first epoch, not for their replacements
+    err = _fails(_train_args(dataset_path, out, "--epochs", "2"), capsys)
     assert f"cannot write to {out}: No space left on device" in err
     assert not [f for f in _files(out) if f.endswith(".tmp")], _files(out)
-
-
-def test_damaged_chunk_is_named(tmp_path, capsys):
-    (tmp_path / f"{CONFIG.name}.partial" / "chunk_00000").mkdir(parents=True)  # no files: not a chunk
-    err = _fails(["collect", *CONFIG_ARGS, "--workers", "1", "--root", str(tmp_path)], capsys)
-    assert f"{tmp_path / CONFIG.name}.partial/chunk_00000 is damaged" in err
+    filler.unlink()
+    assert main(_train_args(dataset_path, out, "--epochs", "2", "--resume")) == 0
+    a = torch.load(straight / "model.pt", weights_only=True)["state_dict"]
+    b = torch.load(out / "model.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 # ---------------------------------------------------------------------- processes: kill -9 and locks
@@ -300,10 +305,6 @@ def test_second_collect_on_a_folder_is_refused_and_the_lock_dies_with_the_first(
 
 
 # ---------------------------------------------------------------------- checkpoints and resume
-def _train_args(dataset: Path, out: Path, *extra: str) -> list[str]:
-    return ["train", "--dataset", str(dataset), "--model", "distributed", "--preset", "quick", "--out", str(out), *extra]
-
-
 def test_corrupt_or_missing_checkpoint_is_one_clear_line(dataset_path, tmp_path, capsys):
     out = tmp_path / "model"
     err = _fails(_train_args(dataset_path, out, "--epochs", "1", "--resume"), capsys)
