@@ -21,6 +21,8 @@ from pathlib import Path
 
 import torch
 
+from thymio_swarm_env import __version__
+
 from .batched_env import RowConfig
 from .collect import CollectError, collect
 from .dataset import DatasetConfig, DatasetError, load_dataset
@@ -216,7 +218,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         ctrl = make_controller(name, task, model=model, sensing=sensing)
         td = closed_loop(ctrl, task, rows, args.runs, args.seed, max_steps=args.max_steps)
         summaries[name] = closed_loop_summary(name, td, task)
-    results = {"model": str(args.model), "task": task, "rows": rows.label(), "closed_loop": summaries}
+    results = {"model": str(args.model), "task": task, "rows": rows.label(), "runs": args.runs, "seed": args.seed,
+               "max_steps": args.max_steps, "package_version": __version__, "closed_loop": summaries}  # fmt: skip
     args.writes_to = out
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "results.json", json.dumps(results, indent=1))

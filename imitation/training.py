@@ -29,6 +29,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.objectives import BCLoss
 from tqdm.auto import tqdm
 
+from thymio_swarm_env import __version__
+
 from .dataset import Dataset
 from .features import INPUTS, sensing
 from .files import torch_bytes, write_atomic
@@ -322,10 +324,12 @@ def _train(
             f"the {config.model} network learns task {config.task!r}, but {dataset.path} holds {dataset.task!r} demonstrations"
         )
     out_dir = Path(out_dir)
+    # A resume compares the configuration and the dataset only (see _load_checkpoint).
     record = {
         "config": asdict(config),
         "dataset": dataset.meta["name"],
         "dataset_checksum": dataset.meta["checksum_sha256"],
+        "package_version": __version__,
     }
     ckpt_path = out_dir / "checkpoint.pt"
     # Checked before anything is written, so that a refused resume leaves the folder as it was.

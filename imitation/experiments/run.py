@@ -21,6 +21,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from thymio_swarm_env import __version__
+
 from .. import plots
 from ..collect import collect, die_with_parent
 from ..dataset import DatasetConfig, load_dataset
@@ -65,6 +67,8 @@ def run_experiment(
         "description": exp.describe(),
         "task": exp.task,
         "preset": preset.name,
+        "seed": seed,
+        "package_version": __version__,
         "dataset": ds.meta["name"],
         "train": {"epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "unroll": config.unroll,
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
