@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -20,8 +21,10 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from thymio_swarm_env import __version__
+
 from .. import plots
-from ..collect import collect
+from ..collect import collect, die_with_parent
 from ..dataset import DatasetConfig, load_dataset
 from ..evaluation import (
     auc,
@@ -34,6 +37,7 @@ from ..evaluation import (
     roc_curve,
     thesis_r2,
 )
+from ..files import write_atomic
 from ..models import load_model
 from ..training import TrainConfig, train
 from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, SCALING, Preset, dataset_config, resolve
@@ -63,6 +67,8 @@ def run_experiment(
         "description": exp.describe(),
         "task": exp.task,
         "preset": preset.name,
+        "seed": seed,
+        "package_version": __version__,
         "dataset": ds.meta["name"],
         "train": {"epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "unroll": config.unroll,
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
@@ -119,11 +125,13 @@ def run_experiment(
         results["scaling"] = scaling(exp, model, preset, eval_seed)
         plots.scaling(results["scaling"], exp.task, out / "scaling.png")
     results["seconds"] = time.perf_counter() - t0
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    write_atomic(out / "results.json", json.dumps(results, indent=1))
     return results
 
 
 def _worker_init() -> None:
+    # A pool process must not outlive a reproduce killed with kill -9.
+    die_with_parent(os.getppid())
     # Two processes on two cores: each keeps to one thread.
     torch.set_num_threads(1)
 
