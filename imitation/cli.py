@@ -45,6 +45,18 @@ def _int_or_range(text: str, name: str, integer: bool) -> int | float | tuple[in
         ) from None
 
 
+def _seeds(text: str) -> list[int]:
+    """A seed or an inclusive range LO-HI of seeds, for `reproduce --seeds`."""
+    try:
+        lo, _, hi = text.partition("-")
+        seeds = list(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        seeds = []
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"--seeds takes integers or ranges LO-HI with LO <= HI (e.g. 0-2), got {text!r}")
+    return seeds
+
+
 def _rows(args: argparse.Namespace) -> RowConfig:
     return RowConfig(args.n_robots, args.avg_gap)
 
@@ -156,7 +168,13 @@ def _parser() -> argparse.ArgumentParser:
                         "unrolled over whole runs), thesis-fixed (thesis-bptt on whole-episode data), fast (default: "
                         "whole-episode data, faster training), quick (a few minutes)")  # fmt: skip
     p.add_argument("--quick", action="store_true", help="shorthand for --preset quick")
-    p.add_argument("--seed", type=int, default=0, help="seeds everything (default 0)")
+    seeding = p.add_mutually_exclusive_group()
+    seeding.add_argument("--seed", type=int, default=0, help="seeds everything (default 0)")
+    seeding.add_argument("--seeds", nargs="+", type=_seeds, metavar="SEED",
+                         help="run every experiment once per seed, under <root>/seed-<seed>/, and report means with "
+                              "95 %% confidence intervals: seeds or ranges LO-HI, e.g. 0 1 2 or 0-2")  # fmt: skip
+    p.add_argument("--force", action="store_true",
+                   help="run again the experiments that finished under the root (default: reuse them)")  # fmt: skip
     p.add_argument("--root", type=Path, help="output folder (default runs/<preset>)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                    help="experiments run in parallel processes (default: the number of cores)")  # fmt: skip
@@ -257,7 +275,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
     preset = RUN_PRESETS["quick" if args.quick else args.preset]
     names = resolve(args.experiments)
     root = args.root or DEFAULT_ROOT / preset.name
-    report = reproduce(names, preset, root, seed=args.seed, jobs=args.jobs)
+    seeds = None if args.seeds is None else list(dict.fromkeys(s for group in args.seeds for s in group))
+    report = reproduce(names, preset, root, seed=args.seed, seeds=seeds, jobs=args.jobs, force=args.force)
     print(report)
 
 

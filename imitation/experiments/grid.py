@@ -14,6 +14,26 @@ VARIABLE_GAP = (5, 24)
 EVAL_SEED_OFFSET = 10_000
 
 
+def check_seed(seed: int) -> int:
+    """`seed` if it is a seed of a reproduction: an integer in 0 ... EVAL_SEED_OFFSET - 1."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < EVAL_SEED_OFFSET:
+        raise ValueError(
+            f"seed must be an integer in 0 ... {EVAL_SEED_OFFSET - 1} (so that no seed's evaluation rows, "
+            f"seed + {EVAL_SEED_OFFSET}, are another seed's demonstrations), got {seed!r}"
+        )
+    return seed
+
+
+def evaluation_seed(seed: int) -> int:
+    """The seed of the closed-loop rows of a reproduction seeded `seed`.
+
+    One seed drives an experiment: its demonstrations (`dataset_config`), its training and, through
+    this, its evaluation rows, so each seed is an independent replicate of the whole pipeline, and
+    the twins of a pair (same seed) share their data and their evaluation rows.
+    """
+    return check_seed(seed) + EVAL_SEED_OFFSET
+
+
 @dataclass(frozen=True)
 class Experiment:
     """One cell of the grid: a network, its input and the rows of its dataset."""

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 
-from .grid import EXPERIMENTS, Preset, order
+from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, Preset, order
+from .stats import LEVEL, beats, t_interval
 
 #: SPEC 5.7, what the thesis reports.
 THESIS = {
@@ -103,4 +106,227 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
         lines.append("")
     path = root / "report.md"
     path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# ---------------------------------------------------------------------- several seeds
+#: The figures of one experiment that the report gives over seeds: name -> (label, higher is better).
+DISTRIBUTE_METRICS = {
+    "thesis_r2": ('"R²"', True),
+    "plain_r2": ("plain R²", True),
+    "final_distance": ("final distance (cm)", False),
+    "steps_to_1cm": ("steps to 1 cm", False),
+    "omniscient_final_distance": ("omniscient final distance (cm)", False),
+    "manual_final_distance": ("manual final distance (cm)", False),
+}
+COLOUR_METRICS = {
+    "auc": ("AUC", True),
+    "accuracy": ("accuracy", True),
+    "final_wrong_fraction": ("wrong colours at the end", False),
+    "steps_to_99pct_right": ("steps to 99 % right", False),
+    "manual_final_wrong_fraction": ("manual wrong colours at the end", False),
+}
+
+
+def metrics(result: dict) -> dict[str, float | None]:
+    """The report's figures of one experiment's results.json (None: a threshold never reached)."""
+    cl = result["closed_loop"]
+    if "thesis_r2" in result:
+        model = cl[EXPERIMENTS[result["experiment"]].model]
+        return {
+            "thesis_r2": result["thesis_r2"],
+            "plain_r2": result["plain_r2"],
+            "final_distance": model["final_distance_median"],
+            "steps_to_1cm": model["steps_to_1cm"],
+            "omniscient_final_distance": cl["omniscient"]["final_distance_median"],
+            "manual_final_distance": cl["manual"]["final_distance_median"],
+        }
+    return {
+        "auc": result["auc"],
+        "accuracy": result["accuracy"],
+        "final_wrong_fraction": cl["colour"]["final_wrong_fraction"],
+        "steps_to_99pct_right": cl["colour"]["steps_to_99pct_right"],
+        "manual_final_wrong_fraction": cl["manual"]["final_wrong_fraction"],
+    }
+
+
+def _over_seeds(seeds: list[int], values: list[float | None]) -> dict:
+    """Per-seed values and the interval over the seeds that have a value (a threshold reached)."""
+    reached = [v for v in values if v is not None and math.isfinite(v)]
+    return {
+        "seeds": seeds,
+        "values": values,
+        "never": len(values) - len(reached),
+        "interval": t_interval(reached).to_json() if reached else None,
+    }
+
+
+def _text(entry: dict, digits: int = 2, scale: float = 1.0) -> str:
+    """'mean ± half' of an `_over_seeds` entry, with the seeds that never reached a threshold."""
+    i = entry["interval"]
+    n = len(entry["values"])
+    if i is None:
+        return "never"
+    half = "" if i["n"] < 2 else f" ± {scale * (i['high'] - i['low']) / 2:.{digits}f}"
+    never = f" (never in {entry['never']} / {n})" if entry["never"] else ""
+    return f"{scale * i['mean']:.{digits}f}{half}{never}"
+
+
+def aggregate(by_seed: dict[int, dict[str, dict]]) -> dict[str, dict]:
+    """Per experiment: every figure of `metrics` and every scaling point over the seeds that ran it."""
+    out: dict[str, dict] = {}
+    for name in order():
+        seeds = [s for s in by_seed if name in by_seed[s]]
+        if not seeds:
+            continue
+        runs = [by_seed[s][name] for s in seeds]
+        per_seed = [metrics(r) for r in runs]
+        entry: dict = {
+            "description": runs[0]["description"],
+            "task": runs[0]["task"],
+            "metrics": {k: _over_seeds(seeds, [m[k] for m in per_seed]) for k in per_seed[0]},
+        }
+        if all("scaling" in r for r in runs):
+            s0 = runs[0]["scaling"]
+            entry["scaling"] = {"n": s0["n"], "metric": s0["metric"]}
+            for ctrl in (EXPERIMENTS[name].model, "manual"):
+                entry["scaling"][ctrl] = [
+                    _over_seeds(seeds, [r["scaling"][ctrl][i] for r in runs]) for i in range(len(s0["n"]))
+                ]
+        out[name] = entry
+    return out
+
+
+def pair_claims(by_seed: dict[int, dict[str, dict]]) -> dict[str, dict]:
+    """Per pair dk / ck run with the same seeds: whether communication beats its distributed twin on
+    "R²" and on final distance beyond the confidence interval of the paired difference (c - d)."""
+    out: dict[str, dict] = {}
+    for k in range(1, 19):
+        d, c = f"d{k}", f"c{k}"
+        seeds = [s for s in by_seed if d in by_seed[s] and c in by_seed[s]]
+        if not seeds:
+            continue
+        md = [metrics(by_seed[s][d]) for s in seeds]
+        mc = [metrics(by_seed[s][c]) for s in seeds]
+        entry: dict = {"seeds": seeds}
+        for key in ("thesis_r2", "final_distance"):
+            claim = beats([m[key] for m in md], [m[key] for m in mc], higher_is_better=DISTRIBUTE_METRICS[key][1])
+            entry[key] = {"distributed": [m[key] for m in md], "communication": [m[key] for m in mc],
+                          "difference": claim.difference.to_json(), "verdict": claim.verdict}  # fmt: skip
+        entry["holds"] = all(entry[key]["verdict"] == "better" for key in ("thesis_r2", "final_distance"))
+        out[f"{d}/{c}"] = entry
+    return out
+
+
+def _interval_text(i: dict, digits: int = 2) -> str:
+    if i["low"] is None:
+        return f"{i['mean']:+.{digits}f}"
+    return f"{i['mean']:+.{digits}f} [{i['low']:+.{digits}f}, {i['high']:+.{digits}f}]"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def write_seeds_report(
+    by_seed: dict[int, dict[str, dict]], root: Path, preset: Preset, seconds: float
+) -> Path:
+    """The report of a reproduction over several seeds: `root/report.md` with means and 95 %
+    confidence intervals, and `root/report.json` with every seed's figures, the intervals and the
+    claims."""
+    seeds = list(by_seed)
+    agg, claims = aggregate(by_seed), pair_claims(by_seed)
+    seed_text = ", ".join(str(s) for s in seeds)
+    lines = [
+        f"# Reproduction report (preset `{preset.name}`, seeds {seed_text})",
+        "",
+        (
+            f"{len(agg)} experiments over {len(seeds)} seeds, {preset.runs} demonstration runs each, {preset.eval_runs} "
+            f"closed-loop runs per controller on the same rows; wall time {seconds:.0f} s. Each seed is a replicate "
+            f"of the whole pipeline: its demonstrations, training and closed-loop rows (seed + {EVAL_SEED_OFFSET}); "
+            "every seed's outputs are under `seed-<seed>/`."
+        ),
+        "",
+        (
+            f"Figures are the mean over seeds ± the half-width of its {100 * LEVEL:.0f} % confidence interval, "
+            "Student t with n - 1 degrees of freedom (mean ± t · s / √n over the n seeds); a figure without ± "
+            "comes from one seed. A threshold some seeds never reach is averaged over the others, with the count "
+            "of those that never did. `report.json` holds every seed's values. Distances are the closed-loop "
+            'median over runs of each run\'s median |x - goal| (the honest statistic); "R²" is the thesis\'s score.'
+        ),
+    ]
+    dist = [n for n in agg if agg[n]["task"] == "distribute"]
+    colour = [n for n in agg if agg[n]["task"] == "colour"]
+    if dist:
+        lines += ["", "## Distribute", "",
+                  '| experiment | setting | seeds | "R²" | plain R² | final distance (cm) | steps to 1 cm | omniscient / manual final (cm) | thesis |',
+                  "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for name in dist:
+            m = agg[name]["metrics"]
+            lines.append(
+                f"| {name} | {agg[name]['description']} | {len(m['thesis_r2']['values'])} | {_text(m['thesis_r2'])} | "
+                f"{_text(m['plain_r2'])} | {_text(m['final_distance'])} | {_text(m['steps_to_1cm'], 1)} | "
+                f"{_text(m['omniscient_final_distance'])} / {_text(m['manual_final_distance'])} | {THESIS.get(name, '')} |"
+            )
+    if colour:
+        lines += ["", "## Colour", "",
+                  "| experiment | setting | seeds | AUC | accuracy | wrong at the end (%) | steps to 99 % right | manual wrong at the end (%) | thesis |",
+                  "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for name in colour:
+            m = agg[name]["metrics"]
+            lines.append(
+                f"| {name} | {agg[name]['description']} | {len(m['auc']['values'])} | {_text(m['auc'], 3)} | "
+                f"{_text(m['accuracy'], 3)} | {_text(m['final_wrong_fraction'], 1, 100)} | "
+                f"{_text(m['steps_to_99pct_right'], 1)} | {_text(m['manual_final_wrong_fraction'], 1, 100)} | "
+                f"{THESIS.get(name, '')} |"
+            )
+    scaled = [n for n in agg if "scaling" in agg[n]]
+    for name in scaled:
+        s = agg[name]["scaling"]
+        colour_task = agg[name]["task"] == "colour"
+        unit = "wrong colours at the end (%)" if colour_task else "final distance (cm)"
+        lines += ["", f"### Scaling of {name}: {unit}, gap 5 - 24", "",
+                  "| controller | " + " | ".join(f"N = {n}" for n in s["n"]) + " |",
+                  "|---|" + "---|" * len(s["n"])]  # fmt: skip
+        for ctrl in (EXPERIMENTS[name].model, "manual"):
+            cells = [_text(e, 1, 100) if colour_task else _text(e) for e in s[ctrl]]
+            lines.append(f"| {ctrl} | " + " | ".join(cells) + " |")
+    if claims:
+        held = [p for p, e in claims.items() if e["holds"]]
+        lines += ["", "## Communication against its distributed twin, beyond the confidence interval", "",
+                  (f"The paired difference c - d over the seeds both ran (the twins of a seed share their data and "
+                  f"their closed-loop rows), its mean and {100 * LEVEL:.0f} % confidence interval. \"better\": the "
+                  "interval excludes 0 on communication's side; \"worse\": on distributed's side; \"within CI\": it "
+                  "holds 0."),
+                  "",
+                  (f"Communication beats its twin beyond the interval on both figures in {len(held)} / {len(claims)} "
+                  f"pairs; on \"R²\" in {sum(e['thesis_r2']['verdict'] == 'better' for e in claims.values())}, on final "
+                  f"distance in {sum(e['final_distance']['verdict'] == 'better' for e in claims.values())}."),
+                  "",
+                  '| pair | seeds | "R²" d → c | Δ "R²" | verdict | final distance d → c (cm) | Δ distance (cm) | verdict | beats on both |',
+                  "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for pair, e in claims.items():
+            d, c = pair.split("/")
+            md, mc = agg[d]["metrics"], agg[c]["metrics"]
+            lines.append(
+                f"| {d} / {c} | {len(e['seeds'])} | {_text(md['thesis_r2'])} → {_text(mc['thesis_r2'])} | "
+                f"{_interval_text(e['thesis_r2']['difference'])} | {e['thesis_r2']['verdict']} | "
+                f"{_text(md['final_distance'])} → {_text(mc['final_distance'])} | "
+                f"{_interval_text(e['final_distance']['difference'])} | {e['final_distance']['verdict']} | "
+                f"{'yes' if e['holds'] else 'no'} |"
+            )
+    lines += ["", f"## Figures (seed {seeds[0]})", ""]
+    for name in agg:
+        folder = f"seed-{seeds[0]}/experiments/{name}"
+        lines += [f"### {name}: {agg[name]['description']}", ""]
+        lines += [f"![{name} {png.stem}]({folder}/{png.name})" for png in sorted((root / folder).glob("*.png"))]
+        lines.append("")
+    record = {"preset": preset.name, "seeds": seeds, "seconds": seconds, "level": LEVEL,
+              "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
+              "experiments": agg, "pairs": claims}  # fmt: skip
+    _write_atomic(root / "report.json", json.dumps(record, indent=1))
+    path = root / "report.md"
+    _write_atomic(path, "\n".join(lines) + "\n")
     return path

@@ -7,6 +7,12 @@ omniscient and the manual controllers on the same closed-loop rows. Results go u
     experiments/<name>/model/           training outputs (see imitation.training)
     experiments/<name>/results.json     every figure of the report
     experiments/<name>/*.png, *.csv     the plots and the numbers behind them
+    report.md                           the report
+
+With several seeds (`reproduce(..., seeds=[0, 1, 2])`, `--seeds 0-2`) each seed has that layout
+under `root/seed-<seed>/` (without its report.md), and `root/report.md` with `root/report.json`
+give the mean and 95 % confidence interval over seeds and every seed's figures. An experiment whose
+results.json exists for the same preset, seed and package version is not run again.
 """
 
 from __future__ import annotations
@@ -15,10 +21,13 @@ import json
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
 from tqdm.auto import tqdm
+
+from thymio_swarm_env import __version__
 
 from .. import plots
 from ..collect import collect
@@ -36,9 +45,9 @@ from ..evaluation import (
 )
 from ..models import load_model
 from ..training import TrainConfig, train
-from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, SCALING, Preset, dataset_config, resolve
+from .grid import EXPERIMENTS, SCALING, Preset, check_seed, dataset_config, evaluation_seed, order, resolve
 from .probes import response_to_position, response_to_sensing, scaling
-from .report import write_report
+from .report import write_report, write_seeds_report
 
 
 def run_experiment(
@@ -63,6 +72,10 @@ def run_experiment(
         "description": exp.describe(),
         "task": exp.task,
         "preset": preset.name,
+        "preset_config": asdict(preset),
+        "seed": seed,
+        "evaluation_seed": evaluation_seed(seed),
+        "package_version": __version__,
         "dataset": ds.meta["name"],
         "train": {"epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "unroll": config.unroll,
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
@@ -78,7 +91,7 @@ def run_experiment(
         results["auc"] = auc(pred, target)
         results["accuracy"] = colour_accuracy(pred, target)
         plots.roc(fpr, tpr, results["auc"], out / "roc.png")
-    runs, eval_seed = preset.eval_runs, seed + EVAL_SEED_OFFSET
+    runs, eval_seed = preset.eval_runs, evaluation_seed(seed)
     sensing_name = exp.input if exp.task == "distribute" else "all_sensors"
     tds = {
         "omniscient": closed_loop(
@@ -132,36 +145,71 @@ def _collect(config: DatasetConfig, root: Path) -> Path:
     return collect(config, root / "datasets", progress=False)
 
 
+def seed_root(root: str | Path, seed: int) -> Path:
+    """The folder of seed `seed` in a reproduction over several seeds."""
+    return Path(root) / f"seed-{seed}"
+
+
+def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
+    """The results of experiment `name` under `root` if a run of the same preset, seed and package
+    version finished there, else None (also for an unreadable results.json: the run is redone)."""
+    try:
+        r = json.loads((Path(root) / "experiments" / name / "results.json").read_text())
+    except (OSError, ValueError):
+        return None
+    # The dataset's name holds the seed; results written before the seed was recorded resume too.
+    same = isinstance(r, dict) and r.get("preset") == preset.name and r.get("experiment") == name
+    same = same and r.get("dataset") == dataset_config(EXPERIMENTS[name], preset, seed).name
+    same = same and r.get("preset_config", _as_json(asdict(preset))) == _as_json(asdict(preset))
+    return r if same and r.get("package_version", __version__) == __version__ else None
+
+
+def _as_json(value: object) -> object:
+    return json.loads(json.dumps(value))
+
+
 def reproduce(
     names: list[str] | tuple[str, ...],
     preset: Preset,
     root: str | Path,
     *,
     seed: int = 0,
+    seeds: list[int] | tuple[int, ...] | None = None,
     progress: bool = True,
     jobs: int = 1,
+    force: bool = False,
 ) -> Path:
     """Run the named experiments, `jobs` at a time, and write `root/report.md` (with earlier results of
-    the same preset found under root)."""
+    the same preset and seed found under root).
+
+    With `seeds`, every experiment runs once per seed under `root/seed-<seed>/` and the report gives
+    means and confidence intervals over the seeds. Finished (experiment, seed) pairs are not run
+    again unless `force`.
+    """
     names = resolve(names)
     if not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if seeds is not None and len(seeds) == 0:
+        raise ValueError("seeds must hold at least one seed")
+    seed_list = list(dict.fromkeys(check_seed(s) for s in ([seed] if seeds is None else seeds)))
     root = Path(root)
+    where = {s: root if seeds is None else seed_root(root, s) for s in seed_list}
     t0 = time.perf_counter()
-    results: dict[str, dict] = {}
-    if jobs == 1:
-        for name in names:
-            results[name] = run_experiment(name, preset, root, seed=seed, progress=progress)
+    results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
+    todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
+    if jobs == 1 or not todo:
+        for name, s in todo:
+            results[s][name] = run_experiment(name, preset, where[s], seed=s, progress=progress)
     else:
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
-        configs = list(dict.fromkeys(dataset_config(EXPERIMENTS[n], preset, seed) for n in names))
+        configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init) as pool:
-            done = pool.map(_collect, configs, [root] * len(configs))
+            done = pool.map(_collect, [c for c, _ in configs], [w for _, w in configs])
             for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
                 pass
             futures = {
-                pool.submit(run_experiment, n, preset, root, seed=seed, progress=False): n for n in names
+                pool.submit(run_experiment, n, preset, where[s], seed=s, progress=False): (n, s) for n, s in todo
             }
             for future in tqdm(
                 as_completed(futures),
@@ -170,9 +218,13 @@ def reproduce(
                 unit="exp",
                 disable=not progress,
             ):
-                results[futures[future]] = future.result()
-    for done_file in (root / "experiments").glob("*/results.json"):
-        r = json.loads(done_file.read_text())
-        if r.get("preset") == preset.name:
-            results.setdefault(r["experiment"], r)
-    return write_report(results, root, preset, time.perf_counter() - t0)
+                name, s = futures[future]
+                results[s][name] = future.result()
+    for s in seed_list:
+        for name in order():
+            if name not in results[s] and (r := finished(name, preset, where[s], s)) is not None:
+                results[s][name] = r
+    seconds = time.perf_counter() - t0
+    if seeds is None:
+        return write_report(results[seed], root, preset, seconds)
+    return write_seeds_report(results, root, preset, seconds)
