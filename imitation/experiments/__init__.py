@@ -1,5 +1,6 @@
 """The thesis's experiment grid and its reproduction.
 
 `grid` names the experiments and the presets, `run` runs them (collect, train, evaluate), `probes`
-holds the studies beyond a grid cell (scaling, responses) and `report` writes the Markdown report.
+holds the studies beyond a grid cell (scaling, responses), `report` writes the Markdown report and
+`stats` gives the confidence intervals over seeds.
 """
