@@ -21,7 +21,7 @@ from .batched_env import RowConfig
 from .collect import collect
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
-from .experiments.grid import resolve
+from .experiments.grid import check_seed, resolve
 from .experiments.run import reproduce
 from .experts import CONTROLLERS
 from .features import INPUTS
@@ -47,14 +47,17 @@ def _int_or_range(text: str, name: str, integer: bool) -> int | float | tuple[in
 
 def _seeds(text: str) -> list[int]:
     """A seed or an inclusive range LO-HI of seeds, for `reproduce --seeds`."""
+    lo, _, hi = text.partition("-")
     try:
-        lo, _, hi = text.partition("-")
-        seeds = list(range(int(lo), int(hi or lo) + 1))
+        first, last = int(lo), int(hi or lo)
     except ValueError:
-        seeds = []
-    if not seeds:
+        first, last = 0, -1
+    if first > last:
         raise argparse.ArgumentTypeError(f"--seeds takes integers or ranges LO-HI with LO <= HI (e.g. 0-2), got {text!r}")
-    return seeds
+    try:
+        return list(range(check_seed(first), check_seed(last) + 1))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def _rows(args: argparse.Namespace) -> RowConfig:
