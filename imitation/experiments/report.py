@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import asdict
 from pathlib import Path
+
+from thymio_swarm_env import __version__
 
 from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, Preset, order
 from .stats import LEVEL, beats, t_interval
@@ -323,7 +326,8 @@ def write_seeds_report(
         lines += [f"### {name}: {agg[name]['description']}", ""]
         lines += [f"![{name} {png.stem}]({folder}/{png.name})" for png in sorted((root / folder).glob("*.png"))]
         lines.append("")
-    record = {"preset": preset.name, "seeds": seeds, "seconds": seconds, "level": LEVEL,
+    record = {"preset": preset.name, "preset_config": asdict(preset), "package_version": __version__,
+              "seeds": seeds, "seconds": seconds, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
               "experiments": agg, "pairs": claims}  # fmt: skip
     _write_atomic(root / "report.json", json.dumps(record, indent=1))
