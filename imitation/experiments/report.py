@@ -216,6 +216,8 @@ def pair_claims(by_seed: dict[int, dict[str, dict]]) -> dict[str, dict]:
             claim = beats([m[key] for m in md], [m[key] for m in mc], higher_is_better=DISTRIBUTE_METRICS[key][1])
             entry[key] = {"distributed": [m[key] for m in md], "communication": [m[key] for m in mc],
                           "difference": claim.difference.to_json(), "verdict": claim.verdict}  # fmt: skip
+        entry["steps_to_1cm"] = {"distributed": [m["steps_to_1cm"] for m in md],
+                                 "communication": [m["steps_to_1cm"] for m in mc]}  # fmt: skip
         entry["holds"] = all(entry[key]["verdict"] == "better" for key in ("thesis_r2", "final_distance"))
         out[f"{d}/{c}"] = entry
     return out
@@ -308,17 +310,19 @@ def write_seeds_report(
                   f"pairs; on \"R²\" in {sum(e['thesis_r2']['verdict'] == 'better' for e in claims.values())}, on final "
                   f"distance in {sum(e['final_distance']['verdict'] == 'better' for e in claims.values())}."),
                   "",
-                  '| pair | seeds | "R²" d → c | Δ "R²" | verdict | final distance d → c (cm) | Δ distance (cm) | verdict | beats on both |',
-                  "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+                  '| pair | seeds | "R²" d → c | Δ "R²" | verdict | final distance d → c (cm) | Δ distance (cm) | verdict | steps to 1 cm d → c | beats on both |',
+                  "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for pair, e in claims.items():
             d, c = pair.split("/")
-            md, mc = agg[d]["metrics"], agg[c]["metrics"]
+            # The twins' figures over the seeds both ran, those of the paired difference.
+            md, mc = ({k: _over_seeds(e["seeds"], e[k][side]) for k in ("thesis_r2", "final_distance", "steps_to_1cm")}
+                      for side in ("distributed", "communication"))  # fmt: skip
             lines.append(
                 f"| {d} / {c} | {len(e['seeds'])} | {_text(md['thesis_r2'])} → {_text(mc['thesis_r2'])} | "
                 f"{_interval_text(e['thesis_r2']['difference'])} | {e['thesis_r2']['verdict']} | "
                 f"{_text(md['final_distance'])} → {_text(mc['final_distance'])} | "
                 f"{_interval_text(e['final_distance']['difference'])} | {e['final_distance']['verdict']} | "
-                f"{'yes' if e['holds'] else 'no'} |"
+                f"{_text(md['steps_to_1cm'], 1)} → {_text(mc['steps_to_1cm'], 1)} | {'yes' if e['holds'] else 'no'} |"
             )
     lines += ["", f"## Figures (seed {seeds[0]})", ""]
     for name in agg:
