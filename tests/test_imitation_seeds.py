@@ -86,7 +86,7 @@ def test_report_gives_intervals_scaling_points_and_pair_claims(tmp_path):
         for s in (0, 1, 2)
     }
     preset = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 10), scaling_runs=2)
-    text = write_seeds_report(by_seed, tmp_path, preset, 1.0).read_text()
+    text = write_seeds_report(by_seed, tmp_path, preset, 1.0, 12).read_text()
     record = json.loads((tmp_path / "report.json").read_text())
     c1 = record["experiments"]["c1"]["metrics"]["thesis_r2"]
     assert c1["values"] == [0.70, 0.72, 0.74] and c1["interval"]["mean"] == pytest.approx(0.72)
@@ -126,11 +126,12 @@ def test_multi_seed_run_resumes_without_recomputing_finished_seeds(tmp_path, mon
     auc = record["experiments"]["v1"]["metrics"]["auc"]
     assert record["seeds"] == [0, 1] and auc["values"] == [r["auc"] for r in results]
     assert auc["interval"]["n"] == 2 and auc["interval"]["mean"] == pytest.approx(np.mean(auc["values"]))
-    assert "seeds 0, 1" in (root / "report.md").read_text()
+    assert "seeds 0, 1" in (root / "report.md").read_text() and record["ran"] == 1
     # Everything finished: the same command recomputes nothing.
     both = _files(root / "seed-0") | _files(root / "seed-1")
     assert main([*base, "--seeds", "0", "1", "--jobs", "2"]) == 0
     assert _files(root / "seed-0") | _files(root / "seed-1") == both
+    assert json.loads((root / "report.json").read_text())["ran"] == 0
 
 
 @pytest.mark.parametrize(

@@ -236,20 +236,25 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def write_seeds_report(
-    by_seed: dict[int, dict[str, dict]], root: Path, preset: Preset, seconds: float
+    by_seed: dict[int, dict[str, dict]], root: Path, preset: Preset, seconds: float, ran: int
 ) -> Path:
     """The report of a reproduction over several seeds: `root/report.md` with means and 95 %
     confidence intervals, and `root/report.json` with every seed's figures, the intervals and the
-    claims."""
+    claims. `seconds` is the wall time of the command, which ran `ran` (experiment, seed) pairs and
+    reused the others."""
     seeds = list(by_seed)
     agg, claims = aggregate(by_seed), pair_claims(by_seed)
+    pairs = sum(len(v) for v in by_seed.values())
+    own = sum(r.get("seconds", 0.0) for v in by_seed.values() for r in v.values())
     seed_text = ", ".join(str(s) for s in seeds)
     lines = [
         f"# Reproduction report (preset `{preset.name}`, seeds {seed_text})",
         "",
         (
             f"{len(agg)} experiments over {len(seeds)} seeds, {preset.runs} demonstration runs each, {preset.eval_runs} "
-            f"closed-loop runs per controller on the same rows; wall time {seconds:.0f} s. Each seed is a replicate "
+            f"closed-loop runs per controller on the same rows. This command ran {ran} of the {pairs} (experiment, "
+            f"seed) pairs in {seconds:.0f} s wall time and reused the others; the experiments' own wall times add up "
+            f"to {own:.0f} s. Each seed is a replicate "
             f"of the whole pipeline: its demonstrations, training and closed-loop rows (seed + {EVAL_SEED_OFFSET}); "
             "every seed's outputs are under `seed-<seed>/`."
         ),
@@ -331,7 +336,7 @@ def write_seeds_report(
         lines += [f"![{name} {png.stem}]({folder}/{png.name})" for png in sorted((root / folder).glob("*.png"))]
         lines.append("")
     record = {"preset": preset.name, "preset_config": asdict(preset), "package_version": __version__,
-              "seeds": seeds, "seconds": seconds, "level": LEVEL,
+              "seeds": seeds, "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
               "experiments": agg, "pairs": claims}  # fmt: skip
     _write_atomic(root / "report.json", json.dumps(record, indent=1))

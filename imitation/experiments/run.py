@@ -227,4 +227,4 @@ def reproduce(
     seconds = time.perf_counter() - t0
     if seeds is None:
         return write_report(results[seed], root, preset, seconds)
-    return write_seeds_report(results, root, preset, seconds)
+    return write_seeds_report(results, root, preset, seconds, len(todo))
