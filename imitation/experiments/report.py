@@ -213,7 +213,9 @@ def pair_claims(by_seed: dict[int, dict[str, dict]]) -> dict[str, dict]:
         mc = [metrics(by_seed[s][c]) for s in seeds]
         entry: dict = {"seeds": seeds}
         for key in ("thesis_r2", "final_distance"):
-            claim = beats([m[key] for m in md], [m[key] for m in mc], higher_is_better=DISTRIBUTE_METRICS[key][1])
+            # A seed without a finite figure for one twin (a constant prediction has no "R²") drops out.
+            both = [(x[key], y[key]) for x, y in zip(md, mc) if math.isfinite(x[key]) and math.isfinite(y[key])]
+            claim = beats([x for x, _ in both], [y for _, y in both], higher_is_better=DISTRIBUTE_METRICS[key][1])
             entry[key] = {"distributed": [m[key] for m in md], "communication": [m[key] for m in mc],
                           "difference": claim.difference.to_json(), "verdict": claim.verdict}  # fmt: skip
         entry["steps_to_1cm"] = {"distributed": [m["steps_to_1cm"] for m in md],

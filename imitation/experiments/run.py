@@ -189,8 +189,8 @@ def reproduce(
     names = resolve(names)
     if not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
-    if seeds is not None and len(seeds) == 0:
-        raise ValueError("seeds must hold at least one seed")
+    if seeds is not None and (len(seeds) == 0 or seed != 0):
+        raise ValueError(f"seeds must hold at least one seed, and comes without seed; got seeds={seeds!r}, seed={seed!r}")
     seed_list = list(dict.fromkeys(check_seed(s) for s in ([seed] if seeds is None else seeds)))
     root = Path(root)
     where = {s: root if seeds is None else seed_root(root, s) for s in seed_list}
