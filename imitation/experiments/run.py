@@ -72,14 +72,14 @@ def run_experiment(
         "description": exp.describe(),
         "task": exp.task,
         "preset": preset.name,
-        "preset_config": asdict(preset),
         "seed": seed,
-        "evaluation_seed": evaluation_seed(seed),
         "package_version": __version__,
         "dataset": ds.meta["name"],
         "train": {"epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "unroll": config.unroll,
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
         "collect_seconds": t_collect,
+        "evaluation_seed": evaluation_seed(seed),
+        "preset_config": asdict(preset),
     }  # fmt: skip
     plots.losses(result.history, out / "losses.png")
     if exp.task == "distribute":
