@@ -35,7 +35,9 @@ GROUP = "thymio"
 
 def make_env():
     """5 robots (3 agents), avg_gap 8, 40 steps: the MAPPO example's environment."""
-    return make_torchrl_env("distribute", n_robots=5, avg_gap=8, max_cycles=40, flat_observation=True, flat_action=True)
+    return make_torchrl_env(
+        "distribute", n_robots=5, avg_gap=8, max_cycles=40, flat_observation=True, flat_action=True
+    )
 
 
 class Scale(nn.Module):
@@ -83,10 +85,14 @@ def frames_per_second(collector, batches: int) -> tuple[float, int]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--ray", action="store_true", help="also collect with torchrl's RayCollector")
     parser.add_argument("--address", help="a running Ray cluster to join (default: start a local instance)")
-    parser.add_argument("--collectors", type=int, default=2, help="Ray collector actors, 1 CPU each (default 2)")
+    parser.add_argument(
+        "--collectors", type=int, default=2, help="Ray collector actors, 1 CPU each (default 2)"
+    )
     parser.add_argument("--frames", type=int, default=800, help="environment steps per batch (default 800)")
     parser.add_argument("--batches", type=int, default=6, help="batches timed after the first (default 6)")
     parser.add_argument("--seed", type=int, default=0)
@@ -106,7 +112,11 @@ def main() -> None:
     if args.ray:
         from torchrl.collectors.distributed import RayCollector
 
-        init = {"address": args.address} if args.address else {"num_cpus": args.collectors, "include_dashboard": False}
+        init = (
+            {"address": args.address}
+            if args.address
+            else {"num_cpus": args.collectors, "include_dashboard": False}
+        )
         collector = RayCollector(
             [make_env] * args.collectors,
             policy,

@@ -28,6 +28,7 @@ from .collect import CollectError, collect
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
 from .experiments.grid import check_seed, resolve
+from .experiments.ray_backend import RayBackendError, RayRunner, require_ray
 from .experiments.run import reproduce
 from .experts import CONTROLLERS
 from .features import INPUTS
@@ -186,8 +187,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="run again the experiments that finished under the root (default: reuse them)")  # fmt: skip
     p.add_argument("--root", type=Path, help="output folder (default runs/<preset>)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                   help="experiments run in parallel processes (default: the number of cores)")  # fmt: skip
+    p.add_argument("--jobs", type=int, default=None,
+                   help="experiments run at once (default: the number of cores; with --address, the cluster's "
+                        "CPUs over --cpus-per-task)")  # fmt: skip
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: processes on this machine (default); ray: Ray tasks, on a local Ray instance or "
+                        "the cluster at --address (pip install \"thymio-swarm[ray]\"; docs/cluster.md)")  # fmt: skip
+    p.add_argument("--address", metavar="HOST:PORT",
+                   help="with --backend ray: join the Ray cluster whose head is there (default: start a local "
+                        "instance); the root must be a folder that every node shares")  # fmt: skip
+    p.add_argument("--cpus-per-task", type=int, default=1,
+                   help="with --backend ray: CPUs that Ray reserves for each experiment (default 1)")  # fmt: skip
     return parser
 
 
@@ -347,7 +357,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
     root = args.root or DEFAULT_ROOT / preset.name
     args.writes_to = root
     seeds = None if args.seeds is None else list(dict.fromkeys(s for group in args.seeds for s in group))
-    report = reproduce(names, preset, root, seed=args.seed, seeds=seeds, jobs=args.jobs, force=args.force)
+    runner = None
+    if args.backend == "ray":
+        require_ray()
+        runner = RayRunner(address=args.address, cpus_per_task=args.cpus_per_task)
+    elif args.address is not None or args.cpus_per_task != 1:
+        raise ValueError("--address and --cpus-per-task need --backend ray")
+    jobs = args.jobs if args.jobs is not None or runner is not None else os.cpu_count() or 1
+    report = reproduce(names, preset, root, seed=args.seed, seeds=seeds, jobs=jobs, force=args.force, runner=runner)
     print(report)
 
 
@@ -374,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     try:
         COMMANDS[args.command](args)
-    except (ValueError, FileNotFoundError, DatasetError, CheckpointError, CollectError) as err:
+    except (ValueError, FileNotFoundError, DatasetError, CheckpointError, CollectError, RayBackendError) as err:
         parser.exit(2, f"thymio-swarm {args.command}: error: {_one_line(err)}\n")
     except OSError as err:
         line = _os_error_line(err, getattr(args, "writes_to", None))

@@ -107,7 +107,10 @@ def test_backend_ray_without_ray_is_one_line_and_exit_2(tmp_path, monkeypatch, c
 def test_address_needs_the_ray_backend(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["reproduce", "v1", "--quick", "--root", str(tmp_path / "r"), "--address", "localhost:6379"])
-    assert exit_info.value.code == 2 and "--address needs --backend ray" in capsys.readouterr().err
+    assert (
+        exit_info.value.code == 2
+        and "--address and --cpus-per-task need --backend ray" in capsys.readouterr().err
+    )
 
 
 def _free_port() -> int:
@@ -145,7 +148,9 @@ def test_reproduce_joins_a_cluster_at_its_address(local_figures, tmp_path):
             except OSError:
                 assert time.monotonic() < deadline and head.poll() is None, "the Ray head did not start"
                 time.sleep(0.5)
-        run = subprocess.run([sys.executable, "-c", DRIVER, *argv], capture_output=True, text=True, timeout=300)
+        run = subprocess.run(
+            [sys.executable, "-c", DRIVER, *argv], capture_output=True, text=True, timeout=300, check=False
+        )
         assert run.returncode == 0, run.stderr
         assert _figures(root, "d1") == local_figures["d1"]
         # With an address the driver joins that cluster or fails: it never starts an instance of its own.
@@ -166,4 +171,6 @@ def test_no_cluster_at_the_address_is_one_line_and_exit_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(argv)
     err = capsys.readouterr().err
-    assert exit_info.value.code == 2 and "no Ray cluster answers at 127.0.0.1:" in err and err.count("\n") == 1
+    assert (
+        exit_info.value.code == 2 and "no Ray cluster answers at 127.0.0.1:" in err and err.count("\n") == 1
+    )

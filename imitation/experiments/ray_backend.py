@@ -44,7 +44,8 @@ class RayBackendError(RuntimeError):
     nodes do not share, or experiments that failed on every attempt."""
 
 
-def _ray():
+def require_ray():
+    """The `ray` module, or RayBackendError naming the extra to install."""
     try:
         import ray
     except ImportError:
@@ -71,7 +72,9 @@ def _collect_task(config: DatasetConfig, root: str, run_id: str) -> str:
     return str(collect_dataset(config, Path(root)))
 
 
-def _experiment_task(name: str, preset: Preset, root: str, seed: int, run_id: str, dataset: str) -> tuple[str, dict]:
+def _experiment_task(
+    name: str, preset: Preset, root: str, seed: int, run_id: str, dataset: str
+) -> tuple[str, dict]:
     # `dataset` is the result of the collection task: passing it makes Ray start this one after it.
     _check_shared(root, run_id)
     attempts = Path(root) / _ATTEMPTS
@@ -85,7 +88,7 @@ def _experiment_task(name: str, preset: Preset, root: str, seed: int, run_id: st
 
 def _cause(err: Exception) -> str:
     """One line for a failed task: the exception it raised, or what happened to its worker."""
-    ray = _ray()
+    ray = require_ray()
     if isinstance(err, ray.exceptions.RayTaskError) and err.cause is not None:
         err = err.cause
     text = " ".join(str(err).split())
@@ -107,24 +110,56 @@ class RayRunner:
     retries: int = RETRIES
 
     def __post_init__(self) -> None:
-        if isinstance(self.cpus_per_task, bool) or not isinstance(self.cpus_per_task, int) or self.cpus_per_task < 1:
+        if (
+            isinstance(self.cpus_per_task, bool)
+            or not isinstance(self.cpus_per_task, int)
+            or self.cpus_per_task < 1
+        ):
             raise ValueError(f"cpus_per_task must be an integer >= 1, got {self.cpus_per_task!r}")
         if isinstance(self.retries, bool) or not isinstance(self.retries, int) or self.retries < 0:
             raise ValueError(f"retries must be an integer >= 0, got {self.retries!r}")
 
     def __call__(
-        self, todo: list[tuple[str, int]], preset: Preset, where: dict[int, Path], *, jobs: int, progress: bool
+        self,
+        todo: list[tuple[str, int]],
+        preset: Preset,
+        where: dict[int, Path],
+        *,
+        jobs: int | None,
+        progress: bool,
     ) -> dict[tuple[str, int], dict]:
-        """Run every (experiment, seed) of `todo` with its outputs under `where[seed]`; return the results."""
-        ray = _ray()
-        where = {s: Path(w).resolve() for s, w in where.items()}
+        """Run every (experiment, seed) of `todo` with its outputs under `where[seed]`; return the results.
+
+        `jobs` None: as many experiments at once as the Ray instance has CPUs for."""
+        ray = require_ray()
+        if self.address is not None:
+            _check_listening(self.address)
+        started = not ray.is_initialized()
+        if started:
+            self._init(ray, jobs or os.cpu_count() or 1)
+        try:
+            if jobs is None:
+                jobs = max(1, int(ray.cluster_resources().get("CPU", 1)) // self.cpus_per_task)
+            return self._run(
+                ray, todo, preset, {s: Path(w).resolve() for s, w in where.items()}, jobs, progress
+            )
+        finally:
+            if started:
+                ray.shutdown()
+
+    def _run(
+        self,
+        ray,
+        todo: list[tuple[str, int]],
+        preset: Preset,
+        where: dict[int, Path],
+        jobs: int,
+        progress: bool,
+    ) -> dict[tuple[str, int], dict]:
         run_id = uuid.uuid4().hex
         for w in where.values():
             (w / _MARKER.parent).mkdir(parents=True, exist_ok=True)
             write_atomic(w / _MARKER, json.dumps({"run": run_id, "driver": socket.gethostname()}))
-        started = not ray.is_initialized()
-        if started:
-            self._init(ray, jobs)
         options = {"num_cpus": self.cpus_per_task, "max_retries": self.retries}
         collect_remote = ray.remote(**options)(_collect_task)
         experiment_remote = ray.remote(**options)(_experiment_task)
@@ -142,7 +177,9 @@ class RayRunner:
                     key = (dataset_config(EXPERIMENTS[name], preset, seed), where[seed])
                     if key not in datasets:
                         datasets[key] = collect_remote.remote(key[0], str(key[1]), run_id)
-                    ref = experiment_remote.remote(name, preset, str(where[seed]), seed, run_id, datasets[key])
+                    ref = experiment_remote.remote(
+                        name, preset, str(where[seed]), seed, run_id, datasets[key]
+                    )
                     running[ref] = (name, seed)
                 bar.set_postfix(running=len(running), failed=len(failed))
                 ready, _ = ray.wait(list(running), num_returns=1)
@@ -160,8 +197,6 @@ class RayRunner:
             bar.close()
             for ref in running:
                 ray.cancel(ref, force=True)
-            if started:
-                ray.shutdown()
         if failed:
             lines = "; ".join(f"{n} (seed {s}): {why}" for (n, s), why in failed.items())
             raise RayBackendError(
@@ -175,7 +210,8 @@ class RayRunner:
 
         kwargs = {"log_to_driver": False, "logging_level": logging.WARNING}
         if self.address is None:
-            kwargs.update(num_cpus=jobs * self.cpus_per_task, include_dashboard=False)
+            # "local": a new instance, never one that a `ray start` on this machine left running.
+            kwargs.update(address="local", num_cpus=jobs * self.cpus_per_task, include_dashboard=False)
         else:
             kwargs.update(address=self.address)
         try:
@@ -183,6 +219,21 @@ class RayRunner:
         except (ConnectionError, RuntimeError, ValueError) as err:
             where = f"the Ray cluster at {self.address}" if self.address else "a local Ray instance"
             raise RayBackendError(f"cannot start or join {where}: {' '.join(str(err).split())}") from None
+
+
+def _check_listening(address: str) -> None:
+    """Raise unless something listens at a HOST:PORT address: Ray itself waits minutes for a head
+    that is not there."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        if address == "auto":
+            return
+        raise ValueError(f"--address must be HOST:PORT of a Ray head node (or auto), got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=10).close()
+    except OSError as err:
+        raise RayBackendError(f"no Ray cluster answers at {address} ({err.strerror or err}): start one with "
+                              "`ray start --head` (docs/cluster.md)") from None  # fmt: skip
 
 
 def _check_written(result: dict, root: Path, name: str, seed: int, host: str) -> None:

@@ -21,6 +21,7 @@ import json
 import multiprocessing
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path
@@ -145,7 +146,8 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
-def _collect(config: DatasetConfig, root: Path) -> Path:
+def collect_dataset(config: DatasetConfig, root: Path) -> Path:
+    """Collect (or reuse) the dataset `config` under the reproduction folder `root`."""
     return collect(config, root / "datasets", progress=False)
 
 
@@ -172,44 +174,27 @@ def _as_json(value: object) -> object:
     return json.loads(json.dumps(value))
 
 
-def reproduce(
-    names: list[str] | tuple[str, ...],
-    preset: Preset,
-    root: str | Path,
-    *,
-    seed: int = 0,
-    seeds: list[int] | tuple[int, ...] | None = None,
-    progress: bool = True,
-    jobs: int = 1,
-    force: bool = False,
-) -> Path:
-    """Run the named experiments, `jobs` at a time, and write `root/report.md` (with earlier results of
-    the same preset and seed found under root).
+#: Runs (experiment, seed) pairs with their outputs under `where[seed]` and returns their results:
+#: runner(todo, preset, where, jobs=..., progress=...) -> {(name, seed): results}.
+Runner = Callable[..., dict[tuple[str, int], dict]]
 
-    With `seeds`, every experiment runs once per seed under `root/seed-<seed>/` and the report gives
-    means and confidence intervals over the seeds. Finished (experiment, seed) pairs are not run
-    again unless `force`.
-    """
-    names = resolve(names)
-    if not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
-    if seeds is not None and (len(seeds) == 0 or seed != 0):
-        raise ValueError(f"seeds must hold at least one seed, and comes without seed; got seeds={seeds!r}, seed={seed!r}")
-    seed_list = list(dict.fromkeys(check_seed(s) for s in ([seed] if seeds is None else seeds)))
-    root = Path(root)
-    where = {s: root if seeds is None else seed_root(root, s) for s in seed_list}
-    t0 = time.perf_counter()
-    results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
-    todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
-    if jobs == 1 or not todo:
+
+def run_local(
+    todo: list[tuple[str, int]], preset: Preset, where: dict[int, Path], *, jobs: int | None, progress: bool
+) -> dict[tuple[str, int], dict]:
+    """Run every (experiment, seed) of `todo` here: in this process, or in `jobs` processes (None: one
+    per core)."""
+    jobs = jobs or os.cpu_count() or 1
+    results: dict[tuple[str, int], dict] = {}
+    if jobs == 1:
         for name, s in todo:
-            results[s][name] = run_experiment(name, preset, where[s], seed=s, progress=progress)
+            results[(name, s)] = run_experiment(name, preset, where[s], seed=s, progress=progress)
     else:
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
         configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init) as pool:
-            done = pool.map(_collect, [c for c, _ in configs], [w for _, w in configs])
+            done = pool.map(collect_dataset, [c for c, _ in configs], [w for _, w in configs])
             for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
                 pass
             futures = {
@@ -222,8 +207,44 @@ def reproduce(
                 unit="exp",
                 disable=not progress,
             ):
-                name, s = futures[future]
-                results[s][name] = future.result()
+                results[futures[future]] = future.result()
+    return results
+
+
+def reproduce(
+    names: list[str] | tuple[str, ...],
+    preset: Preset,
+    root: str | Path,
+    *,
+    seed: int = 0,
+    seeds: list[int] | tuple[int, ...] | None = None,
+    progress: bool = True,
+    jobs: int | None = 1,
+    force: bool = False,
+    runner: Runner | None = None,
+) -> Path:
+    """Run the named experiments, `jobs` at a time, and write `root/report.md` (with earlier results of
+    the same preset and seed found under root).
+
+    With `seeds`, every experiment runs once per seed under `root/seed-<seed>/` and the report gives
+    means and confidence intervals over the seeds. Finished (experiment, seed) pairs are not run
+    again unless `force`. `runner` runs the others (default `run_local`, processes on this machine;
+    `ray_backend.RayRunner` runs them on Ray); `jobs` None lets it use every CPU it has.
+    """
+    names = resolve(names)
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if seeds is not None and (len(seeds) == 0 or seed != 0):
+        raise ValueError(f"seeds must hold at least one seed, and comes without seed; got seeds={seeds!r}, seed={seed!r}")
+    seed_list = list(dict.fromkeys(check_seed(s) for s in ([seed] if seeds is None else seeds)))
+    root = Path(root)
+    where = {s: root if seeds is None else seed_root(root, s) for s in seed_list}
+    t0 = time.perf_counter()
+    results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
+    todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
+    runner = run_local if runner is None else runner
+    for (name, s), r in (runner(todo, preset, where, jobs=jobs, progress=progress) if todo else {}).items():
+        results[s][name] = r
     for s in seed_list:
         for name in order():
             if name not in results[s] and (r := finished(name, preset, where[s], s)) is not None:
