@@ -2,9 +2,10 @@
 
 The MAPPO example (examples/rl_mappo_distribute.py) collects its PPO batches with torchrl's local
 `Collector`. This script collects the same kind of batches, with the same kind of policy (one
-MLP shared by the agents, a tanh-squashed Gaussian) on task "distribute", first with the local
-collector and then, with `--ray`, with `RayCollector`: `--collectors` Ray actors, each running its
-own environment, on a local Ray instance or on the cluster at `--address`. It prints the frames
+MLP shared by the agents, a tanh-squashed Gaussian) on task "distribute", with the local collector
+(one process), with torchrl's `MultiSyncCollector` over `--collectors` local processes and, with
+`--ray`, with `RayCollector`: `--collectors` Ray actors, each running its own environment, on a
+local Ray instance or on the cluster at `--address`. It prints the frames
 per second of each (median over the batches after the first, which pays for start-up) and writes
 them to benchmarks/results/rl_ray_collection.json.
 
@@ -24,7 +25,7 @@ from pathlib import Path
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.collectors import Collector
+from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 
 from thymio_swarm_env import __version__
@@ -109,13 +110,20 @@ def main() -> None:
                       auto_register_policy_transforms=False)  # fmt: skip
     figures = {"local": frames_per_second(local, args.batches)[0]}
     print(f"local Collector: {figures['local']:.0f} frames/s")
+    # The same parallelism without Ray: torchrl's collector over `--collectors` local processes.
+    multi = MultiSyncCollector([make_env] * args.collectors, policy, frames_per_batch=args.frames, total_frames=total,
+                               auto_register_policy_transforms=False)  # fmt: skip
+    key = f"local_{args.collectors}_processes"
+    figures[key] = frames_per_second(multi, args.batches)[0]
+    print(f"MultiSyncCollector, {args.collectors} processes: {figures[key]:.0f} frames/s")
     if args.ray:
         from torchrl.collectors.distributed import RayCollector
 
+        # "local": a new instance, never a cluster that a `ray start` on this machine left running.
         init = (
             {"address": args.address}
             if args.address
-            else {"num_cpus": args.collectors, "include_dashboard": False}
+            else {"address": "local", "num_cpus": args.collectors, "include_dashboard": False}
         )
         collector = RayCollector(
             [make_env] * args.collectors,

@@ -127,7 +127,7 @@ DRIVER = (
 )
 
 
-def test_reproduce_joins_a_cluster_at_its_address(local_figures, tmp_path):
+def test_a_sweep_joins_a_cluster_at_its_address(local_figures, tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed")
     port = _free_port()
     # --block keeps `ray start` in the foreground: ending its process group stops this head and only it.
@@ -138,7 +138,7 @@ def test_reproduce_joins_a_cluster_at_its_address(local_figures, tmp_path):
     )  # fmt: skip
     try:
         root = tmp_path / "runs"
-        argv = ["reproduce", "d1", "--preset", "tiny", "--root", str(root), "--backend", "ray",
+        argv = ["reproduce", "d1", "--preset", "tiny", "--seeds", "0", "1", "--root", str(root), "--backend", "ray",
                 "--address", f"127.0.0.1:{port}"]  # fmt: skip
         deadline = time.monotonic() + 60
         while True:  # the head takes a few seconds to listen
@@ -152,9 +152,14 @@ def test_reproduce_joins_a_cluster_at_its_address(local_figures, tmp_path):
             [sys.executable, "-c", DRIVER, *argv], capture_output=True, text=True, timeout=300, check=False
         )
         assert run.returncode == 0, run.stderr
-        assert _figures(root, "d1") == local_figures["d1"]
+        # Seed 0 of a sweep is the single-seed run; seed 1 is its own replicate, in the sweep's report.
+        assert _figures(root / "seed-0", "d1") == local_figures["d1"]
+        seed1 = _figures(root / "seed-1", "d1")
+        assert seed1["seed"] == 1 and seed1["thesis_r2"] != local_figures["d1"]["thesis_r2"]
+        assert json.loads((root / "report.json").read_text())["seeds"] == [0, 1]
         # With an address the driver joins that cluster or fails: it never starts an instance of its own.
-        assert len(list((root / "ray" / "attempts").glob("d1.*.json"))) == 1
+        for s in (0, 1):
+            assert len(list((root / f"seed-{s}" / "ray" / "attempts").glob("d1.*.json"))) == 1
     finally:
         os.killpg(head.pid, signal.SIGTERM)
         try:
