@@ -11,6 +11,7 @@ them to benchmarks/results/rl_ray_collection.json.
 
     python examples/rl_ray_collection.py                 # the local collector only
     python examples/rl_ray_collection.py --ray           # local, then 2 Ray collectors on this machine
+    python examples/rl_ray_collection.py --ray --rows 64 --frames 10240   # make_vec_env, 64 rows per world
     python examples/rl_ray_collection.py --ray --address HEAD:6379 --collectors 8
 """
 
@@ -34,11 +35,23 @@ from thymio_swarm_env.torchrl_adapter import make_torchrl_env
 GROUP = "thymio"
 
 
-def make_env():
-    """5 robots (3 agents), avg_gap 8, 40 steps: the MAPPO example's environment."""
-    return make_torchrl_env(
-        "distribute", n_robots=5, avg_gap=8, max_cycles=40, flat_observation=True, flat_action=True
-    )
+#: The MAPPO example's environment: 5 robots (3 agents), avg_gap 8, 40 steps, flat keys.
+ENV = {"n_robots": 5, "avg_gap": 8, "max_cycles": 40, "flat_observation": True, "flat_action": True}
+
+
+class EnvMaker:
+    """Makes one collector's environment: one row (`make_torchrl_env`), or `rows` rows stepped in one
+    world (`make_vec_env`). A picklable callable, so that Ray can ship it to its actors."""
+
+    def __init__(self, rows: int) -> None:
+        self.rows = rows
+
+    def __call__(self):
+        if self.rows == 1:
+            return make_torchrl_env("distribute", **ENV)
+        from thymio_swarm_env import make_vec_env
+
+        return make_vec_env("distribute", self.rows, **ENV)
 
 
 class Scale(nn.Module):
@@ -96,10 +109,13 @@ def main() -> None:
     )
     parser.add_argument("--frames", type=int, default=800, help="environment steps per batch (default 800)")
     parser.add_argument("--batches", type=int, default=6, help="batches timed after the first (default 6)")
+    parser.add_argument("--rows", type=int, default=1,
+                        help="rows per environment: 1 = make_torchrl_env, more = make_vec_env (default 1)")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    if args.collectors < 1 or args.frames < 1 or args.batches < 1:
-        parser.error("--collectors, --frames and --batches must be >= 1")
+    if min(args.collectors, args.frames, args.batches, args.rows) < 1:
+        parser.error("--collectors, --frames, --batches and --rows must be >= 1")
+    make_env = EnvMaker(args.rows)
     torch.manual_seed(args.seed)
     torch.set_num_threads(1)
     env = make_env()
@@ -141,7 +157,7 @@ def main() -> None:
               f"({figures[key] / figures['local']:.2f} x local)")  # fmt: skip
     out = Path(__file__).resolve().parent.parent / "benchmarks" / "results" / "rl_ray_collection.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    record = {"frames_per_second": figures, "frames_per_batch": args.frames, "batches": args.batches,
+    record = {"frames_per_second": figures, "frames_per_batch": args.frames, "batches": args.batches, "rows": args.rows,
               "address": args.address, "machine": platform.node(), "package_version": __version__}  # fmt: skip
     out.write_text(json.dumps(record, indent=1) + "\n")
 
