@@ -1,14 +1,14 @@
-"""The expert and hand-written controllers of both tasks (SPEC 4).
+"""Task "distribute": the inner robots spread out until the row is equally spaced.
 
-Each controller is a plain policy, ``policy(observations, env) -> actions`` with one action per
-agent of ``env.agents``, in the env's action format (Dict or flat). The omniscient ones read the
-global state (``env.unwrapped.state_dict()``); the manual ones only what each robot senses, plus N
-for the counting protocol, as in the thesis. Behind each policy is a vectorised function over
-arrays of robots, so that other code can use the controllers without the PettingZoo loop:
+Its rules for the batched core (`DistributeRules`: actions, rewards, success) and, beside them, its
+controllers, as a VMAS scenario keeps its heuristic: the omniscient expert, which reads the state,
+and the hand-written proportional controller, which reads only each robot's own sensing. The env
+docs are in docs/distribute.md.
 
-* `omniscient_distribute_speed(positions, angles, goals)` (SPEC 4.1)
-* `manual_distribute_speed(prox_values, prox_comm, sensing)` (SPEC 4.3)
-* `counting_protocol(behind, front, n_robots)` (SPEC 4.4)
+Each controller has a vectorised function over arrays of robots, usable without any env:
+
+* `omniscient_distribute_speed(positions, angles, goals)`
+* `manual_distribute_speed(prox_values, prox_comm, sensing)`
 """
 
 from __future__ import annotations
@@ -19,29 +19,57 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .row import BLUE, RED, ROW_SPACING_CM, ThymioRowEnv
-from .sim import World
-from .sim.robot import BACK_SENSORS, HULL_CM, MAX_WHEEL_SPEED_CM_S, SENSOR_POS_CM
+from ..sim import World
+from ..sim.robot import BACK_SENSORS, HULL_CM, MAX_WHEEL_SPEED_CM_S, SENSOR_POS_CM
+from .arguments import check_choice
+from .core import MESSAGE_FIELD, ActionField, RowsCore, TaskRules
+from .rows import ROW_SPACING_CM
 
-#: Gain of the omniscient controller (SPEC 4.1): full speed until the goal is closer than 1.66 cm.
+#: An inner robot closer than this to its goal has reached it (strictly).
+GOAL_TOLERANCE_CM = 0.1
+#: Gain of the omniscient controller: full speed until the goal is closer than 1.66 cm.
 OMNISCIENT_GAIN = 10.0
-#: Gain of the manual proportional controller (SPEC 4.3).
+#: Gain of the manual proportional controller.
 MANUAL_GAIN = 5.0
 FRONT_SENSOR = 2
 FRONT_SENSORS = [0, 1, 2, 3, 4]
 Sensing = Literal["prox_values", "prox_comm", "all_sensors"]
+REWARDS = ("progress", "distance")
+SPEED_FIELD = ActionField("speed", -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S, False, "cm/s")
 
 
-def _unwrapped(env: Any) -> ThymioRowEnv:
-    base = getattr(env, "unwrapped", env)
-    if not isinstance(base, ThymioRowEnv):
-        raise ValueError(f"env must be a thymio_swarm_env task (or a wrapper of one), got {type(base).__name__}")  # noqa: TRY004
-    return base
+class DistributeRules(TaskRules):
+    """Actions (speed cm/s, message), per-agent rewards and the success test of task "distribute".
+
+    Args:
+        reward: "progress", the decrease of the agent's distance to its goal in the step,
+            |x(t-1) - goal| - |x(t) - goal| cm, within ±1.66 · (1 + 0.027) cm a step (a pushed robot
+            can move farther); or "distance", -|x(t) - goal| cm, in (-(row length), 0].
+    """
+
+    name = "distribute"
+    ACTION_FIELDS = (SPEED_FIELD, MESSAGE_FIELD)
+
+    def __init__(self, reward: Literal["progress", "distance"] = "progress") -> None:
+        self.reward = check_choice("reward", reward, REWARDS)
+
+    def apply(self, core: RowsCore, values: np.ndarray) -> None:
+        w = core.world
+        # Both wheels get the same target: the robots stay on the x-axis.
+        w.motor_targets[core.agent_robots] = values[:, :1]
+        w.comm_tx[core.agent_robots] = values[:, 1].astype(np.int64)
+
+    def rewards(self, core: RowsCore, before: np.ndarray) -> np.ndarray:
+        gained = before - core.distances if self.reward == "progress" else -core.distances
+        return np.where(core.inner, gained, 0.0)
+
+    def solved(self, core: RowsCore) -> np.ndarray:
+        return ~np.any(core.inner & (core.distances >= GOAL_TOLERANCE_CM), axis=1)
 
 
-# ---------------------------------------------------------------------------------------- distribute
+# ---------------------------------------------------------------------------------------- controllers
 def omniscient_distribute_speed(positions: np.ndarray, angles: np.ndarray, goals: np.ndarray) -> np.ndarray:
-    """Speed (K,) cm/s: 10 times the signed distance to the goal along the heading, clipped (SPEC 4.1).
+    """Speed (K,) cm/s: 10 times the signed distance to the goal along the heading, clipped to ±16.6.
 
     Args:
         positions: (K, 2) cm; angles: (K,) rad; goals: (K,) goal x in cm (the goals lie on y = 0).
@@ -64,7 +92,7 @@ def _front_hull_x(y: float) -> float:
 FRONT_SENSOR_OFFSET_CM = ROW_SPACING_CM + HULL_CM[:, 0].min() - SENSOR_POS_CM[FRONT_SENSOR, 0]
 #: Distance from a rear sensor to the front hull of the robot behind, minus the free gap (cm).
 BACK_SENSOR_OFFSET_CM = ROW_SPACING_CM + SENSOR_POS_CM[BACK_SENSORS[0], 0] - _front_hull_x(SENSOR_POS_CM[BACK_SENSORS[0], 1])
-#: SPEC 4.3's correction 7.95 - 7.4115: the front sensor's x minus the x of the front hull where the
+#: The manual controller's correction (docs/distribute.md, Controllers) 7.95 - 7.4115: the front sensor's x minus the x of the front hull where the
 #: rear sensors of the robot behind look at it. (It leaves the equilibrium 0.05 cm off equal gaps,
 #: the 0.05 between the rear sensors and the flat back; the thesis had it so.)
 BACK_CORRECTION_CM = SENSOR_POS_CM[FRONT_SENSOR, 0] - _front_hull_x(SENSOR_POS_CM[BACK_SENSORS[0], 1])
@@ -73,7 +101,7 @@ BACK_CORRECTION_CM = SENSOR_POS_CM[FRONT_SENSOR, 0] - _front_hull_x(SENSOR_POS_C
 @dataclass(frozen=True)
 class ResponseTables:
     """Noise-free readings of the middle of three robots at free gaps 0 ... 47 cm on both sides
-    (SPEC 4.3), keyed by the distance from the sensor to the hull it sees.
+    (docs/distribute.md, Controllers), keyed by the distance from the sensor to the hull it sees.
 
     Attributes:
         front_distance, back_distance: (48,) cm, for the front sensor and the rear sensors.
@@ -145,7 +173,7 @@ def _estimate(
 ) -> np.ndarray:
     """Distance (cm) from a proximity and a communication reading, NaN where nothing is sensed.
 
-    The communication intensity is inverted with its own table (SPEC 6: the original code used the
+    The communication intensity is inverted with its own table (the thesis's code used the
     proximity table for it); with all_sensors it fills in where the proximity sensor reads 0.
     """
     tables = response_tables()
@@ -159,7 +187,7 @@ def _estimate(
 
 
 def manual_distribute_speed(prox_values: np.ndarray, prox_comm: np.ndarray, sensing: Sensing = "all_sensors") -> np.ndarray:
-    """Speed (K,) cm/s of the proportional controller of SPEC 4.3, from local sensing only.
+    """Speed (K,) cm/s of the proportional controller (docs/distribute.md, Controllers), from local sensing only.
 
     ``speed = clip(5 e, ±16.6)`` with ``e = d_front - (d_back - 0.5385)``, d_front estimated from
     sensor 2 and d_back from the mean of sensors 5 and 6 by inverting the simulated response
@@ -192,14 +220,19 @@ def manual_distribute_speed(prox_values: np.ndarray, prox_comm: np.ndarray, sens
     return np.where(nothing, 0.0, np.clip(MANUAL_GAIN * e, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S))
 
 
-class OmniscientDistribute:
-    """The expert of task "distribute" (SPEC 4.1): reads the true poses and goals from the state.
+def _row_env(env: Any) -> Any:
+    """The row task under `env`'s wrappers (anything with the PettingZoo view's controller interface)."""
+    base = getattr(env, "unwrapped", env)
+    if not all(hasattr(base, a) for a in ("state_dict", "make_actions", "observation_arrays", "inner")):
+        raise ValueError(f"env must be a thymio_swarm_env task (or a wrapper of one), got {type(base).__name__}")
+    return base
 
-    Message 0, as in the thesis.
-    """
+
+class OmniscientDistribute:
+    """The expert of task "distribute": reads the true poses and goals from the state. Message 0."""
 
     def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _unwrapped(env)
+        base = _row_env(env)
         s = base.state_dict()
         inner = base.inner
         speed = omniscient_distribute_speed(s["positions"][inner], s["angles"][inner], s["goals"][inner])
@@ -207,77 +240,18 @@ class OmniscientDistribute:
 
 
 class ManualDistribute:
-    """The hand-written proportional controller of task "distribute" (SPEC 4.3), from each robot's
-    own sensing only. Message 0.
+    """The hand-written proportional controller of task "distribute", from each robot's own sensing
+    only. Message 0.
 
     Args:
         sensing: "prox_values", "prox_comm" or "all_sensors" (default).
     """
 
     def __init__(self, sensing: Sensing = "all_sensors") -> None:
-        if sensing not in ("prox_values", "prox_comm", "all_sensors"):
-            raise ValueError(f"sensing must be 'prox_values', 'prox_comm' or 'all_sensors', got {sensing!r}")
-        self.sensing = sensing
+        self.sensing = check_choice("sensing", sensing, ("prox_values", "prox_comm", "all_sensors"))
 
     def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _unwrapped(env)
+        base = _row_env(env)
         obs = base.observation_arrays(observations)
         speed = manual_distribute_speed(obs["prox_values"], obs["prox_comm"], self.sensing)
         return base.make_actions(speed=speed, message=np.zeros(len(speed), dtype=np.int64))
-
-
-# ---------------------------------------------------------------------------------------- colour
-def counting_protocol(behind: np.ndarray, front: np.ndarray, n_robots: int) -> tuple[np.ndarray, np.ndarray]:
-    """Colour and message (K,) of each robot from the payloads it received (SPEC 4.4).
-
-    A message is the sender's hop count from its nearer end plus one: the ends send 1, and 0 means
-    "not informed yet". A robot that has heard a neighbour knows its own index: a message m from
-    behind comes from index m - 1, so the robot is at index m; a message m from the front makes
-    it index N - 1 - m. The smaller message wins: it comes from the nearer end, whose count has
-    reached the robot first and is right. (Equal messages only reach the middle robot of an odd
-    row, which counts from behind.) Then the robot is blue iff its index is below ceil(N/2) (the
-    goal-colour rule of SPEC 3.1) and sends min(index, N-1-index) + 1. This converges in
-    floor((N-1)/2) steps when every robot hears both neighbours.
-
-    Args:
-        behind, front: (K,) payloads received from behind and from the front, 0 if none.
-        n_robots: N, ends included; the one thing about the row that every robot knows.
-
-    Returns:
-        (colours, messages): colour 1 blue / 0 red; an uninformed robot shows red (the action space
-        has no "off") and sends 0.
-    """
-    behind = np.asarray(behind, dtype=np.int64)
-    front = np.asarray(front, dtype=np.int64)
-    use_behind = (behind > 0) & ((front == 0) | (behind <= front))
-    informed = (behind > 0) | (front > 0)
-    index = np.where(use_behind, behind, n_robots - 1 - front)
-    colours = np.where(informed & (index < -(-n_robots // 2)), BLUE, RED)
-    messages = np.where(informed, np.minimum(index, n_robots - 1 - index) + 1, 0)
-    return colours, messages
-
-
-class OmniscientColour:
-    """The expert of task "colour" (SPEC 4.2): every robot shows its goal colour from the first step.
-    Message 0."""
-
-    def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _unwrapped(env)
-        s = base.state_dict()
-        inner = base.inner
-        return base.make_actions(colour=s["goal_colours"][inner], message=np.zeros(len(inner), dtype=np.int64))
-
-
-class ManualColour:
-    """The counting protocol of task "colour" (SPEC 4.4), from the received messages and N only.
-
-    The env's ends must broadcast 1 (``end_message=1``), distinct from "not informed" (0).
-    """
-
-    def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _unwrapped(env)
-        if base.end_message != 1:
-            raise ValueError(f"ManualColour needs an env with end_message=1 (the ends start the count), got {base.end_message}")
-        messages = base.observation_arrays(observations)["messages"]
-        colours, sent = counting_protocol(messages[:, 0], messages[:, 1], base.n_robots)
-        return base.make_actions(colour=colours, message=sent)

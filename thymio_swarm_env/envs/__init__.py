@@ -1,0 +1,2 @@
+"""The front ends of the batched task core: the PettingZoo `ParallelEnv` (one row) and the torchrl
+vector env (many rows)."""

@@ -1,0 +1,392 @@
+"""The torchrl views of the task core.
+
+* `make_vec_env(task, num_envs)`: B rows in one world as one torchrl `EnvBase` of batch size (B,),
+  vectorised over the rows (docs/vec_env.md).
+* `make_torchrl_env(task)`: the PettingZoo env of one row in torchrl's `PettingZooWrapper`, and
+  `TorchRLPolicy`, which runs the PettingZoo-style controllers on it.
+
+Both have the same keys, shapes and dtypes, the vector env with a leading ``num_envs`` dimension:
+one agent group, ``"thymio"``, of ``len(possible_agents)`` agents; observations at
+``("thymio", "observation", key)`` (Dict observations) or ``("thymio", "observation")`` (flat),
+actions at ``("thymio", "action", field)`` or ``("thymio", "action")``, per-agent rewards and
+done / terminated / truncated in the group, the privileged per-agent infos at ``("thymio", "info")``,
+the global state at ``"state"``, and with a variable `n_robots` the mask of present agents at
+``("thymio", "mask")``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+from ..rollout import Policy
+from ..tasks import TASK_RULES
+from ..tasks.arguments import check_choice
+from ..tasks.core import RowsCore
+from ..tasks.rows import AGENT_PREFIX, RowSpec, agent_name
+from .pettingzoo import OBSERVATION_HIGH, OBSERVATION_KEYS, ColourEnv, DistributeEnv, ThymioRowEnv
+
+TASKS = {"distribute": DistributeEnv, "colour": ColourEnv}
+GROUP = AGENT_PREFIX
+INFO_KEYS = ("index", "position", "goal", "distance_to_goal", "goal_colour", "colour")
+
+
+def make_vec_env(
+    task: Literal["distribute", "colour"], num_envs: int, *, seed: int = 0, device: str | torch.device = "cpu", **kwargs: Any
+) -> ThymioVecEnv:
+    """`num_envs` rows of a task as one torchrl env of batch size ``(num_envs,)`` (docs/vec_env.md).
+
+    Args:
+        task: "distribute" or "colour".
+        num_envs: B, the rows stepped together in one world.
+        seed: row b draws the runs b, b + B, ... of this seed in the order of its resets: the
+            rows of the PettingZoo env's ``reset(seed=seed)`` and the resets after it.
+        device: where the output tensors live (the simulation runs on the CPU).
+        kwargs: those of the task's PettingZoo env (`DistributeEnv`, `ColourEnv`): n_robots, avg_gap,
+            max_cycles, sensor_noise, motor_noise, end_message, flat_observation, flat_action,
+            terminate_when_solved, clip_actions, and reward for "distribute"; and two of the
+            vector env's own: first_run (run of row 0's first reset, 0) and initial_message
+            ("zero" or "random": what the agents broadcast before the first observation).
+    """
+    check_choice("task", task, tuple(TASKS))
+    return ThymioVecEnv(task, num_envs, seed=seed, device=device, **kwargs)
+
+
+class ThymioVecEnv(EnvBase):
+    """B rows of a task in one world, as a torchrl multi-agent env of batch size (B,); see
+    `make_vec_env` for the arguments and docs/vec_env.md for the keys.
+
+    Episodes end per row; torchrl's partial resets (``"_reset"``) start new episodes in the rows
+    that are done, so collectors and ``rollout(..., break_when_any_done=False)`` run rows whose
+    episodes end at different steps.
+    """
+
+    def __init__(
+        self,
+        task: Literal["distribute", "colour"],
+        num_envs: int,
+        *,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        n_robots: int | tuple[int, int] = 5,
+        avg_gap: float | tuple[int, int] = 8,
+        max_cycles: int = 40,
+        sensor_noise: bool = True,
+        motor_noise: bool = True,
+        end_message: int = 0,
+        flat_observation: bool = False,
+        flat_action: bool = False,
+        terminate_when_solved: bool = True,
+        clip_actions: bool = False,
+        reward: Literal["progress", "distance"] | None = None,
+        first_run: int = 0,
+        initial_message: Literal["zero", "random"] = "zero",
+    ) -> None:
+        check_choice("task", task, tuple(TASKS))
+        if reward is not None and task != "distribute":
+            raise ValueError(f"reward is an argument of task 'distribute' only, got reward={reward!r} for task {task!r}")
+        rules = TASK_RULES[task]() if reward is None else TASK_RULES[task](reward)
+        rows = RowSpec(n_robots, avg_gap)
+        self.core = RowsCore(
+            rules,
+            rows,
+            num_envs,
+            seed=seed,
+            first_run=first_run,
+            max_cycles=max_cycles,
+            sensor_noise=sensor_noise,
+            motor_noise=motor_noise,
+            end_message=end_message,
+            terminate_when_solved=terminate_when_solved,
+            initial_message=initial_message,
+        )
+        super().__init__(batch_size=torch.Size([self.core.num_rows]), device=device)
+        self.task = task
+        self.flat_observation = bool(flat_observation)
+        self.flat_action = bool(flat_action)
+        self.clip_actions = bool(clip_actions)
+        self.variable = rows.variable
+        self.n_agents = self.core.n_agents
+        self.agent_names = [agent_name(i) for i in range(1, rows.n_max - 1)]
+        self.group_map = {GROUP: self.agent_names}
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        b, a = self.batch_size[0], self.n_agents
+        agents = (b, a)
+        if self.flat_observation:
+            high = torch.as_tensor(np.concatenate([OBSERVATION_HIGH[k] for k in OBSERVATION_KEYS]))
+            observation = Bounded(torch.zeros_like(high).expand(*agents, -1), high.expand(*agents, -1), (*agents, len(high)))
+        else:
+            observation = Composite(
+                {
+                    k: Bounded(torch.zeros(*agents, len(h)), torch.as_tensor(h).expand(*agents, -1), (*agents, len(h)))
+                    for k, h in OBSERVATION_HIGH.items()
+                },
+                shape=agents,
+            )
+        info = Composite({k: Unbounded(agents) for k in INFO_KEYS}, messages_raw=Unbounded((*agents, 2)), shape=agents)
+        group = {"observation": observation, "info": info}
+        if self.variable:
+            group["mask"] = Categorical(2, agents, dtype=torch.bool)
+        low, high = RowsCore.state_bounds(self.core.n_max)
+        self.full_observation_spec = Composite(
+            {GROUP: Composite(group, shape=agents), "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))},
+            shape=(b,),
+        )
+        fields = self.core.rules.ACTION_FIELDS
+        if self.flat_action:
+            lo, hi = self.core._bounds
+            action = Bounded(
+                torch.as_tensor(lo, dtype=torch.float32).expand(*agents, -1), torch.as_tensor(hi, dtype=torch.float32).expand(*agents, -1), (*agents, len(fields))
+            )
+        else:
+            action = Composite(
+                {
+                    f.name: Categorical(int(f.high) + 1, agents, dtype=torch.int64)
+                    if f.discrete
+                    else Bounded(float(np.float32(f.low)), float(np.float32(f.high)), (*agents, 1))
+                    for f in fields
+                },
+                shape=agents,
+            )
+        self.full_action_spec = Composite({GROUP: Composite(action=action, shape=agents)}, shape=(b,))
+        self.full_reward_spec = Composite({GROUP: Composite(reward=Unbounded((*agents, 1)), shape=agents)}, shape=(b,))
+        flag = Categorical(2, (b, 1), dtype=torch.bool)
+        agent_flag = Categorical(2, (*agents, 1), dtype=torch.bool)
+        self.full_done_spec = Composite(
+            done=flag,
+            terminated=flag.clone(),
+            truncated=flag.clone(),
+            **{GROUP: Composite(done=agent_flag, terminated=agent_flag.clone(), truncated=agent_flag.clone(), shape=agents)},
+            shape=(b,),
+        )
+
+    # ------------------------------------------------------------------ torchrl API
+    def _set_seed(self, seed: int | None) -> None:
+        # Seeding restarts the run counters: the same seed gives the same rows in the same order.
+        self.core.seed(0 if seed is None else seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        rows = None
+        if tensordict is not None:
+            if "_reset" in tensordict.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
+                rows = tensordict.get("_reset").reshape(self.batch_size[0], -1).any(-1)
+            elif (GROUP, "_reset") in tensordict.keys(True):
+                rows = tensordict.get((GROUP, "_reset")).reshape(self.batch_size[0], -1).any(-1)
+        self.core.reset(None if rows is None else rows.cpu().numpy())
+        return self._output(with_reward=False)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.core.world is None:
+            raise RuntimeError("call reset() before step()")
+        values = self._actions(tensordict)
+        checked, bad = self.core.check_actions(values, self.clip_actions)
+        if bad is not None:
+            row, j, col = bad
+            f = self.core.rules.ACTION_FIELDS[col]
+            key = (GROUP, "action") if self.flat_action else (GROUP, "action", f.name)
+            raise ValueError(
+                f"{key} of row {row}, agent {self.agent_names[j]!r} ({f.name}) must be {f.describe()}, got "
+                f"{values[row, j, col]!r}" + ("" if self.clip_actions else "; make_vec_env(..., clip_actions=True) clips actions to their bounds")
+            )
+        self.core.step(checked)
+        return self._output(with_reward=True)
+
+    def _actions(self, tensordict: TensorDictBase) -> np.ndarray:
+        """The agents' actions as the core's (B, M-2, fields) float64 array."""
+        action = tensordict.get((GROUP, "action"))
+        if self.flat_action:
+            return action.detach().to("cpu", torch.float64).numpy()
+        fields = self.core.rules.ACTION_FIELDS
+        columns = [action.get(f.name).detach().to("cpu", torch.float64).reshape(*self.batch_size, self.n_agents) for f in fields]
+        return torch.stack(columns, dim=-1).numpy()
+
+    def _output(self, with_reward: bool) -> TensorDictBase:
+        core = self.core
+        b, a = self.batch_size[0], self.n_agents
+        present = core.agent_mask
+        agents = slice(1, core.n_max - 1)
+        as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+        parts = {
+            "prox_values": core.prox_values[:, agents],
+            "prox_comm": core.prox_comm[:, agents],
+            "messages": core.messages[:, agents],
+        }
+        if self.flat_observation:
+            observation = as_f(np.concatenate([parts[k] for k in OBSERVATION_KEYS], axis=-1))
+        else:
+            observation = TensorDict({k: as_f(v) for k, v in parts.items()}, batch_size=(b, a))
+        x = core.positions()[:, agents, 0]
+        info = TensorDict(
+            {
+                "index": as_f(np.where(present, np.arange(1, core.n_max - 1)[None, :], 0)),
+                "position": as_f(np.where(present, x, 0.0)),
+                "goal": as_f(core.goals[:, agents]),
+                "distance_to_goal": as_f(core.distances[:, agents]),
+                "goal_colour": as_f(np.where(present, core.goal_colours[:, agents], 0)),
+                "colour": as_f(np.where(present, core.colours[:, agents], 0)),
+                "messages_raw": as_f(parts["messages"]),
+            },
+            batch_size=(b, a),
+        )
+        group = {"observation": observation, "info": info}
+        if self.variable:
+            group["mask"] = torch.from_numpy(present.copy())
+        terminated = torch.from_numpy(core.terminated.copy()).reshape(b, 1)
+        truncated = torch.from_numpy(core.truncated.copy()).reshape(b, 1)
+        done = terminated | truncated
+        absent = torch.from_numpy(~present).reshape(b, a, 1)
+        # Agents absent from a row (masked) count as done, as in torchrl's PettingZooWrapper.
+        group["terminated"] = terminated[:, None, :].expand(b, a, 1) | absent
+        group["truncated"] = truncated[:, None, :].expand(b, a, 1) | absent
+        group["done"] = done[:, None, :].expand(b, a, 1) | absent
+        if with_reward:
+            group["reward"] = as_f(core.rewards[:, agents, None])
+        out = TensorDict(
+            {GROUP: TensorDict(group, batch_size=(b, a)), "state": as_f(core.state()), "done": done, "terminated": terminated, "truncated": truncated},
+            batch_size=(b,),
+        )
+        return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
+
+
+def make_torchrl_env(
+    task: Literal["distribute", "colour"], device: str = "cpu", batched_step: bool = True, **kwargs: Any
+) -> ThymioPettingZooWrapper:
+    """A task wrapped for torchrl; `kwargs` go to the task's constructor.
+
+    With a variable `n_robots` the absent agents are masked (``("thymio", "mask")``) and their
+    actions ignored; the episode ends when all agents are done. ``batched_step=False`` steps with
+    torchrl's own per-agent code instead (the same output, slower).
+    """
+    check_choice("task", task, tuple(TASKS))
+    variable = "n_robots" in kwargs and not isinstance(kwargs["n_robots"], (int, np.integer))
+    env = TASKS[task](ignore_inactive_agent_actions=variable, **kwargs)
+    wrapper = ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
+    wrapper.batched_step = batched_step
+    return wrapper
+
+
+class ThymioPettingZooWrapper(PettingZooWrapper):
+    """torchrl's `PettingZooWrapper`, fitted to the row tasks.
+
+    * At reset torchrl needs an observation for every agent of `possible_agents`: the agents absent
+      from an episode with fewer robots get zeros (and are masked out).
+    * `_step` fills the group's tensors from arrays stacked over the agents, where torchrl's encodes
+      and copies every agent's observation, reward, flags and infos one at a time through its specs
+      (3 to 28 ms per step for 5 to 50 robots). The output is the same; the tests compare the two.
+      The tasks have no action masks, which torchrl's step also handles.
+    """
+
+    def _reset_parallel(self, **kwargs: Any) -> tuple[dict, dict]:
+        observations, infos = super()._reset_parallel(**kwargs)
+        task = self._env.unwrapped
+        template = infos[task.agents[0]]
+        for agent in task.possible_agents:
+            if agent not in observations:
+                observations[agent] = _zeros(observations[task.agents[0]])
+                infos[agent] = _zeros(template)
+        return observations, infos
+
+    #: Fill the outputs from stacked arrays; False steps with torchrl's own per-agent code.
+    batched_step = True
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not self.batched_step:
+            return super()._step(tensordict)
+        observations, rewards, terminations, truncations, infos = self._step_parallel(tensordict)
+        out = self.cached_step_output_zero.clone()
+        self._update_agent_mask(out)
+        for group, names in self.group_map.items():
+            live = [a for a in names if a in observations]
+            rows = torch.as_tensor([names.index(a) for a in live], dtype=torch.long)
+            data = out.get(group)
+            obs = data.get("observation")
+            if isinstance(obs, TensorDictBase):
+                for key in obs.keys():  # noqa: SIM118 (iterating a TensorDict runs over its batch)
+                    obs.get(key)[rows] = _stack(obs.get(key), [observations[a][key] for a in live])
+            else:
+                obs[rows] = _stack(obs, [observations[a] for a in live])
+            data.get("reward")[rows] = _stack(data.get("reward"), [rewards[a] for a in live])
+            terminated = torch.as_tensor([bool(terminations[a]) for a in live]).reshape(-1, 1)
+            truncated = torch.as_tensor([bool(truncations[a]) for a in live]).reshape(-1, 1)
+            # Agents absent from this episode (masked) count as done, as in torchrl's step.
+            data.get("terminated")[:] = True
+            data.get("truncated")[:] = True
+            data.get("done")[:] = True
+            data.get("terminated")[rows] = terminated
+            data.get("truncated")[rows] = truncated
+            data.get("done")[rows] = terminated | truncated
+            info = data.get("info", None)
+            if info is not None:
+                for key in info.keys():  # noqa: SIM118
+                    info.get(key)[rows] = _stack(info.get(key), [infos[a][key] for a in live])
+        done, terminated, truncated = self._aggregate_done(out, use_any=self.done_on_any)
+        out.set("done", done)
+        out.set("terminated", terminated)
+        out.set("truncated", truncated)
+        if self.return_state:
+            out.set("state", self.observation_spec["state"].encode(self.state()))
+        return out
+
+
+def _stack(target: torch.Tensor, values: list) -> torch.Tensor:
+    """Per-agent values as one tensor shaped and typed for `target`'s rows of those agents."""
+    return torch.as_tensor(np.asarray(values), dtype=target.dtype, device=target.device).reshape((len(values), *target.shape[1:]))
+
+
+def _zeros(example: Any) -> Any:
+    """Zeros shaped like an observation or an info (a dict of arrays or numbers, or an array)."""
+    if isinstance(example, dict):
+        return {k: _zeros(v) for k, v in example.items()}
+    return np.zeros_like(np.asarray(example))
+
+
+class TorchRLPolicy:
+    """Runs a ``policy(observations, env)`` controller as a torchrl policy (``td -> td``) on a
+    `PettingZooWrapper` of a task.
+
+    The observations are read from the tensordict; the omniscient controllers also read the state
+    of the wrapped env, so the policy must run on the same env instance as the wrapper (as in
+    ``env.rollout`` or a single-env `Collector`). Absent agents (variable N) get zero actions.
+    """
+
+    def __init__(self, policy: Policy, env: PettingZooWrapper, group: str = AGENT_PREFIX) -> None:
+        self.policy = policy
+        self.env = env
+        self.group = group
+        # Made once: building a zero action from the spec costs more than the controller.
+        self._zero_action = env.full_action_spec[group, "action"].zero()
+
+    @property
+    def _task(self) -> ThymioRowEnv:
+        # torchrl keeps the wrapped env in `_env`; it has no public accessor.
+        return self.env._env.unwrapped
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        task = self._task
+        observation = td.get((self.group, "observation"))
+        rows = [task.possible_agents.index(a) for a in task.agents]
+        if task.flat_observation:
+            flat = observation.cpu().numpy()
+            obs = {a: flat[r] for a, r in zip(task.agents, rows)}
+        else:
+            arrays = {k: v.cpu().numpy() for k, v in observation.items()}
+            obs = {a: {k: v[r] for k, v in arrays.items()} for a, r in zip(task.agents, rows)}
+        actions = self.policy(obs, task)
+        action = self._zero_action.clone()
+        if task.flat_action:
+            action[rows] = _stack(action, [actions[a] for a in task.agents])
+        else:
+            for field in action.keys():  # noqa: SIM118 (iterating a TensorDict runs over its batch)
+                target = action.get(field)
+                target[rows] = _stack(target, [actions[a][field] for a in task.agents])
+        td.set((self.group, "action"), action)
+        return td

@@ -1,0 +1,57 @@
+"""Checks of the tasks' arguments: each bad value gives a ValueError naming it and what is allowed."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+
+def is_integral(v: Any) -> bool:
+    """An int (not a bool), or a finite float with an integer value."""
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) or (
+        isinstance(v, (float, np.floating)) and math.isfinite(v) and float(v).is_integer()
+    )
+
+
+def int_range(name: str, value: Any, minimum: int) -> tuple[int, int]:
+    """An int or an inclusive (low, high) pair of ints, as a (low, high) tuple."""
+    pair = value if isinstance(value, Sequence) and not isinstance(value, str) else (value, value)
+    if len(pair) != 2 or not all(is_integral(v) for v in pair):
+        raise ValueError(f"{name} must be an int >= {minimum} or a (low, high) pair of ints, got {value!r}")
+    low, high = int(pair[0]), int(pair[1])
+    if low < minimum or high < low:
+        raise ValueError(f"{name} must be >= {minimum}, with low <= high for a range, got {value!r}")
+    return low, high
+
+
+def gap_range(value: Any) -> tuple[float, float, bool]:
+    """avg_gap as (low, high, drawn): a fixed number, or a range of integers drawn per episode."""
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        low, high = int_range("avg_gap", value, 0)
+        return float(low), float(high), True
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"avg_gap must be a finite number >= 0 (cm) or a (low, high) pair of ints, got {value!r}")  # noqa: TRY004 (bad input is a ValueError throughout)
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"avg_gap must be a finite number >= 0 (cm), got {value!r}")
+    return float(value), float(value), False
+
+
+def check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
+    """`value` as an int in low ... high (no upper bound if `high` is None)."""
+    ok = is_integral(value) and value >= low and (high is None or value <= high)
+    if not ok:
+        allowed = f">= {low}" if high is None else f"in {low} ... {high}"
+        raise ValueError(f"{name} must be an int {allowed}, got {value!r}")
+    return int(value)
+
+
+def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    """`value`, one of the strings `choices`."""
+    if not isinstance(value, str) or value not in choices:
+        listed = ", ".join(repr(c) for c in choices[:-1]) + f" or {choices[-1]!r}" if len(choices) > 1 else repr(choices[0])
+        raise ValueError(f"{name} must be {listed}, got {value!r}")
+    return value
+

@@ -1,0 +1,395 @@
+"""The batched core of the row tasks: B rows of robots in one `World`, stepped together.
+
+Rows lie on the lines y = b * ROW_STRIDE_Y_CM, far beyond the reach of sensors and messages, so
+they cannot see or hear each other and one vectorised world step advances them all. Row b holds
+n[b] robots; arrays over robots are padded to the largest row, M robots, with `mask` marking the
+real ones and `inner` the agents. Agent slot j (0 ... M-3) is the robot with row index j + 1.
+
+The core does what both front ends need and nothing about their formats: draw the rows, reset any
+subset of them, apply actions, step, sense, and keep per row and robot the observations, per-agent
+rewards, solved / terminated / truncated and the global state. A task (`TaskRules`, in
+tasks/distribute.py and tasks/colour.py) says what an action does, the rewards and the success test.
+
+One environment step is one simulator step of 0.1 s: the actions set before the step move the
+robots and are broadcast during it, and the observation after it pairs the sensing of the new
+configuration with the messages sent in the step (docs/simulator.md).
+
+Seeding: run r's initial row comes from (seed, r) (tasks/rows.py). Row b draws the runs
+first_run + b, first_run + b + B, ... in the order its resets come. When every row is reset at
+once, the world is rebuilt and its noise comes from (seed, run of row 0, B); a partial reset moves
+the robots of the rows it resets and the noise goes on, so with noise on a row's trajectory depends
+on the batch it is stepped in (with noise off it does not).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+import gymnasium
+import numpy as np
+
+from ..sim import World
+from ..sim.robot import MAX_PAYLOAD
+from .arguments import check_choice, check_int
+from .rows import DT, LED_TABLE, NO_COLOUR, ROW_STRIDE_Y_CM, RowSpec, goal_colours, goal_positions
+
+#: Named per-robot arrays of the global state, with their widths and bounds, in the order of `state()`.
+STATE_FIELDS: tuple[tuple[str, int, float, float], ...] = (
+    ("positions", 2, -np.inf, np.inf),
+    ("angles", 1, -np.pi, np.pi),
+    ("goals", 1, -np.inf, np.inf),
+    ("goal_colours", 1, 0, 1),
+    ("colours", 1, NO_COLOUR, 1),
+    ("messages", 1, 0, MAX_PAYLOAD),
+    ("present", 1, 0, 1),
+)
+STATE_WIDTH = sum(w for _, w, _, _ in STATE_FIELDS)
+
+
+@dataclass(frozen=True)
+class ActionField:
+    """One component of an action: a continuous value in [low, high] or an integer 0 ... high."""
+
+    name: str
+    low: float
+    high: float
+    discrete: bool
+    unit: str = ""
+
+    def space(self) -> gymnasium.Space:
+        """The field's own gymnasium space (Box (1,) or Discrete)."""
+        if self.discrete:
+            return gymnasium.spaces.Discrete(int(self.high) + 1)
+        return gymnasium.spaces.Box(self.low, self.high, (1,), np.float32)
+
+    def describe(self) -> str:
+        kind = "an int" if self.discrete else "a finite number"
+        return f"{kind} in {np.float32(self.low):g} ... {np.float32(self.high):g} {self.unit}".rstrip()
+
+
+MESSAGE_FIELD = ActionField("message", 0, MAX_PAYLOAD, True, "payload")
+
+
+class TaskRules:
+    """What a task adds to the row: its action fields, what an action does, rewards and success.
+
+    Subclasses set `name`, `ACTION_FIELDS` and `reward_range` and implement `apply`, `rewards` and
+    `solved`; `reset_rows` may set per-task state of the rows being reset.
+    """
+
+    name: ClassVar[str] = ""
+    ACTION_FIELDS: ClassVar[tuple[ActionField, ...]] = ()
+    #: Bounds of one agent's reward in one step.
+    reward_range: tuple[float, float] = (-np.inf, np.inf)
+
+    def reset_rows(self, core: RowsCore, rows: np.ndarray) -> None:
+        """Per-task state of `rows` (B,) bool at reset, before the first sensing."""
+
+    def apply(self, core: RowsCore, values: np.ndarray) -> None:
+        """Set the world's inputs from the agents' actions: `values` (K, fields) for the robots
+        `core.agent_robots` (K,), in `ACTION_FIELDS` order."""
+        raise NotImplementedError
+
+    def rewards(self, core: RowsCore, before: np.ndarray) -> np.ndarray:
+        """Per-robot rewards (B, M) of the step just taken (0 where not an agent); `before` holds
+        the distances to the goals (B, M) before it."""
+        raise NotImplementedError
+
+    def solved(self, core: RowsCore) -> np.ndarray:
+        """(B,) bool: the row's task is done now."""
+        raise NotImplementedError
+
+    def goal_marker_x(self, core: RowsCore, row: int) -> np.ndarray:
+        """Where rendering marks each robot's goal (in its goal colour): at the goal position."""
+        return core.goals[row, : core.n[row]]
+
+
+class RowsCore:
+    """B rows of Thymio II robots in one world: reset, act, step, observe, reward, end, state.
+
+    Args:
+        rules: the task.
+        rows: how initial rows are drawn.
+        num_rows: B.
+        seed: the seed of the rows and the noise (None: drawn from the operating system).
+        first_run: run of row 0's first reset.
+        max_cycles: steps after which an episode is truncated.
+        sensor_noise, motor_noise: the simulator's noise.
+        end_message: payload (0 ... 2047) the two end robots broadcast every step.
+        terminate_when_solved: end a row's episode as soon as its task is solved.
+        initial_message: what the agents broadcast before the first observation: "zero", or
+            "random" payloads int(U(0, 1) * 1024), as the communication network starts.
+    """
+
+    def __init__(
+        self,
+        rules: TaskRules,
+        rows: RowSpec,
+        num_rows: int = 1,
+        *,
+        seed: int | None = None,
+        first_run: int = 0,
+        max_cycles: int = 40,
+        sensor_noise: bool = True,
+        motor_noise: bool = True,
+        end_message: int = 0,
+        terminate_when_solved: bool = True,
+        initial_message: Literal["zero", "random"] = "zero",
+    ) -> None:
+        self.rules = rules
+        self.rows = rows
+        self.num_rows = check_int("num_envs", num_rows, 1)
+        self.first_run = check_int("first_run", first_run, 0)
+        self.max_cycles = check_int("max_cycles", max_cycles, 1)
+        self.end_message = check_int("end_message", end_message, 0, MAX_PAYLOAD)
+        self.initial_message = check_choice("initial_message", initial_message, ("zero", "random"))
+        self.sensor_noise = bool(sensor_noise)
+        self.motor_noise = bool(motor_noise)
+        self.terminate_when_solved = bool(terminate_when_solved)
+        self.n_max = rows.n_max
+        self.n_agents = self.n_max - 2
+        b, m = self.num_rows, self.n_max
+        self._slots = np.arange(m)
+        self.seed(seed)
+        self.world: World | None = None
+        self.n = np.zeros(b, dtype=np.int64)
+        self.run_id = np.zeros(b, dtype=np.int64)
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.mask = np.zeros((b, m), dtype=bool)
+        self.inner = np.zeros((b, m), dtype=bool)
+        self.goals = np.zeros((b, m))
+        self.goal_colours = np.zeros((b, m), dtype=np.int64)
+        self.colours = np.full((b, m), NO_COLOUR, dtype=np.int64)
+        self.distances = np.zeros((b, m))
+        self.rewards = np.zeros((b, m))
+        self.prox_values = np.zeros((b, m, 7))
+        self.prox_comm = np.zeros((b, m, 7))
+        self.messages = np.zeros((b, m, 2), dtype=np.int64)
+        self.solved = np.zeros(b, dtype=bool)
+        self.terminated = np.zeros(b, dtype=bool)
+        self.truncated = np.zeros(b, dtype=bool)
+        self._row_y = np.arange(b) * ROW_STRIDE_Y_CM
+
+    # ------------------------------------------------------------------ seeding and layout
+    def seed(self, seed: int | None) -> None:
+        """Reseed: the next reset of row b draws run first_run + b again."""
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
+        self.seed_value = check_int("seed", seed, 0)
+        self.resets = np.zeros(self.num_rows, dtype=np.int64)
+
+    @property
+    def agent_mask(self) -> np.ndarray:
+        """(B, M-2) bool: agent slot j of row b is a robot of the row (index j + 1 <= N - 2)."""
+        return self.inner[:, 1:-1]
+
+    def _layout(self) -> None:
+        """World index of every (row, robot) slot, from the rows' sizes; padding points at robot 0."""
+        offsets = np.concatenate([[0], np.cumsum(self.n)[:-1]])
+        self.mask = self._slots[None, :] < self.n[:, None]
+        self.inner = self.mask & (self._slots[None, :] > 0) & (self._slots[None, :] < self.n[:, None] - 1)
+        self.flat = np.where(self.mask, offsets[:, None] + self._slots[None, :], 0)
+        self.robots = self.flat[self.mask]
+        self.agent_robots = self.flat[:, 1:-1][self.agent_mask]
+
+    def positions(self) -> np.ndarray:
+        """(B, M, 2) positions in each row's own frame (the row on the x-axis), 0 for padding."""
+        w = self.world
+        pos = w.positions[self.flat] - np.stack([np.zeros_like(self._row_y), self._row_y], axis=-1)[:, None, :]
+        pos[~self.mask] = 0.0
+        return pos
+
+    def angles(self) -> np.ndarray:
+        """(B, M) headings wrapped to [-pi, pi), 0 for padding."""
+        a = (self.world.angles[self.flat] + np.pi) % (2 * np.pi) - np.pi
+        return np.where(self.mask, a, 0.0)
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rows: np.ndarray | None = None, given: dict[int, np.ndarray] | None = None) -> None:
+        """Start new episodes in `rows` (B,) bool (all when None).
+
+        Args:
+            given: explicit initial x (N,) of some rows, by row index, instead of the drawn ones
+                (the run counter still advances).
+        """
+        b = self.num_rows
+        rows = np.ones(b, dtype=bool) if rows is None else np.asarray(rows, dtype=bool).reshape(b)
+        if not rows.any():
+            return
+        which = np.flatnonzero(rows)
+        runs = self.first_run + which + self.resets[which] * b
+        self.resets[which] += 1
+        xs = {int(r): self.rows.draw(self.seed_value, int(run)) for r, run in zip(which, runs)}
+        xs.update(given or {})
+        new_n = self.n.copy()
+        new_n[which] = [len(xs[int(r)]) for r in which]
+        self.run_id[which] = runs
+        full = bool(rows.all()) or self.world is None
+        if full:
+            seed = np.random.SeedSequence([self.seed_value, int(runs[0]), b]).generate_state(1)[0]
+            self.world = World(seed=seed, sensor_noise=self.sensor_noise, motor_noise=self.motor_noise)
+            self.n = new_n
+            self._layout()
+            self._add_rows(np.arange(b), xs)
+        elif np.array_equal(new_n, self.n):
+            self._move_rows(which, xs)
+        else:
+            self._rebuild(which, xs, new_n)
+        self._start_rows(rows, which, runs, xs)
+
+    def _row_positions(self, row: int, x: np.ndarray) -> np.ndarray:
+        return np.column_stack([x, np.full(len(x), self._row_y[row])])
+
+    def _add_rows(self, which: np.ndarray, xs: dict[int, np.ndarray]) -> None:
+        positions = np.concatenate([self._row_positions(r, xs[int(r)]) for r in which])
+        # The ends are passive walls: fixed robots, which a robot running into cannot push.
+        ends = (self.mask & ~self.inner)[self.mask]
+        self.world.add_robots(positions, np.zeros(len(positions)), fixed=ends)
+        self.world.comm_enabled[:] = True
+
+    def _move_rows(self, which: np.ndarray, xs: dict[int, np.ndarray]) -> None:
+        idx = self.flat[which][self.mask[which]]
+        positions = np.concatenate([self._row_positions(r, xs[int(r)]) for r in which])
+        self.world.set_poses(idx, positions, np.zeros(len(idx)))
+        self.world.motor_targets[idx] = 0.0
+
+    def _rebuild(self, which: np.ndarray, xs: dict[int, np.ndarray], new_n: np.ndarray) -> None:
+        """A new world for rows of new sizes: the other rows keep their poses and broadcasts, and the
+        noise generator goes on."""
+        old, old_flat, old_mask = self.world, self.flat, self.mask
+        keep = np.ones(self.num_rows, dtype=bool)
+        keep[which] = False
+        positions, angles = old.positions[old_flat].copy(), old.angles[old_flat].copy()
+        tx, led = old.comm_tx[old_flat].copy(), old.led_top[old_flat].copy()
+        self.n = new_n
+        self._layout()
+        world = World(seed=0, sensor_noise=self.sensor_noise, motor_noise=self.motor_noise)
+        world.rng = old.rng
+        all_pos = np.zeros((self.num_rows, self.n_max, 2))
+        all_ang = np.zeros((self.num_rows, self.n_max))
+        all_pos[keep] = positions[keep]
+        all_ang[keep] = angles[keep]
+        for r in which:
+            all_pos[r, : new_n[r]] = self._row_positions(r, xs[int(r)])
+        self.world = world
+        world.add_robots(all_pos[self.mask], all_ang[self.mask], fixed=(self.mask & ~self.inner)[self.mask])
+        world.comm_enabled[:] = True
+        kept = self.mask & keep[:, None]
+        world.comm_tx[self.flat[kept]] = tx[kept & old_mask]
+        world.led_top[self.flat[kept]] = led[kept & old_mask]
+
+    def _start_rows(self, rows: np.ndarray, which: np.ndarray, runs: np.ndarray, xs: dict[int, np.ndarray]) -> None:
+        w = self.world
+        self.goals[which] = 0.0
+        self.goal_colours[which] = 0
+        for r in which:
+            x = xs[int(r)]
+            self.goals[r, : len(x)] = goal_positions(x)
+            self.goal_colours[r, : len(x)] = goal_colours(len(x))
+        self.colours[which] = NO_COLOUR
+        self.rules.reset_rows(self, rows)
+        # Every robot has broadcast once before the first observation: the ends end_message, the
+        # agents 0 ("nothing to say") or random payloads, so that prox_comm is informative at once.
+        reset_mask = self.mask & rows[:, None]
+        tx = np.zeros((self.num_rows, self.n_max), dtype=np.int64)
+        tx[reset_mask & ~self.inner] = self.end_message
+        if self.initial_message == "random":
+            agents = reset_mask & self.inner
+            rng = np.random.default_rng([self.seed_value, int(runs[0]), len(which), 1])
+            tx[agents] = (rng.uniform(0.0, 1.0, int(agents.sum())) * 1024).astype(np.int64)
+        w.comm_tx[self.flat[reset_mask]] = tx[reset_mask]
+        w.led_top[self.flat[reset_mask]] = LED_TABLE[self.colours[reset_mask]]
+        w.sense()
+        self.steps[which] = 0
+        self.rewards[which] = 0.0
+        self.terminated[which] = False
+        self.truncated[which] = False
+        self._observe(rows)
+        self.solved[which] = self.rules.solved(self)[which]
+
+    # ------------------------------------------------------------------ acting and stepping
+    def check_actions(self, values: np.ndarray, clip: bool) -> tuple[np.ndarray, tuple[int, int, int] | None]:
+        """The agents' actions (B, M-2, fields) checked against the fields' bounds, integer fields
+        rounded; with `clip`, out-of-bounds values are clipped to the bounds (NaN is never valid).
+
+        Returns the actions and, where one is out of bounds, (row, agent slot, field) of the first.
+        """
+        low, high = self._bounds
+        present = self.agent_mask[..., None]
+        if clip:
+            values = np.where(np.isnan(values), values, np.clip(values, low, high))
+        bad = present & (~np.isfinite(values) | (values < low) | (values > high))
+        if bad.any():
+            return values, tuple(int(i) for i in np.argwhere(bad)[0])
+        discrete = self._discrete
+        if discrete.any():
+            values = values.copy()
+            values[..., discrete] = np.rint(values[..., discrete])
+        return values, None
+
+    @property
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        fields = self.rules.ACTION_FIELDS
+        # Bounds as float32 spaces hold them, so that a sampled 16.6f passes.
+        low = np.array([f.low for f in fields], dtype=np.float32).astype(float)
+        high = np.array([f.high for f in fields], dtype=np.float32).astype(float)
+        return low, high
+
+    @property
+    def _discrete(self) -> np.ndarray:
+        return np.array([f.discrete for f in self.rules.ACTION_FIELDS], dtype=bool)
+
+    def step(self, values: np.ndarray) -> None:
+        """Apply the agents' checked actions (B, M-2, fields), advance the world by 0.1 s, observe."""
+        self.rules.apply(self, values[self.agent_mask])
+        before = self.distances
+        self.world.step(DT)
+        self.steps += 1
+        self._observe(np.ones(self.num_rows, dtype=bool))
+        self.rewards = self.rules.rewards(self, before)
+        self.solved = self.rules.solved(self)
+        self.terminated = self.solved & self.terminate_when_solved
+        self.truncated = self.steps >= self.max_cycles
+
+    def _observe(self, rows: np.ndarray) -> None:
+        """Read the sensing of `rows` (B,) bool from the world (all rows after a step)."""
+        w = self.world
+        f = self.flat
+        pad = ~self.mask
+        behind, front = w.received_messages()
+        prox, comm = w.prox_values[f], w.prox_comm[f]
+        messages = np.stack([behind[f], front[f]], axis=-1)
+        x = self.positions()[..., 0]
+        distances = np.where(self.mask, np.abs(x - self.goals), 0.0)
+        for a in (prox, comm, messages):
+            a[pad] = 0
+        if rows.all():
+            self.prox_values, self.prox_comm, self.messages, self.distances = prox, comm, messages, distances
+        else:
+            for mine, new in ((self.prox_values, prox), (self.prox_comm, comm), (self.messages, messages)):
+                mine[rows] = new[rows]
+            self.distances = np.where(rows[:, None], distances, self.distances)
+
+    # ------------------------------------------------------------------ state
+    def state(self) -> np.ndarray:
+        """The global state (B, 8 M) float32: each field of `STATE_FIELDS` for robots 0 ... M-1,
+        field-major, padded with 0 and ``present`` = 0 beyond N."""
+        b, m = self.num_rows, self.n_max
+        fields = {
+            "positions": self.positions(),
+            "angles": self.angles(),
+            "goals": self.goals,
+            "goal_colours": self.goal_colours,
+            "colours": np.where(self.mask, self.colours, 0),
+            "messages": np.where(self.mask, self.world.comm_tx[self.flat], 0),
+            "present": self.mask,
+        }
+        return np.concatenate([np.asarray(fields[name], dtype=np.float32).reshape(b, m * w) for name, w, _, _ in STATE_FIELDS], axis=1)
+
+    @staticmethod
+    def state_bounds(n_max: int) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (8 n_max,) float32 of `state()`."""
+        low = np.concatenate([np.full(w * n_max, lo) for _, w, lo, _ in STATE_FIELDS]).astype(np.float32)
+        high = np.concatenate([np.full(w * n_max, hi) for _, w, _, hi in STATE_FIELDS]).astype(np.float32)
+        return low, high
