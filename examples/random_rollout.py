@@ -10,7 +10,7 @@ import argparse
 import numpy as np
 import pettingzoo
 
-import thymio_swarm_env  # noqa: F401  (registers "thymio/distribute-v0" and "thymio/colour-v0")
+import thymio_swarm_env  # noqa: F401  (registers "thymio/distribute-v1" and "thymio/colour-v1")
 
 
 def parse_args() -> argparse.Namespace:
@@ -24,7 +24,7 @@ def parse_args() -> argparse.Namespace:
 
 def main() -> None:
     args = parse_args()
-    env = pettingzoo.make("parallel", f"thymio/{args.task}-v0", n_robots=args.n_robots, avg_gap=args.avg_gap)
+    env = pettingzoo.make("parallel", f"thymio/{args.task}-v1", n_robots=args.n_robots, avg_gap=args.avg_gap)
     observations, infos = env.reset(seed=args.seed)
     for i, agent in enumerate(env.agents):
         env.action_space(agent).seed(args.seed + i)

@@ -25,10 +25,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from thymio_swarm_env.row import DT, NO_COLOUR, draw_gaps, goal_colours, goal_positions, row_from_gaps
 from thymio_swarm_env.sim import World
 from thymio_swarm_env.sim.robot import MAX_PAYLOAD
 from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S as MAX_SPEED_CM_S
+from thymio_swarm_env.tasks.rows import DT, NO_COLOUR, draw_gaps, goal_colours, goal_positions, row_from_gaps
 
 #: 4 s at dt = 0.1 (SPEC 3.4).
 DEFAULT_MAX_STEPS = 40

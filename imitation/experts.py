@@ -6,11 +6,8 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from thymio_swarm_env.controllers import (
-    counting_protocol,
-    manual_distribute_speed,
-    omniscient_distribute_speed,
-)
+from thymio_swarm_env.tasks.colour import counting_protocol
+from thymio_swarm_env.tasks.distribute import manual_distribute_speed, omniscient_distribute_speed
 
 
 class _OmniscientDistribute(nn.Module):

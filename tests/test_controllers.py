@@ -15,14 +15,14 @@ from thymio_swarm_env import (
     OmniscientColour,
     OmniscientDistribute,
 )
-from thymio_swarm_env.controllers import (
-    counting_protocol,
+from thymio_swarm_env.rollout import run_episode
+from thymio_swarm_env.tasks.colour import counting_protocol
+from thymio_swarm_env.tasks.distribute import (
     manual_distribute_speed,
     omniscient_distribute_speed,
     response_tables,
 )
-from thymio_swarm_env.rollout import run_episode
-from thymio_swarm_env.row import goal_colours
+from thymio_swarm_env.tasks.rows import goal_colours
 
 
 # ---------------------------------------------------------------------------------------- distribute, omniscient

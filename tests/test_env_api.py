@@ -18,8 +18,8 @@ from pettingzoo.test import (
     state_test,
 )
 
-import thymio_swarm_env
-from thymio_swarm_env import colour_v0, distribute_v0
+from thymio_swarm_env import colour_v1, distribute_v1
+from thymio_swarm_env.envs.pettingzoo import ThymioRowEnv
 
 # PettingZoo's checks warn about what these tasks do on purpose: Dict spaces, unbounded positions in
 # the state, agents absent from a short row, and the test's own dummy reset option.
@@ -31,7 +31,7 @@ pytestmark = [
     pytest.mark.filterwarnings("ignore:reset options \\['options'\\] are ignored"),
 ]
 
-MODULES = {"distribute": distribute_v0, "colour": colour_v0}
+MODULES = {"distribute": distribute_v1, "colour": colour_v1}
 VARIANTS = [
     ("distribute", {}),
     ("distribute", {"n_robots": (3, 8), "avg_gap": (5, 24)}),
@@ -83,13 +83,23 @@ def test_state(task: str, kwargs: dict) -> None:
 
 @pytest.mark.parametrize("task", MODULES)
 def test_registered_on_import(task: str) -> None:
-    par = pettingzoo.make("parallel", f"thymio/{task}-v0", n_robots=6, avg_gap=13)
-    assert isinstance(par.unwrapped, thymio_swarm_env.row.ThymioRowEnv)
+    par = pettingzoo.make("parallel", f"thymio/{task}-v1", n_robots=6, avg_gap=13)
+    assert isinstance(par.unwrapped, ThymioRowEnv)
     par.reset(seed=0)
     assert par.unwrapped.n_robots == 6
     gaps = np.diff(par.unwrapped.state_dict()["positions"][:, 0]) - 11.0
     assert gaps.mean() == pytest.approx(13.0)
-    aec = pettingzoo.make("aec", f"thymio/{task}-v0", n_robots=5)
+    aec = pettingzoo.make("aec", f"thymio/{task}-v1", n_robots=5)
     assert isinstance(aec, pettingzoo.AECEnv)
     aec.reset(seed=0)
     assert aec.agents == ["thymio_1", "thymio_2", "thymio_3"]
+
+
+@pytest.mark.parametrize("task", MODULES)
+def test_v0_still_makes_the_env_and_says_that_rows_changed(task: str) -> None:
+    with pytest.warns(UserWarning, match=f"thymio/{task}-v0 now makes the v1 env"):
+        par = pettingzoo.make("parallel", f"thymio/{task}-v0", n_robots=6)
+    par.reset(seed=4)
+    v1 = pettingzoo.make("parallel", f"thymio/{task}-v1", n_robots=6)
+    v1.reset(seed=4)
+    assert np.array_equal(par.unwrapped.state(), v1.unwrapped.state())

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from thymio_swarm_env import ColourEnv, DistributeEnv
-from thymio_swarm_env.row import draw_gaps, goal_colours, row_from_gaps
+from thymio_swarm_env.tasks.rows import draw_gaps, goal_colours, row_from_gaps
 
 NOISELESS = {"sensor_noise": False, "motor_noise": False}
 
