@@ -49,6 +49,11 @@ def _distribute_actions(env: DistributeEnv, **override) -> dict:
         ({"message": -1}, r"must be an int in 0 ... 2047"),
         ({"message": 3.5}, r"\['message'\] must be an int"),
         ({"colour": 1}, "must be a dict with keys \\['speed', 'message'\\]"),
+        ({"speed": "5"}, r"\['speed'\] must be a number or an array of shape \(1,\), got '5'"),
+        ({"speed": np.zeros((1, 1))}, r"\['speed'\] must be a number or an array of shape \(1,\)"),
+        ({"speed": True}, r"\['speed'\] must be a number"),
+        ({"message": True}, r"\['message'\] must be an int, got True"),
+        ({"message": "3"}, r"\['message'\] must be an int, got '3'"),
     ],
 )
 def test_out_of_space_actions(override: dict, match: str) -> None:
@@ -72,6 +77,24 @@ def test_bad_colour_and_flat_actions() -> None:
         flat.step({a: np.array([0.0, 2048.0]) for a in flat.agents})
     with pytest.raises(ValueError, match=r"\[0\] \(speed\) must be a finite number"):
         flat.step({a: np.array([np.inf, 0.0]) for a in flat.agents})
+    with pytest.raises(ValueError, match=r"must be an array of 2 numbers"):
+        flat.step({a: np.array(["1", "2"]) for a in flat.agents})
+    with pytest.raises(ValueError, match=r"must be an array of 2 numbers"):
+        flat.step({a: np.array([True, False]) for a in flat.agents})
+
+
+def test_clip_actions_clips_speeds_and_messages_to_their_bounds() -> None:
+    env = DistributeEnv(clip_actions=True, motor_noise=False)
+    env.reset(seed=0, options={"gaps": [8.0] * 4})
+    x = env.state_dict()["positions"][2, 0]
+    env.step(_distribute_actions(env, speed=np.array([17.5], np.float32), message=2047))
+    assert env.state_dict()["positions"][2, 0] - x == pytest.approx(1.66, abs=1e-4)
+    flat = DistributeEnv(flat_action=True, clip_actions=True)
+    flat.reset(seed=0)
+    flat.step({a: np.array([-20.0, 3000.0]) for a in flat.agents})
+    assert flat.state_dict()["messages"][1:-1].tolist() == [2047] * 3
+    with pytest.raises(ValueError, match=r"\[0\] \(speed\) must be a finite number"):
+        flat.step({a: np.array([np.nan, 0.0]) for a in flat.agents})
 
 
 def test_unknown_missing_and_finished_agents() -> None:

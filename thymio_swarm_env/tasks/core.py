@@ -393,3 +393,14 @@ class RowsCore:
         low = np.concatenate([np.full(w * n_max, lo) for _, w, lo, _ in STATE_FIELDS]).astype(np.float32)
         high = np.concatenate([np.full(w * n_max, hi) for _, w, _, hi in STATE_FIELDS]).astype(np.float32)
         return low, high
+
+
+def split_state(state: np.ndarray, n_max: int) -> dict[str, np.ndarray]:
+    """The named fields of `state()` vectors (..., 8 n_max): (..., n_max, 2) for ``positions``,
+    (..., n_max) for the others."""
+    out, start = {}, 0
+    for name, width, _, _ in STATE_FIELDS:
+        part = state[..., start : start + width * n_max]
+        out[name] = part.reshape(*state.shape[:-1], n_max, width) if width > 1 else part
+        start += width * n_max
+    return out
