@@ -28,7 +28,9 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from ..rollout import Policy
 from ..tasks import TASK_RULES
 from ..tasks.arguments import check_choice
-from ..tasks.core import RowsCore
+from ..tasks.colour import counting_protocol
+from ..tasks.core import RowsCore, split_state
+from ..tasks.distribute import manual_distribute_speed, omniscient_distribute_speed
 from ..tasks.rows import AGENT_PREFIX, RowSpec, agent_name
 from .pettingzoo import OBSERVATION_HIGH, OBSERVATION_KEYS, ColourEnv, DistributeEnv, ThymioRowEnv
 
@@ -389,4 +391,75 @@ class TorchRLPolicy:
                 target = action.get(field)
                 target[rows] = _stack(target, [actions[a][field] for a in task.agents])
         td.set((self.group, "action"), action)
+        return td
+
+
+class VecControllerPolicy:
+    """A task's controller as a torchrl policy (``td -> td``) for `make_vec_env`, over all rows at once.
+
+    ``"omniscient"`` reads the true poses, goals and goal colours from ``"state"``; ``"manual"``
+    reads the agents' observations only, plus N (from ``"state"``'s ``present``) for the counting
+    protocol of task "colour", as in the thesis. Messages are 0 except for the counting protocol.
+    Absent agents (variable N) get zero actions.
+
+    Args:
+        env: the vector env (its task, action format and row size).
+        controller: "omniscient" or "manual".
+        sensing: for the manual "distribute" controller: "prox_values", "prox_comm" or "all_sensors".
+    """
+
+    def __init__(self, env: ThymioVecEnv, controller: Literal["omniscient", "manual"] = "omniscient", sensing: str = "all_sensors") -> None:
+        self.controller = check_choice("controller", controller, ("omniscient", "manual"))
+        self.sensing = check_choice("sensing", sensing, ("prox_values", "prox_comm", "all_sensors"))
+        if (env.task, controller) == ("colour", "manual") and env.core.end_message != 1:
+            raise ValueError(f"the manual colour controller needs end_message=1 (the ends start the count), got {env.core.end_message}")
+        self.env = env
+
+    def actions(self, td: TensorDictBase) -> np.ndarray:
+        """The controller's actions (B, M-2, 2) for the rows of `td`, in the task's field order."""
+        env = self.env
+        n_max = env.core.n_max
+        state = split_state(td.get("state").detach().cpu().numpy().astype(np.float64), n_max)
+        shape = state["present"][..., 1:-1].shape
+        present = state["present"][..., 1:-1] > 0
+        first, message = np.zeros(shape), np.zeros(shape)
+        if env.task == "distribute" and self.controller == "omniscient":
+            inner = np.s_[..., 1:-1, :]
+            first = omniscient_distribute_speed(state["positions"][inner], state["angles"][..., 1:-1], state["goals"][..., 1:-1])
+        elif env.task == "colour" and self.controller == "omniscient":
+            first = state["goal_colours"][..., 1:-1]
+        else:
+            obs = self._observations(td)
+            if env.task == "distribute":
+                flat = lambda a: a.reshape(-1, a.shape[-1])
+                first = manual_distribute_speed(flat(obs["prox_values"]), flat(obs["prox_comm"]), self.sensing).reshape(shape)
+            else:
+                n = state["present"].sum(-1, keepdims=True).astype(np.int64)
+                first, message = counting_protocol(obs["messages"][..., 0], obs["messages"][..., 1], np.broadcast_to(n, shape))
+        return np.where(present[..., None], np.stack([first, message], axis=-1), 0.0)
+
+    def _observations(self, td: TensorDictBase) -> dict[str, np.ndarray]:
+        observation = td.get((GROUP, "observation"))
+        if self.env.flat_observation:
+            flat = observation.detach().cpu().numpy().astype(np.float64)
+            return dict(zip(OBSERVATION_KEYS, np.split(flat, [7, 14], axis=-1)))
+        return {k: observation.get(k).detach().cpu().numpy().astype(np.float64) for k in OBSERVATION_KEYS}
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        values = self.actions(td)
+        env = self.env
+        if env.flat_action:
+            action = torch.as_tensor(values, dtype=torch.float32, device=td.device)
+        else:
+            fields = env.core.rules.ACTION_FIELDS
+            action = TensorDict(
+                {
+                    f.name: torch.as_tensor(values[..., i], dtype=torch.int64)
+                    if f.discrete
+                    else torch.as_tensor(values[..., i : i + 1], dtype=torch.float32)
+                    for i, f in enumerate(fields)
+                },
+                batch_size=values.shape[:-1],
+            )
+        td.set((GROUP, "action"), action)
         return td
