@@ -1,8 +1,8 @@
 """Demonstration collection speed: seconds per 1000 runs of 40 steps with the omniscient expert.
 
 Compares torchrl's `PettingZooWrapper` over one row (``env.rollout``, the baseline the issue
-mentions) with `imitation.batched_env.RowsEnv`, which steps many rows in one world, under a torchrl
-`Collector` for several batch sizes; and times `imitation.collect.collect` end to end (simulation,
+mentions) with `make_vec_env`, which steps many rows in one world, under a torchrl `Collector` for
+several batch sizes; and times `imitation.collect.collect` end to end (simulation,
 memory-mapped writes, checksum) for a full 1000-run dataset, in one process and in two, with the
 default 100 rows per world and with 250: as the thesis recorded them (each run until it is solved,
 the default for task "distribute") and as whole 40-step episodes. The original code needed
@@ -30,17 +30,18 @@ import torch
 from results_file import write_results
 from torchrl.collectors import Collector
 
-from imitation.batched_env import RowConfig, RowsEnv
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig
 from imitation.experts import omniscient_distribute
+from imitation.rollouts import RobotPolicy, make_env
 from thymio_swarm_env import OmniscientDistribute
+from thymio_swarm_env.tasks.rows import RowSpec
 from thymio_swarm_env.torchrl_adapter import TorchRLPolicy, make_torchrl_env
 
 STEPS = 40
 
 
-def pettingzoo_wrapper(rows: RowConfig, runs: int) -> float:
+def pettingzoo_wrapper(rows: RowSpec, runs: int) -> float:
     """Seconds per 1000 runs with torchrl's PettingZooWrapper, one row at a time."""
     env = make_torchrl_env("distribute", n_robots=rows.n_robots, avg_gap=rows.avg_gap, max_cycles=STEPS,
                            terminate_when_solved=False)  # fmt: skip
@@ -52,11 +53,11 @@ def pettingzoo_wrapper(rows: RowConfig, runs: int) -> float:
     return (time.perf_counter() - start) / runs * 1000
 
 
-def rows_env(rows: RowConfig, batch_rows: int, runs: int) -> float:
-    """Seconds per 1000 runs with RowsEnv under a torchrl Collector."""
-    env = RowsEnv("distribute", rows, batch_rows, seed=0, max_steps=STEPS)
+def rows_env(rows: RowSpec, batch_rows: int, runs: int) -> float:
+    """Seconds per 1000 runs with the vector env (and its per-robot record) under a torchrl Collector."""
+    env = make_env("distribute", rows, batch_rows, seed=0, max_steps=STEPS)
     batches = max(1, runs // batch_rows)
-    collector = Collector(env, omniscient_distribute(), frames_per_batch=batch_rows * STEPS,
+    collector = Collector(env, RobotPolicy(omniscient_distribute(), env), frames_per_batch=batch_rows * STEPS,
                           total_frames=batches * batch_rows * STEPS, auto_register_policy_transforms=False)  # fmt: skip
     start = time.perf_counter()
     for _ in collector:
@@ -66,7 +67,7 @@ def rows_env(rows: RowConfig, batch_rows: int, runs: int) -> float:
     return seconds / (batches * batch_rows) * 1000
 
 
-def collect_seconds(rows: RowConfig, workers: int, batch_rows: int, stop: bool, repeats: int) -> float:
+def collect_seconds(rows: RowSpec, workers: int, batch_rows: int, stop: bool, repeats: int) -> float:
     """Median seconds of `collect` for a fresh 1000-run dataset."""
     config = DatasetConfig("distribute", rows, runs=1000, seed=0, batch_rows=batch_rows, stop_when_done=stop)
     times = []
@@ -92,12 +93,12 @@ def main() -> None:
     results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
                "torch": torch.__version__, "repeats": args.repeats, "rows": []}  # fmt: skip
     print(f"{'rows':<16}{'method':<44}{'s / 1000 runs':>14}")
-    for rows in (RowConfig(5, 8.0), RowConfig(8, 8.0), RowConfig((5, 10), (5, 24))):
+    for rows in (RowSpec(5, 8.0), RowSpec(8, 8.0), RowSpec((5, 10), (5, 24))):
         timings = {}
         if not args.quick:
             timings["PettingZooWrapper, 1 row"] = pettingzoo_wrapper(rows, max(10, args.runs // 10))
             for b in (1, 10, 100, 250):
-                timings[f"RowsEnv + Collector, {b} rows"] = rows_env(rows, b, max(args.runs, b))
+                timings[f"make_vec_env + Collector, {b} rows"] = rows_env(rows, b, max(args.runs, b))
         for stop, workers, batch_rows in itertools.product((True, False), (1, 2), (100, 250)):
             label = f"collect() {'until solved' if stop else 'whole'}, b{batch_rows}, {workers} proc."
             timings[label] = collect_seconds(rows, workers, batch_rows, stop, args.repeats)

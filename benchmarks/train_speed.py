@@ -22,10 +22,10 @@ from pathlib import Path
 import torch
 from results_file import write_results
 
-from imitation.batched_env import RowConfig
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.training import PRESETS, TrainConfig, train
+from thymio_swarm_env.tasks.rows import RowSpec
 
 
 def main() -> None:
@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=5, help="epochs timed per thesis network (default 5)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    rows = RowConfig(5, 8.0)
+    rows = RowSpec(5, 8.0)
     results = []
     with tempfile.TemporaryDirectory() as root:
         # The fast preset's demonstrations record whole episodes, the thesis presets' stop once

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from imitation.batched_env import RowConfig
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.evaluation import (
@@ -26,6 +25,7 @@ from imitation.evaluation import (
 )
 from imitation.models import load_model
 from imitation.training import TrainConfig, train
+from thymio_swarm_env.tasks.rows import RowSpec
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--runs", type=int, default=200)
@@ -36,7 +36,7 @@ args = parser.parse_args()
 torch.set_num_threads(1)
 
 # Colour demonstrations run the full 40 steps (nothing to stop early: the robots never move).
-rows = RowConfig(n_robots=args.n_robots, avg_gap=(5, 24))
+rows = RowSpec(n_robots=args.n_robots, avg_gap=(5, 24))
 dataset = load_dataset(collect(DatasetConfig("colour", rows, runs=args.runs, seed=0), args.out / "datasets"))
 
 # BCE on P(blue) at every step of the unrolled sequence; the message stays latent.

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import torch
 
-from imitation.batched_env import RowConfig
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.evaluation import (
@@ -26,6 +25,7 @@ from imitation.evaluation import (
 from imitation.export import export_onnx
 from imitation.models import load_model
 from imitation.training import TrainConfig, sequence_samples, train
+from thymio_swarm_env.tasks.rows import RowSpec
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--runs", type=int, default=300)
@@ -37,7 +37,7 @@ parser.add_argument("--out", type=Path, default=Path("runs/examples/communicatio
 args = parser.parse_args()
 torch.set_num_threads(1)
 
-rows = RowConfig(n_robots=5, avg_gap=8.0)
+rows = RowSpec(n_robots=5, avg_gap=8.0)
 dataset = load_dataset(
     collect(DatasetConfig("distribute", rows, runs=args.runs, seed=0), args.out / "datasets")
 )

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from imitation.batched_env import RowConfig
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.evaluation import (
@@ -26,6 +25,7 @@ from imitation.evaluation import (
 )
 from imitation.models import load_model
 from imitation.training import TrainConfig, train
+from thymio_swarm_env.tasks.rows import RowSpec
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--runs", type=int, default=300, help="demonstration runs")
@@ -38,7 +38,7 @@ torch.set_num_threads(1)
 
 # 1. Demonstrations: N = 5 robots, the omniscient expert, every run on its own seeded row. The
 #    dataset is a folder of memory-mapped tensors; a second run of this script reuses it.
-rows = RowConfig(n_robots=5, avg_gap=args.avg_gap)
+rows = RowSpec(n_robots=5, avg_gap=args.avg_gap)
 dataset = load_dataset(
     collect(DatasetConfig("distribute", rows, runs=args.runs, seed=0), args.out / "datasets")
 )

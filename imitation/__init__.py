@@ -1,7 +1,7 @@
 """Imitation learning of communication-aware Thymio II controllers (SPEC section 5).
 
-The pipeline: `collect` demonstrations of an expert with a torchrl collector over a batched
-environment of many rows (`imitation.batched_env`, `imitation.collect`), store them as
+The pipeline: `collect` demonstrations of an expert on the vector env of many rows,
+`thymio_swarm_env.make_vec_env` (`imitation.rollouts`, `imitation.collect`), store them as
 memory-mapped tensordicts (`imitation.dataset`; what a network reads: `imitation.features`), `train` the distributed, communication and colour networks by behavioural
 cloning (`imitation.models`, `imitation.training`), `evaluate` them in closed loop on the same
 initial rows as the experts (`imitation.evaluation`), and `reproduce` the thesis's experiment grid

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import torch
 
-from .batched_env import RowConfig
+from thymio_swarm_env.tasks.rows import RowSpec
+
 from .collect import collect
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
@@ -45,8 +46,8 @@ def _int_or_range(text: str, name: str, integer: bool) -> int | float | tuple[in
         ) from None
 
 
-def _rows(args: argparse.Namespace) -> RowConfig:
-    return RowConfig(args.n_robots, args.avg_gap)
+def _rows(args: argparse.Namespace) -> RowSpec:
+    return RowSpec(args.n_robots, args.avg_gap)
 
 
 def _add_rows(p: argparse.ArgumentParser) -> None:

@@ -1,4 +1,4 @@
-"""Collecting demonstration datasets (see `imitation.dataset` for the format) with a torchrl `Collector`.
+"""Collecting demonstration datasets (see `imitation.dataset` for the format) on `make_vec_env`.
 
 Collection runs in chunks of `batch_rows` runs, each written atomically into `<name>.partial/`, so an
 interrupted collection resumes where it stopped (it collects whichever chunks are missing); the
@@ -15,7 +15,7 @@ import os
 import queue as queue_module
 import shutil
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +23,9 @@ import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
-from .batched_env import RowsEnv
 from .dataset import DatasetConfig, load_dataset, write_dataset
 from .experts import end_payload, expert_policy
+from .rollouts import RobotPolicy, make_env, rollout_records
 
 #: `collect` uses at most this many processes unless told otherwise (the gain flattens beyond).
 MAX_DEFAULT_WORKERS = 2
@@ -92,17 +92,15 @@ def _collect_chunks(
     """Simulate and write the given chunks; `report(k, runs)` after each chunk is on disk.
 
     A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
-    chunks over processes gives the same data. Consecutive chunks share one environment and one
-    torchrl `Collector`; each episode of the environment is one chunk. With `stop_when_done` the
-    episode ends once every row of the chunk has been solved, and the steps it did not simulate are
-    padded as not recorded.
+    chunks over processes gives the same data. Consecutive chunks share one vector env, whose rows
+    are the chunk's runs: each episode of the env (all rows reset at once) is one chunk. With
+    `stop_when_done` a row terminates once solved and the episode ends once every row of the chunk
+    has been; the steps it did not simulate are padded as not recorded.
     """
-    from torchrl.collectors import Collector
-
     size = min(config.batch_rows, config.runs)
     groups = np.split(np.asarray(chunks), np.flatnonzero(np.diff(chunks) != 1) + 1) if chunks else []
     for group in groups:
-        env = RowsEnv(
+        env = make_env(
             config.task,
             config.rows,
             size,
@@ -112,36 +110,15 @@ def _collect_chunks(
             end_payload=end_payload(config.task, config.controller),
             terminate_when_solved=config.stop_when_done,
         )
-        # Episodes that may end early are polled a step at a time (measured: no slower per step).
-        steps_per_batch = 1 if config.stop_when_done else config.max_steps
-        collector = Collector(
-            env,
-            expert_policy(config.task, config.controller),
-            frames_per_batch=size * steps_per_batch,
-            total_frames=-1,
-            auto_register_policy_transforms=False,
-        )
-        try:
-            episodes = _episodes(iter(collector))
-            for k in group.tolist():
-                entries = _record(next(episodes), config)[: config.runs - k * size]
-                tmp = partial / f"tmp_{k:05d}"
-                shutil.rmtree(tmp, ignore_errors=True)
-                entries.memmap_(tmp)
-                tmp.rename(partial / f"chunk_{k:05d}")
-                report(k, len(entries))
-        finally:
-            collector.shutdown()
-
-
-def _episodes(batches: Iterator[TensorDict]) -> Iterator[TensorDict]:
-    """Join a collector's batches (rows, steps) into whole episodes of all rows, which end together."""
-    parts: list[TensorDict] = []
-    for batch in batches:
-        parts.append(batch)
-        if bool(batch["next", "done"][:, -1].all()):
-            yield torch.cat(parts, dim=1) if len(parts) > 1 else batch
-            parts = []
+        policy = RobotPolicy(expert_policy(config.task, config.controller), env)
+        for k in group.tolist():
+            states, _ = rollout_records(env, policy, config.max_steps, stop_when_solved=config.stop_when_done)
+            entries = _record(states, config)[: config.runs - k * size]
+            tmp = partial / f"tmp_{k:05d}"
+            shutil.rmtree(tmp, ignore_errors=True)
+            entries.memmap_(tmp)
+            tmp.rename(partial / f"chunk_{k:05d}")
+            report(k, len(entries))
 
 
 def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Queue) -> None:

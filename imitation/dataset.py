@@ -31,9 +31,10 @@ import torch
 from tensordict import TensorDict
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks.rows import RowSpec
 
-from .batched_env import DEFAULT_MAX_STEPS, TASKS, RowConfig
 from .experts import CONTROLLERS
+from .rollouts import DEFAULT_MAX_STEPS, TASKS
 
 #: Version 2: the steps of a run after it is solved are padded, not simulated (with stop_when_done);
 #: version 1 held the simulated state there. Versions are not read across: collect again.
@@ -63,7 +64,7 @@ class DatasetConfig:
     """
 
     task: Literal["distribute", "colour"]
-    rows: RowConfig = field(default_factory=RowConfig)
+    rows: RowSpec = field(default_factory=RowSpec)
     controller: Literal["omniscient", "manual"] = "omniscient"
     runs: int = 1000
     seed: int = 0
@@ -107,7 +108,7 @@ class DatasetConfig:
     @classmethod
     def from_json(cls, d: dict) -> DatasetConfig:
         """Inverse of `to_json`."""
-        rows = RowConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rows"].items()})
+        rows = RowSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rows"].items()})
         return cls(**{**d, "rows": rows})
 
 

@@ -15,10 +15,12 @@ from scipy import stats
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
+from thymio_swarm_env.tasks.rows import RowSpec
+
 from . import experts
-from .batched_env import DEFAULT_MAX_STEPS, RowConfig, RowsEnv
 from .experts import end_payload
 from .models import ColourNet, DistributedNet, deploy, needs_random_start
+from .rollouts import DEFAULT_MAX_STEPS, RobotPolicy, make_env, rollout_records
 from .training import distributed_samples, sequence_samples
 
 CONTROLLER_NAMES = ("omniscient", "manual", "distributed", "communication", "colour")
@@ -40,7 +42,8 @@ PERCENTILES = (10, 25, 50, 75, 90)
 
 @dataclass(frozen=True)
 class Controller:
-    """A controller ready to run in `RowsEnv`: its policy and how the environment must start it."""
+    """A controller ready to run on the vector env: its per-robot policy (`imitation.rollouts`) and
+    how the environment must start it."""
 
     name: str
     policy: TensorDictModule
@@ -70,13 +73,12 @@ def make_controller(
 def closed_loop(
     controller: Controller,
     task: str,
-    rows: RowConfig,
+    rows: RowSpec,
     runs: int,
     seed: int,
     *,
     max_steps: int = DEFAULT_MAX_STEPS,
     batch_rows: int = 100,
-    n_max: int | None = None,
 ) -> TensorDict:
     """Run `controller` on `runs` rows (the same rows for the same seed) for `max_steps` steps.
 
@@ -89,11 +91,10 @@ def closed_loop(
     chunk = min(batch_rows, runs)
     parts = []
     for first in range(0, runs, chunk):
-        env = RowsEnv(task, rows, chunk, seed, first_run=first, max_steps=max_steps, n_max=n_max,
-                      end_payload=controller.end_payload, initial_message=controller.initial_message)  # fmt: skip
-        with torch.no_grad():
-            td = env.rollout(max_steps, controller.policy, break_when_any_done=False)
-        states = torch.cat([td.select(*STATE_KEYS), td["next"].select(*STATE_KEYS)[:, -1:]], dim=1)
+        env = make_env(task, rows, chunk, seed, first_run=first, max_steps=max_steps,
+                       end_payload=controller.end_payload, initial_message=controller.initial_message)  # fmt: skip
+        td, after = rollout_records(env, RobotPolicy(controller.policy, env), max_steps)
+        states = torch.cat([td.select(*STATE_KEYS), after.select(*STATE_KEYS)[:, -1:]], dim=1)
         action_keys = [k for k in ("speed", "colour", "message", "p_blue") if k in td.keys()]  # noqa: SIM118 (a TensorDict iterates its batch)
         for key in action_keys:
             last = torch.full_like(td[key][:, :1], -1 if key == "colour" else 0)

@@ -1,5 +1,5 @@
-"""Expert controllers as torchrl policies (`TensorDictModule`s) over `RowsEnv` observations, and the
-choice of expert for a task."""
+"""Expert controllers as torchrl policies (`TensorDictModule`s) over the per-robot view of the vector
+env (`imitation.rollouts`), and the choice of expert for a task."""
 
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ def manual_colour() -> TensorDictModule:
 
 
 def expert_policy(task: str, controller: str):
-    """The expert as a torchrl policy module for `RowsEnv`."""
+    """The expert as a per-robot policy module (`imitation.rollouts.RobotPolicy` runs it)."""
     if controller == "omniscient":
         return omniscient_distribute() if task == "distribute" else omniscient_colour()
     return manual_distribute() if task == "distribute" else manual_colour()

@@ -242,7 +242,8 @@ class _Deployed(nn.Module):
 
 
 def deploy(model: nn.Module) -> TensorDictModule:
-    """The network as a policy for `RowsEnv`: reads the sensing and the received payloads (/1024),
+    """The network as a per-robot policy (`imitation.rollouts.RobotPolicy` runs it on the vector env):
+    reads the sensing and the received payloads (/1024),
     writes `speed` (or `colour` and `p_blue`) and the quantised `message` for the agents."""
     in_keys = ["prox_values", "prox_comm", "messages", "inner"]
     out_keys = ["colour", "message", "p_blue"] if isinstance(model, ColourNet) else ["speed", "message"]

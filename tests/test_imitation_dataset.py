@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from imitation.batched_env import RowConfig
 from imitation.collect import collect, default_workers
 from imitation.dataset import DatasetConfig, DatasetError, load_dataset, split_runs
+from thymio_swarm_env.tasks.rows import RowSpec
 
-CONFIG = DatasetConfig("distribute", RowConfig((5, 6), 8.0), runs=10, seed=3, batch_rows=5)
+CONFIG = DatasetConfig("distribute", RowSpec((5, 6), 8.0), runs=10, seed=3, batch_rows=5)
 
 
 @pytest.fixture(scope="module")
@@ -145,7 +145,7 @@ def test_missing_or_wrong_datasets_are_reported(dataset_path, tmp_path):
 
 def test_colour_demonstrations_run_the_full_episode(tmp_path):
     ds = load_dataset(
-        collect(DatasetConfig("colour", RowConfig(5, 8.0), runs=3, batch_rows=3), tmp_path, progress=False)
+        collect(DatasetConfig("colour", RowSpec(5, 8.0), runs=3, batch_rows=3), tmp_path, progress=False)
     )
     assert ds.data["valid"].all()
     inner = ds.data["inner"]
@@ -159,7 +159,7 @@ def test_dataset_is_the_same_for_any_number_of_workers(dataset_path, tmp_path):
     assert (two.data == one.data).all()
     assert two.meta["checksum_sha256"] == one.meta["checksum_sha256"]
     # Three chunks over two workers (shares of 2 and 1) against one process running on through all three.
-    config = DatasetConfig("distribute", RowConfig(5, 8.0), runs=7, seed=5, batch_rows=3)
+    config = DatasetConfig("distribute", RowSpec(5, 8.0), runs=7, seed=5, batch_rows=3)
     sequential = load_dataset(collect(config, tmp_path / "one", progress=False, workers=1))
     parallel = load_dataset(collect(config, tmp_path / "three", progress=False, workers=3))
     assert sequential.meta["checksum_sha256"] == parallel.meta["checksum_sha256"]

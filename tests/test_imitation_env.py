@@ -1,95 +1,96 @@
-"""The batched torchrl environment of many rows (imitation.batched_env)."""
+"""imitation.rollouts: the experts and networks run on make_vec_env, and what datasets and evaluation read back."""
+
+import hashlib
 
 import numpy as np
 import pytest
 import torch
-from torchrl.envs.utils import check_env_specs
 
-from imitation.batched_env import RowConfig, RowsEnv
-from imitation.experts import omniscient_distribute
+from imitation.collect import collect
+from imitation.dataset import DatasetConfig, load_dataset
+from imitation.experts import expert_policy
+from imitation.rollouts import RobotPolicy, make_env, rollout_records
+from thymio_swarm_env.tasks.rows import RowSpec
+
+#: sha256 over the tensors (sorted by key) of datasets that the batched env of dataset format 2
+#: collected before the task core existed (imitation.batched_env): the port keeps them bit for bit.
+FORMAT_2_DATASETS = {
+    ("distribute", "manual", (5, 7), (5, 24), 9, 1, 4): "b54f91f56d630b79d3687fd23f7fc258f713ac1a2906156db80fcc6c8fa9d8fb",
+    ("colour", "manual", (5, 8), 8.0, 6, 2, 3): "4a27acb6fcab0e13fd3e8889a816623d9eb67f550b6808b4a7b7a35caea2671d",
+}
 
 
-def test_specs_match_the_data():
-    check_env_specs(RowsEnv("distribute", RowConfig((5, 7), 8.0), 3, seed=0))
-    check_env_specs(RowsEnv("colour", RowConfig(5, (5, 24)), 2, seed=0))
+@pytest.mark.parametrize("key", list(FORMAT_2_DATASETS))
+def test_datasets_are_those_of_format_2_bit_for_bit(key: tuple, tmp_path) -> None:
+    task, controller, n, gap, runs, seed, batch = key
+    config = DatasetConfig(task, RowSpec(n, gap), controller=controller, runs=runs, seed=seed, batch_rows=batch)
+    data = load_dataset(collect(config, tmp_path, progress=False, workers=1)).data.to_tensordict().to_dict()
+    digest = hashlib.sha256()
+    for k in sorted(data):
+        digest.update(k.encode())
+        digest.update(data[k].contiguous().numpy().tobytes())
+    assert digest.hexdigest() == FORMAT_2_DATASETS[key]
 
 
-def test_rows_follow_spec_3_1():
-    rows = RowConfig(6, 13.0)
-    x = rows.draw(seed=4, run_id=2)
+def test_the_record_holds_the_drawn_rows() -> None:
+    rows = RowSpec(6, 13.0)
+    x = rows.draw(seed=4, run=2)
     gaps = np.diff(x) - 11.0
     assert len(x) == 6 and x[0] == 0.0
     assert gaps.mean() == pytest.approx(13.0) and (gaps >= 0).all()
-    env = RowsEnv("colour", rows, 1, seed=4, first_run=2)
-    td = env.reset()
-    np.testing.assert_allclose(td["position"][0, :, 0].numpy(), x, atol=1e-4)
-    np.testing.assert_allclose(td["goal"][0].numpy(), np.linspace(x[0], x[-1], 6), atol=1e-4)
-    assert td["goal_colour"][0].tolist() == [1, 1, 1, 0, 0, 0]
-    assert td["inner"][0].tolist() == [False, True, True, True, True, False]
+    td = make_env("colour", rows, 1, seed=4, first_run=2).reset()
+    robots = td["robots"]
+    np.testing.assert_allclose(robots["position"][0, :, 0].numpy(), x, atol=1e-4)
+    np.testing.assert_allclose(robots["goal"][0].numpy(), np.linspace(x[0], x[-1], 6), atol=1e-4)
+    assert robots["goal_colour"][0].tolist() == [1, 1, 1, 0, 0, 0]
+    assert robots["inner"][0].tolist() == [False, True, True, True, True, False]
+    assert td["row", "run_id"].tolist() == [2]
 
 
-def test_same_seed_same_rows_whatever_the_batch():
-    rows = RowConfig((5, 10), (5, 24))
-    small = RowsEnv("distribute", rows, 2, seed=9, first_run=3).reset()
-    big = RowsEnv("distribute", rows, 6, seed=9, first_run=0).reset()
-    torch.testing.assert_close(small["goal"], big["goal"][3:5])
-    torch.testing.assert_close(small["n_robots"], big["n_robots"][3:5])
-
-
-def test_padding_is_masked_and_rows_do_not_interact():
+def test_padding_is_masked_and_rows_do_not_interact() -> None:
     # Without noise, a row simulated in a batch of other (longer) rows reads exactly as when alone.
-    rows = RowConfig((5, 9), 8.0)
-    kwargs = {"sensor_noise": False, "motor_noise": False, "max_steps": 5}
-    alone = RowsEnv("distribute", rows, 1, seed=1, first_run=2, n_max=9, **kwargs)
-    batch = RowsEnv("distribute", rows, 4, seed=1, first_run=0, **kwargs)
-    a = alone.rollout(5, omniscient_distribute(), break_when_any_done=False)
-    b = batch.rollout(5, omniscient_distribute(), break_when_any_done=False)
+    rows = RowSpec((5, 9), 8.0)
+    kwargs = {"max_steps": 5, "sensor_noise": False, "motor_noise": False}
+    alone = make_env("distribute", rows, 1, seed=1, first_run=2, **kwargs)
+    batch = make_env("distribute", rows, 4, seed=1, first_run=0, **kwargs)
+    expert = expert_policy("distribute", "omniscient")
+    a, _ = rollout_records(alone, RobotPolicy(expert, alone), 5)
+    b, _ = rollout_records(batch, RobotPolicy(expert, batch), 5)
+    n = int(a["n_robots"][0, 0])
     for key in ("prox_values", "prox_comm", "messages", "position", "speed"):
-        torch.testing.assert_close(a[key][0], b[key][2])
+        torch.testing.assert_close(a[key][0, :, :n], b[key][2, :, :n])
     pad = ~b["mask"]
     assert pad.any(), "the batch should mix row lengths"
     for key in ("prox_values", "prox_comm", "messages", "speed"):
         assert (b[key][pad] == 0).all()
 
 
-def test_omniscient_solves_distribute():
-    env = RowsEnv("distribute", RowConfig(5, 8.0), 8, seed=0)
-    td = env.rollout(40, omniscient_distribute(), break_when_any_done=False)
-    assert td["next", "solved"][:, -1].all()
-    assert (td["next", "distance"][:, -1][td["inner"][:, 0]] < 0.1).all()
+def test_the_omniscient_expert_solves_distribute() -> None:
+    env = make_env("distribute", RowSpec(5, 8.0), 8, seed=0)
+    states, after = rollout_records(env, RobotPolicy(expert_policy("distribute", "omniscient"), env), 40)
+    assert states.batch_size == (8, 40)
+    assert after["solved"][:, -1].all()
+    assert (after["distance"][:, -1][after["inner"][:, -1]] < 0.1).all()
 
 
-def test_terminate_when_solved_ends_at_the_slowest_row():
-    rows, policy = RowConfig(5, 8.0), omniscient_distribute()
-    full = RowsEnv("distribute", rows, 8, seed=0).rollout(40, policy, break_when_any_done=False)
-    short = RowsEnv("distribute", rows, 8, seed=0, terminate_when_solved=True).rollout(40, policy)
-    solved = full["next", "solved"]
-    # The step after which every row has been solved at least once.
-    last = int((torch.cumsum(solved.long(), dim=1) > 0).all(0).float().argmax())
-    assert short.batch_size[1] == last + 1 < 40
-    assert short["next", "terminated"][:, -1].all() and not short["next", "truncated"].any()
-    assert not short["next", "done"][:, :-1].any()
+def test_stop_when_solved_ends_at_the_slowest_row() -> None:
+    rows, expert = RowSpec(5, 8.0), expert_policy("distribute", "omniscient")
+    full_env = make_env("distribute", rows, 8, seed=0)
+    full, _ = rollout_records(full_env, RobotPolicy(expert, full_env), 40)
+    short_env = make_env("distribute", rows, 8, seed=0, terminate_when_solved=True)
+    short, after = rollout_records(short_env, RobotPolicy(expert, short_env), 40, stop_when_solved=True)
+    # The step at which every row has been solved at least once.
+    last = int((torch.cumsum(full["solved"].long(), dim=1) > 0).all(0).float().argmax())
+    assert short.batch_size[1] == last < 40
+    assert after["solved"][:, -1].any() and not after["solved"][:, :-1].all(0).any()
     # Ending early changes nothing before the end.
-    torch.testing.assert_close(short["position"], full["position"][:, : last + 1])
+    torch.testing.assert_close(short["position"], full["position"][:, :last])
 
 
-def test_bad_configuration_names_the_parameter():
+def test_bad_configuration_names_the_parameter() -> None:
     with pytest.raises(ValueError, match="n_robots"):
-        RowConfig(2, 8.0)
+        RowSpec(2, 8.0)
     with pytest.raises(ValueError, match="avg_gap"):
-        RowConfig(5, -1.0)
+        RowSpec(5, -1.0)
     with pytest.raises(ValueError, match="task"):
-        RowsEnv("dance", RowConfig(), 1, seed=0)
-
-
-def test_ends_are_walls():
-    env = RowsEnv("distribute", RowConfig(5, 2.0), 2, seed=0, max_steps=20)
-    td = env.reset()
-    start = td["position"][..., 0].clone()
-    for _ in range(20):
-        td["speed"] = torch.full(td["goal"].shape, -16.6)
-        td["message"] = torch.zeros(td["goal"].shape, dtype=torch.int64)
-        td = env.step(td)["next"]
-    ends = ~td["inner"] & td["mask"]
-    torch.testing.assert_close(td["position"][..., 0][ends], start[ends])
-    assert (td["position"][..., 0][td["inner"]] < start[td["inner"]]).all()
+        make_env("dance", RowSpec(), 1, seed=0)

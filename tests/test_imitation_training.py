@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from imitation.batched_env import RowConfig
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.evaluation import (
@@ -21,8 +20,9 @@ from imitation.evaluation import (
 )
 from imitation.models import load_model, make_model
 from imitation.training import TrainConfig, train
+from thymio_swarm_env.tasks.rows import RowSpec
 
-ROWS = RowConfig(5, 8.0)
+ROWS = RowSpec(5, 8.0)
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..batched_env import RowConfig
+from thymio_swarm_env.tasks.rows import RowSpec
+
 from ..dataset import DatasetConfig
 from ..features import INPUTS
 
@@ -21,7 +22,7 @@ class Experiment:
     name: str
     model: str
     input: str
-    rows: RowConfig
+    rows: RowSpec
 
     @property
     def task(self) -> str:
@@ -40,11 +41,11 @@ def _grid() -> dict[str, Experiment]:
         for i, gap in enumerate((8, 13, 24)):
             k = 3 * j + i + 1
             for prefix, model in (("d", "distributed"), ("c", "communication")):
-                grid[f"{prefix}{k}"] = Experiment(f"{prefix}{k}", model, input_name, RowConfig(5, float(gap)))
+                grid[f"{prefix}{k}"] = Experiment(f"{prefix}{k}", model, input_name, RowSpec(5, float(gap)))
     # Table 2: all_sensors, rows avg_gap 8 / 20 / variable, columns N 5 / 8 / variable; colour v1 ... v9.
     for j, n in enumerate((5, 8, VARIABLE_N)):
         for i, gap in enumerate((8.0, 20.0, VARIABLE_GAP)):
-            rows = RowConfig(n, gap)
+            rows = RowSpec(n, gap)
             k = 3 * j + i
             grid[f"d{10 + k}"] = Experiment(f"d{10 + k}", "distributed", "all_sensors", rows)
             grid[f"c{10 + k}"] = Experiment(f"c{10 + k}", "communication", "all_sensors", rows)

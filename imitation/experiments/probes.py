@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..batched_env import ROW_STRIDE_Y_CM, RowConfig
+from thymio_swarm_env.tasks.rows import ROW_STRIDE_Y_CM, RowSpec
+
 from ..evaluation import closed_loop, distance_over_time_final, make_controller, wrong_colours
 from ..features import sensing
 from ..models import DistributedNet
@@ -22,7 +23,7 @@ def scaling(exp: Experiment, model: torch.nn.Module, preset: Preset, seed: int) 
         )
         finals = []
         for n in preset.scaling_ns:
-            rows = RowConfig(n, VARIABLE_GAP)
+            rows = RowSpec(n, VARIABLE_GAP)
             td = closed_loop(ctrl, exp.task, rows, preset.scaling_runs, seed)
             if exp.task == "distribute":
                 finals.append(float(np.median(distance_over_time_final(td))))

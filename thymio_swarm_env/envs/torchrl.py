@@ -54,7 +54,9 @@ def make_vec_env(
             max_cycles, sensor_noise, motor_noise, end_message, flat_observation, flat_action,
             terminate_when_solved, clip_actions, and reward for "distribute"; and two of the
             vector env's own: first_run (run of row 0's first reset, 0) and initial_message
-            ("zero" or "random": what the agents broadcast before the first observation).
+            ("zero" or "random": what the agents broadcast before the first observation), and
+            record_robots (add the privileged per-robot record "robots" (B, M) and "row" (B,) that
+            demonstrations keep, docs/vec_env.md).
     """
     check_choice("task", task, tuple(TASKS))
     return ThymioVecEnv(task, num_envs, seed=seed, device=device, **kwargs)
@@ -89,6 +91,7 @@ class ThymioVecEnv(EnvBase):
         reward: Literal["progress", "distance"] | None = None,
         first_run: int = 0,
         initial_message: Literal["zero", "random"] = "zero",
+        record_robots: bool = False,
     ) -> None:
         check_choice("task", task, tuple(TASKS))
         if reward is not None and task != "distribute":
@@ -113,6 +116,7 @@ class ThymioVecEnv(EnvBase):
         self.flat_observation = bool(flat_observation)
         self.flat_action = bool(flat_action)
         self.clip_actions = bool(clip_actions)
+        self.record_robots = bool(record_robots)
         self.variable = rows.variable
         self.n_agents = self.core.n_agents
         self.agent_names = [agent_name(i) for i in range(1, rows.n_max - 1)]
@@ -139,10 +143,10 @@ class ThymioVecEnv(EnvBase):
         if self.variable:
             group["mask"] = Categorical(2, agents, dtype=torch.bool)
         low, high = RowsCore.state_bounds(self.core.n_max)
-        self.full_observation_spec = Composite(
-            {GROUP: Composite(group, shape=agents), "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))},
-            shape=(b,),
-        )
+        observed = {GROUP: Composite(group, shape=agents), "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))}
+        if self.record_robots:
+            observed.update(self._record_specs())
+        self.full_observation_spec = Composite(observed, shape=(b,))
         fields = self.core.rules.ACTION_FIELDS
         if self.flat_action:
             lo, hi = self.core._bounds
@@ -170,6 +174,65 @@ class ThymioVecEnv(EnvBase):
             **{GROUP: Composite(done=agent_flag, terminated=agent_flag.clone(), truncated=agent_flag.clone(), shape=agents)},
             shape=(b,),
         )
+
+    def _record_specs(self) -> dict[str, Composite]:
+        b, m = self.batch_size[0], self.core.n_max
+        robots = (b, m)
+        return {
+            "robots": Composite(
+                prox_values=Unbounded((*robots, 7)),
+                prox_comm=Unbounded((*robots, 7)),
+                messages=Unbounded((*robots, 2), dtype=torch.int64),
+                position=Unbounded((*robots, 2)),
+                angle=Unbounded(robots),
+                goal=Unbounded(robots),
+                distance=Unbounded(robots),
+                goal_colour=Unbounded(robots, dtype=torch.int64),
+                index=Unbounded(robots, dtype=torch.int64),
+                mask=Categorical(2, robots, dtype=torch.bool),
+                inner=Categorical(2, robots, dtype=torch.bool),
+                shape=robots,
+            ),
+            "row": Composite(
+                n_robots=Unbounded((b,), dtype=torch.int64),
+                run_id=Unbounded((b,), dtype=torch.int64),
+                step=Unbounded((b,), dtype=torch.int64),
+                solved=Categorical(2, (b,), dtype=torch.bool),
+                shape=(b,),
+            ),
+        }
+
+    def _record(self) -> dict[str, TensorDict]:
+        """The privileged per-robot record of every row (``record_robots=True``): what demonstrations
+        and closed-loop evaluation keep, for all M robot slots, ends and padding included."""
+        core = self.core
+        b, m = self.batch_size[0], core.n_max
+        w = core.world
+        # Copies: the core updates its arrays in place.
+        f32 = lambda x: torch.from_numpy(np.array(x, dtype=np.float32))
+        i64 = lambda x: torch.from_numpy(np.array(x, dtype=np.int64))
+        robots = TensorDict(
+            {
+                "prox_values": f32(core.prox_values),
+                "prox_comm": f32(core.prox_comm),
+                "messages": i64(core.messages),
+                "position": f32(core.positions()),
+                # Unwrapped, as the simulator has it (the state wraps it to [-pi, pi)).
+                "angle": f32(np.where(core.mask, w.angles[core.flat], 0.0)),
+                "goal": f32(core.goals),
+                "distance": f32(core.distances),
+                "goal_colour": i64(core.goal_colours),
+                "index": i64(np.where(core.mask, np.arange(m)[None, :], 0)),
+                "mask": torch.from_numpy(core.mask.copy()),
+                "inner": torch.from_numpy(core.inner.copy()),
+            },
+            batch_size=(b, m),
+        )
+        row = TensorDict(
+            {"n_robots": i64(core.n), "run_id": i64(core.run_id), "step": i64(core.steps), "solved": torch.from_numpy(core.solved.copy())},
+            batch_size=(b,),
+        )
+        return {"robots": robots, "row": row}
 
     # ------------------------------------------------------------------ torchrl API
     def _set_seed(self, seed: int | None) -> None:
@@ -256,6 +319,8 @@ class ThymioVecEnv(EnvBase):
             {GROUP: TensorDict(group, batch_size=(b, a)), "state": as_f(core.state()), "done": done, "terminated": terminated, "truncated": truncated},
             batch_size=(b,),
         )
+        if self.record_robots:
+            out.update(self._record())
         return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
 
 

@@ -318,7 +318,10 @@ class RowsCore:
         low, high = self._bounds
         present = self.agent_mask[..., None]
         if clip:
-            values = np.where(np.isnan(values), values, np.clip(values, low, high))
+            # To the exact bounds (16.6, not float32's 16.6000004), as the motors clamp.
+            exact_low = np.array([f.low for f in self.rules.ACTION_FIELDS], dtype=float)
+            exact_high = np.array([f.high for f in self.rules.ACTION_FIELDS], dtype=float)
+            values = np.where(np.isnan(values), values, np.clip(values, exact_low, exact_high))
         bad = present & (~np.isfinite(values) | (values < low) | (values > high))
         if bad.any():
             return values, tuple(int(i) for i in np.argwhere(bad)[0])

@@ -87,9 +87,11 @@ class RowSpec:
     def __post_init__(self) -> None:
         low, high = int_range("n_robots", self.n_robots, 3)
         g_low, g_high, drawn = gap_range(self.avg_gap)
-        # Normalised forms: a range of equal ends stays a range (it is drawn, which uses the generator).
-        object.__setattr__(self, "n_robots", (low, high) if _is_pair(self.n_robots) else low)
-        object.__setattr__(self, "avg_gap", (int(g_low), int(g_high)) if drawn else g_low)
+        # Ranges become tuples of ints (a range of equal ends stays a range: it is drawn, which uses
+        # the generator); single values stay as given, so that a configuration reads back the same.
+        object.__setattr__(self, "n_robots", (low, high) if _is_pair(self.n_robots) else int(low))
+        if drawn:
+            object.__setattr__(self, "avg_gap", (int(g_low), int(g_high)))
 
     @property
     def n_max(self) -> int:
