@@ -11,7 +11,8 @@ from thymio_swarm_env import ColourEnv, DistributeEnv
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"n_robots": 2}, "n_robots must be >= 3"),
+        ({"n_robots": 2}, "n_robots must be an integer >= 3, got 2"),
+        ({"n_robots": (2, 5)}, "n_robots must be >= 3, with low <= high"),
         ({"n_robots": (6, 5)}, "n_robots"),
         ({"n_robots": 5.5}, "n_robots must be an int"),
         ({"n_robots": "5"}, "n_robots"),

@@ -22,6 +22,8 @@ def int_range(name: str, value: Any, minimum: int) -> tuple[int, int]:
     if len(pair) != 2 or not all(is_integral(v) for v in pair):
         raise ValueError(f"{name} must be an int >= {minimum} or a (low, high) pair of ints, got {value!r}")
     low, high = int(pair[0]), int(pair[1])
+    if pair is not value and low < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     if low < minimum or high < low:
         raise ValueError(f"{name} must be >= {minimum}, with low <= high for a range, got {value!r}")
     return low, high
