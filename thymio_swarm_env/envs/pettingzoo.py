@@ -445,6 +445,7 @@ class ThymioRowEnv(ParallelEnv):
             return None
         if self.world is None:
             raise ValueError("render() needs an episode: call reset() first")
+        # Imported here: matplotlib costs about half a second, and most envs never render.
         from ..rendering import RowRenderer
 
         if self._renderer is None:
