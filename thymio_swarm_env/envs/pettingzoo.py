@@ -147,7 +147,7 @@ class ThymioRowEnv(ParallelEnv):
 
     def _make_action_space(self) -> gymnasium.Space:
         if self.flat_action:
-            low, high = self.core._bounds
+            low, high = self.core.action_bounds
             return gymnasium.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         return gymnasium.spaces.Dict({f.name: f.space() for f in self.ACTION_FIELDS})
 

@@ -149,7 +149,7 @@ class ThymioVecEnv(EnvBase):
         self.full_observation_spec = Composite(observed, shape=(b,))
         fields = self.core.rules.ACTION_FIELDS
         if self.flat_action:
-            lo, hi = self.core._bounds
+            lo, hi = self.core.action_bounds
             action = Bounded(
                 torch.as_tensor(lo, dtype=torch.float32).expand(*agents, -1), torch.as_tensor(hi, dtype=torch.float32).expand(*agents, -1), (*agents, len(fields))
             )

@@ -11,8 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import MESSAGE_FIELD, ActionField, RowsCore, TaskRules
-from .distribute import _row_env
+from .core import MESSAGE_FIELD, ActionField, RowsCore, TaskRules, row_env
 from .rows import BLUE, LED_TABLE, RED
 
 COLOUR_FIELD = ActionField("colour", 0, BLUE, True, "(0 red, 1 blue)")
@@ -89,7 +88,7 @@ class OmniscientColour:
     """The expert of task "colour": every robot shows its goal colour from the first step. Message 0."""
 
     def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _row_env(env)
+        base = row_env(env)
         s = base.state_dict()
         inner = base.inner
         return base.make_actions(colour=s["goal_colours"][inner], message=np.zeros(len(inner), dtype=np.int64))
@@ -102,7 +101,7 @@ class ManualColour:
     """
 
     def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _row_env(env)
+        base = row_env(env)
         if base.end_message != 1:
             raise ValueError(f"ManualColour needs an env with end_message=1 (the ends start the count), got {base.end_message}")
         messages = base.observation_arrays(observations)["messages"]

@@ -24,7 +24,7 @@ on the batch it is stepped in (with noise off it does not).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import gymnasium
 import numpy as np
@@ -69,6 +69,15 @@ class ActionField:
 
 
 MESSAGE_FIELD = ActionField("message", 0, MAX_PAYLOAD, True, "payload")
+
+
+def row_env(env: Any) -> Any:
+    """The row task under `env`'s wrappers: what the PettingZoo-style controllers act on (anything
+    with the PettingZoo view's `state_dict`, `make_actions`, `observation_arrays` and `inner`)."""
+    base = getattr(env, "unwrapped", env)
+    if not all(hasattr(base, a) for a in ("state_dict", "make_actions", "observation_arrays", "inner")):
+        raise ValueError(f"env must be a thymio_swarm_env task (or a wrapper of one), got {type(base).__name__}")
+    return base
 
 
 class TaskRules:
@@ -315,7 +324,7 @@ class RowsCore:
 
         Returns the actions and, where one is out of bounds, (row, agent slot, field) of the first.
         """
-        low, high = self._bounds
+        low, high = self.action_bounds
         present = self.agent_mask[..., None]
         if clip:
             # To the exact bounds (16.6, not float32's 16.6000004), as the motors clamp.
@@ -332,9 +341,10 @@ class RowsCore:
         return values, None
 
     @property
-    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (fields,) of an action, as float32 spaces hold them."""
         fields = self.rules.ACTION_FIELDS
-        # Bounds as float32 spaces hold them, so that a sampled 16.6f passes.
+        # As float32 spaces hold them, so that a sampled 16.6f passes.
         low = np.array([f.low for f in fields], dtype=np.float32).astype(float)
         high = np.array([f.high for f in fields], dtype=np.float32).astype(float)
         return low, high

@@ -22,7 +22,7 @@ import numpy as np
 from ..sim import World
 from ..sim.robot import BACK_SENSORS, HULL_CM, MAX_WHEEL_SPEED_CM_S, SENSOR_POS_CM
 from .arguments import check_choice
-from .core import MESSAGE_FIELD, ActionField, RowsCore, TaskRules
+from .core import MESSAGE_FIELD, ActionField, RowsCore, TaskRules, row_env
 from .rows import ROW_SPACING_CM
 
 #: An inner robot closer than this to its goal has reached it (strictly).
@@ -220,19 +220,11 @@ def manual_distribute_speed(prox_values: np.ndarray, prox_comm: np.ndarray, sens
     return np.where(nothing, 0.0, np.clip(MANUAL_GAIN * e, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S))
 
 
-def _row_env(env: Any) -> Any:
-    """The row task under `env`'s wrappers (anything with the PettingZoo view's controller interface)."""
-    base = getattr(env, "unwrapped", env)
-    if not all(hasattr(base, a) for a in ("state_dict", "make_actions", "observation_arrays", "inner")):
-        raise ValueError(f"env must be a thymio_swarm_env task (or a wrapper of one), got {type(base).__name__}")
-    return base
-
-
 class OmniscientDistribute:
     """The expert of task "distribute": reads the true poses and goals from the state. Message 0."""
 
     def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _row_env(env)
+        base = row_env(env)
         s = base.state_dict()
         inner = base.inner
         speed = omniscient_distribute_speed(s["positions"][inner], s["angles"][inner], s["goals"][inner])
@@ -251,7 +243,7 @@ class ManualDistribute:
         self.sensing = check_choice("sensing", sensing, ("prox_values", "prox_comm", "all_sensors"))
 
     def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = _row_env(env)
+        base = row_env(env)
         obs = base.observation_arrays(observations)
         speed = manual_distribute_speed(obs["prox_values"], obs["prox_comm"], self.sensing)
         return base.make_actions(speed=speed, message=np.zeros(len(speed), dtype=np.int64))
