@@ -213,3 +213,32 @@ def test_out_of_range_speed_is_an_error_unless_clipped() -> None:
     values[0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="must be a finite number"):
         clipped.step(td.set(("thymio", "action"), _vec_action(clipped, values)))
+
+
+def test_partial_resets_with_variable_n_leave_the_other_rows_undisturbed() -> None:
+    # Noise off: each row's states, across its resets, are those of the PettingZoo env running the
+    # same runs alone, although a row whose N changes makes the world rebuild every row's robots.
+    from thymio_swarm_env import OmniscientDistribute
+    from thymio_swarm_env.envs.torchrl import VecControllerPolicy
+
+    kwargs = {"n_robots": (5, 8), "avg_gap": (5, 24), "sensor_noise": False, "motor_noise": False}
+    batch, steps = 3, 40
+    vec = make_vec_env("distribute", batch, seed=8, **kwargs)
+    rollout = vec.rollout(steps, VecControllerPolicy(vec), break_when_any_done=False)
+    assert rollout["next", "done"].sum(1).min() >= 2, "every row should go through several episodes"
+    expert = OmniscientDistribute()
+    for b in range(batch):
+        expected, run = [], b
+        pz = DistributeEnv(**kwargs)
+        pz.reset(seed=8)
+        while len(expected) < steps:
+            while pz.run < run:
+                pz.reset()
+            observations = None
+            expected.append(pz.state())
+            while pz.agents:
+                observations, *_ = pz.step(expert(observations, pz))
+                if pz.agents:
+                    expected.append(pz.state())
+            run += batch
+        np.testing.assert_array_equal(rollout["state"][b].numpy(), np.stack(expected[:steps]))
