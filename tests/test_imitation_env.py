@@ -12,16 +12,17 @@ from imitation.experts import expert_policy
 from imitation.rollouts import RobotPolicy, make_env, rollout_records
 from thymio_swarm_env.tasks.rows import RowSpec
 
-#: sha256 over the tensors (sorted by key) of datasets that the batched env of dataset format 2
-#: collected before the task core existed (imitation.batched_env): the port keeps them bit for bit.
-FORMAT_2_DATASETS = {
+#: sha256 over the tensors (sorted by key) of datasets that imitation's own batched env collected
+#: before the task core existed (dataset format 2; format 3 holds the same data): the port keeps
+#: them bit for bit.
+EARLIER_DATASETS = {
     ("distribute", "manual", (5, 7), (5, 24), 9, 1, 4): "b54f91f56d630b79d3687fd23f7fc258f713ac1a2906156db80fcc6c8fa9d8fb",
     ("colour", "manual", (5, 8), 8.0, 6, 2, 3): "4a27acb6fcab0e13fd3e8889a816623d9eb67f550b6808b4a7b7a35caea2671d",
 }
 
 
-@pytest.mark.parametrize("key", list(FORMAT_2_DATASETS))
-def test_datasets_are_those_of_format_2_bit_for_bit(key: tuple, tmp_path) -> None:
+@pytest.mark.parametrize("key", list(EARLIER_DATASETS))
+def test_datasets_are_those_collected_before_the_core_bit_for_bit(key: tuple, tmp_path) -> None:
     task, controller, n, gap, runs, seed, batch = key
     config = DatasetConfig(task, RowSpec(n, gap), controller=controller, runs=runs, seed=seed, batch_rows=batch)
     data = load_dataset(collect(config, tmp_path, progress=False, workers=1)).data.to_tensordict().to_dict()
@@ -29,7 +30,7 @@ def test_datasets_are_those_of_format_2_bit_for_bit(key: tuple, tmp_path) -> Non
     for k in sorted(data):
         digest.update(k.encode())
         digest.update(data[k].contiguous().numpy().tobytes())
-    assert digest.hexdigest() == FORMAT_2_DATASETS[key]
+    assert digest.hexdigest() == EARLIER_DATASETS[key]
 
 
 def test_the_record_holds_the_drawn_rows() -> None:
