@@ -235,17 +235,23 @@ class RowsCore:
         new_n[which] = [len(xs[int(r)]) for r in which]
         self.run_id[which] = runs
         full = bool(rows.all()) or self.world is None
+        move = not full and np.array_equal(new_n, self.n)
         if full:
             seed = np.random.SeedSequence([self.seed_value, int(runs[0]), b]).generate_state(1)[0]
             self.world = World(seed=seed, sensor_noise=self.sensor_noise, motor_noise=self.motor_noise)
             self.n = new_n
             self._layout()
             self._add_rows(np.arange(b), xs)
-        elif np.array_equal(new_n, self.n):
-            self._move_rows(which, xs)
-        else:
+        elif not move:
             self._rebuild(which, xs, new_n)
         self._start_rows(rows, which, runs, xs)
+        if move:
+            # Moving the robots senses the world, with the broadcasts just set: once, which is
+            # most of what a partial reset costs.
+            self._move_rows(which, xs)
+        else:
+            self.world.sense()
+        self._finish_rows(rows, which)
 
     def _row_positions(self, row: int, x: np.ndarray) -> np.ndarray:
         return np.column_stack([x, np.full(len(x), self._row_y[row])])
@@ -309,7 +315,9 @@ class RowsCore:
             tx[agents] = (rng.uniform(0.0, 1.0, int(agents.sum())) * 1024).astype(np.int64)
         w.comm_tx[self.flat[reset_mask]] = tx[reset_mask]
         w.led_top[self.flat[reset_mask]] = LED_TABLE[self.colours[reset_mask]]
-        w.sense()
+
+    def _finish_rows(self, rows: np.ndarray, which: np.ndarray) -> None:
+        """Episode counters and the first observation of the rows just reset, after the sensing."""
         self.steps[which] = 0
         self.rewards[which] = 0.0
         self.terminated[which] = False
