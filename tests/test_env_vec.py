@@ -242,3 +242,16 @@ def test_partial_resets_with_variable_n_leave_the_other_rows_undisturbed() -> No
                     expected.append(pz.state())
             run += batch
         np.testing.assert_array_equal(rollout["state"][b].numpy(), np.stack(expected[:steps]))
+
+
+def test_the_counting_protocol_colours_every_row_in_floor_n_minus_1_over_2_steps() -> None:
+    # The hand-written colour controller over all rows at once (docs/controllers.md: exactly
+    # floor((N - 1) / 2) steps with every robot hearing both neighbours).
+    from thymio_swarm_env.envs.torchrl import VecControllerPolicy
+
+    vec = make_vec_env("colour", 12, seed=1, n_robots=(5, 10), end_message=1)
+    rollout = vec.rollout(6, VecControllerPolicy(vec, "manual"), break_when_any_done=False)
+    n = rollout["state"][:, 0].numpy()[:, -vec.core.n_max :].sum(1)
+    first_end = rollout["next", "terminated"][..., 0].float().argmax(1).numpy() + 1
+    assert rollout["next", "terminated"][..., 0].any(1).all()
+    np.testing.assert_array_equal(first_end, (n - 1) // 2)
