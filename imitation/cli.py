@@ -22,8 +22,8 @@ from pathlib import Path
 import torch
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks.rows import RowSpec
 
-from .batched_env import RowConfig
 from .collect import CollectError, collect
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
@@ -67,8 +67,8 @@ def _seeds(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
-def _rows(args: argparse.Namespace) -> RowConfig:
-    return RowConfig(args.n_robots, args.avg_gap)
+def _rows(args: argparse.Namespace) -> RowSpec:
+    return RowSpec(args.n_robots, args.avg_gap)
 
 
 def _add_rows(p: argparse.ArgumentParser) -> None:

@@ -1,4 +1,4 @@
-"""Demonstration datasets: collected with a torchrl `Collector`, stored as memory-mapped tensordicts.
+"""Demonstration datasets: collected on the vector env (`imitation.collect`), stored as memory-mapped tensordicts.
 
 A dataset is a folder::
 
@@ -35,10 +35,11 @@ import torch
 from tensordict import TensorDict
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks.rows import RowSpec
 
-from .batched_env import DEFAULT_MAX_STEPS, TASKS, RowConfig
 from .experts import CONTROLLERS
 from .files import write_atomic, write_memmap
+from .rollouts import DEFAULT_MAX_STEPS, TASKS
 
 #: Version 3: the checksum covers the manifest as well as the data (version 2 covered the data only,
 #: so an edited meta.json went unnoticed). Version 2: the steps of a run after it is solved are
@@ -81,7 +82,7 @@ class DatasetConfig:
     """
 
     task: Literal["distribute", "colour"]
-    rows: RowConfig = field(default_factory=RowConfig)
+    rows: RowSpec = field(default_factory=RowSpec)
     controller: Literal["omniscient", "manual"] = "omniscient"
     runs: int = 1000
     seed: int = 0
@@ -125,7 +126,7 @@ class DatasetConfig:
     @classmethod
     def from_json(cls, d: dict) -> DatasetConfig:
         """Inverse of `to_json`."""
-        rows = RowConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rows"].items()})
+        rows = RowSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rows"].items()})
         return cls(**{**d, "rows": rows})
 
 
