@@ -16,7 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from .row import BLUE, RED
+from .tasks.rows import BLUE, RED
 from .sim.robot import HULL_CM
 
 #: Fill of a robot whose LED is off, and the colours of the goal markers.
