@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numba
 import numpy as np
 
-from .geometry import reverse_pairs
+from .geometry import KERNEL
 from .robot import (
     COMM_CUTOFF,
     COMM_D_OFFSET_CM,
@@ -13,6 +16,7 @@ from .robot import (
     COMM_MAX,
     COMM_RANGE_CM,
     COMM_RECEIVER_EXPONENT,
+    N_RAYS,
     N_SENSORS,
     RAY_OFFSETS_RAD,
     RECEIVER_HALF_ANGLE_RAD,
@@ -20,52 +24,159 @@ from .robot import (
 )
 
 #: Each sensor emits in the 4 slices between its 5 ray directions.
-_SLICE_LO, _SLICE_HI = RAY_OFFSETS_RAD[:-1], RAY_OFFSETS_RAD[1:]
-N_SLICES = len(_SLICE_LO)
+N_SLICES = N_RAYS - 1
 #: An angle this close to a slice edge (rad) counts as on it.
 EDGE_TOLERANCE_RAD = 1e-9
-#: Below this many candidate triples the pre-test costs more than it saves.
-PRETEST_MIN_TRIPLES = 512
-#: Robot pairs processed at once (about 8 candidate triples each).
-PAIR_BLOCK = 2048
+_SLICE_LO = RAY_OFFSETS_RAD[:-1] - EDGE_TOLERANCE_RAD
+_SLICE_HI = RAY_OFFSETS_RAD[1:] + EDGE_TOLERANCE_RAD
 #: Tangents of the widest emitter angle and of the receiver's half-angle, widened by a margin (rad)
 #: far above rounding, for the pre-test that must never drop a triple that counts.
 _PRETEST_MARGIN_RAD = 1e-6
 _EMIT_TAN = np.tan(float(np.abs(RAY_OFFSETS_RAD).max()) + EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
 _RECV_TAN = np.tan(RECEIVER_HALF_ANGLE_RAD + _PRETEST_MARGIN_RAD)
-#: Row c * 128 + h: the (emitter, receiver) sensor combinations, flattened, allowed by the 7-bit
-#: masks c (emitting sensors) and h (receiving sensors).
-_BIT_WEIGHTS = 1 << np.arange(N_SENSORS)
-#: The emitting and the receiving sensor of each of those 49 combinations.
-_EMITTING_SENSOR, _RECEIVING_SENSOR = np.divmod(np.arange(N_SENSORS * N_SENSORS), N_SENSORS)
-_MASK_BITS = ((np.arange(1 << N_SENSORS)[:, None] >> np.arange(N_SENSORS)) & 1).astype(bool)
-_COMBINATIONS = (_MASK_BITS[:, None, :, None] & _MASK_BITS[None, :, None, :]).reshape(
-    1 << (2 * N_SENSORS), N_SENSORS * N_SENSORS
-)
 
 
-def slice_radii(ray_distances: np.ndarray) -> np.ndarray:
-    """Radius of each emitter slice (N, 7, 4) from the ray distances (N, 7, 5): the slice ends 0.5 cm
-    beyond the farther first hit of its two edge rays. This is Enki's only occlusion model."""
-    return np.maximum(ray_distances[..., :-1], ray_distances[..., 1:]) + SLICE_MARGIN_CM
+@dataclass(frozen=True)
+class ProxCommEvent:
+    """A message received in the last step, as pyenki has it.
+
+    Attributes:
+        rx: the payload.
+        payloads: the payload on each of the 7 sensors that received it, 0 elsewhere.
+        intensities: the received intensity on each of the 7 sensors (0 or 1400 ... 4600).
+    """
+
+    rx: int
+    payloads: tuple[int, ...]
+    intensities: tuple[int, ...]
 
 
-def apply_cutoff(i: np.ndarray) -> np.ndarray:
+@numba.njit(inline="always", **KERNEL)
+def slice_radius(ray_distances: np.ndarray, robot: int, sensor: int, k: int) -> float:
+    """Radius of emitter slice k of a sensor: 0.5 cm beyond the farther first hit of its two edge
+    rays. This is Enki's only occlusion model."""
+    return max(ray_distances[robot, sensor, k], ray_distances[robot, sensor, k + 1]) + SLICE_MARGIN_CM
+
+
+@numba.njit(inline="always", **KERNEL)
+def apply_cutoff(i: float) -> float:
     """Clamp to 0 ... 4600 and receive nothing below the threshold of 1400."""
-    i = np.clip(i, 0.0, COMM_MAX)
-    return np.where(i < COMM_CUTOFF, 0.0, i)
+    i = min(max(i, 0.0), COMM_MAX)
+    return 0.0 if i < COMM_CUTOFF else i
 
 
-def intensity(s: np.ndarray) -> np.ndarray:
+@numba.njit(inline="always", **KERNEL)
+def intensity(s: float) -> float:
     """Received intensity from the summed slice weights S, with the cut-off at 1400 applied."""
-    return apply_cutoff(
-        COMM_MAX / (1 + np.divide(1.0, s * COMM_GAIN, out=np.full_like(s, np.inf), where=s > 0))
-    )
+    return apply_cutoff(COMM_MAX / (1 + (1.0 / (s * COMM_GAIN) if s > 0 else np.inf)))
+
+
+@numba.njit(**KERNEL)
+def _candidates(
+    points: np.ndarray,
+    axes: np.ndarray,
+    ray_distances: np.ndarray,
+    sender: np.ndarray,
+    receiver: np.ndarray,
+    emits: np.ndarray,
+    hears: np.ndarray,
+    enabled: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (pair, emitting sensor, receiving sensor) triples that may count, in that order, with
+    the line between the two sensors in the emitter's frame and in the receiver's (x towards the
+    other sensor when it lies ahead) and its length: (T, 3) ints and (T, 5) floats.
+
+    A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
+    the sender (the culls), both within range, and a conservative test on the tangents (with a
+    margin far above rounding) passes; the rest have weight 0.
+    """
+    n_pairs = len(sender)
+    half = n_pairs // 2
+    room = 0
+    for p in range(n_pairs):
+        if enabled[sender[p]]:
+            room += emits[p].sum() * hears[(p + half) % n_pairs].sum()
+    index = np.empty((room, 3), dtype=np.intp)
+    line = np.empty((room, 5))
+    t = 0
+    for p in range(n_pairs):
+        i, j = sender[p], receiver[p]
+        if not enabled[i]:
+            continue
+        back = (p + half) % n_pairs  # the pair (j, i): what j's sensors may hear of i
+        for e in range(N_SENSORS):
+            if not emits[p, e]:
+                continue
+            longest = slice_radius(ray_distances, i, e, 0)
+            for k in range(1, N_SLICES):
+                longest = max(longest, slice_radius(ray_distances, i, e, k))
+            ex, ey = axes[i, e, 0], axes[i, e, 1]
+            for r in range(N_SENSORS):
+                if not hears[back, r]:
+                    continue
+                vx = points[j, r, 0] - points[i, e, 0]
+                vy = points[j, r, 1] - points[i, e, 1]
+                rx, ry = axes[j, r, 0], axes[j, r, 1]
+                emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
+                recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
+                d = np.sqrt(vx * vx + vy * vy)
+                if (
+                    abs(emit_y) <= _EMIT_TAN * emit_x
+                    and abs(recv_y) <= _RECV_TAN * recv_x
+                    and d <= COMM_RANGE_CM
+                    and d <= longest
+                ):
+                    index[t, 0], index[t, 1], index[t, 2] = p, e, r
+                    line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
+                    t += 1
+    return index[:t], line[:t]
+
+
+@numba.njit(**KERNEL)
+def _receive(
+    ray_distances: np.ndarray,
+    sender: np.ndarray,
+    receiver: np.ndarray,
+    index: np.ndarray,
+    d: np.ndarray,
+    a_emit: np.ndarray,
+    a_recv: np.ndarray,
+    angular: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sum the slice weights of the triples per (pair, receiving sensor) and keep the pairs heard on
+    at least one sensor, sorted by receiver, then sender. `angular` holds each triple's angular
+    weight, or nothing for weights of 1."""
+    n_pairs = len(sender)
+    s = np.zeros((n_pairs, N_SENSORS))
+    reached = np.zeros(n_pairs, dtype=np.bool_)
+    for t in range(len(index)):
+        p, e, r = index[t, 0], index[t, 1], index[t, 2]
+        count = 0.0
+        for k in range(N_SLICES):
+            if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d[t] <= slice_radius(ray_distances, sender[p], e, k):
+                count += 1.0
+        weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d[t] <= COMM_RANGE_CM else 0.0
+        if len(angular):
+            weight = weight * angular[t]
+        # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
+        gap = max(d[t] - COMM_D_OFFSET_CM, 1e-9)
+        s[p, r] += weight / (gap * gap)
+        reached[p] |= weight > 0
+    heard = np.zeros(n_pairs, dtype=np.bool_)
+    intensities = np.zeros((n_pairs, N_SENSORS))
+    for p in range(n_pairs):
+        if reached[p]:
+            for r in range(N_SENSORS):
+                intensities[p, r] = intensity(s[p, r])
+                heard[p] |= intensities[p, r] > 0
+    pairs = np.flatnonzero(heard)
+    pairs = pairs[np.argsort(receiver[pairs] * len(ray_distances) + sender[pairs], kind="mergesort")]
+    return receiver[pairs], sender[pairs], intensities[pairs]
 
 
 def transmit(
-    sensor_points: np.ndarray,
-    axis_vectors: np.ndarray,
+    points: np.ndarray,
+    axes: np.ndarray,
     ray_distances: np.ndarray,
     sender: np.ndarray,
     receiver: np.ndarray,
@@ -77,100 +188,29 @@ def transmit(
     """Noise-free reception of every enabled robot's broadcast by its neighbours.
 
     Args:
-        sensor_points: world positions of the sensors, (N, 7, 2); axis_vectors: the sensors' axes
-            as unit vectors, (N, 7, 2).
+        points: world positions of the sensors, (N, 7, 2); axes: the sensors' axes as unit
+            vectors, (N, 7, 2).
         ray_distances: the proximity rays' distances (N, 7, 5), which bound the emitter slices.
         sender, receiver: the robot pairs of `geometry.neighbour_pairs`.
         emits, hears: (P, 7), False where sensor k of pair p's first robot certainly cannot emit to
-            (or hear) the second robot (conservative culls, see `geometry.cone_may_reach`).
+            (or hear) the second robot (conservative culls, see `geometry.cone_culls`).
         enabled: which robots transmit, (N,).
         angular_weights: use Enki's intended cos^18 * cos^9 weights instead of the weights of 1
             that the thesis's build had.
 
     Returns:
         (receiver, sender, intensities): one row per sender heard by a receiver on at least one
-        sensor, intensities of shape (E, 7), 0 on the sensors that did not receive.
+        sensor, sorted by receiver, then sender; intensities of shape (E, 7), 0 on the sensors
+        that did not receive.
     """
-    pairs = np.flatnonzero(enabled[sender])
-    reverse = reverse_pairs(len(sender))[pairs]
-    sender, receiver = sender[pairs], receiver[pairs]
-    # Candidate (pair, emitting sensor, receiving sensor) triples: the emitter faces the receiving
-    # robot and the receiving sensor faces the sender. (A table lookup on the two 7-bit masks is
-    # cheaper than broadcasting them against each other.)
-    codes = (emits[pairs] @ _BIT_WEIGHTS) * (1 << N_SENSORS) + hears[reverse] @ _BIT_WEIGHTS
-    # One row per slice edge-pair: (4, N * 7), so that each slice's radii gather as one flat array.
-    radii = slice_radii(ray_distances).reshape(-1, N_SLICES).T.copy()
-    longest = np.maximum(np.maximum(radii[0], radii[1]), np.maximum(radii[2], radii[3]))
-    frames = (sensor_points.reshape(-1, 2), axis_vectors.reshape(-1, 2), radii, longest)
-    # Pairs are independent: blocks of them keep the per-triple temporaries in cache.
-    parts = [
-        _receive(*frames, sender[b], receiver[b], codes[b], angular_weights)
-        for b in (slice(start, start + PAIR_BLOCK) for start in range(0, len(codes), PAIR_BLOCK))
-    ]
-    if not parts:
-        return receiver, sender, np.empty((0, N_SENSORS))
-    return tuple(np.concatenate(part) for part in zip(*parts))
-
-
-def _receive(
-    points: np.ndarray,
-    axes: np.ndarray,
-    radii: np.ndarray,
-    longest: np.ndarray,
-    sender: np.ndarray,
-    receiver: np.ndarray,
-    codes: np.ndarray,
-    angular_weights: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`transmit` for some pairs: sensor points and axes (N * 7, 2), slice radii (4, N * 7) and
-    their maximum (N * 7,), the pairs' robots and their emitter / receiver masks as table rows
-    `codes` (P,)."""
-    candidate = np.flatnonzero(_COMBINATIONS[codes])
-    p, er = np.divmod(candidate, N_SENSORS * N_SENSORS)
-    r = _RECEIVING_SENSOR[er]
-    emitter = sender[p] * N_SENSORS + _EMITTING_SENSOR[er]
-    receiving = receiver[p] * N_SENSORS + r
-    vx = points[receiving, 0] - points[emitter, 0]
-    vy = points[receiving, 1] - points[emitter, 1]
-    ex, ey = axes[emitter, 0], axes[emitter, 1]
-    rx, ry = axes[receiving, 0], axes[receiving, 1]
-    # The line between the two sensors in the emitter's frame and in the receiver's (x towards the
-    # other sensor when it lies ahead).
-    emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
-    recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
-    d = np.sqrt(vx * vx + vy * vy)
-    # Most triples fail the angle or range tests; a conservative pre-test on the tangents (with a
-    # margin far above rounding) drops them before the arctangents. Few triples are cheaper to keep.
-    close = (
-        np.flatnonzero(
-            (np.abs(emit_y) <= _EMIT_TAN * emit_x)
-            & (np.abs(recv_y) <= _RECV_TAN * recv_x)
-            & (d <= COMM_RANGE_CM)
-            & (d <= longest[emitter])
-        )
-        if len(d) > PRETEST_MIN_TRIPLES
-        else slice(None)
+    index, line = _candidates(points, axes, ray_distances, sender, receiver, emits, hears, enabled)
+    # The angles go through numpy's arctan2 and power, whose results the kernels' libm calls do
+    # not match to the last bit.
+    a_emit = np.arctan2(line[:, 1], line[:, 0])
+    a_recv = np.arctan2(line[:, 3], line[:, 2])
+    angular = (
+        np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT
+        if angular_weights
+        else line[:0, 0]
     )
-    p, r, emitter, d = p[close], r[close], emitter[close], d[close]
-    # Angles of the line between the two sensors in each sensor's own frame, in (-pi, pi].
-    a_emit = np.arctan2(emit_y[close], emit_x[close])
-    a_recv = np.arctan2(recv_y[close], recv_x[close])
-    # The slices that hold a_emit, edges inclusive: an angle on an inner edge is in both slices.
-    # The tolerance keeps that independent of rounding (of sin(pi), say) in the rotation.
-    count = np.zeros(len(d))
-    for lo, hi, radius in zip(_SLICE_LO, _SLICE_HI, radii):
-        count += (
-            (a_emit >= lo - EDGE_TOLERANCE_RAD) & (a_emit <= hi + EDGE_TOLERANCE_RAD) & (d <= radius[emitter])
-        )
-    weight = count * ((np.abs(a_recv) <= RECEIVER_HALF_ANGLE_RAD) & (d <= COMM_RANGE_CM))
-    if angular_weights:
-        weight = weight * (np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT)
-    # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
-    gap = np.maximum(d - COMM_D_OFFSET_CM, 1e-9)
-    s = np.bincount(p * N_SENSORS + r, weights=weight / (gap * gap), minlength=len(codes) * N_SENSORS)
-    # Only the pairs with some weight can be heard. (bincount of nothing is an integer array.)
-    reached = np.flatnonzero(np.bincount(p, weights=weight, minlength=len(codes)) > 0)
-    intensities = intensity(s.astype(np.float64, copy=False).reshape(-1, N_SENSORS)[reached])
-    audible = (intensities > 0).any(axis=1)
-    heard = reached[audible]
-    return receiver[heard], sender[heard], intensities[audible]
+    return _receive(ray_distances, sender, receiver, index, line[:, 4], a_emit, a_recv, angular)

@@ -1,41 +1,112 @@
-"""Vectorised geometry: neighbour search, cone culling and rays against robot hulls."""
+"""Geometry kernels: sensor frames, neighbour search, cone culls and rays against robot hulls.
+
+The kernels are compiled with numba (no fast-math: every operation rounds as numpy's would) and
+loop over robots, sensors and rays; see docs/simulator.md ("How it is fast") for why.
+"""
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.spatial import cKDTree
+import math
 
-from .robot import HULL_CM, hull_edges
+import numba
+import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
+
+from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
+
+#: Options of every kernel: compiled once per machine and cached next to the source.
+KERNEL = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
-#: A disc inside the hull (centre on the robot's x-axis, cm): touches the back and the sides and
-#: stays clear of the chords of the front arc.
-_INNER_X, _INNER_R = 2.5, 5.0
+N_EDGES = len(HULL_CM)
 #: The hull's smallest enclosing circle (centre on the robot's x-axis, cm), widened by far more than
 #: rounding so that no ray that touches the hull is rejected.
 _OUTER_X = 1.4
 _OUTER_R = float(np.hypot(HULL_CM[:, 0] - _OUTER_X, HULL_CM[:, 1]).max()) + 1e-9
-#: Rays clipped against the hull at once, so that the (13, block) temporaries stay in cache.
-CLIP_BLOCK = 4096
-#: Below this many robots a dense distance matrix is cheaper than building a k-d tree.
+_OUTER_R2 = _OUTER_R**2
+_COS_OFFSETS, _SIN_OFFSETS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
+#: Below this many robots every pair is tested; above, a sweep along the longer side of the scene.
 DENSE_NEIGHBOUR_LIMIT = 64
 
 
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a * b + c rounded once (IEEE fused multiply-add, the same on every machine).
+
+    The hull's edge projections n . p are computed as fma(n_y, p_y, n_x * p_x): the order in which
+    the BLAS matrix products of the earlier numpy kernels computed them, so that the ray
+    distances, and every trajectory recorded with them, stay the same bit for bit.
+    """
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        double = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [double], ir.FunctionType(double, [double] * 3))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@numba.njit(**KERNEL)
+def sensor_frames(positions: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, ...]:
+    """cos and sin of the headings (N,), the sensors' world positions (N, 7, 2) and their axes
+    as unit vectors (N, 7, 2)."""
+    n = len(angles)
+    cos, sin = np.empty(n), np.empty(n)
+    points, axes = np.empty((n, N_SENSORS, 2)), np.empty((n, N_SENSORS, 2))
+    for i in range(n):
+        c, s = math.cos(angles[i]), math.sin(angles[i])
+        cos[i], sin[i] = c, s
+        for k in range(N_SENSORS):
+            x, y = SENSOR_POS_CM[k, 0], SENSOR_POS_CM[k, 1]
+            points[i, k, 0] = positions[i, 0] + (c * x - s * y)
+            points[i, k, 1] = positions[i, 1] + (s * x + c * y)
+            axis = angles[i] + SENSOR_AXIS_RAD[k]
+            axes[i, k, 0], axes[i, k, 1] = math.cos(axis), math.sin(axis)
+    return cos, sin, points, axes
+
+
+@numba.njit(**KERNEL)
 def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs (i, j), i != j, of robots whose centres are at most `radius` apart.
 
     Returns the two index arrays, of even length 2M: the first M pairs have i < j and the last M
-    are the same pairs reversed, so pair q and pair (q + M) % 2M look at each other. The cost grows
-    with the number of close pairs, not with N^2 (a k-d tree above `DENSE_NEIGHBOUR_LIMIT` robots).
+    are the same pairs reversed, so pair q and pair (q + M) % 2M look at each other. Above
+    `DENSE_NEIGHBOUR_LIMIT` robots the pairs come from a sweep along the longer side of the scene,
+    whose cost grows with the pairs in each robot's strip, not with N^2.
     """
     n = len(positions)
+    r2 = radius * radius
+    first, second = [], []
     if n <= DENSE_NEIGHBOUR_LIMIT:
-        dx = positions[:, None, 0] - positions[None, :, 0]
-        dy = positions[:, None, 1] - positions[None, :, 1]
-        i, j = np.nonzero(np.triu(dx * dx + dy * dy <= radius * radius, 1))
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
+                if dx * dx + dy * dy <= r2:
+                    first.append(i)
+                    second.append(j)
     else:
-        i, j = cKDTree(positions).query_pairs(radius, output_type="ndarray").astype(np.intp).T
-    return np.concatenate([i, j]), np.concatenate([j, i])
+        x, y = positions[:, 0], positions[:, 1]
+        axis = 0 if x.max() - x.min() >= y.max() - y.min() else 1
+        order = np.argsort(positions[:, axis], kind="mergesort")
+        for a in range(n):
+            i = order[a]
+            for b in range(a + 1, n):
+                j = order[b]
+                if positions[j, axis] - positions[i, axis] > radius:
+                    break
+                dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
+                if dx * dx + dy * dy <= r2:
+                    first.append(min(i, j))
+                    second.append(max(i, j))
+    m = len(first)
+    owner, target = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
+    for q in range(m):
+        owner[q], target[q] = first[q], second[q]
+        owner[q + m], target[q + m] = second[q], first[q]
+    return owner, target
 
 
 def reverse_pairs(n_pairs: int) -> np.ndarray:
@@ -43,119 +114,107 @@ def reverse_pairs(n_pairs: int) -> np.ndarray:
     return (np.arange(n_pairs) + n_pairs // 2) % max(n_pairs, 1)
 
 
-def rotate(vectors: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
-    """Rotate vectors (..., 2) counter-clockwise by the angle whose cosine and sine are given."""
-    x, y = vectors[..., 0], vectors[..., 1]
-    return np.stack([cos * x - sin * y, sin * x + cos * y], axis=-1)
-
-
-def cone_may_reach(
-    apex: np.ndarray,
-    axis: np.ndarray,
-    centre: np.ndarray,
-    half_angles: tuple[float, ...],
+@numba.njit(**KERNEL)
+def cone_culls(
+    points: np.ndarray,
+    axes: np.ndarray,
+    positions: np.ndarray,
+    owner: np.ndarray,
+    target: np.ndarray,
+    cos_sin: np.ndarray,
     length: float,
     radius: float,
-) -> list[np.ndarray]:
-    """Conservative tests: may a disc of `radius` around `centre` meet the cone at `apex`?
-
-    The cone opens each of `half_angles` either side of the unit vector `axis` and is `length`
-    long; one mask is returned per half-angle. False means certainly not; True means perhaps (the
-    exact test comes later). Broadcasts over leading dimensions; the last one is (x, y).
-    """
-    wx, wy = centre[..., 0] - apex[..., 0], centre[..., 1] - apex[..., 1]
-    ax, ay = axis[..., 0], axis[..., 1]
-    along = wx * ax + wy * ay
-    across = np.abs(wx * ay - wy * ax)
-    reach = length + radius
-    near = wx * wx + wy * wy <= reach * reach
-    # Distance from the centre to the line of the cone's nearer edge.
-    return [near & (across * np.cos(h) - along * np.sin(h) <= radius) for h in half_angles]
-
-
-def _clip(origin: np.ndarray, direction: np.ndarray, max_range: float) -> np.ndarray:
-    """Cyrus-Beck: distance along each ray (origins, directions (2, M) in the hull's frame) to the
-    hull, clipped to 0 ... max_range, max_range where it misses. Arrays are (edge, ray) so that the
-    reductions over the 13 edges run along contiguous memory."""
-    num = _HULL_OFFSETS[:, None] - _HULL_NORMALS @ origin
-    den = _HULL_NORMALS @ direction
-    # A ray parallel to an edge is unconstrained by it if it starts inside the edge's half-plane
-    # (t = -inf, an entry that never binds) and misses the hull otherwise (t = +inf).
-    parallel = den == 0
-    if parallel.any():
-        den[parallel] = -1.0
-        num[parallel] = np.where(num[parallel] < 0, -np.inf, np.inf)
-    t = num / den
-    entering = den < 0
-    t_enter = np.where(entering, t, -np.inf).max(axis=0)
-    t_exit = np.where(entering, np.inf, t).min(axis=0)
-    hit = (t_enter <= t_exit) & (t_exit >= 0)
-    return np.where(hit, np.clip(t_enter, 0.0, max_range), max_range)
-
-
-def cast_rays(
-    ox: np.ndarray,
-    oy: np.ndarray,
-    ux: np.ndarray,
-    uy: np.ndarray,
-    ray_id: np.ndarray,
-    n_rays: int,
-    centres: np.ndarray,
-    cos: np.ndarray,
-    sin: np.ndarray,
-    targets: np.ndarray,
-    max_range: float,
 ) -> np.ndarray:
-    """Distance along each ray to the nearest of its candidate target hulls.
+    """Conservative tests: may the disc of `radius` around robot target[p] meet a cone of sensor k
+    of robot owner[p]?
 
-    The rays come in fans: fan f has its origin (ox[f], oy[f]), R unit directions (ux[:, f],
-    uy[:, f]) and one target robot, targets[f]. A ray may be in several fans (one per candidate
-    target). Ray arrays are (R, F), so that operations broadcast along the long axis.
-
-    Args:
-        ox, oy: fan origins in the world frame, (F,); ux, uy: ray directions, (R, F).
-        ray_id: the ray (0 ... n_rays - 1) of each direction, (R, F).
-        centres: robot positions (N, 2); cos, sin: of the robot headings (N,).
-        targets: the robot each fan is tested against (F,), never the robot that casts it.
-        max_range: ray length.
-
-    Returns:
-        (n_rays,) distances: 0 where the origin lies inside a hull, max_range where nothing is hit.
+    Each cone opens one of the half-angles whose (cos, sin) are the rows of `cos_sin` (H, 2)
+    either side of the sensor's axis and is `length` long. Returns masks (H, P, 7): False means
+    certainly not; True means perhaps (the exact tests come later).
     """
-    c, s = cos[targets], sin[targets]
-    wx, wy = centres[targets, 0] - ox, centres[targets, 1] - oy
-    # Cheap rejection first: the ray must pass within the hull's smallest enclosing circle (centre
-    # qx, qy from the origin). Everything after works on the rays that do, gathered flat.
+    h_count = len(cos_sin)
+    masks = np.zeros((h_count, len(owner), N_SENSORS), dtype=np.bool_)
+    reach = length + radius
+    for p in range(len(owner)):
+        i, j = owner[p], target[p]
+        for k in range(N_SENSORS):
+            wx, wy = positions[j, 0] - points[i, k, 0], positions[j, 1] - points[i, k, 1]
+            ax, ay = axes[i, k, 0], axes[i, k, 1]
+            if not wx * wx + wy * wy <= reach * reach:
+                continue
+            along = wx * ax + wy * ay
+            across = abs(wx * ay - wy * ax)
+            # Distance from the centre to the line of the cone's nearer edge.
+            for h in range(h_count):
+                masks[h, p, k] = across * cos_sin[h, 0] - along * cos_sin[h, 1] <= radius
+    return masks
+
+
+@numba.njit(inline="always", **KERNEL)
+def ray_to_hull(
+    ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, c: float, s: float, max_range: float
+) -> float:
+    """Distance along the ray from (ox, oy) in the unit direction (ux, uy) to the hull of the robot
+    at (cx, cy) with heading cos c, sin s: 0 if the origin lies inside, max_range if it misses."""
+    wx, wy = cx - ox, cy - oy
+    # Cheap rejection: the ray must pass within the hull's smallest enclosing circle.
     qx, qy = wx + c * _OUTER_X, wy + s * _OUTER_X
     along = qx * ux + qy * uy
-    outer = _OUTER_R**2 - ((qx * qx + qy * qy) - along * along)
-    near = np.flatnonzero((outer >= 0) & (along >= -_OUTER_R) & (along <= max_range + _OUTER_R))
-    fan = near % len(targets)
-    along, outer = along.take(near), outer.take(near)
-    dx, dy, rid = ux.take(near), uy.take(near), ray_id.take(near)
-    c, s, wx, wy = c.take(fan), s.take(fan), wx.take(fan), wy.take(fan)
-    # Occlusion: a ray that enters a target's inscribed disc (centre ix, iy from the origin) hits
-    # that hull no farther away, so targets whose bounding circle starts beyond that bound cannot be
-    # the nearest hit.
-    ix, iy = wx + c * _INNER_X, wy + s * _INNER_X
-    inner_along = ix * dx + iy * dy
-    inner = _INNER_R**2 - ((ix * ix + iy * iy) - inner_along * inner_along)
-    inner_half = np.sqrt(np.maximum(inner, 0.0))
-    # The ray crosses the disc, and leaves it ahead of its origin.
-    sure = (inner >= 0) & (inner_along + inner_half >= 0)
-    bound = np.full(n_rays, np.inf)
-    np.minimum.at(bound, rid[sure], np.maximum(inner_along[sure] - inner_half[sure], 0.0))
-    keep = np.flatnonzero(along - np.sqrt(np.maximum(outer, 0.0)) <= bound[rid])
-    c, s, wx, wy, dx, dy, rid = (a.take(keep) for a in (c, s, wx, wy, dx, dy, rid))
-    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants: in blocks,
-    # so that the (edge, ray) arrays stay in cache.
-    local = np.empty((4, len(keep)))
-    local[0], local[1] = -(c * wx + s * wy), s * wx - c * wy
-    local[2], local[3] = c * dx + s * dy, c * dy - s * dx
-    entry = np.empty(len(keep))
-    for start in range(0, len(keep), CLIP_BLOCK):
-        block = slice(start, start + CLIP_BLOCK)
-        entry[block] = _clip(local[:2, block], local[2:, block], max_range)
-    dist = np.full(n_rays, max_range)
-    np.minimum.at(dist, rid, entry)
-    return dist
+    outer = _OUTER_R2 - ((qx * qx + qy * qy) - along * along)
+    if not (outer >= 0 and along >= -_OUTER_R and along <= max_range + _OUTER_R):
+        return max_range
+    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants.
+    lx, ly = -(c * wx + s * wy), s * wx - c * wy
+    dx, dy = c * ux + s * uy, c * uy - s * ux
+    t_enter, t_exit = -np.inf, np.inf
+    for e in range(N_EDGES):
+        nx, ny = _HULL_NORMALS[e, 0], _HULL_NORMALS[e, 1]
+        num = _HULL_OFFSETS[e] - fma(ny, ly, nx * lx)
+        den = fma(ny, dy, nx * dx)
+        if den == 0:
+            # Parallel to the edge: unconstrained by it from inside its half-plane, a miss outside.
+            if num < 0:
+                return max_range
+            continue
+        t = num / den
+        if den < 0:
+            t_enter = max(t_enter, t)
+        else:
+            t_exit = min(t_exit, t)
+    if t_enter <= t_exit and t_exit >= 0:
+        return min(max(t_enter, 0.0), max_range)
+    return max_range
+
+
+@numba.njit(**KERNEL)
+def ray_distances(
+    points: np.ndarray,
+    axes: np.ndarray,
+    positions: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
+    owner: np.ndarray,
+    target: np.ndarray,
+    sees: np.ndarray,
+    max_range: float,
+) -> np.ndarray:
+    """Distance (N, 7, 5) along each sensor's five rays to the nearest hull of another robot.
+
+    max_range where nothing is hit, 0 where the sensor lies inside another hull. Only the robot
+    pairs (owner, target) are tested, and of those only the sensors that may see the target,
+    `sees` (P, 7).
+    """
+    d = np.full((len(positions), N_SENSORS, N_RAYS), max_range)
+    for p in range(len(owner)):
+        i, j = owner[p], target[p]
+        for k in range(N_SENSORS):
+            if not sees[p, k]:
+                continue
+            ox, oy = points[i, k, 0], points[i, k, 1]
+            ax, ay = axes[i, k, 0], axes[i, k, 1]
+            for q in range(N_RAYS):
+                ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
+                hit = ray_to_hull(ox, oy, ux, uy, positions[j, 0], positions[j, 1], cos[j], sin[j], max_range)
+                d[i, k, q] = min(d[i, k, q], hit)
+    return d

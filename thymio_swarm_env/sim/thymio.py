@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .communication import ProxCommEvent
 from .robot import MAX_PAYLOAD, N_SENSORS
-from .world import ProxCommEvent, World, _check_finite
+from .validation import check_finite
+
+if TYPE_CHECKING:
+    from .world import World
 
 
 class Thymio2:
@@ -76,7 +80,7 @@ class Thymio2:
         value = np.asarray(value, dtype=float)
         if value.shape != (2,):
             raise ValueError(f"position must be (x, y), got shape {value.shape}")
-        _check_finite("position", value[None])
+        check_finite("position", value[None])
         if self._world is None:
             self._detached["position"] = (float(value[0]), float(value[1]))
         else:
@@ -91,7 +95,7 @@ class Thymio2:
     @angle.setter
     def angle(self, value: float) -> None:
         value = float(value)
-        _check_finite("angle", np.array([value]))
+        check_finite("angle", np.array([value]))
         if self._world is None:
             self._detached["angle"] = value
         else:

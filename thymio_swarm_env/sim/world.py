@@ -22,15 +22,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 import pymunk
 import pymunk.batch
 
-from . import communication, proximity
-from .geometry import cone_may_reach, neighbour_pairs, rotate
+from . import communication, geometry, proximity
+from .communication import ProxCommEvent
+from .geometry import KERNEL
 from .robot import (
     BACK_SENSORS,
     COMM_RANGE_CM,
@@ -47,18 +47,21 @@ from .robot import (
     RECEIVER_HALF_ANGLE_RAD,
     SENSOR_AXIS_RAD,
     SENSOR_NOISE_SD,
-    SENSOR_POS_CM,
     WHEEL_DISTANCE_CM,
 )
+from .thymio import Thymio2
+from .validation import check_finite, shaped
 
-if TYPE_CHECKING:
-    from .thymio import Thymio2
+__all__ = ["INTERACTION_RANGE_CM", "MAX_DT_S", "ProxCommEvent", "World"]
 
 #: Robots whose centres are farther apart than this cannot see or hear each other: a sensor sits
 #: within the bounding radius of its centre, and rays and messages reach 48 cm.
 INTERACTION_RANGE_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM) + 2 * HULL_BOUNDING_RADIUS_CM
 #: Every sensor's rays and emitter slices lie within this angle of its axis.
 RAY_SPREAD_RAD = float(np.abs(RAY_OFFSETS_RAD).max())
+#: (cos, sin) of the half-angles of the culling cones: the rays and emitter slices, the receivers.
+_CULL_CONES = np.array([[np.cos(h), np.sin(h)] for h in (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD)])
+_CULL_LENGTH_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM)
 #: Separating one overlap can create another (a robot pushing a chain); each pass resolves all
 #: current overlaps at once, and what survives the last pass is left for the next step.
 COLLISION_PASSES = 200
@@ -85,6 +88,16 @@ _ARBITER_FIELDS = (
 # writes (pointed at a numpy array, never grown by pymunk), for every world of the process.
 _READ_BUFFER = pymunk.batch.Buffer()
 _WRITE_BUFFER = pymunk.batch.Buffer()
+#: No motor noise (N, 2) and no sensor noise (n,), for the kernels.
+_NO_MOTOR_NOISE, _NO_SENSOR_NOISE = np.empty((0, 2)), np.empty(0)
+
+
+def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
+    """Whether `value` is a C-contiguous numpy array of exactly this shape and dtype (the arrays
+    the world made, unless a user rebound them)."""
+    return (
+        type(value) is np.ndarray and value.shape == shape and value.dtype == dtype and value.flags.c_contiguous
+    )
 
 
 def _read_buffer() -> pymunk.batch.Buffer:
@@ -93,49 +106,147 @@ def _read_buffer() -> pymunk.batch.Buffer:
     return _READ_BUFFER
 
 
-@dataclass(frozen=True)
-class ProxCommEvent:
-    """A message received in the last step, as pyenki has it.
+#: Robots whose centres are closer than this (cm) count as coincident: pymunk finds no direction
+#: to separate them in, so they are first drawn apart along the x-axis (see `_separation`).
+COINCIDENT_CM = 1e-6
+#: How far apart (cm) coincident robots are drawn: enough for pymunk to find the contact normal.
+COINCIDENT_SPLIT_CM = 0.5
 
-    Attributes:
-        rx: the payload.
-        payloads: the payload on each of the 7 sensors that received it, 0 elsewhere.
-        intensities: the received intensity on each of the 7 sensors (0 or 1400 ... 4600).
+
+@numba.njit(**KERNEL)
+def _inputs_valid(targets: np.ndarray, tx: np.ndarray, led: np.ndarray) -> bool:
+    """Whether the motor targets are finite, the payloads in 0 ... 2047 and the LED channels in [0, 1]."""
+    for v in targets.flat:
+        if not np.isfinite(v):
+            return False
+    for v in tx:
+        if v < 0 or v > MAX_PAYLOAD:
+            return False
+    for v in led.flat:
+        if not 0 <= v <= 1:
+            return False
+    return True
+
+
+@numba.njit(**KERNEL)
+def _wheel_velocities(
+    targets: np.ndarray, noise: np.ndarray, fixed: np.ndarray, angles: np.ndarray, dt: float, native: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel speeds (N, 2) from the targets, the motor noise U(-0.027, 0.027) (N, 2) (or nothing),
+    the clamp and the fixed robots; and each body's velocity (vx, vy, omega) along its mid-step
+    heading, flat in pymunk's order of bodies `native`."""
+    n = len(angles)
+    speeds = np.empty((n, 2))
+    velocity = np.empty((n, 3))
+    for i in range(n):
+        for w in range(2):
+            x = targets[i, w] * (1 + noise[i, w]) if len(noise) else targets[i, w]
+            speeds[i, w] = 0.0 if fixed[i] else min(max(x, -MAX_WHEEL_SPEED_CM_S), MAX_WHEEL_SPEED_CM_S)
+        v = (speeds[i, 0] + speeds[i, 1]) / 2
+        omega = (speeds[i, 1] - speeds[i, 0]) / WHEEL_DISTANCE_CM
+        # pymunk moves a body in a straight line at its velocity: aim it at the mid-step heading.
+        heading = angles[i] + omega * dt / 2
+        velocity[i, 0], velocity[i, 1], velocity[i, 2] = v * np.cos(heading), v * np.sin(heading), omega
+    return speeds, velocity[native].reshape(-1)
+
+
+@numba.njit(**KERNEL)
+def _poses_from_native(data: np.ndarray, native: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 2) and angles (N,) from pymunk's (angle, x, y) per body in its order `native`."""
+    n = len(native)
+    positions, angles = np.empty((n, 2)), np.empty(n)
+    for slot in range(n):
+        i = native[slot]
+        angles[i], positions[i, 0], positions[i, 1] = data[3 * slot], data[3 * slot + 1], data[3 * slot + 2]
+    return positions, angles
+
+
+@numba.njit(**KERNEL)
+def _native_poses(positions: np.ndarray, angles: np.ndarray, native: np.ndarray) -> np.ndarray:
+    """(angle, x, y) of every body, flat in pymunk's order of bodies `native`."""
+    data = np.empty(3 * len(native))
+    for slot in range(len(native)):
+        i = native[slot]
+        data[3 * slot], data[3 * slot + 1], data[3 * slot + 2] = angles[i], positions[i, 0], positions[i, 1]
+    return data
+
+
+@numba.njit(**KERNEL)
+def _separation(
+    ints: np.ndarray, floats: np.ndarray, body_ids: np.ndarray, robot_of_id: np.ndarray, fixed: np.ndarray,
+    positions: np.ndarray,
+) -> tuple[int, np.ndarray]:
+    """One pass of pushing overlapping robots apart, from pymunk's arbiters (body ids a and b,
+    contact count; normal x, y and the two contact distances): the number of overlapping pairs
+    (not both fixed) and the positions after the pass.
+
+    Each pair moves apart along its minimum translation vector, half each (equal masses), or all
+    of it for the one that is not fixed. pymunk's order of contacts, and which body of a pair is
+    "a", follow memory addresses: pairs and their list are put in robot order first, so that the
+    sums are the same on every run. Robots whose centres coincide have no such vector; they are
+    drawn apart along the x-axis instead, the lower index towards -x.
     """
+    n = len(positions)
+    a, b = np.empty(len(ints), dtype=np.intp), np.empty(len(ints), dtype=np.intp)
+    shift = np.empty((len(ints), 2))
+    m = 0
+    for q in range(len(ints)):
+        i = robot_of_id[np.searchsorted(body_ids, ints[q, 0])]
+        j = robot_of_id[np.searchsorted(body_ids, ints[q, 1])]
+        if fixed[i] and fixed[j]:
+            continue
+        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+        if abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM:
+            sx, sy = (COINCIDENT_SPLIT_CM if j > i else -COINCIDENT_SPLIT_CM), 0.0
+        else:
+            count = ints[q, 2]
+            depth = -(min(floats[q, 2], floats[q, 3]) if count > 1 else floats[q, 2])
+            if not (count > 0 and depth > CONTACT_TOLERANCE_CM):
+                continue
+            sx, sy = floats[q, 0] * depth, floats[q, 1] * depth
+        if i > j:
+            i, j, sx, sy = j, i, -sx, -sy
+        a[m], b[m], shift[m, 0], shift[m, 1] = i, j, sx, sy
+        m += 1
+    order = np.argsort(a[:m] * n + b[:m], kind="mergesort")
+    moved = np.zeros((n, 2))
+    share = np.empty(m)
+    for q in order:
+        movable_a, movable_b = 0.0 if fixed[a[q]] else 1.0, 0.0 if fixed[b[q]] else 1.0
+        share[q] = movable_a / (movable_a + movable_b)
+    for q in order:
+        moved[a[q], 0] += -shift[q, 0] * share[q]
+        moved[a[q], 1] += -shift[q, 1] * share[q]
+    for q in order:
+        moved[b[q], 0] += shift[q, 0] * (1 - share[q])
+        moved[b[q], 1] += shift[q, 1] * (1 - share[q])
+    return m, positions + moved
 
-    rx: int
-    payloads: tuple[int, ...]
-    intensities: tuple[int, ...]
 
-
-def _shaped(
-    name: str, value: object, shape: tuple[int, ...], dtype: type | None = float, strict: bool = False
-) -> np.ndarray:
-    """`value` as an array of `shape` (the same object if it already is one), broadcast from a
-    scalar or a smaller shape unless `strict`."""
-    try:
-        array = np.asarray(value, dtype=dtype)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numbers of shape {shape}, got {value!r}") from None
-    if array.dtype.kind not in "biuf":
-        raise ValueError(f"{name} must be numbers of shape {shape}, got {value!r}")
-    if array.shape == shape:
-        return array
-    if strict:
-        raise ValueError(f"{name} must have shape {shape} (one row per robot), got {array.shape}")
-    try:
-        return np.broadcast_to(array, shape)
-    except ValueError:
-        raise ValueError(f"{name} must have shape {shape}, got {array.shape}") from None
-
-
-def _check_finite(name: str, value: np.ndarray) -> None:
-    if not np.all(np.isfinite(value)):
-        bad = np.flatnonzero(~np.isfinite(np.asarray(value, dtype=float).reshape(len(value), -1)).all(axis=1))
-        raise ValueError(
-            f"{name} must be finite; robot(s) {bad.tolist()} have {np.asarray(value)[bad].tolist()}"
-        )
-
+@numba.njit(**KERNEL)
+def _noisy_readings(
+    prox: np.ndarray, intensities: np.ndarray, receiver: np.ndarray, noise: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The published readings: proximity values (N, 7) and event intensities (E, 7) with the noise
+    (or nothing) added to their non-zero entries in that order, cut off and, for communication,
+    made integers; and prox_comm (N, 7), each sensor's largest intensity over the events."""
+    values = prox.copy()
+    received = intensities.copy()
+    t = 0
+    for v in (values.reshape(-1), received.reshape(-1)):
+        for q in range(len(v)):
+            if len(noise) and v[q] > 0:
+                v[q] += noise[t]
+                t += 1
+    flat = values.reshape(-1)
+    for q in range(len(flat)):
+        flat[q] = proximity.apply_cutoff(flat[q])
+    prox_comm = np.zeros(prox.shape)
+    for e in range(len(received)):
+        for k in range(N_SENSORS):
+            received[e, k] = np.trunc(communication.apply_cutoff(received[e, k]))
+            prox_comm[receiver[e], k] = max(prox_comm[receiver[e], k], received[e, k])
+    return values, received, prox_comm
 
 class World:
     """A 2-D world of Thymio II robots: physics, proximity sensing and infrared communication.
@@ -176,7 +287,8 @@ class World:
         self._bodies: list[pymunk.Body] = []
         self._robots: list[Thymio2 | None] = []
         self._controlled: list[Thymio2] = []
-        self._body_ids = np.empty(0, dtype=np.int64)
+        self._sorted_body_ids = np.empty(0, dtype=np.int64)
+        self._robot_of_body = np.empty(0, dtype=np.intp)
         self._native_order = np.empty(0, dtype=np.intp)
         self._publish_poses(np.empty((0, 2)), np.empty(0))
         self.motor_targets = np.empty((0, 2))
@@ -200,8 +312,6 @@ class World:
     @property
     def robots(self) -> list[Thymio2]:
         """The robots as pyenki-style `Thymio2` objects (created on demand for array-added robots)."""
-        from .thymio import Thymio2
-
         for i, robot in enumerate(self._robots):
             if robot is None:
                 self._robots[i] = Thymio2._attached(self, i)
@@ -228,10 +338,10 @@ class World:
         if positions.ndim != 2 or positions.shape[1] != 2:
             raise ValueError(f"positions must have shape (K, 2), got {positions.shape}")
         k = len(positions)
-        angles = _shaped("angles", angles, (k,)).copy()
-        fixed = _shaped("fixed", fixed, (k,), bool).copy()
-        _check_finite("position", positions)
-        _check_finite("angle", angles)
+        angles = shaped("angles", angles, (k,)).copy()
+        fixed = shaped("fixed", fixed, (k,), bool).copy()
+        check_finite("position", positions)
+        check_finite("angle", angles)
         first = self.n_robots
         for p, a in zip(positions, angles):
             body = pymunk.Body(MASS, math.inf)
@@ -258,8 +368,6 @@ class World:
 
     def add_object(self, robot: Thymio2) -> None:
         """Add a `Thymio2` (pyenki's name for it). The robot's attributes then live in this world."""
-        from .thymio import Thymio2
-
         if not isinstance(robot, Thymio2):
             raise TypeError(f"robot must be a Thymio2, got {type(robot).__name__}")
         if robot._world is not None:
@@ -286,13 +394,13 @@ class World:
             )
         if np.any((idx < 0) | (idx >= self.n_robots)):
             raise IndexError(f"robot index out of range 0 ... {self.n_robots - 1}: {idx.tolist()}")
-        pos = _shaped("positions", positions, (len(idx), 2))
-        _check_finite("position", pos)
+        pos = shaped("positions", positions, (len(idx), 2))
+        check_finite("position", pos)
         new_positions, new_angles = self.positions.copy(), self.angles.copy()
         new_positions[idx] = pos
         if angles is not None:
-            ang = _shaped("angles", angles, (len(idx),))
-            _check_finite("angle", ang)
+            ang = shaped("angles", angles, (len(idx),))
+            check_finite("angle", ang)
             new_angles[idx] = ang
         self._publish_poses(new_positions, new_angles)
         self._push_poses()
@@ -306,10 +414,8 @@ class World:
         except (TypeError, ValueError):
             raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt!r}") from None
         if not 0 < dt <= MAX_DT_S:
-            raise ValueError(
-                f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt} (longer steps let robots pass "
-                "through each other: split them)"
-            )
+            advice = " (longer steps let robots pass through each other: split them)" if dt > MAX_DT_S else ""
+            raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt}{advice}")
         for robot in self._controlled:
             robot.controlStep(dt)
         self._validate_inputs()
@@ -320,18 +426,28 @@ class World:
     def _validate_inputs(self) -> None:
         """Check the writable arrays, which users may also rebind, before they are used."""
         n = self.n_robots
-        self.motor_targets = _shaped("motor_targets", self.motor_targets, (n, 2), strict=True)
-        _check_finite("motor target", self.motor_targets)
-        self.comm_enabled = _shaped("comm_enabled", self.comm_enabled, (n,), bool, strict=True)
-        self.fixed = _shaped("fixed", self.fixed, (n,), bool, strict=True)
-        tx = _shaped("comm_tx", self.comm_tx, (n,), None, strict=True)
+        if (
+            _is_array(self.motor_targets, (n, 2), np.float64)
+            and _is_array(self.comm_enabled, (n,), np.bool_)
+            and _is_array(self.fixed, (n,), np.bool_)
+            and _is_array(self.comm_tx, (n,), np.int64)
+            and _is_array(self.led_top, (n, 3), np.float64)
+            and _inputs_valid(self.motor_targets, self.comm_tx, self.led_top)
+        ):
+            return
+        # Rebound or bad arrays: convert them, or say what is wrong.
+        self.motor_targets = shaped("motor_targets", self.motor_targets, (n, 2), strict=True)
+        check_finite("motor target", self.motor_targets)
+        self.comm_enabled = shaped("comm_enabled", self.comm_enabled, (n,), bool, strict=True)
+        self.fixed = shaped("fixed", self.fixed, (n,), bool, strict=True)
+        tx = shaped("comm_tx", self.comm_tx, (n,), None, strict=True)
         bad = np.flatnonzero(~((tx >= 0) & (tx <= MAX_PAYLOAD) & (tx == np.round(tx))) | (tx.dtype == bool))
         if len(bad):
             raise ValueError(
                 f"prox_comm_tx must be an integer in 0 ... {MAX_PAYLOAD}; robot(s) {bad.tolist()} have {tx[bad].tolist()}"
             )
         self.comm_tx = tx.astype(np.int64, copy=False)
-        led = self.led_top = _shaped("led_top", self.led_top, (n, 3), strict=True)
+        led = self.led_top = shaped("led_top", self.led_top, (n, 3), strict=True)
         bad = np.flatnonzero(~((led >= 0) & (led <= 1)).all(axis=1))
         if len(bad):
             raise ValueError(
@@ -342,93 +458,64 @@ class World:
         n = self.n_robots
         if n == 0:
             return
-        speeds = self.motor_targets
-        if self.motor_noise:
-            speeds = speeds * (1 + self.rng.uniform(-MOTOR_NOISE_FRACTION, MOTOR_NOISE_FRACTION, (n, 2)))
-        speeds = np.where(
-            self.fixed[:, None], 0.0, np.clip(speeds, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+        noise = (
+            self.rng.uniform(-MOTOR_NOISE_FRACTION, MOTOR_NOISE_FRACTION, (n, 2)) if self.motor_noise else _NO_MOTOR_NOISE
         )
-        self.wheel_speeds = speeds
-        v = speeds.mean(axis=1)
-        omega = (speeds[:, 1] - speeds[:, 0]) / WHEEL_DISTANCE_CM
-        # pymunk moves a body in a straight line at its velocity: aim it at the mid-step heading.
-        heading = self.angles + omega * dt / 2
-        velocity = np.empty((n, 3))
-        velocity[:, 0] = v * np.cos(heading)
-        velocity[:, 1] = v * np.sin(heading)
-        velocity[:, 2] = omega
+        self.wheel_speeds, velocity = _wheel_velocities(
+            self.motor_targets, noise, self.fixed, self.angles, dt, self._native_order
+        )
         self._set_bodies(_VELOCITY_FIELDS, velocity)
         self._space.step(dt)
         self._pull_poses()
         self._separate(dt)
 
     def _separate(self, dt: float) -> None:
-        """Push overlapping robots apart along the minimum translation vector: half each (equal
-        masses), or all of it for the one that is not fixed."""
-        movable = (~self.fixed).astype(float)
+        """Push overlapping robots apart (see `_separation`) until none overlap, or for at most
+        `COLLISION_PASSES` passes."""
+        still = None
         for _ in range(COLLISION_PASSES):
-            a, b, shift = self._overlaps()
-            if len(a) == 0:
+            buf = _read_buffer()
+            pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
+            ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
+            if len(ints) == 0:
                 return
-            share_a = movable[a] / (movable[a] + movable[b])
-            moved = np.zeros_like(self.positions)
-            np.add.at(moved, a, -shift * share_a[:, None])
-            np.add.at(moved, b, shift * (1 - share_a)[:, None])
-            self._publish_poses(self.positions + moved, self.angles)
+            floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
+            count, positions = _separation(
+                ints, floats, self._sorted_body_ids, self._robot_of_body, self.fixed, self.positions
+            )
+            if count == 0:
+                return
+            self._publish_poses(positions, self.angles)
             self._push_poses()
             # Detect again at the separated poses without moving anything.
-            self._set_bodies(_VELOCITY_FIELDS, np.zeros((self.n_robots, 3)))
+            if still is None:
+                still = np.zeros(3 * self.n_robots)
+            self._set_bodies(_VELOCITY_FIELDS, still)
             self._space.step(dt)
-
-    def _overlaps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pairs (a, b) of overlapping robots, not both fixed, and the translation of b out of a."""
-        buf = _read_buffer()
-        pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
-        ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
-        floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
-        if len(ints) == 0:
-            empty = np.empty(0, dtype=np.intp)
-            return empty, empty, np.empty((0, 2))
-        count = ints[:, 2]
-        depth = -np.where(count > 1, np.minimum(floats[:, 2], floats[:, 3]), floats[:, 2])
-        keep = (count > 0) & (depth > CONTACT_TOLERANCE_CM)
-        order = np.argsort(self._body_ids)
-        a = order[np.searchsorted(self._body_ids, ints[keep, 0], sorter=order)]
-        b = order[np.searchsorted(self._body_ids, ints[keep, 1], sorter=order)]
-        shift = floats[keep, :2] * depth[keep, None]
-        # pymunk's order of contacts, and which body of a pair is "a", follow memory addresses:
-        # put each pair and the list in robot order, so that the sums are the same on every run.
-        swap = a > b
-        a, b = np.where(swap, b, a), np.where(swap, a, b)
-        shift = np.where(swap[:, None], -shift, shift)
-        order = np.lexsort((b, a))
-        a, b, shift = a[order], b[order], shift[order]
-        movable = ~(self.fixed[a] & self.fixed[b])
-        return a[movable], b[movable], shift[movable]
 
     # ------------------------------------------------------------------ pymunk bookkeeping
     def _index_bodies(self) -> None:
-        self._body_ids = np.array([b.id for b in self._bodies], dtype=np.int64)
+        body_ids = np.array([b.id for b in self._bodies], dtype=np.int64)
+        order = np.argsort(body_ids)
+        self._sorted_body_ids, self._robot_of_body = body_ids[order], order
         buf = _read_buffer()
         pymunk.batch.get_space_bodies(self._space, pymunk.batch.BodyFields.BODY_ID, buf)
         native_ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
-        lookup = {int(body_id): i for i, body_id in enumerate(self._body_ids)}
-        self._native_order = np.array([lookup[int(i)] for i in native_ids], dtype=np.intp)
+        self._native_order = order[np.searchsorted(self._sorted_body_ids, native_ids)]
 
-    def _set_bodies(self, fields: pymunk.batch.BodyFields, values: np.ndarray) -> None:
-        data = np.ascontiguousarray(values[self._native_order], dtype=np.float64)
-        _WRITE_BUFFER.set_float_buf(data.reshape(-1))
+    def _set_bodies(self, fields: pymunk.batch.BodyFields, data: np.ndarray) -> None:
+        """Write `data`, flat float64 values of `fields` in pymunk's order of bodies."""
+        _WRITE_BUFFER.set_float_buf(data)
         pymunk.batch.set_space_bodies(self._space, fields, _WRITE_BUFFER)
 
     def _push_poses(self) -> None:
-        self._set_bodies(_POSE_FIELDS, np.column_stack([self.angles, self.positions]))
+        self._set_bodies(_POSE_FIELDS, _native_poses(self.positions, self.angles, self._native_order))
 
     def _pull_poses(self) -> None:
         buf = _read_buffer()
         pymunk.batch.get_space_bodies(self._space, _POSE_FIELDS, buf)
-        pose = np.empty((self.n_robots, 3))
-        pose[self._native_order] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 3)
-        self._publish_poses(pose[:, 1:].copy(), pose[:, 0].copy())
+        data = np.frombuffer(buf.float_buf(), dtype=np.float64)
+        self._publish_poses(*_poses_from_native(data, self._native_order))
 
     def _publish_poses(self, positions: np.ndarray, angles: np.ndarray) -> None:
         # Read-only: a pose written in place would never reach pymunk; `set_poses` teleports.
@@ -439,8 +526,7 @@ class World:
     # ------------------------------------------------------------------ sensing
     def sensor_frames(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (N, 7, 2) and axis directions (N, 7) of every robot's sensors."""
-        cos, sin = np.cos(self.angles)[:, None], np.sin(self.angles)[:, None]
-        points = self.positions[:, None, :] + rotate(SENSOR_POS_CM, cos, sin)
+        _, _, points, _ = geometry.sensor_frames(self.positions, self.angles)
         return points, self.angles[:, None] + SENSOR_AXIS_RAD
 
     def sense(self) -> None:
@@ -460,68 +546,38 @@ class World:
         # them in task "colour") reuse it, and only the noise is drawn anew.
         if cached is None or not all(np.array_equal(a, b) for a, b in zip(cached[0], key)):
             cached = self._exact = (tuple(np.copy(k) for k in key), *self._sense_exactly())
-        _, self.ray_distances, prox, receiver, sender, intensities = cached
-        self.prox_values = proximity.apply_cutoff(self._noisy(prox))
-        if len(receiver) == 0:
-            self._clear_events()
-            return
-        # Receivers report integer intensities.
-        self.comm_intensities = np.trunc(communication.apply_cutoff(self._noisy(intensities)))
+        _, self.ray_distances, prox, receiver, sender, intensities, n_nonzero = cached
+        # A zero reading plus noise stays far below both cut-offs (1000 and 1400) and reads 0
+        # again, so noise is drawn for the non-zero readings only: the cost changes, not the
+        # distribution.
+        noise = self.rng.normal(0.0, SENSOR_NOISE_SD, n_nonzero) if self.sensor_noise else _NO_SENSOR_NOISE
+        self.prox_values, self.comm_intensities, self.prox_comm = _noisy_readings(
+            prox, intensities, receiver, noise
+        )
         self.comm_receiver, self.comm_sender = receiver, sender
         self.comm_payload = self.comm_tx[sender]
-        self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
-        np.maximum.at(self.prox_comm, receiver, self.comm_intensities)
 
-    def _sense_exactly(self) -> tuple[np.ndarray, ...]:
+    def _sense_exactly(self) -> tuple:
         """Noise-free ray distances, proximity readings and communication events (sorted by
-        receiver, then sender) of the current configuration."""
-        points, axes = self.sensor_frames()
-        axis_vectors = np.stack([np.cos(axes), np.sin(axes)], axis=-1)
-        cos, sin = np.cos(self.angles), np.sin(self.angles)
-        owner, target = neighbour_pairs(self.positions, INTERACTION_RANGE_CM)
+        receiver, then sender) of the current configuration, and the number of their non-zero
+        readings."""
+        positions = self.positions
+        cos, sin, points, axes = geometry.sensor_frames(positions, self.angles)
+        owner, target = geometry.neighbour_pairs(positions, INTERACTION_RANGE_CM)
         # Conservative culls: which sensors of each robot may see (rays, emitter slices) and hear
         # (receiver sectors) each of its neighbours.
-        sees, hears = cone_may_reach(
-            points[owner],
-            axis_vectors[owner],
-            self.positions[target][:, None, :],
-            (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD),
-            max(RAY_LENGTH_CM, COMM_RANGE_CM),
-            HULL_BOUNDING_RADIUS_CM,
+        sees, hears = geometry.cone_culls(
+            points, axes, positions, owner, target, _CULL_CONES, _CULL_LENGTH_CM, HULL_BOUNDING_RADIUS_CM
         )
-        ray_distances = proximity.ray_distances(
-            points, axis_vectors, self.positions, cos, sin, owner, target, sees
-        )
+        ray_distances = geometry.ray_distances(points, axes, positions, cos, sin, owner, target, sees, RAY_LENGTH_CM)
         prox = proximity.proximity_response(ray_distances)
         receiver, sender, intensities = communication.transmit(
-            points,
-            axis_vectors,
-            ray_distances,
-            owner,
-            target,
-            sees,
-            hears,
-            self.comm_enabled,
-            self.comm_angular_weights,
+            points, axes, ray_distances, owner, target, sees, hears, self.comm_enabled, self.comm_angular_weights
         )
-        order = np.lexsort((sender, receiver))
-        exact = ray_distances, prox, receiver[order], sender[order], intensities[order]
+        exact = ray_distances, prox, receiver, sender, intensities
         for array in exact:
             array.flags.writeable = False  # shared with later steps while nothing moves
-        return exact
-
-    def _noisy(self, values: np.ndarray) -> np.ndarray:
-        """Add the sensor noise N(0, 2.87) to the non-zero readings.
-
-        A zero reading plus noise stays far below both cut-offs (1000 and 1400) and reads 0
-        again, so drawing noise for it would change nothing but the cost.
-        """
-        if not self.sensor_noise:
-            return values
-        values = values.copy()
-        nonzero = values > 0
-        values[nonzero] += self.rng.normal(0.0, SENSOR_NOISE_SD, int(nonzero.sum()))
-        return values
+        return (*exact, np.count_nonzero(prox) + np.count_nonzero(intensities))
 
     def _clear_events(self) -> None:
         self.comm_receiver = np.empty(0, dtype=np.intp)
