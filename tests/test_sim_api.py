@@ -170,8 +170,10 @@ def test_non_finite_pose_is_rejected(pose):
 def test_bad_dt_is_rejected(dt):
     world = World(seed=0)
     world.add_robots([(0, 0)])
-    with pytest.raises(ValueError, match="dt"):
+    with pytest.raises(ValueError, match="dt") as error:
         world.step(dt)
+    # Only a step that is too long is worth splitting.
+    assert ("split them" in str(error.value)) == (dt == 0.6)
 
 
 def test_bad_led_and_shapes_are_rejected():
