@@ -1,0 +1,176 @@
+"""Memory soak: step the raw world and each environment for a long time and print RSS against steps.
+
+    python benchmarks/soak.py [--targets world distribute colour batched] [--steps 1000000]
+        [--seconds 600] [--warmup 50000] [--every 50000]
+
+Each target runs in a process of its own, so that their memory does not mix:
+
+* "world": a `World` of 10 robots in a row, communication and noise on, whose wheels swing back
+  and forth so that the robots also collide;
+* "distribute", "colour": the PettingZoo parallel envs `pettingzoo.make("parallel",
+  "thymio/<task>-v0")`, random actions, reset at the end of each episode;
+* "batched": the batched env (`thymio_swarm_env.make_vec_env` where it exists, else
+  `imitation.batched_env.RowsEnv`), 16 rows of 5 robots, random actions; a step advances all rows.
+
+A target stops after `--steps` steps or `--seconds` of wall time, whichever comes first. Memory must
+stay flat: the growth of the resident set from the end of the warm-up to the end is the figure,
+and the target passes with at most 5 MB. Results go to benchmarks/results/soak.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from results_file import RESULTS_DIR, write_results
+
+TARGETS = ("world", "distribute", "colour", "batched")
+#: Most growth of the resident set after the warm-up that counts as flat (MB).
+FLAT_MB = 5.0
+#: Rows of the batched target.
+BATCHED_ROWS = 16
+
+
+def rss_mb() -> float:
+    """Resident set size of this process, MB."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def world_steps() -> Iterator[None]:
+    import numpy as np
+
+    from thymio_swarm_env.sim import World
+
+    n = 10
+    world = World(seed=0)
+    world.add_robots(np.column_stack([np.arange(n) * 14.0, np.zeros(n)]))
+    world.comm_enabled[:] = True
+    phase = np.arange(n)
+    t = 0
+    while True:
+        world.comm_tx[:] = (phase + t) % 2048
+        world.motor_targets[:] = (12.0 * np.sin(0.05 * t + phase))[:, None]
+        world.step(0.1)
+        t += 1
+        yield
+
+
+def env_steps(task: str) -> Iterator[None]:
+    import pettingzoo
+
+    import thymio_swarm_env  # noqa: F401  (registers the tasks)
+
+    env = pettingzoo.make("parallel", f"thymio/{task}-v0")
+    episode = 0
+    while True:
+        env.reset(seed=episode)
+        for i, agent in enumerate(env.agents):
+            env.action_space(agent).seed(episode * 1000 + i)
+        while env.agents:
+            env.step({agent: env.action_space(agent).sample() for agent in env.agents})
+            yield
+        episode += 1
+
+
+def batched_steps() -> Iterator[None]:
+    import thymio_swarm_env
+
+    if hasattr(thymio_swarm_env, "make_vec_env"):
+        env = thymio_swarm_env.make_vec_env("distribute", BATCHED_ROWS, seed=0, n_robots=5)
+    else:
+        from imitation.batched_env import RowConfig, RowsEnv
+
+        env = RowsEnv("distribute", RowConfig(n_robots=5, avg_gap=8.0), BATCHED_ROWS, seed=0)
+    env.set_seed(0)
+    td = env.reset()
+    while True:
+        td = env.rand_step(td)
+        done = bool(td["next", "done"].any())
+        td = env.reset() if done else td["next"]
+        yield
+
+
+def run_target(name: str, steps: int, seconds: float, warmup: int, every: int) -> dict:
+    """Step one target in this process and record RSS against steps."""
+    make: dict[str, Callable[[], Iterator[None]]] = {
+        "world": world_steps,
+        "distribute": lambda: env_steps("distribute"),
+        "colour": lambda: env_steps("colour"),
+        "batched": batched_steps,
+    }
+    stepper = make[name]()
+    trace, start, done = [], time.monotonic(), 0
+    after_warmup = None
+    while done < steps and time.monotonic() - start < seconds:
+        next(stepper)
+        done += 1
+        if done == warmup:
+            after_warmup = rss_mb()
+        if done % every == 0 or done == 1:
+            trace.append((done, rss_mb()))
+            print(f"{name:>10}  {done:>9,} steps  RSS {trace[-1][1]:7.1f} MB", flush=True)
+    end = rss_mb()
+    trace.append((done, end))
+    growth = None if after_warmup is None else end - after_warmup
+    return {
+        "target": name,
+        "steps": done,
+        "wall_s": time.monotonic() - start,
+        "cpu_s": time.process_time(),
+        "rss_after_warmup_mb": after_warmup,
+        "rss_end_mb": end,
+        "growth_mb": growth,
+        "flat": growth is not None and growth <= FLAT_MB,
+        "trace": trace,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--targets", nargs="+", choices=TARGETS, default=list(TARGETS))
+    parser.add_argument("--steps", type=int, default=1_000_000, help="steps per target (at most)")
+    parser.add_argument("--seconds", type=float, default=600.0, help="wall time per target (at most)")
+    parser.add_argument("--warmup", type=int, default=50_000, help="steps before the reference RSS")
+    parser.add_argument("--every", type=int, default=50_000, help="steps between RSS lines")
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "soak.json")
+    parser.add_argument("--child", choices=TARGETS, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.steps < 1 or args.seconds <= 0 or args.warmup < 1 or args.every < 1:
+        parser.error("--steps, --warmup and --every must be >= 1 and --seconds > 0")
+
+    if args.child:
+        print(json.dumps(run_target(args.child, args.steps, args.seconds, args.warmup, args.every)))
+        return
+    results = []
+    for name in args.targets:
+        command = [sys.executable, __file__, "--child", name, "--steps", str(args.steps)]
+        command += ["--seconds", str(args.seconds), "--warmup", str(args.warmup), "--every", str(args.every)]
+        # The child's progress lines pass through; its last line is its result.
+        with subprocess.Popen(command, stdout=subprocess.PIPE, text=True) as child:
+            lines = []
+            for line in child.stdout:
+                lines.append(line)
+                if not line.startswith("{"):
+                    print(line, end="", flush=True)
+        if child.returncode != 0:
+            raise SystemExit(f"soak: target {name} failed (exit {child.returncode})")
+        results.append(json.loads(lines[-1]))
+    print(f"\n{'target':>10} {'steps':>10} {'RSS after warm-up':>18} {'RSS end':>8} {'growth':>8}  flat (<= {FLAT_MB:g} MB)")
+    for r in results:
+        warm = f"{r['rss_after_warmup_mb']:.1f}" if r["rss_after_warmup_mb"] is not None else "-"
+        growth = f"{r['growth_mb']:+.1f}" if r["growth_mb"] is not None else "-"
+        print(f"{r['target']:>10} {r['steps']:>10,} {warm:>18} {r['rss_end_mb']:>8.1f} {growth:>8}  {r['flat']}")
+    report = {"benchmark": "soak", "config": vars(args) | {"out": str(args.out)}, "results": results}
+    report["load_average_end"] = os.getloadavg()
+    print(f"wrote {write_results(report, args.out)}")
+
+
+if __name__ == "__main__":
+    main()
