@@ -182,7 +182,11 @@ PARTS = {
         "World": ["sensor_frames"],
     },
     "communication": {"communication": ["transmit"]},
-    "noise and readings": {"world": ["_noisy_readings"], "World": ["_noisy"]},
+    "noise and readings": {
+        "proximity": ["noisy_readings"],
+        "communication": ["noisy_events"],
+        "World": ["_noisy"],
+    },
     "contacts (separation)": {"World": ["_separate"], "world": ["_separation"]},
 }
 PYMUNK_PART = "pymunk (step, batch transfers)"

@@ -72,6 +72,26 @@ def intensity(s: float) -> float:
 
 
 @numba.njit(**KERNEL)
+def noisy_events(
+    intensities: np.ndarray, receiver: np.ndarray, n_robots: int, noise: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The published intensities of the events (E, 7): the noise (or nothing) added to the
+    non-zero ones in order, the cut-off, integers; and each robot's largest intensity per sensor
+    over its events (N, 7)."""
+    received = intensities.copy()
+    prox_comm = np.zeros((n_robots, N_SENSORS))
+    used = 0
+    for e in range(len(received)):
+        for k in range(N_SENSORS):
+            if len(noise) and received[e, k] > 0:
+                received[e, k] += noise[used]
+                used += 1
+            received[e, k] = np.trunc(apply_cutoff(received[e, k]))
+            prox_comm[receiver[e], k] = max(prox_comm[receiver[e], k], received[e, k])
+    return received, prox_comm
+
+
+@numba.njit(**KERNEL)
 def _candidates(
     points: np.ndarray,
     axes: np.ndarray,

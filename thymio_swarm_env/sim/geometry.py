@@ -16,7 +16,8 @@ from numba.extending import intrinsic
 
 from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
 
-#: Options of every kernel: compiled once per machine and cached next to the source.
+#: Options of every kernel: compiled once per machine and cached next to the source. numba's cache
+#: of a kernel follows the kernel's own file only, so kernels call no kernels of other modules.
 KERNEL = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()

@@ -59,3 +59,18 @@ def apply_cutoff(v: float) -> float:
     """Clamp to 0 ... 4505 and read exactly 0 below the detection threshold of 1000."""
     v = min(max(v, 0.0), PROX_MAX)
     return 0.0 if v < PROX_CUTOFF else v
+
+
+@numba.njit(**KERNEL)
+def noisy_readings(prox: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, int]:
+    """The published readings (N, 7): the noise (or nothing) added to the non-zero readings in
+    order, then the cut-off; and how many noise values that took."""
+    values = prox.copy()
+    flat = values.reshape(-1)
+    used = 0
+    for q in range(len(flat)):
+        if len(noise) and flat[q] > 0:
+            flat[q] += noise[used]
+            used += 1
+        flat[q] = apply_cutoff(flat[q])
+    return values, used

@@ -223,31 +223,6 @@ def _separation(
     return m, positions + moved
 
 
-@numba.njit(**KERNEL)
-def _noisy_readings(
-    prox: np.ndarray, intensities: np.ndarray, receiver: np.ndarray, noise: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The published readings: proximity values (N, 7) and event intensities (E, 7) with the noise
-    (or nothing) added to their non-zero entries in that order, cut off and, for communication,
-    made integers; and prox_comm (N, 7), each sensor's largest intensity over the events."""
-    values = prox.copy()
-    received = intensities.copy()
-    t = 0
-    for v in (values.reshape(-1), received.reshape(-1)):
-        for q in range(len(v)):
-            if len(noise) and v[q] > 0:
-                v[q] += noise[t]
-                t += 1
-    flat = values.reshape(-1)
-    for q in range(len(flat)):
-        flat[q] = proximity.apply_cutoff(flat[q])
-    prox_comm = np.zeros(prox.shape)
-    for e in range(len(received)):
-        for k in range(N_SENSORS):
-            received[e, k] = np.trunc(communication.apply_cutoff(received[e, k]))
-            prox_comm[receiver[e], k] = max(prox_comm[receiver[e], k], received[e, k])
-    return values, received, prox_comm
-
 class World:
     """A 2-D world of Thymio II robots: physics, proximity sensing and infrared communication.
 
@@ -551,8 +526,9 @@ class World:
         # again, so noise is drawn for the non-zero readings only: the cost changes, not the
         # distribution.
         noise = self.rng.normal(0.0, SENSOR_NOISE_SD, n_nonzero) if self.sensor_noise else _NO_SENSOR_NOISE
-        self.prox_values, self.comm_intensities, self.prox_comm = _noisy_readings(
-            prox, intensities, receiver, noise
+        self.prox_values, used = proximity.noisy_readings(prox, noise)
+        self.comm_intensities, self.prox_comm = communication.noisy_events(
+            intensities, receiver, self.n_robots, noise[used:]
         )
         self.comm_receiver, self.comm_sender = receiver, sender
         self.comm_payload = self.comm_tx[sender]
