@@ -231,3 +231,16 @@ def test_bad_poses_and_rebound_arrays_are_rejected_with_their_names():
     world.comm_tx = np.array([1.5, 3.0])
     with pytest.raises(ValueError, match="prox_comm_tx"):
         world.step(0.1)
+
+
+def test_neighbour_sweep_finds_exactly_the_close_pairs_of_a_crowd():
+    """Above the dense limit the pairs come from a sweep; it must find every pair within the
+    radius and nothing else, as testing all pairs does."""
+    rng = np.random.default_rng(4)
+    positions = rng.uniform(-150.0, 150.0, (150, 2)) * [1.0, 0.3]
+    i, j = neighbour_pairs(positions, 40.0)
+    d = np.hypot(*(positions[:, None] - positions[None]).transpose(2, 0, 1))
+    expected = {(a, b) for a, b in zip(*np.nonzero(d <= 40.0)) if a != b}
+    assert set(zip(i.tolist(), j.tolist())) == expected and len(i) == len(expected)
+    half = len(i) // 2
+    assert np.all(i[:half] < j[:half]) and np.array_equal(i[half:], j[:half])
