@@ -12,14 +12,19 @@ Each target runs in a process of its own, so that their memory does not mix:
 * "batched": the batched env (`thymio_swarm_env.make_vec_env` where it exists, else
   `imitation.batched_env.RowsEnv`), 16 rows of 5 robots, random actions; a step advances all rows.
 
-A target stops after `--steps` steps or `--seconds` of wall time, whichever comes first. Memory must
-stay flat: the growth of the resident set from the end of the warm-up to the end is the figure,
-and the target passes with at most 5 MB. Results go to benchmarks/results/soak.json.
+A target stops after `--steps` steps or `--seconds` of wall time, whichever comes first. Every
+`--every` steps it prints the resident set size, then runs a full garbage collection and prints it
+again: pymunk's bodies sit in reference cycles (in pymunk 7.4 a body alone is one), so the bodies
+of the worlds an env has dropped at its resets wait for Python's full collections, which run
+rarely in a process that holds as many objects as one with torch. Memory must stay flat: the
+growth of the resident set after a collection, from the end of the warm-up to the end, is the
+figure, and the target passes with at most 5 MB. Results go to benchmarks/results/soak.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -108,16 +113,22 @@ def run_target(name: str, steps: int, seconds: float, warmup: int, every: int) -
     stepper = make[name]()
     trace, start, done = [], time.monotonic(), 0
     after_warmup = None
+
+    def measure() -> tuple[int, float, float]:
+        before = rss_mb()
+        gc.collect()
+        return done, before, rss_mb()
+
     while done < steps and time.monotonic() - start < seconds:
         next(stepper)
         done += 1
         if done == warmup:
-            after_warmup = rss_mb()
+            after_warmup = measure()[2]
         if done % every == 0 or done == 1:
-            trace.append((done, rss_mb()))
-            print(f"{name:>10}  {done:>9,} steps  RSS {trace[-1][1]:7.1f} MB", flush=True)
-    end = rss_mb()
-    trace.append((done, end))
+            trace.append(measure())
+            print(f"{name:>10}  {done:>9,} steps  RSS {trace[-1][1]:7.1f} MB, after a collection {trace[-1][2]:7.1f} MB", flush=True)
+    trace.append(measure())
+    end = trace[-1][2]
     growth = None if after_warmup is None else end - after_warmup
     return {
         "target": name,
@@ -128,7 +139,7 @@ def run_target(name: str, steps: int, seconds: float, warmup: int, every: int) -
         "rss_end_mb": end,
         "growth_mb": growth,
         "flat": growth is not None and growth <= FLAT_MB,
-        "trace": trace,
+        "trace (steps, RSS MB, after a collection MB)": trace,
     }
 
 
@@ -162,11 +173,12 @@ def main() -> None:
         if child.returncode != 0:
             raise SystemExit(f"soak: target {name} failed (exit {child.returncode})")
         results.append(json.loads(lines[-1]))
-    print(f"\n{'target':>10} {'steps':>10} {'RSS after warm-up':>18} {'RSS end':>8} {'growth':>8}  flat (<= {FLAT_MB:g} MB)")
+    print("\nRSS after a full collection, MB:")
+    print(f"{'target':>10} {'steps':>10} {'after warm-up':>14} {'end':>8} {'growth':>8}  flat (<= {FLAT_MB:g} MB)")
     for r in results:
         warm = f"{r['rss_after_warmup_mb']:.1f}" if r["rss_after_warmup_mb"] is not None else "-"
         growth = f"{r['growth_mb']:+.1f}" if r["growth_mb"] is not None else "-"
-        print(f"{r['target']:>10} {r['steps']:>10,} {warm:>18} {r['rss_end_mb']:>8.1f} {growth:>8}  {r['flat']}")
+        print(f"{r['target']:>10} {r['steps']:>10,} {warm:>14} {r['rss_end_mb']:>8.1f} {growth:>8}  {r['flat']}")
     report = {"benchmark": "soak", "config": vars(args) | {"out": str(args.out)}, "results": results}
     report["load_average_end"] = os.getloadavg()
     print(f"wrote {write_results(report, args.out)}")
