@@ -1,8 +1,8 @@
 """A world of Thymio II robots on an unbounded plane, with pymunk physics.
 
-The state of every robot lives in numpy arrays (one row per robot), so that sensing and
-communication are computed for all robots at once. `Thymio2` objects are a pyenki-compatible face
-on those arrays.
+The state of every robot lives in numpy arrays (one row per robot), which compiled kernels read
+and write for all robots at once (docs/simulator.md, "How it is fast"). `Thymio2` objects are a
+pyenki-compatible face on those arrays.
 
 One step, `World.step(dt)` (SPEC 2.7):
 
