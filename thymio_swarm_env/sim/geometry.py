@@ -110,11 +110,6 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
     return owner, target
 
 
-def reverse_pairs(n_pairs: int) -> np.ndarray:
-    """Index of the reverse of each pair in the layout of `neighbour_pairs`."""
-    return (np.arange(n_pairs) + n_pairs // 2) % max(n_pairs, 1)
-
-
 @numba.njit(**KERNEL)
 def cone_culls(
     points: np.ndarray,
