@@ -1,128 +1,262 @@
-"""Reinforcement learning on the same environments: MAPPO (or IPPO) on task "distribute" with torchrl.
+"""MAPPO (or IPPO) on task "distribute" with torchrl, on the batched env `make_vec_env`.
 
-Imitation is what the thesis did, but the tasks are ordinary torchrl multi-agent environments: this
-script trains a shared policy with PPO from the env's reward (minus each agent's distance to its
-goal), with a centralised critic (MAPPO) or a decentralised one (IPPO, ``--ippo``), for a few minutes
-on 2 cores. Each agent observes its 16 readings (prox_values, prox_comm, the two messages) and sets
-[speed, message].
+Imitation is what the thesis did, but the tasks are also ordinary multi-agent RL environments. This
+script trains one policy shared by the inner robots with PPO from each agent's own reward
+("progress", the default: the decrease of its distance to its goal in the step, in cm, so an
+episode's sum is the initial minus the final distance), with a centralised critic that sees every
+agent's observation (MAPPO) or a decentralised one (IPPO, ``--algorithm ippo``).
 
-    python examples/rl_mappo_distribute.py                  # about 3 minutes
-    python examples/rl_mappo_distribute.py --ippo --iterations 40
+Each agent observes its 16 readings (prox_values, prox_comm, the two received messages) and sets
+its speed; its message stays 0 (this task needs none: the robots sense each other). N = 5 robots,
+avg_gap 8, `num_envs` rows stepped together.
+
+    python examples/rl_mappo_distribute.py                        # about 3 minutes on 2 cores
+    python examples/rl_mappo_distribute.py --algorithm ippo
+    python examples/rl_mappo_distribute.py --backend pettingzoo --num-envs 1   # the per-row wrapper
+
+Prints the learning curve (the median final distance on `val_rows` validation rows after each
+`eval_every` iterations), saves it as ``<out>/rl_mappo_distribute.png`` with the numbers in
+``rl_mappo_distribute.json``, and ends with the median final distance over `eval_rows` evaluation
+rows drawn from `eval_seed` (apart from the training and validation seeds; nothing is tuned on them).
 """
 
+from __future__ import annotations
+
 import argparse
+import dataclasses
+import json
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
-import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
-from torch import nn
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.envs import RewardSum, TransformedEnv
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
-from torchrl.objectives import ClipPPOLoss, ValueEstimators
+import matplotlib
 
-from thymio_swarm_env.torchrl_adapter import make_torchrl_env
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDictBase  # noqa: E402
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential  # noqa: E402
+from torch import nn  # noqa: E402
+from torchrl.collectors import Collector  # noqa: E402
+from torchrl.envs import EnvBase, SerialEnv  # noqa: E402
+from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal  # noqa: E402
+from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-parser.add_argument("--iterations", type=int, default=20, help="collect-and-train iterations")
-parser.add_argument("--frames", type=int, default=2000, help="environment steps per iteration")
-parser.add_argument("--ippo", action="store_true", help="decentralised critic (IPPO) instead of MAPPO's")
-parser.add_argument("--seed", type=int, default=0)
-args = parser.parse_args()
+import thymio_swarm_env  # noqa: E402
+from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S  # noqa: E402
+from thymio_swarm_env.torchrl_adapter import make_torchrl_env  # noqa: E402
+
+
+@dataclass
+class Args:
+    algorithm: str = "mappo"
+    """"mappo" (centralised critic) or "ippo" (each agent's critic sees its own observation)"""
+    seed: int = 0
+    """seeds the training rows, the networks and the sampling"""
+    backend: str = "vec"
+    """"vec": make_vec_env; "pettingzoo": make_torchrl_env, the per-row wrapper (num_envs of them in a SerialEnv)"""
+    num_envs: int = 64
+    """rows stepped together"""
+    frames_per_batch: int = 2560
+    """row-steps collected per iteration"""
+    iterations: int = 60
+    """collect-and-train iterations"""
+    epochs: int = 4
+    """PPO epochs over each batch"""
+    minibatch_size: int = 640
+    lr: float = 1e-3
+    """Adam's learning rate, annealed linearly to 0 over the iterations"""
+    gamma: float = 0.95
+    lmbda: float = 0.9
+    entropy_coeff: float = 1e-4
+    eval_every: int = 5
+    """iterations between two points of the learning curve"""
+    val_rows: int = 100
+    val_seed: int = 20_000
+    """seed of the validation rows, the ones to tune on"""
+    eval_rows: int = 200
+    eval_seed: int = 10_000
+    """seed of the final evaluation rows, never tuned on"""
+    out: str = "rl_runs"
+    """folder for the plot and the JSON of the learning curve"""
+
+
+def parse_args() -> Args:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(Args):
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
+    return Args(**vars(parser.parse_args()))
+
+
+args = parse_args()
+if args.algorithm not in ("mappo", "ippo"):
+    raise SystemExit(f"--algorithm must be 'mappo' or 'ippo', got {args.algorithm!r}")
 torch.manual_seed(args.seed)
 torch.set_num_threads(1)
+GROUP = "thymio"
+ENV_KWARGS = {"n_robots": 5, "avg_gap": 8, "max_cycles": 40, "flat_observation": True, "flat_action": True}
 
-# The environment: 5 robots (3 agents), avg_gap 8, one flat Box observation and action per agent.
-env = make_torchrl_env(
-    "distribute", n_robots=5, avg_gap=8, max_cycles=40, flat_observation=True, flat_action=True
-)
-group = "thymio"
-env = TransformedEnv(env, RewardSum(in_keys=[(group, "reward")], out_keys=[(group, "episode_reward")]))
-env.set_seed(args.seed)
-n_agents = env.full_action_spec[group, "action"].shape[0]
-obs_size = env.observation_spec[group, "observation"].shape[-1]
-act_spec = env.full_action_spec[group, "action"]
+
+def make_env(num_envs: int, seed: int) -> EnvBase:
+    """`num_envs` rows of task "distribute", a batch of size (num_envs,)."""
+    if args.backend == "vec":
+        return thymio_swarm_env.make_vec_env("distribute", num_envs, seed=seed, **ENV_KWARGS)
+    if num_envs == 1:
+        env = make_torchrl_env("distribute", **ENV_KWARGS)
+    else:
+        env = SerialEnv(num_envs, lambda: make_torchrl_env("distribute", **ENV_KWARGS))
+    env.set_seed(seed)
+    return env
+
+
+env = make_env(args.num_envs, args.seed)
+n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
+obs_size = env.observation_spec[GROUP, "observation"].shape[-1]
 
 
 class Scale(nn.Module):
-    """Readings are in the thousands, payloads up to 2047: bring them near 1 for the networks."""
+    """Readings are in the thousands: bring them near 1 for the networks."""
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x / 1000.0
 
 
-# The policy: one MLP shared by all agents, a tanh-squashed Gaussian scaled to the action bounds.
+class SpeedToAction(nn.Module):
+    """The env's flat action (speed, message) from the policy's speed, with the message 0."""
+
+    def forward(self, speed: torch.Tensor) -> torch.Tensor:
+        return torch.cat([speed, torch.zeros_like(speed)], dim=-1)
+
+
+# The policy: one MLP shared by the agents, a tanh-squashed Gaussian over the speed range.
 actor_net = nn.Sequential(
     Scale(),
-    MultiAgentMLP(obs_size, 2 * act_spec.shape[-1], n_agents, centralised=False, share_params=True, depth=2, num_cells=64,
+    MultiAgentMLP(obs_size, 2, n_agents, centralised=False, share_params=True, depth=2, num_cells=64,
                   activation_class=nn.Tanh),
     NormalParamExtractor(),
 )  # fmt: skip
-policy = ProbabilisticActor(
-    TensorDictModule(
-        actor_net, in_keys=[(group, "observation")], out_keys=[(group, "loc"), (group, "scale")]
-    ),
-    spec=act_spec,
-    in_keys=[(group, "loc"), (group, "scale")],
-    out_keys=[(group, "action")],
+actor = ProbabilisticActor(
+    TensorDictModule(actor_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")]),
+    in_keys=[(GROUP, "loc"), (GROUP, "scale")],
+    out_keys=[(GROUP, "speed")],
     distribution_class=TanhNormal,
-    distribution_kwargs={"low": act_spec.space.low, "high": act_spec.space.high},
+    distribution_kwargs={"low": -MAX_WHEEL_SPEED_CM_S, "high": MAX_WHEEL_SPEED_CM_S},
     return_log_prob=True,
+)
+policy = TensorDictSequential(
+    actor, TensorDictModule(SpeedToAction(), in_keys=[(GROUP, "speed")], out_keys=[(GROUP, "action")])
 )
 
 # The critic: MAPPO's sees every agent's observation, IPPO's only its own.
 critic_net = nn.Sequential(
     Scale(),
-    MultiAgentMLP(obs_size, 1, n_agents, centralised=not args.ippo, share_params=True, depth=2, num_cells=64,
-                  activation_class=nn.Tanh),
+    MultiAgentMLP(obs_size, 1, n_agents, centralised=args.algorithm == "mappo", share_params=True, depth=2,
+                  num_cells=64, activation_class=nn.Tanh),
 )  # fmt: skip
-critic = TensorDictModule(critic_net, in_keys=[(group, "observation")], out_keys=[(group, "state_value")])
+critic = TensorDictModule(critic_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+
+loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2, entropy_coeff=args.entropy_coeff,
+                   normalize_advantage=False)  # fmt: skip
+loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "speed"), value=(GROUP, "state_value"),
+              done=(GROUP, "done"), terminated=(GROUP, "terminated"), sample_log_prob=(GROUP, "speed_log_prob"))  # fmt: skip
+loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
+optimiser = torch.optim.Adam(loss.parameters(), lr=args.lr)
+
+
+def final_distances(rows: int, seed: int) -> np.ndarray:
+    """(rows,) each row's median distance to goal over its agents at the end of its first episode,
+    with the policy's mean action."""
+    eval_env = make_env(rows, seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = eval_env.rollout(ENV_KWARGS["max_cycles"], policy, break_when_any_done=False)
+    eval_env.close()
+    done = td["next", "done"].reshape(rows, -1)  # (rows, steps)
+    first = done.float().argmax(1)
+    distance = td["next", GROUP, "info", "distance_to_goal"].reshape(rows, done.shape[1], -1)
+    return distance[torch.arange(rows), first].median(-1).values.numpy()
+
+
+def episode_stats(batch: TensorDictBase) -> float:
+    """Median final distance (cm) of the training episodes that ended in this batch (NaN if none)."""
+    done = batch["next", "done"].squeeze(-1)
+    distance = batch["next", GROUP, "info", "distance_to_goal"].median(-1).values
+    return float(distance[done].median()) if done.any() else float("nan")
+
 
 collector = Collector(
     env,
     policy,
-    frames_per_batch=args.frames,
-    total_frames=args.frames * args.iterations,
+    frames_per_batch=args.frames_per_batch,
+    total_frames=args.frames_per_batch * args.iterations,
     auto_register_policy_transforms=False,
 )
-buffer = ReplayBuffer(
-    storage=LazyTensorStorage(args.frames), sampler=SamplerWithoutReplacement(), batch_size=400
-)
-loss = ClipPPOLoss(
-    actor_network=policy,
-    critic_network=critic,
-    clip_epsilon=0.2,
-    entropy_coeff=1e-3,
-    normalize_advantage=False,
-)
-loss.set_keys(reward=(group, "reward"), action=(group, "action"), value=(group, "state_value"),
-              done=(group, "done"), terminated=(group, "terminated"))  # fmt: skip
-loss.make_value_estimator(ValueEstimators.GAE, gamma=0.95, lmbda=0.9)
-optimiser = torch.optim.Adam(loss.parameters(), lr=3e-4)
-
-start = time.perf_counter()
+curve: list[dict] = []
+# Training time leaves out the validation, which only draws the learning curve.
+train_seconds = train_cpu_seconds = 0.0
+start, cpu_start = time.perf_counter(), time.process_time()
 for i, batch in enumerate(collector):
+    for param_group in optimiser.param_groups:
+        param_group["lr"] = args.lr * (1 - i / args.iterations)
     with torch.no_grad():
-        loss.value_estimator(
-            batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params
-        )
-    buffer.extend(batch.reshape(-1))
-    for _ in range(4):  # PPO epochs over the batch
-        for _ in range(args.frames // 400):
-            sample = buffer.sample()
-            terms = loss(sample)
+        loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
+    flat = batch.reshape(-1)
+    for _ in range(args.epochs):
+        for index in torch.randperm(len(flat)).split(args.minibatch_size):
+            terms = loss(flat[index])
             total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
             optimiser.zero_grad()
             total.backward()
             nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
             optimiser.step()
     collector.update_policy_weights_()
-    done = batch["next", group, "done"].squeeze(-1).all(-1)
-    episode_reward = batch["next", group, "episode_reward"].mean(-2).squeeze(-1)[done]
-    distance = batch["next", group, "info", "distance_to_goal"].mean(-1)[done]
-    if len(episode_reward):
-        print(f"iteration {i:3d}  {time.perf_counter() - start:6.1f} s  episode reward {episode_reward.mean():8.2f}  "
-              f"final distance {distance.mean():6.2f} cm")  # fmt: skip
+    train_seconds += time.perf_counter() - start
+    train_cpu_seconds += time.process_time() - cpu_start
+    point = {"iteration": i, "frames": (i + 1) * args.frames_per_batch, "seconds": train_seconds,
+             "cpu_seconds": train_cpu_seconds, "train_final_distance": episode_stats(batch)}  # fmt: skip
+    if (i + 1) % args.eval_every == 0 or i + 1 == args.iterations:
+        point["val_final_distance"] = float(np.median(final_distances(args.val_rows, args.val_seed)))
+        val = f"  validation {point['val_final_distance']:6.3f} cm"
+    else:
+        val = ""
+    curve.append(point)
+    print(f"iteration {i:3d}  {point['frames']:7d} frames  {train_seconds:6.1f} s  "
+          f"training episodes end at {point['train_final_distance']:6.3f} cm{val}", flush=True)  # fmt: skip
+    start, cpu_start = time.perf_counter(), time.process_time()
 collector.shutdown()
+
+final = final_distances(args.eval_rows, args.eval_seed)
+frames = args.frames_per_batch * args.iterations
+summary = {
+    "args": dataclasses.asdict(args),
+    "env_kwargs": ENV_KWARGS,
+    "version": thymio_swarm_env.__version__,
+    "train_seconds": train_seconds,
+    "train_cpu_seconds": train_cpu_seconds,
+    "frames_per_s": frames / train_seconds,
+    "eval_median_final_distance_cm": float(np.median(final)),
+    "eval_mean_final_distance_cm": float(np.mean(final)),
+    "eval_solved_fraction": float(np.mean(final < 0.1)),
+    "curve": curve,
+}
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+tmp = out / "rl_mappo_distribute.json.tmp"
+tmp.write_text(json.dumps(summary, indent=2))
+tmp.replace(out / "rl_mappo_distribute.json")
+
+fig, ax = plt.subplots(figsize=(6, 3.5))
+val_points = [p for p in curve if "val_final_distance" in p]
+ax.plot([p["seconds"] for p in curve], [p["train_final_distance"] for p in curve], label="training episodes")
+ax.plot([p["seconds"] for p in val_points], [p["val_final_distance"] for p in val_points], "o-",
+        label=f"validation ({args.val_rows} rows)")  # fmt: skip
+ax.axhline(0.1, color="grey", ls="--", lw=0.8, label="0.1 cm (goal tolerance)")
+ax.set(yscale="log", xlabel="training time (s)", ylabel="median final distance (cm)",
+       title=f"{args.algorithm.upper()} on distribute, N = 5, gap 8")  # fmt: skip
+ax.legend()
+fig.tight_layout()
+fig.savefig(out / "rl_mappo_distribute.png", dpi=120)
+print(f"{frames} frames in {train_seconds:.0f} s ({frames / train_seconds:.0f} frames/s); over {args.eval_rows} "
+      f"evaluation rows the median final distance is {np.median(final):.3f} cm, {np.mean(final < 0.1):.0%} "
+      f"of them within 0.1 cm; wrote {out / 'rl_mappo_distribute.png'}")  # fmt: skip
