@@ -29,24 +29,20 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase, SerialEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from tensordict import TensorDictBase  # noqa: E402
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential  # noqa: E402
-from torch import nn  # noqa: E402
-from torchrl.collectors import Collector  # noqa: E402
-from torchrl.envs import EnvBase, SerialEnv  # noqa: E402
-from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal  # noqa: E402
-from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
-
-import thymio_swarm_env  # noqa: E402
-from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S  # noqa: E402
-from thymio_swarm_env.torchrl_adapter import make_torchrl_env  # noqa: E402
+import thymio_swarm_env
+from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S
 
 
 @dataclass
@@ -104,9 +100,9 @@ def make_env(num_envs: int, seed: int) -> EnvBase:
     if args.backend == "vec":
         return thymio_swarm_env.make_vec_env("distribute", num_envs, seed=seed, **ENV_KWARGS)
     if num_envs == 1:
-        env = make_torchrl_env("distribute", **ENV_KWARGS)
+        env = thymio_swarm_env.make_torchrl_env("distribute", **ENV_KWARGS)
     else:
-        env = SerialEnv(num_envs, lambda: make_torchrl_env("distribute", **ENV_KWARGS))
+        env = SerialEnv(num_envs, lambda: thymio_swarm_env.make_torchrl_env("distribute", **ENV_KWARGS))
     env.set_seed(seed)
     return env
 
