@@ -10,7 +10,7 @@ Each agent observes its 16 readings (prox_values, prox_comm, the two received me
 its speed; its message stays 0 (this task needs none: the robots sense each other). N = 5 robots,
 avg_gap 8, `num_envs` rows stepped together.
 
-    python examples/rl_mappo_distribute.py                        # about 3 minutes on 2 cores
+    python examples/rl_mappo_distribute.py                        # about 2 minutes on 2 cores
     python examples/rl_mappo_distribute.py --algorithm ippo
     python examples/rl_mappo_distribute.py --backend pettingzoo --num-envs 1   # the per-row wrapper
 
@@ -57,7 +57,7 @@ class Args:
     """rows stepped together"""
     frames_per_batch: int = 2560
     """row-steps collected per iteration"""
-    iterations: int = 60
+    iterations: int = 150
     """collect-and-train iterations"""
     epochs: int = 4
     """PPO epochs over each batch"""

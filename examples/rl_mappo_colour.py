@@ -1,0 +1,270 @@
+"""MAPPO on task "colour" with torchrl: the robots learn to communicate from reward alone.
+
+Each inner robot must light blue in the first half of the row and red in the second, and it can
+only find out where it stands from the messages its neighbours broadcast. Nothing tells the robots
+what to send: one policy shared by the agents picks a colour and a message every step, and PPO
+trains it from each agent's reward (1 per step while its colour is right, else 0), with a
+centralised critic that sees every agent's observation (MAPPO).
+
+Choices of this example (docs/rl.md):
+
+* The message is restricted to a vocabulary of `vocabulary` payloads 0 ... vocabulary - 1 (the env
+  accepts 0 ... 2047); colour and message form one categorical action of 2 x vocabulary values.
+* The policy sees the two received payloads one-hot (payloads outside the vocabulary, like a large
+  `end_message`, fall in one extra slot) and the proximity and communication readings / 1000.
+* The policy is memoryless (an MLP): what a robot shows and sends depends on what it receives
+  now, as in the hand-written counting protocol, which needs no memory either.
+* Episodes run the full 40 steps (``terminate_when_solved=False``): random colours solve a row of
+  3 agents by chance one step in eight, and a row must stay right, not be right once.
+
+    python examples/rl_mappo_colour.py                       # N = 5, about 2 minutes on 2 cores
+    python examples/rl_mappo_colour.py --n-robots 7 --iterations 150
+
+Prints the learning curve (the fraction of wrong colours at the last step on `val_rows` validation
+rows), saves it as ``<out>/rl_mappo_colour.png`` (numbers in ``rl_mappo_colour.json``) and ends
+with the fraction of wrong colours at the end of the episode over `eval_rows` evaluation rows
+(seed `eval_seed`, never tuned on), next to uniformly random colours and to the hand-written
+counting protocol (`counting_protocol`, ends sending 1) on the same rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
+
+import thymio_swarm_env
+from thymio_swarm_env.tasks.colour import counting_protocol
+
+
+@dataclass
+class Args:
+    n_robots: int = 5
+    """robots per row, ends included"""
+    vocabulary: int = 4
+    """payloads 0 ... vocabulary - 1 the agents may send"""
+    end_message: int = 0
+    """payload of the two ends (the env's default, as the thesis's learned controllers had it)"""
+    seed: int = 0
+    """seeds the training rows, the networks and the sampling"""
+    num_envs: int = 64
+    """rows stepped together"""
+    frames_per_batch: int = 2560
+    """row-steps collected per iteration"""
+    iterations: int = 60
+    """collect-and-train iterations"""
+    epochs: int = 4
+    """PPO epochs over each batch"""
+    minibatch_size: int = 640
+    lr: float = 1e-3
+    """Adam's learning rate, annealed linearly to 0 over the iterations"""
+    gamma: float = 0.9
+    lmbda: float = 0.9
+    entropy_coeff: float = 1e-2
+    eval_every: int = 5
+    """iterations between two points of the learning curve"""
+    val_rows: int = 100
+    val_seed: int = 20_000
+    """seed of the validation rows, the ones to tune on"""
+    eval_rows: int = 200
+    eval_seed: int = 10_000
+    """seed of the final evaluation rows, never tuned on"""
+    out: str = "rl_runs"
+    """folder for the plot and the JSON of the learning curve"""
+
+
+def parse_args() -> Args:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(Args):
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
+    return Args(**vars(parser.parse_args()))
+
+
+args = parse_args()
+if not 2 <= args.vocabulary <= 2048:
+    raise SystemExit(f"--vocabulary must be in 2 ... 2048, got {args.vocabulary}")
+torch.manual_seed(args.seed)
+torch.set_num_threads(1)
+GROUP = "thymio"
+MAX_CYCLES = 40
+ENV_KWARGS = {"n_robots": args.n_robots, "avg_gap": 8, "max_cycles": MAX_CYCLES, "flat_observation": True,
+              "flat_action": True, "terminate_when_solved": False}  # fmt: skip
+
+
+def make_env(num_envs: int, seed: int, end_message: int = args.end_message) -> EnvBase:
+    """`num_envs` rows of task "colour", a batch of size (num_envs,)."""
+    return thymio_swarm_env.make_vec_env("colour", num_envs, seed=seed, end_message=end_message, **ENV_KWARGS)
+
+
+env = make_env(args.num_envs, args.seed)
+n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
+obs_size = env.observation_spec[GROUP, "observation"].shape[-1]
+n_sensors = obs_size - 2  # the flat observation ends with the payloads from behind and from the front
+features = n_sensors + 2 * (args.vocabulary + 1)
+
+
+class Features(nn.Module):
+    """Readings / 1000 and the two received payloads one-hot (the last slot: outside the vocabulary)."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        payloads = obs[..., n_sensors:].long().clamp(max=args.vocabulary)
+        one_hot = nn.functional.one_hot(payloads, args.vocabulary + 1).flatten(-2).float()
+        return torch.cat([obs[..., :n_sensors] / 1000.0, one_hot], dim=-1)
+
+
+class ToAction(nn.Module):
+    """The env's flat action (colour, message) from the index colour * vocabulary + message."""
+
+    def forward(self, choice: torch.Tensor) -> torch.Tensor:
+        return torch.stack([choice // args.vocabulary, choice % args.vocabulary], dim=-1).float()
+
+
+# The policy: one MLP shared by the agents, a categorical distribution over (colour, message).
+actor_net = nn.Sequential(
+    Features(),
+    MultiAgentMLP(features, 2 * args.vocabulary, n_agents, centralised=False, share_params=True, depth=2,
+                  num_cells=64, activation_class=nn.Tanh),
+)  # fmt: skip
+actor = ProbabilisticActor(
+    TensorDictModule(actor_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "logits")]),
+    in_keys=[(GROUP, "logits")],
+    out_keys=[(GROUP, "choice")],
+    distribution_class=torch.distributions.Categorical,
+    return_log_prob=True,
+)
+policy = TensorDictSequential(
+    actor, TensorDictModule(ToAction(), in_keys=[(GROUP, "choice")], out_keys=[(GROUP, "action")])
+)
+
+# The critic sees every agent's observation.
+critic_net = nn.Sequential(
+    Features(),
+    MultiAgentMLP(features, 1, n_agents, centralised=True, share_params=True, depth=2, num_cells=64,
+                  activation_class=nn.Tanh),
+)  # fmt: skip
+critic = TensorDictModule(critic_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+
+loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2, entropy_coeff=args.entropy_coeff,
+                   normalize_advantage=False)  # fmt: skip
+loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "choice"), value=(GROUP, "state_value"),
+              done=(GROUP, "done"), terminated=(GROUP, "terminated"), sample_log_prob=(GROUP, "choice_log_prob"))  # fmt: skip
+loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
+optimiser = torch.optim.Adam(loss.parameters(), lr=args.lr)
+
+
+def wrong_fraction(td: TensorDictBase) -> float:
+    """Fraction of the agents whose colour is not their goal colour at the last step of `td` (rows, steps)."""
+    info = td["next", GROUP, "info"][:, -1]
+    return float((info["colour"] != info["goal_colour"]).float().mean())
+
+
+def evaluate(actor_policy, rows: int, seed: int, end_message: int = args.end_message) -> float:
+    """Fraction of wrong colours after a whole episode of `rows` rows, the policy's most likely action."""
+    eval_env = make_env(rows, seed, end_message)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = eval_env.rollout(MAX_CYCLES, actor_policy, break_when_any_done=False)
+    return wrong_fraction(td)
+
+
+def random_colours(td: TensorDictBase) -> TensorDictBase:
+    """Uniformly random colours, message 0."""
+    shape = td[GROUP, "observation"].shape[:-1]
+    td[GROUP, "action"] = torch.stack([torch.randint(0, 2, shape), torch.zeros(shape, dtype=torch.long)], -1).float()
+    return td
+
+
+def counting(td: TensorDictBase) -> TensorDictBase:
+    """The hand-written counting protocol (tasks/colour.py) on every agent of every row."""
+    messages = td[GROUP, "observation"][..., n_sensors:].numpy()
+    colours, sent = counting_protocol(messages[..., 0].ravel(), messages[..., 1].ravel(), args.n_robots)
+    action = np.stack([colours, sent], -1).reshape(*messages.shape[:-1], 2)
+    td[GROUP, "action"] = torch.as_tensor(action, dtype=torch.float32)
+    return td
+
+
+collector = Collector(env, policy, frames_per_batch=args.frames_per_batch,
+                      total_frames=args.frames_per_batch * args.iterations, auto_register_policy_transforms=False)  # fmt: skip
+curve: list[dict] = []
+# Training time leaves out the validation, which only draws the learning curve.
+train_seconds = train_cpu_seconds = 0.0
+start, cpu_start = time.perf_counter(), time.process_time()
+for i, batch in enumerate(collector):
+    for param_group in optimiser.param_groups:
+        param_group["lr"] = args.lr * (1 - i / args.iterations)
+    with torch.no_grad():
+        loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
+    flat = batch.reshape(-1)
+    for _ in range(args.epochs):
+        for index in torch.randperm(len(flat)).split(args.minibatch_size):
+            terms = loss(flat[index])
+            total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
+            optimiser.zero_grad()
+            total.backward()
+            nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
+            optimiser.step()
+    collector.update_policy_weights_()
+    train_seconds += time.perf_counter() - start
+    train_cpu_seconds += time.process_time() - cpu_start
+    point = {"iteration": i, "frames": (i + 1) * args.frames_per_batch, "seconds": train_seconds,
+             "cpu_seconds": train_cpu_seconds, "train_reward": float(batch["next", GROUP, "reward"].mean())}  # fmt: skip
+    if (i + 1) % args.eval_every == 0 or i + 1 == args.iterations:
+        point["val_wrong"] = evaluate(policy, args.val_rows, args.val_seed)
+        val = f"  validation: {point['val_wrong']:6.1%} wrong at the end"
+    else:
+        val = ""
+    curve.append(point)
+    print(f"iteration {i:3d}  {point['frames']:7d} frames  {train_seconds:6.1f} s  "
+          f"reward per agent-step {point['train_reward']:5.3f}{val}", flush=True)  # fmt: skip
+    start, cpu_start = time.perf_counter(), time.process_time()
+collector.shutdown()
+
+results = {
+    "learned": evaluate(policy, args.eval_rows, args.eval_seed),
+    "random colours": evaluate(random_colours, args.eval_rows, args.eval_seed),
+    "counting protocol (ends send 1)": evaluate(counting, args.eval_rows, args.eval_seed, end_message=1),
+}
+frames = args.frames_per_batch * args.iterations
+summary = {
+    "args": dataclasses.asdict(args),
+    "env_kwargs": ENV_KWARGS,
+    "version": thymio_swarm_env.__version__,
+    "train_seconds": train_seconds,
+    "train_cpu_seconds": train_cpu_seconds,
+    "frames_per_s": frames / train_seconds,
+    "eval_wrong_fraction": results,
+    "curve": curve,
+}
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+tmp = out / "rl_mappo_colour.json.tmp"
+tmp.write_text(json.dumps(summary, indent=2))
+tmp.replace(out / "rl_mappo_colour.json")
+
+fig, ax = plt.subplots(figsize=(6, 3.5))
+val_points = [p for p in curve if "val_wrong" in p]
+ax.plot([p["seconds"] for p in val_points], [100 * p["val_wrong"] for p in val_points], "o-",
+        label=f"learned, validation ({args.val_rows} rows)")  # fmt: skip
+ax.axhline(100 * results["random colours"], color="grey", ls="--", lw=0.8, label="random colours")
+ax.axhline(100 * results["counting protocol (ends send 1)"], color="k", ls=":", lw=0.8, label="counting protocol")
+ax.set(xlabel="training time (s)", ylabel="wrong colours at the end (%)", ylim=(-2, 60),
+       title=f"MAPPO on colour, N = {args.n_robots}, vocabulary {args.vocabulary}")  # fmt: skip
+ax.legend()
+fig.tight_layout()
+fig.savefig(out / "rl_mappo_colour.png", dpi=120)
+print(f"{frames} frames in {train_seconds:.0f} s; wrong colours at the end of the episode over {args.eval_rows} "
+      "evaluation rows: " + ", ".join(f"{k} {v:.1%}" for k, v in results.items()) + f"; wrote {out / 'rl_mappo_colour.png'}")  # fmt: skip
