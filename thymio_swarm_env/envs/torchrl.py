@@ -28,7 +28,9 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from ..rollout import Policy
 from ..tasks import TASK_RULES
 from ..tasks.arguments import check_choice
-from ..tasks.core import RowsCore
+from ..tasks.colour import counting_protocol
+from ..tasks.core import RowsCore, split_state
+from ..tasks.distribute import manual_distribute_speed, omniscient_distribute_speed
 from ..tasks.rows import AGENT_PREFIX, RowSpec, agent_name
 from .pettingzoo import OBSERVATION_HIGH, OBSERVATION_KEYS, ColourEnv, DistributeEnv, ThymioRowEnv
 
@@ -52,7 +54,9 @@ def make_vec_env(
             max_cycles, sensor_noise, motor_noise, end_message, flat_observation, flat_action,
             terminate_when_solved, clip_actions, and reward for "distribute"; and two of the
             vector env's own: first_run (run of row 0's first reset, 0) and initial_message
-            ("zero" or "random": what the agents broadcast before the first observation).
+            ("zero" or "random": what the agents broadcast before the first observation), and
+            record_robots (add the privileged per-robot record "robots" (B, M) and "row" (B,) that
+            demonstrations keep, docs/vec_env.md).
     """
     check_choice("task", task, tuple(TASKS))
     return ThymioVecEnv(task, num_envs, seed=seed, device=device, **kwargs)
@@ -87,6 +91,7 @@ class ThymioVecEnv(EnvBase):
         reward: Literal["progress", "distance"] | None = None,
         first_run: int = 0,
         initial_message: Literal["zero", "random"] = "zero",
+        record_robots: bool = False,
     ) -> None:
         check_choice("task", task, tuple(TASKS))
         if reward is not None and task != "distribute":
@@ -111,6 +116,7 @@ class ThymioVecEnv(EnvBase):
         self.flat_observation = bool(flat_observation)
         self.flat_action = bool(flat_action)
         self.clip_actions = bool(clip_actions)
+        self.record_robots = bool(record_robots)
         self.variable = rows.variable
         self.n_agents = self.core.n_agents
         self.agent_names = [agent_name(i) for i in range(1, rows.n_max - 1)]
@@ -137,10 +143,10 @@ class ThymioVecEnv(EnvBase):
         if self.variable:
             group["mask"] = Categorical(2, agents, dtype=torch.bool)
         low, high = RowsCore.state_bounds(self.core.n_max)
-        self.full_observation_spec = Composite(
-            {GROUP: Composite(group, shape=agents), "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))},
-            shape=(b,),
-        )
+        observed = {GROUP: Composite(group, shape=agents), "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))}
+        if self.record_robots:
+            observed.update(self._record_specs())
+        self.full_observation_spec = Composite(observed, shape=(b,))
         fields = self.core.rules.ACTION_FIELDS
         if self.flat_action:
             lo, hi = self.core._bounds
@@ -168,6 +174,65 @@ class ThymioVecEnv(EnvBase):
             **{GROUP: Composite(done=agent_flag, terminated=agent_flag.clone(), truncated=agent_flag.clone(), shape=agents)},
             shape=(b,),
         )
+
+    def _record_specs(self) -> dict[str, Composite]:
+        b, m = self.batch_size[0], self.core.n_max
+        robots = (b, m)
+        return {
+            "robots": Composite(
+                prox_values=Unbounded((*robots, 7)),
+                prox_comm=Unbounded((*robots, 7)),
+                messages=Unbounded((*robots, 2), dtype=torch.int64),
+                position=Unbounded((*robots, 2)),
+                angle=Unbounded(robots),
+                goal=Unbounded(robots),
+                distance=Unbounded(robots),
+                goal_colour=Unbounded(robots, dtype=torch.int64),
+                index=Unbounded(robots, dtype=torch.int64),
+                mask=Categorical(2, robots, dtype=torch.bool),
+                inner=Categorical(2, robots, dtype=torch.bool),
+                shape=robots,
+            ),
+            "row": Composite(
+                n_robots=Unbounded((b,), dtype=torch.int64),
+                run_id=Unbounded((b,), dtype=torch.int64),
+                step=Unbounded((b,), dtype=torch.int64),
+                solved=Categorical(2, (b,), dtype=torch.bool),
+                shape=(b,),
+            ),
+        }
+
+    def _record(self) -> dict[str, TensorDict]:
+        """The privileged per-robot record of every row (``record_robots=True``): what demonstrations
+        and closed-loop evaluation keep, for all M robot slots, ends and padding included."""
+        core = self.core
+        b, m = self.batch_size[0], core.n_max
+        w = core.world
+        # Copies: the core updates its arrays in place.
+        f32 = lambda x: torch.from_numpy(np.array(x, dtype=np.float32))
+        i64 = lambda x: torch.from_numpy(np.array(x, dtype=np.int64))
+        robots = TensorDict(
+            {
+                "prox_values": f32(core.prox_values),
+                "prox_comm": f32(core.prox_comm),
+                "messages": i64(core.messages),
+                "position": f32(core.positions()),
+                # Unwrapped, as the simulator has it (the state wraps it to [-pi, pi)).
+                "angle": f32(np.where(core.mask, w.angles[core.flat], 0.0)),
+                "goal": f32(core.goals),
+                "distance": f32(core.distances),
+                "goal_colour": i64(core.goal_colours),
+                "index": i64(np.where(core.mask, np.arange(m)[None, :], 0)),
+                "mask": torch.from_numpy(core.mask.copy()),
+                "inner": torch.from_numpy(core.inner.copy()),
+            },
+            batch_size=(b, m),
+        )
+        row = TensorDict(
+            {"n_robots": i64(core.n), "run_id": i64(core.run_id), "step": i64(core.steps), "solved": torch.from_numpy(core.solved.copy())},
+            batch_size=(b,),
+        )
+        return {"robots": robots, "row": row}
 
     # ------------------------------------------------------------------ torchrl API
     def _set_seed(self, seed: int | None) -> None:
@@ -254,6 +319,8 @@ class ThymioVecEnv(EnvBase):
             {GROUP: TensorDict(group, batch_size=(b, a)), "state": as_f(core.state()), "done": done, "terminated": terminated, "truncated": truncated},
             batch_size=(b,),
         )
+        if self.record_robots:
+            out.update(self._record())
         return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
 
 
@@ -389,4 +456,75 @@ class TorchRLPolicy:
                 target = action.get(field)
                 target[rows] = _stack(target, [actions[a][field] for a in task.agents])
         td.set((self.group, "action"), action)
+        return td
+
+
+class VecControllerPolicy:
+    """A task's controller as a torchrl policy (``td -> td``) for `make_vec_env`, over all rows at once.
+
+    ``"omniscient"`` reads the true poses, goals and goal colours from ``"state"``; ``"manual"``
+    reads the agents' observations only, plus N (from ``"state"``'s ``present``) for the counting
+    protocol of task "colour", as in the thesis. Messages are 0 except for the counting protocol.
+    Absent agents (variable N) get zero actions.
+
+    Args:
+        env: the vector env (its task, action format and row size).
+        controller: "omniscient" or "manual".
+        sensing: for the manual "distribute" controller: "prox_values", "prox_comm" or "all_sensors".
+    """
+
+    def __init__(self, env: ThymioVecEnv, controller: Literal["omniscient", "manual"] = "omniscient", sensing: str = "all_sensors") -> None:
+        self.controller = check_choice("controller", controller, ("omniscient", "manual"))
+        self.sensing = check_choice("sensing", sensing, ("prox_values", "prox_comm", "all_sensors"))
+        if (env.task, controller) == ("colour", "manual") and env.core.end_message != 1:
+            raise ValueError(f"the manual colour controller needs end_message=1 (the ends start the count), got {env.core.end_message}")
+        self.env = env
+
+    def actions(self, td: TensorDictBase) -> np.ndarray:
+        """The controller's actions (B, M-2, 2) for the rows of `td`, in the task's field order."""
+        env = self.env
+        n_max = env.core.n_max
+        state = split_state(td.get("state").detach().cpu().numpy().astype(np.float64), n_max)
+        shape = state["present"][..., 1:-1].shape
+        present = state["present"][..., 1:-1] > 0
+        first, message = np.zeros(shape), np.zeros(shape)
+        if env.task == "distribute" and self.controller == "omniscient":
+            inner = np.s_[..., 1:-1, :]
+            first = omniscient_distribute_speed(state["positions"][inner], state["angles"][..., 1:-1], state["goals"][..., 1:-1])
+        elif env.task == "colour" and self.controller == "omniscient":
+            first = state["goal_colours"][..., 1:-1]
+        else:
+            obs = self._observations(td)
+            if env.task == "distribute":
+                flat = lambda a: a.reshape(-1, a.shape[-1])
+                first = manual_distribute_speed(flat(obs["prox_values"]), flat(obs["prox_comm"]), self.sensing).reshape(shape)
+            else:
+                n = state["present"].sum(-1, keepdims=True).astype(np.int64)
+                first, message = counting_protocol(obs["messages"][..., 0], obs["messages"][..., 1], np.broadcast_to(n, shape))
+        return np.where(present[..., None], np.stack([first, message], axis=-1), 0.0)
+
+    def _observations(self, td: TensorDictBase) -> dict[str, np.ndarray]:
+        observation = td.get((GROUP, "observation"))
+        if self.env.flat_observation:
+            flat = observation.detach().cpu().numpy().astype(np.float64)
+            return dict(zip(OBSERVATION_KEYS, np.split(flat, [7, 14], axis=-1)))
+        return {k: observation.get(k).detach().cpu().numpy().astype(np.float64) for k in OBSERVATION_KEYS}
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        values = self.actions(td)
+        env = self.env
+        if env.flat_action:
+            action = torch.as_tensor(values, dtype=torch.float32, device=td.device)
+        else:
+            fields = env.core.rules.ACTION_FIELDS
+            action = TensorDict(
+                {
+                    f.name: torch.as_tensor(values[..., i], dtype=torch.int64)
+                    if f.discrete
+                    else torch.as_tensor(values[..., i : i + 1], dtype=torch.float32)
+                    for i, f in enumerate(fields)
+                },
+                batch_size=values.shape[:-1],
+            )
+        td.set((GROUP, "action"), action)
         return td

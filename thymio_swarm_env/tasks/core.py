@@ -318,7 +318,10 @@ class RowsCore:
         low, high = self._bounds
         present = self.agent_mask[..., None]
         if clip:
-            values = np.where(np.isnan(values), values, np.clip(values, low, high))
+            # To the exact bounds (16.6, not float32's 16.6000004), as the motors clamp.
+            exact_low = np.array([f.low for f in self.rules.ACTION_FIELDS], dtype=float)
+            exact_high = np.array([f.high for f in self.rules.ACTION_FIELDS], dtype=float)
+            values = np.where(np.isnan(values), values, np.clip(values, exact_low, exact_high))
         bad = present & (~np.isfinite(values) | (values < low) | (values > high))
         if bad.any():
             return values, tuple(int(i) for i in np.argwhere(bad)[0])
@@ -393,3 +396,14 @@ class RowsCore:
         low = np.concatenate([np.full(w * n_max, lo) for _, w, lo, _ in STATE_FIELDS]).astype(np.float32)
         high = np.concatenate([np.full(w * n_max, hi) for _, w, _, hi in STATE_FIELDS]).astype(np.float32)
         return low, high
+
+
+def split_state(state: np.ndarray, n_max: int) -> dict[str, np.ndarray]:
+    """The named fields of `state()` vectors (..., 8 n_max): (..., n_max, 2) for ``positions``,
+    (..., n_max) for the others."""
+    out, start = {}, 0
+    for name, width, _, _ in STATE_FIELDS:
+        part = state[..., start : start + width * n_max]
+        out[name] = part.reshape(*state.shape[:-1], n_max, width) if width > 1 else part
+        start += width * n_max
+    return out
