@@ -23,8 +23,9 @@ Choices of this example (docs/rl.md):
 Prints the learning curve (the fraction of wrong colours at the last step on `val_rows` validation
 rows), saves it as ``<out>/rl_mappo_colour.png`` (numbers in ``rl_mappo_colour.json``) and ends
 with the fraction of wrong colours at the end of the episode over `eval_rows` evaluation rows
-(seed `eval_seed`, never tuned on), next to uniformly random colours and to the hand-written
-counting protocol (`counting_protocol`, ends sending 1) on the same rows.
+(seed `eval_seed`, never tuned on), next to the same policy with the payloads it receives blanked
+(how much it owes to communication), uniformly random colours and the hand-written counting
+protocol (`counting_protocol`, ends sending 1), on the same rows.
 """
 
 from __future__ import annotations
@@ -188,6 +189,15 @@ def random_colours(td: TensorDictBase) -> TensorDictBase:
     return td
 
 
+def blanked(td: TensorDictBase) -> TensorDictBase:
+    """The learned policy with the received payloads blanked to 0: what it does without communication."""
+    observation = td[GROUP, "observation"]
+    td[GROUP, "observation"] = torch.cat([observation[..., :n_sensors], torch.zeros_like(observation[..., n_sensors:])], -1)
+    policy(td)
+    td[GROUP, "observation"] = observation
+    return td
+
+
 def counting(td: TensorDictBase) -> TensorDictBase:
     """The hand-written counting protocol (tasks/colour.py) on every agent of every row."""
     messages = td[GROUP, "observation"][..., n_sensors:].numpy()
@@ -235,6 +245,7 @@ collector.shutdown()
 
 results = {
     "learned": evaluate(policy, args.eval_rows, args.eval_seed),
+    "learned, payloads received blanked": evaluate(blanked, args.eval_rows, args.eval_seed),
     "random colours": evaluate(random_colours, args.eval_rows, args.eval_seed),
     "counting protocol (ends send 1)": evaluate(counting, args.eval_rows, args.eval_seed, end_message=1),
 }
@@ -257,11 +268,11 @@ tmp.replace(out / "rl_mappo_colour.json")
 
 fig, ax = plt.subplots(figsize=(6, 3.5))
 val_points = [p for p in curve if "val_wrong" in p]
-ax.plot([p["seconds"] for p in val_points], [100 * p["val_wrong"] for p in val_points], "o-",
+ax.plot([p["frames"] for p in val_points], [100 * p["val_wrong"] for p in val_points], "o-",
         label=f"learned, validation ({args.val_rows} rows)")  # fmt: skip
 ax.axhline(100 * results["random colours"], color="grey", ls="--", lw=0.8, label="random colours")
 ax.axhline(100 * results["counting protocol (ends send 1)"], color="k", ls=":", lw=0.8, label="counting protocol")
-ax.set(xlabel="training time (s)", ylabel="wrong colours at the end (%)", ylim=(-2, 60),
+ax.set(xlabel="frames (row-steps) of training", ylabel="wrong colours at the end (%)", ylim=(-2, 60),
        title=f"MAPPO on colour, N = {args.n_robots}, vocabulary {args.vocabulary}")  # fmt: skip
 ax.legend()
 fig.tight_layout()

@@ -244,11 +244,11 @@ tmp.replace(out / "rl_mappo_distribute.json")
 
 fig, ax = plt.subplots(figsize=(6, 3.5))
 val_points = [p for p in curve if "val_final_distance" in p]
-ax.plot([p["seconds"] for p in curve], [p["train_final_distance"] for p in curve], label="training episodes")
-ax.plot([p["seconds"] for p in val_points], [p["val_final_distance"] for p in val_points], "o-",
+ax.plot([p["frames"] for p in curve], [p["train_final_distance"] for p in curve], label="training episodes")
+ax.plot([p["frames"] for p in val_points], [p["val_final_distance"] for p in val_points], "o-",
         label=f"validation ({args.val_rows} rows)")  # fmt: skip
 ax.axhline(0.1, color="grey", ls="--", lw=0.8, label="0.1 cm (goal tolerance)")
-ax.set(yscale="log", xlabel="training time (s)", ylabel="median final distance (cm)",
+ax.set(yscale="log", xlabel="frames (row-steps) of training", ylabel="median final distance (cm)",
        title=f"{args.algorithm.upper()} on distribute, N = 5, gap 8")  # fmt: skip
 ax.legend()
 fig.tight_layout()
