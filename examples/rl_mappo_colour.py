@@ -3,7 +3,7 @@
 Each inner robot must light blue in the first half of the row and red in the second, and it can
 only find out where it stands from the messages its neighbours broadcast. Nothing tells the robots
 what to send: one policy shared by the agents picks a colour and a message every step, and PPO
-trains it from each agent's reward (1 per step while its colour is right, else 0), with a
+trains it from the env's reward (1 per agent and step while its colour is right, else 0), with a
 centralised critic that sees every agent's observation (MAPPO).
 
 Choices of this example (docs/rl.md):
@@ -12,6 +12,9 @@ Choices of this example (docs/rl.md):
   accepts 0 ... 2047); colour and message form one categorical action of 2 x vocabulary values.
 * The policy sees the two received payloads one-hot (payloads outside the vocabulary, like a large
   `end_message`, fall in one extra slot) and the proximity and communication readings / 1000.
+* Each agent is trained on its row's team reward, the mean of its agents' rewards (``--reward
+  own``: its own). A message helps the neighbour that hears it, not the sender: with its own
+  reward alone nothing teaches a robot what to say.
 * The policy is memoryless (an MLP): what a robot shows and sends depends on what it receives
   now, as in the hand-written counting protocol, which needs no memory either.
 * Episodes run the full 40 steps (``terminate_when_solved=False``): random colours solve a row of
@@ -59,6 +62,8 @@ class Args:
     """robots per row, ends included"""
     vocabulary: int = 4
     """payloads 0 ... vocabulary - 1 the agents may send"""
+    reward: str = "team"
+    """what each agent is trained on: "team", the mean reward of its row's agents, or "own", its own"""
     end_message: int = 0
     """payload of the two ends (the env's default, as the thesis's learned controllers had it)"""
     seed: int = 0
@@ -99,6 +104,8 @@ def parse_args() -> Args:
 args = parse_args()
 if not 2 <= args.vocabulary <= 2048:
     raise SystemExit(f"--vocabulary must be in 2 ... 2048, got {args.vocabulary}")
+if args.reward not in ("team", "own"):
+    raise SystemExit(f"--reward must be 'team' or 'own', got {args.reward!r}")
 torch.manual_seed(args.seed)
 torch.set_num_threads(1)
 GROUP = "thymio"
@@ -168,18 +175,14 @@ loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbd
 optimiser = torch.optim.Adam(loss.parameters(), lr=args.lr)
 
 
-def wrong_fraction(td: TensorDictBase) -> float:
-    """Fraction of the agents whose colour is not their goal colour at the last step of `td` (rows, steps)."""
-    info = td["next", GROUP, "info"][:, -1]
-    return float((info["colour"] != info["goal_colour"]).float().mean())
-
-
-def evaluate(actor_policy, rows: int, seed: int, end_message: int = args.end_message) -> float:
-    """Fraction of wrong colours after a whole episode of `rows` rows, the policy's most likely action."""
+def evaluate(actor_policy, rows: int, seed: int, end_message: int = args.end_message) -> np.ndarray:
+    """(agents,) per agent slot, the fraction of `rows` rows in which it shows the wrong colour at the
+    end of a whole episode, with the policy's most likely action."""
     eval_env = make_env(rows, seed, end_message)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = eval_env.rollout(MAX_CYCLES, actor_policy, break_when_any_done=False)
-    return wrong_fraction(td)
+    info = td["next", GROUP, "info"][:, -1]
+    return (info["colour"] != info["goal_colour"]).float().mean(0).numpy()
 
 
 def random_colours(td: TensorDictBase) -> TensorDictBase:
@@ -216,6 +219,9 @@ start, cpu_start = time.perf_counter(), time.process_time()
 for i, batch in enumerate(collector):
     for param_group in optimiser.param_groups:
         param_group["lr"] = args.lr * (1 - i / args.iterations)
+    if args.reward == "team":
+        reward = batch["next", GROUP, "reward"]
+        batch["next", GROUP, "reward"] = reward.mean(-2, keepdim=True).expand_as(reward)
     with torch.no_grad():
         loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
     flat = batch.reshape(-1)
@@ -233,7 +239,7 @@ for i, batch in enumerate(collector):
     point = {"iteration": i, "frames": (i + 1) * args.frames_per_batch, "seconds": train_seconds,
              "cpu_seconds": train_cpu_seconds, "train_reward": float(batch["next", GROUP, "reward"].mean())}  # fmt: skip
     if (i + 1) % args.eval_every == 0 or i + 1 == args.iterations:
-        point["val_wrong"] = evaluate(policy, args.val_rows, args.val_seed)
+        point["val_wrong"] = float(evaluate(policy, args.val_rows, args.val_seed).mean())
         val = f"  validation: {point['val_wrong']:6.1%} wrong at the end"
     else:
         val = ""
@@ -243,12 +249,13 @@ for i, batch in enumerate(collector):
     start, cpu_start = time.perf_counter(), time.process_time()
 collector.shutdown()
 
-results = {
+per_slot = {
     "learned": evaluate(policy, args.eval_rows, args.eval_seed),
     "learned, payloads received blanked": evaluate(blanked, args.eval_rows, args.eval_seed),
     "random colours": evaluate(random_colours, args.eval_rows, args.eval_seed),
     "counting protocol (ends send 1)": evaluate(counting, args.eval_rows, args.eval_seed, end_message=1),
 }
+results = {k: float(v.mean()) for k, v in per_slot.items()}
 frames = args.frames_per_batch * args.iterations
 summary = {
     "args": dataclasses.asdict(args),
@@ -258,6 +265,7 @@ summary = {
     "train_cpu_seconds": train_cpu_seconds,
     "frames_per_s": frames / train_seconds,
     "eval_wrong_fraction": results,
+    "eval_wrong_fraction_per_agent": {k: v.tolist() for k, v in per_slot.items()},
     "curve": curve,
 }
 out = Path(args.out)
@@ -278,4 +286,6 @@ ax.legend()
 fig.tight_layout()
 fig.savefig(out / "rl_mappo_colour.png", dpi=120)
 print(f"{frames} frames in {train_seconds:.0f} s; wrong colours at the end of the episode over {args.eval_rows} "
-      "evaluation rows: " + ", ".join(f"{k} {v:.1%}" for k, v in results.items()) + f"; wrote {out / 'rl_mappo_colour.png'}")  # fmt: skip
+      "evaluation rows: " + ", ".join(f"{k} {v:.1%}" for k, v in results.items()))  # fmt: skip
+print("learned, wrong per agent (thymio_1 ...): " + " ".join(f"{v:.1%}" for v in per_slot["learned"])
+      + f"; wrote {out / 'rl_mappo_colour.png'}")  # fmt: skip

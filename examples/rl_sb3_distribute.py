@@ -70,7 +70,7 @@ torch.set_num_threads(1)
 ENV_KWARGS = {"n_robots": 5, "avg_gap": 8, "flat_observation": True, "flat_action": True}
 
 # The vector env: one slot per agent, `copies` rows side by side, in this process (num_cpus=0).
-env = pettingzoo.make("parallel", "thymio/distribute-v0", **ENV_KWARGS)
+env = pettingzoo.make("parallel", "thymio/distribute-v1", **ENV_KWARGS)
 vec = ss.pettingzoo_env_to_vec_env_v1(env)
 vec = ss.concat_vec_envs_v1(vec, args.copies, num_cpus=0, base_class="stable_baselines3")
 # The seeding workaround: reset the ConcatVecEnv (wrapped in SuperSuit's SB3 adapter) with the seed;
@@ -103,7 +103,7 @@ train_seconds = time.perf_counter() - start
 
 # Evaluation: `eval_rows` rows of a fresh env seeded `eval_seed`, the policy's mean action.
 vec.training = False
-env = pettingzoo.make("parallel", "thymio/distribute-v0", **ENV_KWARGS)
+env = pettingzoo.make("parallel", "thymio/distribute-v1", **ENV_KWARGS)
 final = []
 for row in range(args.eval_rows):
     observations, infos = env.reset(seed=args.eval_seed if row == 0 else None)

@@ -18,7 +18,7 @@ def _run(script: str, *args: str, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_mappo_distribute_learns(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
-    # Standing still leaves the rows about 3 cm from their goals (median over these rows: 3.2 cm);
+    # Standing still leaves the rows about 3 cm from their goals (median over the 200 evaluation rows: 2.9 cm);
     # five iterations of MAPPO already bring them well within 1.5 cm.
     _run("rl_mappo_distribute.py", "--iterations", "5", "--eval-every", "5", "--val-rows", "20", "--eval-rows", "50",
          "--out", str(tmp_path), monkeypatch=monkeypatch)  # fmt: skip
