@@ -147,7 +147,7 @@ class ThymioRowEnv(ParallelEnv):
 
     def _make_action_space(self) -> gymnasium.Space:
         if self.flat_action:
-            low, high = self.core._bounds
+            low, high = self.core.action_bounds
             return gymnasium.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         return gymnasium.spaces.Dict({f.name: f.space() for f in self.ACTION_FIELDS})
 
@@ -445,6 +445,7 @@ class ThymioRowEnv(ParallelEnv):
             return None
         if self.world is None:
             raise ValueError("render() needs an episode: call reset() first")
+        # Imported here: matplotlib costs about half a second, and most envs never render.
         from ..rendering import RowRenderer
 
         if self._renderer is None:
