@@ -89,6 +89,8 @@ def parse_args() -> Args:
 args = parse_args()
 if args.algorithm not in ("mappo", "ippo"):
     raise SystemExit(f"--algorithm must be 'mappo' or 'ippo', got {args.algorithm!r}")
+if args.backend not in ("vec", "pettingzoo"):
+    raise SystemExit(f"--backend must be 'vec' or 'pettingzoo', got {args.backend!r}")
 torch.manual_seed(args.seed)
 torch.set_num_threads(1)
 GROUP = "thymio"
