@@ -8,12 +8,15 @@ communicating networks, `message` in (0, 1) (send int(message * 1024)).
 
 from __future__ import annotations
 
+import io
 import logging
+import warnings
 from pathlib import Path
 
 import torch
 from torch import nn
 
+from .files import check_writable, write_atomic
 from .models import DistributedNet, input_size
 
 
@@ -41,8 +44,7 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     import onnx
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    check_writable(path)  # in milliseconds, not after seconds of export
     outputs = (
         ["speed"]
         if isinstance(model, DistributedNet)
@@ -54,18 +56,22 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     level = onnx_logger.level
     onnx_logger.setLevel(logging.ERROR)
     try:
-        torch.onnx.export(
-            _Step(model).eval(),
-            (example,),
-            str(tmp),
-            input_names=["x"],
-            output_names=outputs,
-            dynamic_shapes=({0: torch.export.Dim("batch")},),
-            dynamo=True,
-            verbose=False,
-        )
+        with warnings.catch_warnings():
+            # torch's exporter warns about its own use of a deprecated pytree class.
+            warnings.simplefilter("ignore", FutureWarning)
+            program = torch.onnx.export(
+                _Step(model).eval(),
+                (example,),
+                input_names=["x"],
+                output_names=outputs,
+                dynamic_shapes=({0: torch.export.Dim("batch")},),
+                dynamo=True,
+                verbose=False,
+            )
     finally:
         onnx_logger.setLevel(level)
-    onnx.checker.check_model(onnx.load(str(tmp)))
-    tmp.replace(path)
-    return path
+    # Built and checked in memory, so that only a sound file is written.
+    buffer = io.BytesIO()
+    program.save(buffer)
+    onnx.checker.check_model(onnx.load_from_string(buffer.getvalue()))
+    return write_atomic(path, buffer.getvalue())
