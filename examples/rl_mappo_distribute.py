@@ -12,7 +12,7 @@ avg_gap 8, `num_envs` rows stepped together.
 
     python examples/rl_mappo_distribute.py                        # about 2 minutes on 2 cores
     python examples/rl_mappo_distribute.py --algorithm ippo
-    python examples/rl_mappo_distribute.py --backend pettingzoo --num-envs 1   # the per-row wrapper
+    python examples/rl_mappo_distribute.py --backend pettingzoo --num-envs 1   # per-row wrapper, 20x slower
 
 Prints the learning curve (the median final distance on `val_rows` validation rows after each
 `eval_every` iterations), saves it as ``<out>/rl_mappo_distribute.png`` with the numbers in
