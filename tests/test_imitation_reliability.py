@@ -23,13 +23,13 @@ from pathlib import Path
 import pytest
 import torch
 
-from imitation.batched_env import RowConfig
 from imitation.cli import main
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, DatasetError, load_dataset
 from imitation.models import make_model, save_model
+from thymio_swarm_env.tasks.rows import RowSpec
 
-CONFIG = DatasetConfig("distribute", RowConfig(5, 8.0), runs=6, seed=2, batch_rows=3)
+CONFIG = DatasetConfig("distribute", RowSpec(5, 8.0), runs=6, seed=2, batch_rows=3)
 CONFIG_ARGS = ["--task", "distribute", "--runs", "6", "--seed", "2", "--batch-rows", "3"]
 
 
