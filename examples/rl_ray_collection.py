@@ -11,7 +11,7 @@ them to benchmarks/results/rl_ray_collection.json.
 
     python examples/rl_ray_collection.py                 # the local collector only
     python examples/rl_ray_collection.py --ray           # local, then 2 Ray collectors on this machine
-    python examples/rl_ray_collection.py --ray --rows 64 --frames 10240   # make_vec_env, 64 rows per world
+    python examples/rl_ray_collection.py --ray --rows 1 --frames 400     # make_torchrl_env, one row each
     python examples/rl_ray_collection.py --ray --address HEAD:6379 --collectors 8
 """
 
@@ -29,7 +29,7 @@ from torch import nn
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 
-from thymio_swarm_env import __version__
+from thymio_swarm_env import __version__, make_vec_env
 from thymio_swarm_env.torchrl_adapter import make_torchrl_env
 
 GROUP = "thymio"
@@ -40,18 +40,19 @@ ENV = {"n_robots": 5, "avg_gap": 8, "max_cycles": 40, "flat_observation": True, 
 
 
 class EnvMaker:
-    """Makes one collector's environment: one row (`make_torchrl_env`), or `rows` rows stepped in one
-    world (`make_vec_env`). A picklable callable, so that Ray can ship it to its actors."""
+    """Makes one collector's environment: `rows` rows stepped in one world (`make_vec_env`, as the
+    MAPPO example), or with `rows` 1 the per-row wrapper (`make_torchrl_env`). A picklable callable,
+    so that Ray can ship it to its actors; each collector gets its own `seed`, so its own runs."""
 
-    def __init__(self, rows: int) -> None:
-        self.rows = rows
+    def __init__(self, rows: int, seed: int) -> None:
+        self.rows, self.seed = rows, seed
 
     def __call__(self):
         if self.rows == 1:
-            return make_torchrl_env("distribute", **ENV)
-        from thymio_swarm_env import make_vec_env
-
-        return make_vec_env("distribute", self.rows, **ENV)
+            env = make_torchrl_env("distribute", **ENV)
+            env.set_seed(self.seed)
+            return env
+        return make_vec_env("distribute", self.rows, seed=self.seed, **ENV)
 
 
 class Scale(nn.Module):
@@ -64,7 +65,7 @@ class Scale(nn.Module):
 def make_policy(env) -> ProbabilisticActor:
     """The MAPPO example's actor: one MLP shared by all agents, a tanh-squashed Gaussian."""
     spec = env.full_action_spec[GROUP, "action"]
-    n_agents, obs_size = spec.shape[0], env.observation_spec[GROUP, "observation"].shape[-1]
+    n_agents, obs_size = spec.shape[-2], env.observation_spec[GROUP, "observation"].shape[-1]
     net = nn.Sequential(
         Scale(),
         MultiAgentMLP(obs_size, 2 * spec.shape[-1], n_agents, centralised=False, share_params=True, depth=2,
@@ -107,19 +108,19 @@ def main() -> None:
     parser.add_argument(
         "--collectors", type=int, default=2, help="Ray collector actors, 1 CPU each (default 2)"
     )
-    parser.add_argument("--frames", type=int, default=800, help="environment steps per batch (default 800)")
+    parser.add_argument("--frames", type=int, default=2560,
+                        help="row-steps per batch (default 2560, as the MAPPO example)")  # fmt: skip
     parser.add_argument("--batches", type=int, default=6, help="batches timed after the first (default 6)")
-    parser.add_argument("--rows", type=int, default=1,
-                        help="rows per environment: 1 = make_torchrl_env, more = make_vec_env (default 1)")  # fmt: skip
+    parser.add_argument("--rows", type=int, default=64,
+                        help="rows per environment, make_vec_env (default 64, as the MAPPO example); "
+                             "1: make_torchrl_env")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     if min(args.collectors, args.frames, args.batches, args.rows) < 1:
         parser.error("--collectors, --frames, --batches and --rows must be >= 1")
-    make_env = EnvMaker(args.rows)
     torch.manual_seed(args.seed)
     torch.set_num_threads(1)
-    env = make_env()
-    env.set_seed(args.seed)
+    env = EnvMaker(args.rows, args.seed)()
     policy = make_policy(env)
     total = args.frames * (args.batches + 1)
     local = Collector(env, policy, frames_per_batch=args.frames, total_frames=total,
@@ -127,7 +128,8 @@ def main() -> None:
     figures = {"local": frames_per_second(local, args.batches)[0]}
     print(f"local Collector: {figures['local']:.0f} frames/s")
     # The same parallelism without Ray: torchrl's collector over `--collectors` local processes.
-    multi = MultiSyncCollector([make_env] * args.collectors, policy, frames_per_batch=args.frames, total_frames=total,
+    makers = [EnvMaker(args.rows, args.seed + k) for k in range(args.collectors)]
+    multi = MultiSyncCollector(makers, policy, frames_per_batch=args.frames, total_frames=total,
                                auto_register_policy_transforms=False)  # fmt: skip
     key = f"local_{args.collectors}_processes"
     figures[key] = frames_per_second(multi, args.batches)[0]
@@ -142,7 +144,7 @@ def main() -> None:
             else {"address": "local", "num_cpus": args.collectors, "include_dashboard": False}
         )
         collector = RayCollector(
-            [make_env] * args.collectors,
+            makers,
             policy,
             frames_per_batch=args.frames,
             total_frames=total,
