@@ -16,8 +16,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from .tasks.rows import BLUE, RED
 from .sim.robot import HULL_CM
+from .tasks.rows import BLUE, RED
 
 #: Fill of a robot whose LED is off, and the colours of the goal markers.
 HULL_OFF = "#d9d9d9"
