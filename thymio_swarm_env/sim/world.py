@@ -27,6 +27,7 @@ import numba
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk import lib as _cp
 
 from . import communication, geometry, proximity
 from .communication import ProxCommEvent
@@ -70,6 +71,12 @@ COLLISION_PASSES = 200
 MAX_DT_S = 0.5
 #: Penetration depth (cm) below which hulls count as touching.
 CONTACT_TOLERANCE_CM = 1e-4
+#: Hulls whose centres are farther apart than this (cm) cannot overlap.
+_CONTACT_REACH_CM = 2 * HULL_BOUNDING_RADIUS_CM * (1 + 1e-9)
+#: Within one step the separation passes keep a list of the pairs that might come into contact,
+#: those within `_CONTACT_REACH_CM` plus twice this (cm), and rebuild it when a robot has moved
+#: farther than this since.
+_CONTACT_SKIN_CM = 1.0
 
 _VELOCITY_FIELDS = pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
 _POSE_FIELDS = pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
@@ -175,10 +182,10 @@ def _native_poses(positions: np.ndarray, angles: np.ndarray, native: np.ndarray)
 def _separation(
     ints: np.ndarray, floats: np.ndarray, body_ids: np.ndarray, robot_of_id: np.ndarray, fixed: np.ndarray,
     positions: np.ndarray,
-) -> tuple[int, np.ndarray]:
+) -> tuple[int, np.ndarray, np.ndarray]:
     """One pass of pushing overlapping robots apart, from pymunk's arbiters (body ids a and b,
     contact count; normal x, y and the two contact distances): the number of overlapping pairs
-    (not both fixed) and the positions after the pass.
+    (not both fixed), the positions after the pass and which robots were in those pairs (N,).
 
     Each pair moves apart along its minimum translation vector, half each (equal masses), or all
     of it for the one that is not fixed. pymunk's order of contacts, and which body of a pair is
@@ -220,7 +227,66 @@ def _separation(
     for q in order:
         moved[b[q], 0] += shift[q, 0] * (1 - share[q])
         moved[b[q], 1] += shift[q, 1] * (1 - share[q])
-    return m, positions + moved
+    involved = np.zeros(n, dtype=np.bool_)
+    for q in range(m):
+        involved[a[q]] = involved[b[q]] = True
+    return m, positions + moved, involved
+
+
+@numba.njit(**KERNEL)
+def _contact_candidates(
+    first: np.ndarray, second: np.ndarray, involved: np.ndarray, positions: np.ndarray, reach: float
+) -> tuple[np.ndarray, bool]:
+    """The pairs (K, 2) of the neighbour list (`first`, `second`) with a robot in the last pass's
+    contacts and centres at most `reach` apart (the hulls may overlap), and whether two robots of
+    such a pair coincide (within `COINCIDENT_CM`)."""
+    pairs = np.empty((len(first), 2), dtype=np.intp)
+    k = 0
+    coincident = False
+    for q in range(len(first)):
+        i, j = first[q], second[q]
+        if not (involved[i] or involved[j]):
+            continue
+        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+        if dx * dx + dy * dy > reach * reach:
+            continue
+        if abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM:
+            coincident = True
+        pairs[k, 0], pairs[k, 1] = i, j
+        k += 1
+    return pairs[:k], coincident
+
+
+@numba.njit(**KERNEL)
+def _max_displacement(positions: np.ndarray, reference: np.ndarray) -> float:
+    """The largest distance (cm) of a robot from its position in `reference`."""
+    d2 = 0.0
+    for i in range(len(positions)):
+        dx, dy = positions[i, 0] - reference[i, 0], positions[i, 1] - reference[i, 1]
+        d2 = max(d2, dx * dx + dy * dy)
+    return math.sqrt(d2)
+
+
+@numba.njit(**KERNEL)
+def _arbiter_rows(raw: np.ndarray, pairs: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """The floats of arbiters, as pymunk's `get_space_arbiters` gives them (normal x, y and the
+    depth of each contact), from the contact point sets of `cpShapesCollide` `raw` (K, 10: normal
+    x, y and point a x, y, point b x, y of the two contacts) of the robot pairs (K, 2).
+
+    pymunk's arbiter keeps each contact point relative to its body, r = p - body position, and
+    its depth is ((r_b - r_a) + (position_b - position_a)) . n: computed in that order, so that
+    the bits are the arbiter's."""
+    floats = np.zeros((len(raw), 4))
+    for q in range(len(raw)):
+        i, j = pairs[q, 0], pairs[q, 1]
+        nx, ny = raw[q, 0], raw[q, 1]
+        floats[q, 0], floats[q, 1] = nx, ny
+        for c in range(2):
+            ax, ay, bx, by = raw[q, 2 + 4 * c], raw[q, 3 + 4 * c], raw[q, 4 + 4 * c], raw[q, 5 + 4 * c]
+            ux = ((bx - positions[j, 0]) - (ax - positions[i, 0])) + (positions[j, 0] - positions[i, 0])
+            uy = ((by - positions[j, 1]) - (ay - positions[i, 1])) + (positions[j, 1] - positions[i, 1])
+            floats[q, 2 + c] = ux * nx + uy * ny
+    return floats
 
 
 class World:
@@ -260,6 +326,7 @@ class World:
         # No bias velocity: the solver must not move bodies, overlaps are resolved the Enki way.
         self._space.collision_bias = 1.0
         self._bodies: list[pymunk.Body] = []
+        self._shapes: list[pymunk.Poly] = []
         self._robots: list[Thymio2 | None] = []
         self._controlled: list[Thymio2] = []
         self._sorted_body_ids = np.empty(0, dtype=np.int64)
@@ -327,6 +394,7 @@ class World:
             shape.elasticity = 0.0
             self._space.add(body, shape)
             self._bodies.append(body)
+            self._shapes.append(shape)
             self._robots.append(None)
         self._publish_poses(
             np.concatenate([self.positions, positions]), np.concatenate([self.angles, angles])
@@ -446,31 +514,86 @@ class World:
 
     def _separate(self, dt: float) -> None:
         """Push overlapping robots apart (see `_separation`) until none overlap, or for at most
-        `COLLISION_PASSES` passes."""
-        still = None
+        `COLLISION_PASSES` passes.
+
+        The first pass takes the contacts of pymunk's step. After it, only pairs with a robot that
+        was in the last pass's contacts can have changed; the contacts of those pairs come from
+        pymunk's own narrow phase (`cpShapesCollide`, the function pymunk's step calls), which
+        gives what a step of the whole space would give, bit for bit, at a fraction of the cost.
+        Robots whose centres coincide have no contact there (pymunk's step reports such pairs
+        only through the arbiters it keeps from earlier contacts), so from a pass that meets one
+        the passes step the whole space again.
+        """
+        ints, floats = self._space_contacts()
+        local, neighbours = True, None
         for _ in range(COLLISION_PASSES):
-            buf = _read_buffer()
-            pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
-            ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
             if len(ints) == 0:
                 return
-            floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
-            count, positions = _separation(
+            count, positions, involved = _separation(
                 ints, floats, self._sorted_body_ids, self._robot_of_body, self.fixed, self.positions
             )
             if count == 0:
                 return
             self._publish_poses(positions, self.angles)
+            if local:
+                self._move_bodies(np.flatnonzero(involved & ~self.fixed))
+                if neighbours is None or _max_displacement(positions, neighbours[2]) > _CONTACT_SKIN_CM:
+                    first, second = geometry.neighbour_pairs(positions, _CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
+                    half = len(first) // 2
+                    neighbours = first[:half], second[:half], positions
+                pairs, coincident = _contact_candidates(
+                    neighbours[0], neighbours[1], involved, positions, _CONTACT_REACH_CM
+                )
+                if not coincident:
+                    ints, floats = self._pair_contacts(pairs)
+                    continue
+                local = False
             self._push_poses()
             # Detect again at the separated poses without moving anything.
-            if still is None:
-                still = np.zeros(3 * self.n_robots)
-            self._set_bodies(_VELOCITY_FIELDS, still)
+            self._set_bodies(_VELOCITY_FIELDS, np.zeros(3 * self.n_robots))
             self._space.step(dt)
+            ints, floats = self._space_contacts()
+
+    def _space_contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """The arbiters of pymunk's last step: (body a id, body b id, contact count) and
+        (normal x, y, depth of contact 1 and 2), one row each."""
+        buf = _read_buffer()
+        pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
+        ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
+        floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
+        return ints, floats
+
+    def _move_bodies(self, moved: np.ndarray) -> None:
+        """Put the bodies of robots `moved` at their published positions, hulls included (the
+        spatial index is brought up to date by pymunk's next step)."""
+        positions = self.positions
+        for i in moved.tolist():
+            _cp.cpBodySetPosition(self._bodies[i]._body, (positions[i, 0], positions[i, 1]))
+            _cp.cpShapeCacheBB(self._shape_ptrs[i])
+
+    def _pair_contacts(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The contacts of robot pairs (K, 2), as `_space_contacts` gives them."""
+        raw = np.zeros((len(pairs), 10))
+        ints = np.zeros((len(pairs), 3), dtype=np.int64)
+        ptrs, ids = self._shape_ptrs, self._body_ids
+        collide = _cp.cpShapesCollide
+        for q, (i, j) in enumerate(pairs.tolist()):
+            contact = collide(ptrs[i], ptrs[j])
+            ints[q, 0], ints[q, 1], ints[q, 2] = ids[i], ids[j], contact.count
+            if contact.count:
+                row = raw[q]
+                row[0], row[1] = contact.normal.x, contact.normal.y
+                for c in range(contact.count):
+                    point = contact.points[c]
+                    row[2 + 4 * c], row[3 + 4 * c] = point.pointA.x, point.pointA.y
+                    row[4 + 4 * c], row[5 + 4 * c] = point.pointB.x, point.pointB.y
+        return ints, _arbiter_rows(raw, pairs, self.positions)
 
     # ------------------------------------------------------------------ pymunk bookkeeping
     def _index_bodies(self) -> None:
         body_ids = np.array([b.id for b in self._bodies], dtype=np.int64)
+        self._body_ids = body_ids.tolist()
+        self._shape_ptrs = [shape._shape for shape in self._shapes]
         order = np.argsort(body_ids)
         self._sorted_body_ids, self._robot_of_body = body_ids[order], order
         buf = _read_buffer()
