@@ -9,8 +9,8 @@ Each target runs in a process of its own, so that their memory does not mix:
   and forth so that the robots also collide;
 * "distribute", "colour": the PettingZoo parallel envs `pettingzoo.make("parallel",
   "thymio/<task>-v0")`, random actions, reset at the end of each episode;
-* "batched": the batched env (`thymio_swarm_env.make_vec_env` where it exists, else
-  `imitation.batched_env.RowsEnv`), 16 rows of 5 robots, random actions; a step advances all rows.
+* "batched": the batched env `thymio_swarm_env.make_vec_env`, 16 rows of 5 robots, random
+  actions; a step advances all rows.
 
 A target stops after `--steps` steps or `--seconds` of wall time, whichever comes first. Every
 `--every` steps it prints the resident set size, then runs a full garbage collection and prints it
@@ -87,12 +87,7 @@ def env_steps(task: str) -> Iterator[None]:
 def batched_steps() -> Iterator[None]:
     import thymio_swarm_env
 
-    if hasattr(thymio_swarm_env, "make_vec_env"):
-        env = thymio_swarm_env.make_vec_env("distribute", BATCHED_ROWS, seed=0, n_robots=5)
-    else:
-        from imitation.batched_env import RowConfig, RowsEnv
-
-        env = RowsEnv("distribute", RowConfig(n_robots=5, avg_gap=8.0), BATCHED_ROWS, seed=0)
+    env = thymio_swarm_env.make_vec_env("distribute", BATCHED_ROWS, seed=0, n_robots=5)
     env.set_seed(0)
     td = env.reset()
     while True:

@@ -3,9 +3,9 @@
     python benchmarks/vs_vmas.py [--repeats 5] [--steps 20] [--sizes 5 10 50] [--rows 1 16 64 256 1024]
         [--envs 1024] [--threads 1]
 
-Ours: the batched env of task "distribute" (`thymio_swarm_env.make_vec_env` where it exists, else
-`imitation.batched_env.RowsEnv`) with rows of N robots (ends included; the N - 2 robots between the
-ends are the agents), random speeds and messages from the action spec, sensor and motor noise on.
+Ours: the batched env of task "distribute" (`thymio_swarm_env.make_vec_env`) with rows of N robots
+(ends included; the N - 2 robots between the ends are the agents), random speeds and messages from
+the action spec, sensor and motor noise on.
 It is timed at `--envs` rows for each N in `--sizes`, and for N = 5 at each number of rows in
 `--rows` (the scaling).
 
@@ -39,13 +39,7 @@ AVG_GAP_CM = 8.0
 
 def make_ours(n_robots: int, rows: int, seed: int = 0):
     """Our batched env and the number of agents per row."""
-    if hasattr(thymio_swarm_env, "make_vec_env"):
-        env = thymio_swarm_env.make_vec_env("distribute", rows, seed=seed, n_robots=n_robots, avg_gap=AVG_GAP_CM)
-    else:
-        from imitation.batched_env import RowConfig, RowsEnv
-
-        # Episodes longer than any timed run, so that no reset falls between timed steps.
-        env = RowsEnv("distribute", RowConfig(n_robots=n_robots, avg_gap=AVG_GAP_CM), rows, seed, max_steps=10**9)
+    env = thymio_swarm_env.make_vec_env("distribute", rows, seed=seed, n_robots=n_robots, avg_gap=AVG_GAP_CM)
     return env, n_robots - 2
 
 
