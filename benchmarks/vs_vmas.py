@@ -1,7 +1,7 @@
 """The batched env against VMAS on the same CPU: agent-steps per CPU second, random actions.
 
     python benchmarks/vs_vmas.py [--repeats 5] [--steps 20] [--sizes 5 10 50] [--rows 1 16 64 256 1024]
-        [--envs 1024] [--threads 1]
+        [--envs 1024] [--threads 1] [--breakdown]
 
 Ours: the batched env of task "distribute" (`thymio_swarm_env.make_vec_env`) with rows of N robots
 (ends included; the N - 2 robots between the ends are the agents), random speeds and messages from
@@ -17,6 +17,9 @@ Each figure is the median over `--repeats` runs of `--steps` steps, in CPU time 
 all threads), after a warm-up; resets happen outside the timed steps. torch runs with `--threads`
 intra-op threads. Every system is timed in the same process, one after the other, so the figures
 share the machine's load (printed). Results go to benchmarks/results/vs_vmas.json.
+
+`--breakdown` then says where a step of ours goes at N = 5 and `--envs` rows: `--steps` steps with
+the world's parts (pymunk's steps, the separation passes, the sensing) timed around their calls.
 """
 
 from __future__ import annotations
@@ -71,6 +74,61 @@ def time_ours(n_robots: int, rows: int, steps: int, repeats: int) -> dict:
     }
 
 
+def breakdown(n_robots: int, rows: int, steps: int) -> dict:
+    """CPU ms per env step of the world's parts, timed around their calls, and the separation
+    passes per step."""
+    import pymunk
+
+    from thymio_swarm_env.sim import world
+
+    spent: dict[str, float] = {}
+    passes = [0]
+
+    def timed(owner, name: str, part: str) -> None:
+        original = getattr(owner, name)
+
+        def wrapper(*args, **kwargs):
+            start = time.process_time()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent[part] = spent.get(part, 0.0) + time.process_time() - start
+
+        setattr(owner, name, wrapper)
+        restore.append((owner, name, original))
+
+    def counted(*args):
+        passes[0] += 1
+        return separation(*args)
+
+    restore: list = []
+    timed(pymunk.Space, "step", "pymunk step (motion and any whole-space passes)")
+    timed(world.World, "_separate", "separation passes (pymunk steps included)")
+    timed(world.World, "_sense", "sensing and communication")
+    timed(world.World, "step", "World.step")
+    separation, world._separation = world._separation, counted
+    try:
+        env, _ = make_ours(n_robots, rows)
+        torch.manual_seed(0)
+        td = env.reset()
+        for _ in range(3):
+            td = env.rand_step(td)["next"]
+        spent.clear()
+        passes[0] = 0
+        start = time.process_time()
+        for _ in range(steps):
+            td = env.rand_step(td)["next"]
+        total = time.process_time() - start
+    finally:
+        world._separation = separation
+        for owner, name, original in restore:
+            setattr(owner, name, original)
+    parts = {part: 1e3 * t / steps for part, t in spent.items()}
+    parts["env step outside World.step"] = 1e3 * (total - spent["World.step"]) / steps
+    return {"n_robots": n_robots, "envs": rows, "steps": steps, "ms_per_step": 1e3 * total / steps,
+            "passes_per_step": passes[0] / steps, "parts_ms": parts}
+
+
 def time_vmas(vmas, scenario: str, envs: int, steps: int, repeats: int) -> dict:
     env = vmas.make_env(scenario, num_envs=envs, device="cpu", continuous_actions=True, seed=0)
     env.reset()
@@ -104,6 +162,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20, help="steps per timed run")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure (the median is kept)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--breakdown", action="store_true", help="time the parts of our step at N = 5")
     parser.add_argument("--out", type=Path, default=RESULTS_DIR / "vs_vmas.json")
     args = parser.parse_args()
     if min(args.sizes) < 3 or min(args.rows) < 1 or args.envs < 1 or args.steps < 1 or args.repeats < 1:
@@ -133,6 +192,13 @@ def main() -> None:
                 f"{r['system']:<28} {r['n_robots']:>4} {r['agents_per_env']:>6} {r['envs']:>6} "
                 f"{r['env_steps_per_s']:>12,.1f} {r['agent_steps_per_s']:>14,.0f}"
             )
+    parts = None
+    if args.breakdown:
+        parts = breakdown(5, args.envs, args.steps)
+        print(f"\nN = 5, {args.envs} rows: {parts['ms_per_step']:.1f} CPU ms per step, "
+              f"{parts['passes_per_step']:.1f} separation passes")
+        for part, ms in parts["parts_ms"].items():
+            print(f"  {part:<50} {ms:7.2f} ms {100 * ms / parts['ms_per_step']:5.1f} %")
     load_after = os.getloadavg()
     print(f"load average (1, 5, 15 min) before {load_before}, after {load_after}")
     report = {
@@ -144,6 +210,7 @@ def main() -> None:
         "config": vars(args) | {"out": str(args.out)},
         "load_average": {"before": load_before, "after": load_after},
         "results": results,
+        "breakdown": parts,
     }
     print(f"wrote {write_results(report, args.out)}")
 
