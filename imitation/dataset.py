@@ -153,8 +153,12 @@ def _checksum(folder: Path, meta: dict) -> str:
     return digest.hexdigest()
 
 
-def write_dataset(folder: Path, config: DatasetConfig, data: TensorDict) -> None:
-    """Write `data`, batch shape (runs, steps), and its meta.json into the empty folder `folder`."""
+def write_dataset(folder: Path, config: DatasetConfig, data: TensorDict, extra: dict | None = None) -> None:
+    """Write `data`, batch shape (runs, steps), and its meta.json into the empty folder `folder`.
+
+    `extra` adds keys to the manifest (e.g. a DAgger round's "dagger" record), covered by the checksum."""
+    if extra and set(extra) & set(MANIFEST_KEYS):
+        raise ValueError(f"extra manifest keys must not replace the manifest's own, got {sorted(set(extra) & set(MANIFEST_KEYS))}")
     write_memmap(data, folder / "data")
     split = split_runs(config.runs, config.seed)
     meta = {
@@ -165,6 +169,7 @@ def write_dataset(folder: Path, config: DatasetConfig, data: TensorDict) -> None
         "package_version": __version__,
         "shape": list(data.batch_size) + [int(data["mask"].shape[-1])],
         "split": {s: v.tolist() for s, v in split.items()},
+        **(extra or {}),
     }
     meta["checksum_sha256"] = _checksum(folder / "data", meta)
     write_atomic(folder / "meta.json", json.dumps(meta, indent=1))
