@@ -150,6 +150,13 @@ def _parser() -> argparse.ArgumentParser:
         "--out", type=Path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)"
     )
     p.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint.pt")
+    p.add_argument("--dagger-rounds", type=int, default=0, metavar="K",
+                   help="after training, K rounds of DAgger (imitation.dagger): run the model, label its states with the "
+                        "omniscient expert, aggregate, retrain; a stopped run resumes by itself (default 0: none)")
+    p.add_argument("--dagger-runs", type=int, help="runs collected per DAgger round (default: the dataset's runs)")
+    p.add_argument("--dagger-beta0", type=float, default=0.5,
+                   help="DAgger's beta_k = beta0 * decay^(k-1), the chance that the expert drives a row at a step (default 0.5)")
+    p.add_argument("--dagger-decay", type=float, default=0.5, help="decay of DAgger's beta per round (default 0.5)")
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
                        description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
@@ -218,6 +225,16 @@ def _cmd_train(args: argparse.Namespace) -> None:
         or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
     )
     args.writes_to = out
+    if args.dagger_rounds:
+        from .dagger import DaggerConfig, dagger
+
+        if args.dagger_rounds < 0:
+            raise ValueError(f"--dagger-rounds must be an integer >= 0, got {args.dagger_rounds}")
+        runs = dataset.config.runs if args.dagger_runs is None else args.dagger_runs
+        plan = DaggerConfig(args.dagger_rounds, runs, args.dagger_beta0, args.dagger_decay)
+        final = dagger(dataset, config, plan, out).rounds[-1]
+        print(f"DAgger round {final['round']}: best epoch {final['best_epoch']}, validation loss {final['best_val_loss']:.5g}: {final['model']}")
+        return
     result = train(dataset, config, out, resume=args.resume)
     print(
         f"best epoch {result.best_epoch}, validation loss {result.best_val_loss:.5g}, {result.seconds:.1f} s: {result.model_path}"
