@@ -94,7 +94,12 @@ class DaggerConfig:
     def __post_init__(self) -> None:
         for name, low, high in (("rounds", 1, MAX_ROUNDS - 1), ("runs", 3, None), ("batch_rows", 1, None)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or value < low
+                or (high is not None and value > high)
+            ):
                 allowed = f"{low} ... {high}" if high is not None else f">= {low}"
                 raise ValueError(f"{name} must be an integer {allowed}, got {value!r}")
         for name in ("beta0", "decay"):
@@ -127,12 +132,24 @@ class MixedPolicy:
     `colour` the colour shown, `message` the learner's, and `expert_drove` (rows) where the expert drove.
     """
 
-    def __init__(self, learner: TensorDictModule, task: str, env: ThymioVecEnv, beta_: float, seed: int, first_run: int, max_steps: int) -> None:
+    def __init__(
+        self,
+        learner: TensorDictModule,
+        task: str,
+        env: ThymioVecEnv,
+        beta_: float,
+        seed: int,
+        first_run: int,
+        max_steps: int,
+    ) -> None:
         self.learner = learner
         self.expert = expert_policy(task, "omniscient")
         self.task = task
         self.beta = beta_
-        draws = [np.random.default_rng([seed, _MIX_STREAM, first_run + b]).random(max_steps) for b in range(env.batch_size[0])]
+        draws = [
+            np.random.default_rng([seed, _MIX_STREAM, first_run + b]).random(max_steps)
+            for b in range(env.batch_size[0])
+        ]
         self.draws = torch.as_tensor(np.stack(draws))
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
@@ -162,7 +179,9 @@ def round_dataset_config(demos: Dataset, runs: int, seed: int, batch_rows: int) 
     """The dataset configuration of a DAgger round: the demonstrations' task, rows and steps, whole
     episodes, labelled by the omniscient expert, from the round's seed."""
     c = demos.config
-    return DatasetConfig(c.task, c.rows, "omniscient", runs, seed, c.max_steps, stop_when_done=False, batch_rows=batch_rows)
+    return DatasetConfig(
+        c.task, c.rows, "omniscient", runs, seed, c.max_steps, stop_when_done=False, batch_rows=batch_rows
+    )
 
 
 def collect_round(
@@ -216,7 +235,9 @@ def collect_round(
             with removed_on_error(tmp):
                 write_memmap(entries, tmp)
                 tmp.rename(done)
-        data = torch.cat([TensorDict.load_memmap(partial / f"chunk_{c:05d}").to_tensordict() for c in range(n_chunks)])
+        data = torch.cat(
+            [TensorDict.load_memmap(partial / f"chunk_{c:05d}").to_tensordict() for c in range(n_chunks)]
+        )
         staging = folder.with_name(folder.name + ".tmp")
         shutil.rmtree(staging, ignore_errors=True)
         with removed_on_error(staging):
@@ -232,9 +253,12 @@ def collect_round(
 def _check_round(folder: Path, config: DatasetConfig, record: dict) -> Dataset:
     ds = load_dataset(folder, task=config.task)
     old = ds.meta.get("dagger")
-    if ds.config != config or not isinstance(old, dict) or {k: v for k, v in old.items() if k != "policy"} != {
-        k: v for k, v in record.items() if k != "policy"
-    }:
+    if (
+        ds.config != config
+        or not isinstance(old, dict)
+        or {k: v for k, v in old.items() if k != "policy"}
+        != {k: v for k, v in record.items() if k != "policy"}
+    ):
         raise DaggerError(
             f"{folder} holds a DAgger round of another run (its policy, schedule, seed or demonstrations differ); "
             "use a new output folder, or delete the rounds from this one on"
@@ -273,7 +297,9 @@ class AggregatedDataset:
         parts = [ds.split(name).to_tensordict() for ds in self.parts]
         width = max(p["mask"].shape[-1] for p in parts)
         if any(p["mask"].shape[-1] != width for p in parts):
-            raise DatasetError("the datasets pad their rows to different sizes; collect them with the same rows")
+            raise DatasetError(
+                "the datasets pad their rows to different sizes; collect them with the same rows"
+            )
         return torch.cat(parts, dim=0)
 
 
@@ -302,7 +328,9 @@ def dagger(
     """
     out_dir = Path(out_dir)
     if demos.task != config.task:
-        raise ValueError(f"the {config.model} network learns task {config.task!r}, but {demos.path} holds {demos.task!r} demonstrations")
+        raise ValueError(
+            f"the {config.model} network learns task {config.task!r}, but {demos.path} holds {demos.task!r} demonstrations"
+        )
     parts: list[Dataset] = [demos]
     rounds: list[dict] = []
     result = _train_round(demos, config, out_dir / "round_0" / "model", progress)
@@ -319,7 +347,9 @@ def dagger(
     return DaggerResult(result.model_path, rounds)
 
 
-def _train_round(data: Dataset | AggregatedDataset, config: TrainConfig, out: Path, progress: bool) -> TrainResult:
+def _train_round(
+    data: Dataset | AggregatedDataset, config: TrainConfig, out: Path, progress: bool
+) -> TrainResult:
     return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress)
 
 

@@ -77,7 +77,9 @@ def test_states_come_from_the_learner_labels_from_the_expert(distribute, tmp_pat
     # The labels: the omniscient controller's speed on each recorded state (the task's own rule).
     pos, angle, goal = (data[k].double().numpy() for k in ("position", "angle", "goal"))
     inner = data["inner"].numpy()
-    want = omniscient_distribute_speed(pos.reshape(-1, 2), angle.reshape(-1), goal.reshape(-1)).reshape(inner.shape)
+    want = omniscient_distribute_speed(pos.reshape(-1, 2), angle.reshape(-1), goal.reshape(-1)).reshape(
+        inner.shape
+    )
     np.testing.assert_allclose(data["speed"].numpy(), np.where(inner, want, 0.0), rtol=0, atol=1e-5)
     # ... which is not what the learner did there.
     assert not torch.allclose(data["speed"], learner["speed"][:, :-1], atol=0.1)
@@ -147,13 +149,18 @@ def test_dagger_is_deterministic_and_resumes(distribute, tmp_path):
     assert (tmp_path / "resumed" / "round_1" / "dataset" / "meta.json").stat().st_mtime_ns == round_1
     for a, b in zip(full.rounds, resumed.rounds):
         if a["dataset"] is not None:  # the manifests differ in the policy's path only
-            assert (load_dataset(a["dataset"]).data.to_tensordict() == load_dataset(b["dataset"]).data.to_tensordict()).all()
+            assert (
+                load_dataset(a["dataset"]).data.to_tensordict()
+                == load_dataset(b["dataset"]).data.to_tensordict()
+            ).all()
         for key, value in load_model(a["model"]).state_dict().items():
             assert torch.equal(value, load_model(b["model"]).state_dict()[key])
     # Each round's states were visited by the model of the round before.
     for k in (1, 2):
         meta = load_dataset(tmp_path / "full" / f"round_{k}" / "dataset").meta["dagger"]
-        assert meta["policy_sha256"] == full.rounds[k - 1]["model_sha256"] and meta["beta"] == beta(k, 0.5, 0.5)
+        assert meta["policy_sha256"] == full.rounds[k - 1]["model_sha256"] and meta["beta"] == beta(
+            k, 0.5, 0.5
+        )
     summary = json.loads((tmp_path / "full" / "dagger.json").read_text())
     assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
 
@@ -171,4 +178,3 @@ def test_cli_train_dagger(distribute, tmp_path, capsys):
     line = capsys.readouterr().err.strip()
     assert "beta0 must be a number in [0, 1]" in line and "\n" not in line
     assert not (tmp_path / "bad").exists()
-
