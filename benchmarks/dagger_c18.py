@@ -1,0 +1,72 @@
+"""DAgger against behavioural cloning on one setting of the grid: c18 (communication, all_sensors,
+N 5-10, gap 5-24), closed loop on the grid's evaluation rows (seed + 10000, never trained on).
+
+Per seed: the `fast` preset's demonstrations and training (round 0 is exactly the `fast` model),
+then K DAgger rounds; every round's model runs 40 steps on the same evaluation rows. Prints the
+median final distance per round and seed, and the mean ± 95 % CI over seeds (Student t).
+
+    PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 --rounds 2 --runs-per-round 500
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import torch
+from results_file import write_results
+
+from imitation.collect import collect
+from imitation.dagger import DaggerConfig, dagger
+from imitation.dataset import load_dataset
+from imitation.evaluation import closed_loop, closed_loop_summary, make_controller
+from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config, evaluation_seed
+from imitation.experiments.stats import paired_difference, t_interval
+from imitation.models import load_model
+from imitation.training import TrainConfig
+
+
+def run_seed(seed: int, rounds: int, runs: int, root: Path) -> dict:
+    exp, preset = EXPERIMENTS["c18"], PRESETS["fast"]
+    t0 = time.perf_counter()
+    demos = load_dataset(collect(dataset_config(exp, preset, seed), root / "datasets", progress=False))
+    config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
+    result = dagger(demos, config, DaggerConfig(rounds, runs), root / f"seed-{seed}", progress=False)
+    finals = []
+    for r in result.rounds:
+        model = load_model(r["model"])
+        td = closed_loop(make_controller(exp.model, exp.task, model=model), exp.task, exp.rows,
+                         preset.eval_runs, evaluation_seed(seed))  # fmt: skip
+        finals.append(closed_loop_summary(exp.model, td, exp.task)["final_distance_median"])
+    return {"seed": seed, "final_distance_median": finals, "seconds": time.perf_counter() - t0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--runs-per-round", type=int, default=500)
+    parser.add_argument("--root", type=Path, default=Path("runs/dagger_c18"))
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    load = os.getloadavg()
+    per_seed = [run_seed(s, args.rounds, args.runs_per_round, args.root) for s in args.seeds]
+    for p in per_seed:
+        print(f"seed {p['seed']}: final distance per round {[round(v, 3) for v in p['final_distance_median']]} cm, {p['seconds']:.0f} s")
+    summary = {}
+    for k in range(args.rounds + 1):
+        ci = t_interval([p["final_distance_median"][k] for p in per_seed])
+        summary[f"round_{k}"] = ci.to_json()
+        print(f"round {k}: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}] over {ci.n} seeds")
+    diff = paired_difference([p["final_distance_median"][0] for p in per_seed], [p["final_distance_median"][-1] for p in per_seed])
+    print(f"last round - round 0: {diff.mean:+.3f} cm, 95 % CI [{diff.low:.3f}, {diff.high:.3f}]")
+    data = {"args": {k: str(v) for k, v in vars(args).items()}, "per_seed": per_seed, "summary": summary,
+            "difference_last_minus_bc": diff.to_json(), "load_before": load, "load_after": os.getloadavg()}  # fmt: skip
+    print(write_results(data, args.out, "dagger_c18"))
+
+
+if __name__ == "__main__":
+    main()
