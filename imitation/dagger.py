@@ -217,6 +217,13 @@ def collect_round(
     partial = folder.with_name(folder.name + ".partial")
     fd = _lock(partial)
     try:
+        # Chunks left by a stopped collection are reused only if they are of this very round.
+        wanted = json.dumps({"config": config.to_json(), **record, "policy": None}, sort_keys=True)
+        started = partial / "round.json"
+        if not started.is_file() or started.read_text() != wanted:
+            for old in partial.glob("chunk_*"):
+                shutil.rmtree(old)
+            write_atomic(started, wanted)
         model = load_model(model_path)
         learner = deploy(model)
         size = min(batch_rows, runs)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+import imitation.dagger as module
 from imitation.cli import main
 from imitation.collect import collect
 from imitation.dagger import DaggerConfig, DaggerError, beta, collect_round, dagger, file_sha256, round_seed
@@ -178,3 +179,34 @@ def test_cli_train_dagger(distribute, tmp_path, capsys):
     line = capsys.readouterr().err.strip()
     assert "beta0 must be a number in [0, 1]" in line and "\n" not in line
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_stopped_round_resumes_from_its_chunks(distribute, tmp_path, monkeypatch):
+    demos, model_path = distribute
+    real, calls = module.rollout_records, []
+
+    def dies_at_the_second_chunk(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # stopped in the middle of the round
+        return real(*args, **kwargs)
+
+    def run(folder, b):
+        return collect_round(model_path, demos, folder, k=1, beta_=b, seed=SEED, runs=RUNS, batch_rows=3)
+
+    monkeypatch.setattr(module, "rollout_records", dies_at_the_second_chunk)
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "r", 0.5)
+    assert (tmp_path / "r.partial" / "chunk_00000").is_dir() and not (tmp_path / "r").exists()
+    resumed = run(tmp_path / "r", 0.5)  # the fault fired once: chunk 1 now, chunk 0 reused
+    assert len(calls) == 3 and not (tmp_path / "r.partial").exists()
+    monkeypatch.setattr(module, "rollout_records", real)
+    fresh = run(tmp_path / "fresh", 0.5)
+    assert (resumed.data.to_tensordict() == fresh.data.to_tensordict()).all()
+    # A stopped round of another beta leaves chunks that the next round must not reuse.
+    calls.clear()
+    monkeypatch.setattr(module, "rollout_records", dies_at_the_second_chunk)
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "x", 0.0)
+    monkeypatch.setattr(module, "rollout_records", real)
+    assert (run(tmp_path / "x", 0.5).data.to_tensordict() == fresh.data.to_tensordict()).all()
