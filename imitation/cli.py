@@ -153,10 +153,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dagger-rounds", type=int, default=0, metavar="K",
                    help="after training, K rounds of DAgger (imitation.dagger): run the model, label its states with the "
                         "omniscient expert, aggregate, retrain; a stopped run resumes by itself (default 0: none)")
-    p.add_argument("--dagger-runs", type=int, help="runs collected per DAgger round (default: the dataset's runs)")
-    p.add_argument("--dagger-beta0", type=float, default=0.5,
+    p.add_argument("--dagger-runs", type=int, metavar="R", help="runs collected per DAgger round (default: the dataset's runs)")
+    p.add_argument("--dagger-beta0", type=float, default=0.5, metavar="B0",
                    help="DAgger's beta_k = beta0 * decay^(k-1), the chance that the expert drives a row at a step (default 0.5)")
-    p.add_argument("--dagger-decay", type=float, default=0.5, help="decay of DAgger's beta per round (default 0.5)")
+    p.add_argument("--dagger-decay", type=float, default=0.5, metavar="D", help="decay of DAgger's beta per round (default 0.5)")
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
                        description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
