@@ -2,8 +2,10 @@
 N 5-10, gap 5-24), closed loop on the grid's evaluation rows (seed + 10000, never trained on).
 
 Per seed: the `fast` preset's demonstrations and training (round 0 is exactly the `fast` model),
-then K DAgger rounds; every round's model runs 40 steps on the same evaluation rows. Prints the
-median final distance per round and seed, and the mean ± 95 % CI over seeds (Student t).
+then K DAgger rounds; every round's model runs 40 steps on the same evaluation rows. The control,
+"bc_same_runs", is behavioural cloning with the same training settings on as many expert runs as
+the last DAgger round trains on (1000 + K x runs per round), to tell on-policy data from more data.
+Prints the median final distance per round and seed, and the mean ± 95 % CI over seeds (Student t).
 
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 --rounds 2 --runs-per-round 500
 """
@@ -11,6 +13,7 @@ median final distance per round and seed, and the mean ± 95 % CI over seeds (St
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 from pathlib import Path
@@ -25,7 +28,7 @@ from imitation.evaluation import closed_loop, closed_loop_summary, make_controll
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config, evaluation_seed
 from imitation.experiments.stats import paired_difference, t_interval
 from imitation.models import load_model
-from imitation.training import TrainConfig
+from imitation.training import TrainConfig, train
 
 
 def run_seed(seed: int, rounds: int, runs: int, root: Path) -> dict:
@@ -34,13 +37,19 @@ def run_seed(seed: int, rounds: int, runs: int, root: Path) -> dict:
     demos = load_dataset(collect(dataset_config(exp, preset, seed), root / "datasets", progress=False))
     config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
     result = dagger(demos, config, DaggerConfig(rounds, runs), root / f"seed-{seed}", progress=False)
-    finals = []
-    for r in result.rounds:
-        model = load_model(r["model"])
+    more = dataclasses.replace(dataset_config(exp, preset, seed), runs=demos.config.runs + rounds * runs)
+    bc_root = root / f"seed-{seed}" / "bc_same_runs"
+    bc = train(load_dataset(collect(more, root / "datasets", progress=False)), config, bc_root,
+               resume=(bc_root / "checkpoint.pt").is_file(), progress=False)  # fmt: skip
+
+    def final(path: Path) -> float:
+        model = load_model(path)
         td = closed_loop(make_controller(exp.model, exp.task, model=model), exp.task, exp.rows,
                          preset.eval_runs, evaluation_seed(seed))  # fmt: skip
-        finals.append(closed_loop_summary(exp.model, td, exp.task)["final_distance_median"])
-    return {"seed": seed, "final_distance_median": finals, "seconds": time.perf_counter() - t0}
+        return closed_loop_summary(exp.model, td, exp.task)["final_distance_median"]
+
+    return {"seed": seed, "final_distance_median": [final(r["model"]) for r in result.rounds],
+            "bc_same_runs": final(bc.model_path), "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
 def main() -> None:
@@ -55,16 +64,23 @@ def main() -> None:
     load = os.getloadavg()
     per_seed = [run_seed(s, args.rounds, args.runs_per_round, args.root) for s in args.seeds]
     for p in per_seed:
-        print(f"seed {p['seed']}: final distance per round {[round(v, 3) for v in p['final_distance_median']]} cm, {p['seconds']:.0f} s")
+        rounds = [round(v, 3) for v in p["final_distance_median"]]
+        print(f"seed {p['seed']}: final distance per round {rounds} cm, control {p['bc_same_runs']:.3f} cm, {p['seconds']:.0f} s")
     summary = {}
     for k in range(args.rounds + 1):
         ci = t_interval([p["final_distance_median"][k] for p in per_seed])
         summary[f"round_{k}"] = ci.to_json()
         print(f"round {k}: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}] over {ci.n} seeds")
+    ci = t_interval([p["bc_same_runs"] for p in per_seed])
+    summary["bc_same_runs"] = ci.to_json()
+    print(f"control, BC on as many expert runs: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
+    control = paired_difference([p["bc_same_runs"] for p in per_seed], [p["final_distance_median"][-1] for p in per_seed])
+    print(f"last round - control: {control.mean:+.3f} cm, 95 % CI [{control.low:.3f}, {control.high:.3f}]")
     diff = paired_difference([p["final_distance_median"][0] for p in per_seed], [p["final_distance_median"][-1] for p in per_seed])
     print(f"last round - round 0: {diff.mean:+.3f} cm, 95 % CI [{diff.low:.3f}, {diff.high:.3f}]")
     data = {"args": {k: str(v) for k, v in vars(args).items()}, "per_seed": per_seed, "summary": summary,
-            "difference_last_minus_bc": diff.to_json(), "load_before": load, "load_after": os.getloadavg()}  # fmt: skip
+            "difference_last_minus_bc": diff.to_json(),
+            "difference_last_minus_control": control.to_json(), "load_before": load, "load_after": os.getloadavg()}  # fmt: skip
     print(write_results(data, args.out, "dagger_c18"))
 
 
