@@ -37,7 +37,7 @@ def parse_args() -> argparse.Namespace:
 def main() -> None:
     args = parse_args()
     tasks = {
-        # The counting protocol needs ends that send 1 (SPEC 4.4); the omniscient one ignores messages.
+        # The counting protocol needs ends that send 1 (docs/controllers.md#counting-protocol); the omniscient one ignores messages.
         "distribute": (DistributeEnv, {}, {"omniscient": OmniscientDistribute(), "manual": ManualDistribute()}),
         "colour": (ColourEnv, {"end_message": 1}, {"omniscient": OmniscientColour(), "manual": ManualColour()}),
     }

@@ -1,4 +1,4 @@
-"""Imitation, step by step: the colour network (SPEC 5.4) finds out which half of the row it is in.
+"""Imitation, step by step: the colour network (docs/networks.md#colour-network) finds out which half of the row it is in.
 
 Robots do not move and sense nothing but the two messages of their neighbours. The network learns
 P(blue) from the goal colours and, through the latent message, a way to pass position information

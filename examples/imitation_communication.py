@@ -1,4 +1,4 @@
-"""Imitation, step by step: the communication network (SPEC 5.3) learns what to say.
+"""Imitation, step by step: the communication network (docs/networks.md#communication-network) learns what to say.
 
 The robots exchange a message with their neighbours. Nobody tells them what it should mean: only
 the speed is supervised, and the message is a latent variable shaped by back-propagation through

@@ -1,4 +1,4 @@
-"""Imitation, step by step: the distributed network (SPEC 5.2) learns the omniscient expert.
+"""Imitation, step by step: the distributed network (docs/networks.md#distributed-network) learns the omniscient expert.
 
 Read top to bottom. It collects demonstrations, trains the network that sees only its own sensors,
 and runs it in closed loop against the expert and the manual controller on the same rows.

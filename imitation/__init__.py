@@ -1,4 +1,4 @@
-"""Imitation learning of communication-aware Thymio II controllers (SPEC section 5).
+"""Imitation learning of communication-aware Thymio II controllers (docs/networks.md, docs/evaluation.md).
 
 The pipeline: `collect` demonstrations of an expert on the vector env of many rows,
 `thymio_swarm_env.make_vec_env` (`imitation.rollouts`, `imitation.collect`), store them as

@@ -82,7 +82,7 @@ def _add_rows(p: argparse.ArgumentParser) -> None:
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="thymio-swarm",
-        description="Imitation learning of communication-aware Thymio II controllers (SPEC section 5).",
+        description="Imitation learning of communication-aware Thymio II controllers (docs/networks.md, docs/evaluation.md).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -133,7 +133,7 @@ def _parser() -> argparse.ArgumentParser:
         "--preset",
         choices=tuple(TRAIN_PRESETS),
         default="thesis",
-        help="hyper-parameters (default thesis, SPEC 5.2-5.4; thesis-bptt: the same over whole runs)",
+        help="hyper-parameters (default thesis, as in docs/networks.md#training-settings; thesis-bptt: the same over whole runs)",
     )
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--batch-size", type=int, help="override the preset's batch size")
@@ -178,11 +178,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="the .onnx file (default: model.onnx next to the model)")
 
     p = sub.add_parser("reproduce", help="run experiments of the thesis's grid by name and write a report",
-                       description="Collect, train and evaluate experiments of SPEC 5.6 and write <root>/report.md "
-                                   "with our figures beside the thesis's (SPEC 5.7).")  # fmt: skip
+                       description="Collect, train and evaluate experiments of docs/experiment-grid.md and write <root>/report.md "
+                                   "with our figures beside the thesis's (docs/thesis-results.md).")  # fmt: skip
     p.add_argument("experiments", nargs="+", metavar="NAME", help="d1 ... d18, c1 ... c18, v1 ... v9, or all")
     p.add_argument("--preset", choices=tuple(RUN_PRESETS), default="fast",
-                   help="sizes: thesis (SPEC hyper-parameters and data), thesis-bptt (the same, the communicating networks "
+                   help="sizes: thesis (the thesis's hyper-parameters and data), thesis-bptt (the same, the communicating networks "
                         "unrolled over whole runs), thesis-fixed (thesis-bptt on whole-episode data), fast (default: "
                         "whole-episode data, faster training), quick (a few minutes)")  # fmt: skip
     p.add_argument("--quick", action="store_true", help="shorthand for --preset quick")

@@ -8,13 +8,13 @@ A dataset is a folder::
         data/          TensorDict.memmap of batch shape (runs, steps): one entry per run and step
 
 Per (run, step): `run_id`, `step`, `n_robots`, `valid` (the step was recorded: the thesis stopped a
-"distribute" run once solved, SPEC 3.4; a step not recorded keeps the run's fixed fields, has
+"distribute" run once solved, docs/tasks.md#episode-length-and-success; a step not recorded keeps the run's fixed fields, has
 `solved` True and colour -1, and 0 elsewhere) and `solved`; per robot (runs, steps, n_max, ...):
 `index`, `mask` (real robot, not padding), `inner` (agent), `position` (x, y), `angle`, `goal`,
 `distance`, `prox_values` and `prox_comm` (raw readings, 7 each; `all_sensors` is their
 concatenation, see `imitation.features.sensing`), `messages` (payloads received from behind and front), `speed`
 (the expert's command, cm/s; 0 in task "colour"), `message` (payload sent), `colour` (shown, -1 none)
-and `goal_colour` (SPEC 5.1).
+and `goal_colour` (docs/networks.md#demonstrations).
 
 The folders are written by `imitation.collect`; this module defines their format and reads them.
 Loading checks every field of the manifest, and the checksum, so that an edited or damaged folder
@@ -72,12 +72,12 @@ class DatasetConfig:
     Attributes:
         task: "distribute" or "colour".
         rows: how the initial rows are drawn.
-        controller: the demonstrating expert, "omniscient" (SPEC 4.1, 4.2) or "manual" (4.3, 4.4).
+        controller: the demonstrating expert, "omniscient" or "manual" (docs/controllers.md).
         runs: number of runs (>= 3, so that each split gets one).
         seed: seeds the rows, the noise and the split.
         max_steps: steps per run (40 = 4 s at dt 0.1).
         stop_when_done: record a run only until it is solved, as the thesis did; by default for
-            task "distribute" only (colour demonstrations run the full episode, SPEC 3.4).
+            task "distribute" only (colour demonstrations run the full episode, docs/tasks.md#episode-length-and-success).
         batch_rows: rows simulated together in one world (a chunk of the collection).
     """
 

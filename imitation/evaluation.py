@@ -1,7 +1,7 @@
-"""Evaluation (SPEC 5.5): offline fit on the demonstrations, and closed-loop runs on the same rows.
+"""Evaluation (docs/evaluation.md): offline fit on the demonstrations, and closed-loop runs on the same rows.
 
 Every controller of a comparison runs through `closed_loop` with the same seed and first run, so
-each sees the same initial rows (SPEC 6: the original code gave each controller its own rows).
+each sees the same initial rows (docs/thesis-results.md#faults-of-the-original-code: the original code gave each controller its own rows).
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def closed_loop(
 
 # ---------------------------------------------------------------------- closed-loop metrics
 def run_distance(td: TensorDict) -> np.ndarray:
-    """(runs, steps) the median |x - goal| over each run's agents (SPEC 5.5)."""
+    """(runs, steps) the median |x - goal| over each run's agents (docs/evaluation.md#closed-loop-distance-from-goal)."""
     d = td["distance"].numpy().astype(float)
     d = np.where(td["inner"].numpy(), d, np.nan)
     return np.nanmedian(d, axis=-1)

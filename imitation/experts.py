@@ -29,14 +29,14 @@ class _OmniscientColour(nn.Module):
 
 
 def omniscient_distribute() -> TensorDictModule:
-    """The omniscient "distribute" expert (SPEC 4.1): knows every position; sends message 0."""
+    """The omniscient "distribute" expert (docs/controllers.md#omniscient-distribute): knows every position; sends message 0."""
     return TensorDictModule(
         _OmniscientDistribute(), in_keys=["position", "angle", "goal", "inner"], out_keys=["speed", "message"]
     )
 
 
 def omniscient_colour() -> TensorDictModule:
-    """The omniscient "colour" expert (SPEC 4.2): shows the goal colour from the first step; message 0."""
+    """The omniscient "colour" expert (docs/controllers.md#omniscient-colour): shows the goal colour from the first step; message 0."""
     return TensorDictModule(
         _OmniscientColour(), in_keys=["goal_colour", "inner"], out_keys=["colour", "message"]
     )
@@ -65,7 +65,7 @@ class _ManualColour(nn.Module):
 
 
 def manual_distribute(sensing: str = "all_sensors") -> TensorDictModule:
-    """The hand-written proportional controller (SPEC 4.3) reading `sensing`; message 0."""
+    """The hand-written proportional controller (docs/controllers.md#manual-distribute) reading `sensing`; message 0."""
     return TensorDictModule(
         _ManualDistribute(sensing),
         in_keys=["prox_values", "prox_comm", "inner"],
@@ -74,7 +74,7 @@ def manual_distribute(sensing: str = "all_sensors") -> TensorDictModule:
 
 
 def manual_colour() -> TensorDictModule:
-    """The counting protocol (SPEC 4.4); the environment's ends must transmit 1."""
+    """The counting protocol (docs/controllers.md#counting-protocol); the environment's ends must transmit 1."""
     return TensorDictModule(
         _ManualColour(), in_keys=["messages", "n_robots", "inner"], out_keys=["colour", "message"]
     )
@@ -88,5 +88,5 @@ def expert_policy(task: str, controller: str):
 
 
 def end_payload(task: str, controller: str) -> int:
-    """What the end robots transmit: 1 for the manual colour protocol ("informed"), else 0 (SPEC 3.2)."""
+    """What the end robots transmit: 1 for the manual colour protocol ("informed"), else 0 (docs/tasks.md#end-robots)."""
     return 1 if (task, controller) == ("colour", "manual") else 0

@@ -6,14 +6,14 @@ import torch
 from tensordict import TensorDict
 
 INPUTS = ("prox_values", "prox_comm", "all_sensors")
-#: Networks read sensor values divided by this (SPEC 3.3).
+#: Networks read sensor values divided by this (docs/tasks.md#what-a-robot-observes).
 SENSOR_SCALE = 1000.0
-#: Networks read a payload p as p / MESSAGE_SCALE (SPEC 5.3).
+#: Networks read a payload p as p / MESSAGE_SCALE (docs/networks.md#deployment).
 MESSAGE_SCALE = 1024.0
 
 
 def sensing(td: TensorDict, input_name: str) -> torch.Tensor:
-    """The network input `input_name` (SPEC 5.2), divided by 1000: (..., 7) or (..., 14) for all_sensors."""
+    """The network input `input_name` (docs/networks.md#distributed-network), divided by 1000: (..., 7) or (..., 14) for all_sensors."""
     if input_name == "prox_values":
         x = td["prox_values"]
     elif input_name == "prox_comm":

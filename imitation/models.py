@@ -1,4 +1,4 @@
-"""The thesis's networks (SPEC 5.2 - 5.4) and their deployment as torchrl policies.
+"""The thesis's networks (docs/networks.md) and their deployment as torchrl policies.
 
 Tensors are laid out (batch, [time,] robot, features), with the robot axis padded to the largest row
 and masks marking the agents (`inner`): the ends and the padding never produce a speed, a colour or
@@ -35,7 +35,7 @@ def input_size(input_name: str) -> int:
 
 
 class DistributedNet(nn.Module):
-    """Per-robot speed from local sensing only (SPEC 5.2): Linear(S,10)-Tanh-Linear(10,10)-Tanh-Linear(10,1).
+    """Per-robot speed from local sensing only (docs/networks.md#distributed-network): Linear(S,10)-Tanh-Linear(10,10)-Tanh-Linear(10,1).
 
     `forward(x)` maps sensing (..., S), already divided by 1000, to the speed (...) in cm/s.
     """
@@ -52,7 +52,7 @@ class DistributedNet(nn.Module):
 
 
 class _RowRecurrentNet(nn.Module):
-    """A per-robot module shared by all robots and unrolled over the row and over time (SPEC 5.3).
+    """A per-robot module shared by all robots and unrolled over the row and over time (docs/networks.md#communication-network).
 
     At every step each agent reads [its inputs, message of the robot behind, message of the robot
     in front] from the previous step and outputs (output 0, message); all agents update together.
@@ -114,7 +114,7 @@ class _RowRecurrentNet(nn.Module):
 
 
 class CommunicationNet(_RowRecurrentNet):
-    """Speed and a latent message per robot (SPEC 5.3): Linear(S+2,10)-Tanh-Linear(10,10)-Tanh-Linear(10,2).
+    """Speed and a latent message per robot (docs/networks.md#communication-network): Linear(S+2,10)-Tanh-Linear(10,10)-Tanh-Linear(10,2).
 
     Output 0 is the speed (cm/s, linear); output 1 through a sigmoid is the message in (0, 1).
     """
@@ -131,7 +131,7 @@ class CommunicationNet(_RowRecurrentNet):
 
 
 class ColourNet(_RowRecurrentNet):
-    """P(blue) and a latent message from the two received messages only (SPEC 5.4).
+    """P(blue) and a latent message from the two received messages only (docs/networks.md#colour-network).
 
     Linear(2,10)-Tanh-Linear(10,10)-Tanh-Linear(10,2)-Sigmoid: output 0 is P(blue), output 1 the message.
     """
@@ -229,7 +229,7 @@ def state_dict_mismatch(model: nn.Module, state: object) -> str | None:
 
 # ---------------------------------------------------------------------- deployment
 def quantise(message: torch.Tensor) -> torch.Tensor:
-    """A message in [0, 1] as the payload the robot sends, int(m * 1024) (SPEC 5.3)."""
+    """A message in [0, 1] as the payload the robot sends, int(m * 1024) (docs/networks.md#deployment)."""
     return torch.clamp((message * MESSAGE_SCALE).to(torch.int64), 0, 2047)
 
 
@@ -273,5 +273,5 @@ def deploy(model: nn.Module) -> TensorDictModule:
 
 
 def needs_random_start(model: nn.Module) -> bool:
-    """Whether the network's agents start from random messages (the communicating networks, SPEC 5.3)."""
+    """Whether the network's agents start from random messages (the communicating networks, docs/networks.md#deployment)."""
     return isinstance(model, _RowRecurrentNet)

@@ -1,4 +1,4 @@
-"""The thesis's plots (SPEC 5.5), as PNG files, each with the numbers behind it in a CSV of the same name."""
+"""The thesis's plots (docs/evaluation.md), as PNG files, each with the numbers behind it in a CSV of the same name."""
 
 from __future__ import annotations
 

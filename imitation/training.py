@@ -36,7 +36,7 @@ from .features import INPUTS, sensing
 from .files import torch_bytes, write_atomic
 from .models import MODEL_KINDS, make_model, save_model, state_dict_mismatch
 
-#: Hyper-parameters per preset and network. "thesis" is SPEC 5.2 - 5.4 exactly, with the thesis's
+#: Hyper-parameters per preset and network. "thesis" is docs/networks.md#training-settings exactly, with the thesis's
 #: 2-step windows. A 2-step window trains the first update from random messages and one update from
 #: the network's own, never the messages it settles into over an episode; deployed, those collapse to
 #: a code the training never saw, and the robots drift away from their goals (c1 ends 1 cm away,
@@ -192,7 +192,7 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> Ten
 def sequence_loss(
     model: torch.nn.Module, batch: TensorDict, generator: torch.Generator | None, quantise: bool = False
 ) -> torch.Tensor:
-    """Supervise output 0 at every step of the unrolled sequence; the message stays latent (SPEC 5.3).
+    """Supervise output 0 at every step of the unrolled sequence; the message stays latent (docs/networks.md#communication-network).
 
     MSE on the speed for the communication network, BCE on P(blue) for the colour network, averaged
     over the agents and the recorded steps only (padding, ends and steps past a run's end are masked).

@@ -1,4 +1,4 @@
-"""Shared fixtures: the Enki reference data (a copy of shared/reference/enki in tests/data/enki)."""
+"""Shared fixtures: the Enki reference data (tests/data/enki)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def _reference_dir() -> Path:
-    """Enki's ground truth: a copy ships in tests/data/enki (from shared/reference/enki)."""
+    """Enki's ground truth: it ships in tests/data/enki."""
     env = os.environ.get("THYMIO_SWARM_ENKI_REFERENCE")
     candidate = Path(env) if env else Path(__file__).resolve().parent / "data" / "enki"
     if not (candidate / "enki_prox_front_nonoise.csv").is_file():

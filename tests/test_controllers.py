@@ -1,4 +1,4 @@
-"""The controllers of SPEC 4 reach the targets of issue 3, and their vectorised cores obey the spec."""
+"""The controllers of docs/controllers.md reach the targets of issue 3, and their vectorised cores obey its rules."""
 
 from __future__ import annotations
 
@@ -56,15 +56,15 @@ def test_response_tables_are_the_spec_response_curve() -> None:
     v = 4505 / (1 + 2 * (d - 0.03) ** 2 / 72.9991)
     np.testing.assert_allclose(t.prox_front, np.where(v < 1000, 0, v), rtol=1e-9)
     assert t.front_distance[np.flatnonzero(t.prox_front)[-1]] < 11.34 < t.front_distance[np.flatnonzero(t.prox_front)[-1] + 1]
-    # The rear sensors see the robot behind up to a gap of about 10.5 cm (SPEC 2.4).
+    # The rear sensors see the robot behind up to a gap of about 10.5 cm (docs/robot-model.md#proximity-sensors).
     assert np.flatnonzero(t.prox_back)[-1] == 10
-    # Communication reaches much farther (SPEC 2.5): 46 cm at least.
+    # Communication reaches much farther (docs/robot-model.md#communication): 46 cm at least.
     assert np.all(t.comm_back[:46] >= 1400)
 
 
 def test_comm_intensities_are_inverted_with_their_own_table() -> None:
     t = response_tables()
-    # At a 20 cm gap proximity reads 0; the comm table gives the distance back (SPEC 6).
+    # At a 20 cm gap proximity reads 0; the comm table gives the distance back (docs/thesis-results.md#faults-of-the-original-code).
     assert t.prox_front[20] == 0
     est = t.invert(np.array([t.comm_front[20], t.comm_back[20]]), t.comm_front, t.front_distance)
     assert est[0] == pytest.approx(t.front_distance[20])
@@ -91,7 +91,7 @@ def test_manual_speed_follows_the_gap_difference() -> None:
 
 
 def test_manual_comm_reads_a_silent_centre_sensor_as_a_close_robot() -> None:
-    # A robot 3 cm in front: sensors 1 and 3 hear it, sensor 2 does not (SPEC 2.5 geometry).
+    # A robot 3 cm in front: sensors 1 and 3 hear it, sensor 2 does not (docs/robot-model.md#communication).
     env = DistributeEnv(n_robots=3, sensor_noise=False, motor_noise=False)
     obs, _ = env.reset(options={"gaps": [20.0, 3.0]})
     comm = obs["thymio_1"]["prox_comm"]
@@ -103,7 +103,7 @@ def test_manual_comm_reads_a_silent_centre_sensor_as_a_close_robot() -> None:
 
 @pytest.mark.parametrize("sensing", ["prox_values", "prox_comm", "all_sensors"])
 def test_manual_distribute_ends_within_2_cm_for_5_robots_gap_8(sensing: str) -> None:
-    # SPEC 5.5: per run the median |x - goal| over the inner robots at the end, then the median over runs.
+    # docs/evaluation.md#closed-loop-distance-from-goal: per run the median |x - goal| over the inner robots at the end, then the median over runs.
     env = DistributeEnv(n_robots=5, avg_gap=8, terminate_when_solved=False)
     finals = [np.median(run_episode(env, ManualDistribute(sensing), seed=s).inner_distances()[-1]) for s in range(20)]
     assert np.median(finals) <= 2.0
@@ -131,7 +131,7 @@ def test_omniscient_colour_is_right_at_the_first_step(n: int) -> None:
 
 @pytest.mark.parametrize("n", [3, 4, 5, 6, 7, 8, 11, 24, 50])
 def test_counting_protocol_steady_state_is_a_fixed_point(n: int) -> None:
-    # SPEC 4.4: every robot sends its hop count from the nearer end plus one (the ends send 1).
+    # docs/controllers.md#counting-protocol: every robot sends its hop count from the nearer end plus one (the ends send 1).
     index = np.arange(n)
     sent = np.minimum(index, n - 1 - index) + 1
     inner = index[1:-1]

@@ -1,4 +1,4 @@
-"""The tasks do what SPEC 2.7 and 3 say: the row at reset, what robots observe, motion, rewards and episode end."""
+"""The tasks do what docs/robot-model.md#one-simulation-step and docs/tasks.md say: the row at reset, what robots observe, motion, rewards and episode end."""
 
 from __future__ import annotations
 
@@ -101,7 +101,7 @@ def test_observations_and_infos_describe_the_row() -> None:
 
 
 def test_messages_arrive_after_the_step_they_are_sent_in() -> None:
-    # SPEC 2.7: the observation after step t carries the payloads set for step t.
+    # docs/robot-model.md#one-simulation-step: the observation after step t carries the payloads set for step t.
     env = DistributeEnv(n_robots=6, end_message=9, **NOISELESS)
     env.reset(options={"gaps": [10.0] * 5})
     sent = {a: 100 + i for i, a in enumerate(env.agents, start=1)}

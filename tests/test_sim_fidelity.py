@@ -1,4 +1,4 @@
-"""The simulator against ground truth measured in Enki (../shared/reference/enki/).
+"""The simulator against ground truth measured in Enki (tests/data/enki/).
 
 Each gap sweep is rebuilt as Enki's was: robot A at the origin, robot B in front or behind at a
 free gap g, both facing +x with motors at 0, one step of 0.1 s, then A's (and B's) readings.
@@ -70,7 +70,7 @@ def test_communication_matches_enki_without_noise(enki_dir, side):
 
 @pytest.mark.parametrize("side", SIDES)
 def test_proximity_range_limits(side):
-    """SPEC 2.4: side sensors see a robot ahead up to 7.5 cm, the centre one up to 11.25 cm, the
+    """docs/robot-model.md#proximity-sensors: side sensors see a robot ahead up to 7.5 cm, the centre one up to 11.25 cm, the
     back ones up to 10.5 cm."""
 
     def last_seen(sensor: int) -> float:

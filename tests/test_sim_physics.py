@@ -1,4 +1,4 @@
-"""Drive kinematics, motor noise and collisions against the physics of SPEC 2.2 and 2.3."""
+"""Drive kinematics, motor noise and collisions against the physics of docs/robot-model.md (drive and motor noise, collisions)."""
 
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ def hulls_overlap(world: World, a: int, b: int) -> float:
 
 
 def test_pushing_moves_both_at_half_speed_and_hulls_never_interpenetrate():
-    """SPEC 2.3: a robot at 10 cm/s pushes a robot with motors at 0 at about 5 cm/s."""
+    """docs/robot-model.md#collisions: a robot at 10 cm/s pushes a robot with motors at 0 at about 5 cm/s."""
     world = World(seed=0, sensor_noise=False, motor_noise=True)
     world.add_robots([(0.0, 0.0), (11.0, 0.0)])
     start = world.positions.copy()

@@ -1,4 +1,4 @@
-"""The thesis's experiment grid (SPEC 5.6): the experiments by name, and the presets that size a reproduction."""
+"""The thesis's experiment grid (docs/experiment-grid.md): the experiments by name, and the presets that size a reproduction."""
 
 from __future__ import annotations
 
@@ -56,13 +56,13 @@ class Experiment:
 
 def _grid() -> dict[str, Experiment]:
     grid: dict[str, Experiment] = {}
-    # Table 1 of SPEC 5.6: N = 5, rows avg_gap 8 / 13 / 24, columns the inputs.
+    # The first table of docs/experiment-grid.md (sensing inputs): N = 5, rows avg_gap 8 / 13 / 24, columns the inputs.
     for j, input_name in enumerate(INPUTS):
         for i, gap in enumerate((8, 13, 24)):
             k = 3 * j + i + 1
             for prefix, model in (("d", "distributed"), ("c", "communication")):
                 grid[f"{prefix}{k}"] = Experiment(f"{prefix}{k}", model, input_name, RowSpec(5, float(gap)))
-    # Table 2: all_sensors, rows avg_gap 8 / 20 / variable, columns N 5 / 8 / variable; colour v1 ... v9.
+    # The second table (row settings): all_sensors, rows avg_gap 8 / 20 / variable, columns N 5 / 8 / variable; colour v1 ... v9.
     for j, n in enumerate((5, 8, VARIABLE_N)):
         for i, gap in enumerate((8.0, 20.0, VARIABLE_GAP)):
             rows = RowSpec(n, gap)
@@ -74,7 +74,7 @@ def _grid() -> dict[str, Experiment]:
 
 
 EXPERIMENTS = _grid()
-#: The experiments with variable N whose models also run the scaling study (SPEC 5.5).
+#: The experiments with variable N whose models also run the scaling study (docs/evaluation.md#scaling).
 SCALING = ("d18", "c18", "v9")
 
 

@@ -1,4 +1,4 @@
-"""Studies of a trained network beyond its grid cell (SPEC 5.5): how it scales with N, and its
+"""Studies of a trained network beyond its grid cell (docs/evaluation.md): how it scales with N, and its
 response to chosen sensing and to the position of a robot between two others."""
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def scaling(exp: Experiment, model: torch.nn.Module, preset: Preset, seed: int) 
     return out
 
 
-# ---------------------------------------------------------------------- responses (SPEC 5.5)
+# ---------------------------------------------------------------------- responses (docs/evaluation.md)
 RESPONSE_X = np.linspace(0.0, 4500.0, 46)
 
 

@@ -1,4 +1,4 @@
-"""The reproduction report: our figures beside the thesis's (SPEC 5.7), in Markdown."""
+"""The reproduction report: our figures beside the thesis's (docs/thesis-results.md), in Markdown."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from ..files import write_atomic
 from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, Preset, order
 from .stats import LEVEL, beats, t_interval
 
-#: SPEC 5.7, what the thesis reports.
+#: What the thesis reports (docs/thesis-results.md).
 THESIS = {
     "d1": "R² 0.59; reaches the goal in about 25 steps",
     "c1": "R² 0.85; reaches the goal in < 5 steps; manual ends about 1 cm away",
@@ -66,7 +66,7 @@ def summary_rows(results: dict[str, dict]) -> list[dict]:
 
 
 def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: float) -> Path:
-    """A Markdown report: our figures beside the thesis's (SPEC 5.7), with links to the plots."""
+    """A Markdown report: our figures beside the thesis's (docs/thesis-results.md), with links to the plots."""
     lines = [
         f"# Reproduction report (preset `{preset.name}`)",
         "",
@@ -82,7 +82,7 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
             "determination."
         ),
         "",
-        "| experiment | setting | ours | thesis (SPEC 5.7) |",
+        "| experiment | setting | ours | thesis |",
         "|---|---|---|---|",
     ]
     for row in summary_rows(results):

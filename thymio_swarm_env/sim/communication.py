@@ -1,4 +1,4 @@
-"""Infrared communication between Thymio II robots (SPEC 2.5)."""
+"""Infrared communication between Thymio II robots (docs/robot-model.md#communication)."""
 
 from __future__ import annotations
 

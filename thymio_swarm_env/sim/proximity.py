@@ -1,4 +1,4 @@
-"""Infrared proximity sensors (SPEC 2.4): five rays per sensor, the central ray's response curve."""
+"""Infrared proximity sensors (docs/robot-model.md#proximity-sensors): five rays per sensor, the central ray's response curve."""
 
 from __future__ import annotations
 

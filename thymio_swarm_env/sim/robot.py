@@ -1,4 +1,4 @@
-"""The Thymio II robot model, as Enki has it (SPEC 2.1, 2.2, 2.4, 2.5).
+"""The Thymio II robot model, as Enki has it (docs/robot-model.md).
 
 All lengths are in cm, angles in rad, speeds in cm/s. The robot frame has +x forward and +y left;
 the origin is the middle of the wheel axis, which is also the centre of rotation.
@@ -49,7 +49,7 @@ SENSOR_POS_CM = np.array(
 SENSOR_AXIS_RAD = np.array([0.69813, 0.34906, 0.0, -0.34906, -0.69813, np.pi, np.pi])
 BACK_SENSORS = (5, 6)
 
-# Proximity sensors (SPEC 2.4).
+# Proximity sensors (docs/robot-model.md#proximity-sensors).
 #: Ray directions relative to each sensor's axis (rad): -30, -15, 0, +15, +30 degrees.
 RAY_OFFSETS_RAD = np.deg2rad(np.array([-30.0, -15.0, 0.0, 15.0, 30.0]))
 N_RAYS = len(RAY_OFFSETS_RAD)
@@ -63,7 +63,7 @@ PROX_M = 72.9991
 PROX_CUTOFF = 1000.0
 SENSOR_NOISE_SD = 2.87
 
-# Infrared communication (SPEC 2.5).
+# Infrared communication (docs/robot-model.md#communication).
 #: Each sensor emits in 4 slices between its neighbouring rays; a slice reaches this far beyond
 #: the farther of the first hits of its two edge rays.
 SLICE_MARGIN_CM = 0.5

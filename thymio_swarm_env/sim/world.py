@@ -4,7 +4,7 @@ The state of every robot lives in numpy arrays (one row per robot), which compil
 and write for all robots at once (docs/simulator.md, "How it is fast"). `Thymio2` objects are a
 pyenki-compatible face on those arrays.
 
-One step, `World.step(dt)` (SPEC 2.7):
+One step, `World.step(dt)` (docs/robot-model.md#one-simulation-step):
 
 1. Motion: the wheel targets set before the step, with motor noise and the ±16.6 cm/s clamp, give
    each robot a velocity along its mid-step heading; pymunk integrates it and finds the hulls that
@@ -368,7 +368,7 @@ class World:
         """Add robots at the given poses, positions (K, 2) in cm and angles (K,) in rad.
 
         `fixed` robots never move: their wheels are ignored and a robot that runs into one is
-        pushed back the whole overlap, as by a wall (the passive ends of a row, SPEC 3.2).
+        pushed back the whole overlap, as by a wall (the passive ends of a row, docs/tasks.md#end-robots).
 
         Returns the indices of the new robots. Sensing is updated at once, so the new robots'
         readings are valid before the first step.
