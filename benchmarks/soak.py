@@ -8,7 +8,7 @@ Each target runs in a process of its own, so that their memory does not mix:
 * "world": a `World` of 10 robots in a row, communication and noise on, whose wheels swing back
   and forth so that the robots also collide;
 * "distribute", "colour": the PettingZoo parallel envs `pettingzoo.make("parallel",
-  "thymio/<task>-v0")`, random actions, reset at the end of each episode;
+  "thymio/<task>-v1")`, random actions, reset at the end of each episode;
 * "batched": the batched env `thymio_swarm_env.make_vec_env`, 16 rows of 5 robots, random
   actions; a step advances all rows.
 
@@ -72,7 +72,7 @@ def env_steps(task: str) -> Iterator[None]:
 
     import thymio_swarm_env  # noqa: F401  (registers the tasks)
 
-    env = pettingzoo.make("parallel", f"thymio/{task}-v0")
+    env = pettingzoo.make("parallel", f"thymio/{task}-v1")
     episode = 0
     while True:
         env.reset(seed=episode)
