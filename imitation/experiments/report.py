@@ -11,6 +11,7 @@ from thymio_swarm_env import __version__
 
 from ..files import write_atomic
 from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, Preset, order
+from .rl_report import comparison_lines, comparison_rows
 from .stats import LEVEL, beats, t_interval
 
 #: What the thesis reports (docs/thesis-results.md).
@@ -101,6 +102,7 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
             lines.append(
                 f"| {d} / {c} | {rd['thesis_r2']:.2f} → {rc['thesis_r2']:.2f} | {fd:.2f} → {fc:.2f} | {'yes' if better else 'no'} |"
             )
+    lines += comparison_lines({0: results})
     lines += ["", "## Figures", ""]
     for name in (n for n in order() if n in results):
         lines.append(f"### {name}: {results[name]['description']}")
@@ -326,6 +328,7 @@ def write_seeds_report(
                 f"{_interval_text(e['final_distance']['difference'])} | {e['final_distance']['verdict']} | "
                 f"{_text(md['steps_to_1cm'], 1)} → {_text(mc['steps_to_1cm'], 1)} | {'yes' if e['holds'] else 'no'} |"
             )
+    lines += comparison_lines(by_seed)
     lines += ["", f"## Figures (seed {seeds[0]})", ""]
     for name in agg:
         folder = f"seed-{seeds[0]}/experiments/{name}"
@@ -335,7 +338,7 @@ def write_seeds_report(
     record = {"preset": preset.name, "preset_config": asdict(preset), "package_version": __version__,
               "seeds": seeds, "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
-              "experiments": agg, "pairs": claims}  # fmt: skip
+              "experiments": agg, "pairs": claims, "imitation_vs_rl": comparison_rows(by_seed)}  # fmt: skip
     write_atomic(root / "report.json", json.dumps(record, indent=1))
     path = root / "report.md"
     write_atomic(path, "\n".join(lines) + "\n")

@@ -51,6 +51,7 @@ from ..training import TrainConfig, train
 from .grid import EXPERIMENTS, SCALING, Preset, check_seed, dataset_config, evaluation_seed, order, resolve
 from .probes import response_to_position, response_to_sensing, scaling
 from .report import write_report, write_seeds_report
+from .rl_baseline import RL_EXPERIMENTS, finished_rl, run_rl_experiment, split_names
 
 
 def run_experiment(
@@ -229,9 +230,12 @@ def reproduce(
     With `seeds`, every experiment runs once per seed under `root/seed-<seed>/` and the report gives
     means and confidence intervals over the seeds. Finished (experiment, seed) pairs are not run
     again unless `force`. `runner` runs the others (default `run_local`, processes on this machine;
-    `ray_backend.RayRunner` runs them on Ray); `jobs` None lets it use every CPU it has.
+    `ray_backend.RayRunner` runs them on Ray); `jobs` None lets it use every CPU it has. The MAPPO
+    baselines among `names` (r10, r18, rv9, or "rl": `rl_baseline.RL_EXPERIMENTS`) run in this
+    process after the grid's experiments.
     """
-    names = resolve(names)
+    names, rl_names = split_names(names)
+    names = resolve(names) if names or not rl_names else []
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     if seeds is not None and (len(seeds) == 0 or seed != 0):
@@ -242,14 +246,21 @@ def reproduce(
     t0 = time.perf_counter()
     results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
     todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
+    rl_todo = [(n, s) for s in seed_list for n in rl_names if force or finished_rl(n, preset, where[s], s) is None]
     runner = run_local if runner is None else runner
     for (name, s), r in (runner(todo, preset, where, jobs=jobs, progress=progress) if todo else {}).items():
         results[s][name] = r
+    # The MAPPO baselines (rl_baseline.py) train here, one after another, after the grid.
+    for name, s in rl_todo:
+        results[s][name] = run_rl_experiment(name, preset, where[s], seed=s, progress=progress)
     for s in seed_list:
         for name in order():
             if name not in results[s] and (r := finished(name, preset, where[s], s)) is not None:
                 results[s][name] = r
+        for name in RL_EXPERIMENTS:
+            if name not in results[s] and (r := finished_rl(name, preset, where[s], s)) is not None:
+                results[s][name] = r
     seconds = time.perf_counter() - t0
     if seeds is None:
         return write_report(results[seed], root, preset, seconds)
-    return write_seeds_report(results, root, preset, seconds, len(todo))
+    return write_seeds_report(results, root, preset, seconds, len(todo) + len(rl_todo))
