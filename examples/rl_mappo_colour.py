@@ -36,7 +36,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,15 +43,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import nn
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor
-from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 import thymio_swarm_env
+from imitation.experiments.rl_baseline import PPOConfig, make_mappo, train_mappo
 from thymio_swarm_env.tasks.colour import counting_protocol
 
 
@@ -123,56 +118,17 @@ env = make_env(args.num_envs, args.seed)
 n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
 obs_size = env.observation_spec[GROUP, "observation"].shape[-1]
 n_sensors = obs_size - 2  # the flat observation ends with the payloads from behind and from the front
-features = n_sensors + 2 * (args.vocabulary + 1)
 
-
-class Features(nn.Module):
-    """Readings / 1000 and the two received payloads one-hot (the last slot: outside the vocabulary)."""
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        payloads = obs[..., n_sensors:].long().clamp(max=args.vocabulary)
-        one_hot = nn.functional.one_hot(payloads, args.vocabulary + 1).flatten(-2).float()
-        return torch.cat([obs[..., :n_sensors] / 1000.0, one_hot], dim=-1)
-
-
-class ToAction(nn.Module):
-    """The env's flat action (colour, message) from the index colour * vocabulary + message."""
-
-    def forward(self, choice: torch.Tensor) -> torch.Tensor:
-        return torch.stack([choice // args.vocabulary, choice % args.vocabulary], dim=-1).float()
-
-
-# The policy: one MLP shared by the agents, a categorical distribution over (colour, message).
-actor_net = nn.Sequential(
-    Features(),
-    MultiAgentMLP(features, 2 * args.vocabulary, n_agents, centralised=False, share_params=True, depth=2,
-                  num_cells=64, activation_class=nn.Tanh),
+# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
+# the ones of the MAPPO baselines in the reproduction's report.
+config = PPOConfig.for_task(
+    "colour", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
+    minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
+    entropy_coeff=args.entropy_coeff, vocabulary=args.vocabulary, team_reward=args.reward == "team",
+    validate_every=args.eval_every,
 )  # fmt: skip
-actor = ProbabilisticActor(
-    TensorDictModule(actor_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "logits")]),
-    in_keys=[(GROUP, "logits")],
-    out_keys=[(GROUP, "choice")],
-    distribution_class=torch.distributions.Categorical,
-    return_log_prob=True,
-)
-policy = TensorDictSequential(
-    actor, TensorDictModule(ToAction(), in_keys=[(GROUP, "choice")], out_keys=[(GROUP, "action")])
-)
-
-# The critic sees every agent's observation.
-critic_net = nn.Sequential(
-    Features(),
-    MultiAgentMLP(features, 1, n_agents, centralised=True, share_params=True, depth=2, num_cells=64,
-                  activation_class=nn.Tanh),
-)  # fmt: skip
-critic = TensorDictModule(critic_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
-
-loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2, entropy_coeff=args.entropy_coeff,
-                   normalize_advantage=False)  # fmt: skip
-loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "choice"), value=(GROUP, "state_value"),
-              done=(GROUP, "done"), terminated=(GROUP, "terminated"), sample_log_prob=(GROUP, "choice_log_prob"))  # fmt: skip
-loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
-optimiser = torch.optim.Adam(loss.parameters(), lr=args.lr)
+mappo = make_mappo(config, n_agents)
+policy = mappo.policy
 
 
 def evaluate(actor_policy, rows: int, seed: int, end_message: int = args.end_message) -> np.ndarray:
@@ -210,44 +166,18 @@ def counting(td: TensorDictBase) -> TensorDictBase:
     return td
 
 
-collector = Collector(env, policy, frames_per_batch=args.frames_per_batch,
-                      total_frames=args.frames_per_batch * args.iterations, auto_register_policy_transforms=False)  # fmt: skip
-curve: list[dict] = []
-# Training time leaves out the validation, which only draws the learning curve.
-train_seconds = train_cpu_seconds = 0.0
-start, cpu_start = time.perf_counter(), time.process_time()
-for i, batch in enumerate(collector):
-    for param_group in optimiser.param_groups:
-        param_group["lr"] = args.lr * (1 - i / args.iterations)
-    if args.reward == "team":
-        reward = batch["next", GROUP, "reward"]
-        batch["next", GROUP, "reward"] = reward.mean(-2, keepdim=True).expand_as(reward)
-    with torch.no_grad():
-        loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
-    flat = batch.reshape(-1)
-    for _ in range(args.epochs):
-        for index in torch.randperm(len(flat)).split(args.minibatch_size):
-            terms = loss(flat[index])
-            total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
-            optimiser.zero_grad()
-            total.backward()
-            nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
-            optimiser.step()
-    collector.update_policy_weights_()
-    train_seconds += time.perf_counter() - start
-    train_cpu_seconds += time.process_time() - cpu_start
-    point = {"iteration": i, "frames": (i + 1) * args.frames_per_batch, "seconds": train_seconds,
-             "cpu_seconds": train_cpu_seconds, "train_reward": float(batch["next", GROUP, "reward"].mean())}  # fmt: skip
-    if (i + 1) % args.eval_every == 0 or i + 1 == args.iterations:
-        point["val_wrong"] = float(evaluate(policy, args.val_rows, args.val_seed).mean())
-        val = f"  validation: {point['val_wrong']:6.1%} wrong at the end"
-    else:
-        val = ""
-    curve.append(point)
-    print(f"iteration {i:3d}  {point['frames']:7d} frames  {train_seconds:6.1f} s  "
+def report(point: dict, batch: TensorDictBase) -> None:
+    """Print the learning curve's point."""
+    val = f"  validation: {point['validation']:6.1%} wrong at the end" if "validation" in point else ""
+    print(f"iteration {point['iteration']:3d}  {point['frames']:7d} frames  {point['seconds']:6.1f} s  "
           f"reward per agent-step {point['train_reward']:5.3f}{val}", flush=True)  # fmt: skip
-    start, cpu_start = time.perf_counter(), time.process_time()
-collector.shutdown()
+
+
+# The policy of the last iteration is evaluated, whatever its validation (keep_best=False).
+curve = train_mappo(env, mappo, config, validate=lambda: float(evaluate(policy, args.val_rows, args.val_seed).mean()),
+                    keep_best=False, on_iteration=report)  # fmt: skip
+env.close()
+train_seconds, train_cpu_seconds = (curve[-1]["seconds"], curve[-1]["cpu_seconds"]) if curve else (0.0, 0.0)
 
 per_slot = {
     "learned": evaluate(policy, args.eval_rows, args.eval_seed),
@@ -275,8 +205,8 @@ tmp.write_text(json.dumps(summary, indent=2))
 tmp.replace(out / "rl_mappo_colour.json")
 
 fig, ax = plt.subplots(figsize=(6, 3.5))
-val_points = [p for p in curve if "val_wrong" in p]
-ax.plot([p["frames"] for p in val_points], [100 * p["val_wrong"] for p in val_points], "o-",
+val_points = [p for p in curve if "validation" in p]
+ax.plot([p["frames"] for p in val_points], [100 * p["validation"] for p in val_points], "o-",
         label=f"learned, validation ({args.val_rows} rows)")  # fmt: skip
 ax.axhline(100 * results["random colours"], color="grey", ls="--", lw=0.8, label="random colours")
 ax.axhline(100 * results["counting protocol (ends send 1)"], color="k", ls=":", lw=0.8, label="counting protocol")

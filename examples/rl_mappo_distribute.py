@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,16 +32,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
-from torch import nn
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, SerialEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
-from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 import thymio_swarm_env
-from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S
+from imitation.experiments.rl_baseline import PPOConfig, make_mappo, train_mappo
 
 
 @dataclass
@@ -111,56 +105,17 @@ def make_env(num_envs: int, seed: int) -> EnvBase:
 
 env = make_env(args.num_envs, args.seed)
 n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
-obs_size = env.observation_spec[GROUP, "observation"].shape[-1]
 
 
-class Scale(nn.Module):
-    """Readings are in the thousands: bring them near 1 for the networks."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x / 1000.0
-
-
-class SpeedToAction(nn.Module):
-    """The env's flat action (speed, message) from the policy's speed, with the message 0."""
-
-    def forward(self, speed: torch.Tensor) -> torch.Tensor:
-        return torch.cat([speed, torch.zeros_like(speed)], dim=-1)
-
-
-# The policy: one MLP shared by the agents, a tanh-squashed Gaussian over the speed range.
-actor_net = nn.Sequential(
-    Scale(),
-    MultiAgentMLP(obs_size, 2, n_agents, centralised=False, share_params=True, depth=2, num_cells=64,
-                  activation_class=nn.Tanh),
-    NormalParamExtractor(),
+# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
+# the ones of the MAPPO baselines in the reproduction's report.
+config = PPOConfig.for_task(
+    "distribute", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
+    minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
+    entropy_coeff=args.entropy_coeff, centralised_critic=args.algorithm == "mappo", validate_every=args.eval_every,
 )  # fmt: skip
-actor = ProbabilisticActor(
-    TensorDictModule(actor_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")]),
-    in_keys=[(GROUP, "loc"), (GROUP, "scale")],
-    out_keys=[(GROUP, "speed")],
-    distribution_class=TanhNormal,
-    distribution_kwargs={"low": -MAX_WHEEL_SPEED_CM_S, "high": MAX_WHEEL_SPEED_CM_S},
-    return_log_prob=True,
-)
-policy = TensorDictSequential(
-    actor, TensorDictModule(SpeedToAction(), in_keys=[(GROUP, "speed")], out_keys=[(GROUP, "action")])
-)
-
-# The critic: MAPPO's sees every agent's observation, IPPO's only its own.
-critic_net = nn.Sequential(
-    Scale(),
-    MultiAgentMLP(obs_size, 1, n_agents, centralised=args.algorithm == "mappo", share_params=True, depth=2,
-                  num_cells=64, activation_class=nn.Tanh),
-)  # fmt: skip
-critic = TensorDictModule(critic_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
-
-loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2, entropy_coeff=args.entropy_coeff,
-                   normalize_advantage=False)  # fmt: skip
-loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "speed"), value=(GROUP, "state_value"),
-              done=(GROUP, "done"), terminated=(GROUP, "terminated"), sample_log_prob=(GROUP, "speed_log_prob"))  # fmt: skip
-loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
-optimiser = torch.optim.Adam(loss.parameters(), lr=args.lr)
+mappo = make_mappo(config, n_agents)
+policy = mappo.policy
 
 
 def final_distances(rows: int, seed: int) -> np.ndarray:
@@ -183,46 +138,19 @@ def episode_stats(batch: TensorDictBase) -> float:
     return float(distance[done].median()) if done.any() else float("nan")
 
 
-collector = Collector(
-    env,
-    policy,
-    frames_per_batch=args.frames_per_batch,
-    total_frames=args.frames_per_batch * args.iterations,
-    auto_register_policy_transforms=False,
-)
-curve: list[dict] = []
-# Training time leaves out the validation, which only draws the learning curve.
-train_seconds = train_cpu_seconds = 0.0
-start, cpu_start = time.perf_counter(), time.process_time()
-for i, batch in enumerate(collector):
-    for param_group in optimiser.param_groups:
-        param_group["lr"] = args.lr * (1 - i / args.iterations)
-    with torch.no_grad():
-        loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
-    flat = batch.reshape(-1)
-    for _ in range(args.epochs):
-        for index in torch.randperm(len(flat)).split(args.minibatch_size):
-            terms = loss(flat[index])
-            total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
-            optimiser.zero_grad()
-            total.backward()
-            nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
-            optimiser.step()
-    collector.update_policy_weights_()
-    train_seconds += time.perf_counter() - start
-    train_cpu_seconds += time.process_time() - cpu_start
-    point = {"iteration": i, "frames": (i + 1) * args.frames_per_batch, "seconds": train_seconds,
-             "cpu_seconds": train_cpu_seconds, "train_final_distance": episode_stats(batch)}  # fmt: skip
-    if (i + 1) % args.eval_every == 0 or i + 1 == args.iterations:
-        point["val_final_distance"] = float(np.median(final_distances(args.val_rows, args.val_seed)))
-        val = f"  validation {point['val_final_distance']:6.3f} cm"
-    else:
-        val = ""
-    curve.append(point)
-    print(f"iteration {i:3d}  {point['frames']:7d} frames  {train_seconds:6.1f} s  "
+def report(point: dict, batch: TensorDictBase) -> None:
+    """Add the training episodes' final distance to the learning curve's point and print it."""
+    point["train_final_distance"] = episode_stats(batch)
+    val = f"  validation {point['validation']:6.3f} cm" if "validation" in point else ""
+    print(f"iteration {point['iteration']:3d}  {point['frames']:7d} frames  {point['seconds']:6.1f} s  "
           f"training episodes end at {point['train_final_distance']:6.3f} cm{val}", flush=True)  # fmt: skip
-    start, cpu_start = time.perf_counter(), time.process_time()
-collector.shutdown()
+
+
+# The policy of the last iteration is evaluated, whatever its validation (keep_best=False).
+curve = train_mappo(env, mappo, config, validate=lambda: float(np.median(final_distances(args.val_rows, args.val_seed))),
+                    keep_best=False, on_iteration=report)  # fmt: skip
+env.close()
+train_seconds, train_cpu_seconds = (curve[-1]["seconds"], curve[-1]["cpu_seconds"]) if curve else (0.0, 0.0)
 
 final = final_distances(args.eval_rows, args.eval_seed)
 frames = args.frames_per_batch * args.iterations
@@ -245,9 +173,9 @@ tmp.write_text(json.dumps(summary, indent=2))
 tmp.replace(out / "rl_mappo_distribute.json")
 
 fig, ax = plt.subplots(figsize=(6, 3.5))
-val_points = [p for p in curve if "val_final_distance" in p]
+val_points = [p for p in curve if "validation" in p]
 ax.plot([p["frames"] for p in curve], [p["train_final_distance"] for p in curve], label="training episodes")
-ax.plot([p["frames"] for p in val_points], [p["val_final_distance"] for p in val_points], "o-",
+ax.plot([p["frames"] for p in val_points], [p["validation"] for p in val_points], "o-",
         label=f"validation ({args.val_rows} rows)")  # fmt: skip
 ax.axhline(0.1, color="grey", ls="--", lw=0.8, label="0.1 cm (goal tolerance)")
 ax.set(yscale="log", xlabel="frames (row-steps) of training", ylabel="median final distance (cm)",

@@ -167,15 +167,17 @@ class PPOConfig:
         return self
 
 
-#: Training iterations of the baseline per preset: 150 x 2,560 row-steps (the example's N = 5
-#: budget, about 1.5 to 3 CPU-minutes per baseline on the project's VM), 20 for `quick`.
-ITERATIONS = {"quick": 20}
-DEFAULT_ITERATIONS = 150
+#: The baseline's budget per preset, as `PPOConfig` settings: 150 iterations of 2,560 row-steps (the
+#: N = 5 example's budget, docs/rl.md: 1.5 to 3 CPU-minutes per baseline on the project's 2-core VM)
+#: for every preset but `quick`, which trains 20.
+BUDGETS: dict[str, dict[str, int]] = {"quick": {"iterations": 20}}
+DEFAULT_BUDGET = {"iterations": 150}
 
 
 def budget(exp: RLExperiment, preset: Preset) -> PPOConfig:
     """The fixed budget of baseline `exp` in a reproduction of `preset`."""
-    return PPOConfig.for_task(exp.task, ITERATIONS.get(preset.name, DEFAULT_ITERATIONS))
+    settings = BUDGETS.get(preset.name, DEFAULT_BUDGET)
+    return PPOConfig.for_task(exp.task, **settings)  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------------- networks
@@ -316,16 +318,18 @@ def train_mappo(
     config: PPOConfig,
     *,
     validate: Callable[[], float] | None = None,
-    on_iteration: Callable[[dict], None] | None = None,
+    keep_best: bool = True,
+    on_iteration: Callable[[dict, TensorDictBase], None] | None = None,
     progress: bool = False,
 ) -> list[dict]:
     """Train `mappo` on `env` for `config.iterations` PPO iterations; return one point per iteration.
 
     Every `validate_every` iterations (and after the last) `validate()` scores the policy, lower is
-    better, and the weights of the best score are loaded at the end. Each point holds the iteration,
-    frames, training wall and CPU seconds (validation excluded), the mean training reward per
-    agent-step and, where validated, "validation". `on_iteration(point)` sees each point as it comes.
-    Agent slots that hold no robot (rows of different N) get no advantage, so no gradient.
+    better; with `keep_best` the weights of the best score are loaded at the end. Each point holds
+    the iteration, frames, training wall and CPU seconds (validation excluded), the mean training
+    reward per agent-step and, where validated, "validation". `on_iteration(point, batch)` sees each
+    point (which it may add to) with the batch it was trained on. Agent slots that hold no robot
+    (rows of different N) get no advantage, so no gradient.
     """
     curve: list[dict] = []
     if config.iterations == 0:
@@ -364,13 +368,13 @@ def train_mappo(
             point = {"iteration": i, "frames": (i + 1) * config.frames_per_batch, "seconds": seconds,
                      "cpu_seconds": cpu_seconds, "train_reward": float(batch["next", GROUP, "reward"].mean())}  # fmt: skip
             if validate is not None and ((i + 1) % config.validate_every == 0 or i + 1 == config.iterations):
-                point["validation"] = score = float(validate())
-                if best is None or score < best[0]:
-                    best = (score, {k: {n: t.clone() for n, t in v.items()} for k, v in mappo.state_dict().items()})
-                bar.set_postfix(validation=f"{score:.3g}")
+                point["validation"] = value = float(validate())
+                if keep_best and (best is None or value < best[0]):
+                    best = (value, {k: {n: t.clone() for n, t in v.items()} for k, v in mappo.state_dict().items()})
+                bar.set_postfix(validation=f"{value:.3g}")
             curve.append(point)
             if on_iteration is not None:
-                on_iteration(point)
+                on_iteration(point, batch)
             bar.update()
             start, cpu_start = time.perf_counter(), time.process_time()
     finally:

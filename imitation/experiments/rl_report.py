@@ -12,10 +12,11 @@ from .stats import LEVEL, t_interval
 
 #: Per task, the columns: (label, key of closed_loop_summary, digits, scale).
 COLUMNS = {
-    "distribute": (("final distance (cm)", "final_distance_median", 2, 1.0), ("steps to 1 cm", "steps_to_1cm", 1, 1.0),
-                   ("unfinished runs", "unfinished_runs", 1, 1.0)),
+    "distribute": (("final distance (cm)", "final_distance_median", 3, 1.0), ("steps to 1 cm", "steps_to_1cm", 1, 1.0),
+                   ("runs never solved", "unfinished_runs", 0, 1.0)),
     "colour": (("wrong at the end (%)", "final_wrong_fraction", 1, 100.0),
-               ("steps to 99 % right", "steps_to_99pct_right", 1, 1.0), ("unfinished runs", "unfinished_runs", 1, 1.0)),
+               ("steps to 99 % right", "steps_to_99pct_right", 1, 1.0),
+               ("runs with a wrong colour at the end", "unfinished_runs", 0, 1.0)),
 }  # fmt: skip
 
 
