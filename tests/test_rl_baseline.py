@@ -80,6 +80,7 @@ def test_training_writes_policy_and_results_evaluated_on_the_grids_rows(tiny, tm
     assert r["package_version"] == __version__ and r["ppo"]["iterations"] == 1 and r["frames"] == 640
     assert r["preset"] == "tiny" and r["eval_runs"] == 20 and r["beside"] == ["c18", "d18"]
     assert len(r["curve"]) == 1 and r["best_validation"] == r["curve"][0]["validation"] > 0
+    assert (out / "distance.png").stat().st_size > 10_000
     saved = torch.load(out / "policy.pt", weights_only=True)
     assert saved["seed"] == 3 and saved["n_agents"] == 8 and saved["ppo"] == r["ppo"]
     # The experts' figures are those of the grid's experiment for the same seed: run_experiment evaluates
@@ -121,6 +122,7 @@ def test_reproduce_reports_imitation_against_rl_over_seeds_and_resumes(tiny, mon
         assert rv9["closed_loop"]["omniscient"] == v9["closed_loop"]["omniscient"]
         assert rv9["closed_loop"]["manual"] == v9["closed_loop"]["manual"]
         assert rv9["closed_loop"]["omniscient"]["final_wrong_fraction"] == 0.0  # it shows the goal colour
+        assert (root / f"seed-{s}/experiments/rv9/wrong_colours.png").is_file()
     record = json.loads((root / "report.json").read_text())
     rows = {r["controller"]: r for r in record["imitation_vs_rl"]}
     assert set(rows) == {"omniscient", "manual", "colour", "mappo"} and rows["colour"]["from"] == "v9"

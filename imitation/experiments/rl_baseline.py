@@ -13,7 +13,8 @@ A baseline experiment sits beside experiments of the grid (`RL_EXPERIMENTS`): r1
   evaluated on, so `closed_loop_summary`'s figures compare one to one.
 
 Its outputs go to `root/experiments/<name>/`: `results.json` (figures, budget, seed, package
-version), `policy.pt` (the trained networks and what rebuilds them), both written atomically; a
+version), `policy.pt` (the trained networks and what rebuilds them), both written atomically, and
+the closed-loop plot of the three controllers (`distance.png` or `wrong_colours.png`); a
 finished result of the same preset, seed, budget and version is reused.
 
 The networks and the PPO loop are the ones of examples/rl_mappo_distribute.py and
@@ -44,6 +45,7 @@ from thymio_swarm_env import __version__, make_vec_env
 from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S
 from thymio_swarm_env.tasks.rows import RowSpec
 
+from .. import plots
 from ..evaluation import Controller, closed_loop, closed_loop_summary, make_controller
 from ..files import write_atomic
 from ..rollouts import DEFAULT_MAX_STEPS
@@ -487,6 +489,10 @@ def run_rl_experiment(name: str, preset: Preset, root: str | Path, *, seed: int 
     }
     closed = {k: closed_loop_summary(k, closed_loop(c, exp.task, exp.rows, runs, eval_seed), exp.task)
               for k, c in controllers.items()}  # fmt: skip
+    if exp.task == "distribute":
+        plots.distance_over_time({k: v["honest"] for k, v in closed.items()}, out / "distance.png", "honest")
+    else:
+        plots.wrong_colours({k: (v["wrong_mean"], v["wrong_std"]) for k, v in closed.items()}, out / "wrong_colours.png")
     buffer = io.BytesIO()
     torch.save({"ppo": asdict(config), "n_agents": n_agents, "state_dict": mappo.state_dict(),
                 "package_version": __version__, "seed": seed}, buffer)  # fmt: skip
