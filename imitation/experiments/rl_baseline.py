@@ -170,7 +170,7 @@ class PPOConfig:
 
 
 #: The baseline's budget per preset, as `PPOConfig` settings: 150 iterations of 2,560 row-steps (the
-#: N = 5 example's budget, docs/rl.md: 1.5 to 3 CPU-minutes per baseline on the project's 2-core VM)
+#: N = 5 example's budget, docs/rl.md: 80 to 240 CPU-seconds of training per baseline on the project's VM)
 #: for every preset but `quick`, which trains 20.
 BUDGETS: dict[str, dict[str, int]] = {"quick": {"iterations": 20}}
 DEFAULT_BUDGET = {"iterations": 150}
