@@ -19,7 +19,8 @@ intra-op threads. Every system is timed in the same process, one after the other
 share the machine's load (printed). Results go to benchmarks/results/vs_vmas.json.
 
 `--breakdown` then says where a step of ours goes at N = 5 and `--envs` rows: `--steps` steps with
-the world's parts (pymunk's steps, the separation passes, the sensing) timed around their calls.
+the world's parts (the collisions, the sensing, the rest of the world's step) timed around their
+calls.
 """
 
 from __future__ import annotations
@@ -77,8 +78,6 @@ def time_ours(n_robots: int, rows: int, steps: int, repeats: int) -> dict:
 def breakdown(n_robots: int, rows: int, steps: int) -> dict:
     """CPU ms per env step of the world's parts, timed around their calls, and the separation
     passes per step."""
-    import pymunk
-
     from thymio_swarm_env.sim import world
 
     spent: dict[str, float] = {}
@@ -102,8 +101,7 @@ def breakdown(n_robots: int, rows: int, steps: int) -> dict:
         return separation(*args)
 
     restore: list = []
-    timed(pymunk.Space, "step", "pymunk step (motion and any whole-space passes)")
-    timed(world.World, "_separate", "separation passes (pymunk steps included)")
+    timed(world.World, "_separate", "collisions (separation passes, narrow phase)")
     timed(world.World, "_sense", "sensing and communication")
     timed(world.World, "step", "World.step")
     separation, world._separation = world._separation, counted
@@ -124,6 +122,9 @@ def breakdown(n_robots: int, rows: int, steps: int) -> dict:
         for owner, name, original in restore:
             setattr(owner, name, original)
     parts = {part: 1e3 * t / steps for part, t in spent.items()}
+    parts["World.step besides those (input checks, motion kernel)"] = parts["World.step"] - sum(
+        parts[p] for p in ("collisions (separation passes, narrow phase)", "sensing and communication")
+    )
     parts["env step outside World.step"] = 1e3 * (total - spent["World.step"]) / steps
     return {"n_robots": n_robots, "envs": rows, "steps": steps, "ms_per_step": 1e3 * total / steps,
             "passes_per_step": passes[0] / steps, "parts_ms": parts}

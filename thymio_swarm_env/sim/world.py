@@ -26,7 +26,6 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 import pymunk
-import pymunk.batch
 from pymunk._chipmunk import lib as _cp
 
 from . import communication, geometry, proximity
@@ -37,7 +36,6 @@ from .robot import (
     COMM_RANGE_CM,
     HULL_BOUNDING_RADIUS_CM,
     HULL_CM,
-    MASS,
     MAX_PAYLOAD,
     MAX_WHEEL_SPEED_CM_S,
     MOTOR_NOISE_FRACTION,
@@ -49,6 +47,7 @@ from .robot import (
     SENSOR_AXIS_RAD,
     SENSOR_NOISE_SD,
     WHEEL_DISTANCE_CM,
+    hull_edges,
 )
 from .thymio import Thymio2
 from .validation import check_finite, shaped
@@ -73,30 +72,22 @@ MAX_DT_S = 0.5
 CONTACT_TOLERANCE_CM = 1e-4
 #: Hulls whose centres are farther apart than this (cm) cannot overlap.
 _CONTACT_REACH_CM = 2 * HULL_BOUNDING_RADIUS_CM * (1 + 1e-9)
+#: Hulls this far apart (cm), by the world's own arithmetic, are apart by pymunk's too: far above
+#: the rounding of either.
+_APART_MARGIN_CM = 1e-6
 #: Within one step the separation passes keep a list of the pairs that might come into contact,
 #: those within `_CONTACT_REACH_CM` plus twice this (cm), and rebuild it when a robot has moved
 #: farther than this since.
 _CONTACT_SKIN_CM = 1.0
 
-_VELOCITY_FIELDS = pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
-_POSE_FIELDS = pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
+_HULL_NORMALS, _HULL_OFFSETS = hull_edges()
+N_EDGES = len(HULL_CM)
 #: The hull as pymunk takes it, converted once rather than for every robot added.
 _HULL_VERTICES = [(float(x), float(y)) for x, y in HULL_CM]
-_ARBITER_FIELDS = (
-    pymunk.batch.ArbiterFields.BODY_A_ID
-    | pymunk.batch.ArbiterFields.BODY_B_ID
-    | pymunk.batch.ArbiterFields.CONTACT_COUNT
-    | pymunk.batch.ArbiterFields.NORMAL
-    | pymunk.batch.ArbiterFields.DISTANCE_1
-    | pymunk.batch.ArbiterFields.DISTANCE_2
-)
-# pymunk 7.4 never frees the C arrays of a `pymunk.batch.Buffer`, so a new one per call leaks about
-# a kilobyte a step. One buffer reads (cleared and refilled by pymunk, which may grow it) and one
-# writes (pointed at a numpy array, never grown by pymunk), for every world of the process.
-_READ_BUFFER = pymunk.batch.Buffer()
-_WRITE_BUFFER = pymunk.batch.Buffer()
 #: No motor noise (N, 2) and no sensor noise (n,), for the kernels.
 _NO_MOTOR_NOISE, _NO_SENSOR_NOISE = np.empty((0, 2)), np.empty(0)
+#: In place of the robots of the last pass's contacts: every robot (the first pass).
+_ALL_ROBOTS = np.empty(0, dtype=np.bool_)
 
 
 def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
@@ -105,12 +96,6 @@ def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
     return (
         type(value) is np.ndarray and value.shape == shape and value.dtype == dtype and value.flags.c_contiguous
     )
-
-
-def _read_buffer() -> pymunk.batch.Buffer:
-    """The shared read buffer, emptied: its contents are valid until the next call."""
-    _READ_BUFFER.clear()
-    return _READ_BUFFER
 
 
 #: Robots whose centres are closer than this (cm) count as coincident: pymunk finds no direction
@@ -136,83 +121,65 @@ def _inputs_valid(targets: np.ndarray, tx: np.ndarray, led: np.ndarray) -> bool:
 
 
 @numba.njit(**KERNEL)
-def _wheel_velocities(
-    targets: np.ndarray, noise: np.ndarray, fixed: np.ndarray, angles: np.ndarray, dt: float, native: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _motion(
+    targets: np.ndarray, noise: np.ndarray, fixed: np.ndarray, positions: np.ndarray, angles: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Wheel speeds (N, 2) from the targets, the motor noise U(-0.027, 0.027) (N, 2) (or nothing),
-    the clamp and the fixed robots; and each body's velocity (vx, vy, omega) along its mid-step
-    heading, flat in pymunk's order of bodies `native`."""
+    the clamp and the fixed robots; and the poses after dt, positions (N, 2) and angles (N,).
+
+    Each robot moves in a straight line at its velocity along its mid-step heading and turns at
+    its angular velocity. The integration is pymunk's (`cpBodyUpdatePosition`: p + (v + v_bias) dt,
+    a + (w + w_bias) dt, with bias velocities of 0 since nothing here makes any), operation by
+    operation, so that the poses are those pymunk's step gave, bit for bit."""
     n = len(angles)
     speeds = np.empty((n, 2))
-    velocity = np.empty((n, 3))
+    new_positions, new_angles = np.empty((n, 2)), np.empty(n)
     for i in range(n):
         for w in range(2):
             x = targets[i, w] * (1 + noise[i, w]) if len(noise) else targets[i, w]
             speeds[i, w] = 0.0 if fixed[i] else min(max(x, -MAX_WHEEL_SPEED_CM_S), MAX_WHEEL_SPEED_CM_S)
         v = (speeds[i, 0] + speeds[i, 1]) / 2
         omega = (speeds[i, 1] - speeds[i, 0]) / WHEEL_DISTANCE_CM
-        # pymunk moves a body in a straight line at its velocity: aim it at the mid-step heading.
         heading = angles[i] + omega * dt / 2
-        velocity[i, 0], velocity[i, 1], velocity[i, 2] = v * np.cos(heading), v * np.sin(heading), omega
-    return speeds, velocity[native].reshape(-1)
-
-
-@numba.njit(**KERNEL)
-def _poses_from_native(data: np.ndarray, native: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (N, 2) and angles (N,) from pymunk's (angle, x, y) per body in its order `native`."""
-    n = len(native)
-    positions, angles = np.empty((n, 2)), np.empty(n)
-    for slot in range(n):
-        i = native[slot]
-        angles[i], positions[i, 0], positions[i, 1] = data[3 * slot], data[3 * slot + 1], data[3 * slot + 2]
-    return positions, angles
-
-
-@numba.njit(**KERNEL)
-def _native_poses(positions: np.ndarray, angles: np.ndarray, native: np.ndarray) -> np.ndarray:
-    """(angle, x, y) of every body, flat in pymunk's order of bodies `native`."""
-    data = np.empty(3 * len(native))
-    for slot in range(len(native)):
-        i = native[slot]
-        data[3 * slot], data[3 * slot + 1], data[3 * slot + 2] = angles[i], positions[i, 0], positions[i, 1]
-    return data
+        vx, vy = v * np.cos(heading), v * np.sin(heading)
+        new_positions[i, 0] = positions[i, 0] + (vx + 0.0) * dt
+        new_positions[i, 1] = positions[i, 1] + (vy + 0.0) * dt
+        new_angles[i] = angles[i] + (omega + 0.0) * dt
+    return speeds, new_positions, new_angles
 
 
 @numba.njit(**KERNEL)
 def _separation(
-    ints: np.ndarray, floats: np.ndarray, body_ids: np.ndarray, robot_of_id: np.ndarray, fixed: np.ndarray,
-    positions: np.ndarray,
+    pairs: np.ndarray, counts: np.ndarray, floats: np.ndarray, fixed: np.ndarray, positions: np.ndarray
 ) -> tuple[int, np.ndarray, np.ndarray]:
-    """One pass of pushing overlapping robots apart, from pymunk's arbiters (body ids a and b,
-    contact count; normal x, y and the two contact distances): the number of overlapping pairs
-    (not both fixed), the positions after the pass and which robots were in those pairs (N,).
+    """One pass of pushing overlapping robots apart, from the contacts of robot pairs (K, 2),
+    i < j (contact count (K,); normal x, y and the two contact depths, as `_contact_rows` gives
+    them (K, 4)): the number of overlapping pairs (not both fixed), the positions after the pass
+    and which robots were in those pairs (N,).
 
     Each pair moves apart along its minimum translation vector, half each (equal masses), or all
-    of it for the one that is not fixed. pymunk's order of contacts, and which body of a pair is
-    "a", follow memory addresses: pairs and their list are put in robot order first, so that the
-    sums are the same on every run. Robots whose centres coincide have no such vector; they are
-    drawn apart along the x-axis instead, the lower index towards -x.
+    of it for the one that is not fixed. The shifts are summed in the order of the pairs (i, j),
+    so that the sums do not depend on the order in which the pairs were found. Robots whose
+    centres coincide have no such vector; they are drawn apart along the x-axis instead, the
+    lower index towards -x.
     """
     n = len(positions)
-    a, b = np.empty(len(ints), dtype=np.intp), np.empty(len(ints), dtype=np.intp)
-    shift = np.empty((len(ints), 2))
+    a, b = np.empty(len(pairs), dtype=np.intp), np.empty(len(pairs), dtype=np.intp)
+    shift = np.empty((len(pairs), 2))
     m = 0
-    for q in range(len(ints)):
-        i = robot_of_id[np.searchsorted(body_ids, ints[q, 0])]
-        j = robot_of_id[np.searchsorted(body_ids, ints[q, 1])]
+    for q in range(len(pairs)):
+        i, j = pairs[q, 0], pairs[q, 1]
         if fixed[i] and fixed[j]:
             continue
         dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
         if abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM:
-            sx, sy = (COINCIDENT_SPLIT_CM if j > i else -COINCIDENT_SPLIT_CM), 0.0
+            sx, sy = COINCIDENT_SPLIT_CM, 0.0
         else:
-            count = ints[q, 2]
+            count = counts[q]
             depth = -(min(floats[q, 2], floats[q, 3]) if count > 1 else floats[q, 2])
             if not (count > 0 and depth > CONTACT_TOLERANCE_CM):
                 continue
             sx, sy = floats[q, 0] * depth, floats[q, 1] * depth
-        if i > j:
-            i, j, sx, sy = j, i, -sx, -sy
         a[m], b[m], shift[m, 0], shift[m, 1] = i, j, sx, sy
         m += 1
     order = np.argsort(a[:m] * n + b[:m], kind="mergesort")
@@ -233,28 +200,84 @@ def _separation(
     return m, positions + moved, involved
 
 
+@numba.njit(inline="always", **KERNEL)
+def _hulls_apart(dx: float, dy: float, ci: float, si: float, cj: float, sj: float) -> bool:
+    """Whether the hulls of two robots, the second at (dx, dy) from the first, with headings
+    (cos, sin) (ci, si) and (cj, sj), are certainly apart: more than `_APART_MARGIN_CM` between
+    them along the line through their centres or along the normal of an edge of one of them
+    (separating axes)."""
+    d = math.sqrt(dx * dx + dy * dy)
+    ux, uy = dx / d, dy / d
+    # Each hull's extent along the line of centres, towards the other: the support function in
+    # the hull's own frame.
+    reach_i, reach_j = -np.inf, -np.inf
+    for v in range(N_EDGES):
+        x, y = HULL_CM[v, 0], HULL_CM[v, 1]
+        reach_i = max(reach_i, x * (ci * ux + si * uy) + y * (ci * uy - si * ux))
+        reach_j = max(reach_j, -(x * (cj * ux + sj * uy) + y * (cj * uy - sj * ux)))
+    if d - (reach_i + reach_j) > _APART_MARGIN_CM:
+        return True
+    for side in range(2):
+        # The other hull's vertices in this one's frame, against this one's edges.
+        if side == 0:
+            ox, oy, c, s, co, so = dx, dy, ci, si, cj, sj
+        else:
+            ox, oy, c, s, co, so = -dx, -dy, cj, sj, ci, si
+        lx, ly = c * ox + s * oy, c * oy - s * ox
+        rc, rs = c * co + s * so, c * so - s * co  # the other's heading relative to this one
+        for e in range(N_EDGES):
+            nx, ny = _HULL_NORMALS[e, 0], _HULL_NORMALS[e, 1]
+            closest = np.inf
+            for v in range(N_EDGES):
+                x, y = HULL_CM[v, 0], HULL_CM[v, 1]
+                px, py = lx + (rc * x - rs * y), ly + (rs * x + rc * y)
+                closest = min(closest, nx * px + ny * py)
+            if closest - _HULL_OFFSETS[e] > _APART_MARGIN_CM:
+                return True
+    return False
+
+
 @numba.njit(**KERNEL)
 def _contact_candidates(
-    first: np.ndarray, second: np.ndarray, involved: np.ndarray, positions: np.ndarray, reach: float
-) -> tuple[np.ndarray, bool]:
+    first: np.ndarray, second: np.ndarray, involved: np.ndarray, positions: np.ndarray, angles: np.ndarray,
+    reach: float,
+) -> np.ndarray:
     """The pairs (K, 2) of the neighbour list (`first`, `second`) with a robot in the last pass's
-    contacts and centres at most `reach` apart (the hulls may overlap), and whether two robots of
-    such a pair coincide (within `COINCIDENT_CM`)."""
+    contacts (`involved`, or nothing for all robots) whose hulls may overlap: centres at most
+    `reach` apart and hulls not certainly apart (`_hulls_apart`; pymunk finds no contact between
+    hulls that are apart). Pairs whose centres coincide are kept."""
     pairs = np.empty((len(first), 2), dtype=np.intp)
     k = 0
-    coincident = False
     for q in range(len(first)):
         i, j = first[q], second[q]
-        if not (involved[i] or involved[j]):
+        if len(involved) and not (involved[i] or involved[j]):
             continue
         dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
         if dx * dx + dy * dy > reach * reach:
             continue
-        if abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM:
-            coincident = True
+        if not (abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM) and _hulls_apart(
+            dx, dy, math.cos(angles[i]), math.sin(angles[i]), math.cos(angles[j]), math.sin(angles[j])
+        ):
+            continue
         pairs[k, 0], pairs[k, 1] = i, j
         k += 1
-    return pairs[:k], coincident
+    return pairs[:k]
+
+
+@numba.njit(**KERNEL)
+def _stale_robots(pairs: np.ndarray, stale: np.ndarray) -> np.ndarray:
+    """The robots of `pairs` (K, 2) whose pymunk bodies are `stale` (N,), once each; they are
+    marked as up to date."""
+    robots = np.empty(2 * len(pairs), dtype=np.intp)
+    k = 0
+    for q in range(len(pairs)):
+        for r in range(2):
+            i = pairs[q, r]
+            if stale[i]:
+                stale[i] = False
+                robots[k] = i
+                k += 1
+    return robots[:k]
 
 
 @numba.njit(**KERNEL)
@@ -268,10 +291,10 @@ def _max_displacement(positions: np.ndarray, reference: np.ndarray) -> float:
 
 
 @numba.njit(**KERNEL)
-def _arbiter_rows(raw: np.ndarray, pairs: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """The floats of arbiters, as pymunk's `get_space_arbiters` gives them (normal x, y and the
-    depth of each contact), from the contact point sets of `cpShapesCollide` `raw` (K, 10: normal
-    x, y and point a x, y, point b x, y of the two contacts) of the robot pairs (K, 2).
+def _contact_rows(raw: np.ndarray, pairs: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """The contacts as pymunk's step reports them in its arbiters (normal x, y and the depth of
+    each contact), from the contact point sets of `cpShapesCollide` `raw` (K, 10: normal x, y and
+    point a x, y, point b x, y of the two contacts) of the robot pairs (K, 2).
 
     pymunk's arbiter keeps each contact point relative to its body, r = p - body position, and
     its depth is ((r_b - r_a) + (position_b - position_a)) . n: computed in that order, so that
@@ -322,16 +345,14 @@ class World:
         self.motor_noise = bool(motor_noise)
         self.comm_angular_weights = bool(comm_angular_weights)
         self.time = 0.0
-        self._space = pymunk.Space()
-        # No bias velocity: the solver must not move bodies, overlaps are resolved the Enki way.
-        self._space.collision_bias = 1.0
+        # pymunk serves the narrow phase only (see `_separate`): a kinematic body per robot, posed
+        # when its hull is tested, and its hull. They are in no space: nothing steps them.
         self._bodies: list[pymunk.Body] = []
         self._shapes: list[pymunk.Poly] = []
         self._robots: list[Thymio2 | None] = []
         self._controlled: list[Thymio2] = []
-        self._sorted_body_ids = np.empty(0, dtype=np.int64)
-        self._robot_of_body = np.empty(0, dtype=np.intp)
-        self._native_order = np.empty(0, dtype=np.intp)
+        self._body_ptrs: list = []
+        self._shape_ptrs: list = []
         self._publish_poses(np.empty((0, 2)), np.empty(0))
         self.motor_targets = np.empty((0, 2))
         self.wheel_speeds = np.empty((0, 2))
@@ -385,16 +406,10 @@ class World:
         check_finite("position", positions)
         check_finite("angle", angles)
         first = self.n_robots
-        for p, a in zip(positions, angles):
-            body = pymunk.Body(MASS, math.inf)
-            body.position = (float(p[0]), float(p[1]))
-            body.angle = float(a)
-            shape = pymunk.Poly(body, _HULL_VERTICES)
-            shape.friction = 0.0
-            shape.elasticity = 0.0
-            self._space.add(body, shape)
+        for _ in range(k):
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             self._bodies.append(body)
-            self._shapes.append(shape)
+            self._shapes.append(pymunk.Poly(body, _HULL_VERTICES))
             self._robots.append(None)
         self._publish_poses(
             np.concatenate([self.positions, positions]), np.concatenate([self.angles, angles])
@@ -405,7 +420,8 @@ class World:
         self.comm_tx = np.concatenate([self.comm_tx, np.zeros(k, dtype=np.int64)])
         self.led_top = np.concatenate([self.led_top, np.zeros((k, 3))])
         self.fixed = np.concatenate([self.fixed, fixed])
-        self._index_bodies()
+        self._body_ptrs = [body._body for body in self._bodies]
+        self._shape_ptrs = [shape._shape for shape in self._shapes]
         self._sense()
         return np.arange(first, first + k)
 
@@ -446,7 +462,6 @@ class World:
             check_finite("angle", ang)
             new_angles[idx] = ang
         self._publish_poses(new_positions, new_angles)
-        self._push_poses()
         self._sense()
 
     # ------------------------------------------------------------------ stepping
@@ -504,82 +519,64 @@ class World:
         noise = (
             self.rng.uniform(-MOTOR_NOISE_FRACTION, MOTOR_NOISE_FRACTION, (n, 2)) if self.motor_noise else _NO_MOTOR_NOISE
         )
-        self.wheel_speeds, velocity = _wheel_velocities(
-            self.motor_targets, noise, self.fixed, self.angles, dt, self._native_order
+        self.wheel_speeds, positions, angles = _motion(
+            self.motor_targets, noise, self.fixed, self.positions, self.angles, dt
         )
-        self._set_bodies(_VELOCITY_FIELDS, velocity)
-        self._space.step(dt)
-        self._pull_poses()
-        self._separate(dt)
+        self._publish_poses(positions, angles)
+        self._separate()
 
-    def _separate(self, dt: float) -> None:
+    def _separate(self) -> None:
         """Push overlapping robots apart (see `_separation`) until none overlap, or for at most
         `COLLISION_PASSES` passes.
 
-        The first pass takes the contacts of pymunk's step. After it, only pairs with a robot that
-        was in the last pass's contacts can have changed; the contacts of those pairs come from
-        pymunk's own narrow phase (`cpShapesCollide`, the function pymunk's step calls), which
-        gives what a step of the whole space would give, bit for bit, at a fraction of the cost.
-        Robots whose centres coincide have no contact there (pymunk's step reports such pairs
-        only through the arbiters it keeps from earlier contacts), so from a pass that meets one
-        the passes step the whole space again.
+        The contacts come from pymunk's own narrow phase (`cpShapesCollide`, the function pymunk's
+        step calls for each pair whose bounding boxes overlap), which gives the contacts a step of
+        the whole space would give, bit for bit, for the pairs of robots whose centres are close
+        enough for their hulls to overlap: in the first pass all of them, after it only those
+        with a robot that was in the last pass's contacts (the others cannot have changed). Only
+        the pymunk bodies of the robots in those pairs are brought to the robots' poses, once per
+        move.
         """
-        ints, floats = self._space_contacts()
-        local, neighbours = True, None
+        stale = np.ones(self.n_robots, dtype=bool)
+        involved = _ALL_ROBOTS
+        neighbours = None
         for _ in range(COLLISION_PASSES):
-            if len(ints) == 0:
-                return
-            count, positions, involved = _separation(
-                ints, floats, self._sorted_body_ids, self._robot_of_body, self.fixed, self.positions
+            positions = self.positions
+            if neighbours is None or _max_displacement(positions, neighbours[2]) > _CONTACT_SKIN_CM:
+                first, second = geometry.neighbour_pairs(positions, _CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
+                half = len(first) // 2
+                neighbours = first[:half], second[:half], positions
+            pairs = _contact_candidates(
+                neighbours[0], neighbours[1], involved, positions, self.angles, _CONTACT_REACH_CM
             )
+            if len(pairs) == 0:
+                return
+            self._sync_bodies(_stale_robots(pairs, stale))
+            counts, floats = self._pair_contacts(pairs)
+            count, positions, involved = _separation(pairs, counts, floats, self.fixed, positions)
             if count == 0:
                 return
             self._publish_poses(positions, self.angles)
-            if local:
-                self._move_bodies(np.flatnonzero(involved & ~self.fixed))
-                if neighbours is None or _max_displacement(positions, neighbours[2]) > _CONTACT_SKIN_CM:
-                    first, second = geometry.neighbour_pairs(positions, _CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
-                    half = len(first) // 2
-                    neighbours = first[:half], second[:half], positions
-                pairs, coincident = _contact_candidates(
-                    neighbours[0], neighbours[1], involved, positions, _CONTACT_REACH_CM
-                )
-                if not coincident:
-                    ints, floats = self._pair_contacts(pairs)
-                    continue
-                local = False
-            self._push_poses()
-            # Detect again at the separated poses without moving anything.
-            self._set_bodies(_VELOCITY_FIELDS, np.zeros(3 * self.n_robots))
-            self._space.step(dt)
-            ints, floats = self._space_contacts()
+            stale |= involved & ~self.fixed
 
-    def _space_contacts(self) -> tuple[np.ndarray, np.ndarray]:
-        """The arbiters of pymunk's last step: (body a id, body b id, contact count) and
-        (normal x, y, depth of contact 1 and 2), one row each."""
-        buf = _read_buffer()
-        pymunk.batch.get_space_arbiters(self._space, _ARBITER_FIELDS, buf)
-        ints = np.frombuffer(buf.int_buf(), dtype=np.int64).reshape(-1, 3)
-        floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
-        return ints, floats
-
-    def _move_bodies(self, moved: np.ndarray) -> None:
-        """Put the bodies of robots `moved` at their published positions, hulls included (the
-        spatial index is brought up to date by pymunk's next step)."""
-        positions = self.positions
-        for i in moved.tolist():
-            _cp.cpBodySetPosition(self._bodies[i]._body, (positions[i, 0], positions[i, 1]))
-            _cp.cpShapeCacheBB(self._shape_ptrs[i])
+    def _sync_bodies(self, robots: np.ndarray) -> None:
+        """Put the pymunk bodies of `robots` at the robots' poses, hulls included."""
+        bodies, shapes = self._body_ptrs, self._shape_ptrs
+        poses = np.column_stack((self.angles[robots], self.positions[robots])).tolist()
+        for i, (angle, x, y) in zip(robots.tolist(), poses):
+            _cp.cpBodySetAngle(bodies[i], angle)
+            _cp.cpBodySetPosition(bodies[i], (x, y))
+            _cp.cpShapeCacheBB(shapes[i])
 
     def _pair_contacts(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The contacts of robot pairs (K, 2), as `_space_contacts` gives them."""
+        """The contact count (K,) and the contacts (K, 4, see `_contact_rows`) of robot pairs (K, 2)."""
         raw = np.zeros((len(pairs), 10))
-        ints = np.zeros((len(pairs), 3), dtype=np.int64)
-        ptrs, ids = self._shape_ptrs, self._body_ids
+        counts = np.zeros(len(pairs), dtype=np.int64)
+        ptrs = self._shape_ptrs
         collide = _cp.cpShapesCollide
         for q, (i, j) in enumerate(pairs.tolist()):
             contact = collide(ptrs[i], ptrs[j])
-            ints[q, 0], ints[q, 1], ints[q, 2] = ids[i], ids[j], contact.count
+            counts[q] = contact.count
             if contact.count:
                 row = raw[q]
                 row[0], row[1] = contact.normal.x, contact.normal.y
@@ -587,36 +584,10 @@ class World:
                     point = contact.points[c]
                     row[2 + 4 * c], row[3 + 4 * c] = point.pointA.x, point.pointA.y
                     row[4 + 4 * c], row[5 + 4 * c] = point.pointB.x, point.pointB.y
-        return ints, _arbiter_rows(raw, pairs, self.positions)
-
-    # ------------------------------------------------------------------ pymunk bookkeeping
-    def _index_bodies(self) -> None:
-        body_ids = np.array([b.id for b in self._bodies], dtype=np.int64)
-        self._body_ids = body_ids.tolist()
-        self._shape_ptrs = [shape._shape for shape in self._shapes]
-        order = np.argsort(body_ids)
-        self._sorted_body_ids, self._robot_of_body = body_ids[order], order
-        buf = _read_buffer()
-        pymunk.batch.get_space_bodies(self._space, pymunk.batch.BodyFields.BODY_ID, buf)
-        native_ids = np.frombuffer(buf.int_buf(), dtype=np.int64)
-        self._native_order = order[np.searchsorted(self._sorted_body_ids, native_ids)]
-
-    def _set_bodies(self, fields: pymunk.batch.BodyFields, data: np.ndarray) -> None:
-        """Write `data`, flat float64 values of `fields` in pymunk's order of bodies."""
-        _WRITE_BUFFER.set_float_buf(data)
-        pymunk.batch.set_space_bodies(self._space, fields, _WRITE_BUFFER)
-
-    def _push_poses(self) -> None:
-        self._set_bodies(_POSE_FIELDS, _native_poses(self.positions, self.angles, self._native_order))
-
-    def _pull_poses(self) -> None:
-        buf = _read_buffer()
-        pymunk.batch.get_space_bodies(self._space, _POSE_FIELDS, buf)
-        data = np.frombuffer(buf.float_buf(), dtype=np.float64)
-        self._publish_poses(*_poses_from_native(data, self._native_order))
+        return counts, _contact_rows(raw, pairs, self.positions)
 
     def _publish_poses(self, positions: np.ndarray, angles: np.ndarray) -> None:
-        # Read-only: a pose written in place would never reach pymunk; `set_poses` teleports.
+        # Read-only: a pose written in place would not be sensed; `set_poses` teleports.
         positions.flags.writeable = False
         angles.flags.writeable = False
         self.positions, self.angles = positions, angles
