@@ -34,6 +34,8 @@ _SLICE_HI = RAY_OFFSETS_RAD[1:] + EDGE_TOLERANCE_RAD
 _PRETEST_MARGIN_RAD = 1e-6
 _EMIT_TAN = np.tan(float(np.abs(RAY_OFFSETS_RAD).max()) + EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
 _RECV_TAN = np.tan(RECEIVER_HALF_ANGLE_RAD + _PRETEST_MARGIN_RAD)
+_COS_RAYS, _SIN_RAYS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
+_SIN_MARGIN = np.sin(EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,23 @@ def noisy_events(
     return received, prox_comm
 
 
+@numba.njit(inline="always", **KERNEL)
+def _occluded(ray_distances: np.ndarray, robot: int, sensor: int, x: float, y: float, d: float) -> bool:
+    """Whether the line (x, y) of length d in the emitter's frame (x > 0) certainly has weight 0:
+    it lies outside every slice, or inside one slice only (clear of the edges, where slices
+    overlap, by `_PRETEST_MARGIN_RAD`) and beyond that slice's radius. The sign of the cross
+    product with each ray direction, sin(angle - offset) * d, places the line without its angle."""
+    sin_margin = _SIN_MARGIN * d
+    if y * _COS_RAYS[0] - x * _SIN_RAYS[0] < -sin_margin or x * _SIN_RAYS[-1] - y * _COS_RAYS[-1] < -sin_margin:
+        return True
+    for k in range(N_SLICES):
+        above_lo = y * _COS_RAYS[k] - x * _SIN_RAYS[k]
+        below_hi = x * _SIN_RAYS[k + 1] - y * _COS_RAYS[k + 1]
+        if above_lo > sin_margin and below_hi > sin_margin:
+            return d > slice_radius(ray_distances, robot, sensor, k)
+    return False
+
+
 @numba.njit(**KERNEL)
 def _candidates(
     points: np.ndarray,
@@ -107,8 +126,9 @@ def _candidates(
     other sensor when it lies ahead) and its length: (T, 3) ints and (T, 5) floats.
 
     A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
-    the sender (the culls), both within range, and a conservative test on the tangents (with a
-    margin far above rounding) passes; the rest have weight 0.
+    the sender (the culls), both within range, a conservative test on the tangents (with a
+    margin far above rounding) passes and the line is not certainly occluded (`_occluded`); the
+    rest have weight 0.
     """
     n_pairs = len(sender)
     half = n_pairs // 2
@@ -145,6 +165,7 @@ def _candidates(
                     and abs(recv_y) <= _RECV_TAN * recv_x
                     and d <= COMM_RANGE_CM
                     and d <= longest
+                    and not _occluded(ray_distances, i, e, emit_x, emit_y, d)
                 ):
                     index[t, 0], index[t, 1], index[t, 2] = p, e, r
                     line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d

@@ -28,6 +28,9 @@ _OUTER_X = 1.4
 _OUTER_R = float(np.hypot(HULL_CM[:, 0] - _OUTER_X, HULL_CM[:, 1]).max()) + 1e-9
 _OUTER_R2 = _OUTER_R**2
 _COS_OFFSETS, _SIN_OFFSETS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
+#: The order in which a ray is clipped by the hull's edges (any order gives the same result): the
+#: long back and side edges first, which end most misses soonest.
+_EDGE_ORDER = np.array([5, 11, 10, 12, 0, 9, 1, 8, 2, 7, 3, 6, 4], dtype=np.intp)
 #: Below this many robots every pair is tested; above, a sweep along the longer side of the scene.
 DENSE_NEIGHBOUR_LIMIT = 64
 
@@ -148,38 +151,70 @@ def cone_culls(
 
 @numba.njit(inline="always", **KERNEL)
 def ray_to_hull(
-    ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, c: float, s: float, max_range: float
+    ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, c: float, s: float, limit: float
 ) -> float:
     """Distance along the ray from (ox, oy) in the unit direction (ux, uy) to the hull of the robot
-    at (cx, cy) with heading cos c, sin s: 0 if the origin lies inside, max_range if it misses."""
+    at (cx, cy) with heading cos c, sin s, 0 if the origin lies inside, if that is less than
+    `limit`; otherwise `limit` (a miss, or a hit no nearer than an earlier one)."""
     wx, wy = cx - ox, cy - oy
-    # Cheap rejection: the ray must pass within the hull's smallest enclosing circle.
+    # Cheap rejection: the ray must pass within the hull's smallest enclosing circle, nearer than
+    # the limit.
     qx, qy = wx + c * _OUTER_X, wy + s * _OUTER_X
     along = qx * ux + qy * uy
     outer = _OUTER_R2 - ((qx * qx + qy * qy) - along * along)
-    if not (outer >= 0 and along >= -_OUTER_R and along <= max_range + _OUTER_R):
-        return max_range
-    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants.
+    if not (outer >= 0 and along >= -_OUTER_R and along <= limit + _OUTER_R):
+        return limit
+    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. The
+    # entering parameter only grows and the exiting one only shrinks, edge by edge: once they
+    # cross, or the entry reaches the limit, the answer is known.
     lx, ly = -(c * wx + s * wy), s * wx - c * wy
     dx, dy = c * ux + s * uy, c * uy - s * ux
     t_enter, t_exit = -np.inf, np.inf
-    for e in range(N_EDGES):
+    for e in _EDGE_ORDER:
         nx, ny = _HULL_NORMALS[e, 0], _HULL_NORMALS[e, 1]
         num = _HULL_OFFSETS[e] - fma(ny, ly, nx * lx)
         den = fma(ny, dy, nx * dx)
         if den == 0:
             # Parallel to the edge: unconstrained by it from inside its half-plane, a miss outside.
             if num < 0:
-                return max_range
+                return limit
             continue
         t = num / den
         if den < 0:
             t_enter = max(t_enter, t)
+            if t_enter >= limit:
+                return limit
         else:
             t_exit = min(t_exit, t)
-    if t_enter <= t_exit and t_exit >= 0:
-        return min(max(t_enter, 0.0), max_range)
-    return max_range
+        if t_enter > t_exit or t_exit < 0:
+            return limit
+    return min(max(t_enter, 0.0), limit)
+
+
+@numba.njit(**KERNEL)
+def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """The pairs' indices grouped by owner and, within each owner's, by the distance between the
+    two centres, nearest first."""
+    n, m = len(positions), len(owner)
+    start = np.zeros(n + 1, dtype=np.intp)
+    for p in range(m):
+        start[owner[p] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    order = np.empty(m, dtype=np.intp)
+    key = np.empty(m)
+    for p in range(m):
+        i, j = owner[p], target[p]
+        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+        slot = fill[i]
+        fill[i] += 1
+        # Insertion into the owner's sorted run: each robot has few neighbours.
+        while slot > start[i] and key[slot - 1] > dx * dx + dy * dy:
+            order[slot], key[slot] = order[slot - 1], key[slot - 1]
+            slot -= 1
+        order[slot], key[slot] = p, dx * dx + dy * dy
+    return order
 
 
 @numba.njit(**KERNEL)
@@ -198,11 +233,14 @@ def ray_distances(
 
     max_range where nothing is hit, 0 where the sensor lies inside another hull. Only the robot
     pairs (owner, target) are tested, and of those only the sensors that may see the target,
-    `sees` (P, 7).
+    `sees` (P, 7). Each robot's targets are taken nearest first, so that a ray soon has a short
+    hit and the farther hulls, which cannot beat it, are rejected cheaply; the result is the
+    minimum over the targets whatever their order.
     """
     d = np.full((len(positions), N_SENSORS, N_RAYS), max_range)
-    for p in range(len(owner)):
+    for p in _nearest_first(owner, target, positions):
         i, j = owner[p], target[p]
+        cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
         for k in range(N_SENSORS):
             if not sees[p, k]:
                 continue
@@ -211,6 +249,5 @@ def ray_distances(
             for q in range(N_RAYS):
                 ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
                 uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
-                hit = ray_to_hull(ox, oy, ux, uy, positions[j, 0], positions[j, 1], cos[j], sin[j], max_range)
-                d[i, k, q] = min(d[i, k, q], hit)
+                d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
     return d
