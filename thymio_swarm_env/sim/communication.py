@@ -111,6 +111,30 @@ def _occluded(ray_distances: np.ndarray, robot: int, sensor: int, x: float, y: f
 
 
 @numba.njit(**KERNEL)
+def behind_and_front(
+    receiver: np.ndarray, payload: np.ndarray, intensities: np.ndarray, n_robots: int, back_sensors: tuple
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per robot, the payload of the strongest event (largest summed intensity; the later event of
+    a tie) from behind, with a non-zero intensity on one of `back_sensors`, and of the strongest
+    from the front, any other; 0 where none, (N,) each."""
+    payloads = np.zeros((2, n_robots), dtype=np.int64)
+    strongest = np.full((2, n_robots), -1.0)
+    for e in range(len(receiver)):
+        side = 1
+        for k in back_sensors:
+            if intensities[e, k] > 0:
+                side = 0
+        # Integers of at most 4600: the sum is exact in any order.
+        strength = 0.0
+        for k in range(N_SENSORS):
+            strength += intensities[e, k]
+        r = receiver[e]
+        if strength >= strongest[side, r]:
+            strongest[side, r], payloads[side, r] = strength, payload[e]
+    return payloads[0], payloads[1]
+
+
+@numba.njit(**KERNEL)
 def _candidates(
     points: np.ndarray,
     axes: np.ndarray,
@@ -159,14 +183,10 @@ def _candidates(
                 rx, ry = axes[j, r, 0], axes[j, r, 1]
                 emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
                 recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
+                if not (abs(emit_y) <= _EMIT_TAN * emit_x and abs(recv_y) <= _RECV_TAN * recv_x):
+                    continue
                 d = np.sqrt(vx * vx + vy * vy)
-                if (
-                    abs(emit_y) <= _EMIT_TAN * emit_x
-                    and abs(recv_y) <= _RECV_TAN * recv_x
-                    and d <= COMM_RANGE_CM
-                    and d <= longest
-                    and not _occluded(ray_distances, i, e, emit_x, emit_y, d)
-                ):
+                if d <= COMM_RANGE_CM and d <= longest and not _occluded(ray_distances, i, e, emit_x, emit_y, d):
                     index[t, 0], index[t, 1], index[t, 2] = p, e, r
                     line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
                     t += 1

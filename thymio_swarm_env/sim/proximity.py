@@ -9,6 +9,7 @@ from .geometry import KERNEL
 from .robot import (
     CENTRAL_RAY,
     INCIDENCE_RANGE_CM,
+    N_RAYS,
     N_SENSORS,
     PROX_C_CM,
     PROX_CUTOFF,
@@ -25,10 +26,10 @@ _SIN_STEP, _COS_STEP = np.sin(_RAY_STEP), np.cos(_RAY_STEP)
 def _incidence(side: float, centre: float) -> float:
     """Cosine of the incidence angle on the segment between the hits of the central ray and a
     neighbouring ray, 0 unless both hit within 28 cm."""
+    if not (side <= INCIDENCE_RANGE_CM and centre <= INCIDENCE_RANGE_CM):
+        return 0.0
     chord = np.sqrt(side * side + centre * centre - 2 * side * centre * _COS_STEP)
-    if side <= INCIDENCE_RANGE_CM and centre <= INCIDENCE_RANGE_CM and chord > 0:
-        return _SIN_STEP * side / chord
-    return 0.0
+    return _SIN_STEP * side / chord if chord > 0 else 0.0
 
 
 @numba.njit(**KERNEL)
@@ -42,13 +43,18 @@ def proximity_response(d: np.ndarray) -> np.ndarray:
     v = np.zeros((len(d), N_SENSORS))
     for i in range(len(d)):
         for k in range(N_SENSORS):
-            rays = d[i, k]
-            centre = rays[CENTRAL_RAY]
-            z = max(0.0, _incidence(rays[CENTRAL_RAY - 1], centre))
-            z = max(z, _incidence(rays[CENTRAL_RAY + 1], centre))
-            if rays.min() <= PROX_C_CM:
+            nearest = d[i, k, 0]
+            for q in range(1, N_RAYS):
+                nearest = min(nearest, d[i, k, q])
+            if nearest <= PROX_C_CM:
                 v[i, k] = PROX_MAX
-            elif z > 0:
+                continue
+            centre = d[i, k, CENTRAL_RAY]
+            if centre > INCIDENCE_RANGE_CM:
+                continue  # z = 0: no reading
+            z = max(0.0, _incidence(d[i, k, CENTRAL_RAY - 1], centre))
+            z = max(z, _incidence(d[i, k, CENTRAL_RAY + 1], centre))
+            if z > 0:
                 gap = centre - PROX_C_CM
                 v[i, k] = PROX_MAX / (1 + 2 * (gap * gap) / (PROX_M * z))
     return v

@@ -679,17 +679,6 @@ class World:
         event from the front. Where several events qualify, the strongest (largest summed
         intensity) wins. 0 where nothing arrived.
         """
-        behind = np.zeros(self.n_robots, dtype=np.int64)
-        front = np.zeros(self.n_robots, dtype=np.int64)
-        if len(self.comm_receiver):
-            from_back = (self.comm_intensities[:, list(BACK_SENSORS)] > 0).any(axis=1)
-            strength = self.comm_intensities.sum(axis=1)
-            for target, mask in ((behind, from_back), (front, ~from_back)):
-                rows = np.flatnonzero(mask)
-                if len(rows) == 0:
-                    continue
-                rows = rows[np.lexsort((strength[rows], self.comm_receiver[rows]))]
-                receivers = self.comm_receiver[rows]
-                last = np.append(receivers[1:] != receivers[:-1], True)
-                target[receivers[last]] = self.comm_payload[rows[last]]
-        return behind, front
+        return communication.behind_and_front(
+            self.comm_receiver, self.comm_payload, self.comm_intensities, self.n_robots, BACK_SENSORS
+        )
