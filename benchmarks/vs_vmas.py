@@ -14,9 +14,11 @@ VMAS 1.5.2 (an optional benchmark dependency: `pip install vmas==1.5.2`), when i
 the CPU, random actions from `env.get_random_action`.
 
 Each figure is the median over `--repeats` runs of `--steps` steps, in CPU time (`time.process_time`,
-all threads), after a warm-up; resets happen outside the timed steps. torch runs with `--threads`
-intra-op threads. Every system is timed in the same process, one after the other, so the figures
-share the machine's load (printed). Results go to benchmarks/results/vs_vmas.json.
+all threads), after a warm-up round; resets happen outside the timed steps. torch runs with
+`--threads` intra-op threads. Every system is timed in the same process, repeat by repeat (each
+system one run, then the next repeat), so that the runs of a repeat share the machine's load
+(printed); the ratio of ours to VMAS `navigation` (agent-steps/s) is taken in each repeat, and its
+median printed. Results go to benchmarks/results/vs_vmas.json.
 
 `--breakdown` then says where a step of ours goes at N = 5 and `--envs` rows: `--steps` steps with
 the world's parts (the collisions, the sensing, the rest of the world's step) timed around their
@@ -47,32 +49,72 @@ def make_ours(n_robots: int, rows: int, seed: int = 0):
     return env, n_robots - 2
 
 
-def time_ours(n_robots: int, rows: int, steps: int, repeats: int) -> dict:
-    env, agents = make_ours(n_robots, rows)
-    env.set_seed(0)
-    runs = []
-    td = env.reset()
-    for repeat in range(repeats + 1):  # the first run warms up
+class Ours:
+    """Our batched env at N robots per row and `rows` rows, timed a run at a time."""
+
+    def __init__(self, n_robots: int, rows: int) -> None:
+        self.env, self.agents = make_ours(n_robots, rows)
+        self.env.set_seed(0)
+        self.td = self.env.reset()
+        self.n_robots, self.rows = n_robots, rows
+        self.runs: list[float] = []
+
+    def run(self, steps: int) -> float:
+        """Env-steps per CPU second over `steps` steps, resets excluded."""
         elapsed = 0.0
         for _ in range(steps):
             start = time.process_time()
-            td = env.rand_step(td)
+            td = self.env.rand_step(self.td)
             elapsed += time.process_time() - start
-            done = bool(td["next", "done"].any())
-            td = env.reset() if done else td["next"]
-        if repeat:
-            runs.append(steps / elapsed)
-    median = statistics.median(runs)
-    return {
-        "system": type(env).__name__,
-        "n_robots": n_robots,
-        "agents_per_env": agents,
-        "envs": rows,
-        "env_steps_per_s": median,
-        "agent_steps_per_s": median * rows * agents,
-        "robot_steps_per_s": median * rows * n_robots,
-        "runs_env_steps_per_s": runs,
-    }
+            self.td = self.env.reset() if bool(td["next", "done"].any()) else td["next"]
+        return steps / elapsed
+
+    def result(self) -> dict:
+        median = statistics.median(self.runs)
+        return {
+            "system": type(self.env).__name__,
+            "n_robots": self.n_robots,
+            "agents_per_env": self.agents,
+            "envs": self.rows,
+            "env_steps_per_s": median,
+            "agent_steps_per_s": median * self.rows * self.agents,
+            "robot_steps_per_s": median * self.rows * self.n_robots,
+            "runs_env_steps_per_s": self.runs,
+        }
+
+
+class Vmas:
+    """A VMAS scenario with `envs` environments on the CPU, timed a run at a time."""
+
+    def __init__(self, vmas, scenario: str, envs: int) -> None:
+        self.env = vmas.make_env(scenario, num_envs=envs, device="cpu", continuous_actions=True, seed=0)
+        self.env.reset()
+        self.name, self.envs = f"VMAS {vmas.__version__} {scenario}", envs
+        self.runs: list[float] = []
+
+    def run(self, steps: int) -> float:
+        """Env-steps per CPU second over `steps` steps; the reset after them is not timed."""
+        env = self.env
+        start = time.process_time()
+        for _ in range(steps):
+            env.step([env.get_random_action(agent) for agent in env.agents])
+        rate = steps / (time.process_time() - start)
+        env.reset()
+        return rate
+
+    def result(self) -> dict:
+        median = statistics.median(self.runs)
+        agents = len(self.env.agents)
+        return {
+            "system": self.name,
+            "n_robots": agents,
+            "agents_per_env": agents,
+            "envs": self.envs,
+            "env_steps_per_s": median,
+            "agent_steps_per_s": median * self.envs * agents,
+            "robot_steps_per_s": median * self.envs * agents,
+            "runs_env_steps_per_s": self.runs,
+        }
 
 
 def breakdown(n_robots: int, rows: int, steps: int) -> dict:
@@ -130,31 +172,6 @@ def breakdown(n_robots: int, rows: int, steps: int) -> dict:
             "passes_per_step": passes[0] / steps, "parts_ms": parts}
 
 
-def time_vmas(vmas, scenario: str, envs: int, steps: int, repeats: int) -> dict:
-    env = vmas.make_env(scenario, num_envs=envs, device="cpu", continuous_actions=True, seed=0)
-    env.reset()
-    runs = []
-    for repeat in range(repeats + 1):
-        start = time.process_time()
-        for _ in range(steps):
-            env.step([env.get_random_action(agent) for agent in env.agents])
-        if repeat:
-            runs.append(steps / (time.process_time() - start))
-        env.reset()
-    median = statistics.median(runs)
-    agents = len(env.agents)
-    return {
-        "system": f"VMAS {vmas.__version__} {scenario}",
-        "n_robots": agents,
-        "agents_per_env": agents,
-        "envs": envs,
-        "env_steps_per_s": median,
-        "agent_steps_per_s": median * envs * agents,
-        "robot_steps_per_s": median * envs * agents,
-        "runs_env_steps_per_s": runs,
-    }
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 50], help="robots per row (ends included)")
@@ -171,27 +188,43 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     load_before = os.getloadavg()
 
-    results = []
     try:
         import vmas
     except ImportError:
         vmas = None
         print("vmas is not installed, so VMAS is not timed: `pip install vmas==1.5.2` to time it beside ours.")
+    systems: list[tuple[str, Ours | Vmas]] = []
     if vmas is not None:
-        for scenario in ("navigation", "simple_spread"):
-            results.append(time_vmas(vmas, scenario, args.envs, args.steps, args.repeats) | {"case": "main"})
-    for n in args.sizes:
-        results.append(time_ours(n, args.envs, args.steps, args.repeats) | {"case": "main"})
-    for rows in args.rows:
-        if rows != args.envs or 5 not in args.sizes:
-            results.append(time_ours(5, rows, args.steps, args.repeats) | {"case": "scaling"})
+        systems += [("main", Vmas(vmas, scenario, args.envs)) for scenario in ("navigation", "simple_spread")]
+    systems += [("main", Ours(n, args.envs)) for n in args.sizes]
+    systems += [("scaling", Ours(5, rows)) for rows in args.rows if rows != args.envs or 5 not in args.sizes]
+    # Repeat by repeat, every system one run after the other: the figures of one repeat share the
+    # machine's load, and the ratios to VMAS are taken repeat by repeat.
+    for repeat in range(args.repeats + 1):  # the first round warms up
+        for _, system in systems:
+            rate = system.run(args.steps)
+            if repeat:
+                system.runs.append(rate)
+    results = [system.result() | {"case": case} for case, system in systems]
+    navigation = next((s for _, s in systems if isinstance(s, Vmas) and s.name.endswith("navigation")), None)
+    if navigation is not None:
+        for (_, system), r in zip(systems, results):
+            if isinstance(system, Ours):
+                # Agent-steps per second, ours over VMAS navigation's, in each repeat.
+                ratios = [
+                    (o * system.rows * system.agents) / (v * navigation.envs * len(navigation.env.agents))
+                    for o, v in zip(system.runs, navigation.runs)
+                ]
+                r["ratios_to_navigation"] = ratios
+                r["median_ratio_to_navigation"] = statistics.median(ratios)
 
-    print(f"\n{'system':<28} {'N':>4} {'agents':>6} {'envs':>6} {'env-steps/s':>12} {'agent-steps/s':>14}")
+    print(f"\n{'system':<28} {'N':>4} {'agents':>6} {'envs':>6} {'env-steps/s':>12} {'agent-steps/s':>14} {'/ navigation':>13}")
     for case in ("main", "scaling"):
         for r in sorted((r for r in results if r["case"] == case), key=lambda r: (r["system"], r["n_robots"], r["envs"])):
+            ratio = f"{r['median_ratio_to_navigation']:.2f}" if "median_ratio_to_navigation" in r else "–"
             print(
                 f"{r['system']:<28} {r['n_robots']:>4} {r['agents_per_env']:>6} {r['envs']:>6} "
-                f"{r['env_steps_per_s']:>12,.1f} {r['agent_steps_per_s']:>14,.0f}"
+                f"{r['env_steps_per_s']:>12,.1f} {r['agent_steps_per_s']:>14,.0f} {ratio:>13}"
             )
     parts = None
     if args.breakdown:
