@@ -26,6 +26,7 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 import pymunk
+from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _cp
 
 from . import communication, geometry, proximity
@@ -82,6 +83,13 @@ _CONTACT_SKIN_CM = 1.0
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
 N_EDGES = len(HULL_CM)
+#: pymunk's `cpContactPointSet`, as float64 words: the contact count (an int, then padding), the
+#: normal (x, y), then per contact point a (x, y), point b (x, y) and a distance.
+_CONTACT_SET_BYTES = _ffi.sizeof("cpContactPointSet")
+_CONTACT_SET_WORDS = _CONTACT_SET_BYTES // 8
+assert (_CONTACT_SET_WORDS, _ffi.offsetof("cpContactPointSet", "normal"), _ffi.offsetof("cpContactPointSet", "points")) == (
+    13, 8, 24
+), "unexpected layout of pymunk's cpContactPointSet"
 #: The hull as pymunk takes it, converted once rather than for every robot added.
 _HULL_VERTICES = [(float(x), float(y)) for x, y in HULL_CM]
 #: No motor noise (N, 2) and no sensor noise (n,), for the kernels.
@@ -264,20 +272,29 @@ def _contact_candidates(
     return pairs[:k]
 
 
+#: How out of date a robot's pymunk body is: its whole pose, its position only, or not at all.
+_STALE_POSE, _STALE_POSITION, _POSED = 2, 1, 0
+
+
 @numba.njit(**KERNEL)
-def _stale_robots(pairs: np.ndarray, stale: np.ndarray) -> np.ndarray:
-    """The robots of `pairs` (K, 2) whose pymunk bodies are `stale` (N,), once each; they are
-    marked as up to date."""
-    robots = np.empty(2 * len(pairs), dtype=np.intp)
-    k = 0
+def _stale_robots(pairs: np.ndarray, stale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The robots of `pairs` (K, 2) whose pymunk bodies are out of date, once each: those whose
+    whole pose is (`stale` (N,) `_STALE_POSE`) and those whose position only is; they are then
+    marked as posed."""
+    whole = np.empty(2 * len(pairs), dtype=np.intp)
+    position = np.empty(2 * len(pairs), dtype=np.intp)
+    w = p = 0
     for q in range(len(pairs)):
         for r in range(2):
             i = pairs[q, r]
-            if stale[i]:
-                stale[i] = False
-                robots[k] = i
-                k += 1
-    return robots[:k]
+            if stale[i] == _STALE_POSE:
+                whole[w] = i
+                w += 1
+            elif stale[i] == _STALE_POSITION:
+                position[p] = i
+                p += 1
+            stale[i] = _POSED
+    return whole[:w], position[:p]
 
 
 @numba.njit(**KERNEL)
@@ -291,21 +308,23 @@ def _max_displacement(positions: np.ndarray, reference: np.ndarray) -> float:
 
 
 @numba.njit(**KERNEL)
-def _contact_rows(raw: np.ndarray, pairs: np.ndarray, positions: np.ndarray) -> np.ndarray:
+def _contact_rows(sets: np.ndarray, counts: np.ndarray, pairs: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """The contacts as pymunk's step reports them in its arbiters (normal x, y and the depth of
-    each contact), from the contact point sets of `cpShapesCollide` `raw` (K, 10: normal x, y and
-    point a x, y, point b x, y of the two contacts) of the robot pairs (K, 2).
+    each contact), from the contact point sets of `cpShapesCollide` of the robot pairs (K, 2),
+    as float64 words (K, 13, see `_CONTACT_SET_WORDS`) with their contact counts (K,); zeros
+    beyond a pair's contacts.
 
     pymunk's arbiter keeps each contact point relative to its body, r = p - body position, and
     its depth is ((r_b - r_a) + (position_b - position_a)) . n: computed in that order, so that
     the bits are the arbiter's."""
-    floats = np.zeros((len(raw), 4))
-    for q in range(len(raw)):
+    floats = np.zeros((len(sets), 4))
+    for q in range(len(sets)):
+        count = counts[q]
         i, j = pairs[q, 0], pairs[q, 1]
-        nx, ny = raw[q, 0], raw[q, 1]
+        nx, ny = sets[q, 1], sets[q, 2]
         floats[q, 0], floats[q, 1] = nx, ny
-        for c in range(2):
-            ax, ay, bx, by = raw[q, 2 + 4 * c], raw[q, 3 + 4 * c], raw[q, 4 + 4 * c], raw[q, 5 + 4 * c]
+        for c in range(count):
+            ax, ay, bx, by = sets[q, 3 + 5 * c], sets[q, 4 + 5 * c], sets[q, 5 + 5 * c], sets[q, 6 + 5 * c]
             ux = ((bx - positions[j, 0]) - (ax - positions[i, 0])) + (positions[j, 0] - positions[i, 0])
             uy = ((by - positions[j, 1]) - (ay - positions[i, 1])) + (positions[j, 1] - positions[i, 1])
             floats[q, 2 + c] = ux * nx + uy * ny
@@ -537,7 +556,7 @@ class World:
         the pymunk bodies of the robots in those pairs are brought to the robots' poses, once per
         move.
         """
-        stale = np.ones(self.n_robots, dtype=bool)
+        stale = np.full(self.n_robots, _STALE_POSE, dtype=np.int8)
         involved = _ALL_ROBOTS
         neighbours = None
         for _ in range(COLLISION_PASSES):
@@ -551,40 +570,40 @@ class World:
             )
             if len(pairs) == 0:
                 return
-            self._sync_bodies(_stale_robots(pairs, stale))
+            self._sync_bodies(*_stale_robots(pairs, stale))
             counts, floats = self._pair_contacts(pairs)
             count, positions, involved = _separation(pairs, counts, floats, self.fixed, positions)
             if count == 0:
                 return
             self._publish_poses(positions, self.angles)
-            stale |= involved & ~self.fixed
+            # The passes move robots, never turn them.
+            stale[involved & ~self.fixed & (stale == _POSED)] = _STALE_POSITION
 
-    def _sync_bodies(self, robots: np.ndarray) -> None:
-        """Put the pymunk bodies of `robots` at the robots' poses, hulls included."""
+    def _sync_bodies(self, whole: np.ndarray, position: np.ndarray) -> None:
+        """Put the pymunk bodies of robots `whole` at the robots' poses and those of robots
+        `position` at their positions (their headings are up to date), hulls included."""
         bodies, shapes = self._body_ptrs, self._shape_ptrs
-        poses = np.column_stack((self.angles[robots], self.positions[robots])).tolist()
-        for i, (angle, x, y) in zip(robots.tolist(), poses):
+        angles, positions = self.angles[whole].tolist(), self.positions[whole].tolist()
+        for i, angle, xy in zip(whole.tolist(), angles, positions):
             _cp.cpBodySetAngle(bodies[i], angle)
-            _cp.cpBodySetPosition(bodies[i], (x, y))
+            _cp.cpBodySetPosition(bodies[i], xy)
+            _cp.cpShapeCacheBB(shapes[i])
+        for i, xy in zip(position.tolist(), self.positions[position].tolist()):
+            _cp.cpBodySetPosition(bodies[i], xy)
             _cp.cpShapeCacheBB(shapes[i])
 
     def _pair_contacts(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The contact count (K,) and the contacts (K, 4, see `_contact_rows`) of robot pairs (K, 2)."""
-        raw = np.zeros((len(pairs), 10))
-        counts = np.zeros(len(pairs), dtype=np.int64)
-        ptrs = self._shape_ptrs
-        collide = _cp.cpShapesCollide
+        # Each pair's `cpContactPointSet` is copied whole, bytes as they are, rather than read
+        # field by field through cffi (see `_CONTACT_SET`).
+        sets = np.empty((len(pairs), _CONTACT_SET_WORDS))
+        out = memoryview(sets).cast("B")
+        ptrs, size = self._shape_ptrs, _CONTACT_SET_BYTES
+        collide, addressof, buffer = _cp.cpShapesCollide, _ffi.addressof, _ffi.buffer
         for q, (i, j) in enumerate(pairs.tolist()):
-            contact = collide(ptrs[i], ptrs[j])
-            counts[q] = contact.count
-            if contact.count:
-                row = raw[q]
-                row[0], row[1] = contact.normal.x, contact.normal.y
-                for c in range(contact.count):
-                    point = contact.points[c]
-                    row[2 + 4 * c], row[3 + 4 * c] = point.pointA.x, point.pointA.y
-                    row[4 + 4 * c], row[5 + 4 * c] = point.pointB.x, point.pointB.y
-        return counts, _contact_rows(raw, pairs, self.positions)
+            out[q * size : (q + 1) * size] = buffer(addressof(collide(ptrs[i], ptrs[j])))
+        counts = sets.view(np.int32)[:, 0].astype(np.int64)
+        return counts, _contact_rows(sets, counts, pairs, self.positions)
 
     def _publish_poses(self, positions: np.ndarray, angles: np.ndarray) -> None:
         # Read-only: a pose written in place would not be sensed; `set_poses` teleports.
