@@ -230,8 +230,25 @@ def _receive(
             for r in range(N_SENSORS):
                 intensities[p, r] = intensity(s[p, r])
                 heard[p] |= intensities[p, r] > 0
-    pairs = np.flatnonzero(heard)
-    pairs = pairs[np.argsort(receiver[pairs] * len(ray_distances) + sender[pairs], kind="mergesort")]
+    # Sorted by receiver (a counting sort), then sender (insertion: a robot hears few others).
+    n = len(ray_distances)
+    start = np.zeros(n + 1, dtype=np.intp)
+    for p in range(n_pairs):
+        if heard[p]:
+            start[receiver[p] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    pairs = np.empty(start[n], dtype=np.intp)
+    for p in range(n_pairs):
+        if heard[p]:
+            r = receiver[p]
+            slot = fill[r]
+            fill[r] += 1
+            while slot > start[r] and sender[pairs[slot - 1]] > sender[p]:
+                pairs[slot] = pairs[slot - 1]
+                slot -= 1
+            pairs[slot] = p
     return receiver[pairs], sender[pairs], intensities[pairs]
 
 

@@ -179,6 +179,7 @@ class RowsCore:
         self.terminated = np.zeros(b, dtype=bool)
         self.truncated = np.zeros(b, dtype=bool)
         self._row_y = np.arange(b) * ROW_STRIDE_Y_CM
+        self._positions: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ seeding and layout
     def seed(self, seed: int | None) -> None:
@@ -203,11 +204,19 @@ class RowsCore:
         self.agent_robots = self.flat[:, 1:-1][self.agent_mask]
 
     def positions(self) -> np.ndarray:
-        """(B, M, 2) positions in each row's own frame (the row on the x-axis), 0 for padding."""
+        """(B, M, 2) positions in each row's own frame (the row on the x-axis), 0 for padding
+        (read-only)."""
         w = self.world
-        pos = w.positions[self.flat] - np.stack([np.zeros_like(self._row_y), self._row_y], axis=-1)[:, None, :]
-        pos[~self.mask] = 0.0
-        return pos
+        cached = self._positions
+        # A step observes, rewards and reports the state from the same poses: computed once. The
+        # world publishes new (read-only) arrays whenever a pose changes, and `_layout` a new
+        # `flat`, so the two arrays themselves say whether the cache holds.
+        if cached is None or cached[0] is not w.positions or cached[1] is not self.flat:
+            pos = w.positions[self.flat] - np.stack([np.zeros_like(self._row_y), self._row_y], axis=-1)[:, None, :]
+            pos[~self.mask] = 0.0
+            pos.flags.writeable = False
+            cached = self._positions = (w.positions, self.flat, pos)
+        return cached[2]
 
     def angles(self) -> np.ndarray:
         """(B, M) headings wrapped to [-pi, pi), 0 for padding."""
