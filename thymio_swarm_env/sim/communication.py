@@ -228,8 +228,9 @@ def _receive(
     for p in range(n_pairs):
         if reached[p]:
             for r in range(N_SENSORS):
-                intensities[p, r] = intensity(s[p, r])
-                heard[p] |= intensities[p, r] > 0
+                if s[p, r] > 0:  # nothing received reads 0, as it is
+                    intensities[p, r] = intensity(s[p, r])
+                    heard[p] |= intensities[p, r] > 0
     # Sorted by receiver (a counting sort), then sender (insertion: a robot hears few others).
     n = len(ray_distances)
     start = np.zeros(n + 1, dtype=np.intp)
