@@ -28,6 +28,10 @@ _OUTER_X = 1.4
 _OUTER_R = float(np.hypot(HULL_CM[:, 0] - _OUTER_X, HULL_CM[:, 1]).max()) + 1e-9
 _OUTER_R2 = _OUTER_R**2
 _COS_OFFSETS, _SIN_OFFSETS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
+#: A circle inside the hull (cm, centre on the robot's x-axis), narrowed by far more than rounding:
+#: a ray through it certainly crosses the hull.
+_INNER_X = 2.492
+_INNER_R2 = (float(np.min(_HULL_OFFSETS - _HULL_NORMALS[:, 0] * _INNER_X)) - 1e-6) ** 2
 #: The order in which a ray is clipped by the hull's edges (any order gives the same result): the
 #: long back and side edges first, which end most misses soonest.
 _EDGE_ORDER = np.array([5, 11, 10, 12, 0, 9, 1, 8, 2, 7, 3, 6, 4], dtype=np.intp)
@@ -170,6 +174,18 @@ def ray_to_hull(
     lx, ly = -(c * wx + s * wy), s * wx - c * wy
     dx, dy = c * ux + s * uy, c * uy - s * ux
     t_enter, t_exit = -np.inf, np.inf
+    ix, iy = _INNER_X - lx, -ly
+    inner_along = ix * dx + iy * dy
+    if inner_along >= 0 and (ix * ix + iy * iy) - inner_along * inner_along < _INNER_R2:
+        # The ray passes through the hull's inscribed circle ahead of its origin: it enters and
+        # leaves the hull, and the entry is the largest parameter of the edges it crosses
+        # inwards, which Cyrus-Beck would give, bit for bit, after the edges it leaves by too.
+        for e in range(N_EDGES):
+            nx, ny = _HULL_NORMALS[e, 0], _HULL_NORMALS[e, 1]
+            den = fma(ny, dy, nx * dx)
+            if den < 0:
+                t_enter = max(t_enter, (_HULL_OFFSETS[e] - fma(ny, ly, nx * lx)) / den)
+        return min(max(t_enter, 0.0), limit)
     for e in _EDGE_ORDER:
         nx, ny = _HULL_NORMALS[e, 0], _HULL_NORMALS[e, 1]
         num = _HULL_OFFSETS[e] - fma(ny, ly, nx * lx)
