@@ -156,14 +156,21 @@ def _motion(
     return speeds, new_positions, new_angles
 
 
+#: How out of date a robot's pymunk body is: its whole pose, its position only, or not at all.
+_STALE_POSE, _STALE_POSITION, _POSED = 2, 1, 0
+
+
 @numba.njit(**KERNEL)
 def _separation(
-    pairs: np.ndarray, counts: np.ndarray, floats: np.ndarray, fixed: np.ndarray, positions: np.ndarray
-) -> tuple[int, np.ndarray, np.ndarray]:
+    pairs: np.ndarray, counts: np.ndarray, floats: np.ndarray, fixed: np.ndarray, positions: np.ndarray,
+    stale: np.ndarray, reference: np.ndarray,
+) -> tuple[int, np.ndarray, np.ndarray, float]:
     """One pass of pushing overlapping robots apart, from the contacts of robot pairs (K, 2),
     i < j (contact count (K,); normal x, y and the two contact depths, as `_contact_rows` gives
-    them (K, 4)): the number of overlapping pairs (not both fixed), the positions after the pass
-    and which robots were in those pairs (N,).
+    them (K, 4)): the number of overlapping pairs (not both fixed), the positions after the pass,
+    which robots were in those pairs (N,) and the largest distance of a robot it moved from its
+    position in `reference` (N, 2). The robots it moved are marked in `stale` (N, see
+    `_stale_robots`).
 
     Each pair moves apart along its minimum translation vector, half each (equal masses), or all
     of it for the one that is not fixed. The shifts are summed in the order of the pairs (i, j),
@@ -205,7 +212,20 @@ def _separation(
     involved = np.zeros(n, dtype=np.bool_)
     for q in range(m):
         involved[a[q]] = involved[b[q]] = True
-    return m, positions + moved, involved
+    separated = positions + moved
+    # Bookkeeping for the next pass, over the robots that moved only: their bodies' positions
+    # are now out of date (the passes never turn robots), and how far the farthest of them is
+    # from its position in `reference`.
+    drift2 = 0.0
+    for q in range(m):
+        for i in (a[q], b[q]):
+            if fixed[i]:
+                continue
+            if stale[i] == _POSED:
+                stale[i] = _STALE_POSITION
+            dx, dy = separated[i, 0] - reference[i, 0], separated[i, 1] - reference[i, 1]
+            drift2 = max(drift2, dx * dx + dy * dy)
+    return m, separated, involved, math.sqrt(drift2)
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -272,10 +292,6 @@ def _contact_candidates(
     return pairs[:k]
 
 
-#: How out of date a robot's pymunk body is: its whole pose, its position only, or not at all.
-_STALE_POSE, _STALE_POSITION, _POSED = 2, 1, 0
-
-
 @numba.njit(**KERNEL)
 def _stale_robots(pairs: np.ndarray, stale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The robots of `pairs` (K, 2) whose pymunk bodies are out of date, once each: those whose
@@ -295,16 +311,6 @@ def _stale_robots(pairs: np.ndarray, stale: np.ndarray) -> tuple[np.ndarray, np.
                 p += 1
             stale[i] = _POSED
     return whole[:w], position[:p]
-
-
-@numba.njit(**KERNEL)
-def _max_displacement(positions: np.ndarray, reference: np.ndarray) -> float:
-    """The largest distance (cm) of a robot from its position in `reference`."""
-    d2 = 0.0
-    for i in range(len(positions)):
-        dx, dy = positions[i, 0] - reference[i, 0], positions[i, 1] - reference[i, 1]
-        d2 = max(d2, dx * dx + dy * dy)
-    return math.sqrt(d2)
 
 
 @numba.njit(**KERNEL)
@@ -558,26 +564,28 @@ class World:
         """
         stale = np.full(self.n_robots, _STALE_POSE, dtype=np.int8)
         involved = _ALL_ROBOTS
-        neighbours = None
+        # The neighbour list, the positions it was built at and how far a robot has moved since
+        # (at most; a robot that moved back still counts its farthest).
+        first = second = reference = None
+        drift = np.inf
         for _ in range(COLLISION_PASSES):
             positions = self.positions
-            if neighbours is None or _max_displacement(positions, neighbours[2]) > _CONTACT_SKIN_CM:
+            if drift > _CONTACT_SKIN_CM:
                 first, second = geometry.neighbour_pairs(positions, _CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
                 half = len(first) // 2
-                neighbours = first[:half], second[:half], positions
-            pairs = _contact_candidates(
-                neighbours[0], neighbours[1], involved, positions, self.angles, _CONTACT_REACH_CM
-            )
+                first, second, reference, drift = first[:half], second[:half], positions, 0.0
+            pairs = _contact_candidates(first, second, involved, positions, self.angles, _CONTACT_REACH_CM)
             if len(pairs) == 0:
                 return
             self._sync_bodies(*_stale_robots(pairs, stale))
             counts, floats = self._pair_contacts(pairs)
-            count, positions, involved = _separation(pairs, counts, floats, self.fixed, positions)
+            count, positions, involved, moved = _separation(
+                pairs, counts, floats, self.fixed, positions, stale, reference
+            )
             if count == 0:
                 return
+            drift = max(drift, moved)
             self._publish_poses(positions, self.angles)
-            # The passes move robots, never turn them.
-            stale[involved & ~self.fixed & (stale == _POSED)] = _STALE_POSITION
 
     def _sync_bodies(self, whole: np.ndarray, position: np.ndarray) -> None:
         """Put the pymunk bodies of robots `whole` at the robots' poses and those of robots
