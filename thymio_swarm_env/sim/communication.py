@@ -206,51 +206,64 @@ def _receive(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sum the slice weights of the triples per (pair, receiving sensor) and keep the pairs heard on
     at least one sensor, sorted by receiver, then sender. `angular` holds each triple's angular
-    weight, or nothing for weights of 1."""
-    n_pairs = len(sender)
-    s = np.zeros((n_pairs, N_SENSORS))
-    reached = np.zeros(n_pairs, dtype=np.bool_)
-    for t in range(len(index)):
-        p, e, r = index[t, 0], index[t, 1], index[t, 2]
-        count = 0.0
-        for k in range(N_SLICES):
-            if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d[t] <= slice_radius(ray_distances, sender[p], e, k):
-                count += 1.0
-        weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d[t] <= COMM_RANGE_CM else 0.0
-        if len(angular):
-            weight = weight * angular[t]
-        # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
-        gap = max(d[t] - COMM_D_OFFSET_CM, 1e-9)
-        s[p, r] += weight / (gap * gap)
-        reached[p] |= weight > 0
-    heard = np.zeros(n_pairs, dtype=np.bool_)
-    intensities = np.zeros((n_pairs, N_SENSORS))
-    for p in range(n_pairs):
-        if reached[p]:
-            for r in range(N_SENSORS):
-                if s[p, r] > 0:  # nothing received reads 0, as it is
-                    intensities[p, r] = intensity(s[p, r])
-                    heard[p] |= intensities[p, r] > 0
+    weight, or nothing for weights of 1. The triples come grouped by pair (`_candidates`), so
+    each pair's sums are made and read before the next pair's."""
+    n_triples = len(index)
+    heard = np.empty(n_triples, dtype=np.intp)
+    heard_intensities = np.zeros((n_triples, N_SENSORS))
+    s = np.empty(N_SENSORS)
+    h = 0
+    t = 0
+    while t < n_triples:
+        p = index[t, 0]
+        s[:] = 0.0
+        reached = False
+        while t < n_triples and index[t, 0] == p:
+            e, r = index[t, 1], index[t, 2]
+            count = 0.0
+            for k in range(N_SLICES):
+                if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d[t] <= slice_radius(ray_distances, sender[p], e, k):
+                    count += 1.0
+            weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d[t] <= COMM_RANGE_CM else 0.0
+            if len(angular):
+                weight = weight * angular[t]
+            # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
+            gap = max(d[t] - COMM_D_OFFSET_CM, 1e-9)
+            s[r] += weight / (gap * gap)
+            reached |= weight > 0
+            t += 1
+        if not reached:
+            continue
+        any_heard = False
+        for r in range(N_SENSORS):
+            if s[r] > 0:  # nothing received reads 0, as it is
+                heard_intensities[h, r] = intensity(s[r])
+                any_heard |= heard_intensities[h, r] > 0
+        if any_heard:
+            heard[h] = p
+            h += 1
+        else:
+            heard_intensities[h] = 0.0
     # Sorted by receiver (a counting sort), then sender (insertion: a robot hears few others).
     n = len(ray_distances)
     start = np.zeros(n + 1, dtype=np.intp)
-    for p in range(n_pairs):
-        if heard[p]:
-            start[receiver[p] + 1] += 1
+    for q in range(h):
+        start[receiver[heard[q]] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
     fill = start[:-1].copy()
-    pairs = np.empty(start[n], dtype=np.intp)
-    for p in range(n_pairs):
-        if heard[p]:
-            r = receiver[p]
-            slot = fill[r]
-            fill[r] += 1
-            while slot > start[r] and sender[pairs[slot - 1]] > sender[p]:
-                pairs[slot] = pairs[slot - 1]
-                slot -= 1
-            pairs[slot] = p
-    return receiver[pairs], sender[pairs], intensities[pairs]
+    rows = np.empty(h, dtype=np.intp)
+    for q in range(h):
+        p = heard[q]
+        r = receiver[p]
+        slot = fill[r]
+        fill[r] += 1
+        while slot > start[r] and sender[heard[rows[slot - 1]]] > sender[p]:
+            rows[slot] = rows[slot - 1]
+            slot -= 1
+        rows[slot] = q
+    pairs = heard[rows]
+    return receiver[pairs], sender[pairs], heard_intensities[rows]
 
 
 def transmit(
