@@ -7,8 +7,9 @@ pyenki-compatible face on those arrays.
 One step, `World.step(dt)` (docs/robot-model.md#one-simulation-step):
 
 1. Motion: the wheel targets set before the step, with motor noise and the ±16.6 cm/s clamp, give
-   each robot a velocity along its mid-step heading; pymunk integrates it and finds the hulls that
-   now overlap; overlapping robots are separated along the minimum translation vector, half each,
+   each robot a velocity along its mid-step heading, integrated as pymunk's step would (a kernel,
+   bit for bit); pymunk's narrow phase finds the hulls that now overlap, among the robots close
+   enough to; overlapping robots are separated along the minimum translation vector, half each,
    as Enki does (a fixed robot does not move: the other takes all of it).
 2. Proximity sensing of the new configuration.
 3. Communication: every robot with communication enabled broadcasts the payload set before this
