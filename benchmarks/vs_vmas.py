@@ -208,9 +208,9 @@ def main() -> None:
     results = [system.result() | {"case": case} for case, system in systems]
     navigation = next((s for _, s in systems if isinstance(s, Vmas) and s.name.endswith("navigation")), None)
     if navigation is not None:
-        for (_, system), r in zip(systems, results):
-            if isinstance(system, Ours):
-                # Agent-steps per second, ours over VMAS navigation's, in each repeat.
+        for (case, system), r in zip(systems, results):
+            if case == "main" and isinstance(system, Ours):
+                # Agent-steps per second, ours over VMAS navigation's (both at `--envs`), in each repeat.
                 ratios = [
                     (o * system.rows * system.agents) / (v * navigation.envs * len(navigation.env.agents))
                     for o, v in zip(system.runs, navigation.runs)
