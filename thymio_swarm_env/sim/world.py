@@ -1,4 +1,4 @@
-"""A world of Thymio II robots on an unbounded plane, with pymunk physics.
+"""A world of Thymio II robots on an unbounded plane, with pymunk's collision detection.
 
 The state of every robot lives in numpy arrays (one row per robot), which compiled kernels read
 and write for all robots at once (docs/simulator.md, "How it is fast"). `Thymio2` objects are a
