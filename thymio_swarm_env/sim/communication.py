@@ -34,6 +34,8 @@ _SLICE_HI = RAY_OFFSETS_RAD[1:] + EDGE_TOLERANCE_RAD
 _PRETEST_MARGIN_RAD = 1e-6
 _EMIT_TAN = np.tan(float(np.abs(RAY_OFFSETS_RAD).max()) + EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
 _RECV_TAN = np.tan(RECEIVER_HALF_ANGLE_RAD + _PRETEST_MARGIN_RAD)
+_COS_RAYS, _SIN_RAYS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
+_SIN_MARGIN = np.sin(EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,47 @@ def noisy_events(
     return received, prox_comm
 
 
+@numba.njit(inline="always", **KERNEL)
+def _occluded(ray_distances: np.ndarray, robot: int, sensor: int, x: float, y: float, d: float) -> bool:
+    """Whether the line (x, y) of length d in the emitter's frame (x > 0) certainly has weight 0:
+    it lies outside every slice, or inside one slice only (clear of the edges, where slices
+    overlap, by `_PRETEST_MARGIN_RAD`) and beyond that slice's radius. The sign of the cross
+    product with each ray direction, sin(angle - offset) * d, places the line without its angle."""
+    sin_margin = _SIN_MARGIN * d
+    if y * _COS_RAYS[0] - x * _SIN_RAYS[0] < -sin_margin or x * _SIN_RAYS[-1] - y * _COS_RAYS[-1] < -sin_margin:
+        return True
+    for k in range(N_SLICES):
+        above_lo = y * _COS_RAYS[k] - x * _SIN_RAYS[k]
+        below_hi = x * _SIN_RAYS[k + 1] - y * _COS_RAYS[k + 1]
+        if above_lo > sin_margin and below_hi > sin_margin:
+            return d > slice_radius(ray_distances, robot, sensor, k)
+    return False
+
+
+@numba.njit(**KERNEL)
+def behind_and_front(
+    receiver: np.ndarray, payload: np.ndarray, intensities: np.ndarray, n_robots: int, back_sensors: tuple
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per robot, the payload of the strongest event (largest summed intensity; the later event of
+    a tie) from behind, with a non-zero intensity on one of `back_sensors`, and of the strongest
+    from the front, any other; 0 where none, (N,) each."""
+    payloads = np.zeros((2, n_robots), dtype=np.int64)
+    strongest = np.full((2, n_robots), -1.0)
+    for e in range(len(receiver)):
+        side = 1
+        for k in back_sensors:
+            if intensities[e, k] > 0:
+                side = 0
+        # Integers of at most 4600: the sum is exact in any order.
+        strength = 0.0
+        for k in range(N_SENSORS):
+            strength += intensities[e, k]
+        r = receiver[e]
+        if strength >= strongest[side, r]:
+            strongest[side, r], payloads[side, r] = strength, payload[e]
+    return payloads[0], payloads[1]
+
+
 @numba.njit(**KERNEL)
 def _candidates(
     points: np.ndarray,
@@ -107,8 +150,9 @@ def _candidates(
     other sensor when it lies ahead) and its length: (T, 3) ints and (T, 5) floats.
 
     A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
-    the sender (the culls), both within range, and a conservative test on the tangents (with a
-    margin far above rounding) passes; the rest have weight 0.
+    the sender (the culls), both within range, a conservative test on the tangents (with a
+    margin far above rounding) passes and the line is not certainly occluded (`_occluded`); the
+    rest have weight 0.
     """
     n_pairs = len(sender)
     half = n_pairs // 2
@@ -139,13 +183,10 @@ def _candidates(
                 rx, ry = axes[j, r, 0], axes[j, r, 1]
                 emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
                 recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
+                if not (abs(emit_y) <= _EMIT_TAN * emit_x and abs(recv_y) <= _RECV_TAN * recv_x):
+                    continue
                 d = np.sqrt(vx * vx + vy * vy)
-                if (
-                    abs(emit_y) <= _EMIT_TAN * emit_x
-                    and abs(recv_y) <= _RECV_TAN * recv_x
-                    and d <= COMM_RANGE_CM
-                    and d <= longest
-                ):
+                if d <= COMM_RANGE_CM and d <= longest and not _occluded(ray_distances, i, e, emit_x, emit_y, d):
                     index[t, 0], index[t, 1], index[t, 2] = p, e, r
                     line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
                     t += 1
@@ -165,33 +206,64 @@ def _receive(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sum the slice weights of the triples per (pair, receiving sensor) and keep the pairs heard on
     at least one sensor, sorted by receiver, then sender. `angular` holds each triple's angular
-    weight, or nothing for weights of 1."""
-    n_pairs = len(sender)
-    s = np.zeros((n_pairs, N_SENSORS))
-    reached = np.zeros(n_pairs, dtype=np.bool_)
-    for t in range(len(index)):
-        p, e, r = index[t, 0], index[t, 1], index[t, 2]
-        count = 0.0
-        for k in range(N_SLICES):
-            if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d[t] <= slice_radius(ray_distances, sender[p], e, k):
-                count += 1.0
-        weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d[t] <= COMM_RANGE_CM else 0.0
-        if len(angular):
-            weight = weight * angular[t]
-        # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
-        gap = max(d[t] - COMM_D_OFFSET_CM, 1e-9)
-        s[p, r] += weight / (gap * gap)
-        reached[p] |= weight > 0
-    heard = np.zeros(n_pairs, dtype=np.bool_)
-    intensities = np.zeros((n_pairs, N_SENSORS))
-    for p in range(n_pairs):
-        if reached[p]:
-            for r in range(N_SENSORS):
-                intensities[p, r] = intensity(s[p, r])
-                heard[p] |= intensities[p, r] > 0
-    pairs = np.flatnonzero(heard)
-    pairs = pairs[np.argsort(receiver[pairs] * len(ray_distances) + sender[pairs], kind="mergesort")]
-    return receiver[pairs], sender[pairs], intensities[pairs]
+    weight, or nothing for weights of 1. The triples come grouped by pair (`_candidates`), so
+    each pair's sums are made and read before the next pair's."""
+    n_triples = len(index)
+    heard = np.empty(n_triples, dtype=np.intp)
+    heard_intensities = np.zeros((n_triples, N_SENSORS))
+    s = np.empty(N_SENSORS)
+    h = 0
+    t = 0
+    while t < n_triples:
+        p = index[t, 0]
+        s[:] = 0.0
+        reached = False
+        while t < n_triples and index[t, 0] == p:
+            e, r = index[t, 1], index[t, 2]
+            count = 0.0
+            for k in range(N_SLICES):
+                if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d[t] <= slice_radius(ray_distances, sender[p], e, k):
+                    count += 1.0
+            weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d[t] <= COMM_RANGE_CM else 0.0
+            if len(angular):
+                weight = weight * angular[t]
+            # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
+            gap = max(d[t] - COMM_D_OFFSET_CM, 1e-9)
+            s[r] += weight / (gap * gap)
+            reached |= weight > 0
+            t += 1
+        if not reached:
+            continue
+        any_heard = False
+        for r in range(N_SENSORS):
+            if s[r] > 0:  # nothing received reads 0, as it is
+                heard_intensities[h, r] = intensity(s[r])
+                any_heard |= heard_intensities[h, r] > 0
+        if any_heard:
+            heard[h] = p
+            h += 1
+        else:
+            heard_intensities[h] = 0.0
+    # Sorted by receiver (a counting sort), then sender (insertion: a robot hears few others).
+    n = len(ray_distances)
+    start = np.zeros(n + 1, dtype=np.intp)
+    for q in range(h):
+        start[receiver[heard[q]] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    rows = np.empty(h, dtype=np.intp)
+    for q in range(h):
+        p = heard[q]
+        r = receiver[p]
+        slot = fill[r]
+        fill[r] += 1
+        while slot > start[r] and sender[heard[rows[slot - 1]]] > sender[p]:
+            rows[slot] = rows[slot - 1]
+            slot -= 1
+        rows[slot] = q
+    pairs = heard[rows]
+    return receiver[pairs], sender[pairs], heard_intensities[rows]
 
 
 def transmit(
