@@ -31,8 +31,6 @@ HULL_CM = np.array(
 HULL_BOUNDING_RADIUS_CM = float(np.hypot(HULL_CM[:, 0], HULL_CM[:, 1]).max())
 #: Centre spacing at which two robots in a row with the same heading touch (cm).
 ROBOT_LENGTH_CM = 11.0
-#: Relative mass; all robots are equal.
-MASS = 200.0
 
 WHEEL_DISTANCE_CM = 9.4
 MAX_WHEEL_SPEED_CM_S = 16.6
