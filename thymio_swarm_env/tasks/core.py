@@ -202,6 +202,15 @@ class RowsCore:
         self.flat = np.where(self.mask, offsets[:, None] + self._slots[None, :], 0)
         self.robots = self.flat[self.mask]
         self.agent_robots = self.flat[:, 1:-1][self.agent_mask]
+        self._dense = bool(self.mask.all())
+
+    def _per_slot(self, values: np.ndarray) -> np.ndarray:
+        """A new (B, M, ...) array over the slots of `values` (N, ...) over the world's robots."""
+        if self._dense:
+            # Every row full: the slots are the world's robots in order, and copying them whole is
+            # several times cheaper than gathering them through `flat`.
+            return values.reshape(self.flat.shape + values.shape[1:]).copy()
+        return values[self.flat]
 
     def positions(self) -> np.ndarray:
         """(B, M, 2) positions in each row's own frame (the row on the x-axis), 0 for padding
@@ -212,7 +221,7 @@ class RowsCore:
         # world publishes new (read-only) arrays whenever a pose changes, and `_layout` a new
         # `flat`, so the two arrays themselves say whether the cache holds.
         if cached is None or cached[0] is not w.positions or cached[1] is not self.flat:
-            pos = w.positions[self.flat] - np.stack([np.zeros_like(self._row_y), self._row_y], axis=-1)[:, None, :]
+            pos = self._per_slot(w.positions) - np.stack([np.zeros_like(self._row_y), self._row_y], axis=-1)[:, None, :]
             pos[~self.mask] = 0.0
             pos.flags.writeable = False
             cached = self._positions = (w.positions, self.flat, pos)
@@ -220,7 +229,7 @@ class RowsCore:
 
     def angles(self) -> np.ndarray:
         """(B, M) headings wrapped to [-pi, pi), 0 for padding."""
-        a = (self.world.angles[self.flat] + np.pi) % (2 * np.pi) - np.pi
+        a = (self._per_slot(self.world.angles) + np.pi) % (2 * np.pi) - np.pi
         return np.where(self.mask, a, 0.0)
 
     # ------------------------------------------------------------------ reset
@@ -385,11 +394,10 @@ class RowsCore:
     def _observe(self, rows: np.ndarray) -> None:
         """Read the sensing of `rows` (B,) bool from the world (all rows after a step)."""
         w = self.world
-        f = self.flat
         pad = ~self.mask
         behind, front = w.received_messages()
-        prox, comm = w.prox_values[f], w.prox_comm[f]
-        messages = np.stack([behind[f], front[f]], axis=-1)
+        prox, comm = self._per_slot(w.prox_values), self._per_slot(w.prox_comm)
+        messages = np.stack([self._per_slot(behind), self._per_slot(front)], axis=-1)
         x = self.positions()[..., 0]
         distances = np.where(self.mask, np.abs(x - self.goals), 0.0)
         for a in (prox, comm, messages):
@@ -412,10 +420,16 @@ class RowsCore:
             "goals": self.goals,
             "goal_colours": self.goal_colours,
             "colours": np.where(self.mask, self.colours, 0),
-            "messages": np.where(self.mask, self.world.comm_tx[self.flat], 0),
+            "messages": np.where(self.mask, self._per_slot(self.world.comm_tx), 0),
             "present": self.mask,
         }
-        return np.concatenate([np.asarray(fields[name], dtype=np.float32).reshape(b, m * w) for name, w, _, _ in STATE_FIELDS], axis=1)
+        # Each field cast straight into its columns: no float32 temporaries to concatenate.
+        out = np.empty((b, STATE_WIDTH * m), dtype=np.float32)
+        start = 0
+        for name, w, _, _ in STATE_FIELDS:
+            out[:, start : start + w * m] = np.reshape(fields[name], (b, m * w))
+            start += w * m
+        return out
 
     @staticmethod
     def state_bounds(n_max: int) -> tuple[np.ndarray, np.ndarray]:
