@@ -305,18 +305,18 @@ class ThymioVecEnv(EnvBase):
         group = {"observation": observation, "info": info}
         if self.variable:
             group["mask"] = torch.from_numpy(present.copy())
-        terminated = torch.from_numpy(core.terminated.copy()).reshape(b, 1)
-        truncated = torch.from_numpy(core.truncated.copy()).reshape(b, 1)
+        # The flags in numpy, whose small operations cost a fraction of torch's; each is a new array.
+        terminated, truncated = core.terminated[:, None], core.truncated[:, None]
         done = terminated | truncated
-        absent = torch.from_numpy(~present).reshape(b, a, 1)
+        absent = ~present[..., None]
         # Agents absent from a row (masked) count as done, as in torchrl's PettingZooWrapper.
-        group["terminated"] = terminated[:, None, :].expand(b, a, 1) | absent
-        group["truncated"] = truncated[:, None, :].expand(b, a, 1) | absent
-        group["done"] = done[:, None, :].expand(b, a, 1) | absent
+        for key, flag in (("terminated", terminated), ("truncated", truncated), ("done", done)):
+            group[key] = torch.from_numpy(flag[:, None] | absent)
         if with_reward:
             group["reward"] = as_f(core.rewards[:, agents, None])
         out = TensorDict(
-            {GROUP: TensorDict(group, batch_size=(b, a)), "state": as_f(core.state()), "done": done, "terminated": terminated, "truncated": truncated},
+            {GROUP: TensorDict(group, batch_size=(b, a)), "state": torch.from_numpy(core.state()), "done": torch.from_numpy(done),
+             "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
             batch_size=(b,),
         )
         if self.record_robots:
