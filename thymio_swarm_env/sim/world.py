@@ -592,14 +592,16 @@ class World:
         """Put the pymunk bodies of robots `whole` at the robots' poses and those of robots
         `position` at their positions (their headings are up to date), hulls included."""
         bodies, shapes = self._body_ptrs, self._shape_ptrs
+        # Bound once: some 650 bodies a step go through these calls.
+        set_angle, set_position, cache_bb = _cp.cpBodySetAngle, _cp.cpBodySetPosition, _cp.cpShapeCacheBB
         angles, positions = self.angles[whole].tolist(), self.positions[whole].tolist()
         for i, angle, xy in zip(whole.tolist(), angles, positions):
-            _cp.cpBodySetAngle(bodies[i], angle)
-            _cp.cpBodySetPosition(bodies[i], xy)
-            _cp.cpShapeCacheBB(shapes[i])
+            set_angle(bodies[i], angle)
+            set_position(bodies[i], xy)
+            cache_bb(shapes[i])
         for i, xy in zip(position.tolist(), self.positions[position].tolist()):
-            _cp.cpBodySetPosition(bodies[i], xy)
-            _cp.cpShapeCacheBB(shapes[i])
+            set_position(bodies[i], xy)
+            cache_bb(shapes[i])
 
     def _pair_contacts(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The contact count (K,) and the contacts (K, 4, see `_contact_rows`) of robot pairs (K, 2)."""
