@@ -12,6 +12,7 @@ from pathlib import Path
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torch.nn import functional as F
 
 from .features import INPUTS, MESSAGE_SCALE, sensing
 from .files import torch_bytes, write_atomic
@@ -61,10 +62,13 @@ class _RowRecurrentNet(nn.Module):
     def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
-    def cell(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """One step for every robot: (output 0 (..., M), message in (0, 1) (..., M))."""
-        out = self.net(self.cell_inputs(sensing, incoming))
-        return self.output(out[..., 0]), torch.sigmoid(out[..., 1])
+    def cell(
+        self, sensing: torch.Tensor | None, incoming: torch.Tensor, net: nn.Module | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step for every robot: (output 0 (..., M), message in (0, 1) (..., M)); `net` stands in
+        for `self.net` (the unroll passes it prepared once for all its steps)."""
+        raw, message = (self.net if net is None else net)(self.cell_inputs(sensing, incoming)).unbind(-1)
+        return self.output(raw), torch.sigmoid(message)
 
     def output(self, raw: torch.Tensor) -> torch.Tensor:
         return raw
@@ -72,10 +76,8 @@ class _RowRecurrentNet(nn.Module):
     @staticmethod
     def neighbours(messages: torch.Tensor) -> torch.Tensor:
         """(..., M) messages sent -> (..., M, 2) received from behind (i - 1) and front (i + 1), 0 past the row."""
-        zero = torch.zeros_like(messages[..., :1])
-        behind = torch.cat([zero, messages[..., :-1]], dim=-1)
-        front = torch.cat([messages[..., 1:], zero], dim=-1)
-        return torch.stack([behind, front], dim=-1)
+        padded = F.pad(messages, (1, 1))
+        return torch.stack([padded[..., :-2], padded[..., 2:]], dim=-1)
 
     def unroll(
         self,
@@ -99,18 +101,42 @@ class _RowRecurrentNet(nn.Module):
             (outputs, messages), each (B, L, M): output 0 and the message sent at every step
             (0 outside the agents).
         """
-        messages = torch.rand(inner.shape, generator=generator) * inner
+        net = _Unrolled(self.net)
+        mask = inner.float()
+        messages = torch.rand(inner.shape, generator=generator) * mask
         if quantise:
             messages = quantise_straight_through(messages)
+        inputs = [None] * steps if sensing is None else sensing.unbind(1)
         outputs, sent = [], []
         for t in range(steps):
-            out, messages = self.cell(None if sensing is None else sensing[:, t], self.neighbours(messages))
-            messages = messages * inner
+            out, messages = self.cell(inputs[t], self.neighbours(messages), net)
+            messages = messages * mask
             if quantise:
                 messages = quantise_straight_through(messages)
-            outputs.append(out * inner)
+            outputs.append(out)
             sent.append(messages)
-        return torch.stack(outputs, dim=1), torch.stack(sent, dim=1)
+        # Masked once for all steps: output t feeds nothing later, so the mask can wait.
+        return torch.stack(outputs, dim=1) * mask[:, None], torch.stack(sent, dim=1)
+
+
+class _Unrolled:
+    """`net` (Linear and elementwise layers) applied to (..., F) as one (rows x robots, F) matrix,
+    with each weight transposed once for a whole unroll.
+
+    This is the arithmetic of nn.Linear on a contiguous input (the addmm of the flattened rows), so
+    the results and gradients are the same bit for bit; for layers this small the per-step
+    transposes and reshapes it skips cost about a third of a training step.
+    """
+
+    def __init__(self, net: nn.Sequential) -> None:
+        self.layers = [(m.bias, m.weight.t()) if isinstance(m, nn.Linear) else m for m in net]
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        shape = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        for layer in self.layers:
+            x = torch.addmm(layer[0], x, layer[1]) if isinstance(layer, tuple) else layer(x)
+        return x.view(*shape, x.shape[-1])
 
 
 class CommunicationNet(_RowRecurrentNet):
@@ -235,8 +261,12 @@ def quantise(message: torch.Tensor) -> torch.Tensor:
 
 def quantise_straight_through(message: torch.Tensor) -> torch.Tensor:
     """The message as the receiver reads it, payload / 1024, with the gradient of the identity."""
-    received = quantise(message).to(message.dtype) / MESSAGE_SCALE
-    return message + (received - message).detach()
+    # Equal to quantise(message) / 1024 bit for bit: floor and the int conversion differ only below
+    # 0, which the clamp sends to 0 either way. Staying in float saves two casts per unrolled step,
+    # and no_grad keeps the rounding out of the backward graph.
+    with torch.no_grad():
+        step = torch.floor(message * MESSAGE_SCALE).clamp_(0, 2047) / MESSAGE_SCALE - message
+    return message + step
 
 
 class _Deployed(nn.Module):

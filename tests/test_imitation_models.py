@@ -189,3 +189,28 @@ def test_straight_through_quantisation_is_the_payload_with_identity_gradient():
     assert q.tolist() == pytest.approx([0.0, 0.0, 307 / 1024, 1023 / 1024])
     q.sum().backward()
     assert m.grad.tolist() == [1.0, 1.0, 1.0, 1.0]
+
+
+def test_unrolled_mlp_matches_the_modules_bit_for_bit():
+    from imitation.models import _Unrolled
+
+    torch.manual_seed(0)
+    model = CommunicationNet("all_sensors")
+    x = torch.randn(4, 7, 16, requires_grad=True)
+    expected = model.net(x)
+    (expected**2).sum().backward()
+    grads = [p.grad.clone() for p in model.parameters()] + [x.grad.clone()]
+    model.zero_grad()
+    x.grad = None
+    got = _Unrolled(model.net)(x)
+    (got**2).sum().backward()
+    assert torch.equal(got, expected)
+    assert all(torch.equal(a, b) for a, b in zip([p.grad for p in model.parameters()] + [x.grad], grads))
+
+
+def test_straight_through_quantisation_reads_exactly_the_payload_everywhere():
+    from imitation.models import quantise, quantise_straight_through
+
+    m = torch.cat([torch.rand(100_000), torch.linspace(-3, 3, 10_001), torch.arange(1025) / 1024])
+    m = torch.cat([m, torch.nextafter(m, torch.tensor(9.0)), torch.nextafter(m, torch.tensor(-9.0))])
+    assert torch.equal(quantise_straight_through(m), quantise(m).float() / 1024)
