@@ -179,6 +179,13 @@ def _as_json(value: object) -> object:
 Runner = Callable[..., dict[tuple[str, int], dict]]
 
 
+def _expected_cost(name: str) -> tuple:
+    """A sort key, longest first: the communication networks train longest, then the colour ones;
+    the scaling studies and the longer rows add to both training and evaluation."""
+    exp = EXPERIMENTS[name]
+    return ({"communication": 0, "colour": 1}.get(exp.model, 2), name not in SCALING, -exp.rows.n_max)
+
+
 def run_local(
     todo: list[tuple[str, int]], preset: Preset, where: dict[int, Path], *, jobs: int | None, progress: bool
 ) -> dict[tuple[str, int], dict]:
@@ -197,8 +204,10 @@ def run_local(
             done = pool.map(collect_dataset, [c for c, _ in configs], [w for _, w in configs])
             for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
                 pass
+            # Longest first, so that the grid does not end on one long job beside idle workers.
             futures = {
-                pool.submit(run_experiment, n, preset, where[s], seed=s, progress=False): (n, s) for n, s in todo
+                pool.submit(run_experiment, n, preset, where[s], seed=s, progress=False): (n, s)
+                for n, s in sorted(todo, key=lambda job: _expected_cost(job[0]))
             }
             for future in tqdm(
                 as_completed(futures),
