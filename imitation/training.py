@@ -18,15 +18,12 @@ import csv
 import io
 import json
 import time
-import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
-from torchrl.objectives import BCLoss
 from tqdm.auto import tqdm
 
 from thymio_swarm_env import __version__
@@ -214,29 +211,24 @@ def sequence_loss(
 
 
 class _Objective:
-    """The loss of one network: torchrl's BCLoss for the distributed network, the masked sequence loss otherwise."""
+    """The loss of one network: the mean squared error on the expert's speed for the distributed
+    network, the masked sequence loss otherwise.
+
+    The distributed loss is torchrl's BCLoss(loss_function="mse") written out (the same mean of
+    F.mse_loss, so the same bits): BCLoss swaps the parameters into the actor and copies the batch
+    at every call, which costs more than the network itself and made it a third slower to train.
+    """
 
     def __init__(self, model: torch.nn.Module, quantise: bool = False) -> None:
         self.model = model
         self.quantise = quantise
-        with warnings.catch_warnings():
-            # torchrl warns about a target-network attribute that behavioural cloning has no use for.
-            warnings.simplefilter("ignore", UserWarning)
-            # BCLoss reads the expert's action, then lets the actor overwrite "action" with its prediction.
-            self.bc = (
-                BCLoss(
-                    TensorDictModule(model, in_keys=["observation"], out_keys=["action"]), loss_function="mse"
-                )
-                if model.kind == "distributed"
-                else None
-            )
 
     def parameters(self):
-        return (self.bc if self.bc is not None else self.model).parameters()
+        return self.model.parameters()
 
     def __call__(self, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
-        if self.bc is not None:
-            return self.bc(batch)["loss_bc"]
+        if self.model.kind == "distributed":
+            return F.mse_loss(self.model(batch["observation"]), batch["action"], reduction="none").mean()
         return sequence_loss(self.model, batch, generator, self.quantise)
 
 
