@@ -140,3 +140,28 @@ def test_honest_and_original_distance_statistics():
     assert original["p50"] == pytest.approx([3.0, 2.025, 4.0])  # the finished run has left
     with pytest.raises(ValueError, match="statistic must be"):
         distance_over_time(td, "median")
+
+
+def test_distributed_loss_and_gradients_are_torchrls_bc_loss_bit_for_bit():
+    import warnings
+
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+    from torchrl.objectives import BCLoss
+
+    from imitation.training import _Objective
+
+    torch.manual_seed(0)
+    model = make_model("distributed", "all_sensors")
+    batch = TensorDict({"observation": torch.randn(100, 14), "action": torch.randn(100) * 10}, batch_size=[100])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        bc = BCLoss(TensorDictModule(model, in_keys=["observation"], out_keys=["action"]), loss_function="mse")
+    expected = bc(batch.clone())["loss_bc"]
+    expected.backward()
+    grads = [p.grad.clone() for p in model.parameters()]
+    model.zero_grad()
+    got = _Objective(model)(batch.clone(), None)
+    got.backward()
+    assert torch.equal(got, expected)
+    assert all(torch.equal(p.grad, g) for p, g in zip(model.parameters(), grads))
