@@ -3,8 +3,10 @@
 Times a few epochs of each network with the thesis's hyper-parameters on the thesis's data (runs
 recorded until solved), on 2-step windows (`thesis`) and over whole runs (`thesis-bptt`), and
 extrapolates to the thesis's epoch counts (the original code needed about 20 minutes for the 500
-epochs of one communication network on this kind of machine), and times the `fast` preset's
-communication and colour training in full, on its whole-episode data.
+epochs of one communication network on this kind of machine), the same for `thesis-fixed` (the
+`thesis-bptt` hyper-parameters on whole-episode data, the longest training of the grid), and times
+the `fast` preset's communication and colour training in full, on its whole-episode data. Each row
+gives the CPU time of the process (what a shared machine does not inflate much) and the wall time.
 
     python benchmarks/train_speed.py            # about 2 minutes
     python benchmarks/train_speed.py --epochs 10
@@ -43,26 +45,30 @@ def main() -> None:
         datasets = {(task, full): load_dataset(collect(DatasetConfig(task, rows, runs=1000, seed=0, stop_when_done=False if full else None),
                                                        root, progress=False))
                     for task in ("distribute", "colour") for full in (False, True)}  # fmt: skip
-        # (preset, network, input): the thesis's networks, the same unrolled over whole runs, and fast's.
-        jobs = [("thesis", "distributed", "prox_values"), ("thesis", "communication", "prox_values"),
-                ("thesis", "colour", "messages"), ("thesis-bptt", "communication", "prox_values"),
-                ("thesis-bptt", "colour", "messages"), ("fast", "communication", "prox_values"),
-                ("fast", "colour", "messages")]  # fmt: skip
-        for preset, model, input_name in jobs:
+        # (grid preset, training preset, network, input): the thesis's networks, the same unrolled
+        # over whole runs, on the thesis's data and on whole episodes (thesis-fixed), and fast's.
+        jobs = [("thesis", "thesis", "distributed", "prox_values"), ("thesis", "thesis", "communication", "prox_values"),
+                ("thesis", "thesis", "colour", "messages"), ("thesis-bptt", "thesis-bptt", "communication", "prox_values"),
+                ("thesis-bptt", "thesis-bptt", "colour", "messages"),
+                ("thesis-fixed", "thesis-bptt", "communication", "prox_values"),
+                ("fast", "fast", "communication", "prox_values"), ("fast", "fast", "colour", "messages")]  # fmt: skip
+        for grid_preset, preset, model, input_name in jobs:
             full_epochs = PRESETS[preset][model]["epochs"]
             epochs = min(args.epochs, full_epochs) if preset.startswith("thesis") else full_epochs
             config = TrainConfig.preset(preset, model, input_name, epochs=epochs)
-            dataset = datasets[config.task, preset == "fast"]
-            start = time.perf_counter()
-            result = train(dataset, config, Path(root) / f"{preset}_{model}", progress=False)
-            seconds = time.perf_counter() - start
+            dataset = datasets[config.task, grid_preset in ("fast", "thesis-fixed")]
+            start, cpu_start = time.perf_counter(), time.process_time()
+            result = train(dataset, config, Path(root) / f"{grid_preset}_{model}", progress=False)
+            seconds, cpu = time.perf_counter() - start, time.process_time() - cpu_start
             unroll = "whole runs" if config.unroll is None else f"{config.unroll} steps"
-            row = {"preset": preset, "model": model, "unroll": unroll if model != "distributed" else None,
+            row = {"preset": grid_preset, "model": model, "unroll": unroll if model != "distributed" else None,
                    "epochs_timed": epochs, "seconds": seconds, "seconds_for_preset": seconds / epochs * full_epochs,
+                   "cpu_seconds": cpu, "cpu_seconds_for_preset": cpu / epochs * full_epochs,
                    "preset_epochs": full_epochs, "best_val_loss": result.best_val_loss}  # fmt: skip
             results.append(row)
             label = f"{model} ({unroll})" if model != "distributed" else model
-            print(f"{preset:<12}{label:<30}{epochs:>4} epochs {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
+            print(f"{grid_preset:<13}{label:<30}{epochs:>4} epochs: CPU {cpu:7.1f} s -> {row['cpu_seconds_for_preset']:7.1f} s, "
+                  f"wall {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
                   f"val loss {result.best_val_loss:.4g}")  # fmt: skip
     print(write_results(results, name="train_speed"))
 
