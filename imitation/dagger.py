@@ -24,7 +24,7 @@ Outputs, under `out`::
                              also holds "dagger": round, beta, seed, the policy that visited the
                              states (model file and its SHA-256) and the demonstrations it joins
     round_<k>/model/         the model trained on the demonstrations and rounds 1 ... k
-    dagger.json              the configuration and every round's figures
+    dagger.json              the configuration, the package version and every round's figures
 
 A round's data is collected in chunks written atomically into `round_<k>/dataset.partial/` under a
 lock, and assembled into place at the end; training resumes from its checkpoint. So a run that is
@@ -46,6 +46,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 
+from thymio_swarm_env import __version__
 from thymio_swarm_env.envs.torchrl import GROUP, ThymioVecEnv
 
 from .collect import _lock, _record
@@ -312,10 +313,12 @@ class AggregatedDataset:
 
 @dataclass
 class DaggerResult:
-    """What a DAgger run produced: the final model, and per round its training result and data."""
+    """What a DAgger run produced: the final model, per round its training result and data, and
+    the last round's training result in full (its history of losses)."""
 
     model_path: Path
     rounds: list[dict]
+    last: TrainResult
 
 
 def dagger(
@@ -350,8 +353,9 @@ def dagger(
         result = _train_round(AggregatedDataset(parts), config, out_dir / f"round_{k}" / "model", progress)
         rounds.append(_summary(k, b, ds, result))
         write_atomic(out_dir / "dagger.json", json.dumps({"train": asdict(config), "dagger": asdict(dagger_config),
-                                                           "demonstrations": demos.meta["name"], "rounds": rounds}, indent=1))  # fmt: skip
-    return DaggerResult(result.model_path, rounds)
+                                                           "demonstrations": demos.meta["name"], "package_version": __version__,
+                                                           "rounds": rounds}, indent=1))  # fmt: skip
+    return DaggerResult(result.model_path, rounds, result)
 
 
 def _train_round(

@@ -21,9 +21,17 @@ MODEL_FORMAT_VERSION = 1
 HIDDEN = 10
 
 
-def _mlp(n_in: int, n_out: int) -> nn.Sequential:
+def check_hidden(hidden: int) -> int:
+    """`hidden` if it is a width of the hidden layers: an integer in 1 ... 1024."""
+    if isinstance(hidden, bool) or not isinstance(hidden, int) or not 1 <= hidden <= 1024:
+        raise ValueError(f"hidden must be an integer in 1 ... 1024 (the thesis's is {HIDDEN}), got {hidden!r}")
+    return hidden
+
+
+def _mlp(n_in: int, n_out: int, hidden: int = HIDDEN) -> nn.Sequential:
+    check_hidden(hidden)
     return nn.Sequential(
-        nn.Linear(n_in, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, HIDDEN), nn.Tanh(), nn.Linear(HIDDEN, n_out)
+        nn.Linear(n_in, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, n_out)
     )
 
 
@@ -42,10 +50,11 @@ class DistributedNet(nn.Module):
 
     kind = "distributed"
 
-    def __init__(self, input_name: str = "all_sensors") -> None:
+    def __init__(self, input_name: str = "all_sensors", hidden: int = HIDDEN) -> None:
         super().__init__()
         self.input_name = input_name
-        self.net = _mlp(input_size(input_name), 1)
+        self.hidden = hidden
+        self.net = _mlp(input_size(input_name), 1, hidden)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x).squeeze(-1)
@@ -121,10 +130,11 @@ class CommunicationNet(_RowRecurrentNet):
 
     kind = "communication"
 
-    def __init__(self, input_name: str = "all_sensors") -> None:
+    def __init__(self, input_name: str = "all_sensors", hidden: int = HIDDEN) -> None:
         super().__init__()
         self.input_name = input_name
-        self.net = _mlp(input_size(input_name) + 2, 2)
+        self.hidden = hidden
+        self.net = _mlp(input_size(input_name) + 2, 2, hidden)
 
     def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
         return torch.cat([sensing, incoming], dim=-1)
@@ -139,13 +149,14 @@ class ColourNet(_RowRecurrentNet):
     kind = "colour"
     input_name = "messages"
 
-    def __init__(self, input_name: str = "messages") -> None:
+    def __init__(self, input_name: str = "messages", hidden: int = HIDDEN) -> None:
         super().__init__()
         if input_name != "messages":
             raise ValueError(
                 f"the colour network reads only the messages; input must be 'messages', got {input_name!r}"
             )
-        self.net = _mlp(2, 2)
+        self.hidden = hidden
+        self.net = _mlp(2, 2, hidden)
 
     def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
         return incoming
@@ -161,20 +172,24 @@ NETWORKS: dict[str, type[nn.Module]] = {
 }
 
 
-def make_model(kind: str, input_name: str) -> nn.Module:
-    """A fresh network of `kind` ("distributed", "communication" or "colour") reading `input_name`."""
+def make_model(kind: str, input_name: str, hidden: int = HIDDEN) -> nn.Module:
+    """A fresh network of `kind` ("distributed", "communication" or "colour") reading `input_name`,
+    with `hidden` units in each of its two hidden layers (the thesis's 10 by default)."""
     if kind not in NETWORKS:
         raise ValueError(f"model must be one of {MODEL_KINDS}, got {kind!r}")
-    return NETWORKS[kind](input_name)
+    return NETWORKS[kind](input_name, hidden)
 
 
 def save_model(model: nn.Module, path: str | Path, extra: dict | None = None) -> None:
-    """Save weights with the network's kind and input, atomically (temporary file, then rename)."""
+    """Save weights with the network's kind, input and (if not the thesis's) hidden width,
+    atomically (temporary file, then rename)."""
     payload = {
         "format_version": MODEL_FORMAT_VERSION,
         "kind": model.kind,
         "input": model.input_name,
         "state_dict": model.state_dict(),
+        # Only a width other than the thesis's is written, so that a thesis network's file stays as it was.
+        **({"hidden": model.hidden} if model.hidden != HIDDEN else {}),
         **(extra or {}),
     }
     write_atomic(path, torch_bytes(payload))
@@ -197,7 +212,7 @@ def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
     if kind is not None and payload["kind"] != kind:
         raise ValueError(f"{path} holds a {payload['kind']!r} network, expected {kind!r}")
     try:
-        model = make_model(payload["kind"], payload["input"])
+        model = make_model(payload["kind"], payload["input"], payload.get("hidden", HIDDEN))
     except ValueError as err:
         raise ValueError(f"{path} names no network of this package: {err}") from None
     mismatch = state_dict_mismatch(model, payload["state_dict"])

@@ -165,11 +165,16 @@ def wrong_colours(stats: dict[str, tuple[list[float], list[float]]], path: Path)
 
 
 def scaling(s: dict, task: str, path: Path) -> None:
-    """Final figure of the model and the manual controller against N."""
+    """Final figure of the model and the manual controller against N; dashed, after the longer runs
+    of the scaling study where it has them (`at_steps`)."""
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    series = {k: v for k, v in s.items() if k not in ("n", "metric")}
+    series = {k: v for k, v in s.items() if k != "n" and isinstance(v, list)}
     for name, values in series.items():
         ax.plot(s["n"], values, "o-", label=name)
+    for steps, by_name in list(s.get("at_steps", {}).items())[1:]:
+        for name, values in by_name.items():
+            series[f"{name} after {steps} steps"] = values
+            ax.plot(s["n"], values, "o--", label=f"{name}, {steps} steps")
     ax.set(xlabel="N", ylabel=s["metric"], title=f"scaling, task {task}")
     ax.legend()
     _save(fig, path, {"n": s["n"], **series})

@@ -34,7 +34,7 @@ from thymio_swarm_env import __version__
 from .dataset import Dataset
 from .features import INPUTS, sensing
 from .files import torch_bytes, write_atomic
-from .models import MODEL_KINDS, make_model, save_model, state_dict_mismatch
+from .models import HIDDEN, MODEL_KINDS, check_hidden, make_model, save_model, state_dict_mismatch
 
 #: Hyper-parameters per preset and network. "thesis" is docs/networks.md#training-settings exactly, with the thesis's
 #: 2-step windows. A 2-step window trains the first update from random messages and one update from
@@ -64,6 +64,13 @@ PRESETS: dict[str, dict[str, dict]] = {
         "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
     },
+    # `fast`'s settings; the `beyond` grid preset adds DAgger and long rows around them
+    # (docs/reproduction.md#the-beyond-preset).
+    "beyond": {
+        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
+        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
+    },
     "quick": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
         "communication": {"lr": 0.01, "batch_size": 100, "epochs": 40, "quantise": True},
@@ -86,6 +93,7 @@ class TrainConfig:
             1); None unrolls over whole runs.
         quantise: quantise the messages in training as the robots do (int(m * 1024) / 1024, with a
             straight-through gradient). The thesis trained on exact messages.
+        hidden: units in each of the two hidden layers (the thesis's 10).
     """
 
     model: str
@@ -96,6 +104,7 @@ class TrainConfig:
     seed: int = 0
     unroll: int | None = 2
     quantise: bool = False
+    hidden: int = HIDDEN
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -113,6 +122,16 @@ class TrainConfig:
             raise ValueError(f"lr must be a number in (0, 10), got {self.lr!r}")
         if self.unroll is not None and (not isinstance(self.unroll, int) or self.unroll < 1):
             raise ValueError(f"unroll must be an integer >= 1 or None (whole runs), got {self.unroll!r}")
+        check_hidden(self.hidden)
+
+    def record(self) -> dict:
+        """The configuration as training records it: every field, but `hidden` only where it is
+        not the thesis's width, so that the records (and resumes) of runs made before the option
+        existed stay valid."""
+        values = asdict(self)
+        if self.hidden == HIDDEN:
+            del values["hidden"]
+        return values
 
     @classmethod
     def preset(cls, preset: str, model: str, input: str, **overrides) -> TrainConfig:
@@ -326,7 +345,7 @@ def _train(
     out_dir = Path(out_dir)
     # A resume compares the configuration and the dataset only (see _load_checkpoint).
     record = {
-        "config": asdict(config),
+        "config": config.record(),
         "dataset": dataset.meta["name"],
         "dataset_checksum": dataset.meta["checksum_sha256"],
         "package_version": __version__,
@@ -336,7 +355,7 @@ def _train(
     ckpt = _load_checkpoint(ckpt_path, record) if resume else None
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    model = make_model(config.model, config.input)
+    model = make_model(config.model, config.input, config.hidden)
     objective = _Objective(model, config.quantise)
     # One fused kernel for all parameters: Adam's per-tensor loop costs a third of a training step of
     # these small networks (about 0.4 ms against 0.15 ms fused).

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 
 from thymio_swarm_env.tasks.rows import RowSpec
 
@@ -85,6 +85,17 @@ class Preset:
     `full_episodes` records "distribute" demonstrations for the whole episode instead of stopping
     once solved as the thesis did: the networks then also see the expert hold the goal, which the
     thesis's data never shows them. "R²" is always computed on the steps the thesis recorded.
+
+    The fields after `response_samples` go beyond the thesis's recipe (docs/reproduction.md#the-beyond-preset);
+    their defaults leave it as it is:
+
+    * `dagger_rounds` K > 0 trains every network by DAgger (`imitation.dagger`): K rounds of
+      `dagger_runs` closed-loop runs each, labelled by the omniscient expert, after behavioural cloning.
+    * `long_rows`: the scaling experiments (d18, c18, v9) also train a second network, on
+      demonstrations of these rows (N up to 50) with `long_steps` steps each, and run the scaling
+      study with it; their grid cell is still the network of the grid's rows.
+    * `scaling_steps`: the scaling study's figures after each of these numbers of steps (the first
+      is the one the tables give).
     """
 
     name: str
@@ -95,6 +106,42 @@ class Preset:
     scaling_runs: int
     full_episodes: bool = False
     response_samples: int = 100
+    dagger_rounds: int = 0
+    dagger_runs: int = 500
+    long_rows: RowSpec | None = None
+    long_steps: int = 40
+    scaling_steps: tuple[int, ...] = (40,)
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("dagger_rounds", 0, 99), ("dagger_runs", 3, None), ("long_steps", 2, None)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
+                allowed = f"{low} ... {high}" if high is not None else f">= {low}"
+                raise ValueError(f"{name} must be an integer {allowed}, got {value!r}")
+        steps = self.scaling_steps
+        if (
+            not isinstance(steps, tuple)
+            or not steps
+            or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in steps)
+            or list(steps) != sorted(set(steps))
+        ):
+            raise ValueError(f"scaling_steps must be a non-empty increasing tuple of integers >= 1, got {steps!r}")
+        if self.long_rows is not None and not isinstance(self.long_rows, RowSpec):
+            raise ValueError(f"long_rows must be a RowSpec or None, got {self.long_rows!r}")
+
+    def record(self) -> dict:
+        """The preset as results record it (and `finished` compares): the fields beyond the
+        thesis's recipe only where they are not at their defaults, so that a preset without them
+        records what it recorded before they existed, and its results stay reusable."""
+        values = asdict(self)
+        for f in fields(self):
+            if f.name in BEYOND_FIELDS and getattr(self, f.name) == f.default:
+                del values[f.name]
+        return values
+
+
+#: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
+BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "scaling_steps")
 
 
 PRESETS = {
@@ -107,6 +154,13 @@ PRESETS = {
     ),
     "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
     "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
+    # Beyond the thesis (docs/reproduction.md#the-beyond-preset): `fast` with DAgger for every
+    # network, and the scaling experiments also trained on rows of up to 50 robots.
+    "beyond": Preset(
+        "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
+        dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40,
+        scaling_steps=(40, 100, 200),
+    ),
 }
 
 
@@ -136,3 +190,14 @@ def dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig:
     """The demonstrations an experiment trains on."""
     stop = False if preset.full_episodes else None
     return DatasetConfig(exp.task, exp.rows, runs=preset.runs, seed=seed, stop_when_done=stop)
+
+
+def long_dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig | None:
+    """The long-row demonstrations of a scaling experiment's second network (`Preset.long_rows`),
+    or None where the preset has none or `exp` runs no scaling study."""
+    if preset.long_rows is None or exp.name not in SCALING:
+        return None
+    stop = False if preset.full_episodes else None
+    return DatasetConfig(
+        exp.task, preset.long_rows, runs=preset.runs, seed=seed, max_steps=preset.long_steps, stop_when_done=stop
+    )

@@ -8,32 +8,43 @@ import torch
 
 from thymio_swarm_env.tasks.rows import ROW_STRIDE_Y_CM, RowSpec
 
-from ..evaluation import closed_loop, distance_over_time_final, make_controller, wrong_colours
+from ..evaluation import closed_loop, make_controller, run_distance, wrong_colours
 from ..features import sensing
 from ..models import DistributedNet
 from .grid import VARIABLE_GAP, Experiment, Preset
 
 
 def scaling(exp: Experiment, model: torch.nn.Module, preset: Preset, seed: int) -> dict:
-    """Final closed-loop figures of the model and the manual controller for N = 5 ... 50 (gap 5 - 24)."""
+    """Closed-loop figures of the model and the manual controller for N = 5 ... 50 (gap 5 - 24)
+    after the preset's first number of `scaling_steps` (40, the grid's episode), and, with more
+    than one, after each of them under "at_steps" (one run of the longest, read at each)."""
+    steps = preset.scaling_steps
     out: dict = {"n": list(preset.scaling_ns)}
+    at: dict[int, dict[str, list[float]]] = {s: {} for s in steps}
     for name in (exp.model, "manual"):
         ctrl = make_controller(
             name, exp.task, model=model if name == exp.model else None, sensing="all_sensors"
         )
-        finals = []
+        figures: dict[int, list[float]] = {s: [] for s in steps}
         for n in preset.scaling_ns:
             rows = RowSpec(n, VARIABLE_GAP)
-            td = closed_loop(ctrl, exp.task, rows, preset.scaling_runs, seed)
+            td = closed_loop(ctrl, exp.task, rows, preset.scaling_runs, seed, max_steps=steps[-1])
             if exp.task == "distribute":
-                finals.append(float(np.median(distance_over_time_final(td))))
+                distance = run_distance(td)  # (runs, steps + 1): the state after step s is column s
+                for s in steps:
+                    figures[s].append(float(np.median(distance[:, s])))
             else:
-                wrong = wrong_colours(td)
-                finals.append(float((wrong[:, -1] / (n - 2)).mean()))
-        out[name] = finals
+                wrong = wrong_colours(td)  # (runs, steps): the colour shown at step s is column s - 1
+                for s in steps:
+                    figures[s].append(float((wrong[:, s - 1] / (n - 2)).mean()))
+        out[name] = figures[steps[0]]
+        for s in steps:
+            at[s][name] = figures[s]
     out["metric"] = (
         "final median distance (cm)" if exp.task == "distribute" else "final fraction of wrong colours"
     )
+    if len(steps) > 1:
+        out["at_steps"] = {str(s): at[s] for s in steps}
     return out
 
 

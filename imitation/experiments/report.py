@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict
 from pathlib import Path
 
 from thymio_swarm_env import __version__
@@ -332,7 +331,7 @@ def write_seeds_report(
         lines += [f"### {name}: {agg[name]['description']}", ""]
         lines += [f"![{name} {png.stem}]({folder}/{png.name})" for png in sorted((root / folder).glob("*.png"))]
         lines.append("")
-    record = {"preset": preset.name, "preset_config": asdict(preset), "package_version": __version__,
+    record = {"preset": preset.name, "preset_config": preset.record(), "package_version": __version__,
               "seeds": seeds, "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
               "experiments": agg, "pairs": claims}  # fmt: skip

@@ -23,7 +23,6 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -33,7 +32,8 @@ from thymio_swarm_env import __version__
 
 from .. import plots
 from ..collect import collect, die_with_parent
-from ..dataset import DatasetConfig, load_dataset
+from ..dagger import DaggerConfig, dagger
+from ..dataset import Dataset, DatasetConfig, load_dataset
 from ..evaluation import (
     auc,
     closed_loop,
@@ -46,9 +46,19 @@ from ..evaluation import (
     thesis_r2,
 )
 from ..files import write_atomic
-from ..models import load_model
-from ..training import TrainConfig, train
-from .grid import EXPERIMENTS, SCALING, Preset, check_seed, dataset_config, evaluation_seed, order, resolve
+from ..models import HIDDEN, load_model
+from ..training import TrainConfig, TrainResult, train
+from .grid import (
+    EXPERIMENTS,
+    SCALING,
+    Preset,
+    check_seed,
+    dataset_config,
+    evaluation_seed,
+    long_dataset_config,
+    order,
+    resolve,
+)
 from .probes import response_to_position, response_to_sensing, scaling
 from .report import write_report, write_seeds_report
 
@@ -67,7 +77,9 @@ def run_experiment(
     )
     t_collect = time.perf_counter() - t0
     config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
-    result = train(ds, config, out / "model", progress=progress)
+    t_train = time.perf_counter()
+    result = fit(ds, config, out / "model", preset, progress)
+    t_train = time.perf_counter() - t_train
     model = load_model(result.model_path, kind=exp.model)
     pred, target = offline_predictions(model, ds.split("val"), seed)
     results: dict = {
@@ -82,8 +94,13 @@ def run_experiment(
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
         "collect_seconds": t_collect,
         "evaluation_seed": evaluation_seed(seed),
-        "preset_config": asdict(preset),
+        "preset_config": preset.record(),
     }  # fmt: skip
+    if preset.dagger_rounds:
+        # Every DAgger round's training: result.seconds above is the last round's alone.
+        results["train"].update(dagger_rounds=preset.dagger_rounds, dagger_runs=preset.dagger_runs, all_seconds=t_train)
+    if config.hidden != HIDDEN:
+        results["train"]["hidden"] = config.hidden
     plots.losses(result.history, out / "losses.png")
     if exp.task == "distribute":
         results["thesis_r2"] = thesis_r2(pred, target)
@@ -132,11 +149,34 @@ def run_experiment(
         )
         plots.per_agent_over_time(tds[exp.model], "message", out / "messages.png", ylabel="message", scale=1024.0)
     if exp.name in SCALING:
-        results["scaling"] = scaling(exp, model, preset, eval_seed)
+        scaling_model = model
+        long_config = long_dataset_config(exp, preset, seed)
+        if long_config is not None:
+            # The grid cell keeps the network of its own rows; the scaling study runs one that saw long rows.
+            long_ds = load_dataset(collect(long_config, root / "datasets", progress=progress), task=exp.task)
+            t_long = time.perf_counter()
+            long_result = fit(long_ds, config, out / "model_long", preset, progress)
+            scaling_model = load_model(long_result.model_path, kind=exp.model)
+            results["long_rows"] = {
+                "dataset": long_ds.meta["name"], "rows": long_config.rows.label(), "steps": long_config.max_steps,
+                "best_epoch": long_result.best_epoch, "best_val_loss": long_result.best_val_loss,
+                "seconds": time.perf_counter() - t_long,
+            }  # fmt: skip
+        results["scaling"] = scaling(exp, scaling_model, preset, eval_seed)
+        if long_config is not None:
+            results["scaling"]["trained_on"] = long_config.rows.label()
         plots.scaling(results["scaling"], exp.task, out / "scaling.png")
     results["seconds"] = time.perf_counter() - t0
     write_atomic(out / "results.json", json.dumps(results, indent=1))
     return results
+
+
+def fit(data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool) -> TrainResult:
+    """Train `config` on `data` into `out`: behavioural cloning, or DAgger with the preset's rounds
+    (whose rounds resume where a stopped run left them, `imitation.dagger`)."""
+    if preset.dagger_rounds == 0:
+        return train(data, config, out, progress=progress)
+    return dagger(data, config, DaggerConfig(preset.dagger_rounds, preset.dagger_runs), out, progress=progress).last
 
 
 def _worker_init() -> None:
@@ -166,7 +206,7 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
     # The dataset's name holds the seed; results written before the seed was recorded resume too.
     same = isinstance(r, dict) and r.get("preset") == preset.name and r.get("experiment") == name
     same = same and r.get("dataset") == dataset_config(EXPERIMENTS[name], preset, seed).name
-    same = same and r.get("preset_config", _as_json(asdict(preset))) == _as_json(asdict(preset))
+    same = same and r.get("preset_config", _as_json(preset.record())) == _as_json(preset.record())
     return r if same and r.get("package_version", __version__) == __version__ else None
 
 

@@ -1,0 +1,76 @@
+"""What limits the learned controllers on long rows (docs/reproduction.md#the-beyond-preset).
+
+"experts": the omniscient and the hand-written controllers on rows of N robots (gap 5-24) for 200
+steps: the median final distance after 40, 100 and 200 steps (distribute), and the fraction of
+wrong colours (colour). The omniscient controller sees every goal, so its distance tells how far
+the physics lets a row get in the time; the hand-written one, which reads only local sensing and
+messages, how far local information gets.
+
+"model": one trained model (a `model.pt`) on the same rows, with the same figures.
+
+    PYTHONPATH=$PWD python benchmarks/beyond_limits.py experts --n 50 --runs 20
+    PYTHONPATH=$PWD python benchmarks/beyond_limits.py model runs/x/model.pt --n 50 --runs 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import torch
+from results_file import write_results
+
+from imitation.evaluation import closed_loop, make_controller, run_distance, wrong_colours
+from imitation.experiments.grid import VARIABLE_GAP
+from imitation.models import load_model
+from thymio_swarm_env.tasks.rows import RowSpec
+
+STEPS = (40, 100, 200)
+
+
+def figures(ctrl, task: str, n: int, runs: int, seed: int) -> dict[int, float]:
+    """Median final distance (cm) or mean fraction of wrong colours after each of STEPS."""
+    td = closed_loop(ctrl, task, RowSpec(n, VARIABLE_GAP), runs, seed, max_steps=max(STEPS))
+    if task == "distribute":
+        d = run_distance(td)
+        return {s: float(np.median(d[:, s])) for s in STEPS}
+    wrong = wrong_colours(td) / (n - 2)
+    # wrong_colours has one column per step with an action: column s - 1 is the colour shown at step s.
+    return {s: float(wrong[:, s - 1].mean()) for s in STEPS}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("what", choices=("experts", "model"))
+    parser.add_argument("model", nargs="?", default=None)
+    parser.add_argument("--n", type=int, nargs="+", default=[50])
+    parser.add_argument("--runs", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=10_000)
+    parser.add_argument("--name", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    t0, load = time.perf_counter(), os.getloadavg()
+    out: dict = {"steps": list(STEPS), "runs": args.runs, "seed": args.seed, "load": load}
+    if args.what == "experts":
+        for task in ("distribute", "colour"):
+            for name in ("omniscient", "manual"):
+                for n in args.n:
+                    f = figures(make_controller(name, task), task, n, args.runs, args.seed)
+                    out[f"{task}/{name}/n{n}"] = f
+                    print(task, name, f"N={n}", {s: round(v, 4) for s, v in f.items()}, flush=True)
+    else:
+        model = load_model(args.model)
+        task = "colour" if model.kind == "colour" else "distribute"
+        for n in args.n:
+            f = figures(make_controller(model.kind, task, model=model), task, n, args.runs, args.seed)
+            out[f"{task}/{args.model}/n{n}"] = f
+            print(task, args.model, f"N={n}", {s: round(v, 4) for s, v in f.items()}, flush=True)
+    out["seconds"] = time.perf_counter() - t0
+    print(f"{out['seconds']:.0f} s, load {load[0]:.1f}")
+    write_results(out, name=args.name or f"beyond_limits_{args.what}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,117 @@
+"""The `beyond` preset: its settings stay out of the other presets' records, its experiments run end
+to end (DAgger, long rows, longer scaling runs), and the hidden-width option survives save and load."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from imitation import training
+from imitation.dataset import load_dataset
+from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config
+from imitation.experiments.run import finished, reproduce
+from imitation.models import load_model, make_model, save_model
+from imitation.training import TrainConfig
+from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks.rows import RowSpec
+
+#: What `fast` recorded in every results.json before the beyond fields existed, written out by hand.
+FAST_RECORD = {
+    "name": "fast", "runs": 1000, "train": "fast", "eval_runs": 200, "scaling_ns": [5, 8, 10, 15, 20, 30, 40, 50],
+    "scaling_runs": 100, "full_episodes": True, "response_samples": 100,
+}  # fmt: skip
+THESIS_KEYS = {"name", "runs", "train", "eval_runs", "scaling_ns", "scaling_runs", "full_episodes", "response_samples"}
+
+
+def test_existing_presets_record_what_they_recorded_so_their_results_stay_finished(tmp_path):
+    for name in ("thesis", "thesis-bptt", "thesis-fixed", "fast", "quick"):
+        assert set(PRESETS[name].record()) == THESIS_KEYS, name
+    assert json.loads(json.dumps(PRESETS["fast"].record())) == FAST_RECORD
+    # A results.json of `fast` written before the new fields existed is still a finished run.
+    folder = tmp_path / "experiments" / "d1"
+    folder.mkdir(parents=True)
+    old = {"experiment": "d1", "preset": "fast", "package_version": __version__, "preset_config": FAST_RECORD,
+           "dataset": dataset_config(EXPERIMENTS["d1"], PRESETS["fast"], 0).name}  # fmt: skip
+    (folder / "results.json").write_text(json.dumps(old))
+    assert finished("d1", PRESETS["fast"], tmp_path, 0) == old
+    # ...and one of another recipe is not.
+    changed = dataclasses.replace(PRESETS["fast"], dagger_rounds=1)
+    assert finished("d1", changed, tmp_path, 0) is None
+    assert changed.record()["dagger_rounds"] == 1
+
+
+def test_beyond_resolves_for_every_network_and_records_its_settings():
+    beyond = PRESETS["beyond"]
+    for exp in EXPERIMENTS.values():
+        config = TrainConfig.preset(beyond.train, exp.model, exp.input)
+        assert config.unroll is None or exp.model == "distributed"
+    record = beyond.record()
+    assert record["dagger_rounds"] >= 1 and record["long_rows"]["n_robots"] == (5, 50)
+    assert record["scaling_steps"] == (40, 100, 200)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [("dagger_rounds", -1, "dagger_rounds must be an integer 0 ... 99"), ("long_steps", 1, "long_steps must be"),
+     ("scaling_steps", (100, 40), "scaling_steps must be a non-empty increasing"),
+     ("long_rows", (5, 50), "long_rows must be a RowSpec")],
+)  # fmt: skip
+def test_bad_beyond_settings_name_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        dataclasses.replace(PRESETS["beyond"], **{field: value})
+
+
+def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, monkeypatch):
+    # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs, long rows of 11 - 12 robots.
+    tiny = dataclasses.replace(PRESETS["beyond"], name="beyond-tiny", runs=12, eval_runs=4, scaling_ns=(5, 12),
+                               scaling_runs=2, dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)),
+                               scaling_steps=(40, 45), response_samples=2)  # fmt: skip
+    small = {k: {**v, "epochs": 1} for k, v in training.PRESETS["beyond"].items()}
+    monkeypatch.setitem(training.PRESETS, "beyond", small)
+    reproduce(["v9"], tiny, tmp_path, jobs=1, progress=False)
+    out = tmp_path / "experiments" / "v9"
+    r = json.loads((out / "results.json").read_text())
+    # DAgger trained the grid cell's network: two rounds, with their configuration, seed and version.
+    record = json.loads((out / "model" / "dagger.json").read_text())
+    assert [k["round"] for k in record["rounds"]] == [0, 1, 2] and record["package_version"] == __version__
+    assert record["train"]["seed"] == 0 and record["dagger"]["runs"] == 3
+    assert r["train"]["dagger_rounds"] == 2
+    # The scaling network trained on the long rows: every run has 11 or 12 robots, padded to 12,
+    # beyond the 10 of v9's own rows.
+    long_ds = load_dataset(tmp_path / "datasets" / r["long_rows"]["dataset"])
+    n = long_ds.split("train").to_tensordict()["n_robots"][:, 0]
+    assert int(n.min()) >= 11 and int(n.max()) == 12 and long_ds.split("train")["mask"].shape[-1] == 12
+    trained_on = json.loads((out / "model_long" / "round_2" / "model" / "train_config.json").read_text())
+    assert trained_on["dataset"].startswith(r["long_rows"]["dataset"])
+    assert r["scaling"]["trained_on"] == "n11-12_gap5-24"
+    # The scaling study read after 40 and 45 steps; the table's figure is the first.
+    at = r["scaling"]["at_steps"]
+    assert set(at) == {"40", "45"} and at["40"]["colour"] == r["scaling"]["colour"]
+    assert all(0 <= v <= 1 for v in at["45"]["colour"] + at["45"]["manual"])
+    # Finished: a second call recomputes nothing.
+    stamp = (out / "results.json").stat().st_mtime_ns
+    assert finished("v9", tiny, tmp_path, 0) is not None
+    reproduce(["v9"], tiny, tmp_path, jobs=1, progress=False)
+    assert (out / "results.json").stat().st_mtime_ns == stamp
+
+
+def test_hidden_width_round_trips_through_save_and_load(tmp_path):
+    for kind, input_name in (("distributed", "prox_values"), ("communication", "all_sensors"), ("colour", "messages")):
+        model = make_model(kind, input_name, hidden=16)
+        assert model.net[0].out_features == 16
+        save_model(model, tmp_path / f"{kind}.pt")
+        loaded = load_model(tmp_path / f"{kind}.pt")
+        assert loaded.hidden == 16
+        for a, b in zip(model.state_dict().values(), loaded.state_dict().values(), strict=True):
+            assert torch.equal(a, b)
+    # The thesis's width writes the file it wrote before the option existed: no "hidden" key.
+    save_model(make_model("colour", "messages"), tmp_path / "thesis.pt")
+    assert "hidden" not in torch.load(tmp_path / "thesis.pt", weights_only=True)
+    assert load_model(tmp_path / "thesis.pt").hidden == 10
+    assert "hidden" not in TrainConfig("colour", "messages").record()
+    assert TrainConfig("colour", "messages", hidden=32).record()["hidden"] == 32
+    with pytest.raises(ValueError, match="hidden must be an integer in 1 ... 1024"):
+        TrainConfig("colour", "messages", hidden=0)
