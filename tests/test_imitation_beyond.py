@@ -66,13 +66,14 @@ def test_bad_beyond_settings_name_the_field(field, value, message):
 
 def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, monkeypatch):
     # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs, long rows of 11 - 12 robots.
-    tiny = dataclasses.replace(PRESETS["beyond"], name="beyond-tiny", runs=12, eval_runs=4, scaling_ns=(5, 12),
+    tiny = dataclasses.replace(PRESETS["beyond"], runs=12, eval_runs=4, scaling_ns=(5, 12),
                                scaling_runs=2, dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)),
                                scaling_steps=(40, 45), response_samples=2)  # fmt: skip
     small = {k: {**v, "epochs": 1} for k, v in training.PRESETS["beyond"].items()}
     monkeypatch.setitem(training.PRESETS, "beyond", small)
-    reproduce(["v9"], tiny, tmp_path, jobs=1, progress=False)
-    out = tmp_path / "experiments" / "v9"
+    root = tmp_path / "beyond"
+    reproduce(["v9"], tiny, root, jobs=1, progress=False)
+    out = root / "experiments" / "v9"
     r = json.loads((out / "results.json").read_text())
     # DAgger trained the grid cell's network: two rounds, with their configuration, seed and version.
     record = json.loads((out / "model" / "dagger.json").read_text())
@@ -81,7 +82,7 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     assert r["train"]["dagger_rounds"] == 2
     # The scaling network trained on the long rows: every run has 11 or 12 robots, padded to 12,
     # beyond the 10 of v9's own rows.
-    long_ds = load_dataset(tmp_path / "datasets" / r["long_rows"]["dataset"])
+    long_ds = load_dataset(root / "datasets" / r["long_rows"]["dataset"])
     n = long_ds.split("train").to_tensordict()["n_robots"][:, 0]
     assert int(n.min()) >= 11 and int(n.max()) == 12 and long_ds.split("train")["mask"].shape[-1] == 12
     trained_on = json.loads((out / "model_long" / "round_2" / "model" / "train_config.json").read_text())
@@ -91,11 +92,18 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     at = r["scaling"]["at_steps"]
     assert set(at) == {"40", "45"} and at["40"]["colour"] == r["scaling"]["colour"]
     assert all(0 <= v <= 1 for v in at["45"]["colour"] + at["45"]["manual"])
-    # Finished: a second call recomputes nothing.
+    # Finished: a second call recomputes nothing, and its report sets a sibling `thesis-fixed`
+    # reproduction (here a copy with another AUC) beside it and the thesis's figure.
     stamp = (out / "results.json").stat().st_mtime_ns
-    assert finished("v9", tiny, tmp_path, 0) is not None
-    reproduce(["v9"], tiny, tmp_path, jobs=1, progress=False)
+    assert finished("v9", tiny, root, 0) is not None
+    sibling = tmp_path / "thesis-fixed" / "experiments" / "v9"
+    sibling.mkdir(parents=True)
+    (sibling / "results.json").write_text(json.dumps({**r, "preset": "thesis-fixed", "auc": 0.5}))
+    report = reproduce(["v9"], tiny, root, jobs=1, progress=False).read_text()
     assert (out / "results.json").stat().st_mtime_ns == stamp
+    assert "| experiment | figure | `beyond` | `thesis-fixed` | `thesis` | thesis |" in report
+    assert f"| v9 | AUC | {r['auc']:.3f} | 0.500 | — | 0.890 |" in report
+    assert "| v9 | N = 50 after 40 steps (% wrong) | — | — | — | 10.0 |" in report  # scaling_ns stops at 12
 
 
 def test_hidden_width_round_trips_through_save_and_load(tmp_path):

@@ -9,7 +9,7 @@ from pathlib import Path
 from thymio_swarm_env import __version__
 
 from ..files import write_atomic
-from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, Preset, order
+from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, SCALING, Preset, order
 from .stats import LEVEL, beats, t_interval
 
 #: What the thesis reports (docs/thesis-results.md).
@@ -28,6 +28,24 @@ THESIS = {
     "v6": "AUC 0.87",
     "v9": "AUC 0.89; scaling: converges in about N/2 steps, about 1 % wrong at the end for N 5 - 10, 10 % at N = 50",
 }
+
+
+#: The thesis's figures as numbers, for the side-by-side table (docs/thesis-results.md; "about"
+#: figures read off its plots): per experiment, the figures of `metrics`, and "n50" the scaling
+#: study's final figure at N = 50 (distance in cm, or fraction of wrong colours).
+THESIS_FIGURES: dict[str, dict[str, float]] = {
+    "d1": {"thesis_r2": 0.59}, "c1": {"thesis_r2": 0.85},
+    "d6": {"thesis_r2": 0.55, "final_distance": 5.0}, "c6": {"thesis_r2": 0.85},
+    "d9": {"thesis_r2": 0.56, "final_distance": 7.0}, "c9": {"thesis_r2": 0.84},
+    "d12": {"thesis_r2": 0.41, "final_distance": 2.0}, "c12": {"thesis_r2": 0.49, "final_distance": 1.0},
+    "d15": {"thesis_r2": 0.23, "final_distance": 3.5}, "c15": {"thesis_r2": 0.32, "final_distance": 2.0},
+    "d18": {"thesis_r2": 0.23, "final_distance": 3.0, "n50": 13.0},
+    "c18": {"thesis_r2": 0.30, "final_distance": 1.0, "n50": 10.0},
+    "v3": {"auc": 1.0}, "v6": {"auc": 0.87},
+    "v9": {"auc": 0.89, "final_wrong_fraction": 0.01, "n50": 0.10},
+}  # fmt: skip
+#: The presets a report sets beside its own, read from sibling folders of its root (runs/<preset>).
+COMPARED_WITH = {"beyond": ("thesis-fixed", "thesis")}
 
 
 def _after(steps: int | None, what: str) -> str:
@@ -88,6 +106,7 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
         lines.append(
             f"| [{row['experiment']}](experiments/{row['experiment']}/) | {row['description']} | {row['ours']} | {row['thesis']} |"
         )
+    lines += comparison(preset, {seed_of(results): results}, root)
     pairs = [(f"d{k}", f"c{k}") for k in range(1, 19) if f"d{k}" in results and f"c{k}" in results]
     if pairs:
         lines += ["", "## Communication against its distributed twin", "",
@@ -325,6 +344,7 @@ def write_seeds_report(
                 f"{_interval_text(e['final_distance']['difference'])} | {e['final_distance']['verdict']} | "
                 f"{_text(md['steps_to_1cm'], 1)} → {_text(mc['steps_to_1cm'], 1)} | {'yes' if e['holds'] else 'no'} |"
             )
+    lines += comparison(preset, by_seed, root)
     lines += ["", f"## Figures (seed {seeds[0]})", ""]
     for name in agg:
         folder = f"seed-{seeds[0]}/experiments/{name}"
@@ -339,3 +359,109 @@ def write_seeds_report(
     path = root / "report.md"
     write_atomic(path, "\n".join(lines) + "\n")
     return path
+
+
+# ---------------------------------------------------------------------- presets side by side
+def seed_of(results: dict[str, dict]) -> int:
+    """The seed of a single-seed reproduction's results (0 for none)."""
+    return next((r.get("seed", 0) for r in results.values()), 0)
+
+
+def sibling_results(folder: Path, preset_name: str, seeds: list[int]) -> dict[int, dict[str, dict]]:
+    """The results of preset `preset_name` found in `folder` for each of `seeds`: a single-seed
+    reproduction (folder/experiments/) or one over seeds (folder/seed-<seed>/experiments/).
+    Results of another preset or seed, and unreadable files, are left out."""
+    out: dict[int, dict[str, dict]] = {}
+    for seed in seeds:
+        found: dict[str, dict] = {}
+        for base in (folder / f"seed-{seed}", folder):
+            for name in order():
+                if name in found:
+                    continue
+                try:
+                    r = json.loads((base / "experiments" / name / "results.json").read_text())
+                except (OSError, ValueError):
+                    continue
+                if isinstance(r, dict) and r.get("preset") == preset_name and r.get("seed", 0) == seed:
+                    found[name] = r
+        if found:
+            out[seed] = found
+    return out
+
+
+def _mean_text(values: list[float | None], digits: int, scale: float = 1.0) -> str:
+    """The mean of the figures that were run (None: not run, e.g. no N = 50 in the scaling study)."""
+    ran = [v for v in values if v is not None and math.isfinite(v)]
+    if not ran:
+        return "—"
+    text = f"{scale * sum(ran) / len(ran):.{digits}f}"
+    return text if len(ran) == 1 else f"{text} ({len(ran)} seeds)"
+
+
+def _n50(r: dict, steps: str | None = None) -> float | None:
+    s = r.get("scaling")
+    if s is None or 50 not in s["n"]:
+        return None
+    values = s[EXPERIMENTS[r["experiment"]].model] if steps is None else s.get("at_steps", {}).get(steps, {}).get(
+        EXPERIMENTS[r["experiment"]].model)
+    return None if values is None else values[s["n"].index(50)]
+
+
+def _twin_wins(by_seed: dict[int, dict[str, dict]]) -> str:
+    """'k / n': the pairs in which communication beats its twin on "R²" and final distance, seed by seed averaged."""
+    wins, total = 0, 0
+    for k in range(1, 19):
+        seeds = [s for s, r in by_seed.items() if f"d{k}" in r and f"c{k}" in r]
+        if not seeds:
+            continue
+        d = [metrics(by_seed[s][f"d{k}"]) for s in seeds]
+        c = [metrics(by_seed[s][f"c{k}"]) for s in seeds]
+        total += 1
+        mean = {key: [sum(m[key] for m in ms) / len(ms) for ms in (d, c)] for key in ("thesis_r2", "final_distance")}
+        wins += mean["thesis_r2"][1] > mean["thesis_r2"][0] and mean["final_distance"][1] < mean["final_distance"][0]
+    return f"{wins} / {total}" if total else "—"
+
+
+def comparison(preset: Preset, by_seed: dict[int, dict[str, dict]], root: Path) -> list[str]:
+    """Markdown lines setting this reproduction beside the presets of `COMPARED_WITH` (read from
+    sibling folders `root/../<preset>`, for the same seeds) and the thesis's own figures; empty for
+    a preset compared with none."""
+    others = COMPARED_WITH.get(preset.name)
+    if not others:
+        return []
+    seeds = list(by_seed)
+    columns = {preset.name: by_seed} | {o: sibling_results(root.parent / o, o, seeds) for o in others}
+    found = [o for o in others if columns[o]]
+    lines = ["", f"## `{preset.name}` beside {', '.join(f'`{o}`' for o in others)} and the thesis", "",
+             (f"Each figure is the mean over the seeds each preset ran of seeds {', '.join(map(str, seeds))} (the "
+              f"count in brackets where more than one). The other presets are read from "
+              f"{', '.join(f'`{root.parent / o}`' for o in others)}: run `thymio-swarm reproduce ... --preset P` "
+              f"with the default root (or `--root {root.parent}/P`) to fill their columns; — marks a figure not "
+              f"run. The thesis column is its text or plots (docs/thesis-results.md)."
+              + ("" if found else " No results of the other presets were found.")),
+             "", f"| experiment | figure | {' | '.join(f'`{c}`' for c in columns)} | thesis |",
+             "|---|---|" + "---|" * (len(columns) + 1)]  # fmt: skip
+
+    def row(name: str, label: str, value, digits: int, scale: float = 1.0, thesis: float | None = None) -> None:
+        cells = [_mean_text([value(r[name]) for r in col.values() if name in r], digits, scale) for col in columns.values()]
+        paper = "" if thesis is None else f"{scale * thesis:.{digits}f}"
+        lines.append(f"| {name} | {label} | {' | '.join(cells)} | {paper} |")
+
+    names = [n for n in order() if any(n in r for r in by_seed.values())]
+    for name in names:
+        paper = THESIS_FIGURES.get(name, {})
+        if EXPERIMENTS[name].task == "distribute":
+            row(name, '"R²"', lambda r: metrics(r)["thesis_r2"], 2, thesis=paper.get("thesis_r2"))
+            row(name, "final distance (cm)", lambda r: metrics(r)["final_distance"], 2, thesis=paper.get("final_distance"))
+        else:
+            row(name, "AUC", lambda r: metrics(r)["auc"], 3, thesis=paper.get("auc"))
+            row(name, "wrong at the end (%)", lambda r: metrics(r)["final_wrong_fraction"], 1, 100,
+                thesis=paper.get("final_wrong_fraction"))  # fmt: skip
+        if name in SCALING:
+            scale, digits, unit = (100, 1, "% wrong") if EXPERIMENTS[name].task == "colour" else (1, 2, "cm")
+            row(name, f"N = 50 after 40 steps ({unit})", _n50, digits, scale, paper.get("n50"))
+            for steps in ("100", "200"):
+                row(name, f"N = 50 after {steps} steps ({unit})", lambda r, s=steps: _n50(r, s), digits, scale)
+    lines.append(f"| d / c | communication beats its twin (\"R²\" and distance) | "
+                 f"{' | '.join(_twin_wins(col) for col in columns.values())} | |")  # fmt: skip
+    return lines
