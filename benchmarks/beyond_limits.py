@@ -6,6 +6,12 @@ wrong colours (colour). The omniscient controller sees every goal, so its distan
 the physics lets a row get in the time; the hand-written one, which reads only local sensing and
 messages, how far local information gets.
 
+"lightcone" (distribute only) is the omniscient controller held still until the information of
+both ends can have reached the robot, one hop per step as the messages travel: robot i of N moves
+from step max(i, N - 1 - i) on. No controller that learns its goal from messages can do better
+than one that knows it as soon as it could, so what this one misses after 40 steps is missing
+information, not a weak network (a learned one could still guess early, from local gaps).
+
 "model": one trained model (a `model.pt`) on the same rows, with the same figures.
 
     PYTHONPATH=$PWD python benchmarks/beyond_limits.py experts --n 50 --runs 20
@@ -21,13 +27,33 @@ import time
 import numpy as np
 import torch
 from results_file import write_results
+from tensordict.nn import TensorDictModule
+from torch import nn
 
-from imitation.evaluation import closed_loop, make_controller, run_distance, wrong_colours
+from imitation.evaluation import Controller, closed_loop, make_controller, run_distance, wrong_colours
 from imitation.experiments.grid import VARIABLE_GAP
+from imitation.experts import omniscient_distribute
 from imitation.models import load_model
 from thymio_swarm_env.tasks.rows import RowSpec
 
 STEPS = (40, 100, 200)
+
+
+class _LightCone(nn.Module):
+    def __init__(self) -> None:
+        super().__init__()
+        self.expert = omniscient_distribute().module
+
+    def forward(self, position, angle, goal, inner, index, n_robots, step):
+        speed, message = self.expert(position, angle, goal, inner)
+        far = torch.maximum(index, n_robots[:, None] - 1 - index)
+        return speed * (step[:, None] >= far), message
+
+
+def lightcone() -> Controller:
+    """The omniscient controller, each robot moving only once both ends' information can have reached it."""
+    keys = ["position", "angle", "goal", "inner", "index", "n_robots", "step"]
+    return Controller("lightcone", TensorDictModule(_LightCone(), in_keys=keys, out_keys=["speed", "message"]))
 
 
 def figures(ctrl, task: str, n: int, runs: int, seed: int) -> dict[int, float]:
@@ -55,9 +81,10 @@ def main() -> None:
     out: dict = {"steps": list(STEPS), "runs": args.runs, "seed": args.seed, "load": load}
     if args.what == "experts":
         for task in ("distribute", "colour"):
-            for name in ("omniscient", "manual"):
+            for name in ("omniscient", "manual", "lightcone") if task == "distribute" else ("omniscient", "manual"):
                 for n in args.n:
-                    f = figures(make_controller(name, task), task, n, args.runs, args.seed)
+                    ctrl = lightcone() if name == "lightcone" else make_controller(name, task)
+                    f = figures(ctrl, task, n, args.runs, args.seed)
                     out[f"{task}/{name}/n{n}"] = f
                     print(task, name, f"N={n}", {s: round(v, 4) for s, v in f.items()}, flush=True)
     else:

@@ -49,6 +49,7 @@ def main() -> None:
     parser.add_argument("--preset", default="fast", help="the grid preset whose training settings are used")
     parser.add_argument("--hidden", type=int, default=None, help="hidden width (default the thesis's 10)")
     parser.add_argument("--epochs", type=int, default=None)
+    parser.add_argument("--init", default=None, help="a model.pt whose weights start the training (a curriculum)")
     parser.add_argument("--eval-n", type=int, nargs="+", default=[50])
     parser.add_argument("--eval-runs", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
@@ -61,9 +62,9 @@ def main() -> None:
     config = dataclasses.replace(dataset_config(exp, preset, args.seed), rows=rows, runs=args.runs, max_steps=args.steps)
     ds = load_dataset(collect(config, args.root / "datasets", progress=False, workers=1))
     t_collect = time.perf_counter() - t0
-    extra = {} if args.hidden is None else {"hidden": args.hidden}
+    extra = ({} if args.hidden is None else {"hidden": args.hidden}) | ({} if args.init is None else {"init": args.init})
     tc = TrainConfig.preset(preset.train, exp.model, exp.input, seed=args.seed, epochs=args.epochs, **extra)
-    tag = f"{args.experiment}_n{args.n_range[0]}-{args.n_range[1]}_steps{args.steps}_runs{args.runs}_h{tc_hidden(tc)}_e{tc.epochs}_seed{args.seed}"
+    tag = f"{args.experiment}_n{args.n_range[0]}-{args.n_range[1]}_steps{args.steps}_runs{args.runs}_h{tc_hidden(tc)}_e{tc.epochs}{'_init' if args.init else ''}_seed{args.seed}"
     result = train(ds, tc, args.root / tag, resume=(args.root / tag / "checkpoint.pt").is_file(), progress=False)
     t_train = time.perf_counter() - t0 - t_collect
     model = load_model(result.model_path)
@@ -83,8 +84,8 @@ def main() -> None:
 
 
 def tc_hidden(tc: TrainConfig) -> int:
-    """The hidden width of `tc` (10 before the option existed)."""
-    return getattr(tc, "hidden", 10)
+    """The hidden width of `tc`."""
+    return tc.hidden
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ for; any other change of the configuration or the dataset makes it another run, 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import time
@@ -34,7 +35,7 @@ from thymio_swarm_env import __version__
 from .dataset import Dataset
 from .features import INPUTS, sensing
 from .files import torch_bytes, write_atomic
-from .models import HIDDEN, MODEL_KINDS, check_hidden, make_model, save_model, state_dict_mismatch
+from .models import HIDDEN, MODEL_KINDS, check_hidden, load_model, make_model, save_model, state_dict_mismatch
 
 #: Hyper-parameters per preset and network. "thesis" is docs/networks.md#training-settings exactly, with the thesis's
 #: 2-step windows. A 2-step window trains the first update from random messages and one update from
@@ -94,6 +95,8 @@ class TrainConfig:
         quantise: quantise the messages in training as the robots do (int(m * 1024) / 1024, with a
             straight-through gradient). The thesis trained on exact messages.
         hidden: units in each of the two hidden layers (the thesis's 10).
+        init: a model.pt of the same network whose weights start the training (a curriculum: e.g.
+            a network of short rows goes on to learn long ones); None starts from random weights.
     """
 
     model: str
@@ -105,6 +108,7 @@ class TrainConfig:
     unroll: int | None = 2
     quantise: bool = False
     hidden: int = HIDDEN
+    init: str | None = None
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -123,14 +127,17 @@ class TrainConfig:
         if self.unroll is not None and (not isinstance(self.unroll, int) or self.unroll < 1):
             raise ValueError(f"unroll must be an integer >= 1 or None (whole runs), got {self.unroll!r}")
         check_hidden(self.hidden)
+        if self.init is not None and not isinstance(self.init, str):
+            raise ValueError(f"init must be the path of a model.pt (a str) or None, got {self.init!r}")
 
     def record(self) -> dict:
-        """The configuration as training records it: every field, but `hidden` only where it is
-        not the thesis's width, so that the records (and resumes) of runs made before the option
-        existed stay valid."""
+        """The configuration as training records it: every field, but `hidden` and `init` only
+        where they are not at their defaults, so that the records (and resumes) of runs made
+        before the options existed stay valid."""
         values = asdict(self)
-        if self.hidden == HIDDEN:
-            del values["hidden"]
+        for name, default in (("hidden", HIDDEN), ("init", None)):
+            if values[name] == default:
+                del values[name]
         return values
 
     @classmethod
@@ -302,7 +309,9 @@ def _load_checkpoint(path: Path, record: dict) -> dict:
         if same.get(k) != wanted.get(k)
     ]
     changed += [
-        f"{k} {old.get(k)!r} -> {record[k]!r}" for k in ("dataset", "dataset_checksum") if old.get(k) != record[k]
+        f"{k} {old.get(k)!r} -> {record.get(k)!r}"
+        for k in ("dataset", "dataset_checksum", "init_sha256")
+        if old.get(k) != record.get(k)
     ]
     if changed:
         raise CheckpointError(
@@ -350,12 +359,24 @@ def _train(
         "dataset_checksum": dataset.meta["checksum_sha256"],
         "package_version": __version__,
     }
+    if config.init is not None:
+        # The starting weights are part of the run: another file at the same path is another run.
+        record["init_sha256"] = hashlib.sha256(Path(config.init).read_bytes()).hexdigest()
     ckpt_path = out_dir / "checkpoint.pt"
     # Checked before anything is written, so that a refused resume leaves the folder as it was.
     ckpt = _load_checkpoint(ckpt_path, record) if resume else None
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input, config.hidden)
+    if config.init is not None:
+        start_from = load_model(config.init, kind=config.model)
+        mismatch = state_dict_mismatch(model, start_from.state_dict())
+        if mismatch:
+            raise ValueError(
+                f"init {config.init} does not fit the {config.model} network reading {config.input} "
+                f"with hidden {config.hidden}: {mismatch}"
+            )
+        model.load_state_dict(start_from.state_dict())
     objective = _Objective(model, config.quantise)
     # One fused kernel for all parameters: Adam's per-tensor loop costs a third of a training step of
     # these small networks (about 0.4 ms against 0.15 ms fused).

@@ -10,11 +10,12 @@ import pytest
 import torch
 
 from imitation import training
-from imitation.dataset import load_dataset
+from imitation.collect import collect
+from imitation.dataset import DatasetConfig, load_dataset
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config
 from imitation.experiments.run import finished, reproduce
 from imitation.models import load_model, make_model, save_model
-from imitation.training import TrainConfig
+from imitation.training import TrainConfig, train
 from thymio_swarm_env import __version__
 from thymio_swarm_env.tasks.rows import RowSpec
 
@@ -123,3 +124,25 @@ def test_hidden_width_round_trips_through_save_and_load(tmp_path):
     assert TrainConfig("colour", "messages", hidden=32).record()["hidden"] == 32
     with pytest.raises(ValueError, match="hidden must be an integer in 1 ... 1024"):
         TrainConfig("colour", "messages", hidden=0)
+
+
+def test_a_wider_network_trains_and_a_curriculum_starts_from_its_init(tmp_path):
+    ds = load_dataset(
+        collect(DatasetConfig("colour", RowSpec(5, 8.0), runs=9, seed=0, batch_rows=9), tmp_path / "ds", progress=False)
+    )
+    first = train(ds, TrainConfig("colour", "messages", epochs=2, batch_size=3, lr=0.003, hidden=12), tmp_path / "a",
+                  progress=False)  # fmt: skip
+    assert load_model(first.model_path).hidden == 12
+    assert json.loads((tmp_path / "a" / "train_config.json").read_text())["config"]["hidden"] == 12
+    # Zero epochs of learning would leave the init's weights: one epoch at lr ~0 keeps them to 1e-6.
+    init = str(first.model_path)
+    config = TrainConfig("colour", "messages", epochs=1, batch_size=3, lr=1e-9, hidden=12, init=init)
+    second = train(ds, config, tmp_path / "b", progress=False)
+    for a, b in zip(load_model(init).state_dict().values(), load_model(second.model_path).state_dict().values(),
+                    strict=True):  # fmt: skip
+        assert torch.allclose(a, b, atol=1e-6)
+    record = json.loads((tmp_path / "b" / "train_config.json").read_text())
+    assert record["config"]["init"] == init and len(record["init_sha256"]) == 64
+    # An init of another width is refused, naming it.
+    with pytest.raises(ValueError, match="does not fit the colour network reading messages with hidden 10"):
+        train(ds, TrainConfig("colour", "messages", epochs=1, init=init), tmp_path / "c", progress=False)
