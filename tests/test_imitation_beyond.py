@@ -13,7 +13,7 @@ from imitation import training
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config
-from imitation.experiments.run import finished, reproduce
+from imitation.experiments.run import finished, fit, reproduce
 from imitation.models import load_model, make_model, save_model
 from imitation.training import TrainConfig, train
 from thymio_swarm_env import __version__
@@ -67,14 +67,14 @@ def test_bad_beyond_settings_name_the_field(field, value, message):
 
 def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, monkeypatch):
     # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs, long rows of 11 - 12 robots.
-    tiny = dataclasses.replace(PRESETS["beyond"], runs=12, eval_runs=4, scaling_ns=(5, 12),
-                               scaling_runs=2, dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)),
-                               scaling_steps=(40, 45), response_samples=2)  # fmt: skip
+    tiny = dataclasses.replace(PRESETS["beyond"], runs=12, eval_runs=4, scaling_ns=(5, 12), scaling_runs=2,
+                               dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)), scaling_steps=(40, 45),
+                               response_samples=2)  # fmt: skip
     small = {k: {**v, "epochs": 1} for k, v in training.PRESETS["beyond"].items()}
     monkeypatch.setitem(training.PRESETS, "beyond", small)
     root = tmp_path / "beyond"
-    reproduce(["v9"], tiny, root, jobs=1, progress=False)
-    out = root / "experiments" / "v9"
+    reproduce(["c18"], tiny, root, jobs=1, progress=False)
+    out = root / "experiments" / "c18"
     r = json.loads((out / "results.json").read_text())
     # DAgger trained the grid cell's network: two rounds, with their configuration, seed and version.
     record = json.loads((out / "model" / "dagger.json").read_text())
@@ -82,29 +82,38 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     assert record["train"]["seed"] == 0 and record["dagger"]["runs"] == 3
     assert r["train"]["dagger_rounds"] == 2
     # The scaling network trained on the long rows: every run has 11 or 12 robots, padded to 12,
-    # beyond the 10 of v9's own rows.
+    # beyond the 10 of c18's own rows; it started from the grid cell's network (long_init).
     long_ds = load_dataset(root / "datasets" / r["long_rows"]["dataset"])
     n = long_ds.split("train").to_tensordict()["n_robots"][:, 0]
     assert int(n.min()) >= 11 and int(n.max()) == 12 and long_ds.split("train")["mask"].shape[-1] == 12
-    trained_on = json.loads((out / "model_long" / "round_2" / "model" / "train_config.json").read_text())
-    assert trained_on["dataset"].startswith(r["long_rows"]["dataset"])
+    first = json.loads((out / "model_long" / "round_0" / "model" / "train_config.json").read_text())
+    assert first["dataset"] == r["long_rows"]["dataset"]
+    assert first["config"]["init"] == str(out / "model" / "round_2" / "model" / "model.pt")
     assert r["scaling"]["trained_on"] == "n11-12_gap5-24"
     # The scaling study read after 40 and 45 steps; the table's figure is the first.
     at = r["scaling"]["at_steps"]
-    assert set(at) == {"40", "45"} and at["40"]["colour"] == r["scaling"]["colour"]
-    assert all(0 <= v <= 1 for v in at["45"]["colour"] + at["45"]["manual"])
+    assert set(at) == {"40", "45"} and at["40"]["communication"] == r["scaling"]["communication"]
+    assert all(v >= 0 for v in at["45"]["communication"] + at["45"]["manual"])
     # Finished: a second call recomputes nothing, and its report sets a sibling `thesis-fixed`
-    # reproduction (here a copy with another AUC) beside it and the thesis's figure.
+    # reproduction (here a copy with another "R²") beside it and the thesis's figure.
     stamp = (out / "results.json").stat().st_mtime_ns
-    assert finished("v9", tiny, root, 0) is not None
-    sibling = tmp_path / "thesis-fixed" / "experiments" / "v9"
+    assert finished("c18", tiny, root, 0) is not None
+    sibling = tmp_path / "thesis-fixed" / "experiments" / "c18"
     sibling.mkdir(parents=True)
-    (sibling / "results.json").write_text(json.dumps({**r, "preset": "thesis-fixed", "auc": 0.5}))
-    report = reproduce(["v9"], tiny, root, jobs=1, progress=False).read_text()
+    (sibling / "results.json").write_text(json.dumps({**r, "preset": "thesis-fixed", "thesis_r2": 0.5}))
+    report = reproduce(["c18"], tiny, root, jobs=1, progress=False).read_text()
     assert (out / "results.json").stat().st_mtime_ns == stamp
     assert "| experiment | figure | `beyond` | `thesis-fixed` | `thesis` | thesis |" in report
-    assert f"| v9 | AUC | {r['auc']:.3f} | 0.500 | — | 0.890 |" in report
-    assert "| v9 | N = 50 after 40 steps (% wrong) | — | — | — | 10.0 |" in report  # scaling_ns stops at 12
+    assert f'| c18 | "R²" | {r["thesis_r2"]:.2f} | 0.50 | — | 0.30 |' in report
+    assert "| c18 | N = 50 after 40 steps (cm) | — | — | — | 10.00 |" in report  # scaling_ns stops at 12
+
+
+def test_beyond_trains_the_colour_network_without_dagger(tmp_path):
+    ds = load_dataset(
+        collect(DatasetConfig("colour", RowSpec(5, 8.0), runs=9, seed=0, batch_rows=9), tmp_path / "ds", progress=False)
+    )
+    fit(ds, TrainConfig("colour", "messages", epochs=1, batch_size=3), tmp_path / "m", PRESETS["beyond"], False)
+    assert (tmp_path / "m" / "model.pt").is_file() and not (tmp_path / "m" / "dagger.json").exists()
 
 
 def test_hidden_width_round_trips_through_save_and_load(tmp_path):

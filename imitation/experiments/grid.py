@@ -89,11 +89,14 @@ class Preset:
     The fields after `response_samples` go beyond the thesis's recipe (docs/reproduction.md#the-beyond-preset);
     their defaults leave it as it is:
 
-    * `dagger_rounds` K > 0 trains every network by DAgger (`imitation.dagger`): K rounds of
-      `dagger_runs` closed-loop runs each, labelled by the omniscient expert, after behavioural cloning.
+    * `dagger_rounds` K > 0 trains the networks of task "distribute" by DAgger (`imitation.dagger`):
+      K rounds of `dagger_runs` closed-loop runs each, labelled by the omniscient expert, after
+      behavioural cloning. (The colour network's robots stand still and it reads only messages,
+      which training regenerates, so a round would add rows, not states: it trains as before.)
     * `long_rows`: the scaling experiments (d18, c18, v9) also train a second network, on
       demonstrations of these rows (N up to 50) with `long_steps` steps each, and run the scaling
-      study with it; their grid cell is still the network of the grid's rows.
+      study with it; their grid cell is still the network of the grid's rows. With `long_init`
+      that network starts from the grid cell's weights (a curriculum: short rows, then long).
     * `scaling_steps`: the scaling study's figures after each of these numbers of steps (the first
       is the one the tables give).
     """
@@ -110,6 +113,7 @@ class Preset:
     dagger_runs: int = 500
     long_rows: RowSpec | None = None
     long_steps: int = 40
+    long_init: bool = False
     scaling_steps: tuple[int, ...] = (40,)
 
     def __post_init__(self) -> None:
@@ -126,6 +130,8 @@ class Preset:
             or list(steps) != sorted(set(steps))
         ):
             raise ValueError(f"scaling_steps must be a non-empty increasing tuple of integers >= 1, got {steps!r}")
+        if type(self.long_init) is not bool:
+            raise ValueError(f"long_init must be True or False, got {self.long_init!r}")
         if self.long_rows is not None and not isinstance(self.long_rows, RowSpec):
             raise ValueError(f"long_rows must be a RowSpec or None, got {self.long_rows!r}")
 
@@ -141,7 +147,7 @@ class Preset:
 
 
 #: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
-BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "scaling_steps")
+BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "long_init", "scaling_steps")
 
 
 PRESETS = {
@@ -158,7 +164,7 @@ PRESETS = {
     # network, and the scaling experiments also trained on rows of up to 50 robots.
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
-        dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40,
+        dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True,
         scaling_steps=(40, 100, 200),
     ),
 }

@@ -17,6 +17,7 @@ results.json exists for the same preset, seed and package version is not run aga
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -96,7 +97,7 @@ def run_experiment(
         "evaluation_seed": evaluation_seed(seed),
         "preset_config": preset.record(),
     }  # fmt: skip
-    if preset.dagger_rounds:
+    if preset.dagger_rounds and exp.task == "distribute":
         # Every DAgger round's training: result.seconds above is the last round's alone.
         results["train"].update(dagger_rounds=preset.dagger_rounds, dagger_runs=preset.dagger_runs, all_seconds=t_train)
     if config.hidden != HIDDEN:
@@ -155,7 +156,8 @@ def run_experiment(
             # The grid cell keeps the network of its own rows; the scaling study runs one that saw long rows.
             long_ds = load_dataset(collect(long_config, root / "datasets", progress=progress), task=exp.task)
             t_long = time.perf_counter()
-            long_result = fit(long_ds, config, out / "model_long", preset, progress)
+            long_train = dataclasses.replace(config, init=str(result.model_path)) if preset.long_init else config
+            long_result = fit(long_ds, long_train, out / "model_long", preset, progress)
             scaling_model = load_model(long_result.model_path, kind=exp.model)
             results["long_rows"] = {
                 "dataset": long_ds.meta["name"], "rows": long_config.rows.label(), "steps": long_config.max_steps,
@@ -173,8 +175,9 @@ def run_experiment(
 
 def fit(data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool) -> TrainResult:
     """Train `config` on `data` into `out`: behavioural cloning, or DAgger with the preset's rounds
-    (whose rounds resume where a stopped run left them, `imitation.dagger`)."""
-    if preset.dagger_rounds == 0:
+    for the networks of task "distribute" (whose rounds resume where a stopped run left them,
+    `imitation.dagger`; see `Preset` for why not the colour network)."""
+    if preset.dagger_rounds == 0 or config.task == "colour":
         return train(data, config, out, progress=progress)
     return dagger(data, config, DaggerConfig(preset.dagger_rounds, preset.dagger_runs), out, progress=progress).last
 
