@@ -184,7 +184,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=tuple(RUN_PRESETS), default="fast",
                    help="sizes: thesis (the thesis's hyper-parameters and data), thesis-bptt (the same, the communicating networks "
                         "unrolled over whole runs), thesis-fixed (thesis-bptt on whole-episode data), fast (default: "
-                        "whole-episode data, faster training), quick (a few minutes)")  # fmt: skip
+                        "whole-episode data, faster training), beyond (fast with DAgger and long-row "
+                        "networks for the scaling study), quick (a few minutes)")  # fmt: skip
     p.add_argument("--quick", action="store_true", help="shorthand for --preset quick")
     seeding = p.add_mutually_exclusive_group()
     seeding.add_argument("--seed", type=int, default=0, help="seeds everything (default 0)")
