@@ -65,12 +65,13 @@ PRESETS: dict[str, dict[str, dict]] = {
         "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
     },
-    # `fast`'s settings; the `beyond` grid preset adds DAgger and long rows around them
+    # `fast`'s settings, with a colour network of 32 hidden units, which its long-row curriculum
+    # needs; the `beyond` grid preset adds DAgger and long rows around them
     # (docs/reproduction.md#the-beyond-preset).
     "beyond": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
         "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None, "hidden": 32},
     },
     "quick": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},

@@ -50,7 +50,8 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
         config = TrainConfig.preset(beyond.train, exp.model, exp.input)
         assert config.unroll is None or exp.model == "distributed"
     record = beyond.record()
-    assert record["dagger_rounds"] >= 1 and record["long_rows"]["n_robots"] == (5, 50)
+    assert record["dagger_rounds"] >= 1 and record["long_rows"]["n_robots"] == (5, 50) and record["long_init"]
+    assert TrainConfig.preset(beyond.train, "colour", "messages").hidden == 32
     assert record["scaling_steps"] == (40, 100, 200)
 
 
@@ -58,7 +59,8 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
     ("field", "value", "message"),
     [("dagger_rounds", -1, "dagger_rounds must be an integer 0 ... 99"), ("long_steps", 1, "long_steps must be"),
      ("scaling_steps", (100, 40), "scaling_steps must be a non-empty increasing"),
-     ("long_rows", (5, 50), "long_rows must be a RowSpec")],
+     ("long_rows", (5, 50), "long_rows must be a RowSpec"), ("long_epochs", 0, "long_epochs must be an integer >= 1"),
+     ("long_init", 1, "long_init must be True or False")],
 )  # fmt: skip
 def test_bad_beyond_settings_name_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):
@@ -68,8 +70,8 @@ def test_bad_beyond_settings_name_the_field(field, value, message):
 def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, monkeypatch):
     # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs, long rows of 11 - 12 robots.
     tiny = dataclasses.replace(PRESETS["beyond"], runs=12, eval_runs=4, scaling_ns=(5, 12), scaling_runs=2,
-                               dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)), scaling_steps=(40, 45),
-                               response_samples=2)  # fmt: skip
+                               dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)), long_epochs=2,
+                               scaling_steps=(40, 45), response_samples=2)  # fmt: skip
     small = {k: {**v, "epochs": 1} for k, v in training.PRESETS["beyond"].items()}
     monkeypatch.setitem(training.PRESETS, "beyond", small)
     root = tmp_path / "beyond"
@@ -82,13 +84,15 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     assert record["train"]["seed"] == 0 and record["dagger"]["runs"] == 3
     assert r["train"]["dagger_rounds"] == 2
     # The scaling network trained on the long rows: every run has 11 or 12 robots, padded to 12,
-    # beyond the 10 of c18's own rows; it started from the grid cell's network (long_init).
+    # beyond the 10 of c18's own rows, for long_epochs, by behavioural cloning, starting from the
+    # grid cell's network (long_init).
     long_ds = load_dataset(root / "datasets" / r["long_rows"]["dataset"])
     n = long_ds.split("train").to_tensordict()["n_robots"][:, 0]
     assert int(n.min()) >= 11 and int(n.max()) == 12 and long_ds.split("train")["mask"].shape[-1] == 12
-    first = json.loads((out / "model_long" / "round_0" / "model" / "train_config.json").read_text())
-    assert first["dataset"] == r["long_rows"]["dataset"]
+    first = json.loads((out / "model_long" / "train_config.json").read_text())
+    assert first["dataset"] == r["long_rows"]["dataset"] and first["config"]["epochs"] == 2
     assert first["config"]["init"] == str(out / "model" / "round_2" / "model" / "model.pt")
+    assert not (out / "model_long" / "dagger.json").exists()
     assert r["scaling"]["trained_on"] == "n11-12_gap5-24"
     # The scaling study read after 40 and 45 steps; the table's figure is the first.
     at = r["scaling"]["at_steps"]

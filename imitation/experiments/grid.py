@@ -96,7 +96,9 @@ class Preset:
     * `long_rows`: the scaling experiments (d18, c18, v9) also train a second network, on
       demonstrations of these rows (N up to 50) with `long_steps` steps each, and run the scaling
       study with it; their grid cell is still the network of the grid's rows. With `long_init`
-      that network starts from the grid cell's weights (a curriculum: short rows, then long).
+      that network starts from the grid cell's weights (a curriculum: short rows, then long);
+      `long_epochs` (None: the training preset's) sets its epochs. It trains by behavioural
+      cloning, without DAgger rounds.
     * `scaling_steps`: the scaling study's figures after each of these numbers of steps (the first
       is the one the tables give).
     """
@@ -114,6 +116,7 @@ class Preset:
     long_rows: RowSpec | None = None
     long_steps: int = 40
     long_init: bool = False
+    long_epochs: int | None = None
     scaling_steps: tuple[int, ...] = (40,)
 
     def __post_init__(self) -> None:
@@ -130,6 +133,8 @@ class Preset:
             or list(steps) != sorted(set(steps))
         ):
             raise ValueError(f"scaling_steps must be a non-empty increasing tuple of integers >= 1, got {steps!r}")
+        if self.long_epochs is not None and (type(self.long_epochs) is not int or self.long_epochs < 1):
+            raise ValueError(f"long_epochs must be an integer >= 1 or None (the training preset's), got {self.long_epochs!r}")
         if type(self.long_init) is not bool:
             raise ValueError(f"long_init must be True or False, got {self.long_init!r}")
         if self.long_rows is not None and not isinstance(self.long_rows, RowSpec):
@@ -147,7 +152,7 @@ class Preset:
 
 
 #: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
-BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "long_init", "scaling_steps")
+BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "long_init", "long_epochs", "scaling_steps")
 
 
 PRESETS = {
@@ -164,7 +169,7 @@ PRESETS = {
     # network, and the scaling experiments also trained on rows of up to 50 robots.
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
-        dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True,
+        dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=60,
         scaling_steps=(40, 100, 200),
     ),
 }
