@@ -51,6 +51,7 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
         assert config.unroll is None or exp.model == "distributed"
     record = beyond.record()
     assert record["dagger_rounds"] >= 1 and record["long_rows"]["n_robots"] == (5, 50) and record["long_init"]
+    assert record["long_experiments"] == ("v9",)
     assert TrainConfig.preset(beyond.train, "colour", "messages").hidden == 32
     assert record["scaling_steps"] == (40, 100, 200)
 
@@ -60,7 +61,8 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
     [("dagger_rounds", -1, "dagger_rounds must be an integer 0 ... 99"), ("long_steps", 1, "long_steps must be"),
      ("scaling_steps", (100, 40), "scaling_steps must be a non-empty increasing"),
      ("long_rows", (5, 50), "long_rows must be a RowSpec"), ("long_epochs", 0, "long_epochs must be an integer >= 1"),
-     ("long_init", 1, "long_init must be True or False")],
+     ("long_init", 1, "long_init must be True or False"),
+     ("long_experiments", ("c1",), "long_experiments must be a tuple of scaling experiments")],
 )  # fmt: skip
 def test_bad_beyond_settings_name_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):
@@ -68,9 +70,10 @@ def test_bad_beyond_settings_name_the_field(field, value, message):
 
 
 def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, monkeypatch):
-    # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs, long rows of 11 - 12 robots.
+    # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs, long rows of 11 - 12 robots
+    # for c18 (DAgger and a long-row network in one experiment).
     tiny = dataclasses.replace(PRESETS["beyond"], runs=12, eval_runs=4, scaling_ns=(5, 12), scaling_runs=2,
-                               dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)), long_epochs=2,
+                               dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)), long_epochs=2, long_experiments=("c18",),
                                scaling_steps=(40, 45), response_samples=2)  # fmt: skip
     small = {k: {**v, "epochs": 1} for k, v in training.PRESETS["beyond"].items()}
     monkeypatch.setitem(training.PRESETS, "beyond", small)

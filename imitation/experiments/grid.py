@@ -93,7 +93,7 @@ class Preset:
       K rounds of `dagger_runs` closed-loop runs each, labelled by the omniscient expert, after
       behavioural cloning. (The colour network's robots stand still and it reads only messages,
       which training regenerates, so a round would add rows, not states: it trains as before.)
-    * `long_rows`: the scaling experiments (d18, c18, v9) also train a second network, on
+    * `long_rows`: the scaling experiments of `long_experiments` (of d18, c18, v9) also train a second network, on
       demonstrations of these rows (N up to 50) with `long_steps` steps each, and run the scaling
       study with it; their grid cell is still the network of the grid's rows. With `long_init`
       that network starts from the grid cell's weights (a curriculum: short rows, then long);
@@ -117,6 +117,7 @@ class Preset:
     long_steps: int = 40
     long_init: bool = False
     long_epochs: int | None = None
+    long_experiments: tuple[str, ...] = ("d18", "c18", "v9")
     scaling_steps: tuple[int, ...] = (40,)
 
     def __post_init__(self) -> None:
@@ -135,6 +136,8 @@ class Preset:
             raise ValueError(f"scaling_steps must be a non-empty increasing tuple of integers >= 1, got {steps!r}")
         if self.long_epochs is not None and (type(self.long_epochs) is not int or self.long_epochs < 1):
             raise ValueError(f"long_epochs must be an integer >= 1 or None (the training preset's), got {self.long_epochs!r}")
+        if not isinstance(self.long_experiments, tuple) or not set(self.long_experiments) <= set(SCALING):
+            raise ValueError(f"long_experiments must be a tuple of scaling experiments {SCALING}, got {self.long_experiments!r}")
         if type(self.long_init) is not bool:
             raise ValueError(f"long_init must be True or False, got {self.long_init!r}")
         if self.long_rows is not None and not isinstance(self.long_rows, RowSpec):
@@ -152,7 +155,7 @@ class Preset:
 
 
 #: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
-BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "long_init", "long_epochs", "scaling_steps")
+BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments", "scaling_steps")
 
 
 PRESETS = {
@@ -170,6 +173,7 @@ PRESETS = {
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
         dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=60,
+        long_experiments=("v9",),
         scaling_steps=(40, 100, 200),
     ),
 }
@@ -205,8 +209,8 @@ def dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig:
 
 def long_dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig | None:
     """The long-row demonstrations of a scaling experiment's second network (`Preset.long_rows`),
-    or None where the preset has none or `exp` runs no scaling study."""
-    if preset.long_rows is None or exp.name not in SCALING:
+    or None where the preset has none or `exp` is not one of its `long_experiments`."""
+    if preset.long_rows is None or exp.name not in preset.long_experiments:
         return None
     stop = False if preset.full_episodes else None
     return DatasetConfig(
