@@ -113,6 +113,13 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     assert "| experiment | figure | `beyond` | `thesis-fixed` | `thesis` | thesis |" in report
     assert f'| c18 | "R²" | {r["thesis_r2"]:.2f} | 0.50 | — | 0.30 |' in report
     assert "| c18 | N = 50 after 40 steps (cm) | — | — | — | 10.00 |" in report  # scaling_ns stops at 12
+    # Stopped before its results were written: the rerun trains nothing again (DAgger rounds and the
+    # long-row network resume from their checkpoints) and gives the same figures.
+    models = {p: p.stat().st_mtime_ns for p in out.rglob("model.pt")}
+    (out / "results.json").unlink()
+    reproduce(["c18"], tiny, root, jobs=1, progress=False)
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("model.pt")} == models
+    assert json.loads((out / "results.json").read_text())["scaling"] == r["scaling"]
 
 
 def test_beyond_trains_the_colour_network_without_dagger(tmp_path):

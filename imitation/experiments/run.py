@@ -161,9 +161,7 @@ def run_experiment(
                 init=str(result.model_path) if preset.long_init else None,
                 epochs=preset.long_epochs or config.epochs,
             )
-            # Behavioural cloning only: DAgger rounds of long rows would multiply the cost of the
-            # grid's three longest trainings (docs/reproduction.md#the-beyond-preset).
-            long_result = fit(long_ds, long_train, out / "model_long", preset, progress, dagger_ok=False)
+            long_result = fit(long_ds, long_train, out / "model_long", preset, progress, long_rows=True)
             scaling_model = load_model(long_result.model_path, kind=exp.model)
             results["long_rows"] = {
                 "dataset": long_ds.meta["name"], "rows": long_config.rows.label(), "steps": long_config.max_steps,
@@ -179,11 +177,20 @@ def run_experiment(
     return results
 
 
-def fit(data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool, *, dagger_ok: bool = True) -> TrainResult:
-    """Train `config` on `data` into `out`: behavioural cloning, or, where `dagger_ok`, DAgger with
-    the preset's rounds for the networks of task "distribute" (whose rounds resume where a stopped
-    run left them, `imitation.dagger`; see `Preset` for why not the colour network)."""
-    if not dagger_ok or preset.dagger_rounds == 0 or config.task == "colour":
+def fit(
+    data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool, *, long_rows: bool = False
+) -> TrainResult:
+    """Train `config` on `data` into `out`: behavioural cloning, or DAgger with the preset's rounds
+    for the networks of task "distribute" (whose rounds resume where a stopped run left them,
+    `imitation.dagger`; see `Preset` for why not the colour network).
+
+    A long-row network (`long_rows`) trains by behavioural cloning only, and resumes from its
+    checkpoint: DAgger rounds of long rows would multiply the cost of the grid's longest trainings
+    (docs/reproduction.md#the-beyond-preset).
+    """
+    if long_rows:
+        return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress)
+    if preset.dagger_rounds == 0 or config.task == "colour":
         return train(data, config, out, progress=progress)
     return dagger(data, config, DaggerConfig(preset.dagger_rounds, preset.dagger_runs), out, progress=progress).last
 
