@@ -168,8 +168,9 @@ PRESETS = {
     ),
     "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
     "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
-    # Beyond the thesis (docs/reproduction.md#the-beyond-preset): `fast` with DAgger for every
-    # network, and the scaling experiments also trained on rows of up to 50 robots.
+    # Beyond the thesis (docs/reproduction.md#the-beyond-preset), as measurements chose it: `fast`
+    # with DAgger for the distribute networks, colour networks of 32 units (training preset
+    # "beyond"), and v9's scaling network trained on to rows of up to 50 robots from v9's own.
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
         dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=60,
