@@ -398,12 +398,14 @@ def _mean_text(values: list[float | None], digits: int, scale: float = 1.0) -> s
     return text if len(ran) == 1 else f"{text} ({len(ran)} seeds)"
 
 
-def _n50(r: dict, steps: str | None = None) -> float | None:
+def _n50(r: dict, steps: int | None = None) -> float | None:
+    """The scaling study's N = 50 figure of the experiment's network, after `steps` (None: the
+    table's, 40); None where it was not run."""
     s = r.get("scaling")
     if s is None or 50 not in s["n"]:
         return None
-    values = s[EXPERIMENTS[r["experiment"]].model] if steps is None else s.get("at_steps", {}).get(steps, {}).get(
-        EXPERIMENTS[r["experiment"]].model)
+    model = EXPERIMENTS[r["experiment"]].model
+    values = s.get(model) if steps is None else s.get("at_steps", {}).get(str(steps), {}).get(model)
     return None if values is None else values[s["n"].index(50)]
 
 
@@ -459,8 +461,8 @@ def comparison(preset: Preset, by_seed: dict[int, dict[str, dict]], root: Path) 
                 thesis=paper.get("final_wrong_fraction"))  # fmt: skip
         if name in SCALING:
             scale, digits, unit = (100, 1, "% wrong") if EXPERIMENTS[name].task == "colour" else (1, 2, "cm")
-            row(name, f"N = 50 after 40 steps ({unit})", _n50, digits, scale, paper.get("n50"))
-            for steps in ("100", "200"):
+            row(name, f"N = 50 after {preset.scaling_steps[0]} steps ({unit})", _n50, digits, scale, paper.get("n50"))
+            for steps in preset.scaling_steps[1:]:
                 row(name, f"N = 50 after {steps} steps ({unit})", lambda r, s=steps: _n50(r, s), digits, scale)
     lines.append(f"| d / c | communication beats its twin (\"R²\" and distance) | "
                  f"{' | '.join(_twin_wins(col) for col in columns.values())} | |")  # fmt: skip
