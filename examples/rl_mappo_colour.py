@@ -55,7 +55,7 @@ from thymio_swarm_env.tasks.colour import counting_protocol
 class Args:
     n_robots: int = 5
     """robots per row, ends included"""
-    vocabulary: int = 4
+    vocabulary: int = PPOConfig.vocabulary
     """payloads 0 ... vocabulary - 1 the agents may send"""
     reward: str = "team"
     """what each agent is trained on: "team", the mean reward of its row's agents, or "own", its own"""
@@ -63,19 +63,19 @@ class Args:
     """payload of the two ends (the env's default, as the thesis's learned controllers had it)"""
     seed: int = 0
     """seeds the training rows, the networks and the sampling"""
-    num_envs: int = 64
+    num_envs: int = PPOConfig.num_envs
     """rows stepped together"""
-    frames_per_batch: int = 2560
+    frames_per_batch: int = PPOConfig.frames_per_batch
     """row-steps collected per iteration"""
     iterations: int = 60
     """collect-and-train iterations"""
-    epochs: int = 4
+    epochs: int = PPOConfig.epochs
     """PPO epochs over each batch"""
-    minibatch_size: int = 640
-    lr: float = 1e-3
+    minibatch_size: int = PPOConfig.minibatch_size
+    lr: float = PPOConfig.lr
     """Adam's learning rate, annealed linearly to 0 over the iterations"""
     gamma: float = 0.9
-    lmbda: float = 0.9
+    lmbda: float = PPOConfig.lmbda
     entropy_coeff: float = 1e-2
     eval_every: int = 5
     """iterations between two points of the learning curve"""

@@ -47,20 +47,20 @@ class Args:
     """seeds the training rows, the networks and the sampling"""
     backend: str = "vec"
     """"vec": make_vec_env; "pettingzoo": make_torchrl_env, the per-row wrapper (num_envs of them in a SerialEnv)"""
-    num_envs: int = 64
+    num_envs: int = PPOConfig.num_envs
     """rows stepped together"""
-    frames_per_batch: int = 2560
+    frames_per_batch: int = PPOConfig.frames_per_batch
     """row-steps collected per iteration"""
     iterations: int = 150
     """collect-and-train iterations"""
-    epochs: int = 4
+    epochs: int = PPOConfig.epochs
     """PPO epochs over each batch"""
-    minibatch_size: int = 640
-    lr: float = 1e-3
+    minibatch_size: int = PPOConfig.minibatch_size
+    lr: float = PPOConfig.lr
     """Adam's learning rate, annealed linearly to 0 over the iterations"""
-    gamma: float = 0.95
-    lmbda: float = 0.9
-    entropy_coeff: float = 1e-4
+    gamma: float = PPOConfig.gamma
+    lmbda: float = PPOConfig.lmbda
+    entropy_coeff: float = PPOConfig.entropy_coeff
     eval_every: int = 5
     """iterations between two points of the learning curve"""
     val_rows: int = 100
