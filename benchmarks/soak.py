@@ -14,9 +14,8 @@ Each target runs in a process of its own, so that their memory does not mix:
 
 A target stops after `--steps` steps or `--seconds` of wall time, whichever comes first. Every
 `--every` steps it prints the resident set size, then runs a full garbage collection and prints it
-again: pymunk's bodies sit in reference cycles (in pymunk 7.4 a body alone is one), so the bodies
-of the worlds an env has dropped at its resets wait for Python's full collections, which run
-rarely in a process that holds as many objects as one with torch. Memory must stay flat: the
+again, so that objects in reference cycles, which wait for Python's full collections (rare in a
+process that holds as many objects as one with torch), do not count as growth. Memory must stay flat: the
 growth of the resident set after a collection, from the end of the warm-up to the end, is the
 figure, and the target passes with at most 5 MB. Results go to benchmarks/results/soak.json.
 """

@@ -9,7 +9,7 @@ One step, `World.step(dt)` (docs/robot-model.md#one-simulation-step):
 1. Motion: the wheel targets set before the step, with motor noise and the ±16.6 cm/s clamp, give
    each robot a velocity along its mid-step heading, integrated as pymunk's step would (a kernel,
    bit for bit); pymunk's narrow phase finds the hulls that now overlap, among the robots close
-   enough to; overlapping robots are separated along the minimum translation vector, half each,
+   enough to (sim/contacts.py); overlapping robots are separated along the minimum translation vector, half each,
    as Enki does (a fixed robot does not move: the other takes all of it).
 2. Proximity sensing of the new configuration.
 3. Communication: every robot with communication enabled broadcasts the payload set before this
@@ -26,18 +26,15 @@ from collections.abc import Sequence
 
 import numba
 import numpy as np
-import pymunk
-from pymunk._chipmunk import ffi as _ffi
-from pymunk._chipmunk import lib as _cp
 
-from . import communication, geometry, proximity
+from . import communication, contacts, geometry, proximity
 from .communication import ProxCommEvent
+from .contacts import COINCIDENT_CM
 from .geometry import KERNEL
 from .robot import (
     BACK_SENSORS,
     COMM_RANGE_CM,
     HULL_BOUNDING_RADIUS_CM,
-    HULL_CM,
     MAX_PAYLOAD,
     MAX_WHEEL_SPEED_CM_S,
     MOTOR_NOISE_FRACTION,
@@ -49,7 +46,6 @@ from .robot import (
     SENSOR_AXIS_RAD,
     SENSOR_NOISE_SD,
     WHEEL_DISTANCE_CM,
-    hull_edges,
 )
 from .thymio import Thymio2
 from .validation import check_finite, shaped
@@ -72,27 +68,11 @@ COLLISION_PASSES = 200
 MAX_DT_S = 0.5
 #: Penetration depth (cm) below which hulls count as touching.
 CONTACT_TOLERANCE_CM = 1e-4
-#: Hulls whose centres are farther apart than this (cm) cannot overlap.
-_CONTACT_REACH_CM = 2 * HULL_BOUNDING_RADIUS_CM * (1 + 1e-9)
-#: Hulls this far apart (cm), by the world's own arithmetic, are apart by pymunk's too: far above
-#: the rounding of either.
-_APART_MARGIN_CM = 1e-6
 #: Within one step the separation passes keep a list of the pairs that might come into contact,
-#: those within `_CONTACT_REACH_CM` plus twice this (cm), and rebuild it when a robot has moved
+#: those within `contacts.CONTACT_REACH_CM` plus twice this (cm), and rebuild it when a robot has moved
 #: farther than this since.
 _CONTACT_SKIN_CM = 1.0
 
-_HULL_NORMALS, _HULL_OFFSETS = hull_edges()
-N_EDGES = len(HULL_CM)
-#: pymunk's `cpContactPointSet`, as float64 words: the contact count (an int, then padding), the
-#: normal (x, y), then per contact point a (x, y), point b (x, y) and a distance.
-_CONTACT_SET_BYTES = _ffi.sizeof("cpContactPointSet")
-_CONTACT_SET_WORDS = _CONTACT_SET_BYTES // 8
-assert (_CONTACT_SET_WORDS, _ffi.offsetof("cpContactPointSet", "normal"), _ffi.offsetof("cpContactPointSet", "points")) == (
-    13, 8, 24
-), "unexpected layout of pymunk's cpContactPointSet"
-#: The hull as pymunk takes it, converted once rather than for every robot added.
-_HULL_VERTICES = [(float(x), float(y)) for x, y in HULL_CM]
 #: No motor noise (N, 2) and no sensor noise (n,), for the kernels.
 _NO_MOTOR_NOISE, _NO_SENSOR_NOISE = np.empty((0, 2)), np.empty(0)
 #: In place of the robots of the last pass's contacts: every robot (the first pass).
@@ -107,10 +87,8 @@ def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
     )
 
 
-#: Robots whose centres are closer than this (cm) count as coincident: pymunk finds no direction
-#: to separate them in, so they are first drawn apart along the x-axis (see `_separation`).
-COINCIDENT_CM = 1e-6
-#: How far apart (cm) coincident robots are drawn: enough for pymunk to find the contact normal.
+#: How far apart (cm) robots whose centres coincide (`contacts.COINCIDENT_CM`) are drawn, along
+#: the x-axis (see `_separation`): enough for pymunk to find the contact normal.
 COINCIDENT_SPLIT_CM = 0.5
 
 
@@ -157,21 +135,16 @@ def _motion(
     return speeds, new_positions, new_angles
 
 
-#: How out of date a robot's pymunk body is: its whole pose, its position only, or not at all.
-_STALE_POSE, _STALE_POSITION, _POSED = 2, 1, 0
-
-
 @numba.njit(**KERNEL)
 def _separation(
     pairs: np.ndarray, counts: np.ndarray, floats: np.ndarray, fixed: np.ndarray, positions: np.ndarray,
-    stale: np.ndarray, reference: np.ndarray,
+    reference: np.ndarray,
 ) -> tuple[int, np.ndarray, np.ndarray, float]:
     """One pass of pushing overlapping robots apart, from the contacts of robot pairs (K, 2),
-    i < j (contact count (K,); normal x, y and the two contact depths, as `_contact_rows` gives
-    them (K, 4)): the number of overlapping pairs (not both fixed), the positions after the pass,
-    which robots were in those pairs (N,) and the largest distance of a robot it moved from its
-    position in `reference` (N, 2). The robots it moved are marked in `stale` (N, see
-    `_stale_robots`).
+    i < j (contact count (K,); normal x, y and the two contact depths, as `contacts.pair_contacts`
+    gives them (K, 4)): the number of overlapping pairs (not both fixed), the positions after the
+    pass, which robots were in those pairs (N,) and the largest distance of a robot it moved from
+    its position in `reference` (N, 2).
 
     Each pair moves apart along its minimum translation vector, half each (equal masses), or all
     of it for the one that is not fixed. The shifts are summed in the order of the pairs (i, j),
@@ -214,128 +187,16 @@ def _separation(
     for q in range(m):
         involved[a[q]] = involved[b[q]] = True
     separated = positions + moved
-    # Bookkeeping for the next pass, over the robots that moved only: their bodies' positions
-    # are now out of date (the passes never turn robots), and how far the farthest of them is
-    # from its position in `reference`.
+    # For the next pass's neighbour list: how far the farthest robot that moved is from its
+    # position in `reference`.
     drift2 = 0.0
     for q in range(m):
         for i in (a[q], b[q]):
             if fixed[i]:
                 continue
-            if stale[i] == _POSED:
-                stale[i] = _STALE_POSITION
             dx, dy = separated[i, 0] - reference[i, 0], separated[i, 1] - reference[i, 1]
             drift2 = max(drift2, dx * dx + dy * dy)
     return m, separated, involved, math.sqrt(drift2)
-
-
-@numba.njit(inline="always", **KERNEL)
-def _hulls_apart(dx: float, dy: float, ci: float, si: float, cj: float, sj: float) -> bool:
-    """Whether the hulls of two robots, the second at (dx, dy) from the first, with headings
-    (cos, sin) (ci, si) and (cj, sj), are certainly apart: more than `_APART_MARGIN_CM` between
-    them along the line through their centres or along the normal of an edge of one of them
-    (separating axes)."""
-    d = math.sqrt(dx * dx + dy * dy)
-    ux, uy = dx / d, dy / d
-    # Each hull's extent along the line of centres, towards the other: the support function in
-    # the hull's own frame.
-    reach_i, reach_j = -np.inf, -np.inf
-    for v in range(N_EDGES):
-        x, y = HULL_CM[v, 0], HULL_CM[v, 1]
-        reach_i = max(reach_i, x * (ci * ux + si * uy) + y * (ci * uy - si * ux))
-        reach_j = max(reach_j, -(x * (cj * ux + sj * uy) + y * (cj * uy - sj * ux)))
-    if d - (reach_i + reach_j) > _APART_MARGIN_CM:
-        return True
-    for side in range(2):
-        # The other hull's vertices in this one's frame, against this one's edges.
-        if side == 0:
-            ox, oy, c, s, co, so = dx, dy, ci, si, cj, sj
-        else:
-            ox, oy, c, s, co, so = -dx, -dy, cj, sj, ci, si
-        lx, ly = c * ox + s * oy, c * oy - s * ox
-        rc, rs = c * co + s * so, c * so - s * co  # the other's heading relative to this one
-        for e in range(N_EDGES):
-            nx, ny = _HULL_NORMALS[e, 0], _HULL_NORMALS[e, 1]
-            closest = np.inf
-            for v in range(N_EDGES):
-                x, y = HULL_CM[v, 0], HULL_CM[v, 1]
-                px, py = lx + (rc * x - rs * y), ly + (rs * x + rc * y)
-                closest = min(closest, nx * px + ny * py)
-            if closest - _HULL_OFFSETS[e] > _APART_MARGIN_CM:
-                return True
-    return False
-
-
-@numba.njit(**KERNEL)
-def _contact_candidates(
-    first: np.ndarray, second: np.ndarray, involved: np.ndarray, positions: np.ndarray, angles: np.ndarray,
-    reach: float,
-) -> np.ndarray:
-    """The pairs (K, 2) of the neighbour list (`first`, `second`) with a robot in the last pass's
-    contacts (`involved`, or nothing for all robots) whose hulls may overlap: centres at most
-    `reach` apart and hulls not certainly apart (`_hulls_apart`; pymunk finds no contact between
-    hulls that are apart). Pairs whose centres coincide are kept."""
-    pairs = np.empty((len(first), 2), dtype=np.intp)
-    k = 0
-    for q in range(len(first)):
-        i, j = first[q], second[q]
-        if len(involved) and not (involved[i] or involved[j]):
-            continue
-        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
-        if dx * dx + dy * dy > reach * reach:
-            continue
-        if not (abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM) and _hulls_apart(
-            dx, dy, math.cos(angles[i]), math.sin(angles[i]), math.cos(angles[j]), math.sin(angles[j])
-        ):
-            continue
-        pairs[k, 0], pairs[k, 1] = i, j
-        k += 1
-    return pairs[:k]
-
-
-@numba.njit(**KERNEL)
-def _stale_robots(pairs: np.ndarray, stale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The robots of `pairs` (K, 2) whose pymunk bodies are out of date, once each: those whose
-    whole pose is (`stale` (N,) `_STALE_POSE`) and those whose position only is; they are then
-    marked as posed."""
-    whole = np.empty(2 * len(pairs), dtype=np.intp)
-    position = np.empty(2 * len(pairs), dtype=np.intp)
-    w = p = 0
-    for q in range(len(pairs)):
-        for r in range(2):
-            i = pairs[q, r]
-            if stale[i] == _STALE_POSE:
-                whole[w] = i
-                w += 1
-            elif stale[i] == _STALE_POSITION:
-                position[p] = i
-                p += 1
-            stale[i] = _POSED
-    return whole[:w], position[:p]
-
-
-@numba.njit(**KERNEL)
-def _contact_rows(sets: np.ndarray, counts: np.ndarray, pairs: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """The contacts as pymunk's step reports them in its arbiters (normal x, y and the depth of
-    each contact), from the contact point sets of `cpShapesCollide` of the robot pairs (K, 2),
-    as float64 words (K, 13, see `_CONTACT_SET_WORDS`) with their contact counts (K,); zeros
-    beyond a pair's contacts.
-
-    pymunk's arbiter keeps each contact point relative to its body, r = p - body position, and
-    its depth is ((r_b - r_a) + (position_b - position_a)) . n: computed in that order, so that
-    the bits are the arbiter's."""
-    floats = np.zeros((len(sets), 4))
-    for q in range(len(sets)):
-        count = counts[q]
-        i, j = pairs[q, 0], pairs[q, 1]
-        nx, ny = sets[q, 1], sets[q, 2]
-        floats[q, 0], floats[q, 1] = nx, ny
-        for c in range(count):
-            ax, ay, bx, by = sets[q, 3 + 5 * c], sets[q, 4 + 5 * c], sets[q, 5 + 5 * c], sets[q, 6 + 5 * c]
-            ux = ((bx - positions[j, 0]) - (ax - positions[i, 0])) + (positions[j, 0] - positions[i, 0])
-            uy = ((by - positions[j, 1]) - (ay - positions[i, 1])) + (positions[j, 1] - positions[i, 1])
-            floats[q, 2 + c] = ux * nx + uy * ny
-    return floats
 
 
 class World:
@@ -371,14 +232,9 @@ class World:
         self.motor_noise = bool(motor_noise)
         self.comm_angular_weights = bool(comm_angular_weights)
         self.time = 0.0
-        # pymunk serves the narrow phase only (see `_separate`): a kinematic body per robot, posed
-        # when its hull is tested, and its hull. They are in no space: nothing steps them.
-        self._bodies: list[pymunk.Body] = []
-        self._shapes: list[pymunk.Poly] = []
+        self._hulls = contacts.Hulls()
         self._robots: list[Thymio2 | None] = []
         self._controlled: list[Thymio2] = []
-        self._body_ptrs: list = []
-        self._shape_ptrs: list = []
         self._publish_poses(np.empty((0, 2)), np.empty(0))
         self.motor_targets = np.empty((0, 2))
         self.wheel_speeds = np.empty((0, 2))
@@ -432,11 +288,7 @@ class World:
         check_finite("position", positions)
         check_finite("angle", angles)
         first = self.n_robots
-        for _ in range(k):
-            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            self._bodies.append(body)
-            self._shapes.append(pymunk.Poly(body, _HULL_VERTICES))
-            self._robots.append(None)
+        self._robots += [None] * k
         self._publish_poses(
             np.concatenate([self.positions, positions]), np.concatenate([self.angles, angles])
         )
@@ -446,8 +298,6 @@ class World:
         self.comm_tx = np.concatenate([self.comm_tx, np.zeros(k, dtype=np.int64)])
         self.led_top = np.concatenate([self.led_top, np.zeros((k, 3))])
         self.fixed = np.concatenate([self.fixed, fixed])
-        self._body_ptrs = [body._body for body in self._bodies]
-        self._shape_ptrs = [shape._shape for shape in self._shapes]
         self._sense()
         return np.arange(first, first + k)
 
@@ -555,15 +405,10 @@ class World:
         """Push overlapping robots apart (see `_separation`) until none overlap, or for at most
         `COLLISION_PASSES` passes.
 
-        The contacts come from pymunk's own narrow phase (`cpShapesCollide`, the function pymunk's
-        step calls for each pair whose bounding boxes overlap), which gives the contacts a step of
-        the whole space would give, bit for bit, for the pairs of robots whose centres are close
-        enough for their hulls to overlap: in the first pass all of them, after it only those
-        with a robot that was in the last pass's contacts (the others cannot have changed). Only
-        the pymunk bodies of the robots in those pairs are brought to the robots' poses, once per
-        move.
+        The contacts are pymunk's (`contacts.pair_contacts`), for the pairs of robots whose centres
+        are close enough for their hulls to overlap: in the first pass all of them, after it only
+        those with a robot that was in the last pass's contacts (the others cannot have changed).
         """
-        stale = np.full(self.n_robots, _STALE_POSE, dtype=np.int8)
         involved = _ALL_ROBOTS
         # The neighbour list, the positions it was built at and how far a robot has moved since
         # (at most; a robot that moved back still counts its farthest).
@@ -572,49 +417,19 @@ class World:
         for _ in range(COLLISION_PASSES):
             positions = self.positions
             if drift > _CONTACT_SKIN_CM:
-                first, second = geometry.neighbour_pairs(positions, _CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
+                first, second = geometry.neighbour_pairs(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
                 half = len(first) // 2
                 first, second, reference, drift = first[:half], second[:half], positions, 0.0
-            pairs = _contact_candidates(first, second, involved, positions, self.angles, _CONTACT_REACH_CM)
+            pairs, counts, floats = contacts.pair_contacts(
+                first, second, involved, positions, self.angles, self._hulls.handles
+            )
             if len(pairs) == 0:
                 return
-            self._sync_bodies(*_stale_robots(pairs, stale))
-            counts, floats = self._pair_contacts(pairs)
-            count, positions, involved, moved = _separation(
-                pairs, counts, floats, self.fixed, positions, stale, reference
-            )
+            count, positions, involved, moved = _separation(pairs, counts, floats, self.fixed, positions, reference)
             if count == 0:
                 return
             drift = max(drift, moved)
             self._publish_poses(positions, self.angles)
-
-    def _sync_bodies(self, whole: np.ndarray, position: np.ndarray) -> None:
-        """Put the pymunk bodies of robots `whole` at the robots' poses and those of robots
-        `position` at their positions (their headings are up to date), hulls included."""
-        bodies, shapes = self._body_ptrs, self._shape_ptrs
-        # Bound once: some 650 bodies a step go through these calls.
-        set_angle, set_position, cache_bb = _cp.cpBodySetAngle, _cp.cpBodySetPosition, _cp.cpShapeCacheBB
-        angles, positions = self.angles[whole].tolist(), self.positions[whole].tolist()
-        for i, angle, xy in zip(whole.tolist(), angles, positions):
-            set_angle(bodies[i], angle)
-            set_position(bodies[i], xy)
-            cache_bb(shapes[i])
-        for i, xy in zip(position.tolist(), self.positions[position].tolist()):
-            set_position(bodies[i], xy)
-            cache_bb(shapes[i])
-
-    def _pair_contacts(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The contact count (K,) and the contacts (K, 4, see `_contact_rows`) of robot pairs (K, 2)."""
-        # Each pair's `cpContactPointSet` is copied whole, bytes as they are, rather than read
-        # field by field through cffi (see `_CONTACT_SET`).
-        sets = np.empty((len(pairs), _CONTACT_SET_WORDS))
-        out = memoryview(sets).cast("B")
-        ptrs, size = self._shape_ptrs, _CONTACT_SET_BYTES
-        collide, addressof, buffer = _cp.cpShapesCollide, _ffi.addressof, _ffi.buffer
-        for q, (i, j) in enumerate(pairs.tolist()):
-            out[q * size : (q + 1) * size] = buffer(addressof(collide(ptrs[i], ptrs[j])))
-        counts = sets.view(np.int32)[:, 0].astype(np.int64)
-        return counts, _contact_rows(sets, counts, pairs, self.positions)
 
     def _publish_poses(self, positions: np.ndarray, angles: np.ndarray) -> None:
         # Read-only: a pose written in place would not be sensed; `set_poses` teleports.

@@ -1,0 +1,234 @@
+"""Contacts between robot hulls: pymunk's narrow phase, called from compiled kernels.
+
+Which hulls overlap, along which normal and how deep, is what pymunk's step would find: its
+narrow phase, `cpShapesCollide`, gives the contacts. The kernel here calls it by its address, on two
+pymunk polygons that it poses at the two robots of each pair in turn. Posing a polygon means writing
+the world-frame edges that pymunk's `cpBodySetAngle`, `cpBodySetPosition` and `cpShapeCacheBB` would
+write, bit for bit (tests/test_sim_contacts.py checks both against pymunk's own calls). So nothing
+goes through Python per pair, and a world needs two pymunk shapes, not one body per robot.
+
+Only pairs whose hulls may overlap reach pymunk: centres close enough, and no separating axis
+found with a margin (`_hulls_apart`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
+from pymunk._chipmunk import ffi as _ffi
+from pymunk._chipmunk import lib as _cp
+
+from .geometry import KERNEL
+from .robot import HULL_BOUNDING_RADIUS_CM, HULL_CM, hull_edges
+
+__all__ = ["COINCIDENT_CM", "CONTACT_REACH_CM", "Hulls", "pair_contacts"]
+
+#: Robots whose centres are closer than this (cm) count as coincident: pymunk finds no direction
+#: to separate them in (the world draws them apart instead).
+COINCIDENT_CM = 1e-6
+#: Hulls whose centres are farther apart than this (cm) cannot overlap.
+CONTACT_REACH_CM = 2 * HULL_BOUNDING_RADIUS_CM * (1 + 1e-9)
+#: Hulls this far apart (cm), by our arithmetic, are apart by pymunk's too: far above the rounding
+#: of either.
+_APART_MARGIN_CM = 1e-6
+
+_HULL_NORMALS, _HULL_OFFSETS = hull_edges()
+N_EDGES = len(HULL_CM)
+
+#: pymunk's `cpContactPointSet`, as float64 words: the contact count (an int, then padding), the
+#: normal (x, y), then per contact point a (x, y), point b (x, y) and a distance.
+_CONTACT_SET_BYTES = _ffi.sizeof("cpContactPointSet")
+_CONTACT_SET_WORDS = _CONTACT_SET_BYTES // 8
+assert (_CONTACT_SET_WORDS, _ffi.offsetof("cpContactPointSet", "normal"), _ffi.offsetof("cpContactPointSet", "points")) == (
+    13, 8, 24
+), "unexpected layout of pymunk's cpContactPointSet"
+#: Where chipmunk's `cpPolyShape` (chipmunk_structs.h, opaque to pymunk's bindings) keeps, on 64-bit
+#: machines: its bounding box (l, b, r, t; pymunk's GJK starts from the line between the two boxes'
+#: centres); its vertex count (an int); and the pointer to its edges (`cpSplittingPlane`: a vertex
+#: and the outward normal of the edge that starts there, 4 doubles), the world-frame edges first,
+#: then the polygon's own.
+_BB_OFFSET, _COUNT_OFFSET, _PLANES_OFFSET = 64, 200, 208
+#: The address of `cpShapesCollide`. It changes from process to process, so kernels take it as an
+#: argument (a cached kernel must not hold it as a constant).
+_COLLIDE_ADDRESS = int(_ffi.cast("uintptr_t", _ffi.addressof(_cp, "cpShapesCollide")))
+
+
+def _word_at(address: int) -> int:
+    return int(_ffi.cast("uintptr_t *", address)[0])
+
+
+class Hulls:
+    """Two pymunk polygons of the robot's hull, which `pair_contacts` poses at the robots of each
+    pair, and the addresses the kernel needs: (shape a, shape b, edges of a, edges of b, the
+    address of `cpShapesCollide`) in `handles`."""
+
+    def __init__(self) -> None:
+        # Made as pymunk's `Poly(None, HULL_CM)` makes them, without its Python object, which sits
+        # in a reference cycle: these are freed as soon as their world is.
+        identity = _ffi.new("cpTransform *", (1.0, 0.0, 0.0, 1.0, 0.0, 0.0))[0]
+        vertices = [(float(x), float(y)) for x, y in HULL_CM]
+        self._shapes = [
+            _ffi.gc(_cp.cpPolyShapeNew(_ffi.NULL, N_EDGES, vertices, identity, 0.0), _cp.cpShapeFree) for _ in range(2)
+        ]
+        shapes = [int(_ffi.cast("uintptr_t", shape)) for shape in self._shapes]
+        if _ffi.sizeof("void *") != 8 or any(_ffi.cast("int *", s + _COUNT_OFFSET)[0] != N_EDGES for s in shapes):
+            raise RuntimeError("unexpected layout of pymunk's cpPolyShape: this pymunk is not supported")
+        planes = [_word_at(s + _PLANES_OFFSET) for s in shapes]
+        own = np.frombuffer(_ffi.buffer(_ffi.cast("char *", planes[0] + N_EDGES * 32), N_EDGES * 32))
+        vertices_found = own.reshape(N_EDGES, 4)[:, :2]
+        if not np.allclose(np.sort(vertices_found, axis=0), np.sort(HULL_CM, axis=0), atol=1e-12):
+            raise RuntimeError("unexpected layout of pymunk's cpPolyShape: this pymunk is not supported")
+        self.handles = np.array([*shapes, *planes, _COLLIDE_ADDRESS], dtype=np.intp)
+
+
+_I8_PTR = ir.IntType(8).as_pointer()
+
+
+@intrinsic
+def _shapes_collide(typingctx, collide, a, b, out):
+    """Call `cpShapesCollide(a, b)` at address `collide`, its contact point set returned into the
+    13 words at address `out` (the C ABI returns so large a struct through a hidden pointer: `sret`)."""
+    sig = types.void(types.intp, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        collide, a, b, out = args
+        contact_set = ir.ArrayType(ir.DoubleType(), _CONTACT_SET_WORDS)
+        fn_type = ir.FunctionType(ir.VoidType(), [contact_set.as_pointer(), _I8_PTR, _I8_PTR])
+        fn = builder.inttoptr(collide, fn_type.as_pointer())
+        builder.call(
+            fn,
+            [builder.inttoptr(out, contact_set.as_pointer()), builder.inttoptr(a, _I8_PTR), builder.inttoptr(b, _I8_PTR)],
+            arg_attrs={0: ("sret", "noalias")},
+        )
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _doubles_at(typingctx, address):
+    """The doubles at `address`, as a pointer for `numba.carray`."""
+    sig = types.CPointer(types.float64)(types.intp)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
+
+    return sig, codegen
+
+
+@numba.njit(inline="always", **KERNEL)
+def _pose(shape: int, planes: int, x: float, y: float, angle: float) -> None:
+    """Put the polygon `shape`, whose edges are at `planes`, at pose (x, y, angle), as pymunk's
+    calls would: its body's transform, a rotation (cos, sin) and a translation less a centre of
+    gravity of 0 (a kinematic body's), applied to each own vertex and normal (`cpTransformPoint`,
+    `cpTransformVect`), and the bounding box of the vertices (its radius is 0)."""
+    c, s = math.cos(angle), math.sin(angle)
+    tx, ty = x - (0.0 * c - 0.0 * s), y - (0.0 * s + 0.0 * c)
+    edges = numba.carray(_doubles_at(planes), (2 * N_EDGES, 4))
+    left, bottom, right, top = np.inf, np.inf, -np.inf, -np.inf
+    for k in range(N_EDGES):
+        vx, vy, nx, ny = edges[N_EDGES + k, 0], edges[N_EDGES + k, 1], edges[N_EDGES + k, 2], edges[N_EDGES + k, 3]
+        wx, wy = c * vx + (-s) * vy + tx, s * vx + c * vy + ty
+        edges[k, 0], edges[k, 1] = wx, wy
+        edges[k, 2], edges[k, 3] = c * nx + (-s) * ny, s * nx + c * ny
+        left, right, bottom, top = min(left, wx), max(right, wx), min(bottom, wy), max(top, wy)
+    box = numba.carray(_doubles_at(shape + _BB_OFFSET), (4,))
+    box[0], box[1], box[2], box[3] = left, bottom, right, top
+
+
+@numba.njit(inline="always", **KERNEL)
+def _hulls_apart(dx: float, dy: float, ci: float, si: float, cj: float, sj: float) -> bool:
+    """Whether the hulls of two robots, the second at (dx, dy) from the first, with headings
+    (cos, sin) (ci, si) and (cj, sj), are certainly apart: more than `_APART_MARGIN_CM` between
+    them along the line through their centres or along the normal of an edge of one of them
+    (separating axes)."""
+    d = math.sqrt(dx * dx + dy * dy)
+    ux, uy = dx / d, dy / d
+    # Each hull's extent along the line of centres, towards the other: the support function in
+    # the hull's own frame.
+    reach_i, reach_j = -np.inf, -np.inf
+    for v in range(N_EDGES):
+        x, y = HULL_CM[v, 0], HULL_CM[v, 1]
+        reach_i = max(reach_i, x * (ci * ux + si * uy) + y * (ci * uy - si * ux))
+        reach_j = max(reach_j, -(x * (cj * ux + sj * uy) + y * (cj * uy - sj * ux)))
+    if d - (reach_i + reach_j) > _APART_MARGIN_CM:
+        return True
+    for side in range(2):
+        # The other hull's vertices in this one's frame, against this one's edges.
+        if side == 0:
+            ox, oy, c, s, co, so = dx, dy, ci, si, cj, sj
+        else:
+            ox, oy, c, s, co, so = -dx, -dy, cj, sj, ci, si
+        lx, ly = c * ox + s * oy, c * oy - s * ox
+        rc, rs = c * co + s * so, c * so - s * co  # the other's heading relative to this one
+        for e in range(N_EDGES):
+            nx, ny = _HULL_NORMALS[e, 0], _HULL_NORMALS[e, 1]
+            closest = np.inf
+            for v in range(N_EDGES):
+                x, y = HULL_CM[v, 0], HULL_CM[v, 1]
+                px, py = lx + (rc * x - rs * y), ly + (rs * x + rc * y)
+                closest = min(closest, nx * px + ny * py)
+            if closest - _HULL_OFFSETS[e] > _APART_MARGIN_CM:
+                return True
+    return False
+
+
+@numba.njit(**KERNEL)
+def pair_contacts(
+    first: np.ndarray, second: np.ndarray, involved: np.ndarray, positions: np.ndarray, angles: np.ndarray,
+    handles: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The robot pairs of the neighbour list (`first`, `second`) whose hulls may overlap, (K, 2),
+    and pymunk's contacts of each: the contact count (K,) and the normal x, y and the depth of each
+    contact (K, 4; zeros beyond a pair's contacts), as pymunk's step reports them in its arbiters.
+
+    Only pairs with a robot in `involved` (N,; an empty array for all robots) are taken, and only
+    those whose centres are at most `CONTACT_REACH_CM` apart and whose hulls are not certainly
+    apart (pymunk finds no contact between hulls that are apart). Pairs whose centres coincide
+    are kept, with no contact. `handles` are those of a `Hulls`.
+
+    pymunk's arbiter keeps each contact point relative to its body, r = p - body position, and its
+    depth is ((r_b - r_a) + (position_b - position_a)) . n: computed in that order, so that the
+    bits are the arbiter's."""
+    pairs = np.empty((len(first), 2), dtype=np.intp)
+    counts = np.empty(len(first), dtype=np.int64)
+    floats = np.zeros((len(first), 4))
+    contact_set = np.empty(_CONTACT_SET_WORDS)
+    out = contact_set.ctypes.data
+    words = contact_set.view(np.int32)
+    k = 0
+    for q in range(len(first)):
+        i, j = first[q], second[q]
+        if len(involved) and not (involved[i] or involved[j]):
+            continue
+        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+        if dx * dx + dy * dy > CONTACT_REACH_CM * CONTACT_REACH_CM:
+            continue
+        coincident = abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM
+        if not coincident and _hulls_apart(
+            dx, dy, math.cos(angles[i]), math.sin(angles[i]), math.cos(angles[j]), math.sin(angles[j])
+        ):
+            continue
+        pairs[k, 0], pairs[k, 1] = i, j
+        counts[k] = 0
+        if not coincident:
+            _pose(handles[0], handles[2], positions[i, 0], positions[i, 1], angles[i])
+            _pose(handles[1], handles[3], positions[j, 0], positions[j, 1], angles[j])
+            _shapes_collide(handles[4], handles[0], handles[1], out)
+            count = words[0]
+            counts[k] = count
+            nx, ny = contact_set[1], contact_set[2]
+            floats[k, 0], floats[k, 1] = nx, ny
+            for c in range(count):
+                ax, ay = contact_set[3 + 5 * c], contact_set[4 + 5 * c]
+                bx, by = contact_set[5 + 5 * c], contact_set[6 + 5 * c]
+                ux = ((bx - positions[j, 0]) - (ax - positions[i, 0])) + (positions[j, 0] - positions[i, 0])
+                uy = ((by - positions[j, 1]) - (ay - positions[i, 1])) + (positions[j, 1] - positions[i, 1])
+                floats[k, 2 + c] = ux * nx + uy * ny
+        k += 1
+    return pairs[:k], counts[:k], floats[:k]
