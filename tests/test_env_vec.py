@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs
 
 from thymio_swarm_env import ColourEnv, DistributeEnv, make_torchrl_env, make_vec_env
@@ -169,6 +170,23 @@ def test_specs_are_those_of_make_torchrl_env_with_a_batch_dimension(task: str, k
         assert observed.shape == (4, vec.n_agents, 16)
     else:
         assert set(observed.keys()) == {"prox_values", "prox_comm", "messages"}
+
+
+@pytest.mark.parametrize("flat", [False, True])
+@pytest.mark.parametrize("task", ["distribute", "colour"])
+def test_random_actions_are_torchrls_draws_from_the_action_spec(task: str, flat: bool) -> None:
+    vec = make_vec_env(task, 8, flat_action=flat)
+    td = vec.reset()
+    torch.manual_seed(11)
+    theirs = EnvBase.rand_action(vec, td.clone())
+    torch.manual_seed(11)
+    mine = vec.rand_action(td.clone())
+    assert set(mine.keys(True, True)) == set(theirs.keys(True, True))
+    for key in theirs.keys(True, True):
+        assert torch.equal(mine[key], theirs[key]), key
+    action = mine["thymio", "action"]
+    assert vec.full_action_spec["thymio", "action"].is_in(action)
+    assert action.shape[:2] == (8, vec.n_agents) and vec.rand_action()["thymio", "action"].shape[:2] == (8, vec.n_agents)
 
 
 def test_partial_resets_start_the_next_run_of_each_row_that_is_done() -> None:

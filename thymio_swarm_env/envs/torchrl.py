@@ -235,6 +235,23 @@ class ThymioVecEnv(EnvBase):
         return {"robots": robots, "row": row}
 
     # ------------------------------------------------------------------ torchrl API
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        """A random action from the action spec, written into `tensordict` if one is given.
+
+        The same draws as torchrl's `EnvBase.rand_action` (each leaf spec's `rand`, in the spec's
+        order), assembled without tensordict's generic conversion of every sample, which looks
+        for optional packages on disk each time (about a fifth of a millisecond a step).
+        """
+
+        def sample(spec: Composite) -> TensorDict:
+            leaves = {key: sample(item) if isinstance(item, Composite) else item.rand() for key, item in spec.items()}
+            return TensorDict(leaves, batch_size=spec.shape, device=spec.device)
+
+        action = sample(self.full_action_spec)
+        if tensordict is None:
+            return action
+        return tensordict.update(action)
+
     def _set_seed(self, seed: int | None) -> None:
         # Seeding restarts the run counters: the same seed gives the same rows in the same order.
         self.core.seed(0 if seed is None else seed)
