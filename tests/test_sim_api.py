@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -244,3 +246,20 @@ def test_neighbour_sweep_finds_exactly_the_close_pairs_of_a_crowd():
     assert set(zip(i.tolist(), j.tolist())) == expected and len(i) == len(expected)
     half = len(i) // 2
     assert np.all(i[:half] < j[:half]) and np.array_equal(i[half:], j[:half])
+
+
+def test_a_copied_or_pickled_world_steps_as_the_original_bit_for_bit():
+    world = World(seed=1)
+    world.add_robots([(0, 0), (11.5, 0.3), (23, -0.2)], [0.0, 3.0, 0.1])
+    world.comm_enabled[:] = True
+    world.motor_targets[:] = [[5, 6], [-3, 2], [12, 12]]
+    for _ in range(3):
+        world.step(0.1)
+    copies = [copy.deepcopy(world), pickle.loads(pickle.dumps(world))]
+    for _ in range(40):
+        for w in (world, *copies):
+            w.step(0.1)
+    for other in copies:
+        assert other.positions.tobytes() == world.positions.tobytes()
+        assert other.prox_values.tobytes() == world.prox_values.tobytes()
+        assert other.prox_comm.tobytes() == world.prox_comm.tobytes()

@@ -53,6 +53,26 @@ class ProxCommEvent:
     intensities: tuple[int, ...]
 
 
+class Scratch:
+    """Working arrays kept from step to step, each as large as the largest yet asked for.
+
+    A step that made them anew would ask the system for fresh memory and pay a page fault for every
+    4 KB it touched (some 300 a step in 1,024 rows of 5 robots); kept, they are reused. They hold
+    nothing between calls: every element a kernel reads, it has written in the same call.
+    """
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def take(self, name: str, rows: int, shape: tuple[int, ...], dtype: type) -> np.ndarray:
+        """The working array `name`: `rows` rows of `shape`, contents undefined."""
+        have = self._arrays.get(name)
+        if have is None or len(have) < rows:
+            grown = 0 if have is None else len(have) * 3 // 2
+            have = self._arrays[name] = np.empty((max(rows, grown), *shape), dtype)
+        return have[:rows]
+
+
 @numba.njit(inline="always", **KERNEL)
 def slice_radius(ray_distances: np.ndarray, robot: int, sensor: int, k: int) -> float:
     """Radius of emitter slice k of a sensor: 0.5 cm beyond the farther first hit of its two edge
@@ -135,6 +155,19 @@ def behind_and_front(
 
 
 @numba.njit(**KERNEL)
+def _room(sender: np.ndarray, emits: np.ndarray, hears: np.ndarray, enabled: np.ndarray) -> int:
+    """How many triples `_candidates` may find at most: the pairs' emitting sensors times their
+    receiving sensors that the culls leave."""
+    n_pairs = len(sender)
+    half = n_pairs // 2
+    room = 0
+    for p in range(n_pairs):
+        if enabled[sender[p]]:
+            room += emits[p].sum() * hears[(p + half) % n_pairs].sum()
+    return room
+
+
+@numba.njit(**KERNEL)
 def _candidates(
     points: np.ndarray,
     axes: np.ndarray,
@@ -144,10 +177,13 @@ def _candidates(
     emits: np.ndarray,
     hears: np.ndarray,
     enabled: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    index: np.ndarray,
+    line: np.ndarray,
+) -> int:
     """The (pair, emitting sensor, receiving sensor) triples that may count, in that order, with
     the line between the two sensors in the emitter's frame and in the receiver's (x towards the
-    other sensor when it lies ahead) and its length: (T, 3) ints and (T, 5) floats.
+    other sensor when it lies ahead) and its length, written into the first T rows of `index`
+    (`_room` rows, 3) and `line` (`_room` rows, 5); returns T.
 
     A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
     the sender (the culls), both within range, a conservative test on the tangents (with a
@@ -156,12 +192,6 @@ def _candidates(
     """
     n_pairs = len(sender)
     half = n_pairs // 2
-    room = 0
-    for p in range(n_pairs):
-        if enabled[sender[p]]:
-            room += emits[p].sum() * hears[(p + half) % n_pairs].sum()
-    index = np.empty((room, 3), dtype=np.intp)
-    line = np.empty((room, 5))
     t = 0
     for p in range(n_pairs):
         i, j = sender[p], receiver[p]
@@ -190,7 +220,7 @@ def _candidates(
                     index[t, 0], index[t, 1], index[t, 2] = p, e, r
                     line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
                     t += 1
-    return index[:t], line[:t]
+    return t
 
 
 @numba.njit(**KERNEL)
@@ -203,14 +233,15 @@ def _receive(
     a_emit: np.ndarray,
     a_recv: np.ndarray,
     angular: np.ndarray,
+    heard: np.ndarray,
+    heard_intensities: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sum the slice weights of the triples per (pair, receiving sensor) and keep the pairs heard on
     at least one sensor, sorted by receiver, then sender. `angular` holds each triple's angular
     weight, or nothing for weights of 1. The triples come grouped by pair (`_candidates`), so
-    each pair's sums are made and read before the next pair's."""
+    each pair's sums are made and read before the next pair's. `heard` (T,) and
+    `heard_intensities` (T, 7) are working arrays, overwritten."""
     n_triples = len(index)
-    heard = np.empty(n_triples, dtype=np.intp)
-    heard_intensities = np.zeros((n_triples, N_SENSORS))
     s = np.empty(N_SENSORS)
     h = 0
     t = 0
@@ -236,14 +267,12 @@ def _receive(
             continue
         any_heard = False
         for r in range(N_SENSORS):
-            if s[r] > 0:  # nothing received reads 0, as it is
-                heard_intensities[h, r] = intensity(s[r])
-                any_heard |= heard_intensities[h, r] > 0
+            # Nothing received reads 0, as it is.
+            heard_intensities[h, r] = intensity(s[r]) if s[r] > 0 else 0.0
+            any_heard |= heard_intensities[h, r] > 0
         if any_heard:
             heard[h] = p
             h += 1
-        else:
-            heard_intensities[h] = 0.0
     # Sorted by receiver (a counting sort), then sender (insertion: a robot hears few others).
     n = len(ray_distances)
     start = np.zeros(n + 1, dtype=np.intp)
@@ -276,6 +305,7 @@ def transmit(
     hears: np.ndarray,
     enabled: np.ndarray,
     angular_weights: bool = False,
+    scratch: Scratch | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Noise-free reception of every enabled robot's broadcast by its neighbours.
 
@@ -289,20 +319,27 @@ def transmit(
         enabled: which robots transmit, (N,).
         angular_weights: use Enki's intended cos^18 * cos^9 weights instead of the weights of 1
             that the thesis's build had.
+        scratch: where to keep the working arrays from call to call (a world passes its own); by
+            default they are made anew.
 
     Returns:
         (receiver, sender, intensities): one row per sender heard by a receiver on at least one
         sensor, sorted by receiver, then sender; intensities of shape (E, 7), 0 on the sensors
         that did not receive.
     """
-    index, line = _candidates(points, axes, ray_distances, sender, receiver, emits, hears, enabled)
+    scratch = Scratch() if scratch is None else scratch
+    room = _room(sender, emits, hears, enabled)
+    index, line = scratch.take("index", room, (3,), np.intp), scratch.take("line", room, (5,), np.float64)
+    t = _candidates(points, axes, ray_distances, sender, receiver, emits, hears, enabled, index, line)
+    index, line = index[:t], line[:t]
     # The angles go through numpy's arctan2 and power, whose results the kernels' libm calls do
     # not match to the last bit.
-    a_emit = np.arctan2(line[:, 1], line[:, 0])
-    a_recv = np.arctan2(line[:, 3], line[:, 2])
+    a_emit = np.arctan2(line[:, 1], line[:, 0], out=scratch.take("a_emit", t, (), np.float64))
+    a_recv = np.arctan2(line[:, 3], line[:, 2], out=scratch.take("a_recv", t, (), np.float64))
     angular = (
         np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT
         if angular_weights
         else line[:0, 0]
     )
-    return _receive(ray_distances, sender, receiver, index, line[:, 4], a_emit, a_recv, angular)
+    heard, heard_intensities = scratch.take("heard", t, (), np.intp), scratch.take("heard_intensities", t, (N_SENSORS,), np.float64)
+    return _receive(ray_distances, sender, receiver, index, line[:, 4], a_emit, a_recv, angular, heard, heard_intensities)

@@ -85,6 +85,10 @@ class Hulls:
             raise RuntimeError("unexpected layout of pymunk's cpPolyShape: this pymunk is not supported")
         self.handles = np.array([*shapes, *planes, _COLLIDE_ADDRESS], dtype=np.intp)
 
+    def __reduce__(self) -> tuple:
+        # The polygons hold nothing between calls: a copy (of a world, say) gets new ones.
+        return (Hulls, ())
+
 
 _I8_PTR = ir.IntType(8).as_pointer()
 

@@ -233,6 +233,7 @@ class World:
         self.comm_angular_weights = bool(comm_angular_weights)
         self.time = 0.0
         self._hulls = contacts.Hulls()
+        self._scratch = communication.Scratch()
         self._robots: list[Thymio2 | None] = []
         self._controlled: list[Thymio2] = []
         self._publish_poses(np.empty((0, 2)), np.empty(0))
@@ -487,7 +488,8 @@ class World:
         ray_distances = geometry.ray_distances(points, axes, positions, cos, sin, owner, target, sees, RAY_LENGTH_CM)
         prox = proximity.proximity_response(ray_distances)
         receiver, sender, intensities = communication.transmit(
-            points, axes, ray_distances, owner, target, sees, hears, self.comm_enabled, self.comm_angular_weights
+            points, axes, ray_distances, owner, target, sees, hears, self.comm_enabled, self.comm_angular_weights,
+            self._scratch,
         )
         exact = ray_distances, prox, receiver, sender, intensities
         for array in exact:
