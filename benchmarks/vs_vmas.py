@@ -138,15 +138,18 @@ def breakdown(n_robots: int, rows: int, steps: int) -> dict:
         setattr(owner, name, wrapper)
         restore.append((owner, name, original))
 
-    def counted(*args):
-        passes[0] += 1
-        return separation(*args)
-
     restore: list = []
-    timed(world.World, "_separate", "collisions (separation passes, narrow phase)")
     timed(world.World, "_sense", "sensing and communication")
     timed(world.World, "step", "World.step")
-    separation, world._separation = world._separation, counted
+    original_separate = world.World._separate
+
+    def counted(self) -> None:
+        original_separate(self)
+        passes[0] += self._passes
+
+    world.World._separate = counted
+    restore.append((world.World, "_separate", original_separate))
+    timed(world.World, "_separate", "collisions (separation passes, narrow phase)")
     try:
         env, _ = make_ours(n_robots, rows)
         torch.manual_seed(0)
@@ -160,8 +163,7 @@ def breakdown(n_robots: int, rows: int, steps: int) -> dict:
             td = env.rand_step(td)["next"]
         total = time.process_time() - start
     finally:
-        world._separation = separation
-        for owner, name, original in restore:
+        for owner, name, original in reversed(restore):
             setattr(owner, name, original)
     parts = {part: 1e3 * t / steps for part, t in spent.items()}
     parts["World.step besides those (input checks, motion kernel)"] = parts["World.step"] - sum(

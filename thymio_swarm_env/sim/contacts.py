@@ -26,11 +26,18 @@ from pymunk._chipmunk import lib as _cp
 from .geometry import KERNEL
 from .robot import HULL_BOUNDING_RADIUS_CM, HULL_CM, hull_edges
 
-__all__ = ["COINCIDENT_CM", "CONTACT_REACH_CM", "Hulls", "pair_contacts"]
+__all__ = ["COINCIDENT_CM", "COLLISION_PASSES", "CONTACT_REACH_CM", "CONTACT_TOLERANCE_CM", "Hulls", "pair_contacts", "separate"]
 
+#: Separating one overlap can create another (a robot pushing a chain); each pass resolves all
+#: current overlaps at once, and what survives the last pass is left for the next step.
+COLLISION_PASSES = 200
+#: Penetration depth (cm) below which hulls count as touching.
+CONTACT_TOLERANCE_CM = 1e-4
 #: Robots whose centres are closer than this (cm) count as coincident: pymunk finds no direction
-#: to separate them in (the world draws them apart instead).
+#: to separate them in, so they are first drawn apart along the x-axis (see `_separation`).
 COINCIDENT_CM = 1e-6
+#: How far apart (cm) coincident robots are drawn: enough for pymunk to find the contact normal.
+COINCIDENT_SPLIT_CM = 0.5
 #: Hulls whose centres are farther apart than this (cm) cannot overlap.
 CONTACT_REACH_CM = 2 * HULL_BOUNDING_RADIUS_CM * (1 + 1e-9)
 #: Hulls this far apart (cm), by our arithmetic, are apart by pymunk's too: far above the rounding
@@ -236,3 +243,104 @@ def pair_contacts(
                 floats[k, 2 + c] = ux * nx + uy * ny
         k += 1
     return pairs[:k], counts[:k], floats[:k]
+
+
+@numba.njit(**KERNEL)
+def _separation(
+    pairs: np.ndarray, counts: np.ndarray, floats: np.ndarray, fixed: np.ndarray, positions: np.ndarray,
+    reference: np.ndarray,
+) -> tuple[int, np.ndarray, np.ndarray, float]:
+    """One pass of pushing overlapping robots apart, from the contacts of robot pairs (K, 2),
+    i < j (contact count (K,); normal x, y and the two contact depths, as `pair_contacts`
+    gives them (K, 4)): the number of overlapping pairs (not both fixed), the positions after the
+    pass, which robots were in those pairs (N,) and the largest distance of a robot it moved from
+    its position in `reference` (N, 2).
+
+    Each pair moves apart along its minimum translation vector, half each (equal masses), or all
+    of it for the one that is not fixed. The shifts are summed in the order of the pairs (i, j),
+    so that the sums do not depend on the order in which the pairs were found. Robots whose
+    centres coincide have no such vector; they are drawn apart along the x-axis instead, the
+    lower index towards -x.
+    """
+    n = len(positions)
+    a, b = np.empty(len(pairs), dtype=np.intp), np.empty(len(pairs), dtype=np.intp)
+    shift = np.empty((len(pairs), 2))
+    m = 0
+    for q in range(len(pairs)):
+        i, j = pairs[q, 0], pairs[q, 1]
+        if fixed[i] and fixed[j]:
+            continue
+        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+        if abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM:
+            sx, sy = COINCIDENT_SPLIT_CM, 0.0
+        else:
+            count = counts[q]
+            depth = -(min(floats[q, 2], floats[q, 3]) if count > 1 else floats[q, 2])
+            if not (count > 0 and depth > CONTACT_TOLERANCE_CM):
+                continue
+            sx, sy = floats[q, 0] * depth, floats[q, 1] * depth
+        a[m], b[m], shift[m, 0], shift[m, 1] = i, j, sx, sy
+        m += 1
+    order = np.argsort(a[:m] * n + b[:m], kind="mergesort")
+    moved = np.zeros((n, 2))
+    share = np.empty(m)
+    for q in order:
+        movable_a, movable_b = 0.0 if fixed[a[q]] else 1.0, 0.0 if fixed[b[q]] else 1.0
+        share[q] = movable_a / (movable_a + movable_b)
+    for q in order:
+        moved[a[q], 0] += -shift[q, 0] * share[q]
+        moved[a[q], 1] += -shift[q, 1] * share[q]
+    for q in order:
+        moved[b[q], 0] += shift[q, 0] * (1 - share[q])
+        moved[b[q], 1] += shift[q, 1] * (1 - share[q])
+    involved = np.zeros(n, dtype=np.bool_)
+    for q in range(m):
+        involved[a[q]] = involved[b[q]] = True
+    separated = positions + moved
+    # For the next pass's neighbour list: how far the farthest robot that moved is from its
+    # position in `reference`.
+    drift2 = 0.0
+    for q in range(m):
+        for i in (a[q], b[q]):
+            if fixed[i]:
+                continue
+            dx, dy = separated[i, 0] - reference[i, 0], separated[i, 1] - reference[i, 1]
+            drift2 = max(drift2, dx * dx + dy * dy)
+    return m, separated, involved, math.sqrt(drift2)
+
+
+@numba.njit(**KERNEL)
+def separate(
+    first: np.ndarray,
+    second: np.ndarray,
+    involved: np.ndarray,
+    fixed: np.ndarray,
+    positions: np.ndarray,
+    angles: np.ndarray,
+    handles: np.ndarray,
+    skin: float,
+    max_passes: int,
+) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    """Separation passes (`_separation`) over the pairs of a neighbour list (`first`, `second`:
+    the pairs within `CONTACT_REACH_CM` + 2 `skin` of `positions`, its reference), each with the
+    contacts of `pair_contacts` for the pairs with a robot in the last pass's contacts
+    (`involved`; an empty array for all robots).
+
+    Stops when no pair overlaps, after `max_passes`, or after a pass that moved a robot farther
+    than `skin` from its reference position (the list may then miss a pair). Returns the
+    positions, the robots of the last pass's contacts, the number of passes made and whether the
+    robots are settled (no pair overlaps)."""
+    reference = positions
+    drift = 0.0
+    for done in range(max_passes):
+        pairs, counts, floats = pair_contacts(first, second, involved, positions, angles, handles)
+        if len(pairs) == 0:
+            return positions, involved, done, True
+        count, separated, involved, moved = _separation(pairs, counts, floats, fixed, positions, reference)
+        if count == 0:
+            return positions, involved, done + 1, True
+        positions = separated
+        drift = max(drift, moved)
+        if drift > skin:
+            return positions, involved, done + 1, False
+    return positions, involved, max_passes, False

@@ -21,7 +21,6 @@ set before `step(dt)` moves the robot during that same step (observe, act, advan
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numba
@@ -29,7 +28,7 @@ import numpy as np
 
 from . import communication, contacts, geometry, proximity
 from .communication import ProxCommEvent
-from .contacts import COINCIDENT_CM
+from .contacts import COLLISION_PASSES
 from .geometry import KERNEL
 from .robot import (
     BACK_SENSORS,
@@ -60,14 +59,9 @@ RAY_SPREAD_RAD = float(np.abs(RAY_OFFSETS_RAD).max())
 #: (cos, sin) of the half-angles of the culling cones: the rays and emitter slices, the receivers.
 _CULL_CONES = np.array([[np.cos(h), np.sin(h)] for h in (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD)])
 _CULL_LENGTH_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM)
-#: Separating one overlap can create another (a robot pushing a chain); each pass resolves all
-#: current overlaps at once, and what survives the last pass is left for the next step.
-COLLISION_PASSES = 200
 #: Longest step (s): at 16.6 cm/s a longer one can carry a robot through another between two
 #: collision checks.
 MAX_DT_S = 0.5
-#: Penetration depth (cm) below which hulls count as touching.
-CONTACT_TOLERANCE_CM = 1e-4
 #: Within one step the separation passes keep a list of the pairs that might come into contact,
 #: those within `contacts.CONTACT_REACH_CM` plus twice this (cm), and rebuild it when a robot has moved
 #: farther than this since.
@@ -87,9 +81,6 @@ def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
     )
 
 
-#: How far apart (cm) robots whose centres coincide (`contacts.COINCIDENT_CM`) are drawn, along
-#: the x-axis (see `_separation`): enough for pymunk to find the contact normal.
-COINCIDENT_SPLIT_CM = 0.5
 
 
 @numba.njit(**KERNEL)
@@ -133,70 +124,6 @@ def _motion(
         new_positions[i, 1] = positions[i, 1] + (vy + 0.0) * dt
         new_angles[i] = angles[i] + (omega + 0.0) * dt
     return speeds, new_positions, new_angles
-
-
-@numba.njit(**KERNEL)
-def _separation(
-    pairs: np.ndarray, counts: np.ndarray, floats: np.ndarray, fixed: np.ndarray, positions: np.ndarray,
-    reference: np.ndarray,
-) -> tuple[int, np.ndarray, np.ndarray, float]:
-    """One pass of pushing overlapping robots apart, from the contacts of robot pairs (K, 2),
-    i < j (contact count (K,); normal x, y and the two contact depths, as `contacts.pair_contacts`
-    gives them (K, 4)): the number of overlapping pairs (not both fixed), the positions after the
-    pass, which robots were in those pairs (N,) and the largest distance of a robot it moved from
-    its position in `reference` (N, 2).
-
-    Each pair moves apart along its minimum translation vector, half each (equal masses), or all
-    of it for the one that is not fixed. The shifts are summed in the order of the pairs (i, j),
-    so that the sums do not depend on the order in which the pairs were found. Robots whose
-    centres coincide have no such vector; they are drawn apart along the x-axis instead, the
-    lower index towards -x.
-    """
-    n = len(positions)
-    a, b = np.empty(len(pairs), dtype=np.intp), np.empty(len(pairs), dtype=np.intp)
-    shift = np.empty((len(pairs), 2))
-    m = 0
-    for q in range(len(pairs)):
-        i, j = pairs[q, 0], pairs[q, 1]
-        if fixed[i] and fixed[j]:
-            continue
-        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
-        if abs(dx) <= COINCIDENT_CM and abs(dy) <= COINCIDENT_CM:
-            sx, sy = COINCIDENT_SPLIT_CM, 0.0
-        else:
-            count = counts[q]
-            depth = -(min(floats[q, 2], floats[q, 3]) if count > 1 else floats[q, 2])
-            if not (count > 0 and depth > CONTACT_TOLERANCE_CM):
-                continue
-            sx, sy = floats[q, 0] * depth, floats[q, 1] * depth
-        a[m], b[m], shift[m, 0], shift[m, 1] = i, j, sx, sy
-        m += 1
-    order = np.argsort(a[:m] * n + b[:m], kind="mergesort")
-    moved = np.zeros((n, 2))
-    share = np.empty(m)
-    for q in order:
-        movable_a, movable_b = 0.0 if fixed[a[q]] else 1.0, 0.0 if fixed[b[q]] else 1.0
-        share[q] = movable_a / (movable_a + movable_b)
-    for q in order:
-        moved[a[q], 0] += -shift[q, 0] * share[q]
-        moved[a[q], 1] += -shift[q, 1] * share[q]
-    for q in order:
-        moved[b[q], 0] += shift[q, 0] * (1 - share[q])
-        moved[b[q], 1] += shift[q, 1] * (1 - share[q])
-    involved = np.zeros(n, dtype=np.bool_)
-    for q in range(m):
-        involved[a[q]] = involved[b[q]] = True
-    separated = positions + moved
-    # For the next pass's neighbour list: how far the farthest robot that moved is from its
-    # position in `reference`.
-    drift2 = 0.0
-    for q in range(m):
-        for i in (a[q], b[q]):
-            if fixed[i]:
-                continue
-            dx, dy = separated[i, 0] - reference[i, 0], separated[i, 1] - reference[i, 1]
-            drift2 = max(drift2, dx * dx + dy * dy)
-    return m, separated, involved, math.sqrt(drift2)
 
 
 class World:
@@ -403,34 +330,25 @@ class World:
         self._separate()
 
     def _separate(self) -> None:
-        """Push overlapping robots apart (see `_separation`) until none overlap, or for at most
-        `COLLISION_PASSES` passes.
-
-        The contacts are pymunk's (`contacts.pair_contacts`), for the pairs of robots whose centres
-        are close enough for their hulls to overlap: in the first pass all of them, after it only
-        those with a robot that was in the last pass's contacts (the others cannot have changed).
-        """
+        """Push overlapping robots apart (`contacts.separate`) until none overlap, or for at most
+        `COLLISION_PASSES` passes, with a neighbour list rebuilt whenever a robot has moved farther
+        than `_CONTACT_SKIN_CM` since it was built."""
         involved = _ALL_ROBOTS
-        # The neighbour list, the positions it was built at and how far a robot has moved since
-        # (at most; a robot that moved back still counts its farthest).
-        first = second = reference = None
-        drift = np.inf
-        for _ in range(COLLISION_PASSES):
+        passes = 0
+        self._passes = 0
+        while passes < COLLISION_PASSES:
             positions = self.positions
-            if drift > _CONTACT_SKIN_CM:
-                first, second = geometry.neighbour_pairs(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
-                half = len(first) // 2
-                first, second, reference, drift = first[:half], second[:half], positions, 0.0
-            pairs, counts, floats = contacts.pair_contacts(
-                first, second, involved, positions, self.angles, self._hulls.handles
+            first, second = geometry.neighbour_pairs(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
+            half = len(first) // 2
+            positions, involved, done, settled = contacts.separate(
+                first[:half], second[:half], involved, self.fixed, positions, self.angles, self._hulls.handles,
+                _CONTACT_SKIN_CM, COLLISION_PASSES - passes,
             )
-            if len(pairs) == 0:
-                return
-            count, positions, involved, moved = _separation(pairs, counts, floats, self.fixed, positions, reference)
-            if count == 0:
-                return
-            drift = max(drift, moved)
+            passes += done
+            self._passes = passes
             self._publish_poses(positions, self.angles)
+            if settled:
+                return
 
     def _publish_poses(self, positions: np.ndarray, angles: np.ndarray) -> None:
         # Read-only: a pose written in place would not be sensed; `set_poses` teleports.
