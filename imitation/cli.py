@@ -152,6 +152,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)"
     )
+    p.add_argument("--hidden", type=int, default=None, metavar="H",
+                   help="units in each of the two hidden layers (default 10, the thesis's)")
+    p.add_argument("--init", type=Path, default=None, metavar="MODEL",
+                   help="start from the weights of this model.pt of the same network (a curriculum), not random ones")
     p.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint.pt")
     p.add_argument("--dagger-rounds", type=int, default=0, metavar="K",
                    help="after training, K rounds of DAgger (imitation.dagger): run the model, label its states with the "
@@ -232,7 +236,8 @@ def _cmd_train(args: argparse.Namespace) -> None:
     input_name = args.input or ("messages" if args.model == "colour" else "all_sensors")
     config = TrainConfig.preset(
         args.preset, args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-        seed=args.seed, quantise=args.quantise, **({} if args.unroll is None else {"unroll": args.unroll or None}),
+        seed=args.seed, quantise=args.quantise, hidden=args.hidden, init=None if args.init is None else str(args.init),
+        **({} if args.unroll is None else {"unroll": args.unroll or None}),
     )  # fmt: skip
     out = (
         args.out

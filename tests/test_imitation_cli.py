@@ -93,3 +93,27 @@ def test_reproduce_writes_report_with_figures(tmp_path):
             "response_position",
         ):
             assert (folder / f"{plot}.png").is_file() and (folder / f"{plot}.csv").is_file()
+
+
+def test_train_takes_the_hidden_width_and_starting_weights(tmp_path, capsys):
+    import torch
+
+    from imitation.models import load_model
+
+    root = tmp_path / "datasets"
+    main(["collect", "--task", "distribute", "--runs", "6", "--batch-rows", "6", "--root", str(root)])
+    (dataset,) = root.iterdir()
+    common = ["train", "--dataset", str(dataset), "--model", "distributed", "--preset", "quick", "--epochs", "1"]
+    main([*common, "--hidden", "16", "--out", str(tmp_path / "wide")])
+    wide = load_model(tmp_path / "wide" / "model.pt")
+    assert {p.shape[0] for p in wide.parameters() if p.ndim == 2} == {16, 1}
+    # At a learning rate of 1e-9 an epoch leaves the starting weights: with --init, those of `wide`.
+    main([*common, "--hidden", "16", "--init", str(tmp_path / "wide" / "model.pt"), "--lr", "1e-9",
+          "--out", str(tmp_path / "again")])  # fmt: skip
+    again = load_model(tmp_path / "again" / "model.pt")
+    for a, b in zip(wide.parameters(), again.parameters()):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+    err = _fails([*common, "--init", str(tmp_path / "wide" / "model.pt"), "--out", str(tmp_path / "narrow")], capsys)
+    assert "does not fit" in err and "hidden 10" in err
+    err = _fails([*common, "--hidden", "0", "--out", str(tmp_path / "none")], capsys)
+    assert "hidden" in err
