@@ -1,4 +1,4 @@
-"""Contacts between robot hulls: pymunk's narrow phase, called from compiled kernels.
+"""Contacts between robot hulls and their separation (docs/robot-model.md#collisions).
 
 Which hulls overlap, along which normal and how deep, is what pymunk's step would find: its
 narrow phase, `cpShapesCollide`, gives the contacts. The kernel here calls it by its address, on two
@@ -8,7 +8,8 @@ write, bit for bit (tests/test_sim_contacts.py checks both against pymunk's own 
 goes through Python per pair, and a world needs two pymunk shapes, not one body per robot.
 
 Only pairs whose hulls may overlap reach pymunk: centres close enough, and no separating axis
-found with a margin (`_hulls_apart`).
+found with a margin (`_hulls_apart`). Overlapping robots are pushed apart as Enki does (`_separation`),
+pass after pass (`separate`), all in compiled code.
 """
 
 from __future__ import annotations

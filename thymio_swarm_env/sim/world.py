@@ -9,8 +9,8 @@ One step, `World.step(dt)` (docs/robot-model.md#one-simulation-step):
 1. Motion: the wheel targets set before the step, with motor noise and the ±16.6 cm/s clamp, give
    each robot a velocity along its mid-step heading, integrated as pymunk's step would (a kernel,
    bit for bit); pymunk's narrow phase finds the hulls that now overlap, among the robots close
-   enough to (sim/contacts.py); overlapping robots are separated along the minimum translation vector, half each,
-   as Enki does (a fixed robot does not move: the other takes all of it).
+   enough to (sim/contacts.py); overlapping robots are separated along the minimum translation
+   vector, half each, as Enki does (a fixed robot does not move: the other takes all of it).
 2. Proximity sensing of the new configuration.
 3. Communication: every robot with communication enabled broadcasts the payload set before this
    step, and every robot receives.
@@ -63,8 +63,8 @@ _CULL_LENGTH_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM)
 #: collision checks.
 MAX_DT_S = 0.5
 #: Within one step the separation passes keep a list of the pairs that might come into contact,
-#: those within `contacts.CONTACT_REACH_CM` plus twice this (cm), and rebuild it when a robot has moved
-#: farther than this since.
+#: those within `contacts.CONTACT_REACH_CM` plus twice this (cm), and rebuild it when a robot has
+#: moved farther than this since.
 _CONTACT_SKIN_CM = 1.0
 
 #: No motor noise (N, 2) and no sensor noise (n,), for the kernels.
@@ -79,8 +79,6 @@ def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
     return (
         type(value) is np.ndarray and value.shape == shape and value.dtype == dtype and value.flags.c_contiguous
     )
-
-
 
 
 @numba.njit(**KERNEL)
