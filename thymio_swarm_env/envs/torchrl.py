@@ -240,7 +240,7 @@ class ThymioVecEnv(EnvBase):
 
         The same draws as torchrl's `EnvBase.rand_action` (each leaf spec's `rand`, in the spec's
         order), assembled without tensordict's generic conversion of every sample, which looks
-        for optional packages on disk each time (about a fifth of a millisecond a step).
+        for optional packages on disk each time (about a tenth of a millisecond a step).
         """
 
         def sample(spec: Composite) -> TensorDict:
