@@ -54,7 +54,7 @@ class ProxCommEvent:
 
 
 class Scratch:
-    """Working arrays kept from step to step, each as large as the largest yet asked for.
+    """Working arrays kept from step to step, each at least as large as the largest yet asked for.
 
     A step that made them anew would ask the system for fresh memory and pay a page fault for every
     4 KB it touched (some 300 a step in 1,024 rows of 5 robots); kept, they are reused. They hold

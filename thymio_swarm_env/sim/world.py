@@ -332,18 +332,17 @@ class World:
         `COLLISION_PASSES` passes, with a neighbour list rebuilt whenever a robot has moved farther
         than `_CONTACT_SKIN_CM` since it was built."""
         involved = _ALL_ROBOTS
-        passes = 0
+        # The passes of this step (read by benchmarks/vs_vmas.py).
         self._passes = 0
-        while passes < COLLISION_PASSES:
+        while self._passes < COLLISION_PASSES:
             positions = self.positions
             first, second = geometry.neighbour_pairs(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
             half = len(first) // 2
             positions, involved, done, settled = contacts.separate(
                 first[:half], second[:half], involved, self.fixed, positions, self.angles, self._hulls.handles,
-                _CONTACT_SKIN_CM, COLLISION_PASSES - passes,
+                _CONTACT_SKIN_CM, COLLISION_PASSES - self._passes,
             )
-            passes += done
-            self._passes = passes
+            self._passes += done
             self._publish_poses(positions, self.angles)
             if settled:
                 return
