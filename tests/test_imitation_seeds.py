@@ -143,3 +143,35 @@ def test_bad_seeds_name_the_option(seeds, message, tmp_path, capsys):
         main(["reproduce", "v1", "--quick", "--root", str(tmp_path / "r"), "--seeds", *seeds])
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_beyond_report_sets_thesis_fixed_beside_it_with_paired_verdicts(tmp_path):
+    # c18 over seeds 0 - 2: `beyond` ends 0.5 - 0.6 cm closer than `thesis-fixed` in every seed (the
+    # same rows), so the paired difference is "better" although both spread over seeds; their "R²"
+    # differences change sign, "within CI".
+    def c18(preset: str, s: int, r2: float, final: float) -> dict:
+        return {**_distribute("c18", "communication", r2, final), "preset": preset, "seed": s}
+
+    beyond = {s: {"c18": c18("beyond", s, (0.40, 0.42, 0.41)[s], (1.0, 1.2, 1.1)[s])} for s in (0, 1, 2)}
+    for s, (r2, final) in enumerate([(0.41, 1.5), (0.40, 1.8), (0.43, 1.6)]):
+        folder = tmp_path / "thesis-fixed" / f"seed-{s}" / "experiments" / "c18"
+        folder.mkdir(parents=True)
+        (folder / "results.json").write_text(json.dumps(c18("thesis-fixed", s, r2, final)))
+    root = tmp_path / "beyond"
+    root.mkdir()
+    text = write_seeds_report(beyond, root, PRESETS["beyond"], 1.0, 3).read_text()
+    rows = {row["figure"]: row for row in json.loads((root / "report.json").read_text())["side_by_side"]}
+    distance = rows["final distance (cm)"]
+    assert distance["values"]["thesis-fixed"] == {"0": 1.5, "1": 1.8, "2": 1.6}
+    # Differences -0.5, -0.6, -0.5: mean -0.533, s 0.0577, half-width 4.30 · 0.0577 / √3 = 0.143.
+    diff = distance["difference"]["thesis-fixed"]
+    assert diff["verdict"] == "better" and diff["difference"]["mean"] == pytest.approx(-0.5333, abs=1e-4)
+    assert diff["difference"]["high"] == pytest.approx(-0.5333 + 0.1434, abs=1e-3)
+    assert rows['"R²"']["difference"]["thesis-fixed"]["verdict"] == "within CI"
+    # Against the thesis's c18 (R² 0.30, about 1 cm): `beyond`'s R² 0.41 ± 0.025 is better, its
+    # 1.10 ± 0.25 cm holds 1 cm; `thesis-fixed`'s 1.63 ± 0.38 cm is worse.
+    assert distance["against_thesis"] == {"beyond": "within CI", "thesis-fixed": "worse", "thesis": ""}
+    assert rows['"R²"']["against_thesis"]["beyond"] == "better"
+    assert ("| c18 | final distance (cm) | 1.10 ± 0.25 (3 seeds) | 1.63 ± 0.38 (3 seeds); worse | — | 1.00 | "
+            "-0.53 [-0.68, -0.39] better | — |") in text
+    assert "| d / c | communication beats its twin" in text

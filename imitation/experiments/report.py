@@ -83,14 +83,18 @@ def summary_rows(results: dict[str, dict]) -> list[dict]:
     return rows
 
 
-def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: float) -> Path:
-    """A Markdown report: our figures beside the thesis's (docs/thesis-results.md), with links to the plots."""
+def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: float, ran: int) -> Path:
+    """A Markdown report: our figures beside the thesis's (docs/thesis-results.md), with links to the
+    plots. `seconds` is the wall time of the command, which ran `ran` of the experiments and reused
+    the others."""
+    own = sum(r.get("seconds", 0.0) for r in results.values())
     lines = [
         f"# Reproduction report (preset `{preset.name}`)",
         "",
         (
             f"{len(results)} experiments, {preset.runs} demonstration runs each, {preset.eval_runs} closed-loop runs "
-            f"per controller on the same rows; wall time {seconds:.0f} s."
+            f"per controller on the same rows. This command ran {ran} of them in {seconds:.0f} s wall time and "
+            f"reused the others; the experiments' own wall times add up to {own:.0f} s."
         ),
         "",
         (
@@ -107,7 +111,7 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
         lines.append(
             f"| [{row['experiment']}](experiments/{row['experiment']}/) | {row['description']} | {row['ours']} | {row['thesis']} |"
         )
-    lines += comparison(preset, {seed_of(results): results}, root)
+    lines += comparison(preset, compared_columns(preset, {seed_of(results): results}, root), root)
     pairs = [(f"d{k}", f"c{k}") for k in range(1, 19) if f"d{k}" in results and f"c{k}" in results]
     if pairs:
         lines += ["", "## Communication against its distributed twin", "",
@@ -346,7 +350,8 @@ def write_seeds_report(
                 f"{_interval_text(e['final_distance']['difference'])} | {e['final_distance']['verdict']} | "
                 f"{_text(md['steps_to_1cm'], 1)} → {_text(mc['steps_to_1cm'], 1)} | {'yes' if e['holds'] else 'no'} |"
             )
-    lines += comparison(preset, by_seed, root)
+    columns = compared_columns(preset, by_seed, root)
+    lines += comparison(preset, columns, root)
     lines += comparison_lines(by_seed)
     lines += ["", f"## Figures (seed {seeds[0]})", ""]
     for name in agg:
@@ -357,7 +362,8 @@ def write_seeds_report(
     record = {"preset": preset.name, "preset_config": preset.record(), "package_version": __version__,
               "seeds": seeds, "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
-              "experiments": agg, "pairs": claims, "imitation_vs_rl": comparison_rows(by_seed)}  # fmt: skip
+              "experiments": agg, "pairs": claims, "imitation_vs_rl": comparison_rows(by_seed),
+              "side_by_side": side_by_side(preset, columns)}  # fmt: skip
     write_atomic(root / "report.json", json.dumps(record, indent=1))
     path = root / "report.md"
     write_atomic(path, "\n".join(lines) + "\n")
@@ -413,7 +419,8 @@ def _n50(r: dict, steps: int | None = None) -> float | None:
 
 
 def _twin_wins(by_seed: dict[int, dict[str, dict]]) -> str:
-    """'k / n': the pairs in which communication beats its twin on "R²" and final distance, seed by seed averaged."""
+    """The pairs in which communication beats its twin on "R²" and final distance: on the means over
+    the seeds, and (with two seeds or more) beyond the confidence interval of the paired difference."""
     wins, total = 0, 0
     for k in range(1, 19):
         seeds = [s for s, r in by_seed.items() if f"d{k}" in r and f"c{k}" in r]
@@ -424,49 +431,137 @@ def _twin_wins(by_seed: dict[int, dict[str, dict]]) -> str:
         total += 1
         mean = {key: [sum(m[key] for m in ms) / len(ms) for ms in (d, c)] for key in ("thesis_r2", "final_distance")}
         wins += mean["thesis_r2"][1] > mean["thesis_r2"][0] and mean["final_distance"][1] < mean["final_distance"][0]
-    return f"{wins} / {total}" if total else "—"
+    if not total:
+        return "—"
+    claims = pair_claims(by_seed)
+    if all(len(e["seeds"]) < 2 for e in claims.values()):
+        return f"{wins} / {total}"
+    return f"{wins} / {total} on the means, {sum(e['holds'] for e in claims.values())} / {total} beyond the CI"
 
 
-def comparison(preset: Preset, by_seed: dict[int, dict[str, dict]], root: Path) -> list[str]:
-    """Markdown lines setting this reproduction beside the presets of `COMPARED_WITH` (read from
-    sibling folders `root/../<preset>`, for the same seeds) and the thesis's own figures; empty for
-    a preset compared with none."""
+def _figures(preset: Preset, name: str) -> list[tuple[str, object, int, float, bool, float | None]]:
+    """The figures of experiment `name` set side by side: (label, value of a results.json, digits,
+    scale, higher is better, the thesis's figure or None)."""
+    paper = THESIS_FIGURES.get(name, {})
+    colour = EXPERIMENTS[name].task == "colour"
+    if colour:
+        out = [("AUC", lambda r: metrics(r)["auc"], 3, 1.0, True, paper.get("auc")),
+               ("wrong at the end (%)", lambda r: metrics(r)["final_wrong_fraction"], 1, 100.0, False,
+                paper.get("final_wrong_fraction"))]  # fmt: skip
+    else:
+        out = [('"R²"', lambda r: metrics(r)["thesis_r2"], 2, 1.0, True, paper.get("thesis_r2")),
+               ("final distance (cm)", lambda r: metrics(r)["final_distance"], 2, 1.0, False,
+                paper.get("final_distance"))]  # fmt: skip
+    if name in SCALING:
+        scale, digits, unit = (100.0, 1, "% wrong") if colour else (1.0, 2, "cm")
+        for i, steps in enumerate(preset.scaling_steps):
+            out.append((f"N = 50 after {steps} steps ({unit})", lambda r, s=steps: _n50(r, s), digits, scale, False,
+                        paper.get("n50") if i == 0 else None))  # fmt: skip
+    return out
+
+
+def _finite(values: dict[int, float | None]) -> dict[int, float]:
+    return {s: v for s, v in values.items() if v is not None and math.isfinite(v)}
+
+
+def _cell(values: dict[int, float], digits: int, scale: float) -> str:
+    if not values:
+        return "—"
+    i = t_interval(list(values.values()))
+    if i.n < 2:
+        return f"{scale * i.mean:.{digits}f}"
+    return f"{scale * i.mean:.{digits}f} ± {scale * i.half_width:.{digits}f} ({i.n} seeds)"
+
+
+def _against_thesis(values: dict[int, float], thesis: float | None, higher_is_better: bool) -> str:
+    """Whether a preset's figure over seeds is better or worse than the thesis's beyond its interval."""
+    if thesis is None or not values:
+        return ""
+    i = t_interval(list(values.values()))
+    if i.n < 2:
+        return "one seed"
+    if not i.excludes(thesis):
+        return "within CI"
+    return "better" if (i.mean > thesis) == higher_is_better else "worse"
+
+
+def compared_columns(preset: Preset, by_seed: dict[int, dict[str, dict]], root: Path) -> dict[str, dict]:
+    """This reproduction's results and those of the presets of `COMPARED_WITH` found in the sibling
+    folders `root/../<preset>` for the same seeds, by preset; empty for a preset compared with none."""
     others = COMPARED_WITH.get(preset.name)
     if not others:
+        return {}
+    return {preset.name: by_seed} | {o: sibling_results(root.parent / o, o, list(by_seed)) for o in others}
+
+
+def side_by_side(preset: Preset, columns: dict[str, dict]) -> list[dict]:
+    """The rows of the presets side by side (`compared_columns`) with the thesis's figures: one per
+    figure of each experiment, with every preset's value per seed, whether it is better or worse
+    than the thesis's figure beyond its interval, and the paired difference of this preset against
+    each other one over the seeds both ran (a seed gives both the same closed-loop rows)."""
+    if not columns:
         return []
-    seeds = list(by_seed)
-    columns = {preset.name: by_seed} | {o: sibling_results(root.parent / o, o, seeds) for o in others}
+    by_seed, others = columns[preset.name], [c for c in columns if c != preset.name]
+    rows = []
+    for name in (n for n in order() if any(n in r for r in by_seed.values())):
+        for label, value, digits, scale, higher, thesis in _figures(preset, name):
+            per = {c: _finite({s: value(r[name]) for s, r in col.items() if name in r}) for c, col in columns.items()}
+            row: dict = {"experiment": name, "figure": label, "digits": digits, "scale": scale,
+                         "higher_is_better": higher, "thesis": thesis,
+                         "values": {c: {str(s): v for s, v in vals.items()} for c, vals in per.items()},
+                         "against_thesis": {c: _against_thesis(vals, thesis, higher) for c, vals in per.items()},
+                         "difference": {}}  # fmt: skip
+            for o in others:
+                both = [s for s in per[preset.name] if s in per[o]]
+                if both:
+                    claim = beats([per[o][s] for s in both], [per[preset.name][s] for s in both], higher_is_better=higher)
+                    row["difference"][o] = {"seeds": both, "difference": claim.difference.to_json(), "verdict": claim.verdict}
+            rows.append(row)
+    return rows
+
+
+def _difference_text(entry: dict | None, digits: int, scale: float) -> str:
+    if entry is None:
+        return "—"
+    i = entry["difference"]
+    if i["low"] is None:
+        return f"{scale * i['mean']:+.{digits}f} (one seed)"
+    return (f"{scale * i['mean']:+.{digits}f} [{scale * i['low']:+.{digits}f}, {scale * i['high']:+.{digits}f}] "
+            f"{entry['verdict']}")  # fmt: skip
+
+
+def comparison(preset: Preset, columns: dict[str, dict], root: Path) -> list[str]:
+    """Markdown lines of `side_by_side`: one column per preset of `columns` (`compared_columns`),
+    the thesis's figure, and the paired difference against each other preset; empty for none."""
+    if not columns:
+        return []
+    seeds, others = list(columns[preset.name]), [c for c in columns if c != preset.name]
+    rows = side_by_side(preset, columns)
     found = [o for o in others if columns[o]]
     lines = ["", f"## `{preset.name}` beside {', '.join(f'`{o}`' for o in others)} and the thesis", "",
-             (f"Each figure is the mean over the seeds each preset ran of seeds {', '.join(map(str, seeds))} (the "
-              f"count in brackets where more than one). The other presets are read from "
+             (f"Each figure is the mean over the seeds each preset ran of seeds {', '.join(map(str, seeds))}, with "
+              f"the half-width of its {100 * LEVEL:.0f} % confidence interval where there are two seeds or more. "
+              f"\"better\" / \"worse\" after a figure: its interval excludes the thesis's figure on the better / "
+              f"worse side (no mark: the interval holds it, or one seed). The last columns are the paired "
+              f"difference `{preset.name}` minus the other preset over the seeds both ran, its interval and the same "
+              f"verdict for `{preset.name}`. The other presets are read from "
               f"{', '.join(f'`{root.parent / o}`' for o in others)}: run `thymio-swarm reproduce ... --preset P` "
               f"with the default root (or `--root {root.parent}/P`) to fill their columns; — marks a figure not "
               f"run. The thesis column is its text or plots (docs/thesis-results.md)."
               + ("" if found else " No results of the other presets were found.")),
-             "", f"| experiment | figure | {' | '.join(f'`{c}`' for c in columns)} | thesis |",
-             "|---|---|" + "---|" * (len(columns) + 1)]  # fmt: skip
-
-    def row(name: str, label: str, value, digits: int, scale: float = 1.0, thesis: float | None = None) -> None:
-        cells = [_mean_text([value(r[name]) for r in col.values() if name in r], digits, scale) for col in columns.values()]
-        paper = "" if thesis is None else f"{scale * thesis:.{digits}f}"
-        lines.append(f"| {name} | {label} | {' | '.join(cells)} | {paper} |")
-
-    names = [n for n in order() if any(n in r for r in by_seed.values())]
-    for name in names:
-        paper = THESIS_FIGURES.get(name, {})
-        if EXPERIMENTS[name].task == "distribute":
-            row(name, '"R²"', lambda r: metrics(r)["thesis_r2"], 2, thesis=paper.get("thesis_r2"))
-            row(name, "final distance (cm)", lambda r: metrics(r)["final_distance"], 2, thesis=paper.get("final_distance"))
-        else:
-            row(name, "AUC", lambda r: metrics(r)["auc"], 3, thesis=paper.get("auc"))
-            row(name, "wrong at the end (%)", lambda r: metrics(r)["final_wrong_fraction"], 1, 100,
-                thesis=paper.get("final_wrong_fraction"))  # fmt: skip
-        if name in SCALING:
-            scale, digits, unit = (100, 1, "% wrong") if EXPERIMENTS[name].task == "colour" else (1, 2, "cm")
-            row(name, f"N = 50 after {preset.scaling_steps[0]} steps ({unit})", _n50, digits, scale, paper.get("n50"))
-            for steps in preset.scaling_steps[1:]:
-                row(name, f"N = 50 after {steps} steps ({unit})", lambda r, s=steps: _n50(r, s), digits, scale)
+             "", f"| experiment | figure | {' | '.join(f'`{c}`' for c in columns)} | thesis | "
+             + " | ".join(f"`{preset.name}` − `{o}`" for o in others) + " |",
+             "|---|---|" + "---|" * (len(columns) + 1 + len(others))]  # fmt: skip
+    for row in rows:
+        digits, scale = row["digits"], row["scale"]
+        cells = []
+        for c in columns:
+            text = _cell({int(s): v for s, v in row["values"][c].items()}, digits, scale)
+            verdict = row["against_thesis"][c]
+            cells.append(f"{text}; {verdict}" if verdict in ("better", "worse") else text)
+        paper = "" if row["thesis"] is None else f"{scale * row['thesis']:.{digits}f}"
+        diffs = [_difference_text(row["difference"].get(o), digits, scale) for o in others]
+        lines.append(f"| {row['experiment']} | {row['figure']} | {' | '.join(cells)} | {paper} | {' | '.join(diffs)} |")
     lines.append(f"| d / c | communication beats its twin (\"R²\" and distance) | "
-                 f"{' | '.join(_twin_wins(col) for col in columns.values())} | |")  # fmt: skip
+                 f"{' | '.join(_twin_wins(col) for col in columns.values())} | |" + " |" * len(others))  # fmt: skip
     return lines

@@ -327,5 +327,5 @@ def reproduce(
                 results[s][name] = r
     seconds = time.perf_counter() - t0
     if seeds is None:
-        return write_report(results[seed], root, preset, seconds)
+        return write_report(results[seed], root, preset, seconds, len(todo) + len(rl_todo))
     return write_seeds_report(results, root, preset, seconds, len(todo) + len(rl_todo))
