@@ -34,7 +34,7 @@ from .experiments.rl_baseline import split_names
 from .experiments.run import reproduce
 from .experts import CONTROLLERS
 from .features import INPUTS
-from .files import WRITE_ERRNOS, write_atomic
+from .files import WRITE_ERRNOS, FolderLocked, write_atomic
 from .models import MODEL_KINDS
 from .training import PRESETS as TRAIN_PRESETS
 from .training import CheckpointError, TrainConfig, train
@@ -418,7 +418,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     try:
         COMMANDS[args.command](args)
-    except (ValueError, FileNotFoundError, DatasetError, CheckpointError, CollectError, RayBackendError) as err:
+    except (ValueError, FileNotFoundError, DatasetError, CheckpointError, CollectError, FolderLocked,
+            RayBackendError) as err:  # fmt: skip
         parser.exit(2, f"thymio-swarm {args.command}: error: {_one_line(err)}\n")
     except OSError as err:
         line = _os_error_line(err, getattr(args, "writes_to", None))

@@ -17,7 +17,6 @@ removes the unfinished chunk and the staging folder; finished chunks stay for re
 from __future__ import annotations
 
 import ctypes
-import fcntl
 import math
 import multiprocessing as mp
 import os
@@ -38,7 +37,7 @@ from tqdm.auto import tqdm
 
 from .dataset import DatasetConfig, load_dataset, write_dataset
 from .experts import end_payload, expert_policy
-from .files import removed_on_error, write_memmap
+from .files import FolderLocked, removed_on_error, take_lock, write_memmap
 from .rollouts import RobotPolicy, make_env, rollout_records
 
 #: `collect` uses at most this many processes unless told otherwise (the gain flattens beyond).
@@ -51,7 +50,7 @@ class CollectError(RuntimeError):
     """A collection could not finish: a worker failed or died, or another process holds the folder."""
 
 
-class DatasetLocked(CollectError):
+class DatasetLocked(CollectError, FolderLocked):
     """Another process is collecting into the same dataset folder."""
 
 
@@ -230,41 +229,9 @@ def _collect_in_processes(
 
 
 def _lock(partial: Path) -> int:
-    """Take the exclusive lock of a collection folder and return its file descriptor.
-
-    The lock is `flock` on `partial/lock`; it lasts as long as the descriptor is open in this
-    process or in a worker forked from it, so the kernel releases it when they end, kill -9 included.
-    Raises DatasetLocked if another process holds it.
-    """
-    path = partial / "lock"
-    for _ in range(5):
-        partial.mkdir(parents=True, exist_ok=True)
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        except FileNotFoundError:  # the holder removed the folder as it finished: look again
-            continue
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 32).decode(errors="replace").strip()
-            os.close(fd)
-            who = f"process {holder}" if holder.isdigit() else "process"
-            raise DatasetLocked(
-                f"another {who} is collecting into {partial} (it holds {path}); wait for it to finish, "
-                "or stop it and collect again to resume"
-            ) from None
-        # A holder that finished removed the folder after we opened the file: lock the new one.
-        try:
-            current = os.stat(path).st_ino
-        except FileNotFoundError:
-            current = None
-        if current != os.fstat(fd).st_ino:
-            os.close(fd)
-            continue
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
-        return fd
-    raise DatasetLocked(f"could not lock {path}: other processes keep replacing it")
+    """Take the lock `partial/lock` of a collection folder (`take_lock`); raises DatasetLocked if
+    another process holds it."""
+    return take_lock(partial / "lock", "collecting into", DatasetLocked)
 
 
 def collect(

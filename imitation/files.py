@@ -6,11 +6,15 @@
   write into a memory map past the free space of a disk is not an error the program can catch: the
   kernel kills the process with SIGBUS. Reserving the space with `posix_fallocate` turns a full disk
   into an `OSError` (ENOSPC) before anything is mapped.
+* `take_lock` and `locked` let one process at a time write into a folder: an exclusive `flock` on a
+  lock file, which the kernel releases when the holder and the workers it forked are gone, however
+  they end (kill -9 included), so a lock never outlives its holder.
 """
 
 from __future__ import annotations
 
 import errno
+import fcntl
 import io
 import os
 import re
@@ -24,6 +28,12 @@ from tensordict import TensorDict
 
 #: The errors a disk gives for a write it refuses, as the command line reports them.
 WRITE_ERRNOS = (errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG)
+#: The lock file `locked` takes in the folder it guards.
+LOCK_NAME = ".lock"
+
+
+class FolderLocked(RuntimeError):
+    """Another process holds the lock of a folder this one would write into."""
 
 
 def temporary_path(path: Path) -> Path:
@@ -107,3 +117,48 @@ def removed_on_error(*paths: Path) -> Iterator[None]:
             else:
                 path.unlink(missing_ok=True)
         raise
+
+
+def take_lock(path: Path, doing: str, error: type[FolderLocked] = FolderLocked) -> int:
+    """Take the exclusive lock `path` (a file, created with its folder if need be) and return its
+    file descriptor; the lock lasts while the descriptor is open here or in a process forked from
+    here. Raises `error` naming the holder's pid, `doing` (e.g. "training into") and the folder if
+    another process holds it."""
+    for _ in range(5):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileNotFoundError:  # a holder that finished removed the folder: look again
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip()
+            os.close(fd)
+            who = f"process {holder}" if holder.isdigit() else "process"
+            raise error(
+                f"another {who} is {doing} {path.parent} (it holds {path}); wait for it to finish, "
+                "or stop it and run again to resume"
+            ) from None
+        # A holder that finished removed the lock file after we opened it: lock the new one.
+        try:
+            current = os.stat(path).st_ino
+        except FileNotFoundError:
+            current = None
+        if current != os.fstat(fd).st_ino:
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        return fd
+    raise error(f"could not lock {path}: other processes keep replacing it")
+
+
+@contextmanager
+def locked(folder: Path, doing: str) -> Iterator[None]:
+    """Hold the lock `folder/.lock` (`take_lock`) for the block."""
+    fd = take_lock(folder / LOCK_NAME, doing)
+    try:
+        yield
+    finally:
+        os.close(fd)

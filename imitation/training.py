@@ -8,7 +8,8 @@ A run writes into its output folder:
     model.pt            the weights with the lowest validation loss so far
 
 Each file is replaced atomically (`imitation.files.write_atomic`), so a run killed at any moment
-resumes from its last finished epoch. A resumed run may go on to more epochs than it first asked
+resumes from its last finished epoch. One run at a time trains into a folder: it holds the lock
+`.lock` there (`imitation.files.locked`), and a second is refused with the first one's pid. A resumed run may go on to more epochs than it first asked
 for; any other change of the configuration or the dataset makes it another run, which is refused.
 """
 
@@ -31,7 +32,7 @@ from thymio_swarm_env import __version__
 
 from .dataset import Dataset
 from .features import INPUTS, sensing
-from .files import torch_bytes, write_atomic
+from .files import locked, torch_bytes, write_atomic
 from .models import HIDDEN, MODEL_KINDS, check_hidden, load_model, make_model, save_model, state_dict_mismatch
 
 #: Hyper-parameters per preset and network. "thesis" is docs/networks.md#training-settings exactly, with the thesis's
@@ -359,6 +360,15 @@ def _train(
     # Checked before anything is written, so that a refused resume leaves the folder as it was.
     ckpt = _load_checkpoint(ckpt_path, record) if resume else None
     out_dir.mkdir(parents=True, exist_ok=True)
+    with locked(out_dir, "training into"):
+        return _epochs(dataset, config, out_dir, record, ckpt, progress)
+
+
+def _epochs(
+    dataset: Dataset, config: TrainConfig, out_dir: Path, record: dict, ckpt: dict | None, progress: bool
+) -> TrainResult:
+    """The training itself, resumed from `ckpt` if given, with the lock of `out_dir` held."""
+    ckpt_path = out_dir / "checkpoint.pt"
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input, config.hidden)
     if config.init is not None:

@@ -304,6 +304,54 @@ def test_second_collect_on_a_folder_is_refused_and_the_lock_dies_with_the_first(
         child.join(10)
 
 
+def _wait_for_lock(lock: Path, pid: int, what: str) -> None:
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if lock.is_file() and lock.read_text().strip() == str(pid):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the first {what} did not take {lock}")
+
+
+def _lock_is_free(lock: Path) -> bool:
+    fd = os.open(lock, os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
+
+
+@pytest.mark.parametrize("what", ["train", "reproduce"], ids=["training-folder", "experiment-folder"])
+def test_second_writer_into_a_folder_is_refused_and_the_lock_dies_with_the_first(what, dataset_path, tmp_path, capsys):
+    if what == "train":
+        out = tmp_path / "model"
+        argv = _train_args(dataset_path, out, "--epochs", "100000")
+        doing = "training into"
+    else:
+        out = tmp_path / "runs" / "experiments" / "d1"
+        argv = ["reproduce", "d1", "--quick", "--jobs", "1", "--root", str(tmp_path / "runs")]
+        doing = "running an experiment in"
+    child = mp.get_context("fork").Process(target=_collect_child, args=(argv, str(tmp_path / "stderr")))
+    child.start()
+    try:
+        _wait_for_lock(out / ".lock", child.pid, what)
+        err = _fails(argv, capsys)
+        assert f"another process {child.pid} is {doing} {out} (it holds {out / '.lock'})" in err
+        assert child.is_alive()  # the refused command did not disturb the first one
+        os.kill(child.pid, signal.SIGKILL)
+        child.join(10)
+        assert _lock_is_free(out / ".lock")  # the kernel released it with its holder
+    finally:
+        if _alive(child.pid):
+            os.kill(child.pid, signal.SIGKILL)
+        child.join(10)
+    if what == "train":
+        assert main(_train_args(dataset_path, out, "--epochs", "1")) == 0  # the folder is usable again
+
+
 # ---------------------------------------------------------------------- checkpoints and resume
 def test_corrupt_or_missing_checkpoint_is_one_clear_line(dataset_path, tmp_path, capsys):
     out = tmp_path / "model"

@@ -47,7 +47,7 @@ from thymio_swarm_env.tasks.rows import RowSpec
 
 from .. import plots
 from ..evaluation import Controller, closed_loop, closed_loop_summary, make_controller
-from ..files import write_atomic
+from ..files import locked, write_atomic
 from ..rollouts import DEFAULT_MAX_STEPS
 from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, Preset, check_seed, evaluation_seed
 
@@ -455,13 +455,19 @@ def finished_rl(name: str, preset: Preset, root: str | Path, seed: int) -> dict 
 
 def run_rl_experiment(name: str, preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True) -> dict:
     """Train baseline `name` on its rows for `budget`, evaluate it beside the omniscient and the manual
-    controllers on the grid's evaluation rows of `seed`, write its results and policy, return the results."""
+    controllers on the grid's evaluation rows of `seed`, write its results and policy, return the
+    results. One process at a time runs it into its folder (`imitation.files.locked`)."""
     if name not in RL_EXPERIMENTS:
         raise ValueError(f"unknown MAPPO baseline {name!r}: choose from {', '.join(RL_EXPERIMENTS)}")
     exp, seed = RL_EXPERIMENTS[name], check_seed(seed)
-    config = budget(exp, preset)
     out = experiment_dir(name, root)
     out.mkdir(parents=True, exist_ok=True)
+    with locked(out, "running an experiment in"):
+        return _run_rl_experiment(exp, preset, out, seed, progress)
+
+
+def _run_rl_experiment(exp: RLExperiment, preset: Preset, out: Path, seed: int, progress: bool) -> dict:
+    config = budget(exp, preset)
     t0, cpu0 = time.perf_counter(), time.process_time()
     torch.manual_seed(seed)
     env = training_env(config, exp.rows, seed)

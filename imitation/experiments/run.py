@@ -46,12 +46,13 @@ from ..evaluation import (
     roc_curve,
     thesis_r2,
 )
-from ..files import write_atomic
+from ..files import locked, write_atomic
 from ..models import HIDDEN, load_model
 from ..training import TrainConfig, TrainResult, train
 from .grid import (
     EXPERIMENTS,
     SCALING,
+    Experiment,
     Preset,
     check_seed,
     dataset_config,
@@ -68,11 +69,18 @@ from .rl_baseline import RL_EXPERIMENTS, finished_rl, run_rl_experiment, split_n
 def run_experiment(
     name: str, preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True
 ) -> dict:
-    """Collect, train and evaluate experiment `name`; write its results and plots; return the results."""
+    """Collect, train and evaluate experiment `name`; write its results and plots; return the
+    results. One process at a time runs an experiment into its folder: it holds the folder's lock
+    (`imitation.files.locked`), and another is refused with the holder's pid."""
     exp = EXPERIMENTS[resolve([name])[0]]
     root = Path(root)
     out = root / "experiments" / exp.name
     out.mkdir(parents=True, exist_ok=True)
+    with locked(out, "running an experiment in"):
+        return _run_experiment(exp, preset, root, out, seed, progress)
+
+
+def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed: int, progress: bool) -> dict:
     t0 = time.perf_counter()
     ds = load_dataset(
         collect(dataset_config(exp, preset, seed), root / "datasets", progress=progress), task=exp.task
