@@ -152,7 +152,14 @@ def test_beyond_report_sets_thesis_fixed_beside_it_with_paired_verdicts(tmp_path
     def c18(preset: str, s: int, r2: float, final: float) -> dict:
         return {**_distribute("c18", "communication", r2, final), "preset": preset, "seed": s}
 
-    beyond = {s: {"c18": c18("beyond", s, (0.40, 0.42, 0.41)[s], (1.0, 1.2, 1.1)[s])} for s in (0, 1, 2)}
+    def v3(s: int, auc: float) -> dict:
+        cl = {"colour": {"final_wrong_fraction": 0.01, "steps_to_99pct_right": 3},
+              "manual": {"final_wrong_fraction": 0.5, "steps_to_99pct_right": None}}  # fmt: skip
+        return {"experiment": "v3", "description": "v3", "task": "colour", "auc": auc, "accuracy": 0.99,
+                "closed_loop": cl, "preset": "beyond", "seed": s}  # fmt: skip
+
+    beyond = {s: {"c18": c18("beyond", s, (0.40, 0.42, 0.41)[s], (1.0, 1.2, 1.1)[s]),
+                  "v3": v3(s, (0.9996, 0.9997, 0.9998)[s])} for s in (0, 1, 2)}  # fmt: skip
     for s, (r2, final) in enumerate([(0.41, 1.5), (0.40, 1.8), (0.43, 1.6)]):
         folder = tmp_path / "thesis-fixed" / f"seed-{s}" / "experiments" / "c18"
         folder.mkdir(parents=True)
@@ -175,3 +182,5 @@ def test_beyond_report_sets_thesis_fixed_beside_it_with_paired_verdicts(tmp_path
     assert ("| c18 | final distance (cm) | 1.10 ± 0.25 (3 seeds) | 1.63 ± 0.38 (3 seeds); worse | — | 1.00 | "
             "-0.53 [-0.68, -0.39] better | — |") in text
     assert "| d / c | communication beats its twin" in text
+    # The thesis's AUC of v3 is "1.0", rounded: 0.9997 ± 0.0002 shown as 1.000 holds it.
+    assert rows["AUC"]["against_thesis"]["beyond"] == "within CI"

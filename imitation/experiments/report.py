@@ -473,16 +473,21 @@ def _cell(values: dict[int, float], digits: int, scale: float) -> str:
     return f"{scale * i.mean:.{digits}f} ± {scale * i.half_width:.{digits}f} ({i.n} seeds)"
 
 
-def _against_thesis(values: dict[int, float], thesis: float | None, higher_is_better: bool) -> str:
-    """Whether a preset's figure over seeds is better or worse than the thesis's beyond its interval."""
+def _against_thesis(
+    values: dict[int, float], thesis: float | None, higher_is_better: bool, digits: int, scale: float
+) -> str:
+    """Whether a preset's figure over seeds is better or worse than the thesis's beyond its interval,
+    at the precision the table shows (the thesis's figures are rounded: its AUC "1.0" is not beaten
+    by an interval of 0.9996 - 0.9998)."""
     if thesis is None or not values:
         return ""
     i = t_interval(list(values.values()))
     if i.n < 2:
         return "one seed"
-    if not i.excludes(thesis):
+    low, high, paper = (round(scale * v, digits) for v in (i.low, i.high, thesis))
+    if low <= paper <= high:
         return "within CI"
-    return "better" if (i.mean > thesis) == higher_is_better else "worse"
+    return "better" if (i.mean * scale > paper) == higher_is_better else "worse"
 
 
 def compared_columns(preset: Preset, by_seed: dict[int, dict[str, dict]], root: Path) -> dict[str, dict]:
@@ -509,7 +514,8 @@ def side_by_side(preset: Preset, columns: dict[str, dict]) -> list[dict]:
             row: dict = {"experiment": name, "figure": label, "digits": digits, "scale": scale,
                          "higher_is_better": higher, "thesis": thesis,
                          "values": {c: {str(s): v for s, v in vals.items()} for c, vals in per.items()},
-                         "against_thesis": {c: _against_thesis(vals, thesis, higher) for c, vals in per.items()},
+                         "against_thesis": {c: _against_thesis(vals, thesis, higher, digits, scale)
+                                            for c, vals in per.items()},
                          "difference": {}}  # fmt: skip
             for o in others:
                 both = [s for s in per[preset.name] if s in per[o]]
