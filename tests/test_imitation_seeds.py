@@ -150,7 +150,13 @@ def test_beyond_report_sets_thesis_fixed_beside_it_with_paired_verdicts(tmp_path
     # same rows), so the paired difference is "better" although both spread over seeds; their "R²"
     # differences change sign, "within CI".
     def c18(preset: str, s: int, r2: float, final: float) -> dict:
-        return {**_distribute("c18", "communication", r2, final), "preset": preset, "seed": s}
+        r = {**_distribute("c18", "communication", r2, final), "preset": preset, "seed": s}
+        # The scaling study's N = 50 point; only `beyond` reads it after more steps as well.
+        r["scaling"] = {"n": [5, 50], "communication": [0.5, 10.0 + s], "manual": [0.1, 9.0], "metric": "cm"}
+        if preset == "beyond":
+            r["scaling"]["at_steps"] = {str(k): {"communication": [0.5, 10.0 + s], "manual": [0.1, 9.0]}
+                                        for k in (40, 100, 200)}  # fmt: skip
+        return r
 
     def v3(s: int, auc: float) -> dict:
         cl = {"colour": {"final_wrong_fraction": 0.01, "steps_to_99pct_right": 3},
@@ -182,5 +188,9 @@ def test_beyond_report_sets_thesis_fixed_beside_it_with_paired_verdicts(tmp_path
     assert ("| c18 | final distance (cm) | 1.10 ± 0.25 (3 seeds) | 1.63 ± 0.38 (3 seeds); worse | — | 1.00 | "
             "-0.53 [-0.68, -0.39] better | — |") in text
     assert "| d / c | communication beats its twin" in text
+    # Every preset has the scaling study's own N = 50 figure (10, 11, 12: the same in both presets).
+    n50 = rows["N = 50 after 40 steps (cm)"]
+    assert n50["values"]["thesis-fixed"] == {"0": 10.0, "1": 11.0, "2": 12.0} == n50["values"]["beyond"]
+    assert "thesis-fixed" not in rows["N = 50 after 100 steps (cm)"]["difference"]
     # The thesis's AUC of v3 is "1.0", rounded: 0.9997 ± 0.0002 shown as 1.000 holds it.
     assert rows["AUC"]["against_thesis"]["beyond"] == "within CI"

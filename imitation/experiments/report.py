@@ -455,8 +455,10 @@ def _figures(preset: Preset, name: str) -> list[tuple[str, object, int, float, b
     if name in SCALING:
         scale, digits, unit = (100.0, 1, "% wrong") if colour else (1.0, 2, "cm")
         for i, steps in enumerate(preset.scaling_steps):
-            out.append((f"N = 50 after {steps} steps ({unit})", lambda r, s=steps: _n50(r, s), digits, scale, False,
-                        paper.get("n50") if i == 0 else None))  # fmt: skip
+            # The first is the scaling study's own figure, which every preset has; later ones only
+            # where it was read after more steps.
+            out.append((f"N = 50 after {steps} steps ({unit})", lambda r, s=steps if i else None: _n50(r, s), digits,
+                        scale, False, paper.get("n50") if i == 0 else None))  # fmt: skip
     return out
 
 
