@@ -93,8 +93,9 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
         "",
         (
             f"{len(results)} experiments, {preset.runs} demonstration runs each, {preset.eval_runs} closed-loop runs "
-            f"per controller on the same rows. This command ran {ran} of them in {seconds:.0f} s wall time and "
-            f"reused the others; the experiments' own wall times add up to {own:.0f} s."
+            f"per controller on the same rows. This command ran {ran} of them in {seconds:.0f} s wall time"
+            f"{' and reused the others' if ran < len(results) else ''}; the experiments' own wall times add up to "
+            f"{own:.0f} s."
         ),
         "",
         (
@@ -274,7 +275,8 @@ def write_seeds_report(
         (
             f"{len(agg)} experiments over {len(seeds)} seeds, {preset.runs} demonstration runs each, {preset.eval_runs} "
             f"closed-loop runs per controller on the same rows. This command ran {ran} of the {pairs} (experiment, "
-            f"seed) pairs in {seconds:.0f} s wall time and reused the others; the experiments' own wall times add up "
+            f"seed) pairs in {seconds:.0f} s wall time{' and reused the others' if ran < pairs else ''}; the "
+            "experiments' own wall times add up "
             f"to {own:.0f} s. Each seed is a replicate "
             f"of the whole pipeline: its demonstrations, training and closed-loop rows (seed + {EVAL_SEED_OFFSET}); "
             "every seed's outputs are under `seed-<seed>/`."
