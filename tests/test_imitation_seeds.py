@@ -186,7 +186,7 @@ def test_beyond_report_sets_thesis_fixed_beside_it_with_paired_verdicts(tmp_path
     assert distance["against_thesis"] == {"beyond": "within CI", "thesis-fixed": "worse", "thesis": ""}
     assert rows['"R²"']["against_thesis"]["beyond"] == "better"
     assert ("| c18 | final distance (cm) | 1.10 ± 0.25 (3 seeds) | 1.63 ± 0.38 (3 seeds); worse | — | 1.00 | "
-            "-0.53 [-0.68, -0.39] better | — |") in text
+            "-0.53 [-0.68, -0.39] (better) | — |") in text
     assert "| d / c | communication beats its twin" in text
     # Every preset has the scaling study's own N = 50 figure (10, 11, 12: the same in both presets).
     n50 = rows["N = 50 after 40 steps (cm)"]

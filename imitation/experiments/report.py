@@ -251,10 +251,11 @@ def pair_claims(by_seed: dict[int, dict[str, dict]]) -> dict[str, dict]:
     return out
 
 
-def _interval_text(i: dict, digits: int = 2) -> str:
+def _interval_text(i: dict, digits: int = 2, scale: float = 1.0) -> str:
+    """'+mean [+low, +high]' of a difference's interval (its mean alone for one seed)."""
     if i["low"] is None:
-        return f"{i['mean']:+.{digits}f}"
-    return f"{i['mean']:+.{digits}f} [{i['low']:+.{digits}f}, {i['high']:+.{digits}f}]"
+        return f"{scale * i['mean']:+.{digits}f}"
+    return f"{scale * i['mean']:+.{digits}f} [{scale * i['low']:+.{digits}f}, {scale * i['high']:+.{digits}f}]"
 
 
 def write_seeds_report(
@@ -469,12 +470,11 @@ def _finite(values: dict[int, float | None]) -> dict[int, float]:
 
 
 def _cell(values: dict[int, float], digits: int, scale: float) -> str:
+    """A preset's figure over the seeds that have it, with their count where more than one."""
     if not values:
         return "—"
-    i = t_interval(list(values.values()))
-    if i.n < 2:
-        return f"{scale * i.mean:.{digits}f}"
-    return f"{scale * i.mean:.{digits}f} ± {scale * i.half_width:.{digits}f} ({i.n} seeds)"
+    text = _text(_over_seeds(list(values), list(values.values())), digits, scale)
+    return text if len(values) == 1 else f"{text} ({len(values)} seeds)"
 
 
 def _against_thesis(
@@ -533,11 +533,7 @@ def side_by_side(preset: Preset, columns: dict[str, dict]) -> list[dict]:
 def _difference_text(entry: dict | None, digits: int, scale: float) -> str:
     if entry is None:
         return "—"
-    i = entry["difference"]
-    if i["low"] is None:
-        return f"{scale * i['mean']:+.{digits}f} (one seed)"
-    return (f"{scale * i['mean']:+.{digits}f} [{scale * i['low']:+.{digits}f}, {scale * i['high']:+.{digits}f}] "
-            f"{entry['verdict']}")  # fmt: skip
+    return f"{_interval_text(entry['difference'], digits, scale)} ({entry['verdict']})"
 
 
 def comparison(preset: Preset, columns: dict[str, dict], root: Path) -> list[str]:
