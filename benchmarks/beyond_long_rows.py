@@ -24,6 +24,7 @@ from imitation.collect import collect
 from imitation.dataset import load_dataset
 from imitation.evaluation import closed_loop, make_controller, run_distance, wrong_colours
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, VARIABLE_GAP, dataset_config, evaluation_seed
+from imitation.features import LINKS
 from imitation.models import load_model
 from imitation.training import TrainConfig, train
 from thymio_swarm_env.tasks.rows import RowSpec
@@ -50,6 +51,8 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, default=None, help="hidden width (default the thesis's 10)")
     parser.add_argument("--epochs", type=int, default=None)
     parser.add_argument("--init", default=None, help="a model.pt whose weights start the training (a curriculum)")
+    parser.add_argument("--links", choices=LINKS, default=None, help="how training passes messages (default the preset's)")
+    parser.add_argument("--end-message", type=int, default=None, help="the ends' payload (default the preset's)")
     parser.add_argument("--eval-n", type=int, nargs="+", default=[50])
     parser.add_argument("--eval-runs", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
@@ -63,8 +66,10 @@ def main() -> None:
     ds = load_dataset(collect(config, args.root / "datasets", progress=False, workers=1))
     t_collect = time.perf_counter() - t0
     extra = ({} if args.hidden is None else {"hidden": args.hidden}) | ({} if args.init is None else {"init": args.init})
-    tc = TrainConfig.preset(preset.train, exp.model, exp.input, seed=args.seed, epochs=args.epochs, **extra)
-    tag = f"{args.experiment}_n{args.n_range[0]}-{args.n_range[1]}_steps{args.steps}_runs{args.runs}_h{tc_hidden(tc)}_e{tc.epochs}{'_init' if args.init else ''}_seed{args.seed}"
+    tc = TrainConfig.preset(preset.train, exp.model, exp.input, seed=args.seed, epochs=args.epochs, links=args.links,
+                            end_message=args.end_message, **extra)  # fmt: skip
+    links = ("" if tc.links == "chain" else f"_{tc.links}") + (f"_end{tc.end_message}" if tc.end_message else "")
+    tag = f"{args.experiment}_n{args.n_range[0]}-{args.n_range[1]}_steps{args.steps}_runs{args.runs}_h{tc_hidden(tc)}_e{tc.epochs}{'_init' if args.init else ''}{links}_seed{args.seed}"
     result = train(ds, tc, args.root / tag, resume=(args.root / tag / "checkpoint.pt").is_file(), progress=False)
     t_train = time.perf_counter() - t0 - t_collect
     model = load_model(result.model_path)

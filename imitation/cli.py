@@ -33,7 +33,7 @@ from .experiments.ray_backend import RayBackendError, RayRunner, require_ray
 from .experiments.rl_baseline import split_names
 from .experiments.run import reproduce
 from .experts import CONTROLLERS
-from .features import INPUTS
+from .features import INPUTS, LINKS
 from .files import WRITE_ERRNOS, FolderLocked, write_atomic
 from .models import MODEL_KINDS
 from .training import PRESETS as TRAIN_PRESETS
@@ -156,6 +156,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="units in each of the two hidden layers (default 10, the thesis's)")
     p.add_argument("--init", type=Path, default=None, metavar="MODEL",
                    help="start from the weights of this model.pt of the same network (a curriculum), not random ones")
+    p.add_argument("--links", choices=LINKS, default=None,
+                   help="how the communicating networks' unroll passes messages: 'chain' from every neighbour (the "
+                        "thesis), 'sensed' only where the demonstration's robot heard it (default: the preset's)")
+    p.add_argument("--end-message", type=int, default=None, metavar="P",
+                   help="payload 0 ... 2047 the end robots broadcast, in training and wherever the model runs "
+                        "(default: the preset's; 0 in the thesis)")
     p.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint.pt")
     p.add_argument("--dagger-rounds", type=int, default=0, metavar="K",
                    help="after training, K rounds of DAgger (imitation.dagger): run the model, label its states with the "
@@ -237,7 +243,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
     config = TrainConfig.preset(
         args.preset, args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
         seed=args.seed, quantise=args.quantise, hidden=args.hidden, init=None if args.init is None else str(args.init),
-        **({} if args.unroll is None else {"unroll": args.unroll or None}),
+        links=args.links, end_message=args.end_message, **({} if args.unroll is None else {"unroll": args.unroll or None}),
     )  # fmt: skip
     out = (
         args.out

@@ -67,7 +67,7 @@ def make_controller(
         raise ValueError(
             f"controller must be one of {CONTROLLER_NAMES}; a learned controller ({name!r}) needs its model"
         )
-    return Controller(name, deploy(model), "random" if needs_random_start(model) else "zero", 0)
+    return Controller(name, deploy(model), "random" if needs_random_start(model) else "zero", getattr(model, "end_message", 0))
 
 
 def closed_loop(
@@ -197,7 +197,7 @@ def distance_over_time_final(td) -> np.ndarray:
 
 # ---------------------------------------------------------------------- offline metrics
 def offline_predictions(
-    model: torch.nn.Module, td: TensorDict, seed: int = 0
+    model: torch.nn.Module, td: TensorDict, seed: int = 0, links: str = "chain"
 ) -> tuple[np.ndarray, np.ndarray]:
     """(prediction, target) over every agent and every step of the runs in `td` that the thesis recorded.
 
@@ -205,7 +205,8 @@ def offline_predictions(
     whole runs from random initial messages, as they run on the robots. Targets are the expert's
     speed, or the goal colour with the colour network predicting P(blue). For task "distribute" only
     the steps before a run is solved count, also in a dataset that recorded whole episodes, so that
-    "R²" compares with the thesis's.
+    "R²" compares with the thesis's. `links` passes the messages as the network was trained to
+    read them (`imitation.training.TrainConfig.links`).
     """
     td = td.to_tensordict()
     if not isinstance(model, ColourNet):
@@ -215,10 +216,11 @@ def offline_predictions(
         if isinstance(model, DistributedNet):
             samples = distributed_samples(td, model.input_name)
             return model(samples["observation"]).numpy(), samples["action"].numpy()
-        samples = sequence_samples(td, model.input_name, None)
+        samples = sequence_samples(td, model.input_name, None, links)
         generator = torch.Generator().manual_seed(seed)
         out, _ = model.unroll(
-            samples.get("sensing", None), samples["inner"], samples["target"].shape[1], generator
+            samples.get("sensing", None), samples["inner"], samples["target"].shape[1], generator,
+            links=samples.get("links", None),
         )
     keep = (samples["inner"][:, None, :] & samples["step_mask"][:, :, None]).numpy()
     return out.numpy()[keep], samples["target"].numpy()[keep]

@@ -14,6 +14,8 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.nn import functional as F
 
+from thymio_swarm_env.sim.robot import MAX_PAYLOAD
+
 from .features import INPUTS, MESSAGE_SCALE, sensing
 from .files import torch_bytes, write_atomic
 
@@ -27,6 +29,13 @@ def check_hidden(hidden: int) -> int:
     if isinstance(hidden, bool) or not isinstance(hidden, int) or not 1 <= hidden <= 1024:
         raise ValueError(f"hidden must be an integer in 1 ... 1024 (the thesis's is {HIDDEN}), got {hidden!r}")
     return hidden
+
+
+def check_end_message(end_message: int) -> int:
+    """`end_message` if it is a payload the end robots can broadcast: an integer in 0 ... 2047."""
+    if isinstance(end_message, bool) or not isinstance(end_message, int) or not 0 <= end_message <= MAX_PAYLOAD:
+        raise ValueError(f"end_message must be an integer payload in 0 ... {MAX_PAYLOAD} (the thesis's is 0), got {end_message!r}")
+    return end_message
 
 
 def _mlp(n_in: int, n_out: int, hidden: int = HIDDEN) -> nn.Sequential:
@@ -66,7 +75,10 @@ class _RowRecurrentNet(nn.Module):
 
     At every step each agent reads [its inputs, message of the robot behind, message of the robot
     in front] from the previous step and outputs (output 0, message); all agents update together.
+    The end robots broadcast the fixed payload `end_message` (0 in the thesis).
     """
+
+    end_message: int = 0
 
     def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
@@ -95,6 +107,7 @@ class _RowRecurrentNet(nn.Module):
         steps: int,
         generator: torch.Generator | None = None,
         quantise: bool = False,
+        links: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Unroll over `steps` steps of sequences of rows.
 
@@ -105,6 +118,9 @@ class _RowRecurrentNet(nn.Module):
             generator: draws the agents' initial messages from U(0, 1).
             quantise: pass every message through the robots' payload, int(m * 1024) / 1024, with
                 a straight-through gradient, so that training sees what deployment does.
+            links: (B, L, M, 2) 1 where a robot hears its neighbour behind / in front at a step, 0
+                where that message does not arrive (`imitation.features.heard`); None: every
+                neighbour is heard, as in a chain.
 
         Returns:
             (outputs, messages), each (B, L, M): output 0 and the message sent at every step
@@ -112,20 +128,32 @@ class _RowRecurrentNet(nn.Module):
         """
         net = _Unrolled(self.net)
         mask = inner.float()
+        ends = self.end_message / MESSAGE_SCALE * _ends(inner) if self.end_message else 0.0
         messages = torch.rand(inner.shape, generator=generator) * mask
         if quantise:
             messages = quantise_straight_through(messages)
+        messages = messages + ends
         inputs = [None] * steps if sensing is None else sensing.unbind(1)
         outputs, sent = [], []
         for t in range(steps):
-            out, messages = self.cell(inputs[t], self.neighbours(messages), net)
+            incoming = self.neighbours(messages)
+            if links is not None:
+                incoming = incoming * links[:, t]
+            out, messages = self.cell(inputs[t], incoming, net)
             messages = messages * mask
             if quantise:
                 messages = quantise_straight_through(messages)
+            messages = messages + ends
             outputs.append(out)
             sent.append(messages)
         # Masked once for all steps: output t feeds nothing later, so the mask can wait.
         return torch.stack(outputs, dim=1) * mask[:, None], torch.stack(sent, dim=1)
+
+
+def _ends(inner: torch.Tensor) -> torch.Tensor:
+    """(B, M) 1.0 at each row's two end robots: the robots next to an agent that are not agents."""
+    padded = F.pad(inner, (1, 1))
+    return ((padded[..., :-2] | padded[..., 2:]) & ~inner).float()
 
 
 class _Unrolled:
@@ -156,10 +184,11 @@ class CommunicationNet(_RowRecurrentNet):
 
     kind = "communication"
 
-    def __init__(self, input_name: str = "all_sensors", hidden: int = HIDDEN) -> None:
+    def __init__(self, input_name: str = "all_sensors", hidden: int = HIDDEN, end_message: int = 0) -> None:
         super().__init__()
         self.input_name = input_name
         self.hidden = hidden
+        self.end_message = check_end_message(end_message)
         self.net = _mlp(input_size(input_name) + 2, 2, hidden)
 
     def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
@@ -175,13 +204,14 @@ class ColourNet(_RowRecurrentNet):
     kind = "colour"
     input_name = "messages"
 
-    def __init__(self, input_name: str = "messages", hidden: int = HIDDEN) -> None:
+    def __init__(self, input_name: str = "messages", hidden: int = HIDDEN, end_message: int = 0) -> None:
         super().__init__()
         if input_name != "messages":
             raise ValueError(
                 f"the colour network reads only the messages; input must be 'messages', got {input_name!r}"
             )
         self.hidden = hidden
+        self.end_message = check_end_message(end_message)
         self.net = _mlp(2, 2, hidden)
 
     def cell_inputs(self, sensing: torch.Tensor | None, incoming: torch.Tensor) -> torch.Tensor:
@@ -198,12 +228,17 @@ NETWORKS: dict[str, type[nn.Module]] = {
 }
 
 
-def make_model(kind: str, input_name: str, hidden: int = HIDDEN) -> nn.Module:
+def make_model(kind: str, input_name: str, hidden: int = HIDDEN, end_message: int = 0) -> nn.Module:
     """A fresh network of `kind` ("distributed", "communication" or "colour") reading `input_name`,
-    with `hidden` units in each of its two hidden layers (the thesis's 10 by default)."""
+    with `hidden` units in each of its two hidden layers (the thesis's 10 by default); a
+    communicating network also takes the payload `end_message` that the end robots broadcast."""
     if kind not in NETWORKS:
         raise ValueError(f"model must be one of {MODEL_KINDS}, got {kind!r}")
-    return NETWORKS[kind](input_name, hidden)
+    if kind == "distributed":
+        if end_message != 0:
+            raise ValueError(f"the distributed network sends no messages: end_message must be 0, got {end_message!r}")
+        return DistributedNet(input_name, hidden)
+    return NETWORKS[kind](input_name, hidden, end_message)
 
 
 def save_model(model: nn.Module, path: str | Path, extra: dict | None = None) -> None:
@@ -214,8 +249,10 @@ def save_model(model: nn.Module, path: str | Path, extra: dict | None = None) ->
         "kind": model.kind,
         "input": model.input_name,
         "state_dict": model.state_dict(),
-        # Only a width other than the thesis's is written, so that a thesis network's file stays as it was.
+        # Only a width or end message other than the thesis's is written, so that a thesis network's
+        # file stays as it was.
         **({"hidden": model.hidden} if model.hidden != HIDDEN else {}),
+        **({"end_message": model.end_message} if getattr(model, "end_message", 0) else {}),
         **(extra or {}),
     }
     write_atomic(path, torch_bytes(payload))
@@ -238,7 +275,7 @@ def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
     if kind is not None and payload["kind"] != kind:
         raise ValueError(f"{path} holds a {payload['kind']!r} network, expected {kind!r}")
     try:
-        model = make_model(payload["kind"], payload["input"], payload.get("hidden", HIDDEN))
+        model = make_model(payload["kind"], payload["input"], payload.get("hidden", HIDDEN), payload.get("end_message", 0))
     except ValueError as err:
         raise ValueError(f"{path} names no network of this package: {err}") from None
     mismatch = state_dict_mismatch(model, payload["state_dict"])

@@ -29,11 +29,21 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.sim.robot import MAX_PAYLOAD
 
 from .dataset import Dataset
-from .features import INPUTS, sensing
+from .features import INPUTS, LINKS, heard, sensing
 from .files import locked, torch_bytes, write_atomic
-from .models import HIDDEN, MODEL_KINDS, check_hidden, load_model, make_model, save_model, state_dict_mismatch
+from .models import (
+    HIDDEN,
+    MODEL_KINDS,
+    check_end_message,
+    check_hidden,
+    load_model,
+    make_model,
+    save_model,
+    state_dict_mismatch,
+)
 
 #: Hyper-parameters per preset and network. "thesis" is docs/networks.md#training-settings exactly, with the thesis's
 #: 2-step windows. A 2-step window trains the first update from random messages and one update from
@@ -64,12 +74,14 @@ PRESETS: dict[str, dict[str, dict]] = {
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
     },
     # `fast`'s settings, with a colour network of 32 hidden units, which its long-row curriculum
-    # needs; the `beyond` grid preset adds DAgger and long rows around them
-    # (docs/reproduction.md#the-beyond-preset).
+    # needs, whose end robots send 2047, above any payload a network sends (0 ... 1023), so that a
+    # silent link no longer reads as an end; the `beyond` grid preset adds DAgger and long rows
+    # around them (docs/reproduction.md#the-beyond-preset).
     "beyond": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
         "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None, "hidden": 32},
+        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None, "hidden": 32,
+                   "end_message": MAX_PAYLOAD},
     },
     "quick": {
         "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
@@ -77,6 +89,10 @@ PRESETS: dict[str, dict[str, dict]] = {
         "colour": {"lr": 0.003, "batch_size": 10, "epochs": 10, "quantise": True, "unroll": None},
     },
 }
+
+
+#: The fields of `TrainConfig` that a record holds only where they differ from these defaults.
+OPTIONAL = {"hidden": HIDDEN, "init": None, "links": "chain", "end_message": 0}
 
 
 @dataclass(frozen=True)
@@ -96,6 +112,11 @@ class TrainConfig:
         hidden: units in each of the two hidden layers (the thesis's 10).
         init: a model.pt of the same network whose weights start the training (a curriculum: e.g.
             a network of short rows goes on to learn long ones); None starts from random weights.
+        links: how the communicating networks' unroll passes messages (`imitation.features.LINKS`):
+            "chain" from every neighbour, as the thesis; "sensed" only where the demonstration's
+            robot heard that neighbour at that step, as the simulator delivers them.
+        end_message: the payload the end robots broadcast, in training and wherever the network
+            runs (0 in the thesis, which a silent link also reads as).
     """
 
     model: str
@@ -108,6 +129,8 @@ class TrainConfig:
     quantise: bool = False
     hidden: int = HIDDEN
     init: str | None = None
+    links: str = "chain"
+    end_message: int = 0
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_KINDS:
@@ -128,13 +151,18 @@ class TrainConfig:
         check_hidden(self.hidden)
         if self.init is not None and not isinstance(self.init, str):
             raise ValueError(f"init must be the path of a model.pt (a str) or None, got {self.init!r}")
+        if self.links not in LINKS:
+            raise ValueError(f"links must be one of {LINKS}, got {self.links!r}")
+        check_end_message(self.end_message)
+        if self.model == "distributed" and self.end_message != 0:
+            raise ValueError(f"the distributed network sends no messages: end_message must be 0, got {self.end_message!r}")
 
     def record(self) -> dict:
-        """The configuration as training records it: every field, but `hidden` and `init` only
-        where they are not at their defaults, so that the records (and resumes) of runs made
-        before the options existed stay valid."""
+        """The configuration as training records it: every field, but those of `OPTIONAL` only where
+        they are not at their defaults, so that the records (and resumes) of runs made before the
+        options existed stay valid."""
         values = asdict(self)
-        for name, default in (("hidden", HIDDEN), ("init", None)):
+        for name, default in OPTIONAL.items():
             if values[name] == default:
                 del values[name]
         return values
@@ -180,14 +208,15 @@ def distributed_samples(td: TensorDict, input_name: str) -> TensorDict:
     )
 
 
-def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> TensorDict:
+def sequence_samples(td: TensorDict, input_name: str, unroll: int | None, links: str = "chain") -> TensorDict:
     """Sequences of `unroll` consecutive recorded steps (stride 1) of whole rows.
 
     A run with fewer recorded steps than `unroll` (or every run, with unroll None) gives one
     sequence from its start, with `step_mask` hiding the steps after its end.
 
     Returns a TensorDict of batch (K,) with `sensing` (K, L, M, S) (absent for the colour task),
-    `target` (K, L, M) (the expert's speed, or the goal colour), `inner` (K, M), `step_mask` (K, L).
+    `target` (K, L, M) (the expert's speed, or the goal colour), `inner` (K, M), `step_mask` (K, L),
+    and with links "sensed" `links` (K, L, M, 2), which neighbours each robot heard at each step.
     """
     runs, steps = td.batch_size
     length = steps if unroll is None else unroll
@@ -210,6 +239,8 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None) -> Ten
     }
     if not colour:
         out["sensing"] = sensing(td, input_name)[r, t]
+    if links == "sensed":
+        out["links"] = heard(td["prox_comm"])[r, t]
     return TensorDict(out, batch_size=[len(run_idx)])
 
 
@@ -226,10 +257,12 @@ def sequence_loss(
     step_mask = batch["step_mask"]
     length = max(int(step_mask.sum(1).max()), 1)
     step_mask, target = step_mask[:, :length], batch["target"][:, :length]
-    sensing = batch.get("sensing", None)
+    sensing, links = batch.get("sensing", None), batch.get("links", None)
     if sensing is not None:
         sensing = sensing[:, :length]
-    out, _ = model.unroll(sensing, batch["inner"], length, generator, quantise)
+    if links is not None:
+        links = links[:, :length]
+    out, _ = model.unroll(sensing, batch["inner"], length, generator, quantise, links)
     weight = (batch["inner"][:, None, :] & step_mask[:, :, None]).float()
     if model.kind == "colour":
         per = F.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), target, reduction="none")
@@ -264,7 +297,7 @@ def _samples(dataset: Dataset, split: str, config: TrainConfig) -> TensorDict:
     td = dataset.split(split).to_tensordict()
     if config.model == "distributed":
         return distributed_samples(td, config.input)
-    return sequence_samples(td, config.input, config.unroll)
+    return sequence_samples(td, config.input, config.unroll, config.links)
 
 
 #: Settings that a resumed run may change: it trains on to the new number of epochs.
@@ -370,7 +403,7 @@ def _epochs(
     """The training itself, resumed from `ckpt` if given, with the lock of `out_dir` held."""
     ckpt_path = out_dir / "checkpoint.pt"
     torch.manual_seed(config.seed)
-    model = make_model(config.model, config.input, config.hidden)
+    model = make_model(config.model, config.input, config.hidden, config.end_message)
     if config.init is not None:
         start_from = load_model(config.init, kind=config.model)
         mismatch = state_dict_mismatch(model, start_from.state_dict())

@@ -42,6 +42,19 @@ def test_existing_presets_record_what_they_recorded_so_their_results_stay_finish
     changed = dataclasses.replace(PRESETS["fast"], dagger_rounds=1)
     assert finished("d1", changed, tmp_path, 0) is None
     assert changed.record()["dagger_rounds"] == 1
+    # Nor one whose training preset has changed since: a v9 trained with the ends sending 0, when
+    # `beyond`'s ends now send 2047.
+    folder = tmp_path / "experiments" / "v9"
+    folder.mkdir(parents=True)
+    v9 = {"experiment": "v9", "preset": "beyond", "package_version": __version__,
+          "preset_config": json.loads(json.dumps(PRESETS["beyond"].record())),
+          "dataset": dataset_config(EXPERIMENTS["v9"], PRESETS["beyond"], 0).name,
+          "train": {"epochs": 20, "batch_size": 10, "lr": 0.003, "unroll": None, "hidden": 32, "seconds": 1.0}}  # fmt: skip
+    (folder / "results.json").write_text(json.dumps(v9))
+    assert finished("v9", PRESETS["beyond"], tmp_path, 0) is None
+    v9["train"]["end_message"] = 2047
+    (folder / "results.json").write_text(json.dumps(v9))
+    assert finished("v9", PRESETS["beyond"], tmp_path, 0) == v9
 
 
 def test_beyond_resolves_for_every_network_and_records_its_settings():

@@ -5,9 +5,13 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from imitation.evaluation import closed_loop, make_controller
 from imitation.export import export_onnx
+from imitation.features import heard
 from imitation.models import ColourNet, CommunicationNet, DistributedNet, load_model, make_model, save_model
 from imitation.training import distributed_samples, sequence_loss, sequence_samples
+from thymio_swarm_env import ColourEnv
+from thymio_swarm_env.tasks.rows import RowSpec
 
 
 def _batch(n_max=7, steps=3, seed=0):
@@ -214,3 +218,55 @@ def test_straight_through_quantisation_reads_exactly_the_payload_everywhere():
     m = torch.cat([torch.rand(100_000), torch.linspace(-3, 3, 10_001), torch.arange(1025) / 1024])
     m = torch.cat([m, torch.nextafter(m, torch.tensor(9.0)), torch.nextafter(m, torch.tensor(-9.0))])
     assert torch.equal(quantise_straight_through(m), quantise(m).float() / 1024)
+
+
+def test_sensed_links_keep_an_unheard_neighbours_message_out():
+    """With robot 2's front link silent, nothing robot 4 senses reaches robots 0-2; all links heard is the chain."""
+    torch.manual_seed(0)
+    model = CommunicationNet("prox_values")
+    batch = _batch(steps=6)
+    changed = batch.clone()
+    changed["sensing"][1, 0, 4] += 1.0
+    links = torch.ones(2, 6, 7, 2)
+    chain, _ = model.unroll(batch["sensing"], batch["inner"], 6, torch.Generator().manual_seed(2))
+    heard_all, _ = model.unroll(batch["sensing"], batch["inner"], 6, torch.Generator().manual_seed(2), links=links)
+    assert torch.equal(chain, heard_all)
+    links[1, :, 2, 1] = 0.0
+    a, _ = model.unroll(batch["sensing"], batch["inner"], 6, torch.Generator().manual_seed(2), links=links)
+    b, _ = model.unroll(changed["sensing"], changed["inner"], 6, torch.Generator().manual_seed(2), links=links)
+    moved = ((a - b).abs() > 0)[1].any(0)
+    assert moved.nonzero().flatten().tolist() == [3, 4, 5]
+    c, _ = model.unroll(changed["sensing"], changed["inner"], 6, torch.Generator().manual_seed(2))
+    assert ((chain - c).abs() > 0)[1, :, 2].any()  # in a chain it does reach robot 2
+
+
+def test_heard_links_are_the_messages_the_simulator_delivers():
+    """A free gap of 50 cm is beyond communication's 47.75 cm reach; at 0.1 cm the robot behind is
+    in the blind spot of the one in front (docs/robot-model.md#communication)."""
+    env = ColourEnv(n_robots=6, end_message=1, sensor_noise=False, motor_noise=False)
+    env.reset(options={"gaps": [8.0, 0.1, 50.0, 8.0, 8.0]})
+    action = {a: {"colour": 1, "message": 1} for a in env.agents}
+    obs, *_ = env.step(action)
+    for agent, expected in {"thymio_1": [1, 0], "thymio_2": [1, 0], "thymio_3": [0, 1], "thymio_4": [1, 1]}.items():
+        got = heard(torch.as_tensor(obs[agent]["prox_comm"]))
+        assert got.tolist() == expected == (obs[agent]["messages"] > 0).astype(float).tolist(), agent
+
+
+def test_the_ends_payload_is_the_networks_in_training_and_in_the_simulator(tmp_path):
+    """The ends send the model's `end_message` in the unroll, and its controller has the
+    simulator's end robots broadcast the same payload."""
+    torch.manual_seed(0)
+    model = make_model("colour", "messages", end_message=1500)
+    inner = _batch()["inner"]
+    _, sent = model.unroll(None, inner, 4, torch.Generator().manual_seed(0), quantise=True)
+    assert torch.all(sent[0, :, [0, 4]] == 1500 / 1024) and torch.all(sent[0, :, 5:] == 0)
+    assert torch.all(sent[1, :, [0, 6]] == 1500 / 1024)
+    save_model(model, tmp_path / "m.pt")
+    assert load_model(tmp_path / "m.pt").end_message == 1500
+    td = closed_loop(make_controller("colour", "colour", model=model), "colour", RowSpec(5, 8.0), 2, seed=0, max_steps=3)
+    received = td["messages"][:, 1:, :, :]  # after the first step: what was broadcast during it
+    assert torch.all(received[:, :, 1, 0] == 1500) and torch.all(received[:, :, 3, 1] == 1500)
+    with pytest.raises(ValueError, match=r"end_message must be an integer payload in 0 ... 2047"):
+        make_model("colour", "messages", end_message=2048)
+    with pytest.raises(ValueError, match="the distributed network sends no messages"):
+        make_model("distributed", "prox_values", end_message=1)

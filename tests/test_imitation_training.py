@@ -1,6 +1,7 @@
 """Training and closed-loop evaluation on small real datasets (imitation.training, imitation.evaluation)."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -18,8 +19,9 @@ from imitation.evaluation import (
     run_distance,
     thesis_r2,
 )
+from imitation.features import heard
 from imitation.models import load_model, make_model
-from imitation.training import TrainConfig, train
+from imitation.training import TrainConfig, sequence_samples, train
 from thymio_swarm_env.tasks.rows import RowSpec
 
 ROWS = RowSpec(5, 8.0)
@@ -165,3 +167,19 @@ def test_distributed_loss_and_gradients_are_torchrls_bc_loss_bit_for_bit():
     got.backward()
     assert torch.equal(got, expected)
     assert all(torch.equal(p.grad, g) for p, g in zip(model.parameters(), grads))
+
+
+def test_sensed_links_train_and_are_recorded(colour, tmp_path):
+    with pytest.raises(ValueError, match=r"links must be one of \('chain', 'sensed'\), got 'wired'"):
+        TrainConfig("colour", "messages", links="wired")
+    assert "links" not in TrainConfig("colour", "messages").record()
+    td = colour.split("train").to_tensordict()
+    samples = sequence_samples(td, "messages", None, "sensed")
+    # Whole runs: sequence k is run k, and its links are what each robot heard at each step.
+    assert torch.equal(samples["links"], heard(td["prox_comm"]))
+    assert "links" not in sequence_samples(td, "messages", None)
+    config = TrainConfig.preset("quick", "colour", "messages", epochs=1, links="sensed")
+    result = train(colour, config, tmp_path, progress=False)
+    assert json.loads((tmp_path / "train_config.json").read_text())["config"]["links"] == "sensed"
+    pred, target = offline_predictions(load_model(result.model_path), colour.split("val"), links="sensed")
+    assert pred.shape == target.shape

@@ -154,6 +154,24 @@ class Preset:
         return values
 
 
+def relevant(record: dict, exp: Experiment) -> dict:
+    """`record` (a `Preset.record()`, or one read back from a results.json) less the fields that
+    cannot change experiment `exp`'s results: DAgger outside task "distribute", the scaling study
+    outside `SCALING`, the long-row network outside its `long_experiments`. A preset whose long-row
+    training changes redoes those experiments alone."""
+    out = dict(record)
+    drop = []
+    if exp.task != "distribute":
+        drop += ["dagger_rounds", "dagger_runs"]
+    if exp.name not in SCALING:
+        drop += ["scaling_ns", "scaling_runs", "scaling_steps"]
+    if record.get("long_rows") is None or exp.name not in record.get("long_experiments", Preset.long_experiments):
+        drop += ["long_rows", "long_steps", "long_init", "long_epochs", "long_experiments"]
+    for name in drop:
+        out.pop(name, None)
+    return out
+
+
 #: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
 BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments", "scaling_steps")
 
@@ -173,7 +191,7 @@ PRESETS = {
     # "beyond"), and v9's scaling network trained on to rows of up to 50 robots from v9's own.
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
-        dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=60,
+        dagger_rounds=2, dagger_runs=500, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=120,
         long_experiments=("v9",),
         scaling_steps=(40, 100, 200),
     ),

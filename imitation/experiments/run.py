@@ -47,8 +47,8 @@ from ..evaluation import (
     thesis_r2,
 )
 from ..files import locked, write_atomic
-from ..models import HIDDEN, load_model
-from ..training import TrainConfig, TrainResult, train
+from ..models import load_model
+from ..training import OPTIONAL, TrainConfig, TrainResult, train
 from .grid import (
     EXPERIMENTS,
     SCALING,
@@ -59,6 +59,7 @@ from .grid import (
     evaluation_seed,
     long_dataset_config,
     order,
+    relevant,
     resolve,
 )
 from .probes import response_to_position, response_to_sensing, scaling
@@ -91,7 +92,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
     result = fit(ds, config, out / "model", preset, progress)
     t_train = time.perf_counter() - t_train
     model = load_model(result.model_path, kind=exp.model)
-    pred, target = offline_predictions(model, ds.split("val"), seed)
+    pred, target = offline_predictions(model, ds.split("val"), seed, config.links)
     results: dict = {
         "experiment": exp.name,
         "description": exp.describe(),
@@ -100,7 +101,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         "seed": seed,
         "package_version": __version__,
         "dataset": ds.meta["name"],
-        "train": {"epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "unroll": config.unroll,
+        "train": {**train_record(config),
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
         "collect_seconds": t_collect,
         "evaluation_seed": evaluation_seed(seed),
@@ -109,8 +110,6 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
     if preset.dagger_rounds and exp.task == "distribute":
         # Every DAgger round's training: result.seconds above is the last round's alone.
         results["train"].update(dagger_rounds=preset.dagger_rounds, dagger_runs=preset.dagger_runs, all_seconds=t_train)
-    if config.hidden != HIDDEN:
-        results["train"]["hidden"] = config.hidden
     plots.losses(result.history, out / "losses.png")
     if exp.task == "distribute":
         results["thesis_r2"] = thesis_r2(pred, target)
@@ -222,8 +221,9 @@ def seed_root(root: str | Path, seed: int) -> Path:
 
 
 def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
-    """The results of experiment `name` under `root` if a run of the same preset, seed and package
-    version finished there, else None (also for an unreadable results.json: the run is redone)."""
+    """The results of experiment `name` under `root` if a run of the same preset (its settings that
+    apply to `name`, `grid.relevant`), training settings, seed and package version finished there,
+    else None (also for an unreadable results.json: the run is redone)."""
     try:
         r = json.loads((Path(root) / "experiments" / name / "results.json").read_text())
     except (OSError, ValueError):
@@ -231,8 +231,24 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
     # The dataset's name holds the seed; results written before the seed was recorded resume too.
     same = isinstance(r, dict) and r.get("preset") == preset.name and r.get("experiment") == name
     same = same and r.get("dataset") == dataset_config(EXPERIMENTS[name], preset, seed).name
-    same = same and r.get("preset_config", _as_json(preset.record())) == _as_json(preset.record())
+    exp = EXPERIMENTS[name]
+    wanted = _as_json(preset.record())
+    stored = r.get("preset_config", wanted) if same else None
+    same = isinstance(stored, dict) and relevant(stored, exp) == relevant(wanted, exp)
+    # The training preset's settings: a preset whose recipe changed redoes its experiments.
+    config = train_record(TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed))
+    recorded = r.get("train") if same else None
+    if isinstance(recorded, dict):
+        same = {k: recorded.get(k, OPTIONAL.get(k)) for k in config} == _as_json(config)
+        same = same and not set(recorded) & (set(OPTIONAL) - set(config))
     return r if same and r.get("package_version", __version__) == __version__ else None
+
+
+def train_record(config: TrainConfig) -> dict:
+    """What results.json's "train" records of the grid cell's training configuration: the settings
+    its figures depend on, those of `training.OPTIONAL` only where not at their defaults."""
+    optional = {k: v for k, v in config.record().items() if k in OPTIONAL and k != "init"}
+    return {"epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "unroll": config.unroll, **optional}
 
 
 def _as_json(value: object) -> object:
