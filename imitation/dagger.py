@@ -234,6 +234,7 @@ def collect_round(
             if done.is_dir():
                 continue
             env = make_env(config.task, config.rows, size, seed, first_run=c * size, max_steps=config.max_steps,
+                           end_payload=model.end_message,
                            initial_message="random" if needs_random_start(model) else "zero")  # fmt: skip
             policy = MixedPolicy(learner, config.task, env, beta_, seed, c * size, config.max_steps)
             states, _ = rollout_records(env, policy, config.max_steps)

@@ -67,7 +67,7 @@ def make_controller(
         raise ValueError(
             f"controller must be one of {CONTROLLER_NAMES}; a learned controller ({name!r}) needs its model"
         )
-    return Controller(name, deploy(model), "random" if needs_random_start(model) else "zero", getattr(model, "end_message", 0))
+    return Controller(name, deploy(model), "random" if needs_random_start(model) else "zero", model.end_message)
 
 
 def closed_loop(

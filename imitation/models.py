@@ -59,6 +59,8 @@ class DistributedNet(nn.Module):
     """
 
     kind = "distributed"
+    #: What the end robots send where it runs: it reads no messages, so the thesis's 0.
+    end_message = 0
 
     def __init__(self, input_name: str = "all_sensors", hidden: int = HIDDEN) -> None:
         super().__init__()
@@ -252,7 +254,7 @@ def save_model(model: nn.Module, path: str | Path, extra: dict | None = None) ->
         # Only a width or end message other than the thesis's is written, so that a thesis network's
         # file stays as it was.
         **({"hidden": model.hidden} if model.hidden != HIDDEN else {}),
-        **({"end_message": model.end_message} if getattr(model, "end_message", 0) else {}),
+        **({"end_message": model.end_message} if model.end_message else {}),
         **(extra or {}),
     }
     write_atomic(path, torch_bytes(payload))
