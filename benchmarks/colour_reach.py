@@ -15,7 +15,9 @@ colours is right at best with the larger share of the (index, N) it allows: the 
 shares is the number of wrong robots to expect of the best such controller, whatever it learnt.
 Then it runs the hand-written counting protocol and each model given (a colour network's
 `model.pt`) on the same rows and counts their wrong robots at the end by reach, and those in rows
-where every link is heard.
+where every link is heard. With two models or more it also counts the inner robots on which the
+first two show different colours at the end, and those both get wrong: whether they share their
+errors.
 
     PYTHONPATH=$PWD python benchmarks/colour_reach.py runs/beyond/experiments/v9/model/model.pt --seed 0
     PYTHONPATH=$PWD python benchmarks/colour_reach.py runs/beyond/experiments/v9/model_long/model.pt \\
@@ -142,6 +144,12 @@ def main() -> None:
         out["controllers"][name] = {"wrong": count, "wrong_by_reach": dict(by_reach), "wrong_in_rows_all_heard": whole_wrong}
         print(f"{name}: {count} ({count / total:.1%}) wrong at the end; by reach {dict(by_reach)}; "
               f"{whole_wrong} in the rows that hear every link")  # fmt: skip
+    if len(args.models) > 1:
+        a, b = (runs[path]["colour"][:, -2].numpy() for path in args.models[:2])
+        out["models_differ_on"] = sum(1 for (r, i) in reach_of if a[r, i] != b[r, i])
+        out["wrong_by_both"] = sum(1 for (r, i) in reach_of if a[r, i] != goal[r, i] and b[r, i] != goal[r, i])
+        print(f"the first two models' colours differ on {out['models_differ_on']} inner robots; "
+              f"both are wrong on {out['wrong_by_both']}")  # fmt: skip
     out["seconds"] = time.perf_counter() - t0
     write_results(out, name=args.name or f"colour_reach_{args.n or args.experiment}_seed{args.seed}")
 
