@@ -38,7 +38,8 @@ def run_seed(seed: int, rounds: int, runs: int, root: Path) -> dict:
     config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
     result = dagger(demos, config, DaggerConfig(rounds, runs), root / f"seed-{seed}", progress=False)
     more = dataclasses.replace(dataset_config(exp, preset, seed), runs=demos.config.runs + rounds * runs)
-    bc_root = root / f"seed-{seed}" / "bc_same_runs"
+    # One folder per number of runs, so that a run with more rounds trains its own control.
+    bc_root = root / f"seed-{seed}" / f"bc_runs{more.runs}"
     bc = train(load_dataset(collect(more, root / "datasets", progress=False)), config, bc_root,
                resume=(bc_root / "checkpoint.pt").is_file(), progress=False)  # fmt: skip
 
