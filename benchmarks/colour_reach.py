@@ -7,7 +7,8 @@ knows N (the counting protocol) still finds its index from the other end; one th
 colour networks, which read only messages) may not be able to tell its half.
 
 This script probes every row's links (every robot sends 1 for 5 steps: a robot hears behind or in
-front when that slot receives something at every step after the first) and sorts the inner robots
+front when its communication intensities, read as training reads them (`imitation.features.heard`),
+show that side at every step after the first) and sorts the inner robots
 by what can reach them: both ends, one end, neither. What a robot's messages can tell it is its
 hop count to each end it hears, or to the cut, beyond which at least one more robot stands. For a
 controller that knows only that N is uniform in `--n-range`, a robot whose information allows both
@@ -36,6 +37,7 @@ from results_file import write_results
 
 from imitation.evaluation import closed_loop, make_controller
 from imitation.experiments.grid import EVAL_SEED_OFFSET, EXPERIMENTS, VARIABLE_GAP
+from imitation.features import heard
 from imitation.models import load_model
 from imitation.rollouts import make_env
 from thymio_swarm_env.tasks.rows import RowSpec
@@ -48,15 +50,15 @@ def links(rows: RowSpec, runs: int, seed: int) -> np.ndarray:
     env = make_env("colour", rows, runs, seed, end_payload=1)
     td = env.reset()
     agents = td["thymio", "observation", "messages"].shape[1]
-    heard = []
+    received = []
     for _ in range(PROBE_STEPS):
         td["thymio", "action", "colour"] = torch.zeros(runs, agents, dtype=torch.int64)
         td["thymio", "action", "message"] = torch.ones(runs, agents, dtype=torch.int64)
         td = env.step(td)
-        heard.append(td["next", "thymio", "observation", "messages"].numpy() > 0)
+        received.append(heard(td["next", "thymio", "observation", "prox_comm"]).numpy() > 0)
         td = env.step_mdp(td)
     # The first observation holds what was sent before anyone chose a message.
-    return np.stack(heard[1:]).all(0)
+    return np.stack(received[1:]).all(0)
 
 
 def information(hear: np.ndarray, n: int, i: int) -> tuple[tuple, tuple]:
