@@ -6,8 +6,11 @@ then K DAgger rounds; every round's model runs 40 steps on the same evaluation r
 "bc_same_runs", is behavioural cloning with the same training settings on as many expert runs as
 the last DAgger round trains on (1000 + K x runs per round), to tell on-policy data from more data.
 Prints the median final distance per round and seed, and the mean ± 95 % CI over seeds (Student t).
+Every model also runs on held-out rows (seed + 10100, which no report of seeds 0 ... 99 uses), the
+rows to choose settings on without tuning on the grid's.
 
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 --rounds 2 --runs-per-round 500
+    PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 --rounds 4 --warm-start --round-epochs 20
 """
 
 from __future__ import annotations
@@ -30,27 +33,34 @@ from imitation.experiments.stats import paired_difference, t_interval
 from imitation.models import load_model
 from imitation.training import TrainConfig, train
 
+#: Held-out rows: the evaluation rows of seed + HELDOUT, which the reports of seeds below it never run.
+HELDOUT = 100
 
-def run_seed(seed: int, rounds: int, runs: int, root: Path) -> dict:
+
+def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path) -> dict:
     exp, preset = EXPERIMENTS["c18"], PRESETS["fast"]
+    rounds, runs = plan.rounds, plan.runs
     t0 = time.perf_counter()
     demos = load_dataset(collect(dataset_config(exp, preset, seed), root / "datasets", progress=False))
-    config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
-    result = dagger(demos, config, DaggerConfig(rounds, runs), root / f"seed-{seed}", progress=False)
+    config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed, hidden=hidden)
+    result = dagger(demos, config, plan, root / f"seed-{seed}", progress=False)
     more = dataclasses.replace(dataset_config(exp, preset, seed), runs=demos.config.runs + rounds * runs)
     # One folder per number of runs, so that a run with more rounds trains its own control.
     bc_root = root / f"seed-{seed}" / f"bc_runs{more.runs}"
     bc = train(load_dataset(collect(more, root / "datasets", progress=False)), config, bc_root,
                resume=(bc_root / "checkpoint.pt").is_file(), progress=False)  # fmt: skip
 
-    def final(path: Path) -> float:
+    def final(path: Path, rows_seed: int = evaluation_seed(seed)) -> float:
         model = load_model(path)
         td = closed_loop(make_controller(exp.model, exp.task, model=model), exp.task, exp.rows,
-                         preset.eval_runs, evaluation_seed(seed))  # fmt: skip
+                         preset.eval_runs, rows_seed)  # fmt: skip
         return closed_loop_summary(exp.model, td, exp.task)["final_distance_median"]
 
+    heldout = evaluation_seed(seed + HELDOUT)
     return {"seed": seed, "final_distance_median": [final(r["model"]) for r in result.rounds],
-            "bc_same_runs": final(bc.model_path), "seconds": time.perf_counter() - t0}  # fmt: skip
+            "bc_same_runs": final(bc.model_path),
+            "heldout_final_distance_median": [final(r["model"], heldout) for r in result.rounds],
+            "heldout_bc_same_runs": final(bc.model_path, heldout), "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
 def main() -> None:
@@ -58,30 +68,39 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--runs-per-round", type=int, default=500)
+    parser.add_argument("--warm-start", action="store_true", help="each round trains on from the previous round's model")
+    parser.add_argument("--round-epochs", type=int, default=None, help="epochs of rounds 1 ... K (default: the preset's)")
+    parser.add_argument("--hidden", type=int, default=None, help="hidden units (default: the preset's)")
     parser.add_argument("--root", type=Path, default=Path("runs/dagger_c18"))
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     load = os.getloadavg()
-    per_seed = [run_seed(s, args.rounds, args.runs_per_round, args.root) for s in args.seeds]
-    for p in per_seed:
-        rounds = [round(v, 3) for v in p["final_distance_median"]]
-        print(f"seed {p['seed']}: final distance per round {rounds} cm, control {p['bc_same_runs']:.3f} cm, {p['seconds']:.0f} s")
-    summary = {}
-    for k in range(args.rounds + 1):
-        ci = t_interval([p["final_distance_median"][k] for p in per_seed])
-        summary[f"round_{k}"] = ci.to_json()
-        print(f"round {k}: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}] over {ci.n} seeds")
-    ci = t_interval([p["bc_same_runs"] for p in per_seed])
-    summary["bc_same_runs"] = ci.to_json()
-    print(f"control, BC on as many expert runs: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
-    control = paired_difference([p["bc_same_runs"] for p in per_seed], [p["final_distance_median"][-1] for p in per_seed])
-    print(f"last round - control: {control.mean:+.3f} cm, 95 % CI [{control.low:.3f}, {control.high:.3f}]")
-    diff = paired_difference([p["final_distance_median"][0] for p in per_seed], [p["final_distance_median"][-1] for p in per_seed])
-    print(f"last round - round 0: {diff.mean:+.3f} cm, 95 % CI [{diff.low:.3f}, {diff.high:.3f}]")
-    data = {"args": {k: str(v) for k, v in vars(args).items()}, "per_seed": per_seed, "summary": summary,
-            "difference_last_minus_bc": diff.to_json(),
-            "difference_last_minus_control": control.to_json(), "load_before": load, "load_after": os.getloadavg()}  # fmt: skip
+    plan = DaggerConfig(args.rounds, args.runs_per_round, warm_start=args.warm_start, round_epochs=args.round_epochs)
+    per_seed = [run_seed(s, plan, args.hidden, args.root) for s in args.seeds]
+    data: dict = {"args": {k: str(v) for k, v in vars(args).items()}, "per_seed": per_seed}
+    for rows, prefix in (("grid rows", ""), ("held-out rows", "heldout_")):
+        rounds_key, control_key = f"{prefix}final_distance_median", f"{prefix}bc_same_runs"
+        print(f"-- {rows}")
+        for p in per_seed:
+            rounds = [round(v, 3) for v in p[rounds_key]]
+            print(f"seed {p['seed']}: final distance per round {rounds} cm, control {p[control_key]:.3f} cm, {p['seconds']:.0f} s")
+        summary = {}
+        for k in range(args.rounds + 1):
+            ci = t_interval([p[rounds_key][k] for p in per_seed])
+            summary[f"round_{k}"] = ci.to_json()
+            print(f"round {k}: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}] over {ci.n} seeds")
+        ci = t_interval([p[control_key] for p in per_seed])
+        summary["bc_same_runs"] = ci.to_json()
+        print(f"control, BC on as many expert runs: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
+        control = paired_difference([p[control_key] for p in per_seed], [p[rounds_key][-1] for p in per_seed])
+        print(f"last round - control: {control.mean:+.3f} cm, 95 % CI [{control.low:.3f}, {control.high:.3f}]")
+        diff = paired_difference([p[rounds_key][0] for p in per_seed], [p[rounds_key][-1] for p in per_seed])
+        print(f"last round - round 0: {diff.mean:+.3f} cm, 95 % CI [{diff.low:.3f}, {diff.high:.3f}]")
+        data[f"{prefix}summary"] = summary
+        data[f"{prefix}difference_last_minus_bc"] = diff.to_json()
+        data[f"{prefix}difference_last_minus_control"] = control.to_json()
+    data.update(load_before=load, load_after=os.getloadavg())
     print(write_results(data, args.out, "dagger_c18"))
 
 

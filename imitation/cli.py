@@ -170,6 +170,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dagger-beta0", type=float, default=0.5, metavar="B0",
                    help="DAgger's beta_k = beta0 * decay^(k-1), the chance that the expert drives a row at a step (default 0.5)")
     p.add_argument("--dagger-decay", type=float, default=0.5, metavar="D", help="decay of DAgger's beta per round (default 0.5)")
+    p.add_argument("--dagger-warm-start", action="store_true",
+                   help="each DAgger round trains on from the previous round's model instead of from random weights")
+    p.add_argument("--dagger-round-epochs", type=int, metavar="E",
+                   help="epochs of each DAgger round after the first training (default: --epochs, or the preset's)")
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
                        description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
@@ -256,7 +260,8 @@ def _cmd_train(args: argparse.Namespace) -> None:
         if args.dagger_rounds < 0:
             raise ValueError(f"--dagger-rounds must be an integer >= 0, got {args.dagger_rounds}")
         runs = dataset.config.runs if args.dagger_runs is None else args.dagger_runs
-        plan = DaggerConfig(args.dagger_rounds, runs, args.dagger_beta0, args.dagger_decay)
+        plan = DaggerConfig(args.dagger_rounds, runs, args.dagger_beta0, args.dagger_decay,
+                            warm_start=args.dagger_warm_start, round_epochs=args.dagger_round_epochs)  # fmt: skip
         final = dagger(dataset, config, plan, out).rounds[-1]
         print(f"DAgger round {final['round']}: best epoch {final['best_epoch']}, validation loss {final['best_val_loss']:.5g}: {final['model']}")
         return

@@ -9,7 +9,8 @@ labels the states it visits with the expert's action there, adds them to the dat
         run the model of round k - 1 on the vector env, every row driven at every step by the expert
         with probability beta_k = beta0 * decay**(k - 1), else by the network (one draw per row and step);
         record every state with the omniscient expert's action on it (its speed; the goal colour);
-        train afresh, with the same configuration and seed, on the demonstrations and rounds 1 ... k.
+        train on the demonstrations and rounds 1 ... k: afresh, with the same configuration and
+        seed, or (`warm_start`) on from the model of round k - 1 for `round_epochs` epochs.
 
 The messages stay the network's own whoever drives the speed (or colour), and stay latent: the
 communicating networks are still unrolled over whole recorded runs and supervised on the expert's
@@ -38,7 +39,7 @@ import json
 import math
 import os
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +85,10 @@ class DaggerConfig:
         runs: runs (rows) collected per round, >= 3 (one at least per split).
         beta0, decay: the schedule beta_k = beta0 * decay**(k - 1), each in [0, 1].
         batch_rows: rows simulated together in one world.
+        warm_start: each round k >= 1 trains on from the model of round k - 1 instead of from
+            random weights, so that a round costs `round_epochs` epochs over the aggregate rather
+            than the whole schedule.
+        round_epochs: the epochs of rounds k >= 1; None keeps the training configuration's.
     """
 
     rounds: int = 3
@@ -91,8 +96,16 @@ class DaggerConfig:
     beta0: float = 0.5
     decay: float = 0.5
     batch_rows: int = 100
+    warm_start: bool = False
+    round_epochs: int | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.warm_start, bool):
+            raise TypeError(f"warm_start must be True or False, got {self.warm_start!r}")
+        if self.round_epochs is not None and (
+            isinstance(self.round_epochs, bool) or not isinstance(self.round_epochs, int) or self.round_epochs < 1
+        ):
+            raise ValueError(f"round_epochs must be an integer >= 1 or None, got {self.round_epochs!r}")
         for name, low, high in (("rounds", 1, MAX_ROUNDS - 1), ("runs", 3, None), ("batch_rows", 1, None)):
             value = getattr(self, name)
             if (
@@ -111,6 +124,11 @@ class DaggerConfig:
     def beta(self, k: int) -> float:
         """beta_k of this schedule."""
         return beta(k, self.beta0, self.decay)
+
+    def round_config(self, config: TrainConfig, previous: Path) -> TrainConfig:
+        """The training configuration of a round k >= 1 whose round k - 1 model is at `previous`."""
+        epochs = config.epochs if self.round_epochs is None else self.round_epochs
+        return replace(config, epochs=epochs, init=str(previous) if self.warm_start else config.init)
 
 
 class DaggerError(ValueError):
@@ -332,8 +350,9 @@ def dagger(
 ) -> DaggerResult:
     """Train `config.model` by DAgger on `demos` (see the module docstring); return the last round's model.
 
-    Every round trains afresh with `config` (weights, shuffling and initial messages seeded by
-    `config.seed`, which also seeds the rounds' rows through `round_seed`). A stopped run resumes:
+    Every round trains with `config` (weights, shuffling and initial messages seeded by
+    `config.seed`, which also seeds the rounds' rows through `round_seed`), afresh or, with
+    `dagger_config.warm_start`, from the previous round's model. A stopped run resumes:
     finished rounds' data are reused (checked against their manifest), training resumes from its
     checkpoint.
     """
@@ -351,7 +370,8 @@ def dagger(
         ds = collect_round(result.model_path, demos, out_dir / f"round_{k}" / "dataset", k=k, beta_=b,
                            seed=round_seed(config.seed, k), runs=dagger_config.runs, batch_rows=dagger_config.batch_rows)  # fmt: skip
         parts.append(ds)
-        result = _train_round(AggregatedDataset(parts), config, out_dir / f"round_{k}" / "model", progress)
+        result = _train_round(AggregatedDataset(parts), dagger_config.round_config(config, result.model_path),
+                              out_dir / f"round_{k}" / "model", progress)  # fmt: skip
         rounds.append(_summary(k, b, ds, result))
         write_atomic(out_dir / "dagger.json", json.dumps({"train": asdict(config), "dagger": asdict(dagger_config),
                                                            "demonstrations": demos.meta["name"], "package_version": __version__,

@@ -166,6 +166,28 @@ def test_dagger_is_deterministic_and_resumes(distribute, tmp_path):
     assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
 
 
+def test_warm_started_rounds_train_on_from_the_round_before(distribute, tmp_path):
+    demos, _ = distribute
+    config = TrainConfig("distributed", "prox_values", epochs=3, batch_size=50, lr=0.01)
+    plan = DaggerConfig(rounds=2, runs=4, batch_rows=4, warm_start=True, round_epochs=1)
+    warm = dagger(demos, config, plan, tmp_path / "warm", progress=False)
+    for k in (1, 2):
+        record = json.loads((tmp_path / "warm" / f"round_{k}" / "model" / "train_config.json").read_text())
+        assert record["config"]["init"] == str(warm.rounds[k - 1]["model"])
+        assert record["init_sha256"] == warm.rounds[k - 1]["model_sha256"]
+        assert record["config"]["epochs"] == 1 and len(load_model(warm.rounds[k]["model"]).state_dict()) > 0
+        losses = (tmp_path / "warm" / f"round_{k}" / "model" / "losses.csv").read_text().splitlines()
+        assert len(losses) == 1 + 1  # the header and the one epoch
+    # One epoch on from round 0 is not one epoch from random weights.
+    cold = dagger(demos, config, DaggerConfig(rounds=1, runs=4, batch_rows=4, round_epochs=1), tmp_path / "cold",
+                  progress=False)  # fmt: skip
+    assert cold.rounds[0]["model_sha256"] == warm.rounds[0]["model_sha256"]
+    a, b = load_model(warm.rounds[1]["model"]).state_dict(), load_model(cold.rounds[1]["model"]).state_dict()
+    assert any(not torch.equal(a[key], b[key]) for key in a)
+    with pytest.raises(ValueError, match="round_epochs must be an integer >= 1 or None, got 0"):
+        DaggerConfig(round_epochs=0)
+
+
 def test_cli_train_dagger(distribute, tmp_path, capsys):
     demos, _ = distribute
     args = ["train", "--dataset", str(demos.path), "--model", "distributed", "--input", "prox_values", "--epochs", "2",
@@ -173,6 +195,10 @@ def test_cli_train_dagger(distribute, tmp_path, capsys):
     assert main(args) == 0
     assert str(tmp_path / "m" / "round_1" / "model" / "model.pt") in capsys.readouterr().out
     assert load_dataset(tmp_path / "m" / "round_1" / "dataset").meta["dagger"]["beta"] == 0.5
+    assert main([*args[:-1], str(tmp_path / "w"), "--dagger-warm-start", "--dagger-round-epochs", "1"]) == 0
+    capsys.readouterr()
+    record = json.loads((tmp_path / "w" / "round_1" / "model" / "train_config.json").read_text())
+    assert record["config"]["epochs"] == 1 and record["config"]["init"].endswith("round_0/model/model.pt")
     with pytest.raises(SystemExit) as err:
         main([*args[:-1], str(tmp_path / "bad"), "--dagger-beta0", "2"])
     assert err.value.code == 2

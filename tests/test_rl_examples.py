@@ -40,8 +40,12 @@ def test_mappo_colour_baselines_and_learning(tmp_path: Path, monkeypatch: pytest
     assert (tmp_path / "rl_mappo_colour.png").is_file()
 
 
-def test_sb3_seeding_workaround_reproduces(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+def test_sb3_seeding_workaround_reproduces(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture, tmp_path: Path
+) -> None:
     pytest.importorskip("stable_baselines3")
+    # SB3 makes a log folder per learn(), by default in the system's temporary folder.
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))
     outputs = []
     for _ in range(2):
         _run("rl_sb3_distribute.py", "--total-timesteps", "1536", "--copies", "2", "--n-steps", "128",

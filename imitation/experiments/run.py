@@ -110,6 +110,8 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
     if preset.dagger_rounds and exp.task == "distribute":
         # Every DAgger round's training: result.seconds above is the last round's alone.
         results["train"].update(dagger_rounds=preset.dagger_rounds, dagger_runs=preset.dagger_runs, all_seconds=t_train)
+        if preset.dagger_warm_epochs is not None:
+            results["train"]["dagger_warm_epochs"] = preset.dagger_warm_epochs
     plots.losses(result.history, out / "losses.png")
     if exp.task == "distribute":
         results["thesis_r2"] = thesis_r2(pred, target)
@@ -200,7 +202,9 @@ def fit(
         return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress)
     if preset.dagger_rounds == 0 or config.task == "colour":
         return train(data, config, out, progress=progress)
-    return dagger(data, config, DaggerConfig(preset.dagger_rounds, preset.dagger_runs), out, progress=progress).last
+    plan = DaggerConfig(preset.dagger_rounds, preset.dagger_runs, warm_start=preset.dagger_warm_epochs is not None,
+                        round_epochs=preset.dagger_warm_epochs)  # fmt: skip
+    return dagger(data, config, plan, out, progress=progress).last
 
 
 def _worker_init() -> None:
