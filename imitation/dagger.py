@@ -100,8 +100,8 @@ class DaggerConfig:
     round_epochs: int | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.warm_start, bool):
-            raise TypeError(f"warm_start must be True or False, got {self.warm_start!r}")
+        if type(self.warm_start) is not bool:
+            raise ValueError(f"warm_start must be True or False, got {self.warm_start!r}")
         if self.round_epochs is not None and (
             isinstance(self.round_epochs, bool) or not isinstance(self.round_epochs, int) or self.round_epochs < 1
         ):

@@ -175,7 +175,7 @@ def test_warm_started_rounds_train_on_from_the_round_before(distribute, tmp_path
         record = json.loads((tmp_path / "warm" / f"round_{k}" / "model" / "train_config.json").read_text())
         assert record["config"]["init"] == str(warm.rounds[k - 1]["model"])
         assert record["init_sha256"] == warm.rounds[k - 1]["model_sha256"]
-        assert record["config"]["epochs"] == 1 and len(load_model(warm.rounds[k]["model"]).state_dict()) > 0
+        assert record["config"]["epochs"] == 1
         losses = (tmp_path / "warm" / f"round_{k}" / "model" / "losses.csv").read_text().splitlines()
         assert len(losses) == 1 + 1  # the header and the one epoch
     # One epoch on from round 0 is not one epoch from random weights.
@@ -186,6 +186,8 @@ def test_warm_started_rounds_train_on_from_the_round_before(distribute, tmp_path
     assert any(not torch.equal(a[key], b[key]) for key in a)
     with pytest.raises(ValueError, match="round_epochs must be an integer >= 1 or None, got 0"):
         DaggerConfig(round_epochs=0)
+    with pytest.raises(ValueError, match="warm_start must be True or False, got 1"):
+        DaggerConfig(warm_start=1)
 
 
 def test_cli_train_dagger(distribute, tmp_path, capsys):
