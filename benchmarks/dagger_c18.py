@@ -2,7 +2,9 @@
 N 5-10, gap 5-24), closed loop on the grid's evaluation rows (seed + 10000, never trained on).
 
 Per seed: the `fast` preset's demonstrations and training (round 0 is exactly the `fast` model),
-then K DAgger rounds; every round's model runs 40 steps on the same evaluation rows. The control,
+then K DAgger rounds; every round's model runs 40 steps on the same evaluation rows, and the model
+DAgger returns (`--select`: the last round's, or the best on DAgger's own validation rows) is
+reported with them. The control,
 "bc_same_runs", is behavioural cloning with the same training settings on as many expert runs as
 the last DAgger round trains on (1000 + K x runs per round), to tell on-policy data from more data.
 Prints the median final distance per round and seed, and the mean ± 95 % CI over seeds (Student t).
@@ -11,6 +13,7 @@ rows to choose settings on without tuning on the grid's.
 
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 --rounds 2 --runs-per-round 500
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 --rounds 4 --warm-start --round-epochs 20
+    PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 2 --rounds 8 --warm-start --round-epochs 20 --select best
 """
 
 from __future__ import annotations
@@ -57,7 +60,8 @@ def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path) -> d
         return closed_loop_summary(exp.model, td, exp.task)["final_distance_median"]
 
     heldout = evaluation_seed(seed + HELDOUT)
-    return {"seed": seed, "final_distance_median": [final(r["model"]) for r in result.rounds],
+    return {"seed": seed, "selected_round": result.selected, "validation": [r["validation"] for r in result.rounds],
+            "final_distance_median": [final(r["model"]) for r in result.rounds],
             "bc_same_runs": final(bc.model_path),
             "heldout_final_distance_median": [final(r["model"], heldout) for r in result.rounds],
             "heldout_bc_same_runs": final(bc.model_path, heldout), "seconds": time.perf_counter() - t0}  # fmt: skip
@@ -70,13 +74,16 @@ def main() -> None:
     parser.add_argument("--runs-per-round", type=int, default=500)
     parser.add_argument("--warm-start", action="store_true", help="each round trains on from the previous round's model")
     parser.add_argument("--round-epochs", type=int, default=None, help="epochs of rounds 1 ... K (default: the preset's)")
+    parser.add_argument("--select", choices=("last", "best"), default="last",
+                        help="which round's model is the result: also prints it per seed, with its figures")
     parser.add_argument("--hidden", type=int, default=None, help="hidden units (default: the preset's)")
     parser.add_argument("--root", type=Path, default=Path("runs/dagger_c18"))
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     load = os.getloadavg()
-    plan = DaggerConfig(args.rounds, args.runs_per_round, warm_start=args.warm_start, round_epochs=args.round_epochs)
+    plan = DaggerConfig(args.rounds, args.runs_per_round, warm_start=args.warm_start, round_epochs=args.round_epochs,
+                        select=args.select, validation_runs=PRESETS["fast"].eval_runs)
     per_seed = [run_seed(s, plan, args.hidden, args.root) for s in args.seeds]
     data: dict = {"args": {k: str(v) for k, v in vars(args).items()}, "per_seed": per_seed}
     for rows, prefix in (("grid rows", ""), ("held-out rows", "heldout_")):
@@ -90,6 +97,10 @@ def main() -> None:
             ci = t_interval([p[rounds_key][k] for p in per_seed])
             summary[f"round_{k}"] = ci.to_json()
             print(f"round {k}: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}] over {ci.n} seeds")
+        ci = t_interval([p[rounds_key][p["selected_round"]] for p in per_seed])
+        summary["selected"] = ci.to_json()
+        picked = [p["selected_round"] for p in per_seed]
+        print(f"selected ({args.select}, rounds {picked}): {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
         ci = t_interval([p[control_key] for p in per_seed])
         summary["bc_same_runs"] = ci.to_json()
         print(f"control, BC on as many expert runs: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")

@@ -174,6 +174,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="each DAgger round trains on from the previous round's model instead of from random weights")
     p.add_argument("--dagger-round-epochs", type=int, metavar="E",
                    help="epochs of each DAgger round after the first training (default: --epochs, or the preset's)")
+    p.add_argument("--dagger-select", choices=("last", "best"), default="last",
+                   help="keep the last DAgger round's model, or the round's that does best in closed loop on "
+                        "validation rows apart from every round's and evaluation's (default: last)")
+    p.add_argument("--dagger-validation-runs", type=int, default=100, metavar="V",
+                   help="validation rows of --dagger-select best (default 100)")
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
                        description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
@@ -261,9 +266,13 @@ def _cmd_train(args: argparse.Namespace) -> None:
             raise ValueError(f"--dagger-rounds must be an integer >= 0, got {args.dagger_rounds}")
         runs = dataset.config.runs if args.dagger_runs is None else args.dagger_runs
         plan = DaggerConfig(args.dagger_rounds, runs, args.dagger_beta0, args.dagger_decay,
-                            warm_start=args.dagger_warm_start, round_epochs=args.dagger_round_epochs)  # fmt: skip
-        final = dagger(dataset, config, plan, out).rounds[-1]
-        print(f"DAgger round {final['round']}: best epoch {final['best_epoch']}, validation loss {final['best_val_loss']:.5g}: {final['model']}")
+                            warm_start=args.dagger_warm_start, round_epochs=args.dagger_round_epochs,
+                            select=args.dagger_select, validation_runs=args.dagger_validation_runs)  # fmt: skip
+        result = dagger(dataset, config, plan, out)
+        final = result.rounds[result.selected]
+        score = "" if final["validation"] is None else f", closed-loop validation {final['validation']:.4g}"
+        print(f"DAgger round {final['round']} of {plan.rounds}: best epoch {final['best_epoch']}, "
+              f"validation loss {final['best_val_loss']:.5g}{score}: {final['model']}")
         return
     result = train(dataset, config, out, resume=args.resume)
     print(

@@ -11,6 +11,13 @@ labels the states it visits with the expert's action there, adds them to the dat
         record every state with the omniscient expert's action on it (its speed; the goal colour);
         train on the demonstrations and rounds 1 ... k: afresh, with the same configuration and
         seed, or (`warm_start`) on from the model of round k - 1 for `round_epochs` epochs.
+    return the model of round K, or (`select="best"`) the round whose model does best in closed
+    loop on validation rows: rows like the demonstrations', drawn from `validation_seed(seed)`.
+
+Ross, Gordon and Bagnell return the best of the rounds' policies on validation: one network's
+closed-loop result moves from round to round by more than the rounds improve it
+(docs/imitation.md#dagger), so choosing on rows that neither training nor evaluation sees is what
+turns the rounds into a reliable gain.
 
 The messages stay the network's own whoever drives the speed (or colour), and stay latent: the
 communicating networks are still unrolled over whole recorded runs and supervised on the expert's
@@ -25,7 +32,8 @@ Outputs, under `out`::
                              also holds "dagger": round, beta, seed, the policy that visited the
                              states (model file and its SHA-256) and the demonstrations it joins
     round_<k>/model/         the model trained on the demonstrations and rounds 1 ... k
-    dagger.json              the configuration, the package version and every round's figures
+    dagger.json              the configuration, the package version, every round's figures
+                             (with select="best" its validation figure) and the selected round
 
 A round's data is collected in chunks written atomically into `round_<k>/dataset.partial/` under a
 lock, and assembled into place at the end; training resumes from its checkpoint. So a run that is
@@ -52,6 +60,7 @@ from thymio_swarm_env.envs.torchrl import GROUP, ThymioVecEnv
 
 from .collect import _lock, _record
 from .dataset import SPLITS, Dataset, DatasetConfig, DatasetError, load_dataset, write_dataset
+from .evaluation import closed_loop, closed_loop_summary, make_controller
 from .experts import expert_policy
 from .files import removed_on_error, write_atomic, write_memmap
 from .models import deploy, load_model, needs_random_start
@@ -69,6 +78,19 @@ _MIX_STREAM = 1
 def round_seed(seed: int, k: int) -> int:
     """The seed of the rows (and noise, and expert/learner draws) of DAgger round `k` of a run seeded `seed`."""
     return ROUND_SEED_BASE + seed * MAX_ROUNDS + k
+
+
+def validation_seed(seed: int) -> int:
+    """The seed of the validation rows of a run seeded `seed`: `round_seed(seed, 0)`, which no
+    round collects from (rounds are k >= 1), so validation shares no row with any round, the
+    demonstrations (0 ... 9999) or the evaluation rows (10000 ... 19999)."""
+    return round_seed(seed, 0)
+
+
+#: What each task's validation scores (lower is better): `closed_loop_summary`'s final figure.
+VALIDATION_METRIC = {"distribute": "final_distance_median", "colour": "final_wrong_fraction"}
+#: How to choose the returned round: the last, or the best on validation rows.
+SELECTIONS = ("last", "best")
 
 
 def beta(k: int, beta0: float, decay: float) -> float:
@@ -89,6 +111,10 @@ class DaggerConfig:
             random weights, so that a round costs `round_epochs` epochs over the aggregate rather
             than the whole schedule.
         round_epochs: the epochs of rounds k >= 1; None keeps the training configuration's.
+        select: "last" returns round K's model; "best" the round (0 ... K) whose model scores
+            lowest on `validation_runs` validation rows (`VALIDATION_METRIC`; ties go to the
+            earlier round).
+        validation_runs: rows of the validation with select="best", >= 1.
     """
 
     rounds: int = 3
@@ -98,6 +124,8 @@ class DaggerConfig:
     batch_rows: int = 100
     warm_start: bool = False
     round_epochs: int | None = None
+    select: str = "last"
+    validation_runs: int = 100
 
     def __post_init__(self) -> None:
         if type(self.warm_start) is not bool:
@@ -106,7 +134,10 @@ class DaggerConfig:
             isinstance(self.round_epochs, bool) or not isinstance(self.round_epochs, int) or self.round_epochs < 1
         ):
             raise ValueError(f"round_epochs must be an integer >= 1 or None, got {self.round_epochs!r}")
-        for name, low, high in (("rounds", 1, MAX_ROUNDS - 1), ("runs", 3, None), ("batch_rows", 1, None)):
+        if self.select not in SELECTIONS:
+            raise ValueError(f"select must be one of {SELECTIONS}, got {self.select!r}")
+        for name, low, high in (("rounds", 1, MAX_ROUNDS - 1), ("runs", 3, None), ("batch_rows", 1, None),
+                                ("validation_runs", 1, None)):  # fmt: skip
             value = getattr(self, name)
             if (
                 isinstance(value, bool)
@@ -332,12 +363,14 @@ class AggregatedDataset:
 
 @dataclass
 class DaggerResult:
-    """What a DAgger run produced: the final model, per round its training result and data, and
-    the last round's training result in full (its history of losses)."""
+    """What a DAgger run produced: the returned model and its round (`selected`: K, or the best
+    on validation), per round its training result and data, and the selected round's training
+    result in full (its history of losses)."""
 
     model_path: Path
+    selected: int
     rounds: list[dict]
-    last: TrainResult
+    result: TrainResult
 
 
 def dagger(
@@ -348,7 +381,8 @@ def dagger(
     *,
     progress: bool = True,
 ) -> DaggerResult:
-    """Train `config.model` by DAgger on `demos` (see the module docstring); return the last round's model.
+    """Train `config.model` by DAgger on `demos` (see the module docstring); return round K's
+    model, or with `dagger_config.select == "best"` the best round's on the validation rows.
 
     Every round trains with `config` (weights, shuffling and initial messages seeded by
     `config.seed`, which also seeds the rounds' rows through `round_seed`), afresh or, with
@@ -364,7 +398,9 @@ def dagger(
     parts: list[Dataset] = [demos]
     rounds: list[dict] = []
     result = _train_round(demos, config, out_dir / "round_0" / "model", progress)
-    rounds.append(_summary(0, 1.0, None, result))
+    results = [result]
+    best = dagger_config.select == "best"
+    rounds.append(_summary(0, 1.0, None, result, validate(result.model_path, demos, config, dagger_config) if best else None))
     for k in range(1, dagger_config.rounds + 1):
         b = dagger_config.beta(k)
         ds = collect_round(result.model_path, demos, out_dir / f"round_{k}" / "dataset", k=k, beta_=b,
@@ -372,11 +408,37 @@ def dagger(
         parts.append(ds)
         result = _train_round(AggregatedDataset(parts), dagger_config.round_config(config, result.model_path),
                               out_dir / f"round_{k}" / "model", progress)  # fmt: skip
-        rounds.append(_summary(k, b, ds, result))
+        results.append(result)
+        rounds.append(_summary(k, b, ds, result, validate(result.model_path, demos, config, dagger_config) if best else None))
+        # Until round K is done, the selection is of the rounds so far.
+        selected = select(rounds) if best else k
         write_atomic(out_dir / "dagger.json", json.dumps({"train": asdict(config), "dagger": asdict(dagger_config),
                                                            "demonstrations": demos.meta["name"], "package_version": __version__,
-                                                           "rounds": rounds}, indent=1))  # fmt: skip
-    return DaggerResult(result.model_path, rounds, result)
+                                                           "validation": _validation_record(demos, config, dagger_config) if best else None,
+                                                           "selected_round": selected, "rounds": rounds}, indent=1))  # fmt: skip
+    return DaggerResult(results[selected].model_path, selected, rounds, results[selected])
+
+
+def validate(model_path: str | Path, demos: Dataset, config: TrainConfig, dagger_config: DaggerConfig) -> float:
+    """The closed-loop score (`VALIDATION_METRIC`, lower is better) of the model at `model_path`
+    on the validation rows of a DAgger run of `config` on `demos`."""
+    c = demos.config
+    model = load_model(model_path, kind=config.model)
+    td = closed_loop(make_controller(config.model, c.task, model=model), c.task, c.rows, dagger_config.validation_runs,
+                     validation_seed(config.seed), max_steps=c.max_steps, batch_rows=dagger_config.batch_rows)  # fmt: skip
+    return float(closed_loop_summary(config.model, td, c.task)[VALIDATION_METRIC[c.task]])
+
+
+def select(rounds: list[dict]) -> int:
+    """The round with the lowest validation score (the earliest of equals)."""
+    scores = [r["validation"] for r in rounds]
+    return scores.index(min(scores))
+
+
+def _validation_record(demos: Dataset, config: TrainConfig, dagger_config: DaggerConfig) -> dict:
+    return {"seed": validation_seed(config.seed), "runs": dagger_config.validation_runs,
+            "rows": demos.config.to_json()["rows"], "steps": demos.config.max_steps,
+            "metric": VALIDATION_METRIC[demos.config.task]}  # fmt: skip
 
 
 def _train_round(
@@ -385,7 +447,7 @@ def _train_round(
     return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress)
 
 
-def _summary(k: int, b: float, ds: Dataset | None, result: TrainResult) -> dict:
+def _summary(k: int, b: float, ds: Dataset | None, result: TrainResult, validation: float | None) -> dict:
     return {
         "round": k,
         "beta": b,
@@ -395,4 +457,5 @@ def _summary(k: int, b: float, ds: Dataset | None, result: TrainResult) -> dict:
         "model_sha256": file_sha256(result.model_path),
         "best_epoch": result.best_epoch,
         "best_val_loss": result.best_val_loss,
+        "validation": validation,
     }

@@ -11,6 +11,7 @@ import torch
 
 from imitation import training
 from imitation.collect import collect
+from imitation.dagger import validation_seed
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config
 from imitation.experiments.run import finished, fit, reproduce
@@ -76,6 +77,7 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
      ("long_rows", (5, 50), "long_rows must be a RowSpec"), ("long_epochs", 0, "long_epochs must be an integer >= 1"),
      ("long_init", 1, "long_init must be True or False"),
      ("dagger_warm_epochs", 0, "dagger_warm_epochs must be an integer >= 1 or None"),
+     ("dagger_select", "first", r"dagger_select must be one of \('last', 'best'\), got 'first'"),
      ("long_experiments", ("c1",), "long_experiments must be a tuple of scaling experiments")],
 )  # fmt: skip
 def test_bad_beyond_settings_name_the_field(field, value, message):
@@ -95,15 +97,21 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     reproduce(["c18"], tiny, root, jobs=1, progress=False)
     out = root / "experiments" / "c18"
     r = json.loads((out / "results.json").read_text())
-    # DAgger trained the grid cell's network: four rounds, with their configuration, seed and version.
+    # DAgger trained the grid cell's network: five rounds, with their configuration, seed and version.
     record = json.loads((out / "model" / "dagger.json").read_text())
-    assert [k["round"] for k in record["rounds"]] == [0, 1, 2, 3, 4] and record["package_version"] == __version__
+    assert [k["round"] for k in record["rounds"]] == [0, 1, 2, 3, 4, 5] and record["package_version"] == __version__
     assert record["train"]["seed"] == 0 and record["dagger"]["runs"] == 3
-    assert r["train"]["dagger_rounds"] == 4 and r["train"]["dagger_warm_epochs"] == 20
+    assert r["train"]["dagger_rounds"] == 5 and r["train"]["dagger_warm_epochs"] == 20
     # Each round trains on from the round before, for the preset's warm epochs.
-    round_4 = json.loads((out / "model" / "round_4" / "model" / "train_config.json").read_text())
-    assert round_4["config"]["init"] == str(out / "model" / "round_3" / "model" / "model.pt")
-    assert round_4["config"]["epochs"] == 20
+    round_5 = json.loads((out / "model" / "round_5" / "model" / "train_config.json").read_text())
+    assert round_5["config"]["init"] == str(out / "model" / "round_4" / "model" / "model.pt")
+    assert round_5["config"]["epochs"] == 20
+    # The grid cell is the round that did best on the validation rows, as many as the evaluation's.
+    scores = [k["validation"] for k in record["rounds"]]
+    selected = r["train"]["dagger_selected_round"]
+    assert record["selected_round"] == selected and scores[selected] == min(scores)
+    assert record["validation"]["runs"] == tiny.eval_runs and record["validation"]["seed"] == validation_seed(0)
+    assert r["train"]["best_epoch"] == record["rounds"][selected]["best_epoch"]
     # The scaling network trained on the long rows: every run has 11 or 12 robots, padded to 12,
     # beyond the 10 of c18's own rows, for long_epochs, by behavioural cloning, starting from the
     # grid cell's network (long_init).
@@ -112,7 +120,7 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     assert int(n.min()) >= 11 and int(n.max()) == 12 and long_ds.split("train")["mask"].shape[-1] == 12
     first = json.loads((out / "model_long" / "train_config.json").read_text())
     assert first["dataset"] == r["long_rows"]["dataset"] and first["config"]["epochs"] == 2
-    assert first["config"]["init"] == str(out / "model" / "round_4" / "model" / "model.pt")
+    assert first["config"]["init"] == str(out / "model" / f"round_{selected}" / "model" / "model.pt")
     assert not (out / "model_long" / "dagger.json").exists()
     assert r["scaling"]["trained_on"] == "n11-12_gap5-24"
     # The scaling study read after 40 and 45 steps; the table's figure is the first.

@@ -2,6 +2,7 @@
 the rounds' datasets and their manifest; determinism and resuming."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,9 +11,18 @@ import torch
 import imitation.dagger as module
 from imitation.cli import main
 from imitation.collect import collect
-from imitation.dagger import DaggerConfig, DaggerError, beta, collect_round, dagger, file_sha256, round_seed
+from imitation.dagger import (
+    DaggerConfig,
+    DaggerError,
+    beta,
+    collect_round,
+    dagger,
+    file_sha256,
+    round_seed,
+    validation_seed,
+)
 from imitation.dataset import DatasetConfig, DatasetError, load_dataset
-from imitation.evaluation import closed_loop, make_controller
+from imitation.evaluation import closed_loop, closed_loop_summary, make_controller
 from imitation.models import load_model
 from imitation.training import TrainConfig, train
 from thymio_swarm_env.tasks.distribute import omniscient_distribute_speed
@@ -190,6 +200,36 @@ def test_warm_started_rounds_train_on_from_the_round_before(distribute, tmp_path
         DaggerConfig(warm_start=1)
 
 
+def test_select_best_keeps_the_round_that_does_best_on_validation_rows(distribute, tmp_path):
+    demos, _ = distribute
+    config = TrainConfig("communication", "prox_values", epochs=2, batch_size=10, lr=0.01, unroll=None, seed=3)
+    plan = DaggerConfig(rounds=2, runs=4, batch_rows=4, warm_start=True, round_epochs=1, select="best",
+                        validation_runs=5)  # fmt: skip
+    result = dagger(demos, config, plan, tmp_path / "best", progress=False)
+    # Each round's score: its model in closed loop on the validation rows, whose seed is none of
+    # this run's rounds', the demonstrations' or the evaluation rows'.
+    seed = validation_seed(3)
+    assert seed not in {round_seed(s, k) for s in range(10) for k in range(1, 4)} and seed >= 20_000
+    for r in result.rounds:
+        controller = make_controller("communication", "distribute", model=load_model(r["model"]))
+        td = closed_loop(controller, "distribute", ROWS, 5, seed, batch_rows=4)
+        assert r["validation"] == closed_loop_summary("communication", td, "distribute")["final_distance_median"]
+    scores = [r["validation"] for r in result.rounds]
+    assert result.selected == scores.index(min(scores))
+    assert result.model_path == tmp_path / "best" / f"round_{result.selected}" / "model" / "model.pt"
+    assert result.result.model_path == result.model_path
+    summary = json.loads((tmp_path / "best" / "dagger.json").read_text())
+    assert summary["selected_round"] == result.selected and summary["validation"]["runs"] == 5
+    # "last" keeps round K whatever the rounds' scores, and scores none of them.
+    last = dagger(demos, config, replace(plan, select="last"), tmp_path / "last", progress=False)
+    assert last.selected == 2 and last.model_path == tmp_path / "last" / "round_2" / "model" / "model.pt"
+    assert all(r["validation"] is None for r in last.rounds)
+    for bad, message in (({"select": "worst"}, r"select must be one of \('last', 'best'\), got 'worst'"),
+                         ({"validation_runs": 0}, "validation_runs must be an integer >= 1, got 0")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            DaggerConfig(**bad)
+
+
 def test_cli_train_dagger(distribute, tmp_path, capsys):
     demos, _ = distribute
     args = ["train", "--dataset", str(demos.path), "--model", "distributed", "--input", "prox_values", "--epochs", "2",
@@ -201,6 +241,10 @@ def test_cli_train_dagger(distribute, tmp_path, capsys):
     capsys.readouterr()
     record = json.loads((tmp_path / "w" / "round_1" / "model" / "train_config.json").read_text())
     assert record["config"]["epochs"] == 1 and record["config"]["init"].endswith("round_0/model/model.pt")
+    assert main([*args[:-1], str(tmp_path / "b"), "--dagger-select", "best", "--dagger-validation-runs", "3"]) == 0
+    picked = json.loads((tmp_path / "b" / "dagger.json").read_text())["selected_round"]
+    out = capsys.readouterr().out
+    assert "closed-loop validation" in out and str(tmp_path / "b" / f"round_{picked}" / "model" / "model.pt") in out
     with pytest.raises(SystemExit) as err:
         main([*args[:-1], str(tmp_path / "bad"), "--dagger-beta0", "2"])
     assert err.value.code == 2

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, fields
 
 from thymio_swarm_env.tasks.rows import RowSpec
 
+from ..dagger import SELECTIONS
 from ..dataset import DatasetConfig
 from ..features import INPUTS
 
@@ -94,7 +95,10 @@ class Preset:
       behavioural cloning. (The colour network's robots stand still and it reads only messages,
       which training regenerates, so a round would add rows, not states: it trains as before.)
       With `dagger_warm_epochs` E each round trains on from the round before's model for E
-      epochs; None trains every round afresh with the whole training schedule.
+      epochs; None trains every round afresh with the whole training schedule. `dagger_select`
+      "best" keeps the round whose network does best in closed loop on DAgger's validation rows
+      (`imitation.dagger.validation_seed`, apart from the grid's rows; as many as `eval_runs`);
+      "last" keeps round K's.
     * `long_rows`: the scaling experiments of `long_experiments` (of d18, c18, v9) also train a second network, on
       demonstrations of these rows (N up to 50) with `long_steps` steps each, and run the scaling
       study with it; their grid cell is still the network of the grid's rows. With `long_init`
@@ -116,6 +120,7 @@ class Preset:
     dagger_rounds: int = 0
     dagger_runs: int = 500
     dagger_warm_epochs: int | None = None
+    dagger_select: str = "last"
     long_rows: RowSpec | None = None
     long_steps: int = 40
     long_init: bool = False
@@ -139,6 +144,8 @@ class Preset:
             raise ValueError(f"scaling_steps must be a non-empty increasing tuple of integers >= 1, got {steps!r}")
         if self.dagger_warm_epochs is not None and (type(self.dagger_warm_epochs) is not int or self.dagger_warm_epochs < 1):
             raise ValueError(f"dagger_warm_epochs must be an integer >= 1 or None (rounds train afresh), got {self.dagger_warm_epochs!r}")
+        if self.dagger_select not in SELECTIONS:
+            raise ValueError(f"dagger_select must be one of {SELECTIONS}, got {self.dagger_select!r}")
         if self.long_epochs is not None and (type(self.long_epochs) is not int or self.long_epochs < 1):
             raise ValueError(f"long_epochs must be an integer >= 1 or None (the training preset's), got {self.long_epochs!r}")
         if not isinstance(self.long_experiments, tuple) or not set(self.long_experiments) <= set(SCALING):
@@ -167,7 +174,7 @@ def relevant(record: dict, exp: Experiment) -> dict:
     out = dict(record)
     drop = []
     if exp.task != "distribute":
-        drop += ["dagger_rounds", "dagger_runs", "dagger_warm_epochs"]
+        drop += ["dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select"]
     if exp.name not in SCALING:
         drop += ["scaling_ns", "scaling_runs", "scaling_steps"]
     if record.get("long_rows") is None or exp.name not in record.get("long_experiments", Preset.long_experiments):
@@ -178,7 +185,7 @@ def relevant(record: dict, exp: Experiment) -> dict:
 
 
 #: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
-BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "dagger_warm_epochs", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments", "scaling_steps")
+BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments", "scaling_steps")
 
 
 PRESETS = {
@@ -192,11 +199,12 @@ PRESETS = {
     "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
     "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
     # Beyond the thesis (docs/reproduction.md#the-beyond-preset), as measurements chose it: `fast`
-    # with DAgger for the distribute networks (four rounds, each training on from the last), colour networks of 32 units (training preset
+    # with DAgger for the distribute networks (five rounds, each training on from the last, and the
+    # best of them on validation rows), colour networks of 32 units (training preset
     # "beyond"), and v9's scaling network trained on to rows of up to 50 robots from v9's own.
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
-        dagger_rounds=4, dagger_runs=500, dagger_warm_epochs=20, long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=120,
+        dagger_rounds=5, dagger_runs=500, dagger_warm_epochs=20, dagger_select="best", long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=120,
         long_experiments=("v9",),
         scaling_steps=(40, 100, 200),
     ),

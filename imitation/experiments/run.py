@@ -89,7 +89,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
     t_collect = time.perf_counter() - t0
     config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
     t_train = time.perf_counter()
-    result = fit(ds, config, out / "model", preset, progress)
+    result, selected = fit(ds, config, out / "model", preset, progress)
     t_train = time.perf_counter() - t_train
     model = load_model(result.model_path, kind=exp.model)
     pred, target = offline_predictions(model, ds.split("val"), seed, config.links)
@@ -112,6 +112,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         results["train"].update(dagger_rounds=preset.dagger_rounds, dagger_runs=preset.dagger_runs, all_seconds=t_train)
         if preset.dagger_warm_epochs is not None:
             results["train"]["dagger_warm_epochs"] = preset.dagger_warm_epochs
+        results["train"].update(dagger_select=preset.dagger_select, dagger_selected_round=selected)
     plots.losses(result.history, out / "losses.png")
     if exp.task == "distribute":
         results["thesis_r2"] = thesis_r2(pred, target)
@@ -171,7 +172,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
                 init=str(result.model_path) if preset.long_init else None,
                 epochs=preset.long_epochs or config.epochs,
             )
-            long_result = fit(long_ds, long_train, out / "model_long", preset, progress, long_rows=True)
+            long_result, _ = fit(long_ds, long_train, out / "model_long", preset, progress, long_rows=True)
             scaling_model = load_model(long_result.model_path, kind=exp.model)
             results["long_rows"] = {
                 "dataset": long_ds.meta["name"], "rows": long_config.rows.label(), "steps": long_config.max_steps,
@@ -189,22 +190,25 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
 
 def fit(
     data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool, *, long_rows: bool = False
-) -> TrainResult:
+) -> tuple[TrainResult, int | None]:
     """Train `config` on `data` into `out`: behavioural cloning, or DAgger with the preset's rounds
     for the networks of task "distribute" (whose rounds resume where a stopped run left them,
-    `imitation.dagger`; see `Preset` for why not the colour network).
+    `imitation.dagger`; see `Preset` for why not the colour network). Returns the training
+    result of the model kept, and with DAgger the round it comes from (else None).
 
     A long-row network (`long_rows`) trains by behavioural cloning only, and resumes from its
     checkpoint: DAgger rounds of long rows would multiply the cost of the grid's longest trainings
     (docs/reproduction.md#the-beyond-preset).
     """
     if long_rows:
-        return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress)
+        return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress), None
     if preset.dagger_rounds == 0 or config.task == "colour":
-        return train(data, config, out, progress=progress)
+        return train(data, config, out, progress=progress), None
     plan = DaggerConfig(preset.dagger_rounds, preset.dagger_runs, warm_start=preset.dagger_warm_epochs is not None,
-                        round_epochs=preset.dagger_warm_epochs)  # fmt: skip
-    return dagger(data, config, plan, out, progress=progress).last
+                        round_epochs=preset.dagger_warm_epochs, select=preset.dagger_select,
+                        validation_runs=preset.eval_runs)  # fmt: skip
+    result = dagger(data, config, plan, out, progress=progress)
+    return result.result, result.selected
 
 
 def _worker_init() -> None:
