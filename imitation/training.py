@@ -302,6 +302,9 @@ def _samples(dataset: Dataset, split: str, config: TrainConfig) -> TensorDict:
 
 #: Settings that a resumed run may change: it trains on to the new number of epochs.
 RESUMABLE = ("epochs",)
+#: Compared by what they hold, not where: the init by its SHA-256, so that a run moved with the
+#: model it starts from (a DAgger round's, a curriculum's) resumes.
+IDENTIFIED_BY_CONTENT = ("init",)
 
 
 class CheckpointError(ValueError):
@@ -328,8 +331,8 @@ def _load_checkpoint(path: Path, record: dict) -> dict:
     old = ckpt["record"]
     if not isinstance(old, dict) or not isinstance(old.get("config"), dict):
         raise CheckpointError(f"{path} does not record its configuration; use a new output folder")
-    same = {k: v for k, v in old["config"].items() if k not in RESUMABLE}
-    wanted = {k: v for k, v in record["config"].items() if k not in RESUMABLE}
+    same = {k: v for k, v in old["config"].items() if k not in RESUMABLE + IDENTIFIED_BY_CONTENT}
+    wanted = {k: v for k, v in record["config"].items() if k not in RESUMABLE + IDENTIFIED_BY_CONTENT}
     changed = [
         f"{k} {same.get(k)!r} -> {wanted.get(k)!r}"
         for k in sorted(set(same) | set(wanted))

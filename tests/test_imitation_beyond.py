@@ -192,6 +192,16 @@ def test_a_wider_network_trains_and_a_curriculum_starts_from_its_init(tmp_path):
         assert torch.allclose(a, b, atol=1e-6)
     record = json.loads((tmp_path / "b" / "train_config.json").read_text())
     assert record["config"]["init"] == init and len(record["init_sha256"]) == 64
+    # Moved with its init, the run resumes (the init is its SHA-256, not its path); another init
+    # at the same path is another run.
+    (tmp_path / "a").rename(tmp_path / "moved_a")
+    (tmp_path / "b").rename(tmp_path / "moved_b")
+    moved = dataclasses.replace(config, epochs=2, init=str(tmp_path / "moved_a" / "model.pt"))
+    assert train(ds, moved, tmp_path / "moved_b", resume=True, progress=False).best_epoch >= 0
+    other = train(ds, TrainConfig("colour", "messages", epochs=1, batch_size=3, lr=0.5, hidden=12), tmp_path / "a",
+                  progress=False)  # fmt: skip
+    with pytest.raises(ValueError, match="belongs to another run .*init_sha256"):
+        train(ds, dataclasses.replace(moved, init=str(other.model_path)), tmp_path / "moved_b", resume=True, progress=False)
     # An init of another width is refused, naming it.
     with pytest.raises(ValueError, match="does not fit the colour network reading messages with hidden 10"):
         train(ds, TrainConfig("colour", "messages", epochs=1, init=init), tmp_path / "c", progress=False)
