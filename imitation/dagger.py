@@ -14,10 +14,10 @@ labels the states it visits with the expert's action there, adds them to the dat
     return the model of round K, or (`select="best"`) the round whose model does best in closed
     loop on validation rows: rows like the demonstrations', drawn from `validation_seed(seed)`.
 
-Ross, Gordon and Bagnell return the best of the rounds' policies on validation: one network's
-closed-loop result moves from round to round by more than the rounds improve it
-(docs/imitation.md#dagger), so choosing on rows that neither training nor evaluation sees is what
-turns the rounds into a reliable gain.
+Ross, Gordon and Bagnell return the best of the rounds' policies on validation. Here too one
+network's closed-loop result moves from round to round by more than late rounds improve it
+(docs/imitation.md#dagger-closed-loop-data-aggregation), so the round kept is chosen on rows that
+neither training nor any evaluation sees.
 
 The messages stay the network's own whoever drives the speed (or colour), and stay latent: the
 communicating networks are still unrolled over whole recorded runs and supervised on the expert's

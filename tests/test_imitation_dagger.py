@@ -230,6 +230,21 @@ def test_select_best_keeps_the_round_that_does_best_on_validation_rows(distribut
             DaggerConfig(**bad)
 
 
+def test_select_best_scores_colour_rounds_by_their_wrong_colours(colour, tmp_path):
+    demos, _ = colour
+    config = TrainConfig("colour", "messages", epochs=2, batch_size=10, lr=0.003, unroll=None)
+    plan = DaggerConfig(rounds=1, runs=4, batch_rows=4, select="best", validation_runs=6)
+    result = dagger(demos, config, plan, tmp_path / "best", progress=False)
+    for r in result.rounds:
+        controller = make_controller("colour", "colour", model=load_model(r["model"]))
+        td = closed_loop(controller, "colour", ROWS, 6, validation_seed(0), batch_rows=4)
+        # The fraction of inner robots not showing their goal colour at the end, from the states.
+        wrong = ((td["colour"] != td["goal_colour"]) & td["inner"])[:, -2].sum(-1).double()
+        fraction = (wrong / td["inner"][:, 0].sum(-1)).mean().item()
+        assert r["validation"] == pytest.approx(fraction) and 0 <= r["validation"] <= 1
+    assert result.selected == [r["validation"] for r in result.rounds].index(min(r["validation"] for r in result.rounds))
+
+
 def test_cli_train_dagger(distribute, tmp_path, capsys):
     demos, _ = distribute
     args = ["train", "--dataset", str(demos.path), "--model", "distributed", "--input", "prox_values", "--epochs", "2",
