@@ -28,7 +28,7 @@ import torch
 from results_file import write_results
 
 from imitation.collect import collect
-from imitation.dagger import DaggerConfig, dagger
+from imitation.dagger import SELECTIONS, DaggerConfig, dagger
 from imitation.dataset import load_dataset
 from imitation.evaluation import closed_loop, closed_loop_summary, make_controller
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config, evaluation_seed
@@ -74,7 +74,7 @@ def main() -> None:
     parser.add_argument("--runs-per-round", type=int, default=500)
     parser.add_argument("--warm-start", action="store_true", help="each round trains on from the previous round's model")
     parser.add_argument("--round-epochs", type=int, default=None, help="epochs of rounds 1 ... K (default: the preset's)")
-    parser.add_argument("--select", choices=("last", "best"), default="last",
+    parser.add_argument("--select", choices=SELECTIONS, default=DaggerConfig.select,
                         help="which round's model is the result: also prints it per seed, with its figures")
     parser.add_argument("--hidden", type=int, default=None, help="hidden units (default: the preset's)")
     parser.add_argument("--root", type=Path, default=Path("runs/dagger_c18"))

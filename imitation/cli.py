@@ -26,6 +26,7 @@ from thymio_swarm_env import __version__
 from thymio_swarm_env.tasks.rows import RowSpec
 
 from .collect import CollectError, collect
+from .dagger import SELECTIONS, DaggerConfig, dagger
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
 from .experiments.grid import check_seed, resolve
@@ -174,11 +175,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="each DAgger round trains on from the previous round's model instead of from random weights")
     p.add_argument("--dagger-round-epochs", type=int, metavar="E",
                    help="epochs of each DAgger round after the first training (default: --epochs, or the preset's)")
-    p.add_argument("--dagger-select", choices=("last", "best"), default="last",
+    p.add_argument("--dagger-select", choices=SELECTIONS, default=DaggerConfig.select,
                    help="keep the last DAgger round's model, or the round's that does best in closed loop on "
                         "validation rows apart from every round's and evaluation's (default: last)")
-    p.add_argument("--dagger-validation-runs", type=int, default=100, metavar="V",
-                   help="validation rows of --dagger-select best (default 100)")
+    p.add_argument("--dagger-validation-runs", type=int, default=DaggerConfig.validation_runs, metavar="V",
+                   help=f"validation rows of --dagger-select best (default {DaggerConfig.validation_runs})")
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
                        description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
@@ -260,8 +261,6 @@ def _cmd_train(args: argparse.Namespace) -> None:
     )
     args.writes_to = out
     if args.dagger_rounds:
-        from .dagger import DaggerConfig, dagger
-
         if args.dagger_rounds < 0:
             raise ValueError(f"--dagger-rounds must be an integer >= 0, got {args.dagger_rounds}")
         runs = dataset.config.runs if args.dagger_runs is None else args.dagger_runs

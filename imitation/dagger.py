@@ -367,10 +367,14 @@ class DaggerResult:
     on validation), per round its training result and data, and the selected round's training
     result in full (its history of losses)."""
 
-    model_path: Path
     selected: int
     rounds: list[dict]
     result: TrainResult
+
+    @property
+    def model_path(self) -> Path:
+        """The returned model's file."""
+        return self.result.model_path
 
 
 def dagger(
@@ -400,7 +404,11 @@ def dagger(
     result = _train_round(demos, config, out_dir / "round_0" / "model", progress)
     results = [result]
     best = dagger_config.select == "best"
-    rounds.append(_summary(0, 1.0, None, result, validate(result.model_path, demos, config, dagger_config) if best else None))
+
+    def score(r: TrainResult) -> float | None:
+        return validate(r.model_path, demos, config, dagger_config) if best else None
+
+    rounds.append(_summary(0, 1.0, None, result, score(result)))
     for k in range(1, dagger_config.rounds + 1):
         b = dagger_config.beta(k)
         ds = collect_round(result.model_path, demos, out_dir / f"round_{k}" / "dataset", k=k, beta_=b,
@@ -409,14 +417,14 @@ def dagger(
         result = _train_round(AggregatedDataset(parts), dagger_config.round_config(config, result.model_path),
                               out_dir / f"round_{k}" / "model", progress)  # fmt: skip
         results.append(result)
-        rounds.append(_summary(k, b, ds, result, validate(result.model_path, demos, config, dagger_config) if best else None))
+        rounds.append(_summary(k, b, ds, result, score(result)))
         # Until round K is done, the selection is of the rounds so far.
         selected = select(rounds) if best else k
         write_atomic(out_dir / "dagger.json", json.dumps({"train": asdict(config), "dagger": asdict(dagger_config),
                                                            "demonstrations": demos.meta["name"], "package_version": __version__,
                                                            "validation": _validation_record(demos, config, dagger_config) if best else None,
                                                            "selected_round": selected, "rounds": rounds}, indent=1))  # fmt: skip
-    return DaggerResult(results[selected].model_path, selected, rounds, results[selected])
+    return DaggerResult(selected, rounds, results[selected])
 
 
 def validate(model_path: str | Path, demos: Dataset, config: TrainConfig, dagger_config: DaggerConfig) -> float:

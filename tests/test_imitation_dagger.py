@@ -217,7 +217,6 @@ def test_select_best_keeps_the_round_that_does_best_on_validation_rows(distribut
     scores = [r["validation"] for r in result.rounds]
     assert result.selected == scores.index(min(scores))
     assert result.model_path == tmp_path / "best" / f"round_{result.selected}" / "model" / "model.pt"
-    assert result.result.model_path == result.model_path
     summary = json.loads((tmp_path / "best" / "dagger.json").read_text())
     assert summary["selected_round"] == result.selected and summary["validation"]["runs"] == 5
     # "last" keeps round K whatever the rounds' scores, and scores none of them.
