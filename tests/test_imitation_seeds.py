@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from scipy import stats as scipy_stats
 
 from imitation.cli import main
@@ -102,6 +104,20 @@ def test_report_gives_intervals_scaling_points_and_pair_claims(tmp_path):
     assert "in 1 / 2 pairs" in text
 
 
+def test_report_warns_when_its_seeds_come_from_different_platforms(tmp_path):
+    one = {"processor": "CPU A", "torch_cpu_capability": "AVX2", "torch": "2.13.0", "numpy": "2.4.6"}
+    other = {**one, "processor": "CPU B", "torch_cpu_capability": "AVX512"}
+    by_seed = {s: {"c1": {**_distribute("c1", "communication", 0.7, 0.2), "platform": p}}
+               for s, p in ((0, one), (1, one), (2, other))}  # fmt: skip
+    preset = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 10), scaling_runs=2)
+    text = write_seeds_report(by_seed, tmp_path, preset, 1.0, 3).read_text()
+    assert json.loads((tmp_path / "report.json").read_text())["platforms"] == [one, other]
+    assert "CPU A (PyTorch CPU capability AVX2)" in text and "CPU B (PyTorch CPU capability AVX512)" in text
+    assert "more than one platform" in text
+    same = {s: {"c1": {**_distribute("c1", "communication", 0.7, 0.2), "platform": one}} for s in (0, 1)}
+    assert "more than one platform" not in write_seeds_report(same, tmp_path, preset, 1.0, 2).read_text()
+
+
 def _files(folder) -> dict:
     return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()}
 
@@ -122,7 +138,15 @@ def test_multi_seed_run_resumes_without_recomputing_finished_seeds(tmp_path, mon
     assert results[1]["seed"] == 1 and results[1]["evaluation_seed"] == 1 + EVAL_SEED_OFFSET
     assert results[1]["package_version"] == __version__ and results[1]["preset_config"]["runs"] == 12
     assert "seed1" in results[1]["dataset"] and results[0]["dataset"] != results[1]["dataset"]
+    # Where it was made: this processor and these libraries, as the system and PyTorch report them.
+    made = results[1]["platform"]
+    assert made["torch"] == torch.__version__ and made["numpy"] == np.__version__
+    assert made["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        assert f"model name\t: {made['processor']}" in cpuinfo.read_text()
     record = json.loads((root / "report.json").read_text())
+    assert record["platforms"] == [made] and f"Made on {made['processor']}" in (root / "report.md").read_text()
     auc = record["experiments"]["v1"]["metrics"]["auc"]
     assert record["seeds"] == [0, 1] and auc["values"] == [r["auc"] for r in results]
     assert auc["interval"]["n"] == 2 and auc["interval"]["mean"] == pytest.approx(np.mean(auc["values"]))

@@ -83,6 +83,32 @@ def summary_rows(results: dict[str, dict]) -> list[dict]:
     return rows
 
 
+def platforms(results: list[dict]) -> list[dict]:
+    """The distinct platforms (`imitation.provenance.platform_record`) that made `results`, in order
+    of first appearance; results recorded before the platform was are skipped."""
+    seen: list[dict] = []
+    for r in results:
+        rec = r.get("platform")
+        if isinstance(rec, dict) and rec not in seen:
+            seen.append(rec)
+    return seen
+
+
+def platform_lines(records: list[dict]) -> list[str]:
+    """The report's line on where its results were made, and a warning where they mix platforms."""
+    if not records:
+        return []
+    described = "; ".join(
+        f"{r.get('processor')} (PyTorch CPU capability {r.get('torch_cpu_capability')}), torch {r.get('torch')}, "
+        f"numpy {r.get('numpy')}" for r in records
+    )  # fmt: skip
+    line = f"Made on {described}."
+    if len(records) > 1:
+        line += (" These results come from more than one platform: across processors trainings differ in their last "
+                 "bits, and long ones end in other networks (docs/reproduction.md#the-same-seeds-on-another-machine).")  # fmt: skip
+    return [line, ""]
+
+
 def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: float, ran: int) -> Path:
     """A Markdown report: our figures beside the thesis's (docs/thesis-results.md), with links to the
     plots. `seconds` is the wall time of the command, which ran `ran` of the experiments and reused
@@ -98,6 +124,7 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
             f"{own:.0f} s."
         ),
         "",
+        *platform_lines(platforms(list(results.values()))),
         (
             "Distances are the closed-loop median over runs of each run's median |x - goal| over its agents, with "
             'finished runs kept at their final value (the honest statistic). "R²" is the thesis\'s score (squared '
@@ -283,6 +310,7 @@ def write_seeds_report(
             "every seed's outputs are under `seed-<seed>/`."
         ),
         "",
+        *platform_lines(platforms([r for v in by_seed.values() for r in v.values()])),
         (
             f"Figures are the mean over seeds ± the half-width of its {100 * LEVEL:.0f} % confidence interval, "
             "Student t with n - 1 degrees of freedom (mean ± t · s / √n over the n seeds); a figure without ± "
@@ -363,7 +391,7 @@ def write_seeds_report(
         lines += [f"![{name} {png.stem}]({folder}/{png.name})" for png in sorted((root / folder).glob("*.png"))]
         lines.append("")
     record = {"preset": preset.name, "preset_config": preset.record(), "package_version": __version__,
-              "seeds": seeds, "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
+              "seeds": seeds, "platforms": platforms([r for v in by_seed.values() for r in v.values()]), "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
               "experiments": agg, "pairs": claims, "imitation_vs_rl": comparison_rows(by_seed),
               "side_by_side": side_by_side(preset, columns)}  # fmt: skip

@@ -48,6 +48,7 @@ from ..evaluation import (
 )
 from ..files import locked, write_atomic
 from ..models import load_model
+from ..provenance import platform_record
 from ..training import OPTIONAL, TrainConfig, TrainResult, train
 from .grid import (
     EXPERIMENTS,
@@ -100,6 +101,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         "preset": preset.name,
         "seed": seed,
         "package_version": __version__,
+        "platform": platform_record(),
         "dataset": ds.meta["name"],
         "train": {**train_record(config),
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
