@@ -297,6 +297,7 @@ def write_seeds_report(
     pairs = sum(len(v) for v in by_seed.values())
     own = sum(r.get("seconds", 0.0) for v in by_seed.values() for r in v.values())
     seed_text = ", ".join(str(s) for s in seeds)
+    made_on = platforms([r for v in by_seed.values() for r in v.values()])
     lines = [
         f"# Reproduction report (preset `{preset.name}`, seeds {seed_text})",
         "",
@@ -310,7 +311,7 @@ def write_seeds_report(
             "every seed's outputs are under `seed-<seed>/`."
         ),
         "",
-        *platform_lines(platforms([r for v in by_seed.values() for r in v.values()])),
+        *platform_lines(made_on),
         (
             f"Figures are the mean over seeds ± the half-width of its {100 * LEVEL:.0f} % confidence interval, "
             "Student t with n - 1 degrees of freedom (mean ± t · s / √n over the n seeds); a figure without ± "
@@ -391,7 +392,7 @@ def write_seeds_report(
         lines += [f"![{name} {png.stem}]({folder}/{png.name})" for png in sorted((root / folder).glob("*.png"))]
         lines.append("")
     record = {"preset": preset.name, "preset_config": preset.record(), "package_version": __version__,
-              "seeds": seeds, "platforms": platforms([r for v in by_seed.values() for r in v.values()]), "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
+              "seeds": seeds, "platforms": made_on, "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
               "experiments": agg, "pairs": claims, "imitation_vs_rl": comparison_rows(by_seed),
               "side_by_side": side_by_side(preset, columns)}  # fmt: skip
