@@ -14,12 +14,20 @@ rows to choose settings on without tuning on the grid's.
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 --rounds 2 --runs-per-round 500
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 --rounds 4 --warm-start --round-epochs 20
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 2 --rounds 8 --warm-start --round-epochs 20 --select best
+    PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 2 --rounds 8 --warm-start --round-epochs 40 --select best \
+        --root /tmp/e40 --against benchmarks/results/dagger_c18.json
+
+`--against` names the results file of an earlier run of this script on the same seeds (another
+schedule, on the same processor: across processors a seed is another draw,
+docs/reproduction.md#the-same-seeds-on-another-machine) and prints this run's selected round minus
+that run's, paired over the seeds, on both sets of rows.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import time
 from pathlib import Path
@@ -67,6 +75,18 @@ def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path) -> d
             "heldout_bc_same_runs": final(bc.model_path, heldout), "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
+def load_against(path: Path, seeds: list[int]) -> dict:
+    """The earlier run at `path`, checked to hold the same seeds in the same order."""
+    try:
+        earlier = json.loads(path.read_text())
+        theirs = [p["seed"] for p in earlier["per_seed"]]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SystemExit(f"--against {path}: not a results file of this script ({e})") from None
+    if theirs != seeds:
+        raise SystemExit(f"--against {path}: it ran seeds {theirs}, this run --seeds {seeds}; pair the same seeds")
+    return earlier
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
@@ -79,7 +99,10 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, default=None, help="hidden units (default: the preset's)")
     parser.add_argument("--root", type=Path, default=Path("runs/dagger_c18"))
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--against", type=Path, default=None,
+                        help="results JSON of an earlier run on the same seeds: the paired difference of the selected rounds")
     args = parser.parse_args()
+    against = load_against(args.against, args.seeds) if args.against else None
     torch.set_num_threads(1)
     load = os.getloadavg()
     plan = DaggerConfig(args.rounds, args.runs_per_round, warm_start=args.warm_start, round_epochs=args.round_epochs,
@@ -111,6 +134,11 @@ def main() -> None:
         data[f"{prefix}summary"] = summary
         data[f"{prefix}difference_last_minus_bc"] = diff.to_json()
         data[f"{prefix}difference_last_minus_control"] = control.to_json()
+        if against is not None:
+            theirs = [p[rounds_key][p["selected_round"]] for p in against["per_seed"]]
+            vs = paired_difference(theirs, [p[rounds_key][p["selected_round"]] for p in per_seed])
+            print(f"selected - {args.against}'s selected: {vs.mean:+.3f} cm, 95 % CI [{vs.low:.3f}, {vs.high:.3f}]")
+            data[f"{prefix}difference_selected_minus_against"] = vs.to_json()
     data.update(load_before=load, load_after=os.getloadavg())
     print(write_results(data, args.out, "dagger_c18"))
 
