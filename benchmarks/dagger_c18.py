@@ -15,7 +15,7 @@ rows to choose settings on without tuning on the grid's.
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 --rounds 4 --warm-start --round-epochs 20
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 2 --rounds 8 --warm-start --round-epochs 20 --select best
     PYTHONPATH=$PWD python benchmarks/dagger_c18.py --seeds 0 1 2 --rounds 8 --warm-start --round-epochs 40 --select best \
-        --root /tmp/e40 --against benchmarks/results/dagger_c18.json
+        --root /tmp/e40 --out /tmp/e40.json --against benchmarks/results/dagger_c18.json
 
 `--against` names the results file of an earlier run of this script on the same seeds (another
 schedule, on the same processor: across processors a seed is another draw,
