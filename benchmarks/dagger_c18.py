@@ -75,6 +75,11 @@ def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path) -> d
             "heldout_bc_same_runs": final(bc.model_path, heldout), "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
+def kept(per_seed: list[dict], key: str) -> list[float]:
+    """Each seed's figure `key` for the round its DAgger run selected."""
+    return [p[key][p["selected_round"]] for p in per_seed]
+
+
 def load_against(path: Path, seeds: list[int]) -> dict:
     """The earlier run at `path`, checked to hold the same seeds in the same order."""
     try:
@@ -120,7 +125,7 @@ def main() -> None:
             ci = t_interval([p[rounds_key][k] for p in per_seed])
             summary[f"round_{k}"] = ci.to_json()
             print(f"round {k}: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}] over {ci.n} seeds")
-        ci = t_interval([p[rounds_key][p["selected_round"]] for p in per_seed])
+        ci = t_interval(kept(per_seed, rounds_key))
         summary["selected"] = ci.to_json()
         picked = [p["selected_round"] for p in per_seed]
         print(f"selected ({args.select}, rounds {picked}): {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
@@ -135,8 +140,7 @@ def main() -> None:
         data[f"{prefix}difference_last_minus_bc"] = diff.to_json()
         data[f"{prefix}difference_last_minus_control"] = control.to_json()
         if against is not None:
-            theirs = [p[rounds_key][p["selected_round"]] for p in against["per_seed"]]
-            vs = paired_difference(theirs, [p[rounds_key][p["selected_round"]] for p in per_seed])
+            vs = paired_difference(kept(against["per_seed"], rounds_key), kept(per_seed, rounds_key))
             print(f"selected - {args.against}'s selected: {vs.mean:+.3f} cm, 95 % CI [{vs.low:.3f}, {vs.high:.3f}]")
             data[f"{prefix}difference_selected_minus_against"] = vs.to_json()
     data.update(load_before=load, load_after=os.getloadavg())
