@@ -6,7 +6,8 @@ then K DAgger rounds; every round's model runs 40 steps on the same evaluation r
 DAgger returns (`--select`: the last round's, or the best on DAgger's own validation rows) is
 reported with them. The control,
 "bc_same_runs", is behavioural cloning with the same training settings on as many expert runs as
-the last DAgger round trains on (1000 + K x runs per round), to tell on-policy data from more data.
+the last DAgger round trains on (1000 + K x runs per round), to tell on-policy data from more data
+(`--no-control` leaves it out: it trains for about as long as the rounds do).
 Prints the median final distance per round and seed, and the mean ± 95 % CI over seeds (Student t).
 Every model also runs on held-out rows (seed + 10100, which no report of seeds 0 ... 99 uses), the
 rows to choose settings on without tuning on the grid's.
@@ -48,18 +49,13 @@ from imitation.training import TrainConfig, train
 HELDOUT = 100
 
 
-def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path) -> dict:
+def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path, control: bool = True) -> dict:
     exp, preset = EXPERIMENTS["c18"], PRESETS["fast"]
     rounds, runs = plan.rounds, plan.runs
     t0 = time.perf_counter()
     demos = load_dataset(collect(dataset_config(exp, preset, seed), root / "datasets", progress=False))
     config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed, hidden=hidden)
     result = dagger(demos, config, plan, root / f"seed-{seed}", progress=False)
-    more = dataclasses.replace(dataset_config(exp, preset, seed), runs=demos.config.runs + rounds * runs)
-    # One folder per number of runs, so that a run with more rounds trains its own control.
-    bc_root = root / f"seed-{seed}" / f"bc_runs{more.runs}"
-    bc = train(load_dataset(collect(more, root / "datasets", progress=False)), config, bc_root,
-               resume=(bc_root / "checkpoint.pt").is_file(), progress=False)  # fmt: skip
 
     def final(path: Path, rows_seed: int = evaluation_seed(seed)) -> float:
         model = load_model(path)
@@ -68,11 +64,17 @@ def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path) -> d
         return closed_loop_summary(exp.model, td, exp.task)["final_distance_median"]
 
     heldout = evaluation_seed(seed + HELDOUT)
-    return {"seed": seed, "selected_round": result.selected, "validation": [r["validation"] for r in result.rounds],
-            "final_distance_median": [final(r["model"]) for r in result.rounds],
-            "bc_same_runs": final(bc.model_path),
-            "heldout_final_distance_median": [final(r["model"], heldout) for r in result.rounds],
-            "heldout_bc_same_runs": final(bc.model_path, heldout), "seconds": time.perf_counter() - t0}  # fmt: skip
+    out = {"seed": seed, "selected_round": result.selected, "validation": [r["validation"] for r in result.rounds],
+           "final_distance_median": [final(r["model"]) for r in result.rounds],
+           "heldout_final_distance_median": [final(r["model"], heldout) for r in result.rounds]}  # fmt: skip
+    if control:
+        more = dataclasses.replace(dataset_config(exp, preset, seed), runs=demos.config.runs + rounds * runs)
+        # One folder per number of runs, so that a run with more rounds trains its own control.
+        bc_root = root / f"seed-{seed}" / f"bc_runs{more.runs}"
+        bc = train(load_dataset(collect(more, root / "datasets", progress=False)), config, bc_root,
+                   resume=(bc_root / "checkpoint.pt").is_file(), progress=False)  # fmt: skip
+        out.update(bc_same_runs=final(bc.model_path), heldout_bc_same_runs=final(bc.model_path, heldout))
+    return out | {"seconds": time.perf_counter() - t0}
 
 
 def kept(per_seed: list[dict], key: str) -> list[float]:
@@ -102,6 +104,7 @@ def main() -> None:
     parser.add_argument("--select", choices=SELECTIONS, default=DaggerConfig.select,
                         help="which round's model is the result: also prints it per seed, with its figures")
     parser.add_argument("--hidden", type=int, default=None, help="hidden units (default: the preset's)")
+    parser.add_argument("--no-control", action="store_true", help="leave out the control (behavioural cloning on as many runs)")
     parser.add_argument("--root", type=Path, default=Path("runs/dagger_c18"))
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--against", type=Path, default=None,
@@ -112,14 +115,15 @@ def main() -> None:
     load = os.getloadavg()
     plan = DaggerConfig(args.rounds, args.runs_per_round, warm_start=args.warm_start, round_epochs=args.round_epochs,
                         select=args.select, validation_runs=PRESETS["fast"].eval_runs)
-    per_seed = [run_seed(s, plan, args.hidden, args.root) for s in args.seeds]
+    per_seed = [run_seed(s, plan, args.hidden, args.root, control=not args.no_control) for s in args.seeds]
     data: dict = {"args": {k: str(v) for k, v in vars(args).items()}, "per_seed": per_seed}
     for rows, prefix in (("grid rows", ""), ("held-out rows", "heldout_")):
         rounds_key, control_key = f"{prefix}final_distance_median", f"{prefix}bc_same_runs"
         print(f"-- {rows}")
         for p in per_seed:
             rounds = [round(v, 3) for v in p[rounds_key]]
-            print(f"seed {p['seed']}: final distance per round {rounds} cm, control {p[control_key]:.3f} cm, {p['seconds']:.0f} s")
+            control = f", control {p[control_key]:.3f} cm" if control_key in p else ""
+            print(f"seed {p['seed']}: final distance per round {rounds} cm{control}, {p['seconds']:.0f} s")
         summary = {}
         for k in range(args.rounds + 1):
             ci = t_interval([p[rounds_key][k] for p in per_seed])
@@ -129,16 +133,17 @@ def main() -> None:
         summary["selected"] = ci.to_json()
         picked = [p["selected_round"] for p in per_seed]
         print(f"selected ({args.select}, rounds {picked}): {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
-        ci = t_interval([p[control_key] for p in per_seed])
-        summary["bc_same_runs"] = ci.to_json()
-        print(f"control, BC on as many expert runs: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
-        control = paired_difference([p[control_key] for p in per_seed], [p[rounds_key][-1] for p in per_seed])
-        print(f"last round - control: {control.mean:+.3f} cm, 95 % CI [{control.low:.3f}, {control.high:.3f}]")
+        if not args.no_control:
+            ci = t_interval([p[control_key] for p in per_seed])
+            summary["bc_same_runs"] = ci.to_json()
+            print(f"control, BC on as many expert runs: {ci.mean:.3f} cm, 95 % CI [{ci.low:.3f}, {ci.high:.3f}]")
+            control = paired_difference([p[control_key] for p in per_seed], [p[rounds_key][-1] for p in per_seed])
+            print(f"last round - control: {control.mean:+.3f} cm, 95 % CI [{control.low:.3f}, {control.high:.3f}]")
+            data[f"{prefix}difference_last_minus_control"] = control.to_json()
         diff = paired_difference([p[rounds_key][0] for p in per_seed], [p[rounds_key][-1] for p in per_seed])
         print(f"last round - round 0: {diff.mean:+.3f} cm, 95 % CI [{diff.low:.3f}, {diff.high:.3f}]")
         data[f"{prefix}summary"] = summary
         data[f"{prefix}difference_last_minus_bc"] = diff.to_json()
-        data[f"{prefix}difference_last_minus_control"] = control.to_json()
         if against is not None:
             vs = paired_difference(kept(against["per_seed"], rounds_key), kept(per_seed, rounds_key))
             print(f"selected - {args.against}'s selected: {vs.mean:+.3f} cm, 95 % CI [{vs.low:.3f}, {vs.high:.3f}]")
