@@ -61,9 +61,10 @@ def test_pettingzoo_env_and_row_0_of_make_vec_env_are_the_same_at_every_step(tas
     rng = np.random.default_rng(0)
     observations, _ = pz.reset(seed=11)
     td = vec.reset()
-    lengths, steps = [], 0
+    lengths, steps, shorter = [], 0, []
     while len(lengths) < 3:
         k = len(pz.agents)
+        shorter.append(k)
         _same_observations(td, pz, observations, k)
         values = np.zeros((1, vec.n_agents, 2))
         values[0, :k] = _random_actions(rng, task, k)
@@ -84,6 +85,8 @@ def test_pettingzoo_env_and_row_0_of_make_vec_env_are_the_same_at_every_step(tas
             steps = 0
             observations, _ = pz.reset()
     assert [t for _, t in lengths] == [False, True, False] or task == "colour"
+    if "n_robots" in kwargs:
+        assert min(shorter) < vec.n_agents, "some episode should have a row shorter than the longest"
 
 
 def _expert(pz) -> np.ndarray:
@@ -100,6 +103,9 @@ def _same_observations(td: TensorDict, pz, observations: dict, k: int) -> None:
         expected = np.stack([o[key] for o in observations.values()])
         assert len(expected) == k
         np.testing.assert_array_equal(td["thymio", "observation", key][0, :k].numpy(), expected)
+        # The slots of a shorter row's absent agents read nothing (slot k is the row's end robot).
+        assert not td["thymio", "observation", key][0, k:].any(), key
+    assert not td["thymio", "info", "goal"][0, k:].any()
     np.testing.assert_array_equal(td["state"][0].numpy(), pz.state())
 
 
@@ -216,6 +222,37 @@ def test_partial_resets_start_the_next_run_of_each_row_that_is_done() -> None:
         np.testing.assert_array_equal(rollout["state"][b, first_step].numpy(), pz.state())
 
 
+def test_rollout_until_every_row_is_done_keeps_each_finished_row_still() -> None:
+    # break_when_all_done: the rollout runs until the last row's episode ends, and repeats each
+    # finished row's last step after its end (torchrl's "_step" protocol).
+    from thymio_swarm_env.envs.torchrl import VecControllerPolicy
+
+    vec = make_vec_env("distribute", 6, seed=0, avg_gap=(5, 24))
+    rollout = vec.rollout(40, VecControllerPolicy(vec), break_when_all_done=True, break_when_any_done=False)
+    done = rollout["next", "done"][..., 0].numpy()
+    first = [int(np.flatnonzero(d)[0]) for d in done]
+    assert len(set(first)) > 1, "the rows should end at different steps"
+    assert rollout.shape[1] == max(first) + 1 < 40
+    position = rollout["next", "thymio", "info", "position"]
+    for b, t in enumerate(first):
+        assert done[b, t:].all()
+        assert torch.equal(position[b, t:], position[b, t : t + 1].expand_as(position[b, t:]))
+
+
+def test_reset_with_a_seed_gives_the_rows_of_that_seed() -> None:
+    kwargs = {"n_robots": (5, 8), "avg_gap": (5, 24)}
+    vec = make_vec_env("distribute", 4, seed=0, **kwargs)
+    vec.rollout(5, break_when_any_done=False)
+    seeded = vec.reset(seed=7)
+    fresh = make_vec_env("distribute", 4, seed=7, **kwargs).reset()
+    assert torch.equal(seeded["state"], fresh["state"])
+    assert not torch.equal(seeded["state"], make_vec_env("distribute", 4, seed=0, **kwargs).reset()["state"])
+    with pytest.raises(ValueError, match="seed must be an integer >= 0, got -1"):
+        vec.reset(seed=-1)
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['options'\]"):
+        vec.reset(options={})
+
+
 def test_out_of_range_speed_is_an_error_unless_clipped() -> None:
     values = np.zeros((2, 3, 2))
     values[1, 2, 0] = 16.7
@@ -231,6 +268,17 @@ def test_out_of_range_speed_is_an_error_unless_clipped() -> None:
     values[0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="must be a finite number"):
         clipped.step(td.set(("thymio", "action"), _vec_action(clipped, values)))
+
+
+def test_a_missing_action_field_is_an_error_that_names_it() -> None:
+    vec = make_vec_env("distribute", 2, seed=0)
+    td = vec.reset()
+    action = _vec_action(vec, np.zeros((2, 3, 2)))
+    del action["message"]
+    with pytest.raises(ValueError, match=r"holds no \('thymio', 'action', 'message'\).*\['speed', 'message'\]"):
+        vec.step(td.set(("thymio", "action"), action))
+    with pytest.raises(ValueError, match=r"holds no \('thymio', 'action'\)"):
+        vec.step(vec.reset())
 
 
 def test_partial_resets_with_variable_n_leave_the_other_rows_undisturbed() -> None:

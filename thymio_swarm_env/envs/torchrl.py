@@ -257,6 +257,16 @@ class ThymioVecEnv(EnvBase):
         self.core.seed(0 if seed is None else seed)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        # reset(seed=s), as in Gymnasium and PettingZoo: set_seed(s), then every row's first run of seed s.
+        seed = kwargs.pop("seed", None)
+        if kwargs:
+            raise TypeError(f"reset() got unexpected keyword arguments {sorted(kwargs)}: it takes tensordict and seed")
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+            self.set_seed(int(seed))
+            self.core.reset(None)
+            return self._output(with_reward=False)
         rows = None
         if tensordict is not None:
             if "_reset" in tensordict.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
@@ -269,6 +279,10 @@ class ThymioVecEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self.core.world is None:
             raise RuntimeError("call reset() before step()")
+        # rollout(break_when_all_done=True) marks the rows still running under every done key's
+        # parent and takes back only the root's mark: the group's would make this step's entry
+        # hold a key the step before's lacks, which the rollout cannot stack.
+        tensordict.pop((GROUP, "_neg_step"), None)
         values = self._actions(tensordict)
         checked, bad = self.core.check_actions(values, self.clip_actions)
         if bad is not None:
@@ -284,10 +298,18 @@ class ThymioVecEnv(EnvBase):
 
     def _actions(self, tensordict: TensorDictBase) -> np.ndarray:
         """The agents' actions as the core's (B, M-2, fields) float64 array."""
-        action = tensordict.get((GROUP, "action"))
+        action = tensordict.get((GROUP, "action"), None)
+        if action is None:
+            raise ValueError(f"the tensordict to step holds no {(GROUP, 'action')!r}: set the agents' actions there")
         if self.flat_action:
             return action.detach().to("cpu", torch.float64).numpy()
         fields = self.core.rules.ACTION_FIELDS
+        for f in fields:
+            if f.name not in action.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
+                raise ValueError(
+                    f"the action holds no {(GROUP, 'action', f.name)!r}: a {self.task!r} action has the fields "
+                    f"{[g.name for g in fields]}"
+                )
         columns = [action.get(f.name).detach().to("cpu", torch.float64).reshape(*self.batch_size, self.n_agents) for f in fields]
         return torch.stack(columns, dim=-1).numpy()
 
@@ -297,10 +319,13 @@ class ThymioVecEnv(EnvBase):
         present = core.agent_mask
         agents = slice(1, core.n_max - 1)
         as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+        # Agent slot j is robot j + 1, so in a shorter row the first absent slot is its end robot.
+        full = bool(present.all())
+        absent_slot = lambda x: x if full else np.where(present[..., None], x, 0.0)
         parts = {
-            "prox_values": core.prox_values[:, agents],
-            "prox_comm": core.prox_comm[:, agents],
-            "messages": core.messages[:, agents],
+            "prox_values": absent_slot(core.prox_values[:, agents]),
+            "prox_comm": absent_slot(core.prox_comm[:, agents]),
+            "messages": absent_slot(core.messages[:, agents]),
         }
         if self.flat_observation:
             observation = as_f(np.concatenate([parts[k] for k in OBSERVATION_KEYS], axis=-1))
@@ -311,7 +336,7 @@ class ThymioVecEnv(EnvBase):
             {
                 "index": as_f(np.where(present, np.arange(1, core.n_max - 1)[None, :], 0)),
                 "position": as_f(np.where(present, x, 0.0)),
-                "goal": as_f(core.goals[:, agents]),
+                "goal": as_f(core.goals[:, agents] if full else np.where(present, core.goals[:, agents], 0.0)),
                 "distance_to_goal": as_f(core.distances[:, agents]),
                 "goal_colour": as_f(np.where(present, core.goal_colours[:, agents], 0)),
                 "colour": as_f(np.where(present, core.colours[:, agents], 0)),
