@@ -19,6 +19,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 import torch
 
@@ -82,8 +83,15 @@ def _add_rows(p: argparse.ArgumentParser) -> None:
                    help="mean free gap between robots in cm, or an integer range LO-HI drawn per run (default 8)")  # fmt: skip
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, whose errors are one line as every other error of the command is."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="thymio-swarm",
         description="Imitation learning of communication-aware Thymio II controllers (docs/networks.md, docs/evaluation.md).",
     )

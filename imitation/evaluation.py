@@ -88,6 +88,8 @@ def closed_loop(
     """
     if not isinstance(runs, int) or runs < 1:
         raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
     chunk = min(batch_rows, runs)
     parts = []
     for first in range(0, runs, chunk):

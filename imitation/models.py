@@ -268,7 +268,13 @@ def load_model(path: str | Path, *, kind: str | None = None) -> nn.Module:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises several kinds of errors for files that are not checkpoints
-        raise ValueError(f"{path} is not a model file ({type(err).__name__}: {err})") from err
+        text = str(err).strip()
+        if "weights_only" in text:
+            # Not torch's advice to load it unrestricted, which would run whatever code the file holds.
+            detail = "it holds Python objects other than tensors and plain data, which no model file of this package does"
+        else:
+            detail = f"{type(err).__name__}: {text.splitlines()[0] if text else 'unreadable'}"
+        raise ValueError(f"{path} is not a model file ({detail})") from err
     if not isinstance(payload, dict) or payload.get("format_version") != MODEL_FORMAT_VERSION:
         raise ValueError(f"{path} is not a model file of format {MODEL_FORMAT_VERSION}")
     missing = [k for k in ("kind", "input", "state_dict") if k not in payload]

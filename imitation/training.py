@@ -393,29 +393,39 @@ def _train(
         # The starting weights are part of the run: another file at the same path is another run.
         record["init_sha256"] = hashlib.sha256(Path(config.init).read_bytes()).hexdigest()
     ckpt_path = out_dir / "checkpoint.pt"
-    # Checked before anything is written, so that a refused resume leaves the folder as it was.
+    # Checked before anything is written, so that a refused resume or init leaves the folder as it was.
     ckpt = _load_checkpoint(ckpt_path, record) if resume else None
+    init = _init_weights(config)
     out_dir.mkdir(parents=True, exist_ok=True)
     with locked(out_dir, "training into"):
-        return _epochs(dataset, config, out_dir, record, ckpt, progress)
+        return _epochs(dataset, config, out_dir, record, ckpt, init, progress)
+
+
+def _init_weights(config: TrainConfig) -> dict | None:
+    """The weights of `config.init`, checked to fit the network `config` trains, or None."""
+    if config.init is None:
+        return None
+    state = load_model(config.init, kind=config.model).state_dict()
+    mismatch = state_dict_mismatch(make_model(config.model, config.input, config.hidden, config.end_message), state)
+    if mismatch:
+        raise ValueError(
+            f"init {config.init} does not fit the {config.model} network reading {config.input} "
+            f"with hidden {config.hidden}: {mismatch}"
+        )
+    return state
 
 
 def _epochs(
-    dataset: Dataset, config: TrainConfig, out_dir: Path, record: dict, ckpt: dict | None, progress: bool
+    dataset: Dataset, config: TrainConfig, out_dir: Path, record: dict, ckpt: dict | None, init: dict | None,
+    progress: bool,
 ) -> TrainResult:
-    """The training itself, resumed from `ckpt` if given, with the lock of `out_dir` held."""
+    """The training itself, from the weights `init` (None: drawn) or resumed from `ckpt`, with the
+    lock of `out_dir` held."""
     ckpt_path = out_dir / "checkpoint.pt"
     torch.manual_seed(config.seed)
     model = make_model(config.model, config.input, config.hidden, config.end_message)
-    if config.init is not None:
-        start_from = load_model(config.init, kind=config.model)
-        mismatch = state_dict_mismatch(model, start_from.state_dict())
-        if mismatch:
-            raise ValueError(
-                f"init {config.init} does not fit the {config.model} network reading {config.input} "
-                f"with hidden {config.hidden}: {mismatch}"
-            )
-        model.load_state_dict(start_from.state_dict())
+    if init is not None:
+        model.load_state_dict(init)
     objective = _Objective(model, config.quantise)
     # One fused kernel for all parameters: Adam's per-tensor loop costs a third of a training step of
     # these small networks (about 0.4 ms against 0.15 ms fused).

@@ -1,5 +1,6 @@
 """The thymio-swarm command line and the experiment grid (imitation.cli, imitation.experiments)."""
 
+import argparse
 import json
 
 import pytest
@@ -49,7 +50,15 @@ def test_bad_values_name_the_option(capsys, tmp_path):
     assert "workers must be an integer >= 1" in err
     err = _fails(["train", "--dataset", str(tmp_path / "none"), "--model", "distributed"], capsys)
     assert "no dataset at" in err
+    err = _fails(["collect", "--task", "distribute", "--seed", "-1", "--root", str(tmp_path)], capsys)
+    assert err.splitlines() == ["thymio-swarm collect: error: seed must be an integer >= 0, got -1"]  # before any progress bar
     assert not any(tmp_path.iterdir())  # nothing left behind
+    # argparse's own errors are one line too, with where to look.
+    err = _fails(["collect", "--task", "foo"], capsys)
+    expected = ("thymio-swarm collect: error: argument --task: invalid choice: 'foo' (choose from 'distribute', 'colour') "
+                "(see thymio-swarm collect --help)")
+    assert err.splitlines() == [expected]
+    assert len(_fails(["reproduce"], capsys).splitlines()) == 1
 
 
 def test_collect_train_evaluate_export(tmp_path, capsys):
@@ -67,6 +76,8 @@ def test_collect_train_evaluate_export(tmp_path, capsys):
     results = json.loads((out / "evaluation" / "results.json").read_text())
     assert set(results["closed_loop"]) == {"omniscient", "manual", "communication"}
     assert (out / "evaluation" / "distance.png").is_file() and (out / "evaluation" / "distance.csv").is_file()
+    err = _fails(["evaluate", "--model", str(out / "model.pt"), "--runs", "3", "--max-steps", "0"], capsys)
+    assert "max_steps must be an integer >= 1, got 0" in err
     main(["plot", str(out / "evaluation" / "results.json")])
     main(["export", "--model", str(out / "model.pt")])
     assert (out / "model.onnx").is_file()
@@ -115,5 +126,14 @@ def test_train_takes_the_hidden_width_and_starting_weights(tmp_path, capsys):
         torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
     err = _fails([*common, "--init", str(tmp_path / "wide" / "model.pt"), "--out", str(tmp_path / "narrow")], capsys)
     assert "does not fit" in err and "hidden 10" in err
+    (tmp_path / "garbage.pt").write_bytes(b"not a model")
+    err = _fails([*common, "--init", str(tmp_path / "garbage.pt"), "--out", str(tmp_path / "garbage")], capsys)
+    assert "garbage.pt is not a model file" in err
+    # A pickle of arbitrary objects is refused without torch's advice to load it unrestricted.
+    torch.save({"format_version": 1, "config": argparse.Namespace(a=1)}, tmp_path / "pickled.pt")
+    err = _fails([*common, "--init", str(tmp_path / "pickled.pt"), "--out", str(tmp_path / "pickled")], capsys)
+    assert "pickled.pt is not a model file (it holds Python objects" in err and "weights_only" not in err
+    for refused in ("narrow", "garbage", "pickled"):
+        assert not (tmp_path / refused).exists(), refused  # a refused init leaves no output folder
     err = _fails([*common, "--hidden", "0", "--out", str(tmp_path / "none")], capsys)
     assert "hidden" in err
