@@ -114,19 +114,22 @@ def make_env(num_envs: int, seed: int, end_message: int = args.end_message) -> E
     return thymio_swarm_env.make_vec_env("colour", num_envs, seed=seed, end_message=end_message, **ENV_KWARGS)
 
 
+# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
+# the ones of the MAPPO baselines in the reproduction's report.
+try:
+    config = PPOConfig.for_task(
+        "colour", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
+        minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
+        entropy_coeff=args.entropy_coeff, vocabulary=args.vocabulary, team_reward=args.reward == "team",
+        validate_every=args.eval_every,
+    )  # fmt: skip
+except ValueError as err:
+    raise SystemExit(f"rl_mappo_colour.py: {err}") from None
 env = make_env(args.num_envs, args.seed)
 n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
 obs_size = env.observation_spec[GROUP, "observation"].shape[-1]
 n_sensors = obs_size - 2  # the flat observation ends with the payloads from behind and from the front
 
-# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
-# the ones of the MAPPO baselines in the reproduction's report.
-config = PPOConfig.for_task(
-    "colour", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
-    minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
-    entropy_coeff=args.entropy_coeff, vocabulary=args.vocabulary, team_reward=args.reward == "team",
-    validate_every=args.eval_every,
-)  # fmt: skip
 mappo = make_mappo(config, n_agents)
 policy = mappo.policy
 

@@ -103,17 +103,20 @@ def make_env(num_envs: int, seed: int) -> EnvBase:
     return env
 
 
+# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
+# the ones of the MAPPO baselines in the reproduction's report.
+try:
+    config = PPOConfig.for_task(
+        "distribute", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
+        minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
+        entropy_coeff=args.entropy_coeff, centralised_critic=args.algorithm == "mappo", validate_every=args.eval_every,
+    )  # fmt: skip
+except ValueError as err:
+    raise SystemExit(f"rl_mappo_distribute.py: {err}") from None
 env = make_env(args.num_envs, args.seed)
 n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
 
 
-# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
-# the ones of the MAPPO baselines in the reproduction's report.
-config = PPOConfig.for_task(
-    "distribute", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
-    minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
-    entropy_coeff=args.entropy_coeff, centralised_critic=args.algorithm == "mappo", validate_every=args.eval_every,
-)  # fmt: skip
 mappo = make_mappo(config, n_agents)
 policy = mappo.policy
 
