@@ -53,6 +53,15 @@ def test_aec_api(task: str, kwargs: dict) -> None:
 
 
 @pytest.mark.parametrize(("task", "kwargs"), VARIANTS, ids=IDS)
+def test_spaces_also_as_pettingzoos_dicts(task: str, kwargs: dict) -> None:
+    env = MODULES[task].parallel_env(**kwargs)
+    assert list(env.observation_spaces) == list(env.action_spaces) == env.possible_agents
+    for agent in env.possible_agents:
+        assert env.observation_spaces[agent] is env.observation_space(agent)
+        assert env.action_spaces[agent] is env.action_space(agent)
+
+
+@pytest.mark.parametrize(("task", "kwargs"), VARIANTS, ids=IDS)
 def test_seeding(task: str, kwargs: dict) -> None:
     seed_test(functools.partial(MODULES[task].env, **kwargs), num_cycles=30)
     parallel_seed_test(functools.partial(MODULES[task].parallel_env, **kwargs), num_cycles=30)

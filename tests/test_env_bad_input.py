@@ -19,7 +19,7 @@ from thymio_swarm_env import ColourEnv, DistributeEnv
         ({"avg_gap": -1}, "avg_gap must be a finite number >= 0"),
         ({"avg_gap": float("nan")}, "avg_gap must be a finite number >= 0"),
         ({"avg_gap": float("inf")}, "avg_gap"),
-        ({"avg_gap": (5.5, 10)}, "avg_gap"),
+        ({"avg_gap": (5.5, 10)}, r"avg_gap must be a finite number >= 0 \(cm\) or a \(low, high\) pair of ints, got \(5.5, 10\)"),
         ({"avg_gap": (-2, 10)}, "avg_gap must be >= 0"),
         ({"avg_gap": "8"}, "avg_gap"),
         ({"max_cycles": 0}, "max_cycles must be an int >= 1"),
@@ -120,6 +120,8 @@ def test_unknown_missing_and_finished_agents() -> None:
 
 def test_step_after_the_episode_ended() -> None:
     env = DistributeEnv(max_cycles=1)
+    with pytest.raises(ValueError, match=r"^call reset\(\) before step\(\)$"):
+        env.step({})
     env.reset(seed=0)
     actions = _distribute_actions(env)
     env.step(actions)

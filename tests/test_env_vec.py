@@ -270,6 +270,16 @@ def test_out_of_range_speed_is_an_error_unless_clipped() -> None:
         clipped.step(td.set(("thymio", "action"), _vec_action(clipped, values)))
 
 
+def test_a_device_that_cannot_hold_the_outputs_is_an_error() -> None:
+    with pytest.raises(ValueError, match="device 'meta' is not available here"):
+        make_vec_env("distribute", 2, device="meta")
+    with pytest.raises(ValueError, match="device 'gpu0' is not available here"):
+        make_vec_env("distribute", 2, device="gpu0")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="device 'cuda' is not available here"):
+            make_vec_env("distribute", 2, device="cuda")
+
+
 def test_a_missing_action_field_is_an_error_that_names_it() -> None:
     vec = make_vec_env("distribute", 2, seed=0)
     td = vec.reset()

@@ -125,9 +125,10 @@ class ThymioRowEnv(ParallelEnv):
         self.possible_agents = [agent_name(i) for i in range(1, self.max_n_robots - 1)]
         self.agents: list[str] = []
         self._started = False
-        # One space object per agent, so that seeding one agent's space does not reseed another's.
-        self._observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
-        self._action_spaces = {a: self._make_action_space() for a in self.possible_agents}
+        # One space object per agent, so that seeding one agent's space does not reseed another's; the
+        # dicts as PettingZoo's own envs keep them, which some wrappers read.
+        self.observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
+        self.action_spaces = {a: self._make_action_space() for a in self.possible_agents}
         low, high = RowsCore.state_bounds(self.max_n_robots)
         self.state_space = gymnasium.spaces.Box(low, high, low.shape, np.float32)
         self._renderer = None
@@ -152,13 +153,13 @@ class ThymioRowEnv(ParallelEnv):
         return gymnasium.spaces.Dict({f.name: f.space() for f in self.ACTION_FIELDS})
 
     def observation_space(self, agent: str) -> gymnasium.Space:
-        return self._observation_spaces[self._known(agent)]
+        return self.observation_spaces[self._known(agent)]
 
     def action_space(self, agent: str) -> gymnasium.Space:
-        return self._action_spaces[self._known(agent)]
+        return self.action_spaces[self._known(agent)]
 
     def _known(self, agent: str) -> str:
-        if agent not in self._action_spaces:
+        if agent not in self.action_spaces:
             raise ValueError(f"unknown agent {agent!r}: the agents are {self.possible_agents[0]} ... {self.possible_agents[-1]}")
         return agent
 
@@ -278,6 +279,8 @@ class ThymioRowEnv(ParallelEnv):
             ValueError: an agent of the episode has no action, an action names an unknown or finished
                 agent, or an action is outside its space (or NaN).
         """
+        if not self._started:
+            raise ValueError("call reset() before step()")
         if not self.agents:
             raise ValueError("the episode is over (no agents left): call reset() before step()")
         values = self._parse_actions(actions)
@@ -302,9 +305,9 @@ class ThymioRowEnv(ParallelEnv):
         active = set(self.agents)
         for agent in actions:
             if agent not in active:
-                if agent in self._action_spaces and self.ignore_inactive_agent_actions:
+                if agent in self.action_spaces and self.ignore_inactive_agent_actions:
                     continue
-                state = "finished or not in this episode" if agent in self._action_spaces else "unknown"
+                state = "finished or not in this episode" if agent in self.action_spaces else "unknown"
                 raise ValueError(f"action for {state} agent {agent!r}; the active agents are {self.agents}")
         missing = [a for a in self.agents if a not in actions]
         if missing:

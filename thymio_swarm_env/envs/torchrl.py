@@ -111,6 +111,7 @@ class ThymioVecEnv(EnvBase):
             terminate_when_solved=terminate_when_solved,
             initial_message=initial_message,
         )
+        device = _check_device(device)
         super().__init__(batch_size=torch.Size([self.core.num_rows]), device=device)
         self.task = task
         self.flat_observation = bool(flat_observation)
@@ -291,7 +292,7 @@ class ThymioVecEnv(EnvBase):
             key = (GROUP, "action") if self.flat_action else (GROUP, "action", f.name)
             raise ValueError(
                 f"{key} of row {row}, agent {self.agent_names[j]!r} ({f.name}) must be {f.describe()}, got "
-                f"{values[row, j, col]!r}" + ("" if self.clip_actions else "; make_vec_env(..., clip_actions=True) clips actions to their bounds")
+                f"{float(values[row, j, col])!r}" + ("" if self.clip_actions else "; make_vec_env(..., clip_actions=True) clips actions to their bounds")
             )
         self.core.step(checked)
         return self._output(with_reward=True)
@@ -364,6 +365,19 @@ class ThymioVecEnv(EnvBase):
         if self.record_robots:
             out.update(self._record())
         return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
+
+
+def _check_device(device: str | torch.device) -> torch.device:
+    """`device` as a torch.device that can hold the outputs, or a ValueError that says why not."""
+    try:
+        checked = torch.device(device)
+        if checked.type == "meta":
+            raise RuntimeError("a meta device holds no data")
+        torch.empty(0, device=checked)
+    except (RuntimeError, AssertionError, TypeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ValueError(f"device {str(device)!r} is not available here ({first}); the default is 'cpu'") from None
+    return checked
 
 
 def make_torchrl_env(

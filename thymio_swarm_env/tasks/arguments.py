@@ -32,6 +32,8 @@ def int_range(name: str, value: Any, minimum: int) -> tuple[int, int]:
 def gap_range(value: Any) -> tuple[float, float, bool]:
     """avg_gap as (low, high, drawn): a fixed number, or a range of integers drawn per episode."""
     if isinstance(value, Sequence) and not isinstance(value, str):
+        if len(value) != 2 or not all(is_integral(v) for v in value):
+            raise ValueError(f"avg_gap must be a finite number >= 0 (cm) or a (low, high) pair of ints, got {value!r}")
         low, high = int_range("avg_gap", value, 0)
         return float(low), float(high), True
     if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
