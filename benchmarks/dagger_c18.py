@@ -1,5 +1,6 @@
 """DAgger against behavioural cloning on one setting of the grid: c18 (communication, all_sensors,
-N 5-10, gap 5-24), closed loop on the grid's evaluation rows (seed + 10000, never trained on).
+N 5-10, gap 5-24; `--experiment d18`: its distributed twin), closed loop on the grid's evaluation
+rows (seed + 10000, never trained on).
 
 Per seed: the `fast` preset's demonstrations and training (round 0 is exactly the `fast` model),
 then K DAgger rounds; every round's model runs 40 steps on the same evaluation rows, and the model
@@ -49,8 +50,9 @@ from imitation.training import TrainConfig, train
 HELDOUT = 100
 
 
-def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path, control: bool = True) -> dict:
-    exp, preset = EXPERIMENTS["c18"], PRESETS["fast"]
+def run_seed(seed: int, plan: DaggerConfig, hidden: int | None, root: Path, control: bool = True,
+             experiment: str = "c18") -> dict:
+    exp, preset = EXPERIMENTS[experiment], PRESETS["fast"]
     rounds, runs = plan.rounds, plan.runs
     t0 = time.perf_counter()
     demos = load_dataset(collect(dataset_config(exp, preset, seed), root / "datasets", progress=False))
@@ -82,13 +84,17 @@ def kept(per_seed: list[dict], key: str) -> list[float]:
     return [p[key][p["selected_round"]] for p in per_seed]
 
 
-def load_against(path: Path, seeds: list[int]) -> dict:
-    """The earlier run at `path`, checked to hold the same seeds in the same order."""
+def load_against(path: Path, seeds: list[int], experiment: str) -> dict:
+    """The earlier run at `path`, checked to hold the same experiment and seeds in the same order."""
     try:
         earlier = json.loads(path.read_text())
         theirs = [p["seed"] for p in earlier["per_seed"]]
-    except (OSError, ValueError, KeyError, TypeError) as e:
+        # Files written before --experiment existed ran c18.
+        their_experiment = earlier["args"].get("experiment", "c18")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise SystemExit(f"--against {path}: not a results file of this script ({e})") from None
+    if their_experiment != experiment:
+        raise SystemExit(f"--against {path}: it ran {their_experiment}, this run --experiment {experiment}")
     if theirs != seeds:
         raise SystemExit(f"--against {path}: it ran seeds {theirs}, this run --seeds {seeds}; pair the same seeds")
     return earlier
@@ -96,6 +102,7 @@ def load_against(path: Path, seeds: list[int]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--experiment", choices=("c18", "d18"), default="c18")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--runs-per-round", type=int, default=500)
@@ -110,12 +117,13 @@ def main() -> None:
     parser.add_argument("--against", type=Path, default=None,
                         help="results JSON of an earlier run on the same seeds: the paired difference of the selected rounds")
     args = parser.parse_args()
-    against = load_against(args.against, args.seeds) if args.against else None
+    against = load_against(args.against, args.seeds, args.experiment) if args.against else None
     torch.set_num_threads(1)
     load = os.getloadavg()
     plan = DaggerConfig(args.rounds, args.runs_per_round, warm_start=args.warm_start, round_epochs=args.round_epochs,
                         select=args.select, validation_runs=PRESETS["fast"].eval_runs)
-    per_seed = [run_seed(s, plan, args.hidden, args.root, control=not args.no_control) for s in args.seeds]
+    per_seed = [run_seed(s, plan, args.hidden, args.root, control=not args.no_control, experiment=args.experiment)
+                for s in args.seeds]
     data: dict = {"args": {k: str(v) for k, v in vars(args).items()}, "per_seed": per_seed}
     for rows, prefix in (("grid rows", ""), ("held-out rows", "heldout_")):
         rounds_key, control_key = f"{prefix}final_distance_median", f"{prefix}bc_same_runs"
@@ -149,7 +157,7 @@ def main() -> None:
             print(f"selected - {args.against}'s selected: {vs.mean:+.3f} cm, 95 % CI [{vs.low:.3f}, {vs.high:.3f}]")
             data[f"{prefix}difference_selected_minus_against"] = vs.to_json()
     data.update(load_before=load, load_after=os.getloadavg())
-    print(write_results(data, args.out, "dagger_c18"))
+    print(write_results(data, args.out, f"dagger_{args.experiment}"))
 
 
 if __name__ == "__main__":

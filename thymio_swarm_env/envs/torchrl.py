@@ -305,13 +305,15 @@ class ThymioVecEnv(EnvBase):
         if self.flat_action:
             return action.detach().to("cpu", torch.float64).numpy()
         fields = self.core.rules.ACTION_FIELDS
+        columns = []
         for f in fields:
-            if f.name not in action.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
+            column = action.get(f.name, None)
+            if column is None:
                 raise ValueError(
                     f"the action holds no {(GROUP, 'action', f.name)!r}: a {self.task!r} action has the fields "
                     f"{[g.name for g in fields]}"
                 )
-        columns = [action.get(f.name).detach().to("cpu", torch.float64).reshape(*self.batch_size, self.n_agents) for f in fields]
+            columns.append(column.detach().to("cpu", torch.float64).reshape(*self.batch_size, self.n_agents))
         return torch.stack(columns, dim=-1).numpy()
 
     def _output(self, with_reward: bool) -> TensorDictBase:
