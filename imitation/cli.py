@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -438,7 +439,8 @@ def _os_error_line(err: OSError, writes_to: Path | None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `thymio-swarm`; returns the exit status: 0, or 2 with one line on stderr for bad
-    input, a bad file, a locked folder, a failed worker or a refused write."""
+    input, a bad file, a locked folder, a failed worker or a refused write, or 130 with one line on
+    an interrupt."""
     parser = _parser()
     args = parser.parse_args(argv)
     # Every tensor here is small: one thread is fastest, and leaves the other core to the simulator.
@@ -451,7 +453,19 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         line = _os_error_line(err, getattr(args, "writes_to", None))
         parser.exit(2, f"thymio-swarm {args.command}: error: {line}\n")
+    except KeyboardInterrupt:
+        # Every output is written atomically, so what an interrupt leaves is what a kill leaves.
+        hint = RESUMING.get(args.command, "nothing was left half-written")
+        parser.exit(128 + signal.SIGINT, f"thymio-swarm {args.command}: interrupted; {hint}\n")
     return 0
+
+
+#: What an interrupted command leaves to go on from (docs/cli.md#exit-status-and-what-survives-a-crash).
+RESUMING = {
+    "collect": "the same command resumes from the finished chunks",
+    "train": "the same command with --resume goes on from the last finished epoch",
+    "reproduce": "the same command resumes, reusing what is finished",
+}
 
 
 def _one_line(err: Exception) -> str:

@@ -168,6 +168,8 @@ def _worker(config: DatasetConfig, partial: Path, chunks: list[int], queue: mp.Q
     """A collecting process: its chunks, then ("done", None); ("oserror", (errno, strerror, filename))
     or ("error", (one line, traceback)) if one fails."""
     die_with_parent(parent)
+    # A Ctrl-C reaches the whole process group: the parent answers it and stops the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # One intra-op thread per process: the processes already use the cores, and a forked child must
     # not enter the OpenMP pool that its parent may have started.
     torch.set_num_threads(1)

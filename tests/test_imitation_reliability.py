@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -277,6 +278,73 @@ def test_a_worker_killed_with_sigkill_ends_the_collection_with_one_line(tmp_path
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
         child.join(10)
+
+
+def _interrupt(argv: list[str], ready: Callable[[], bool]) -> tuple[int, list[str]]:
+    """Run the command line in a process group of its own, send the group SIGINT (what Ctrl-C does)
+    once `ready()`, and return the exit status and the lines of stderr that are not progress bars."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(Path(__file__).parents[1]), os.environ.get("PYTHONPATH")]))}
+    child = subprocess.Popen([sys.executable, "-m", "imitation.cli", *argv], stderr=subprocess.PIPE, text=True,
+                             env=env, start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while not ready() and time.monotonic() < deadline and child.poll() is None:
+            time.sleep(0.05)
+        assert child.poll() is None and ready(), "the command ended, or did not get going, before the interrupt"
+        time.sleep(0.5)
+        os.killpg(child.pid, signal.SIGINT)
+        _, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+    assert "Traceback" not in err, err
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip() and "|" not in line]
+    return child.returncode, lines
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to find the workers")
+def test_ctrl_c_of_collect_is_one_line_stops_its_workers_and_keeps_its_chunks(tmp_path):
+    root = tmp_path / "datasets"
+    argv = ["collect", *LONG, "--workers", "2", "--root", str(root)]
+    code, lines = _interrupt(argv, lambda: any(root.glob("*.partial/chunk_*")))
+    assert code == 130
+    assert lines == ["thymio-swarm collect: interrupted; the same command resumes from the finished chunks"]
+    assert not any(_alive(pid) for pid in _processes_naming(root)), "a collecting process outlived the interrupt"
+    (partial,) = root.glob("*.partial")
+    assert any(partial.glob("chunk_*"))  # the finished chunks are kept for the rerun
+
+
+def _processes_naming(root: Path) -> list[int]:
+    """The live processes whose command line names `root`."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if str(root) in (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode():
+                    found.append(int(entry.name))
+            except OSError:
+                continue
+    return found
+
+
+def test_ctrl_c_of_train_is_one_line_and_says_how_to_resume(dataset_path, tmp_path):
+    out = tmp_path / "model"
+    argv = ["train", "--dataset", str(dataset_path), "--model", "distributed", "--epochs", "100000", "--out", str(out)]
+    code, lines = _interrupt(argv, lambda: (out / "losses.csv").is_file())
+    assert code == 130
+    assert lines == ["thymio-swarm train: interrupted; the same command with --resume goes on from the last finished epoch"]
+    assert not list(out.glob("*.tmp"))
+    checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert checkpoint["epoch"] >= 0
+
+
+def test_ctrl_c_of_reproduce_with_two_workers_is_one_line(tmp_path):
+    root = tmp_path / "runs"
+    argv = ["reproduce", "d1", "c1", "d2", "c2", "--quick", "--jobs", "2", "--root", str(root)]
+    code, lines = _interrupt(argv, lambda: any(root.glob("experiments/*/model/train_config.json")))
+    assert code == 130
+    assert lines == ["thymio-swarm reproduce: interrupted; the same command resumes, reusing what is finished"]
 
 
 def test_second_collect_on_a_folder_is_refused_and_the_lock_dies_with_the_first(tmp_path, capsys):

@@ -17,12 +17,14 @@ results.json exists for the same preset, seed and package version is not run aga
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import multiprocessing
 import os
+import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -216,8 +218,27 @@ def fit(
 def _worker_init() -> None:
     # A pool process must not outlive a reproduce killed with kill -9.
     die_with_parent(os.getppid())
+    signal.signal(signal.SIGINT, _leave_quietly)
     # Two processes on two cores: each keeps to one thread.
     torch.set_num_threads(1)
+
+
+def _leave_quietly(*_: object) -> None:
+    # A Ctrl-C reaches the whole process group, and the parent reports it in one line. SystemExit
+    # unwinds the worker's job as an exception would (locks, temporary files, its own collecting
+    # processes), then ends the worker without a traceback.
+    raise SystemExit(128 + signal.SIGINT)
+
+
+@contextlib.contextmanager
+def _cancelled_on_interrupt(pool: ProcessPoolExecutor) -> Iterator[None]:
+    """On a Ctrl-C, cancel the experiments not started, so that the workers, whose jobs end on the
+    same SIGINT, get no new ones and the pool shuts down at once."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
 
 
 def collect_dataset(config: DatasetConfig, root: Path) -> Path:
@@ -291,7 +312,7 @@ def run_local(
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
         configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init) as pool, _cancelled_on_interrupt(pool):
             done = pool.map(collect_dataset, [c for c, _ in configs], [w for _, w in configs])
             for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
                 pass
