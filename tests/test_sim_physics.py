@@ -107,6 +107,13 @@ def test_head_on_robots_stop_each_other():
     # sideways a little, as polygons do.
     assert 0.0 < world.positions[0, 0] < 1.5
     assert 15.5 < world.positions[1, 0] < 17.0
+    # Then they slide past each other (docs/robot-model.md#collisions): never through each other,
+    # and as mirror images, since the scene is symmetric about the point (8.5, 0).
+    for _ in range(30):
+        world.step(0.1)
+        assert hulls_overlap(world, 0, 1) < 1e-6
+        np.testing.assert_allclose(world.positions[0] + world.positions[1], [17.0, 0.0], atol=1e-9)
+    assert world.positions[0, 0] > world.positions[1, 0] and abs(world.positions[0, 1]) >= 5.5 - 1e-6
 
 
 def test_chain_of_robots_is_pushed_without_interpenetration():
