@@ -44,6 +44,8 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     import onnx
 
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder: give the path of the .onnx file to write")
     check_writable(path)  # in milliseconds, not after seconds of export
     outputs = (
         ["speed"]

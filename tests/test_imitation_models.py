@@ -182,6 +182,8 @@ def test_onnx_export_computes_the_same_step(tmp_path):
         expected_speed, expected_message = model.cell(torch.as_tensor(x[:, :7]), torch.as_tensor(x[:, 7:]))
     np.testing.assert_allclose(speed, expected_speed.numpy(), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(message, expected_message.numpy(), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="is a folder: give the path of the .onnx file"):
+        export_onnx(model, tmp_path)
 
 
 def test_straight_through_quantisation_is_the_payload_with_identity_gradient():

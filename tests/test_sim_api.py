@@ -166,9 +166,20 @@ def test_non_finite_pose_is_rejected(pose):
         robot.position = pose
     with pytest.raises(ValueError, match="angle"):
         robot.angle = math.nan
+    with pytest.raises(ValueError, match="position must be finite"):
+        Thymio2(position=pose)  # refused when made, as when set
 
 
-@pytest.mark.parametrize("dt", [-0.1, 0.0, math.nan, 0.6, "a", None])
+def test_a_robot_is_made_with_a_checked_pose():
+    with pytest.raises(ValueError, match=r"position must be \(x, y\), got shape \(3,\)"):
+        Thymio2(position=(1.0, 2.0, 3.0))
+    with pytest.raises(ValueError, match="angle"):
+        Thymio2(angle=math.inf)
+    robot = Thymio2(position=(1, 2), angle=0.5)
+    assert (robot.position, robot.angle) == ((1.0, 2.0), 0.5)
+
+
+@pytest.mark.parametrize("dt", [-0.1, 0.0, math.nan, 0.6, "a", "0.1", True, None])
 def test_bad_dt_is_rejected(dt):
     world = World(seed=0)
     world.add_robots([(0, 0)])

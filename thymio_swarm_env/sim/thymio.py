@@ -35,14 +35,15 @@ class Thymio2:
         self._world: World | None = None
         self._index = -1
         self._detached: dict[str, Any] = {
-            "position": (float(position[0]), float(position[1])),
-            "angle": float(angle),
             "motor_left_target": 0.0,
             "motor_right_target": 0.0,
             "prox_comm_enable": False,
             "prox_comm_tx": 0,
             "led_top": (0.0, 0.0, 0.0),
         }
+        # Through the setters, which check them.
+        self.position = position
+        self.angle = angle
 
     @classmethod
     def _attached(cls, world: World, index: int) -> Thymio2:

@@ -270,6 +270,8 @@ class World:
     def step(self, dt: float) -> None:
         """Advance the world by dt seconds: motion, collisions, proximity sensing, communication."""
         try:
+            if isinstance(dt, (str, bytes, bool)):
+                raise TypeError
             dt = float(dt)
         except (TypeError, ValueError):
             raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt!r}") from None
