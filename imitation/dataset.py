@@ -35,6 +35,7 @@ import torch
 from tensordict import TensorDict
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks.arguments import check_int
 from thymio_swarm_env.tasks.rows import RowSpec
 
 from .experts import CONTROLLERS
@@ -97,8 +98,8 @@ class DatasetConfig:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if not isinstance(self.runs, int) or self.runs < 3:
             raise ValueError(f"runs must be an integer >= 3 (one run at least per split), got {self.runs!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        # The core's rule, checked here so that a bad seed fails before the collection starts.
+        check_int("seed", self.seed, 0)
         if not isinstance(self.max_steps, int) or self.max_steps < 2:
             raise ValueError(f"max_steps must be an integer >= 2, got {self.max_steps!r}")
         if not isinstance(self.batch_rows, int) or self.batch_rows < 1:

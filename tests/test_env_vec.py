@@ -247,7 +247,7 @@ def test_reset_with_a_seed_gives_the_rows_of_that_seed() -> None:
     fresh = make_vec_env("distribute", 4, seed=7, **kwargs).reset()
     assert torch.equal(seeded["state"], fresh["state"])
     assert not torch.equal(seeded["state"], make_vec_env("distribute", 4, seed=0, **kwargs).reset()["state"])
-    with pytest.raises(ValueError, match="seed must be an integer >= 0, got -1"):
+    with pytest.raises(ValueError, match="seed must be an int >= 0, got -1"):
         vec.reset(seed=-1)
     with pytest.raises(TypeError, match=r"unexpected keyword arguments \['options'\]"):
         vec.reset(options={})

@@ -51,7 +51,7 @@ def test_bad_values_name_the_option(capsys, tmp_path):
     err = _fails(["train", "--dataset", str(tmp_path / "none"), "--model", "distributed"], capsys)
     assert "no dataset at" in err
     err = _fails(["collect", "--task", "distribute", "--seed", "-1", "--root", str(tmp_path)], capsys)
-    assert err.splitlines() == ["thymio-swarm collect: error: seed must be an integer >= 0, got -1"]  # before any progress bar
+    assert err.splitlines() == ["thymio-swarm collect: error: seed must be an int >= 0, got -1"]  # before any progress bar
     assert not any(tmp_path.iterdir())  # nothing left behind
     # argparse's own errors are one line too, with where to look.
     err = _fails(["collect", "--task", "foo"], capsys)

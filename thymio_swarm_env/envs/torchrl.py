@@ -263,9 +263,7 @@ class ThymioVecEnv(EnvBase):
         if kwargs:
             raise TypeError(f"reset() got unexpected keyword arguments {sorted(kwargs)}: it takes tensordict and seed")
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-            self.set_seed(int(seed))
+            self.set_seed(seed)
             self.core.reset(None)
             return self._output(with_reward=False)
         rows = None
