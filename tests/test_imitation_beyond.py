@@ -70,6 +70,25 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
     assert record["scaling_steps"] == (40, 100, 200)
 
 
+
+def test_experiments_named_for_more_rounds_redo_alone(tmp_path):
+    beyond = PRESETS["beyond"]
+    assert beyond.rounds_for("d1") == 5 and beyond.rounds_for("c18") == beyond.rounds_for("d18") == 8
+    assert beyond.rounds_for("v9") == 0
+    # Results of the preset before it named c18 and d18 (all five rounds): finished where the rounds
+    # are the same, redone for c18 alone.
+    before = json.loads(json.dumps({k: v for k, v in beyond.record().items() if k != "dagger_rounds_for"}))
+    for name in ("d1", "c17", "c18"):
+        folder = tmp_path / "experiments" / name
+        folder.mkdir(parents=True)
+        old = {"experiment": name, "preset": "beyond", "package_version": __version__, "preset_config": before,
+               "dataset": dataset_config(EXPERIMENTS[name], beyond, 0).name}  # fmt: skip
+        (folder / "results.json").write_text(json.dumps(old))
+        assert (finished(name, beyond, tmp_path, 0) is None) == (name == "c18"), name
+    # An experiment named with the preset's own number of rounds is the same experiment.
+    same = dataclasses.replace(beyond, dagger_rounds_for=(("c17", 5),))
+    assert finished("c17", same, tmp_path, 0) is not None
+
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [("dagger_rounds", -1, "dagger_rounds must be an integer 0 ... 99"), ("long_steps", 1, "long_steps must be"),
@@ -78,7 +97,9 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
      ("long_init", 1, "long_init must be True or False"),
      ("dagger_warm_epochs", 0, "dagger_warm_epochs must be an integer >= 1 or None"),
      ("dagger_select", "first", r"dagger_select must be one of \('last', 'best'\), got 'first'"),
-     ("long_experiments", ("c1",), "long_experiments must be a tuple of scaling experiments")],
+     ("long_experiments", ("c1",), "long_experiments must be a tuple of scaling experiments"),
+     ("dagger_rounds_for", (("v9", 8),), r"dagger_rounds_for must be a tuple of \(experiment of task 'distribute'"),
+     ("dagger_rounds_for", (("c18", 100),), r"rounds 0 \.\.\. 99\) pairs, got \(\('c18', 100\),\)")],
 )  # fmt: skip
 def test_bad_beyond_settings_name_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):
@@ -86,10 +107,11 @@ def test_bad_beyond_settings_name_the_field(field, value, message):
 
 
 def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, monkeypatch):
-    # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs, long rows of 11 - 12 robots
-    # for c18 (DAgger and a long-row network in one experiment).
+    # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs (three rounds for c18, the
+    # others five), long rows of 11 - 12 robots for c18 (DAgger and a long-row network in one
+    # experiment).
     tiny = dataclasses.replace(PRESETS["beyond"], runs=12, eval_runs=4, scaling_ns=(5, 12), scaling_runs=2,
-                               dagger_runs=3, long_rows=RowSpec((11, 12), (5, 24)), long_epochs=2, long_experiments=("c18",),
+                               dagger_runs=3, dagger_rounds_for=(("c18", 3),), long_rows=RowSpec((11, 12), (5, 24)), long_epochs=2, long_experiments=("c18",),
                                scaling_steps=(40, 45), response_samples=2)  # fmt: skip
     small = {k: {**v, "epochs": 1} for k, v in training.PRESETS["beyond"].items()}
     monkeypatch.setitem(training.PRESETS, "beyond", small)
@@ -97,15 +119,16 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     reproduce(["c18"], tiny, root, jobs=1, progress=False)
     out = root / "experiments" / "c18"
     r = json.loads((out / "results.json").read_text())
-    # DAgger trained the grid cell's network: five rounds, with their configuration, seed and version.
+    # DAgger trained the grid cell's network: c18's three rounds, with their configuration, seed and
+    # version.
     record = json.loads((out / "model" / "dagger.json").read_text())
-    assert [k["round"] for k in record["rounds"]] == [0, 1, 2, 3, 4, 5] and record["package_version"] == __version__
-    assert record["train"]["seed"] == 0 and record["dagger"]["runs"] == 3
-    assert r["train"]["dagger_rounds"] == 5 and r["train"]["dagger_warm_epochs"] == 20
+    assert [k["round"] for k in record["rounds"]] == [0, 1, 2, 3] and record["package_version"] == __version__
+    assert record["train"]["seed"] == 0 and record["dagger"]["runs"] == 3 and record["dagger"]["rounds"] == 3
+    assert r["train"]["dagger_rounds"] == 3 and r["train"]["dagger_warm_epochs"] == 20
     # Each round trains on from the round before, for the preset's warm epochs.
-    round_5 = json.loads((out / "model" / "round_5" / "model" / "train_config.json").read_text())
-    assert round_5["config"]["init"] == str(out / "model" / "round_4" / "model" / "model.pt")
-    assert round_5["config"]["epochs"] == 20
+    round_3 = json.loads((out / "model" / "round_3" / "model" / "train_config.json").read_text())
+    assert round_3["config"]["init"] == str(out / "model" / "round_2" / "model" / "model.pt")
+    assert round_3["config"]["epochs"] == 20
     # The grid cell is the round that did best on the validation rows, as many as the evaluation's.
     scores = [k["validation"] for k in record["rounds"]]
     selected = r["train"]["dagger_selected_round"]
@@ -152,7 +175,7 @@ def test_beyond_trains_the_colour_network_without_dagger(tmp_path):
     ds = load_dataset(
         collect(DatasetConfig("colour", RowSpec(5, 8.0), runs=9, seed=0, batch_rows=9), tmp_path / "ds", progress=False)
     )
-    fit(ds, TrainConfig("colour", "messages", epochs=1, batch_size=3), tmp_path / "m", PRESETS["beyond"], False)
+    fit(ds, TrainConfig("colour", "messages", epochs=1, batch_size=3), tmp_path / "m", PRESETS["beyond"], False, rounds=5)
     assert (tmp_path / "m" / "model.pt").is_file() and not (tmp_path / "m" / "dagger.json").exists()
 
 

@@ -98,7 +98,9 @@ class Preset:
       epochs; None trains every round afresh with the whole training schedule. `dagger_select`
       "best" keeps the round whose network does best in closed loop on DAgger's validation rows
       (`imitation.dagger.validation_seed`, apart from the grid's rows; as many as `eval_runs`);
-      "last" keeps round K's.
+      "last" keeps round K's. `dagger_rounds_for` gives named experiments of task "distribute"
+      another number of rounds, as (name, rounds) pairs: more rounds where they are measured to
+      help, without paying for them in all 36 networks.
     * `long_rows`: the scaling experiments of `long_experiments` (of d18, c18, v9) also train a second network, on
       demonstrations of these rows (N up to 50) with `long_steps` steps each, and run the scaling
       study with it; their grid cell is still the network of the grid's rows. With `long_init`
@@ -121,6 +123,7 @@ class Preset:
     dagger_runs: int = 500
     dagger_warm_epochs: int | None = None
     dagger_select: str = "last"
+    dagger_rounds_for: tuple[tuple[str, int], ...] = ()
     long_rows: RowSpec | None = None
     long_steps: int = 40
     long_init: bool = False
@@ -146,6 +149,16 @@ class Preset:
             raise ValueError(f"dagger_warm_epochs must be an integer >= 1 or None (rounds train afresh), got {self.dagger_warm_epochs!r}")
         if self.dagger_select not in SELECTIONS:
             raise ValueError(f"dagger_select must be one of {SELECTIONS}, got {self.dagger_select!r}")
+        pairs = self.dagger_rounds_for
+        if not isinstance(pairs, tuple) or any(
+            not isinstance(p, tuple) or len(p) != 2 or p[0] not in EXPERIMENTS or EXPERIMENTS[p[0]].task != "distribute"
+            or isinstance(p[1], bool) or not isinstance(p[1], int) or not 0 <= p[1] <= 99
+            for p in pairs
+        ):  # fmt: skip
+            raise ValueError(
+                "dagger_rounds_for must be a tuple of (experiment of task 'distribute', rounds 0 ... 99) pairs, "
+                f"got {pairs!r}"
+            )
         if self.long_epochs is not None and (type(self.long_epochs) is not int or self.long_epochs < 1):
             raise ValueError(f"long_epochs must be an integer >= 1 or None (the training preset's), got {self.long_epochs!r}")
         if not isinstance(self.long_experiments, tuple) or not set(self.long_experiments) <= set(SCALING):
@@ -154,6 +167,13 @@ class Preset:
             raise ValueError(f"long_init must be True or False, got {self.long_init!r}")
         if self.long_rows is not None and not isinstance(self.long_rows, RowSpec):
             raise ValueError(f"long_rows must be a RowSpec or None, got {self.long_rows!r}")
+
+    def rounds_for(self, name: str) -> int:
+        """The DAgger rounds of experiment `name` (0 for the colour network, which DAgger does not
+        train)."""
+        if EXPERIMENTS[name].task != "distribute":
+            return 0
+        return dict(self.dagger_rounds_for).get(name, self.dagger_rounds)
 
     def record(self) -> dict:
         """The preset as results record it (and `finished` compares): the fields beyond the
@@ -172,9 +192,16 @@ def relevant(record: dict, exp: Experiment) -> dict:
     outside `SCALING`, the long-row network outside its `long_experiments`. A preset whose long-row
     training changes redoes those experiments alone."""
     out = dict(record)
-    drop = []
+    drop = ["dagger_rounds_for"]
     if exp.task != "distribute":
         drop += ["dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select"]
+    else:
+        # An experiment's own number of rounds is what counts, however the preset states it.
+        rounds = {name: k for name, k in record.get("dagger_rounds_for", ())}.get(exp.name, record.get("dagger_rounds", 0))
+        if rounds:
+            out["dagger_rounds"] = rounds
+        else:
+            drop += ["dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select"]
     if exp.name not in SCALING:
         drop += ["scaling_ns", "scaling_runs", "scaling_steps"]
     if record.get("long_rows") is None or exp.name not in record.get("long_experiments", Preset.long_experiments):
@@ -185,7 +212,7 @@ def relevant(record: dict, exp: Experiment) -> dict:
 
 
 #: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
-BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments", "scaling_steps")
+BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select", "dagger_rounds_for", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments", "scaling_steps")
 
 
 PRESETS = {
@@ -200,11 +227,13 @@ PRESETS = {
     "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
     # Beyond the thesis (docs/reproduction.md#the-beyond-preset), as measurements chose it: `fast`
     # with DAgger for the distribute networks (five rounds, each training on from the last, and the
-    # best of them on validation rows), colour networks of 32 units (training preset
+    # best of them on validation rows; eight for d18 and c18, whose rows of 5 - 10 robots gain from
+    # the later rounds on held-out rows, within the hour), colour networks of 32 units (training preset
     # "beyond"), and v9's scaling network trained on to rows of up to 50 robots from v9's own.
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
-        dagger_rounds=5, dagger_runs=500, dagger_warm_epochs=20, dagger_select="best", long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=120,
+        dagger_rounds=5, dagger_runs=500, dagger_warm_epochs=20, dagger_select="best",
+        dagger_rounds_for=(("d18", 8), ("c18", 8)), long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=120,
         long_experiments=("v9",),
         scaling_steps=(40, 100, 200),
     ),

@@ -92,7 +92,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
     t_collect = time.perf_counter() - t0
     config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
     t_train = time.perf_counter()
-    result, selected = fit(ds, config, out / "model", preset, progress)
+    result, selected = fit(ds, config, out / "model", preset, progress, rounds=preset.rounds_for(exp.name))
     t_train = time.perf_counter() - t_train
     model = load_model(result.model_path, kind=exp.model)
     pred, target = offline_predictions(model, ds.split("val"), seed, config.links)
@@ -111,9 +111,9 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         "evaluation_seed": evaluation_seed(seed),
         "preset_config": preset.record(),
     }  # fmt: skip
-    if preset.dagger_rounds and exp.task == "distribute":
+    if preset.rounds_for(exp.name):
         # Every DAgger round's training: result.seconds above is the last round's alone.
-        results["train"].update(dagger_rounds=preset.dagger_rounds, dagger_runs=preset.dagger_runs, all_seconds=t_train)
+        results["train"].update(dagger_rounds=preset.rounds_for(exp.name), dagger_runs=preset.dagger_runs, all_seconds=t_train)
         if preset.dagger_warm_epochs is not None:
             results["train"]["dagger_warm_epochs"] = preset.dagger_warm_epochs
         results["train"].update(dagger_select=preset.dagger_select, dagger_selected_round=selected)
@@ -193,12 +193,14 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
 
 
 def fit(
-    data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool, *, long_rows: bool = False
+    data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool, *, rounds: int = 0,
+    long_rows: bool = False,
 ) -> tuple[TrainResult, int | None]:
-    """Train `config` on `data` into `out`: behavioural cloning, or DAgger with the preset's rounds
-    for the networks of task "distribute" (whose rounds resume where a stopped run left them,
-    `imitation.dagger`; see `Preset` for why not the colour network). Returns the training
-    result of the model kept, and with DAgger the round it comes from (else None).
+    """Train `config` on `data` into `out`: behavioural cloning, or with `rounds` > 0 (the
+    experiment's `Preset.rounds_for`) DAgger with the preset's schedule for the networks of task
+    "distribute" (whose rounds resume where a stopped run left them, `imitation.dagger`; see
+    `Preset` for why not the colour network). Returns the training result of the model kept, and
+    with DAgger the round it comes from (else None).
 
     A long-row network (`long_rows`) trains by behavioural cloning only, and resumes from its
     checkpoint: DAgger rounds of long rows would multiply the cost of the grid's longest trainings
@@ -206,9 +208,9 @@ def fit(
     """
     if long_rows:
         return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress), None
-    if preset.dagger_rounds == 0 or config.task == "colour":
+    if rounds == 0 or config.task == "colour":
         return train(data, config, out, progress=progress), None
-    plan = DaggerConfig(preset.dagger_rounds, preset.dagger_runs, warm_start=preset.dagger_warm_epochs is not None,
+    plan = DaggerConfig(rounds, preset.dagger_runs, warm_start=preset.dagger_warm_epochs is not None,
                         round_epochs=preset.dagger_warm_epochs, select=preset.dagger_select,
                         validation_runs=preset.eval_runs)  # fmt: skip
     result = dagger(data, config, plan, out, progress=progress)
@@ -291,11 +293,13 @@ def _as_json(value: object) -> object:
 Runner = Callable[..., dict[tuple[str, int], dict]]
 
 
-def _expected_cost(name: str) -> tuple:
-    """A sort key, longest first: the communication networks train longest, then the colour ones;
-    the scaling studies and the longer rows add to both training and evaluation."""
+def _expected_cost(name: str, preset: Preset) -> tuple:
+    """A sort key, longest first: the experiments with the most DAgger rounds, then the
+    communication networks, which train longest, then the colour ones; the scaling studies and the
+    longer rows add to both training and evaluation."""
     exp = EXPERIMENTS[name]
-    return ({"communication": 0, "colour": 1}.get(exp.model, 2), name not in SCALING, -exp.rows.n_max)
+    return (-preset.rounds_for(name), {"communication": 0, "colour": 1}.get(exp.model, 2), name not in SCALING,
+            -exp.rows.n_max)  # fmt: skip
 
 
 def run_local(
@@ -319,7 +323,7 @@ def run_local(
             # Longest first, so that the grid does not end on one long job beside idle workers.
             futures = {
                 pool.submit(run_experiment, n, preset, where[s], seed=s, progress=False): (n, s)
-                for n, s in sorted(todo, key=lambda job: _expected_cost(job[0]))
+                for n, s in sorted(todo, key=lambda job: _expected_cost(job[0], preset))
             }
             for future in tqdm(
                 as_completed(futures),
