@@ -70,24 +70,24 @@ def test_beyond_resolves_for_every_network_and_records_its_settings():
     assert record["scaling_steps"] == (40, 100, 200)
 
 
-
 def test_experiments_named_for_more_rounds_redo_alone(tmp_path):
     beyond = PRESETS["beyond"]
     assert beyond.rounds_for("d1") == 5 and beyond.rounds_for("c18") == beyond.rounds_for("d18") == 8
     assert beyond.rounds_for("v9") == 0
     # Results of the preset before it named c18 and d18 (all five rounds): finished where the rounds
-    # are the same, redone for c18 alone.
+    # are the same, redone for c18 and d18 alone.
     before = json.loads(json.dumps({k: v for k, v in beyond.record().items() if k != "dagger_rounds_for"}))
-    for name in ("d1", "c17", "c18"):
+    for name in ("d1", "c17", "v9", "c18", "d18"):
         folder = tmp_path / "experiments" / name
         folder.mkdir(parents=True)
         old = {"experiment": name, "preset": "beyond", "package_version": __version__, "preset_config": before,
                "dataset": dataset_config(EXPERIMENTS[name], beyond, 0).name}  # fmt: skip
         (folder / "results.json").write_text(json.dumps(old))
-        assert (finished(name, beyond, tmp_path, 0) is None) == (name == "c18"), name
+        assert (finished(name, beyond, tmp_path, 0) is None) == (name in ("c18", "d18")), name
     # An experiment named with the preset's own number of rounds is the same experiment.
     same = dataclasses.replace(beyond, dagger_rounds_for=(("c17", 5),))
     assert finished("c17", same, tmp_path, 0) is not None
+
 
 @pytest.mark.parametrize(
     ("field", "value", "message"),
@@ -99,7 +99,10 @@ def test_experiments_named_for_more_rounds_redo_alone(tmp_path):
      ("dagger_select", "first", r"dagger_select must be one of \('last', 'best'\), got 'first'"),
      ("long_experiments", ("c1",), "long_experiments must be a tuple of scaling experiments"),
      ("dagger_rounds_for", (("v9", 8),), r"dagger_rounds_for must be a tuple of \(experiment of task 'distribute'"),
-     ("dagger_rounds_for", (("c18", 100),), r"rounds 0 \.\.\. 99\) pairs, got \(\('c18', 100\),\)")],
+     ("dagger_rounds_for", (("c18", 100),), r"rounds 0 \.\.\. 99\) tuples, each experiment once, got \('c18', 100\)"),
+     ("dagger_rounds_for", (("d19", 8),), r"got \('d19', 8\)"), ("dagger_rounds_for", (["c18", 8],), r"got \['c18', 8\]"),
+     ("dagger_rounds_for", (("c18", 8), ("c18", 5)), "each experiment once, got"),
+     ("dagger_rounds_for", (("c18", True),), r"got \('c18', True\)")],
 )  # fmt: skip
 def test_bad_beyond_settings_name_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):

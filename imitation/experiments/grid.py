@@ -79,6 +79,17 @@ EXPERIMENTS = _grid()
 SCALING = ("d18", "c18", "v9")
 
 
+def _rounds_pair(pair: object) -> bool:
+    """Whether `pair` is an (experiment of task "distribute", rounds 0 ... 99) tuple."""
+    if not isinstance(pair, tuple) or len(pair) != 2:
+        return False
+    name, rounds = pair
+    return (
+        isinstance(name, str) and name in EXPERIMENTS and EXPERIMENTS[name].task == "distribute"
+        and type(rounds) is int and 0 <= rounds <= 99
+    )  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Preset:
     """Sizes of a reproduction: demonstration runs, training preset, closed-loop runs, scaling study.
@@ -150,15 +161,14 @@ class Preset:
         if self.dagger_select not in SELECTIONS:
             raise ValueError(f"dagger_select must be one of {SELECTIONS}, got {self.dagger_select!r}")
         pairs = self.dagger_rounds_for
-        if not isinstance(pairs, tuple) or any(
-            not isinstance(p, tuple) or len(p) != 2 or p[0] not in EXPERIMENTS or EXPERIMENTS[p[0]].task != "distribute"
-            or isinstance(p[1], bool) or not isinstance(p[1], int) or not 0 <= p[1] <= 99
-            for p in pairs
-        ):  # fmt: skip
-            raise ValueError(
-                "dagger_rounds_for must be a tuple of (experiment of task 'distribute', rounds 0 ... 99) pairs, "
-                f"got {pairs!r}"
-            )
+        allowed = "a tuple of (experiment of task 'distribute', rounds 0 ... 99) tuples, each experiment once"
+        bad = next((p for p in pairs if not _rounds_pair(p)), None) if isinstance(pairs, tuple) else pairs
+        if bad is not None:
+            where = "" if bad is pairs else f"{bad!r} in "
+            raise ValueError(f"dagger_rounds_for must be {allowed}, got {where}{pairs!r}")
+        names = [name for name, _ in pairs]
+        if len(set(names)) != len(names):
+            raise ValueError(f"dagger_rounds_for must be {allowed}, got {pairs!r}")
         if self.long_epochs is not None and (type(self.long_epochs) is not int or self.long_epochs < 1):
             raise ValueError(f"long_epochs must be an integer >= 1 or None (the training preset's), got {self.long_epochs!r}")
         if not isinstance(self.long_experiments, tuple) or not set(self.long_experiments) <= set(SCALING):
@@ -189,8 +199,10 @@ class Preset:
 def relevant(record: dict, exp: Experiment) -> dict:
     """`record` (a `Preset.record()`, or one read back from a results.json) less the fields that
     cannot change experiment `exp`'s results: DAgger outside task "distribute", the scaling study
-    outside `SCALING`, the long-row network outside its `long_experiments`. A preset whose long-row
-    training changes redoes those experiments alone."""
+    outside `SCALING`, the long-row network outside its `long_experiments`. DAgger is compared by
+    the experiment's own number of rounds (`Preset.rounds_for`), so naming an experiment in
+    `dagger_rounds_for` redoes it alone. A preset whose long-row training changes redoes those
+    experiments alone."""
     out = dict(record)
     drop = ["dagger_rounds_for"]
     if exp.task != "distribute":
@@ -228,7 +240,8 @@ PRESETS = {
     # Beyond the thesis (docs/reproduction.md#the-beyond-preset), as measurements chose it: `fast`
     # with DAgger for the distribute networks (five rounds, each training on from the last, and the
     # best of them on validation rows; eight for d18 and c18, whose rows of 5 - 10 robots gain from
-    # the later rounds on held-out rows, within the hour), colour networks of 32 units (training preset
+    # the later rounds on held-out rows, where the other 34 networks' gain would not pay for its
+    # time), colour networks of 32 units (training preset
     # "beyond"), and v9's scaling network trained on to rows of up to 50 robots from v9's own.
     "beyond": Preset(
         "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,

@@ -294,9 +294,10 @@ Runner = Callable[..., dict[tuple[str, int], dict]]
 
 
 def _expected_cost(name: str, preset: Preset) -> tuple:
-    """A sort key, longest first: the experiments with the most DAgger rounds, then the
-    communication networks, which train longest, then the colour ones; the scaling studies and the
-    longer rows add to both training and evaluation."""
+    """A sort key, longest first: the experiments with the most DAgger rounds first, and among
+    those with as many, the communication networks, which train longest, then the colour ones (with
+    DAgger, they come last: they train without it); the scaling studies and the longer rows add to
+    both training and evaluation."""
     exp = EXPERIMENTS[name]
     return (-preset.rounds_for(name), {"communication": 0, "colour": 1}.get(exp.model, 2), name not in SCALING,
             -exp.rows.n_max)  # fmt: skip
