@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, fields
 
 from thymio_swarm_env.tasks.rows import RowSpec
@@ -88,6 +89,11 @@ def _rounds_pair(pair: object) -> bool:
         isinstance(name, str) and name in EXPERIMENTS and EXPERIMENTS[name].task == "distribute"
         and type(rounds) is int and 0 <= rounds <= 99
     )  # fmt: skip
+
+
+def _own_rounds(dagger_rounds: int, dagger_rounds_for: Iterable[Sequence], name: str) -> int:
+    """Experiment `name`'s DAgger rounds: its own from `dagger_rounds_for`, else the preset's."""
+    return {n: k for n, k in dagger_rounds_for}.get(name, dagger_rounds)
 
 
 @dataclass(frozen=True)
@@ -183,7 +189,7 @@ class Preset:
         train)."""
         if EXPERIMENTS[name].task != "distribute":
             return 0
-        return dict(self.dagger_rounds_for).get(name, self.dagger_rounds)
+        return _own_rounds(self.dagger_rounds, self.dagger_rounds_for, name)
 
     def record(self) -> dict:
         """The preset as results record it (and `finished` compares): the fields beyond the
@@ -209,7 +215,7 @@ def relevant(record: dict, exp: Experiment) -> dict:
         drop += ["dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select"]
     else:
         # An experiment's own number of rounds is what counts, however the preset states it.
-        rounds = {name: k for name, k in record.get("dagger_rounds_for", ())}.get(exp.name, record.get("dagger_rounds", 0))
+        rounds = _own_rounds(record.get("dagger_rounds", 0), record.get("dagger_rounds_for", ()), exp.name)
         if rounds:
             out["dagger_rounds"] = rounds
         else:
