@@ -15,6 +15,7 @@ from scipy import stats
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
+from thymio_swarm_env.tasks.arguments import check_int
 from thymio_swarm_env.tasks.rows import RowSpec
 
 from . import experts
@@ -86,10 +87,7 @@ def closed_loop(
     (`STATE_KEYS`), and the action taken there (`speed` or `colour`, `message`, and `p_blue` for the
     colour network), 0 (colour -1) at the last state, which has no action.
     """
-    if not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    runs, max_steps = check_int("runs", runs, 1), check_int("max_steps", max_steps, 1)
     chunk = min(batch_rows, runs)
     parts = []
     for first in range(0, runs, chunk):

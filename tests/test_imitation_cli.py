@@ -77,7 +77,7 @@ def test_collect_train_evaluate_export(tmp_path, capsys):
     assert set(results["closed_loop"]) == {"omniscient", "manual", "communication"}
     assert (out / "evaluation" / "distance.png").is_file() and (out / "evaluation" / "distance.csv").is_file()
     err = _fails(["evaluate", "--model", str(out / "model.pt"), "--runs", "3", "--max-steps", "0"], capsys)
-    assert "max_steps must be an integer >= 1, got 0" in err
+    assert "max_steps must be an int >= 1, got 0" in err
     main(["plot", str(out / "evaluation" / "results.json")])
     main(["export", "--model", str(out / "model.pt")])
     assert (out / "model.onnx").is_file()

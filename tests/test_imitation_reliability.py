@@ -514,7 +514,7 @@ def test_plot_of_a_foreign_results_file_names_the_file(tmp_path, capsys, content
 def test_evaluate_checks_its_values_before_making_its_folder(model_path, tmp_path, capsys):
     out = tmp_path / "evaluation"
     err = _fails(["evaluate", "--model", str(model_path), "--runs", "0", "--out", str(out)], capsys)
-    assert "runs must be an integer >= 1" in err
+    assert "runs must be an int >= 1, got 0" in err
     assert not out.exists()
 
 
