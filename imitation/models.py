@@ -69,7 +69,15 @@ class DistributedNet(nn.Module):
         self.net = _mlp(input_size(input_name), 1, hidden)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x).squeeze(-1)
+        # The layers' own functions: calling each module costs as much as its op.
+        for layer in self.net:
+            if isinstance(layer, nn.Linear):
+                x = F.linear(x, layer.weight, layer.bias)
+            elif isinstance(layer, nn.Tanh):
+                x = torch.tanh(x)
+            else:
+                x = layer(x)
+        return x.squeeze(-1)
 
 
 class _RowRecurrentNet(nn.Module):
@@ -95,12 +103,6 @@ class _RowRecurrentNet(nn.Module):
 
     def output(self, raw: torch.Tensor) -> torch.Tensor:
         return raw
-
-    @staticmethod
-    def neighbours(messages: torch.Tensor) -> torch.Tensor:
-        """(..., M) messages sent -> (..., M, 2) received from behind (i - 1) and front (i + 1), 0 past the row."""
-        padded = F.pad(messages, (1, 1))
-        return torch.stack([padded[..., :-2], padded[..., 2:]], dim=-1)
 
     def unroll(
         self,
@@ -129,27 +131,47 @@ class _RowRecurrentNet(nn.Module):
             (0 outside the agents).
         """
         net = _Unrolled(self.net)
+        hearing = _hearing(inner.shape[-1], inner.device)
         mask = inner.float()
-        ends = self.end_message / MESSAGE_SCALE * _ends(inner) if self.end_message else 0.0
+        # Adding a zero would be exact, but it is one op more per step, forward and backward.
+        ends = self.end_message / MESSAGE_SCALE * _ends(inner) if self.end_message else None
         messages = torch.rand(inner.shape, generator=generator) * mask
         if quantise:
             messages = quantise_straight_through(messages)
-        messages = messages + ends
+        if ends is not None:
+            messages = messages + ends
         inputs = [None] * steps if sensing is None else sensing.unbind(1)
         outputs, sent = [], []
         for t in range(steps):
-            incoming = self.neighbours(messages)
+            incoming = torch.mm(messages, hearing).view(*messages.shape, 2)
             if links is not None:
                 incoming = incoming * links[:, t]
             out, messages = self.cell(inputs[t], incoming, net)
             messages = messages * mask
             if quantise:
                 messages = quantise_straight_through(messages)
-            messages = messages + ends
+            if ends is not None:
+                messages = messages + ends
             outputs.append(out)
             sent.append(messages)
         # Masked once for all steps: output t feeds nothing later, so the mask can wait.
         return torch.stack(outputs, dim=1) * mask[:, None], torch.stack(sent, dim=1)
+
+
+def _hearing(robots: int, device: torch.device | None = None) -> torch.Tensor:
+    """(M, 2M) 0/1 matrix: messages (B, M) @ it, viewed (B, M, 2), are what each robot receives from
+    behind (i - 1) and in front (i + 1), 0 past the row.
+
+    For finite messages and float32 products at full precision (PyTorch's default), every entry of
+    the product is one message times 1 plus zeros, and every entry of its gradient the sum of two,
+    so both are exact: the same bits as padding, slicing and stacking, in one op forward and one
+    backward instead of four each.
+    """
+    hearing = torch.zeros(robots, robots, 2, device=device)
+    i = torch.arange(robots)
+    hearing[i[:-1], i[1:], 0] = 1.0
+    hearing[i[1:], i[:-1], 1] = 1.0
+    return hearing.view(robots, 2 * robots)
 
 
 def _ends(inner: torch.Tensor) -> torch.Tensor:
@@ -168,7 +190,15 @@ class _Unrolled:
     """
 
     def __init__(self, net: nn.Sequential) -> None:
-        self.layers = [(m.bias, m.weight.t()) if isinstance(m, nn.Linear) else m for m in net]
+        self.layers: list = []
+        for m in net:
+            if isinstance(m, nn.Linear):
+                self.layers.append((m.bias, m.weight.t()))
+            elif isinstance(m, nn.Tanh):
+                # torch.tanh itself: calling the nn.Tanh module costs twice the op.
+                self.layers.append(torch.tanh)
+            else:
+                self.layers.append(m)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         shape = x.shape[:-1]
@@ -323,10 +353,9 @@ def quantise_straight_through(message: torch.Tensor) -> torch.Tensor:
     """The message as the receiver reads it, payload / 1024, with the gradient of the identity."""
     # Equal to quantise(message) / 1024 bit for bit: floor and the int conversion differ only below
     # 0, which the clamp sends to 0 either way. Staying in float saves two casts per unrolled step,
-    # and no_grad keeps the rounding out of the backward graph.
-    with torch.no_grad():
-        step = torch.floor(message * MESSAGE_SCALE).clamp_(0, 2047) / MESSAGE_SCALE - message
-    return message + step
+    # and rounding a detached view keeps it out of the backward graph.
+    sent = message.detach()
+    return message + (torch.floor(sent * MESSAGE_SCALE).clamp_(0, 2047) / MESSAGE_SCALE - sent)
 
 
 class _Deployed(nn.Module):

@@ -20,6 +20,7 @@ import hashlib
 import io
 import json
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -246,7 +247,10 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None, links:
 
 # ---------------------------------------------------------------------- losses
 def sequence_loss(
-    model: torch.nn.Module, batch: TensorDict, generator: torch.Generator | None, quantise: bool = False
+    model: torch.nn.Module,
+    batch: Mapping[str, torch.Tensor],
+    generator: torch.Generator | None,
+    quantise: bool = False,
 ) -> torch.Tensor:
     """Supervise output 0 at every step of the unrolled sequence; the message stays latent (docs/networks.md#communication-network).
 
@@ -287,7 +291,7 @@ class _Objective:
     def parameters(self):
         return self.model.parameters()
 
-    def __call__(self, batch: TensorDict, generator: torch.Generator | None) -> torch.Tensor:
+    def __call__(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None) -> torch.Tensor:
         if self.model.kind == "distributed":
             return F.mse_loss(self.model(batch["observation"]), batch["action"], reduction="none").mean()
         return sequence_loss(self.model, batch, generator, self.quantise)
@@ -461,18 +465,21 @@ def _epochs(
     t_start = time.perf_counter() - sum(h["seconds"] for h in history)
     bar = tqdm(range(start, config.epochs), total=config.epochs, initial=start, disable=not progress,
                desc=f"train {config.model}/{config.input}", unit="epoch")  # fmt: skip
+    # The batches index each tensor itself: a TensorDict's indexing costs a tenth of a distributed
+    # network's training step.
+    columns = dict(train_set.items())
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
         order = torch.randperm(len(train_set), generator=generator)
         total = 0.0
         for first in range(0, len(order), config.batch_size):
-            batch = train_set[order[first : first + config.batch_size]]
-            loss = objective(batch, generator)
+            picked = order[first : first + config.batch_size]
+            loss = objective({key: column[picked] for key, column in columns.items()}, generator)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss.detach()) * len(batch)
+            total += float(loss.detach()) * len(picked)
         val_loss = validation_loss(model, val_set, config.seed, config.quantise)
         row = {
             "epoch": epoch,

@@ -214,6 +214,74 @@ def test_unrolled_mlp_matches_the_modules_bit_for_bit():
     assert all(torch.equal(a, b) for a, b in zip([p.grad for p in model.parameters()] + [x.grad], grads))
 
 
+def _plain_unroll(model, sensing, inner, steps, generator, quantise, links):
+    """The unroll as docs/networks.md defines it, op by op through the modules: messages padded,
+    sliced and stacked, the rounding in no_grad, the ends' payload added at every step."""
+    padded_inner = torch.nn.functional.pad(inner, (1, 1))
+    ends = model.end_message / 1024 * ((padded_inner[:, :-2] | padded_inner[:, 2:]) & ~inner).float()
+    mask = inner.float()
+    messages = torch.rand(inner.shape, generator=generator) * mask
+    if quantise:
+        with torch.no_grad():
+            step = torch.floor(messages * 1024).clamp(0, 2047) / 1024 - messages
+        messages = messages + step
+    messages = messages + ends
+    outputs, sent = [], []
+    for t in range(steps):
+        padded = torch.nn.functional.pad(messages, (1, 1))
+        incoming = torch.stack([padded[..., :-2], padded[..., 2:]], dim=-1)
+        if links is not None:
+            incoming = incoming * links[:, t]
+        x = incoming if sensing is None else torch.cat([sensing[:, t], incoming], dim=-1)
+        raw, message = model.net(x).unbind(-1)
+        out = torch.sigmoid(raw) if model.kind == "colour" else raw
+        messages = torch.sigmoid(message) * mask
+        if quantise:
+            with torch.no_grad():
+                step = torch.floor(messages * 1024).clamp(0, 2047) / 1024 - messages
+            messages = messages + step
+        messages = messages + ends
+        outputs.append(out)
+        sent.append(messages)
+    return torch.stack(outputs, dim=1) * mask[:, None], torch.stack(sent, dim=1)
+
+
+@pytest.mark.parametrize("kind, quantise, links, end_message", [
+    ("communication", False, False, 0), ("communication", True, False, 0), ("communication", True, True, 0),
+    ("communication", True, False, 5), ("colour", True, False, 0), ("colour", True, True, 2047),
+])  # fmt: skip
+def test_unroll_is_the_plain_definition_bit_for_bit(kind, quantise, links, end_message):
+    """The unroll's shortcuts (neighbours by one matrix product, no zero added, the rounding on a
+    detached view) give the same outputs, messages and gradients, to the bit, as the plain steps."""
+    torch.manual_seed(0)
+    model = make_model(kind, "messages" if kind == "colour" else "prox_values", end_message=end_message)
+    batch = _batch(n_max=9, steps=12, seed=3)
+    sensing = None if kind == "colour" else batch["sensing"]
+    heard_links = None
+    if links:
+        heard_links = (torch.rand(2, 12, 9, 2, generator=torch.Generator().manual_seed(4)) > 0.3).float()
+    results = []
+    for unroll in (_plain_unroll, type(model).unroll):
+        model.zero_grad()
+        generator = torch.Generator().manual_seed(5)
+        out, sent = unroll(model, sensing, batch["inner"], 12, generator, quantise, heard_links)
+        ((out - batch["target"]) ** 2).sum().backward()
+        results.append([out, sent] + [p.grad.clone() for p in model.parameters()])
+    assert results[0][1].abs().sum() > 0 and all(g.abs().sum() > 0 for g in results[0][2:])
+    assert all(torch.equal(a, b) for a, b in zip(*results))
+
+
+def test_distributed_forward_is_the_modules_bit_for_bit():
+    """Calling the layers' functions gives the modules' speeds to the bit, for a batch of robots
+    (training) and for rows of robots (deployment)."""
+    torch.manual_seed(0)
+    model = DistributedNet("all_sensors")
+    for x in (torch.randn(50, 14), torch.randn(4, 9, 14)):
+        got = model(x)
+        assert got.shape == x.shape[:-1]
+        assert torch.equal(got, model.net(x).squeeze(-1))
+
+
 def test_straight_through_quantisation_reads_exactly_the_payload_everywhere():
     from imitation.models import quantise, quantise_straight_through
 
