@@ -69,15 +69,8 @@ class DistributedNet(nn.Module):
         self.net = _mlp(input_size(input_name), 1, hidden)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # The layers' own functions: calling each module costs as much as its op.
-        for layer in self.net:
-            if isinstance(layer, nn.Linear):
-                x = F.linear(x, layer.weight, layer.bias)
-            elif isinstance(layer, nn.Tanh):
-                x = torch.tanh(x)
-            else:
-                x = layer(x)
-        return x.squeeze(-1)
+        # Without the modules' calls, each of which costs as much as its op.
+        return _Unrolled(self.net)(x).squeeze(-1)
 
 
 class _RowRecurrentNet(nn.Module):
@@ -182,11 +175,12 @@ def _ends(inner: torch.Tensor) -> torch.Tensor:
 
 class _Unrolled:
     """`net` (Linear and elementwise layers) applied to (..., F) as one (rows x robots, F) matrix,
-    with each weight transposed once for a whole unroll.
+    with each weight transposed once for as many calls as it is kept (a whole unroll).
 
     This is the arithmetic of nn.Linear on a contiguous input (the addmm of the flattened rows), so
     the results and gradients are the same bit for bit; for layers this small the per-step
-    transposes and reshapes it skips cost about a third of a training step.
+    transposes and reshapes it skips cost about a third of a training step, and the modules' own
+    calls cost as much as their ops.
     """
 
     def __init__(self, net: nn.Sequential) -> None:

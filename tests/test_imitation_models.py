@@ -272,8 +272,8 @@ def test_unroll_is_the_plain_definition_bit_for_bit(kind, quantise, links, end_m
 
 
 def test_distributed_forward_is_the_modules_bit_for_bit():
-    """Calling the layers' functions gives the modules' speeds to the bit, for a batch of robots
-    (training) and for rows of robots (deployment)."""
+    """The MLP applied without its modules' calls gives the modules' speeds to the bit, for a batch
+    of robots (training) and for rows of robots (deployment)."""
     torch.manual_seed(0)
     model = DistributedNet("all_sensors")
     for x in (torch.randn(50, 14), torch.randn(4, 9, 14)):
