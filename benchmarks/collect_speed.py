@@ -35,8 +35,8 @@ from imitation.dataset import DatasetConfig
 from imitation.experts import omniscient_distribute
 from imitation.rollouts import RobotPolicy, make_env
 from thymio_swarm_env import OmniscientDistribute
+from thymio_swarm_env.envs.torchrl import TorchRLPolicy, make_torchrl_env
 from thymio_swarm_env.tasks.rows import RowSpec
-from thymio_swarm_env.torchrl_adapter import TorchRLPolicy, make_torchrl_env
 
 STEPS = 40
 

@@ -29,8 +29,7 @@ import torch
 from results_file import RESULTS_DIR, write_results
 
 from thymio_swarm_env import DistributeEnv, OmniscientDistribute, make_vec_env
-from thymio_swarm_env.envs.torchrl import VecControllerPolicy
-from thymio_swarm_env.torchrl_adapter import TorchRLPolicy, make_torchrl_env
+from thymio_swarm_env.envs.torchrl import TorchRLPolicy, VecControllerPolicy, make_torchrl_env
 
 ENV_KWARGS = {"avg_gap": 8, "max_cycles": 40, "terminate_when_solved": False}
 

@@ -10,7 +10,7 @@ import argparse
 import numpy as np
 import pettingzoo
 
-import thymio_swarm_env  # noqa: F401  (registers "thymio/distribute-v1" and "thymio/colour-v1")
+import thymio_swarm_env
 
 
 def parse_args() -> argparse.Namespace:
@@ -24,7 +24,9 @@ def parse_args() -> argparse.Namespace:
 
 def main() -> None:
     args = parse_args()
-    env = pettingzoo.make("parallel", f"thymio/{args.task}-v1", n_robots=args.n_robots, avg_gap=args.avg_gap)
+    # Importing thymio_swarm_env registered the tasks: "thymio/distribute-v1", "thymio/colour-v2".
+    env_id = thymio_swarm_env.TASKS[args.task].env_name()
+    env = pettingzoo.make("parallel", env_id, n_robots=args.n_robots, avg_gap=args.avg_gap)
     observations, infos = env.reset(seed=args.seed)
     for i, agent in enumerate(env.agents):
         env.action_space(agent).seed(args.seed + i)

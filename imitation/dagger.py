@@ -215,7 +215,7 @@ class MixedPolicy:
         if self.task == "distribute":
             speed = torch.where(drove[:, None], expert["speed"], learned["speed"])
             robots.set("speed", expert["speed"])
-            action = {"speed": speed[:, 1:-1].float().unsqueeze(-1)}
+            action = {"speed": speed[:, 1:-1].float()}
         else:
             colour = torch.where(drove[:, None], expert["colour"], learned["colour"])
             robots.set("colour", colour)

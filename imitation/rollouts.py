@@ -75,7 +75,7 @@ class RobotPolicy:
 
     def __init__(self, module: TensorDictModule, env: ThymioVecEnv) -> None:
         self.module = module
-        self.fields = [f.name for f in env.core.rules.ACTION_FIELDS]
+        self.fields = env.task.action_fields
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         view = self.module(robot_view(td))
@@ -84,10 +84,10 @@ class RobotPolicy:
             if key in view.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
                 robots.set(key, view.get(key))
         action: dict[str, Any] = {}
-        for name in self.fields:
-            value = view.get(name)[:, 1:-1]
+        for field in self.fields:
+            value = view.get(field.name)[:, 1:-1]
             # The agent slots of a shorter row hold no agent (colour -1 there): the env ignores them.
-            action[name] = value.float().unsqueeze(-1) if name == "speed" else value.long().clamp_min(0)
+            action[field.name] = value.long().clamp_min(0) if field.discrete else value.float()
         td.set((GROUP, "action"), TensorDict(action, batch_size=td.get((GROUP, "observation")).shape[:2]))
         return td
 

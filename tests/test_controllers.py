@@ -122,7 +122,7 @@ def test_manual_distribute_uses_only_the_observations() -> None:
 # ---------------------------------------------------------------------------------------- colour
 @pytest.mark.parametrize("n", range(5, 11))
 def test_omniscient_colour_is_right_at_the_first_step(n: int) -> None:
-    env = ColourEnv(n_robots=n, avg_gap=(5, 24))
+    env = ColourEnv(n_robots=n, avg_gap=(5, 24), terminate_when_solved=True)
     for seed in range(3):
         episode = run_episode(env, OmniscientColour(), seed=seed)
         assert episode.steps == 1 and episode.terminated
@@ -145,7 +145,7 @@ def test_counting_protocol_steady_state_is_a_fixed_point(n: int) -> None:
 
 @pytest.mark.parametrize("n", [5, 6, 7, 8, 9, 10, 15, 20, 31, 50])
 def test_counting_protocol_reaches_the_goal_colours_within_n_over_2_plus_1_steps(n: int) -> None:
-    env = ColourEnv(n_robots=n, avg_gap=8, end_message=1)
+    env = ColourEnv(n_robots=n, avg_gap=8, end_message=1, terminate_when_solved=True)
     runs = [run_episode(env, ManualColour(), seed=s) for s in range(6)]
     for episode in runs:
         assert episode.terminated and episode.steps <= n / 2 + 1

@@ -18,7 +18,7 @@ from pettingzoo.test import (
     state_test,
 )
 
-from thymio_swarm_env import colour_v1, distribute_v1
+from thymio_swarm_env import colour_v2, distribute_v1
 from thymio_swarm_env.envs.pettingzoo import ThymioRowEnv
 
 # PettingZoo's checks warn about what these tasks do on purpose: Dict spaces, unbounded positions in
@@ -31,7 +31,7 @@ pytestmark = [
     pytest.mark.filterwarnings("ignore:reset options \\['options'\\] are ignored"),
 ]
 
-MODULES = {"distribute": distribute_v1, "colour": colour_v1}
+MODULES = {"distribute": distribute_v1, "colour": colour_v2}
 VARIANTS = [
     ("distribute", {}),
     ("distribute", {"n_robots": (3, 8), "avg_gap": (5, 24)}),
@@ -90,25 +90,41 @@ def test_state(task: str, kwargs: dict) -> None:
     state_test(MODULES[task].env(**kwargs), MODULES[task].parallel_env(**kwargs))
 
 
+VERSIONS = {"distribute": 1, "colour": 2}
+
+
 @pytest.mark.parametrize("task", MODULES)
 def test_registered_on_import(task: str) -> None:
-    par = pettingzoo.make("parallel", f"thymio/{task}-v1", n_robots=6, avg_gap=13)
+    par = pettingzoo.make("parallel", f"thymio/{task}-v{VERSIONS[task]}", n_robots=6, avg_gap=13)
     assert isinstance(par.unwrapped, ThymioRowEnv)
+    assert par.unwrapped.metadata["name"] == f"thymio_{task}_v{VERSIONS[task]}"
     par.reset(seed=0)
     assert par.unwrapped.n_robots == 6
     gaps = np.diff(par.unwrapped.state_dict()["positions"][:, 0]) - 11.0
     assert gaps.mean() == pytest.approx(13.0)
-    aec = pettingzoo.make("aec", f"thymio/{task}-v1", n_robots=5)
+    aec = pettingzoo.make("aec", f"thymio/{task}-v{VERSIONS[task]}", n_robots=5)
     assert isinstance(aec, pettingzoo.AECEnv)
     aec.reset(seed=0)
     assert aec.agents == ["thymio_1", "thymio_2", "thymio_3"]
 
 
-@pytest.mark.parametrize("task", MODULES)
-def test_v0_still_makes_the_env_and_says_that_rows_changed(task: str) -> None:
-    with pytest.warns(UserWarning, match=f"thymio/{task}-v0 now makes the v1 env"):
-        par = pettingzoo.make("parallel", f"thymio/{task}-v0", n_robots=6)
-    par.reset(seed=4)
-    v1 = pettingzoo.make("parallel", f"thymio/{task}-v1", n_robots=6)
-    v1.reset(seed=4)
-    assert np.array_equal(par.unwrapped.state(), v1.unwrapped.state())
+@pytest.mark.parametrize(
+    ("old", "current", "changed"),
+    [
+        ("distribute-v0", "distribute-v1", r"\(seed, r\)"),
+        ("colour-v0", "colour-v2", r"\(seed, r\).*terminate_when_solved=True"),
+        ("colour-v1", "colour-v2", "terminate_when_solved=True for v1's episodes"),
+    ],
+)
+def test_retired_versions_name_the_current_one_and_what_changed(old: str, current: str, changed: str) -> None:
+    import importlib
+
+    from pettingzoo.utils.deprecated_module import DeprecatedEnv
+
+    message = f"thymio/{old} is retired: use thymio/{current}.*{changed}"
+    for env_type in ("parallel", "aec"):
+        with pytest.raises(DeprecatedEnv, match=message):
+            pettingzoo.make(env_type, f"thymio/{old}", n_robots=6)
+    module = importlib.import_module(f"thymio_swarm_env.{old.replace('-', '_')}")
+    with pytest.raises(DeprecatedEnv, match=message):
+        module.parallel_env(n_robots=6)

@@ -10,7 +10,7 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import check_env_specs
 
 from thymio_swarm_env import ColourEnv, DistributeEnv, ManualColour, OmniscientDistribute
-from thymio_swarm_env.torchrl_adapter import TorchRLPolicy, make_torchrl_env
+from thymio_swarm_env.envs.torchrl import TorchRLPolicy, make_torchrl_env
 
 
 @pytest.mark.parametrize(
@@ -34,7 +34,7 @@ def test_torchrl_specs(task: str, kwargs: dict) -> None:
     [
         ("distribute", {"n_robots": (5, 8), "avg_gap": (5, 24)}),
         ("distribute", {"flat_observation": True, "flat_action": True}),
-        ("colour", {"n_robots": (5, 10), "end_message": 1}),
+        ("colour", {"n_robots": (5, 10), "end_message": 1, "terminate_when_solved": True}),
     ],
 )
 def test_batched_step_gives_what_torchrls_own_step_gives(task: str, kwargs: dict) -> None:

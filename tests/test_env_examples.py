@@ -35,4 +35,5 @@ def test_expert_gif(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pyt
 
 def test_torchrl_rollout(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
     _run("torchrl_rollout.py", "--frames", "100", monkeypatch=monkeypatch)
-    assert "batch 1: 50 frames" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "batch 1: 200 frames" in out and "partial reset" in out

@@ -194,12 +194,28 @@ def test_colour_robots_stay_put_and_score_their_colours() -> None:
     np.testing.assert_array_equal(env.state_dict()["positions"], x0)
 
 
-def test_colour_terminates_when_all_show_their_goal_colour() -> None:
-    env = ColourEnv(n_robots=7)
+def test_colour_terminates_when_all_show_their_goal_colour_if_asked() -> None:
+    env = ColourEnv(n_robots=7, terminate_when_solved=True)
     env.reset(seed=0)
     goal = env.state_dict()["goal_colours"][1:-1]
     _, rewards, terminations, _, _ = env.step(env.make_actions(colour=goal, message=np.zeros(5, dtype=int)))
     assert all(terminations.values()) and sum(rewards.values()) == 5
+
+
+def test_colour_episodes_run_to_max_cycles_by_default_and_keep_paying() -> None:
+    # Colour v2: a solved row goes on earning its reward; v1 ended the episode at the first step
+    # at which every colour was right, by luck for random colours.
+    env = ColourEnv(n_robots=7, max_cycles=6)
+    assert env.terminate_when_solved is False
+    env.reset(seed=0)
+    goal = env.state_dict()["goal_colours"][1:-1]
+    total = 0.0
+    for step in range(1, 7):
+        _, rewards, terminations, truncations, _ = env.step(env.make_actions(colour=goal, message=np.zeros(5, dtype=int)))
+        total += sum(rewards.values())
+        assert not any(terminations.values()) and all(truncations.values()) == (step == 6)
+    assert total == 6 * 5
+    assert DistributeEnv().terminate_when_solved is True
 
 
 def test_state_vector_holds_every_robot_padded_to_the_largest_row() -> None:

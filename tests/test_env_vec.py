@@ -23,21 +23,16 @@ def _random_actions(rng: np.random.Generator, task: str, k: int) -> np.ndarray:
 
 
 def _pz_actions(env, values: np.ndarray) -> dict:
-    names = [f.name for f in env.ACTION_FIELDS]
+    names = [f.name for f in env.task.action_fields]
     return env.make_actions(**{n: values[: len(env.agents), i] for i, n in enumerate(names)})
 
 
 def _vec_action(env, values: np.ndarray) -> TensorDict:
     """Actions (B, A, 2) as the vec env's ("thymio", "action") entry."""
     b, a = env.batch_size[0], env.n_agents
-    fields = env.core.rules.ACTION_FIELDS
+    fields = env.task.action_fields
     action = TensorDict(
-        {
-            f.name: torch.as_tensor(values[..., i], dtype=torch.int64)
-            if f.discrete
-            else torch.as_tensor(values[..., i : i + 1], dtype=torch.float32)
-            for i, f in enumerate(fields)
-        },
+        {f.name: torch.as_tensor(values[..., i], dtype=torch.int64 if f.discrete else torch.float32) for i, f in enumerate(fields)},
         batch_size=(b, a),
     )
     return action
@@ -168,8 +163,14 @@ def test_specs_are_those_of_make_torchrl_env_with_a_batch_dimension(task: str, k
         mine, theirs = getattr(vec, name), getattr(one, name)
         assert set(mine.keys(True, True)) == set(theirs.keys(True, True)), name
         for key in theirs.keys(True, True):
-            assert mine[key].shape == (4, *theirs[key].shape), (name, key)
+            # Every action field of the vector env is one value per agent (B, A): the wrapper keeps
+            # PettingZoo's Box (1,) for speed (docs/vec_env.md, version history, v2).
+            expected = (4, *theirs[key].shape[:-1]) if key == ("thymio", "action", "speed") else (4, *theirs[key].shape)
+            assert mine[key].shape == expected, (name, key)
             assert mine[key].dtype == theirs[key].dtype, (name, key)
+    if not kwargs.get("flat_action"):
+        fields = vec.full_action_spec["thymio", "action"]
+        assert {fields[f.name].shape for f in vec.task.action_fields} == {torch.Size([4, vec.n_agents])}
     # Privileged quantities stay out of what the agents observe.
     observed = vec.full_observation_spec["thymio", "observation"]
     if kwargs.get("flat_observation"):
@@ -325,7 +326,7 @@ def test_the_counting_protocol_colours_every_row_in_floor_n_minus_1_over_2_steps
     # floor((N - 1) / 2) steps with every robot hearing both neighbours).
     from thymio_swarm_env.envs.torchrl import VecControllerPolicy
 
-    vec = make_vec_env("colour", 12, seed=1, n_robots=(5, 10), end_message=1)
+    vec = make_vec_env("colour", 12, seed=1, n_robots=(5, 10), end_message=1, terminate_when_solved=True)
     rollout = vec.rollout(6, VecControllerPolicy(vec, "manual"), break_when_any_done=False)
     n = rollout["state"][:, 0].numpy()[:, -vec.core.n_max :].sum(1)
     first_end = rollout["next", "terminated"][..., 0].float().argmax(1).numpy() + 1

@@ -4,46 +4,56 @@ Importing the package registers the tasks with PettingZoo::
 
     import pettingzoo, thymio_swarm_env
     env = pettingzoo.make("parallel", "thymio/distribute-v1", n_robots=5, avg_gap=8)
-    aec = pettingzoo.make("aec", "thymio/colour-v1", end_message=1)
+    aec = pettingzoo.make("aec", "thymio/colour-v2", end_message=1)
 
 and offers many rows at once as one torchrl env (docs/vec_env.md)::
 
     env = thymio_swarm_env.make_vec_env("distribute", num_envs=1024, seed=0)
+
+A task is one module (docs/tasks.md, "Writing a task"); `register` makes a new one a PettingZoo id
+and a `make_vec_env` name.
 """
 
-import pettingzoo
-
-from .envs.pettingzoo import ColourEnv, DistributeEnv
-from .tasks.colour import ManualColour, OmniscientColour
-from .tasks.distribute import ManualDistribute, OmniscientDistribute
+from .colour_v2 import ColourEnv, ManualColour, OmniscientColour
+from .distribute_v1 import DistributeEnv, ManualDistribute, OmniscientDistribute
+from .envs.pettingzoo import ControllerPolicy, ThymioRowEnv
+from .envs.registration import register, register_retired
+from .tasks import TASKS, Colour, Distribute, EnvConfig, RowSpec, Task
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "TASKS",
+    "Colour",
     "ColourEnv",
+    "ControllerPolicy",
+    "Distribute",
     "DistributeEnv",
+    "EnvConfig",
     "ManualColour",
     "ManualDistribute",
     "OmniscientColour",
     "OmniscientDistribute",
+    "RowSpec",
+    "Task",
+    "ThymioRowEnv",
+    "VecControllerPolicy",
     "__version__",
     "make_torchrl_env",
     "make_vec_env",
+    "register",
 ]
-
 
 
 def __getattr__(name: str):
     # The torchrl front ends import torch: only when asked for.
-    if name in ("make_vec_env", "make_torchrl_env"):
+    if name in ("make_vec_env", "make_torchrl_env", "VecControllerPolicy"):
         from .envs import torchrl
 
         return getattr(torchrl, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-for _task in ("distribute", "colour"):
-    for _version in ("v0", "v1"):
-        _module = f"thymio_swarm_env.{_task}_{_version}"
-        pettingzoo.register("parallel", f"thymio/{_task}-{_version}", entry_point=f"{_module}:parallel_env")
-        pettingzoo.register("aec", f"thymio/{_task}-{_version}", entry_point=f"{_module}:env")
+for _task in tuple(TASKS.values()):
+    register(_task)
+register_retired()

@@ -1,69 +1,42 @@
-"""The PettingZoo view of the task core: one row (B = 1), agents as dicts, gymnasium spaces.
+"""The PettingZoo view of the task core: one row (B = 1) of any registered task, agents as dicts,
+gymnasium spaces.
 
-The N-2 inner robots of the row are the agents, named ``thymio_1`` ... ``thymio_{N-2}`` by their
-index in the row. The task's rules live in thymio_swarm_env/tasks; this module only translates
-between PettingZoo's per-agent dicts and the core's arrays, checks the actions, and renders.
+`ThymioRowEnv(task, config)` is generic: it reads the task's tables (action and observation fields,
+controllers) and runs its rules through the core. The N-2 inner robots of the row are the agents,
+named ``thymio_1`` ... ``thymio_{N-2}`` by their index in the row. `ControllerPolicy` runs a
+controller of a task's table as a ``policy(observations, env)``.
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
 from ..sim import World
-from ..sim.robot import COMM_MAX, MAX_PAYLOAD, N_SENSORS, PROX_MAX
-from ..tasks.arguments import check_int
-from ..tasks.colour import ColourRules
-from ..tasks.core import ActionField, RowsCore, TaskRules
-from ..tasks.distribute import DistributeRules
-from ..tasks.rows import ROW_SPACING_CM, RowSpec, agent_name, row_from_gaps
-
-#: Order of the fields in the flat observation (not gymnasium's alphabetical `flatten` order).
-OBSERVATION_KEYS = ("prox_values", "prox_comm", "messages")
-OBSERVATION_HIGH = {
-    "prox_values": np.full(N_SENSORS, PROX_MAX, np.float32),
-    "prox_comm": np.full(N_SENSORS, COMM_MAX, np.float32),
-    "messages": np.full(2, MAX_PAYLOAD, np.float32),
-}
-
-
-def _numeric(value: Any) -> np.ndarray | None:
-    """`value` as a float array if it holds numbers (not bools, not strings), else None."""
-    if isinstance(value, (str, bytes, bool, np.bool_)):
-        return None
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        return None
-    if arr.dtype.kind not in "iuf":
-        return None
-    return arr.astype(float)
+from ..tasks import get_task
+from ..tasks.arguments import check_bool, numeric
+from ..tasks.config import EnvConfig, task_and_config
+from ..tasks.core import RowsCore
+from ..tasks.rows import ROW_SPACING_CM, agent_name, row_from_gaps
+from ..tasks.task import Task
 
 
 class ThymioRowEnv(ParallelEnv):
-    """Base of the row tasks' PettingZoo envs: spaces, reset, checks of actions, observations, state,
-    infos, rendering, over a `RowsCore` of one row.
+    """The PettingZoo env of one row of a task: spaces, reset, checks of actions, observations,
+    state, infos and rendering, over a `RowsCore` of one row. The task's docstring
+    (`Distribute`, `Colour`) tables its spaces, rewards and episode end.
 
     Args:
-        n_robots: robots in the row, ends included: an int >= 3, or an inclusive (low, high) range
-            drawn uniformly per episode.
-        avg_gap: mean free gap between neighbours (cm): a number >= 0, or an inclusive (low, high)
-            range from which an integer is drawn per episode, as the thesis did.
-        max_cycles: steps after which the episode is truncated.
-        sensor_noise, motor_noise: the simulator's noise (docs/simulator.md).
-        end_message: payload (0 ... 2047) the two end robots broadcast every step.
-        flat_observation: one Box(16,) per agent, ``prox_values + prox_comm + messages``, instead of a Dict.
-        flat_action: one Box per agent, the action fields in `ACTION_FIELDS` order; integer fields
-            are rounded to the nearest integer.
-        terminate_when_solved: end the episode as soon as the task is solved; set it False to
-            always run `max_cycles` steps, as the colour demonstrations do.
-        clip_actions: clip actions outside their bounds to the bounds (as VMAS clamps them), for
-            Gaussian policies; by default such an action is an error. NaN is always an error.
+        task: a registered task's name ("distribute", "colour") or a `Task` subclass.
+        config: the episodes' settings; or give them as keywords: n_robots, avg_gap, max_cycles,
+            sensor_noise, motor_noise, end_message, initial_message, terminate_when_solved,
+            clip_actions, flat_observation, flat_action (`EnvConfig`). The other keywords are the
+            task's options (``reward`` of "distribute").
         ignore_inactive_agent_actions: accept (and ignore) actions for agents of `possible_agents`
             that are not in the current episode, as torchrl's `PettingZooWrapper` sends them for
             a variable `n_robots`. Names outside `possible_agents` are always an error.
@@ -73,53 +46,40 @@ class ThymioRowEnv(ParallelEnv):
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 10, "is_parallelizable": True}
-    ACTION_FIELDS: ClassVar[tuple[ActionField, ...]] = ()
 
     def __init__(
         self,
-        n_robots: int | tuple[int, int] = 5,
-        avg_gap: float | tuple[int, int] = 8,
-        max_cycles: int = 40,
-        sensor_noise: bool = True,
-        motor_noise: bool = True,
-        end_message: int = 0,
-        flat_observation: bool = False,
-        flat_action: bool = False,
-        terminate_when_solved: bool = True,
-        clip_actions: bool = False,
+        task: str | type[Task],
+        config: EnvConfig | None = None,
+        *,
         ignore_inactive_agent_actions: bool = False,
         render_mode: str | None = None,
         render_rays: bool = False,
         render_messages: bool = True,
+        **kwargs: Any,
     ) -> None:
-        rows = RowSpec(n_robots, avg_gap)
-        check_int("max_cycles", max_cycles, 1)
-        check_int("end_message", end_message, 0, MAX_PAYLOAD)
+        task_cls = get_task(task)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.core = RowsCore(
-            self._rules(),
-            rows,
-            1,
-            max_cycles=max_cycles,
-            sensor_noise=sensor_noise,
-            motor_noise=motor_noise,
-            end_message=end_message,
-            terminate_when_solved=terminate_when_solved,
-        )
+        rules, config = task_and_config(task_cls, config, kwargs)
+        self.task = rules
+        self.config = config
+        self.core = RowsCore(rules, config, 1)
+        self.metadata = {**ThymioRowEnv.metadata, "name": f"thymio_{task_cls.name}_v{task_cls.version}"}
+        rows = config.rows
         self.n_robots_range = (rows.n_min, rows.n_max)
-        self.max_cycles = self.core.max_cycles
-        self.sensor_noise = self.core.sensor_noise
-        self.motor_noise = self.core.motor_noise
-        self.end_message = self.core.end_message
-        self.terminate_when_solved = self.core.terminate_when_solved
-        self.flat_observation = bool(flat_observation)
-        self.flat_action = bool(flat_action)
-        self.clip_actions = bool(clip_actions)
-        self.ignore_inactive_agent_actions = bool(ignore_inactive_agent_actions)
+        self.max_cycles = config.max_cycles
+        self.sensor_noise = config.sensor_noise
+        self.motor_noise = config.motor_noise
+        self.end_message = config.end_message
+        self.terminate_when_solved = config.terminate_when_solved
+        self.flat_observation = config.flat_observation
+        self.flat_action = config.flat_action
+        self.clip_actions = config.clip_actions
+        self.ignore_inactive_agent_actions = check_bool("ignore_inactive_agent_actions", ignore_inactive_agent_actions)
         self.render_mode = render_mode
-        self.render_rays = bool(render_rays)
-        self.render_messages = bool(render_messages)
+        self.render_rays = check_bool("render_rays", render_rays)
+        self.render_messages = check_bool("render_messages", render_messages)
 
         self.max_n_robots = rows.n_max
         self.possible_agents = [agent_name(i) for i in range(1, self.max_n_robots - 1)]
@@ -133,24 +93,20 @@ class ThymioRowEnv(ParallelEnv):
         self.state_space = gymnasium.spaces.Box(low, high, low.shape, np.float32)
         self._renderer = None
 
-    def _rules(self) -> TaskRules:
-        raise NotImplementedError
-
     # ------------------------------------------------------------------ spaces
     def _make_observation_space(self) -> gymnasium.Space:
-        high = OBSERVATION_HIGH
+        fields = self.task.observation_fields
         if self.flat_observation:
-            flat_high = np.concatenate([high[k] for k in OBSERVATION_KEYS])
-            return gymnasium.spaces.Box(np.zeros_like(flat_high), flat_high, dtype=np.float32)
-        return gymnasium.spaces.Dict(
-            {k: gymnasium.spaces.Box(np.zeros_like(h), h, dtype=np.float32) for k, h in high.items()}
-        )
+            low = np.concatenate([np.full(f.width, f.low, np.float32) for f in fields])
+            high = np.concatenate([np.full(f.width, f.high, np.float32) for f in fields])
+            return gymnasium.spaces.Box(low, high, dtype=np.float32)
+        return gymnasium.spaces.Dict({f.name: gymnasium.spaces.Box(f.low, f.high, (f.width,), np.float32) for f in fields})
 
     def _make_action_space(self) -> gymnasium.Space:
         if self.flat_action:
             low, high = self.core.action_bounds
             return gymnasium.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-        return gymnasium.spaces.Dict({f.name: f.space() for f in self.ACTION_FIELDS})
+        return gymnasium.spaces.Dict({f.name: f.space() for f in self.task.action_fields})
 
     def observation_space(self, agent: str) -> gymnasium.Space:
         return self.observation_spaces[self._known(agent)]
@@ -312,12 +268,12 @@ class ThymioRowEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions are missing for agents {missing}; every active agent must act")
-        values = np.zeros((1, self.core.n_agents, len(self.ACTION_FIELDS)))
+        values = np.zeros((1, self.core.n_agents, len(self.task.action_fields)))
         values[0, : len(self.agents)] = [self._parse_action(a, actions[a]) for a in self.agents]
         checked, bad = self.core.check_actions(values, self.clip_actions)
         if bad is not None:
             _, j, col = bad
-            f = self.ACTION_FIELDS[col]
+            f = self.task.action_fields[col]
             where = f"[{col}]" if self.flat_action else f"[{f.name!r}]"
             raise ValueError(
                 f"actions[{self.agents[j]!r}]{where} ({f.name}) must be {f.describe()}, got {values[0, j, col]!r}"
@@ -326,9 +282,9 @@ class ThymioRowEnv(ParallelEnv):
         return checked
 
     def _parse_action(self, agent: str, action: Any) -> list[float]:
-        fields = self.ACTION_FIELDS
+        fields = self.task.action_fields
         if self.flat_action:
-            flat = _numeric(action)
+            flat = numeric(action)
             if flat is None:
                 raise ValueError(f"actions[{agent!r}] must be an array of {len(fields)} numbers, got {action!r}")
             if flat.shape != (len(fields),):
@@ -338,7 +294,7 @@ class ThymioRowEnv(ParallelEnv):
             raise ValueError(f"actions[{agent!r}] must be a dict with keys {[f.name for f in fields]}, got {action!r}")
         out = []
         for f in fields:
-            v = _numeric(action[f.name])
+            v = numeric(action[f.name])
             ok = v is not None and v.shape in ((), (1,))
             if ok:
                 v = v.reshape(-1)
@@ -355,7 +311,7 @@ class ThymioRowEnv(ParallelEnv):
         For example ``env.make_actions(speed=v, message=m)``: this is how the controllers produce
         actions for both the Dict and the flat action spaces.
         """
-        names = [f.name for f in self.ACTION_FIELDS]
+        names = [f.name for f in self.task.action_fields]
         if set(fields) != set(names):
             raise ValueError(f"make_actions needs exactly the fields {names}, got {sorted(fields)}")
         k = len(self.agents)
@@ -367,7 +323,7 @@ class ThymioRowEnv(ParallelEnv):
         for j, agent in enumerate(self.agents):
             out[agent] = {
                 f.name: int(c[j]) if f.discrete else np.array([c[j]], dtype=np.float32)
-                for f, c in zip(self.ACTION_FIELDS, columns)
+                for f, c in zip(self.task.action_fields, columns)
             }
         return out
 
@@ -375,21 +331,33 @@ class ThymioRowEnv(ParallelEnv):
         """Stack per-agent observations into one (N-2, ...) array per observation key, in `agents` order."""
         if self.flat_observation:
             flat = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
-            parts = np.split(flat, [N_SENSORS, 2 * N_SENSORS], axis=1)
-            return dict(zip(OBSERVATION_KEYS, parts))
-        return {k: np.stack([np.asarray(observations[a][k], dtype=np.float32) for a in self.agents]) for k in OBSERVATION_KEYS}
+            return self.task.split_observation(flat)
+        keys = [f.name for f in self.task.observation_fields]
+        return {k: np.stack([np.asarray(observations[a][k], dtype=np.float32) for a in self.agents]) for k in keys}
+
+    def controller_inputs(self, observations: dict[str, Any], keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """The inputs `keys` of a controller (tasks/task.py) for the agents, in `agents` order: the
+        observation keys from `observations`, the privileged keys from the true state."""
+        keys_observed = {f.name for f in self.task.observation_fields}
+        observed = self.observation_arrays(observations) if keys_observed & set(keys) else {}
+        s = self.state_dict()
+        inner = self.inner
+        privileged = {
+            "position": lambda: s["positions"][inner],
+            "angle": lambda: s["angles"][inner],
+            "goal": lambda: s["goals"][inner],
+            "goal_colour": lambda: s["goal_colours"][inner],
+            "n_robots": lambda: np.full(len(inner), self.n_robots, dtype=np.int64),
+        }
+        return {k: observed[k] if k in observed else privileged[k]() for k in keys}
 
     # ------------------------------------------------------------------ observing
     def _observe(self) -> tuple[dict[str, Any], dict[str, dict]]:
         """Observations and infos of the agents, from the core after the last sensing."""
         core, inner = self.core, self.inner
-        parts = {
-            "prox_values": core.prox_values[0, inner].astype(np.float32),
-            "prox_comm": core.prox_comm[0, inner].astype(np.float32),
-            "messages": core.messages[0, inner].astype(np.float32),
-        }
+        parts = {f.name: f.read(core)[0, inner].astype(np.float32) for f in self.task.observation_fields}
         if self.flat_observation:
-            flat = np.concatenate([parts[k] for k in OBSERVATION_KEYS], axis=1)
+            flat = np.concatenate(list(parts.values()), axis=1)
             observations = dict(zip(self.agents, flat))
         else:
             observations = {a: {k: v[j] for k, v in parts.items()} for j, a in enumerate(self.agents)}
@@ -461,7 +429,7 @@ class ThymioRowEnv(ParallelEnv):
         title = f"{self.metadata['name']}  step {self.num_cycles}"
         return self._renderer.draw(
             self.state_dict(), led=w.led_top, rays=rays, show_messages=self.render_messages, title=title,
-            goal_x=self.core.rules.goal_marker_x(self.core, 0),
+            goal_x=self.task.goal_marker_x(self.core, 0),
         )
 
     def close(self) -> None:
@@ -470,155 +438,26 @@ class ThymioRowEnv(ParallelEnv):
             self._renderer = None
 
 
-class DistributeEnv(ThymioRowEnv):
-    """N Thymio II robots in a row; the N-2 inner ones move forward or backward until all N are
-    equally spaced between the two passive ends.
+class ControllerPolicy:
+    """A controller of a task's table as a PettingZoo-style policy: ``policy(observations, env)``
+    returns every agent's action, for an env of that task (or a wrapper of one).
 
-    ## Agents
-    ``thymio_1`` ... ``thymio_{N-2}``, the inner robots by their index in the row (index 0 stands at
-    x = 0). `possible_agents` covers the largest N of the `n_robots` range.
-
-    ## Action space (per agent)
-    ``Dict``:
-
-    | key       | space                                   | unit   | meaning                                      |
-    |-----------|-----------------------------------------|--------|----------------------------------------------|
-    | `speed`   | `Box(-16.6, 16.6, (1,), float32)`       | cm/s   | target of both wheels (the robot drives straight) |
-    | `message` | `Discrete(2048)`                        | payload| broadcast in this step, received after it     |
-
-    A speed outside ±16.6 (or NaN) is an error; with ``clip_actions=True`` it is clipped to ±16.6
-    (NaN stays an error). The simulator multiplies each wheel by 1 + U(-0.027, 0.027) (motor noise)
-    and clamps to ±16.6.
-    With ``flat_action=True``: ``Box([-16.6, 0], [16.6, 2047], (2,), float32)`` = (speed, message),
-    the message rounded to the nearest integer.
-
-    ## Observation space (per agent)
-    ``Dict`` (``flat_observation=True``: one ``Box(16,)`` in this order):
-
-    | key           | shape | dtype   | bounds      | meaning                                           |
-    |---------------|-------|---------|-------------|---------------------------------------------------|
-    | `prox_values` | (7,)  | float32 | 0 ... 4505  | proximity readings, 0 or >= 1000      |
-    | `prox_comm`   | (7,)  | float32 | 0 ... 4600  | max communication intensity per sensor |
-    | `messages`    | (2,)  | float32 | 0 ... 2047  | raw payloads received from behind and from the front, 0 if none |
-
-    The observation after a step pairs the sensing of the new configuration with the messages sent
-    during that step. At reset every robot has broadcast once (ends `end_message`,
-    inner robots 0).
-
-    ## Rewards
-    ``reward="progress"`` (default): the decrease of the agent's distance to its goal in this step,
-    |x(t-1) - goal| - |x(t) - goal| (cm); an episode's sum is the initial minus the final distance.
-    ``reward="distance"``: minus the distance to the goal after the step, -|x(t) - goal| (cm).
-
-    | reward       | range per agent and step                                                      |
-    |--------------|-------------------------------------------------------------------------------|
-    | `"progress"` | within ±1.66 cm when the robot drives freely (16.6 cm/s · 0.1 s); a robot pushed by a neighbour or stopped by an end can gain or lose more, up to the row's length |
-    | `"distance"` | -(row length) ... 0 cm                                                        |
-
-    ## Starting state
-    The row: N-1 free gaps drawn from U(0, 2 avg_gap) and rescaled to mean exactly
-    avg_gap, robot i+1 at x_i + 11.0 + gap_i, robot 0 at x = 0, all headings 0. Goals are equally
-    spaced between the ends, which start on theirs. ``reset(options={"positions": ...})`` or
-    ``{"gaps": ...}`` gives the row explicitly. Seeding: run r's row depends only on (seed, r);
-    ``reset(seed=s)`` draws run 0, the unseeded resets after it runs 1, 2, ...
-
-    ## Episode end
-    Termination (all agents at once) when every inner robot is within 0.1 cm of its goal
-    (``terminate_when_solved``); truncation after `max_cycles` steps (default 40, i.e.
-    4 s; the thesis recorded at most 38). Agents leave `agents` when the episode ends.
-
-    ## End robots
-    They never move and broadcast `end_message`: they are fixed in the simulator, so an
-    inner robot that drives into an end is stopped by it as by a wall.
-
-    ## Infos (per agent)
-    ``index``, ``position`` (x, cm), ``goal`` (x, cm), ``distance_to_goal`` (cm), ``goal_colour``
-    (1 blue / 0 red), ``colour`` (always -1 here), ``messages_raw`` (behind, front payloads).
-
-    ## Arguments
-    See `ThymioRowEnv`; in addition ``reward`` ("progress" or "distance").
-
-    ## Version history
-    * v1: one task core for this env and the batched `make_vec_env`. The row of an episode comes
-      from (seed, run): ``reset(seed=s)`` draws run 0 of s and the unseeded resets after it runs
-      1, 2, ..., so a seed gives other rows and noise than in v0, which drew both from one
-      generator. New ``clip_actions``. A string, a bool, or an array of more than one number is no
-      longer taken as a number in an action. ``thymio/distribute-v0`` still makes this env, with a
-      warning.
-    * v0: first version, on the Enki-faithful pymunk simulator.
+    Args:
+        task: the task's name or class.
+        controller: the name of a controller in its table (``"omniscient"``, ``"manual"``).
+        args, options: the controller's options (``sensing`` of the manual "distribute" one).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {**ThymioRowEnv.metadata, "name": "thymio_distribute_v1"}
-    ACTION_FIELDS = DistributeRules.ACTION_FIELDS
+    def __init__(self, task: str | type[Task], controller: str, *args: Any, **options: Any) -> None:
+        self.task = get_task(task)
+        self.name = controller
+        self.controller = self.task.controller(controller)
+        self.options = self.controller.bind(*args, **options)
 
-    def __init__(self, *args: Any, reward: Literal["progress", "distance"] = "progress", **kwargs: Any) -> None:
-        self._task_rules = DistributeRules(reward)
-        self.reward = reward
-        super().__init__(*args, **kwargs)
-
-    def _rules(self) -> TaskRules:
-        return self._task_rules
-
-
-class ColourEnv(ThymioRowEnv):
-    """N Thymio II robots in a row that do not move; each inner robot must show its goal colour,
-    which it can only find out by exchanging messages with its neighbours.
-
-    ## Agents
-    ``thymio_1`` ... ``thymio_{N-2}``, the inner robots by their index in the row.
-
-    ## Action space (per agent)
-    ``Dict``:
-
-    | key       | space            | meaning                                          |
-    |-----------|------------------|--------------------------------------------------|
-    | `colour`  | `Discrete(2)`    | top LED: 0 red, 1 blue                           |
-    | `message` | `Discrete(2048)` | payload broadcast in this step, received after it |
-
-    With ``flat_action=True``: ``Box([0, 0], [1, 2047], (2,), float32)`` = (colour, message), both
-    rounded to the nearest integer (blue iff the first value is > 0.5).
-
-    ## Observation space (per agent)
-    As in task "distribute": ``prox_values`` (7,) 0 ... 4505, ``prox_comm`` (7,) 0 ... 4600 and
-    ``messages`` (2,) the raw payloads 0 ... 2047 from behind and from the front (0 if none), all
-    float32; ``flat_observation=True`` gives one ``Box(16,)`` in this order. The robots do not move,
-    so the sensing only changes by its noise; the messages are what matters.
-
-    ## Rewards
-    +1 per agent and step if its colour is its goal colour after the step, else 0 (range 0 ... 1).
-
-    ## Starting state
-    The row of task "distribute". Goal colours: the first ceil(N/2) robots are blue
-    (1), the rest red (0); the middle robot of an odd row is blue. The inner robots show no colour
-    (-1) until their first action; the ends show their goal colours throughout.
-
-    ## Episode end
-    Termination when every inner robot shows its goal colour (``terminate_when_solved``); truncation after `max_cycles` steps (default 40). The colour demonstrations run the
-    full episode: pass ``terminate_when_solved=False``.
-
-    ## End robots
-    They never move and broadcast `end_message` every step. The hand-written counting protocol
-    (`ManualColour`) needs ``end_message=1``; the learned controllers used 0.
-
-    ## Infos (per agent)
-    ``index``, ``position``, ``goal``, ``distance_to_goal`` (cm), ``goal_colour``, ``colour``
-    (current, -1 before the first step), ``messages_raw`` (behind, front payloads).
-
-    ## Arguments
-    See `ThymioRowEnv`.
-
-    ## Version history
-    * v1: one task core for this env and the batched `make_vec_env`. The row of an episode comes
-      from (seed, run): ``reset(seed=s)`` draws run 0 of s and the unseeded resets after it runs
-      1, 2, ..., so a seed gives other rows and noise than in v0, which drew both from one
-      generator. New ``clip_actions``. A string, a bool, or an array of more than one number is no
-      longer taken as a number in an action. ``thymio/colour-v0`` still makes this env, with a
-      warning.
-    * v0: first version, on the Enki-faithful pymunk simulator.
-    """
-
-    metadata: ClassVar[dict[str, Any]] = {**ThymioRowEnv.metadata, "name": "thymio_colour_v1"}
-    ACTION_FIELDS = ColourRules.ACTION_FIELDS
-
-    def _rules(self) -> TaskRules:
-        return ColourRules()
+    def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
+        base = getattr(env, "unwrapped", env)
+        if not isinstance(base, ThymioRowEnv) or type(base.task) is not self.task:
+            raise ValueError(f"env must be a {self.task.name!r} env of thymio_swarm_env (or a wrapper of one), got {type(base).__name__}")
+        self.controller.check_end_message(base.end_message, f"{self.task.name!r} {self.name!r}")
+        out = self.controller.fn(base.controller_inputs(observations, self.controller.reads), **self.options)
+        return base.make_actions(**out)

@@ -1,22 +1,23 @@
-"""The torchrl views of the task core.
+"""The torchrl views of the task core, generic over the registered tasks.
 
 * `make_vec_env(task, num_envs)`: B rows in one world as one torchrl `EnvBase` of batch size (B,),
-  vectorised over the rows (docs/vec_env.md).
+  vectorised over the rows (docs/vec_env.md), and `VecControllerPolicy`, a task's controller over
+  all rows at once.
 * `make_torchrl_env(task)`: the PettingZoo env of one row in torchrl's `PettingZooWrapper`, and
   `TorchRLPolicy`, which runs the PettingZoo-style controllers on it.
 
-Both have the same keys, shapes and dtypes, the vector env with a leading ``num_envs`` dimension:
-one agent group, ``"thymio"``, of ``len(possible_agents)`` agents; observations at
+Both have one agent group, ``"thymio"``, of ``len(possible_agents)`` agents; observations at
 ``("thymio", "observation", key)`` (Dict observations) or ``("thymio", "observation")`` (flat),
 actions at ``("thymio", "action", field)`` or ``("thymio", "action")``, per-agent rewards and
 done / terminated / truncated in the group, the privileged per-agent infos at ``("thymio", "info")``,
 the global state at ``"state"``, and with a variable `n_robots` the mask of present agents at
-``("thymio", "mask")``.
+``("thymio", "mask")``. The vector env has a leading ``num_envs`` dimension, and each action field
+is one value per agent, (B, A) (the wrapper keeps PettingZoo's (A, 1) for a Box field).
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -26,40 +27,45 @@ from torchrl.envs import EnvBase
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 from ..rollout import Policy
-from ..tasks import TASK_RULES
-from ..tasks.arguments import check_choice
-from ..tasks.colour import counting_protocol
+from ..sim.robot import N_SENSORS
+from ..tasks import get_task
+from ..tasks.arguments import check_action_array, check_bool
+from ..tasks.config import EnvConfig, task_and_config
 from ..tasks.core import RowsCore, split_state
-from ..tasks.distribute import manual_distribute_speed, omniscient_distribute_speed
-from ..tasks.rows import AGENT_PREFIX, RowSpec, agent_name
-from .pettingzoo import OBSERVATION_HIGH, OBSERVATION_KEYS, ColourEnv, DistributeEnv, ThymioRowEnv
+from ..tasks.rows import AGENT_PREFIX, agent_name
+from ..tasks.task import Task
+from .pettingzoo import ThymioRowEnv
 
-TASKS = {"distribute": DistributeEnv, "colour": ColourEnv}
 GROUP = AGENT_PREFIX
 INFO_KEYS = ("index", "position", "goal", "distance_to_goal", "goal_colour", "colour")
 
 
 def make_vec_env(
-    task: Literal["distribute", "colour"], num_envs: int, *, seed: int = 0, device: str | torch.device = "cpu", **kwargs: Any
+    task: str | type[Task],
+    num_envs: int,
+    *,
+    seed: int = 0,
+    device: str | torch.device = "cpu",
+    config: EnvConfig | None = None,
+    record_robots: bool = False,
+    **kwargs: Any,
 ) -> ThymioVecEnv:
     """`num_envs` rows of a task as one torchrl env of batch size ``(num_envs,)`` (docs/vec_env.md).
 
     Args:
-        task: "distribute" or "colour".
+        task: a registered task's name ("distribute", "colour") or a `Task` subclass.
         num_envs: B, the rows stepped together in one world.
-        seed: row b draws the runs b, b + B, ... of this seed in the order of its resets: the
-            rows of the PettingZoo env's ``reset(seed=seed)`` and the resets after it.
+        seed: row b draws the runs first_run + b, first_run + b + B, ... of this seed in the order
+            of its resets: the rows of the PettingZoo env's ``reset(seed=seed)`` and the resets after it.
         device: where the output tensors live (the simulation runs on the CPU).
-        kwargs: those of the task's PettingZoo env (`DistributeEnv`, `ColourEnv`): n_robots, avg_gap,
-            max_cycles, sensor_noise, motor_noise, end_message, flat_observation, flat_action,
-            terminate_when_solved, clip_actions, and reward for "distribute"; and two of the
-            vector env's own: first_run (run of row 0's first reset, 0) and initial_message
-            ("zero" or "random": what the agents broadcast before the first observation), and
-            record_robots (add the privileged per-robot record "robots" (B, M) and "row" (B,) that
-            demonstrations keep, docs/vec_env.md).
+        config: the episodes' settings (`EnvConfig`); or give them as keywords: n_robots, avg_gap,
+            max_cycles, sensor_noise, motor_noise, end_message, initial_message, first_run,
+            terminate_when_solved, clip_actions, flat_observation, flat_action. The other keywords
+            are the task's options (``reward`` of "distribute").
+        record_robots: add the privileged per-robot record "robots" (B, M) and "row" (B,) that
+            demonstrations keep (docs/vec_env.md).
     """
-    check_choice("task", task, tuple(TASKS))
-    return ThymioVecEnv(task, num_envs, seed=seed, device=device, **kwargs)
+    return ThymioVecEnv(task, num_envs, seed=seed, device=device, config=config, record_robots=record_robots, **kwargs)
 
 
 class ThymioVecEnv(EnvBase):
@@ -71,56 +77,34 @@ class ThymioVecEnv(EnvBase):
     episodes end at different steps.
     """
 
+    #: The version of this view's interface (docs/vec_env.md, version history).
+    version: ClassVar[int] = 2
+
     def __init__(
         self,
-        task: Literal["distribute", "colour"],
+        task: str | type[Task],
         num_envs: int,
         *,
         seed: int = 0,
         device: str | torch.device = "cpu",
-        n_robots: int | tuple[int, int] = 5,
-        avg_gap: float | tuple[int, int] = 8,
-        max_cycles: int = 40,
-        sensor_noise: bool = True,
-        motor_noise: bool = True,
-        end_message: int = 0,
-        flat_observation: bool = False,
-        flat_action: bool = False,
-        terminate_when_solved: bool = True,
-        clip_actions: bool = False,
-        reward: Literal["progress", "distance"] | None = None,
-        first_run: int = 0,
-        initial_message: Literal["zero", "random"] = "zero",
+        config: EnvConfig | None = None,
         record_robots: bool = False,
+        **kwargs: Any,
     ) -> None:
-        check_choice("task", task, tuple(TASKS))
-        if reward is not None and task != "distribute":
-            raise ValueError(f"reward is an argument of task 'distribute' only, got reward={reward!r} for task {task!r}")
-        rules = TASK_RULES[task]() if reward is None else TASK_RULES[task](reward)
-        rows = RowSpec(n_robots, avg_gap)
-        self.core = RowsCore(
-            rules,
-            rows,
-            num_envs,
-            seed=seed,
-            first_run=first_run,
-            max_cycles=max_cycles,
-            sensor_noise=sensor_noise,
-            motor_noise=motor_noise,
-            end_message=end_message,
-            terminate_when_solved=terminate_when_solved,
-            initial_message=initial_message,
-        )
+        rules, config = task_and_config(get_task(task), config, kwargs)
+        self.core = RowsCore(rules, config, num_envs, seed=seed)
         device = _check_device(device)
-        super().__init__(batch_size=torch.Size([self.core.num_rows]), device=device)
-        self.task = task
-        self.flat_observation = bool(flat_observation)
-        self.flat_action = bool(flat_action)
-        self.clip_actions = bool(clip_actions)
-        self.record_robots = bool(record_robots)
-        self.variable = rows.variable
+        super().__init__(batch_size=torch.Size([self.core.num_envs]), device=device)
+        self.task = rules
+        self.config = config
+        self.num_envs = self.core.num_envs
+        self.flat_observation = config.flat_observation
+        self.flat_action = config.flat_action
+        self.clip_actions = config.clip_actions
+        self.record_robots = check_bool("record_robots", record_robots)
+        self.variable = config.rows.variable
         self.n_agents = self.core.n_agents
-        self.agent_names = [agent_name(i) for i in range(1, rows.n_max - 1)]
+        self.agent_names = [agent_name(i) for i in range(1, config.rows.n_max - 1)]
         self.group_map = {GROUP: self.agent_names}
         self._make_specs()
 
@@ -128,14 +112,17 @@ class ThymioVecEnv(EnvBase):
     def _make_specs(self) -> None:
         b, a = self.batch_size[0], self.n_agents
         agents = (b, a)
+        fields = self.task.observation_fields
+        bounds = lambda f, edge: torch.full((f.width,), float(np.float32(edge)))
         if self.flat_observation:
-            high = torch.as_tensor(np.concatenate([OBSERVATION_HIGH[k] for k in OBSERVATION_KEYS]))
-            observation = Bounded(torch.zeros_like(high).expand(*agents, -1), high.expand(*agents, -1), (*agents, len(high)))
+            low = torch.cat([bounds(f, f.low) for f in fields])
+            high = torch.cat([bounds(f, f.high) for f in fields])
+            observation = Bounded(low.expand(*agents, -1), high.expand(*agents, -1), (*agents, len(high)))
         else:
             observation = Composite(
                 {
-                    k: Bounded(torch.zeros(*agents, len(h)), torch.as_tensor(h).expand(*agents, -1), (*agents, len(h)))
-                    for k, h in OBSERVATION_HIGH.items()
+                    f.name: Bounded(bounds(f, f.low).expand(*agents, -1), bounds(f, f.high).expand(*agents, -1), (*agents, f.width))
+                    for f in fields
                 },
                 shape=agents,
             )
@@ -148,7 +135,7 @@ class ThymioVecEnv(EnvBase):
         if self.record_robots:
             observed.update(self._record_specs())
         self.full_observation_spec = Composite(observed, shape=(b,))
-        fields = self.core.rules.ACTION_FIELDS
+        fields = self.task.action_fields
         if self.flat_action:
             lo, hi = self.core.action_bounds
             action = Bounded(
@@ -159,7 +146,7 @@ class ThymioVecEnv(EnvBase):
                 {
                     f.name: Categorical(int(f.high) + 1, agents, dtype=torch.int64)
                     if f.discrete
-                    else Bounded(float(np.float32(f.low)), float(np.float32(f.high)), (*agents, 1))
+                    else Bounded(float(np.float32(f.low)), float(np.float32(f.high)), agents)
                     for f in fields
                 },
                 shape=agents,
@@ -181,8 +168,8 @@ class ThymioVecEnv(EnvBase):
         robots = (b, m)
         return {
             "robots": Composite(
-                prox_values=Unbounded((*robots, 7)),
-                prox_comm=Unbounded((*robots, 7)),
+                prox_values=Unbounded((*robots, N_SENSORS)),
+                prox_comm=Unbounded((*robots, N_SENSORS)),
                 messages=Unbounded((*robots, 2), dtype=torch.int64),
                 position=Unbounded((*robots, 2)),
                 angle=Unbounded(robots),
@@ -266,18 +253,29 @@ class ThymioVecEnv(EnvBase):
             self.set_seed(seed)
             self.core.reset(None)
             return self._output(with_reward=False)
-        rows = None
-        if tensordict is not None:
-            if "_reset" in tensordict.keys():  # noqa: SIM118 (a TensorDict iterates its batch)
-                rows = tensordict.get("_reset").reshape(self.batch_size[0], -1).any(-1)
-            elif (GROUP, "_reset") in tensordict.keys(True):
-                rows = tensordict.get((GROUP, "_reset")).reshape(self.batch_size[0], -1).any(-1)
-        self.core.reset(None if rows is None else rows.cpu().numpy())
+        self.core.reset(None if tensordict is None else self._reset_rows(tensordict))
         return self._output(with_reward=False)
+
+    def _reset_rows(self, tensordict: TensorDictBase) -> np.ndarray | None:
+        """The rows (B,) bool that a ``"_reset"`` mask of `tensordict` asks to reset (None: no mask,
+        all rows): a bool tensor of shape (B,) or (B, 1) at the root, or (B, A) or (B, A, 1) in the group."""
+        b, a = self.num_envs, self.n_agents
+        for key, shapes in (("_reset", ((b,), (b, 1))), ((GROUP, "_reset"), ((b, a), (b, a, 1)))):
+            mask = tensordict.get(key, None)
+            if mask is None:
+                continue
+            wanted = " or ".join(str(s) for s in shapes)
+            if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool:
+                got = f"dtype {mask.dtype}" if isinstance(mask, torch.Tensor) else type(mask).__name__
+                raise ValueError(f"the reset mask {key!r} must be a bool tensor of shape {wanted}, got {got}")
+            if tuple(mask.shape) not in shapes:
+                raise ValueError(f"the reset mask {key!r} must be a bool tensor of shape {wanted}, got shape {tuple(mask.shape)}")
+            return mask.reshape(b, -1).any(-1).cpu().numpy()
+        return None
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self.core.world is None:
-            raise RuntimeError("call reset() before step()")
+            raise ValueError("call reset() before step()")
         # rollout(break_when_all_done=True) marks the rows still running under every done key's
         # parent and takes back only the root's mark: the group's would make this step's entry
         # hold a key the step before's lacks, which the rollout cannot stack.
@@ -286,7 +284,7 @@ class ThymioVecEnv(EnvBase):
         checked, bad = self.core.check_actions(values, self.clip_actions)
         if bad is not None:
             row, j, col = bad
-            f = self.core.rules.ACTION_FIELDS[col]
+            f = self.task.action_fields[col]
             key = (GROUP, "action") if self.flat_action else (GROUP, "action", f.name)
             raise ValueError(
                 f"{key} of row {row}, agent {self.agent_names[j]!r} ({f.name}) must be {f.describe()}, got "
@@ -296,23 +294,27 @@ class ThymioVecEnv(EnvBase):
         return self._output(with_reward=True)
 
     def _actions(self, tensordict: TensorDictBase) -> np.ndarray:
-        """The agents' actions as the core's (B, M-2, fields) float64 array."""
+        """The agents' actions as the core's (B, A, fields) float64 array: each field (B, A), or the
+        flat action (B, A, fields); numbers only, integral for an integer field (unless flat)."""
         action = tensordict.get((GROUP, "action"), None)
         if action is None:
             raise ValueError(f"the tensordict to step holds no {(GROUP, 'action')!r}: set the agents' actions there")
+        fields = self.task.action_fields
+        agents = (self.num_envs, self.n_agents)
         if self.flat_action:
-            return action.detach().to("cpu", torch.float64).numpy()
-        fields = self.core.rules.ACTION_FIELDS
+            return check_action_array(str((GROUP, "action")), _array(action, "flat"), (*agents, len(fields)), discrete=False)
+        if not isinstance(action, TensorDictBase):
+            raise ValueError(f"{(GROUP, 'action')!r} must hold one tensor per field {[f.name for f in fields]}, got a {type(action).__name__}")  # noqa: TRY004
         columns = []
         for f in fields:
             column = action.get(f.name, None)
             if column is None:
                 raise ValueError(
-                    f"the action holds no {(GROUP, 'action', f.name)!r}: a {self.task!r} action has the fields "
+                    f"the action holds no {(GROUP, 'action', f.name)!r}: a {self.task.name!r} action has the fields "
                     f"{[g.name for g in fields]}"
                 )
-            columns.append(column.detach().to("cpu", torch.float64).reshape(*self.batch_size, self.n_agents))
-        return torch.stack(columns, dim=-1).numpy()
+            columns.append(check_action_array(str((GROUP, "action", f.name)), _array(column, f.name), agents, f.discrete))
+        return np.stack(columns, axis=-1)
 
     def _output(self, with_reward: bool) -> TensorDictBase:
         core = self.core
@@ -323,13 +325,9 @@ class ThymioVecEnv(EnvBase):
         # Agent slot j is robot j + 1, so in a shorter row the first absent slot is its end robot.
         full = bool(present.all())
         absent_slot = lambda x: x if full else np.where(present[..., None], x, 0.0)
-        parts = {
-            "prox_values": absent_slot(core.prox_values[:, agents]),
-            "prox_comm": absent_slot(core.prox_comm[:, agents]),
-            "messages": absent_slot(core.messages[:, agents]),
-        }
+        parts = {f.name: absent_slot(f.read(core)[:, agents]) for f in self.task.observation_fields}
         if self.flat_observation:
-            observation = as_f(np.concatenate([parts[k] for k in OBSERVATION_KEYS], axis=-1))
+            observation = as_f(np.concatenate(list(parts.values()), axis=-1))
         else:
             observation = TensorDict({k: as_f(v) for k, v in parts.items()}, batch_size=(b, a))
         x = core.positions()[:, agents, 0]
@@ -341,7 +339,7 @@ class ThymioVecEnv(EnvBase):
                 "distance_to_goal": as_f(core.distances[:, agents]),
                 "goal_colour": as_f(np.where(present, core.goal_colours[:, agents], 0)),
                 "colour": as_f(np.where(present, core.colours[:, agents], 0)),
-                "messages_raw": as_f(parts["messages"]),
+                "messages_raw": as_f(absent_slot(core.messages[:, agents])),
             },
             batch_size=(b, a),
         )
@@ -380,18 +378,16 @@ def _check_device(device: str | torch.device) -> torch.device:
     return checked
 
 
-def make_torchrl_env(
-    task: Literal["distribute", "colour"], device: str = "cpu", batched_step: bool = True, **kwargs: Any
-) -> ThymioPettingZooWrapper:
-    """A task wrapped for torchrl; `kwargs` go to the task's constructor.
+def make_torchrl_env(task: str | type[Task], device: str = "cpu", batched_step: bool = True, **kwargs: Any) -> ThymioPettingZooWrapper:
+    """A task's PettingZoo env (one row) wrapped for torchrl; `kwargs` go to `ThymioRowEnv`.
 
     With a variable `n_robots` the absent agents are masked (``("thymio", "mask")``) and their
     actions ignored; the episode ends when all agents are done. ``batched_step=False`` steps with
     torchrl's own per-agent code instead (the same output, slower).
     """
-    check_choice("task", task, tuple(TASKS))
-    variable = "n_robots" in kwargs and not isinstance(kwargs["n_robots"], (int, np.integer))
-    env = TASKS[task](ignore_inactive_agent_actions=variable, **kwargs)
+    env = ThymioRowEnv(task, **kwargs)
+    variable = env.n_robots_range[0] != env.n_robots_range[1]
+    env.ignore_inactive_agent_actions = variable
     wrapper = ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
     wrapper.batched_step = batched_step
     return wrapper
@@ -515,56 +511,63 @@ class TorchRLPolicy:
         return td
 
 
-class VecControllerPolicy:
-    """A task's controller as a torchrl policy (``td -> td``) for `make_vec_env`, over all rows at once.
+def _array(value: Any, name: str) -> np.ndarray:
+    """A tensor of an action as numpy, keeping its kind (bool, int, float, complex) for the checks."""
+    if not isinstance(value, torch.Tensor):
+        raise ValueError(f"the action {name!r} must be a tensor, got a {type(value).__name__}")  # noqa: TRY004
+    value = value.detach().cpu()
+    if value.dtype == torch.bool or value.is_complex():
+        return value.numpy()
+    return value.to(torch.float64 if value.is_floating_point() else torch.int64).numpy()
 
-    ``"omniscient"`` reads the true poses, goals and goal colours from ``"state"``; ``"manual"``
-    reads the agents' observations only, plus N (from ``"state"``'s ``present``) for the counting
-    protocol of task "colour", as in the thesis. Messages are 0 except for the counting protocol.
-    Absent agents (variable N) get zero actions.
+
+class VecControllerPolicy:
+    """A controller of a task's table as a torchrl policy (``td -> td``) for `make_vec_env`, over all
+    rows at once.
+
+    It reads the agents' observations from the tensordict, and the privileged inputs (poses, goals,
+    goal colours, N) from ``"state"``. Absent agents (variable N) get zero actions.
 
     Args:
         env: the vector env (its task, action format and row size).
-        controller: "omniscient" or "manual".
-        sensing: for the manual "distribute" controller: "prox_values", "prox_comm" or "all_sensors".
+        controller: the name of a controller in the task's table (``"omniscient"``, ``"manual"``).
+        args, options: the controller's options (``sensing`` of the manual "distribute" one).
     """
 
-    def __init__(self, env: ThymioVecEnv, controller: Literal["omniscient", "manual"] = "omniscient", sensing: str = "all_sensors") -> None:
-        self.controller = check_choice("controller", controller, ("omniscient", "manual"))
-        self.sensing = check_choice("sensing", sensing, ("prox_values", "prox_comm", "all_sensors"))
-        if (env.task, controller) == ("colour", "manual") and env.core.end_message != 1:
-            raise ValueError(f"the manual colour controller needs end_message=1 (the ends start the count), got {env.core.end_message}")
+    def __init__(self, env: ThymioVecEnv, controller: str = "omniscient", *args: Any, **options: Any) -> None:
         self.env = env
+        self.name = controller
+        self.controller = env.task.controller(controller)
+        self.options = self.controller.bind(*args, **options)
+        self.controller.check_end_message(env.core.end_message, f"{env.task.name!r} {controller!r}")
 
     def actions(self, td: TensorDictBase) -> np.ndarray:
-        """The controller's actions (B, M-2, 2) for the rows of `td`, in the task's field order."""
+        """The controller's actions (B, A, fields) for the rows of `td`, in the task's field order."""
         env = self.env
-        n_max = env.core.n_max
-        state = split_state(td.get("state").detach().cpu().numpy().astype(np.float64), n_max)
-        shape = state["present"][..., 1:-1].shape
+        state = split_state(td.get("state").detach().cpu().numpy(), env.core.n_max)
         present = state["present"][..., 1:-1] > 0
-        first, message = np.zeros(shape), np.zeros(shape)
-        if env.task == "distribute" and self.controller == "omniscient":
-            inner = np.s_[..., 1:-1, :]
-            first = omniscient_distribute_speed(state["positions"][inner], state["angles"][..., 1:-1], state["goals"][..., 1:-1])
-        elif env.task == "colour" and self.controller == "omniscient":
-            first = state["goal_colours"][..., 1:-1]
-        else:
-            obs = self._observations(td)
-            if env.task == "distribute":
-                flat = lambda a: a.reshape(-1, a.shape[-1])
-                first = manual_distribute_speed(flat(obs["prox_values"]), flat(obs["prox_comm"]), self.sensing).reshape(shape)
-            else:
-                n = state["present"].sum(-1, keepdims=True).astype(np.int64)
-                first, message = counting_protocol(obs["messages"][..., 0], obs["messages"][..., 1], np.broadcast_to(n, shape))
-        return np.where(present[..., None], np.stack([first, message], axis=-1), 0.0)
+        shape = present.shape
+        privileged = {
+            "position": lambda: state["positions"][..., 1:-1, :],
+            "angle": lambda: state["angles"][..., 1:-1],
+            "goal": lambda: state["goals"][..., 1:-1],
+            "goal_colour": lambda: state["goal_colours"][..., 1:-1],
+            "n_robots": lambda: np.broadcast_to(state["present"].sum(-1, keepdims=True).astype(np.int64), shape),
+        }
+        observation = self._observations(td)
+        inputs = {}
+        for key in self.controller.reads:
+            value = observation[key] if key in observation else privileged[key]()
+            inputs[key] = value.reshape(-1, *value.shape[len(shape):])
+        out = self.controller.fn(inputs, **self.options)
+        values = np.stack([np.reshape(out[f.name], shape) for f in env.task.action_fields], axis=-1)
+        return np.where(present[..., None], values, 0.0)
 
     def _observations(self, td: TensorDictBase) -> dict[str, np.ndarray]:
         observation = td.get((GROUP, "observation"))
         if self.env.flat_observation:
-            flat = observation.detach().cpu().numpy().astype(np.float64)
-            return dict(zip(OBSERVATION_KEYS, np.split(flat, [7, 14], axis=-1)))
-        return {k: observation.get(k).detach().cpu().numpy().astype(np.float64) for k in OBSERVATION_KEYS}
+            return self.env.task.split_observation(observation.detach().cpu().numpy())
+        return {f.name: observation.get(f.name).detach().cpu().numpy() for f in self.env.task.observation_fields}
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         values = self.actions(td)
@@ -572,13 +575,10 @@ class VecControllerPolicy:
         if env.flat_action:
             action = torch.as_tensor(values, dtype=torch.float32, device=td.device)
         else:
-            fields = env.core.rules.ACTION_FIELDS
             action = TensorDict(
                 {
-                    f.name: torch.as_tensor(values[..., i], dtype=torch.int64)
-                    if f.discrete
-                    else torch.as_tensor(values[..., i : i + 1], dtype=torch.float32)
-                    for i, f in enumerate(fields)
+                    f.name: torch.as_tensor(values[..., i], dtype=torch.int64 if f.discrete else torch.float32)
+                    for i, f in enumerate(env.task.action_fields)
                 },
                 batch_size=values.shape[:-1],
             )

@@ -1,14 +1,44 @@
-"""The row tasks, defined once: rows and seeding (`rows`), the batched core (`core`), and each task's
-rules and controllers (`distribute`, `colour`). The PettingZoo and torchrl envs (thymio_swarm_env.envs)
-are views of the core."""
+"""The row tasks, each defined once in its own module (`distribute`, `colour`), over the shared rows
+and seeding (`rows`), settings (`config`), task tables (`task`) and batched core (`core`). The
+PettingZoo env and `make_vec_env` (thymio_swarm_env.envs) are generic views of any registered task."""
 
 from __future__ import annotations
 
-from .colour import ColourRules
-from .core import RowsCore, TaskRules
-from .distribute import DistributeRules
+from .arguments import check_choice
+from .colour import Colour
+from .config import EnvConfig
+from .core import RowsCore
+from .distribute import Distribute
 from .rows import RowSpec
+from .task import ActionField, Controller, ObservationField, Task
 
-TASK_RULES: dict[str, type[TaskRules]] = {"distribute": DistributeRules, "colour": ColourRules}
+#: The registered tasks by name.
+TASKS: dict[str, type[Task]] = {}
 
-__all__ = ["TASK_RULES", "ColourRules", "DistributeRules", "RowSpec", "RowsCore", "TaskRules"]
+
+def register_task(task: type[Task]) -> type[Task]:
+    """Add `task` to `TASKS` (a name taken by another class is an error); returns it, to serve as a
+    class decorator. `thymio_swarm_env.register` also registers it with PettingZoo."""
+    if not (isinstance(task, type) and issubclass(task, Task)) or not task.name:
+        raise ValueError(f"task must be a subclass of Task with a name, got {task!r}")
+    if TASKS.get(task.name, task) is not task:
+        raise ValueError(f"a task named {task.name!r} is registered already ({TASKS[task.name].__qualname__})")
+    TASKS[task.name] = task
+    return task
+
+
+def get_task(task: str | type[Task]) -> type[Task]:
+    """The task class of a registered name (a class is returned as it is)."""
+    if isinstance(task, type) and issubclass(task, Task):
+        return task
+    check_choice("task", task, tuple(TASKS))
+    return TASKS[task]
+
+
+register_task(Distribute)
+register_task(Colour)
+
+__all__ = [
+    "TASKS", "ActionField", "Colour", "Controller", "Distribute", "EnvConfig", "ObservationField", "RowSpec",
+    "RowsCore", "Task", "get_task", "register_task",
+]

@@ -59,3 +59,46 @@ def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
         raise ValueError(f"{name} must be {listed}, got {value!r}")
     return value
 
+
+
+#: The largest run number a row may start from: run ids and their counters stay in int64.
+MAX_RUN = 2**62
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """`value`, a bool (numpy's too); 0, 1, None or a string are refused."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")  # noqa: TRY004 (bad input is a ValueError throughout)
+    return bool(value)
+
+
+def numeric(value: Any) -> np.ndarray | None:
+    """`value` as a float array if it holds numbers (ints or floats; not bools, not strings), else None."""
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        return None
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        return None
+    if arr.dtype.kind not in "iuf":
+        return None
+    return arr.astype(float)
+
+
+def check_action_array(name: str, value: np.ndarray, shape: tuple[int, ...], discrete: bool) -> np.ndarray:
+    """An action field of a whole batch, `value`, as float64 of `shape`: numbers only (no bools),
+    and for an integer field (`discrete`) only integral values (NaN and infinities are left to the
+    bounds check, which names them)."""
+    kind = "ints" if discrete else "numbers"
+    if value.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must hold {kind} (an int or float tensor), got dtype {value.dtype}")
+    if tuple(value.shape) != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {tuple(value.shape)}")
+    out = value.astype(np.float64)
+    if discrete:
+        finite = np.isfinite(out)
+        fractional = finite & (out != np.rint(out))
+        if fractional.any():
+            where = tuple(int(i) for i in np.argwhere(fractional)[0])
+            raise ValueError(f"{name} must hold ints, got {float(out[where])!r} at index {where}")
+    return out

@@ -1,56 +1,21 @@
 """Task "colour": each inner robot lights blue in the first half of the row and red in the second.
 
-Its rules for the batched core (`ColourRules`: actions, rewards, success) and, beside them, its
-controllers: the omniscient expert (the goal colour from the first step) and the hand-written
-counting protocol, from the received messages and N only. The env docs are in docs/colour.md.
+One file: the task's tables and rules (`Colour`, whose docstring is the env's reference) and,
+beside them, its controllers: the omniscient expert (the goal colour from the first step) and the
+hand-written counting protocol (`counting_protocol`), from the received messages and N only.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 
-from .core import MESSAGE_FIELD, ActionField, RowsCore, TaskRules, row_env
-from .rows import BLUE, LED_TABLE, RED
+from .core import MESSAGE_FIELD, ROW_OBSERVATION, RowsCore
+from .rows import BLUE, LED_TABLE, NO_COLOUR, RED
+from .task import ActionField, Controller, Task
 
-COLOUR_FIELD = ActionField("colour", 0, BLUE, True, "(0 red, 1 blue)")
-
-
-class ColourRules(TaskRules):
-    """Actions (colour, message), per-agent rewards and the success test of task "colour".
-
-    The robots do not move. Reward: 1 per agent and step if its colour is its goal colour after the
-    step, else 0. The ends show their goal colours throughout; the agents show none (-1) until their
-    first action.
-    """
-
-    name = "colour"
-    ACTION_FIELDS = (COLOUR_FIELD, MESSAGE_FIELD)
-    reward_range = (0.0, 1.0)
-
-    def reset_rows(self, core: RowsCore, rows: np.ndarray) -> None:
-        ends = core.mask & ~core.inner & rows[:, None]
-        core.colours[ends] = core.goal_colours[ends]
-
-    def apply(self, core: RowsCore, values: np.ndarray) -> None:
-        w = core.world
-        agents = core.agent_robots
-        w.motor_targets[agents] = 0.0
-        colours = values[:, 0].astype(np.int64)
-        core.colours[core.inner] = colours
-        w.led_top[agents] = LED_TABLE[colours]
-        w.comm_tx[agents] = values[:, 1].astype(np.int64)
-
-    def rewards(self, core: RowsCore, before: np.ndarray) -> np.ndarray:
-        return (core.inner & (core.colours == core.goal_colours)).astype(np.float64)
-
-    def solved(self, core: RowsCore) -> np.ndarray:
-        return ~np.any(core.inner & (core.colours != core.goal_colours), axis=1)
-
-    def goal_marker_x(self, core: RowsCore, row: int) -> np.ndarray:
-        # The robots do not move: mark each one's goal colour under the robot itself.
-        return core.positions()[row, : core.n[row], 0]
+COLOUR_FIELD = ActionField("colour", RED, BLUE, True, "(0 red, 1 blue)", none=NO_COLOUR)
 
 
 # ---------------------------------------------------------------------------------------- controllers
@@ -84,26 +49,112 @@ def counting_protocol(behind: np.ndarray, front: np.ndarray, n_robots: int) -> t
     return colours, messages
 
 
-class OmniscientColour:
-    """The expert of task "colour": every robot shows its goal colour from the first step. Message 0."""
-
-    def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = row_env(env)
-        s = base.state_dict()
-        inner = base.inner
-        return base.make_actions(colour=s["goal_colours"][inner], message=np.zeros(len(inner), dtype=np.int64))
+def _omniscient(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    colour = np.asarray(inputs["goal_colour"], dtype=np.int64)
+    return {"colour": colour, "message": np.zeros(len(colour), dtype=np.int64)}
 
 
-class ManualColour:
-    """The counting protocol of task "colour", from the received messages and N only.
+def _counting(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    messages = inputs["messages"]
+    colour, message = counting_protocol(messages[:, 0], messages[:, 1], np.asarray(inputs["n_robots"], dtype=np.int64))
+    return {"colour": colour, "message": message}
 
-    The env's ends must broadcast 1 (``end_message=1``), distinct from "not informed" (0).
+
+# ---------------------------------------------------------------------------------------- the task
+class Colour(Task):
+    """N Thymio II robots in a row that do not move; each inner robot must show its goal colour,
+    which it can only find out by exchanging messages with its neighbours.
+
+    ## Agents
+    ``thymio_1`` ... ``thymio_{N-2}``, the inner robots by their index in the row.
+
+    ## Action space (per agent)
+    ``Dict``:
+
+    | key       | space            | meaning                                          |
+    |-----------|------------------|--------------------------------------------------|
+    | `colour`  | `Discrete(2)`    | top LED: 0 red, 1 blue                           |
+    | `message` | `Discrete(2048)` | payload broadcast in this step, received after it |
+
+    With ``flat_action=True``: ``Box([0, 0], [1, 2047], (2,), float32)`` = (colour, message), both
+    rounded to the nearest integer (blue iff the first value is > 0.5).
+
+    ## Observation space (per agent)
+    As in task "distribute": ``prox_values`` (7,) 0 ... 4505, ``prox_comm`` (7,) 0 ... 4600 and
+    ``messages`` (2,) the raw payloads 0 ... 2047 from behind and from the front (0 if none), all
+    float32; ``flat_observation=True`` gives one ``Box(16,)`` in this order. The robots do not move,
+    so the sensing only changes by its noise; the messages are what matters.
+
+    ## Rewards
+    +1 per agent and step if its colour is its goal colour after the step, else 0 (range 0 ... 1).
+
+    ## Starting state
+    The row of task "distribute". Goal colours: the first ceil(N/2) robots are blue
+    (1), the rest red (0); the middle robot of an odd row is blue. The inner robots show no colour
+    (-1) until their first action; the ends show their goal colours throughout.
+
+    ## Episode end
+    Truncation after `max_cycles` steps (default 40). By default the episode does not end when
+    every inner robot shows its goal colour: a row must stay right, not be right once, and random
+    colours are all right by luck (at N = 7, 1 row in 32 at the first step), which would end an
+    RL episode and cut off its rewards. ``terminate_when_solved=True`` ends it there.
+
+    ## End robots
+    They never move and broadcast `end_message` every step. The hand-written counting protocol
+    (controller ``"manual"``) needs ``end_message=1``; the learned controllers used 0.
+
+    ## Infos (per agent)
+    ``index``, ``position``, ``goal``, ``distance_to_goal`` (cm), ``goal_colour``, ``colour``
+    (current, -1 before the first step), ``messages_raw`` (behind, front payloads).
+
+    ## Controllers
+    ``"omniscient"`` (shows the goal colour from the first step, message 0) and ``"manual"`` (the
+    counting protocol, `counting_protocol`, from the received messages and N).
+
+    ## Arguments
+    Those of `EnvConfig`.
+
+    ## Version history
+    * v2: ``terminate_when_solved`` defaults to False (it was True), for the reasons under
+      "Episode end"; pass True for v1's episodes. ``thymio/colour-v1`` is an error that says so.
+    * v1: one task core for this env and the batched `make_vec_env`. The row of an episode comes
+      from (seed, run), so a seed gives other rows and noise than in v0. New ``clip_actions``. A
+      string, a bool, or an array of more than one number is no longer taken as a number in an action.
+    * v0: first version, on the Enki-faithful pymunk simulator.
     """
 
-    def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = row_env(env)
-        if base.end_message != 1:
-            raise ValueError(f"ManualColour needs an env with end_message=1 (the ends start the count), got {base.end_message}")
-        messages = base.observation_arrays(observations)["messages"]
-        colours, sent = counting_protocol(messages[:, 0], messages[:, 1], base.n_robots)
-        return base.make_actions(colour=colours, message=sent)
+    name = "colour"
+    version = 2
+    action_fields = (COLOUR_FIELD, MESSAGE_FIELD)
+    observation_fields = ROW_OBSERVATION
+    controllers: Mapping[str, Controller] = {
+        "omniscient": Controller(_omniscient, ("goal_colour",), doc="the goal colour from the first step"),
+        "manual": Controller(_counting, ("messages", "n_robots"), end_message=1, doc="the counting protocol"),
+    }
+    reward_range = (0.0, 1.0)
+    terminate_when_solved = False
+
+    def reset_rows(self, core: RowsCore, rows: np.ndarray) -> None:
+        ends = core.mask & ~core.inner & rows[:, None]
+        core.colours[ends] = core.goal_colours[ends]
+
+    def apply(self, core: RowsCore, values: np.ndarray) -> None:
+        w = core.world
+        agents = core.agent_robots
+        w.motor_targets[agents] = 0.0
+        colours = values[:, 0].astype(np.int64)
+        core.colours[core.inner] = colours
+        w.led_top[agents] = LED_TABLE[colours]
+        w.comm_tx[agents] = values[:, 1].astype(np.int64)
+
+    def rewards(self, core: RowsCore, before: np.ndarray) -> np.ndarray:
+        return (core.inner & (core.colours == core.goal_colours)).astype(np.float64)
+
+    def solved(self, core: RowsCore) -> np.ndarray:
+        return ~np.any(core.inner & (core.colours != core.goal_colours), axis=1)
+
+    def goal_marker_x(self, core: RowsCore, row: int) -> np.ndarray:
+        # The robots do not move: mark each one's goal colour under the robot itself.
+        return core.positions()[row, : core.n[row], 0]
+
+

@@ -7,8 +7,8 @@ real ones and `inner` the agents. Agent slot j (0 ... M-3) is the robot with row
 
 The core does what both front ends need and nothing about their formats: draw the rows, reset any
 subset of them, apply actions, step, sense, and keep per row and robot the observations, per-agent
-rewards, solved / terminated / truncated and the global state. A task (`TaskRules`, in
-tasks/distribute.py and tasks/colour.py) says what an action does, the rewards and the success test.
+rewards, solved / terminated / truncated and the global state. A task (`Task`, in
+tasks/task.py; one module per task) says what an action does, the rewards and the success test.
 
 One environment step is one simulator step of 0.1 s: the actions set before the step move the
 robots and are broadcast during it, and the observation after it pairs the sensing of the new
@@ -23,16 +23,14 @@ on the batch it is stepped in (with noise off it does not).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
-
-import gymnasium
 import numpy as np
 
 from ..sim import World
-from ..sim.robot import MAX_PAYLOAD
-from .arguments import check_choice, check_int
-from .rows import DT, LED_TABLE, NO_COLOUR, ROW_STRIDE_Y_CM, RowSpec, goal_colours, goal_positions
+from ..sim.robot import COMM_MAX, MAX_PAYLOAD, N_SENSORS, PROX_MAX
+from .arguments import check_int
+from .config import EnvConfig
+from .rows import DT, LED_TABLE, MESSAGE_SCALE, NO_COLOUR, ROW_STRIDE_Y_CM, goal_colours, goal_positions
+from .task import ActionField, ObservationField, Task
 
 #: Named per-robot arrays of the global state, with their widths and bounds, in the order of `state()`.
 STATE_FIELDS: tuple[tuple[str, int, float, float], ...] = (
@@ -47,118 +45,42 @@ STATE_FIELDS: tuple[tuple[str, int, float, float], ...] = (
 STATE_WIDTH = sum(w for _, w, _, _ in STATE_FIELDS)
 
 
-@dataclass(frozen=True)
-class ActionField:
-    """One component of an action: a continuous value in [low, high] or an integer 0 ... high."""
-
-    name: str
-    low: float
-    high: float
-    discrete: bool
-    unit: str = ""
-
-    def space(self) -> gymnasium.Space:
-        """The field's own gymnasium space (Box (1,) or Discrete)."""
-        if self.discrete:
-            return gymnasium.spaces.Discrete(int(self.high) + 1)
-        return gymnasium.spaces.Box(self.low, self.high, (1,), np.float32)
-
-    def describe(self) -> str:
-        kind = "an int" if self.discrete else "a finite number"
-        return f"{kind} in {np.float32(self.low):g} ... {np.float32(self.high):g} {self.unit}".rstrip()
-
-
+#: The message every agent of a row task broadcasts in a step.
 MESSAGE_FIELD = ActionField("message", 0, MAX_PAYLOAD, True, "payload")
-
-
-def row_env(env: Any) -> Any:
-    """The row task under `env`'s wrappers: what the PettingZoo-style controllers act on (anything
-    with the PettingZoo view's `state_dict`, `make_actions`, `observation_arrays` and `inner`)."""
-    base = getattr(env, "unwrapped", env)
-    if not all(hasattr(base, a) for a in ("state_dict", "make_actions", "observation_arrays", "inner")):
-        raise ValueError(f"env must be a thymio_swarm_env task (or a wrapper of one), got {type(base).__name__}")
-    return base
-
-
-class TaskRules:
-    """What a task adds to the row: its action fields, what an action does, rewards and success.
-
-    Subclasses set `name`, `ACTION_FIELDS` and `reward_range` and implement `apply`, `rewards` and
-    `solved`; `reset_rows` may set per-task state of the rows being reset.
-    """
-
-    name: ClassVar[str] = ""
-    ACTION_FIELDS: ClassVar[tuple[ActionField, ...]] = ()
-    #: Bounds of one agent's reward in one step.
-    reward_range: tuple[float, float] = (-np.inf, np.inf)
-
-    def reset_rows(self, core: RowsCore, rows: np.ndarray) -> None:
-        """Per-task state of `rows` (B,) bool at reset, before the first sensing."""
-
-    def apply(self, core: RowsCore, values: np.ndarray) -> None:
-        """Set the world's inputs from the agents' actions: `values` (K, fields) for the robots
-        `core.agent_robots` (K,), in `ACTION_FIELDS` order."""
-        raise NotImplementedError
-
-    def rewards(self, core: RowsCore, before: np.ndarray) -> np.ndarray:
-        """Per-robot rewards (B, M) of the step just taken (0 where not an agent); `before` holds
-        the distances to the goals (B, M) before it."""
-        raise NotImplementedError
-
-    def solved(self, core: RowsCore) -> np.ndarray:
-        """(B,) bool: the row's task is done now."""
-        raise NotImplementedError
-
-    def goal_marker_x(self, core: RowsCore, row: int) -> np.ndarray:
-        """Where rendering marks each robot's goal (in its goal colour): at the goal position."""
-        return core.goals[row, : core.n[row]]
+#: What an agent of a row task observes: its proximity readings, the communication intensities
+#: at its sensors and the raw payloads received from behind and from the front (0 if none).
+ROW_OBSERVATION = (
+    ObservationField("prox_values", N_SENSORS, 0, PROX_MAX, "prox_values"),
+    ObservationField("prox_comm", N_SENSORS, 0, COMM_MAX, "prox_comm"),
+    ObservationField("messages", 2, 0, MAX_PAYLOAD, "messages"),
+)
 
 
 class RowsCore:
     """B rows of Thymio II robots in one world: reset, act, step, observe, reward, end, state.
 
     Args:
-        rules: the task.
-        rows: how initial rows are drawn.
-        num_rows: B.
+        task: the task (its rules).
+        config: the episodes' settings; its `terminate_when_solved` None takes the task's default.
+        num_envs: B, the rows stepped together.
         seed: the seed of the rows and the noise (None: drawn from the operating system).
-        first_run: run of row 0's first reset.
-        max_cycles: steps after which an episode is truncated.
-        sensor_noise, motor_noise: the simulator's noise.
-        end_message: payload (0 ... 2047) the two end robots broadcast every step.
-        terminate_when_solved: end a row's episode as soon as its task is solved.
-        initial_message: what the agents broadcast before the first observation: "zero", or
-            "random" payloads int(U(0, 1) * 1024), as the communication network starts.
     """
 
-    def __init__(
-        self,
-        rules: TaskRules,
-        rows: RowSpec,
-        num_rows: int = 1,
-        *,
-        seed: int | None = None,
-        first_run: int = 0,
-        max_cycles: int = 40,
-        sensor_noise: bool = True,
-        motor_noise: bool = True,
-        end_message: int = 0,
-        terminate_when_solved: bool = True,
-        initial_message: Literal["zero", "random"] = "zero",
-    ) -> None:
-        self.rules = rules
-        self.rows = rows
-        self.num_rows = check_int("num_envs", num_rows, 1)
-        self.first_run = check_int("first_run", first_run, 0)
-        self.max_cycles = check_int("max_cycles", max_cycles, 1)
-        self.end_message = check_int("end_message", end_message, 0, MAX_PAYLOAD)
-        self.initial_message = check_choice("initial_message", initial_message, ("zero", "random"))
-        self.sensor_noise = bool(sensor_noise)
-        self.motor_noise = bool(motor_noise)
-        self.terminate_when_solved = bool(terminate_when_solved)
+    def __init__(self, task: Task, config: EnvConfig, num_envs: int = 1, *, seed: int | None = None) -> None:
+        self.task = task
+        self.config = config = config.for_task(task.terminate_when_solved)
+        self.rows = rows = config.rows
+        self.num_envs = check_int("num_envs", num_envs, 1)
+        self.first_run = config.first_run
+        self.max_cycles = config.max_cycles
+        self.end_message = config.end_message
+        self.initial_message = config.initial_message
+        self.sensor_noise = config.sensor_noise
+        self.motor_noise = config.motor_noise
+        self.terminate_when_solved = config.terminate_when_solved
         self.n_max = rows.n_max
         self.n_agents = self.n_max - 2
-        b, m = self.num_rows, self.n_max
+        b, m = self.num_envs, self.n_max
         self._slots = np.arange(m)
         self.seed(seed)
         self.world: World | None = None
@@ -172,8 +94,8 @@ class RowsCore:
         self.colours = np.full((b, m), NO_COLOUR, dtype=np.int64)
         self.distances = np.zeros((b, m))
         self.rewards = np.zeros((b, m))
-        self.prox_values = np.zeros((b, m, 7))
-        self.prox_comm = np.zeros((b, m, 7))
+        self.prox_values = np.zeros((b, m, N_SENSORS))
+        self.prox_comm = np.zeros((b, m, N_SENSORS))
         self.messages = np.zeros((b, m, 2), dtype=np.int64)
         self.solved = np.zeros(b, dtype=bool)
         self.terminated = np.zeros(b, dtype=bool)
@@ -187,7 +109,7 @@ class RowsCore:
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
         self.seed_value = check_int("seed", seed, 0)
-        self.resets = np.zeros(self.num_rows, dtype=np.int64)
+        self.resets = np.zeros(self.num_envs, dtype=np.int64)
 
     @property
     def agent_mask(self) -> np.ndarray:
@@ -234,14 +156,16 @@ class RowsCore:
 
     # ------------------------------------------------------------------ reset
     def reset(self, rows: np.ndarray | None = None, given: dict[int, np.ndarray] | None = None) -> None:
-        """Start new episodes in `rows` (B,) bool (all when None).
+        """Start new episodes in `rows` (B,) bool (all when None). The first reset starts every row,
+        whatever `rows` says: there is no episode yet to keep going.
 
         Args:
             given: explicit initial x (N,) of some rows, by row index, instead of the drawn ones
                 (the run counter still advances).
         """
-        b = self.num_rows
-        rows = np.ones(b, dtype=bool) if rows is None else np.asarray(rows, dtype=bool).reshape(b)
+        b = self.num_envs
+        first = self.world is None
+        rows = np.ones(b, dtype=bool) if rows is None or first else np.asarray(rows, dtype=bool).reshape(b)
         if not rows.any():
             return
         which = np.flatnonzero(rows)
@@ -252,7 +176,7 @@ class RowsCore:
         new_n = self.n.copy()
         new_n[which] = [len(xs[int(r)]) for r in which]
         self.run_id[which] = runs
-        full = bool(rows.all()) or self.world is None
+        full = bool(rows.all())
         move = not full and np.array_equal(new_n, self.n)
         if full:
             seed = np.random.SeedSequence([self.seed_value, int(runs[0]), b]).generate_state(1)[0]
@@ -291,7 +215,7 @@ class RowsCore:
         """A new world for rows of new sizes: the other rows keep their poses and broadcasts, and the
         noise generator goes on."""
         old, old_flat, old_mask = self.world, self.flat, self.mask
-        keep = np.ones(self.num_rows, dtype=bool)
+        keep = np.ones(self.num_envs, dtype=bool)
         keep[which] = False
         positions, angles = old.positions[old_flat].copy(), old.angles[old_flat].copy()
         tx, led = old.comm_tx[old_flat].copy(), old.led_top[old_flat].copy()
@@ -299,8 +223,8 @@ class RowsCore:
         self._layout()
         world = World(seed=0, sensor_noise=self.sensor_noise, motor_noise=self.motor_noise)
         world.rng = old.rng
-        all_pos = np.zeros((self.num_rows, self.n_max, 2))
-        all_ang = np.zeros((self.num_rows, self.n_max))
+        all_pos = np.zeros((self.num_envs, self.n_max, 2))
+        all_ang = np.zeros((self.num_envs, self.n_max))
         all_pos[keep] = positions[keep]
         all_ang[keep] = angles[keep]
         for r in which:
@@ -321,16 +245,16 @@ class RowsCore:
             self.goals[r, : len(x)] = goal_positions(x)
             self.goal_colours[r, : len(x)] = goal_colours(len(x))
         self.colours[which] = NO_COLOUR
-        self.rules.reset_rows(self, rows)
+        self.task.reset_rows(self, rows)
         # Every robot has broadcast once before the first observation: the ends end_message, the
         # agents 0 ("nothing to say") or random payloads, so that prox_comm is informative at once.
         reset_mask = self.mask & rows[:, None]
-        tx = np.zeros((self.num_rows, self.n_max), dtype=np.int64)
+        tx = np.zeros((self.num_envs, self.n_max), dtype=np.int64)
         tx[reset_mask & ~self.inner] = self.end_message
         if self.initial_message == "random":
             agents = reset_mask & self.inner
             rng = np.random.default_rng([self.seed_value, int(runs[0]), len(which), 1])
-            tx[agents] = (rng.uniform(0.0, 1.0, int(agents.sum())) * 1024).astype(np.int64)
+            tx[agents] = (rng.uniform(0.0, 1.0, int(agents.sum())) * MESSAGE_SCALE).astype(np.int64)
         w.comm_tx[self.flat[reset_mask]] = tx[reset_mask]
         w.led_top[self.flat[reset_mask]] = LED_TABLE[self.colours[reset_mask]]
 
@@ -341,7 +265,7 @@ class RowsCore:
         self.terminated[which] = False
         self.truncated[which] = False
         self._observe(rows)
-        self.solved[which] = self.rules.solved(self)[which]
+        self.solved[which] = self.task.solved(self)[which]
 
     # ------------------------------------------------------------------ acting and stepping
     def check_actions(self, values: np.ndarray, clip: bool) -> tuple[np.ndarray, tuple[int, int, int] | None]:
@@ -354,8 +278,8 @@ class RowsCore:
         present = self.agent_mask[..., None]
         if clip:
             # To the exact bounds (16.6, not float32's 16.6000004), as the motors clamp.
-            exact_low = np.array([f.low for f in self.rules.ACTION_FIELDS], dtype=float)
-            exact_high = np.array([f.high for f in self.rules.ACTION_FIELDS], dtype=float)
+            exact_low = np.array([f.low for f in self.task.action_fields], dtype=float)
+            exact_high = np.array([f.high for f in self.task.action_fields], dtype=float)
             values = np.where(np.isnan(values), values, np.clip(values, exact_low, exact_high))
         bad = present & (~np.isfinite(values) | (values < low) | (values > high))
         if bad.any():
@@ -369,7 +293,7 @@ class RowsCore:
     @property
     def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (fields,) of an action, as float32 spaces hold them."""
-        fields = self.rules.ACTION_FIELDS
+        fields = self.task.action_fields
         # As float32 spaces hold them, so that a sampled 16.6f passes.
         low = np.array([f.low for f in fields], dtype=np.float32).astype(float)
         high = np.array([f.high for f in fields], dtype=np.float32).astype(float)
@@ -377,17 +301,17 @@ class RowsCore:
 
     @property
     def _discrete(self) -> np.ndarray:
-        return np.array([f.discrete for f in self.rules.ACTION_FIELDS], dtype=bool)
+        return np.array([f.discrete for f in self.task.action_fields], dtype=bool)
 
     def step(self, values: np.ndarray) -> None:
         """Apply the agents' checked actions (B, M-2, fields), advance the world by 0.1 s, observe."""
-        self.rules.apply(self, values[self.agent_mask])
+        self.task.apply(self, values[self.agent_mask])
         before = self.distances
         self.world.step(DT)
         self.steps += 1
-        self._observe(np.ones(self.num_rows, dtype=bool))
-        self.rewards = self.rules.rewards(self, before)
-        self.solved = self.rules.solved(self)
+        self._observe(np.ones(self.num_envs, dtype=bool))
+        self.rewards = self.task.rewards(self, before)
+        self.solved = self.task.solved(self)
         self.terminated = self.solved & self.terminate_when_solved
         self.truncated = self.steps >= self.max_cycles
 
@@ -413,7 +337,7 @@ class RowsCore:
     def state(self) -> np.ndarray:
         """The global state (B, 8 M) float32: each field of `STATE_FIELDS` for robots 0 ... M-1,
         field-major, padded with 0 and ``present`` = 0 beyond N."""
-        b, m = self.num_rows, self.n_max
+        b, m = self.num_envs, self.n_max
         fields = {
             "positions": self.positions(),
             "angles": self.angles(),

@@ -1,11 +1,9 @@
 """Task "distribute": the inner robots spread out until the row is equally spaced.
 
-Its rules for the batched core (`DistributeRules`: actions, rewards, success) and, beside them, its
-controllers, as a VMAS scenario keeps its heuristic: the omniscient expert, which reads the state,
-and the hand-written proportional controller, which reads only each robot's own sensing. The env
-docs are in docs/distribute.md.
-
-Each controller has a vectorised function over arrays of robots, usable without any env:
+One file: the task's tables and rules (`Distribute`, whose docstring is the env's reference) and,
+beside them, its controllers, as a VMAS scenario keeps its heuristic: the omniscient expert, which
+reads the state, and the hand-written proportional controller, which reads only each robot's own
+sensing. Each is a vectorised function over arrays of robots, usable without any env:
 
 * `omniscient_distribute_speed(positions, angles, goals)`
 * `manual_distribute_speed(prox_values, prox_comm, sensing)`
@@ -14,16 +12,18 @@ Each controller has a vectorised function over arrays of robots, usable without 
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
 from ..sim import World
 from ..sim.robot import BACK_SENSORS, HULL_CM, MAX_WHEEL_SPEED_CM_S, SENSOR_POS_CM
 from .arguments import check_choice
-from .core import MESSAGE_FIELD, ActionField, RowsCore, TaskRules, row_env
+from .core import MESSAGE_FIELD, ROW_OBSERVATION, RowsCore
 from .rows import ROW_SPACING_CM
+from .task import ActionField, Controller, Task
 
 #: An inner robot closer than this to its goal has reached it (strictly).
 GOAL_TOLERANCE_CM = 0.1
@@ -34,37 +34,11 @@ MANUAL_GAIN = 5.0
 FRONT_SENSOR = 2
 FRONT_SENSORS = [0, 1, 2, 3, 4]
 Sensing = Literal["prox_values", "prox_comm", "all_sensors"]
+SENSINGS = ("all_sensors", "prox_values", "prox_comm")
+#: Free gaps of the simulated response tables: 0 ... 47 cm, the reach of the sensors and messages.
+RESPONSE_GAPS_CM = 48
 REWARDS = ("progress", "distance")
 SPEED_FIELD = ActionField("speed", -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S, False, "cm/s")
-
-
-class DistributeRules(TaskRules):
-    """Actions (speed cm/s, message), per-agent rewards and the success test of task "distribute".
-
-    Args:
-        reward: "progress", the decrease of the agent's distance to its goal in the step,
-            |x(t-1) - goal| - |x(t) - goal| cm, within ±1.66 · (1 + 0.027) cm a step (a pushed robot
-            can move farther); or "distance", -|x(t) - goal| cm, in (-(row length), 0].
-    """
-
-    name = "distribute"
-    ACTION_FIELDS = (SPEED_FIELD, MESSAGE_FIELD)
-
-    def __init__(self, reward: Literal["progress", "distance"] = "progress") -> None:
-        self.reward = check_choice("reward", reward, REWARDS)
-
-    def apply(self, core: RowsCore, values: np.ndarray) -> None:
-        w = core.world
-        # Both wheels get the same target: the robots stay on the x-axis.
-        w.motor_targets[core.agent_robots] = values[:, :1]
-        w.comm_tx[core.agent_robots] = values[:, 1].astype(np.int64)
-
-    def rewards(self, core: RowsCore, before: np.ndarray) -> np.ndarray:
-        gained = before - core.distances if self.reward == "progress" else -core.distances
-        return np.where(core.inner, gained, 0.0)
-
-    def solved(self, core: RowsCore) -> np.ndarray:
-        return ~np.any(core.inner & (core.distances >= GOAL_TOLERANCE_CM), axis=1)
 
 
 # ---------------------------------------------------------------------------------------- controllers
@@ -74,6 +48,7 @@ def omniscient_distribute_speed(positions: np.ndarray, angles: np.ndarray, goals
     Args:
         positions: (K, 2) cm; angles: (K,) rad; goals: (K,) goal x in cm (the goals lie on y = 0).
     """
+    positions, angles, goals = (np.asarray(a, dtype=np.float64) for a in (positions, angles, goals))
     heading = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
     to_goal = np.stack([goals, np.zeros_like(goals)], axis=-1) - positions
     signed = np.einsum("...i,...i->...", to_goal, heading)
@@ -145,7 +120,7 @@ def response_tables() -> ResponseTables:
     As the thesis did: three robots with equal free gaps g = 0 ... 47 cm, all broadcasting; the
     middle robot's front sensor sees the robot in front, its rear sensors the robot behind.
     """
-    gaps = np.arange(48, dtype=float)
+    gaps = np.arange(RESPONSE_GAPS_CM, dtype=float)
     rows = []
     for g in gaps:
         world = World(seed=0, sensor_noise=False, motor_noise=False)
@@ -198,12 +173,11 @@ def manual_distribute_speed(prox_values: np.ndarray, prox_comm: np.ndarray, sens
     senses nothing at all does not move.
 
     Args:
-        prox_values, prox_comm: (K, 7) readings.
+        prox_values, prox_comm: (K, N_SENSORS) readings.
         sensing: which readings to use: "prox_values", "prox_comm" or "all_sensors" (both, the
             communication intensities where the proximity sensors read 0).
     """
-    if sensing not in ("prox_values", "prox_comm", "all_sensors"):
-        raise ValueError(f"sensing must be 'prox_values', 'prox_comm' or 'all_sensors', got {sensing!r}")
+    check_choice("sensing", sensing, SENSINGS)
     t = response_tables()
     back = list(BACK_SENSORS)
     d_front = _estimate(prox_values[:, FRONT_SENSOR], prox_comm[:, FRONT_SENSOR], t.prox_front, t.comm_front, t.front_distance, sensing)
@@ -220,30 +194,121 @@ def manual_distribute_speed(prox_values: np.ndarray, prox_comm: np.ndarray, sens
     return np.where(nothing, 0.0, np.clip(MANUAL_GAIN * e, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S))
 
 
-class OmniscientDistribute:
-    """The expert of task "distribute": reads the true poses and goals from the state. Message 0."""
-
-    def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = row_env(env)
-        s = base.state_dict()
-        inner = base.inner
-        speed = omniscient_distribute_speed(s["positions"][inner], s["angles"][inner], s["goals"][inner])
-        return base.make_actions(speed=speed, message=np.zeros(len(inner), dtype=np.int64))
+def _omniscient(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    speed = omniscient_distribute_speed(inputs["position"], inputs["angle"], inputs["goal"])
+    return {"speed": speed, "message": np.zeros(len(speed), dtype=np.int64)}
 
 
-class ManualDistribute:
-    """The hand-written proportional controller of task "distribute", from each robot's own sensing
-    only. Message 0.
+def _manual(inputs: Mapping[str, np.ndarray], sensing: Sensing) -> dict[str, np.ndarray]:
+    speed = manual_distribute_speed(inputs["prox_values"], inputs["prox_comm"], sensing)
+    return {"speed": speed, "message": np.zeros(len(speed), dtype=np.int64)}
 
-    Args:
-        sensing: "prox_values", "prox_comm" or "all_sensors" (default).
+
+# ---------------------------------------------------------------------------------------- the task
+class Distribute(Task):
+    """N Thymio II robots in a row; the N-2 inner ones move forward or backward until all N are
+    equally spaced between the two passive ends.
+
+    ## Agents
+    ``thymio_1`` ... ``thymio_{N-2}``, the inner robots by their index in the row (index 0 stands at
+    x = 0). `possible_agents` covers the largest N of the `n_robots` range.
+
+    ## Action space (per agent)
+    ``Dict``:
+
+    | key       | space                                   | unit   | meaning                                      |
+    |-----------|-----------------------------------------|--------|----------------------------------------------|
+    | `speed`   | `Box(-16.6, 16.6, (1,), float32)`       | cm/s   | target of both wheels (the robot drives straight) |
+    | `message` | `Discrete(2048)`                        | payload| broadcast in this step, received after it     |
+
+    A speed outside ±16.6 (or NaN) is an error; with ``clip_actions=True`` it is clipped to ±16.6
+    (NaN stays an error). The simulator multiplies each wheel by 1 + U(-0.027, 0.027) (motor noise)
+    and clamps to ±16.6.
+    With ``flat_action=True``: ``Box([-16.6, 0], [16.6, 2047], (2,), float32)`` = (speed, message),
+    the message rounded to the nearest integer.
+
+    ## Observation space (per agent)
+    ``Dict`` (``flat_observation=True``: one ``Box(16,)`` in this order):
+
+    | key           | shape | dtype   | bounds      | meaning                                           |
+    |---------------|-------|---------|-------------|---------------------------------------------------|
+    | `prox_values` | (7,)  | float32 | 0 ... 4505  | proximity readings, 0 or >= 1000                  |
+    | `prox_comm`   | (7,)  | float32 | 0 ... 4600  | max communication intensity per sensor            |
+    | `messages`    | (2,)  | float32 | 0 ... 2047  | raw payloads received from behind and from the front, 0 if none |
+
+    The observation after a step pairs the sensing of the new configuration with the messages sent
+    during that step. At reset every robot has broadcast once (ends `end_message`,
+    inner robots 0).
+
+    ## Rewards
+    ``reward="progress"`` (default): the decrease of the agent's distance to its goal in this step,
+    |x(t-1) - goal| - |x(t) - goal| (cm); an episode's sum is the initial minus the final distance.
+    ``reward="distance"``: minus the distance to the goal after the step, -|x(t) - goal| (cm).
+
+    | reward       | range per agent and step                                                      |
+    |--------------|-------------------------------------------------------------------------------|
+    | `"progress"` | within ±1.66 cm when the robot drives freely (16.6 cm/s · 0.1 s); a robot pushed by a neighbour or stopped by an end can gain or lose more, up to the row's length |
+    | `"distance"` | -(row length) ... 0 cm                                                        |
+
+    ## Starting state
+    The row: N-1 free gaps drawn from U(0, 2 avg_gap) and rescaled to mean exactly
+    avg_gap, robot i+1 at x_i + 11.0 + gap_i, robot 0 at x = 0, all headings 0. Goals are equally
+    spaced between the ends, which start on theirs. ``reset(options={"positions": ...})`` or
+    ``{"gaps": ...}`` gives the row explicitly. Seeding: run r's row depends only on (seed, r);
+    ``reset(seed=s)`` draws run 0, the unseeded resets after it runs 1, 2, ...
+
+    ## Episode end
+    Termination (all agents at once) when every inner robot is within 0.1 cm of its goal
+    (``terminate_when_solved``, default True: with the "progress" reward nothing is left to gain,
+    with "distance" nothing to lose); truncation after `max_cycles` steps (default 40, i.e.
+    4 s; the thesis recorded at most 38). Agents leave `agents` when the episode ends.
+
+    ## End robots
+    They never move and broadcast `end_message`: they are fixed in the simulator, so an
+    inner robot that drives into an end is stopped by it as by a wall.
+
+    ## Infos (per agent)
+    ``index``, ``position`` (x, cm), ``goal`` (x, cm), ``distance_to_goal`` (cm), ``goal_colour``
+    (1 blue / 0 red), ``colour`` (always -1 here), ``messages_raw`` (behind, front payloads).
+
+    ## Controllers
+    ``"omniscient"`` (reads the poses and goals; `omniscient_distribute_speed`) and ``"manual"``
+    (reads its own sensing, option ``sensing``; `manual_distribute_speed`), message 0.
+
+    ## Arguments
+    Those of `EnvConfig`, and ``reward`` ("progress" or "distance").
+
+    ## Version history
+    * v1: one task core for this env and the batched `make_vec_env`. The row of an episode comes
+      from (seed, run): ``reset(seed=s)`` draws run 0 of s and the unseeded resets after it runs
+      1, 2, ..., so a seed gives other rows and noise than in v0, which drew both from one
+      generator. New ``clip_actions``. A string, a bool, or an array of more than one number is no
+      longer taken as a number in an action. ``thymio/distribute-v0`` is an error that says so.
+    * v0: first version, on the Enki-faithful pymunk simulator.
     """
 
-    def __init__(self, sensing: Sensing = "all_sensors") -> None:
-        self.sensing = check_choice("sensing", sensing, ("prox_values", "prox_comm", "all_sensors"))
+    name = "distribute"
+    version = 1
+    action_fields = (SPEED_FIELD, MESSAGE_FIELD)
+    observation_fields = ROW_OBSERVATION
+    controllers: Mapping[str, Controller] = {
+        "omniscient": Controller(_omniscient, ("position", "angle", "goal"), doc="the signed distance to the goal times 10"),
+        "manual": Controller(_manual, ("prox_values", "prox_comm"), {"sensing": SENSINGS}, doc="the proportional controller"),
+    }
+    terminate_when_solved = True
 
-    def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
-        base = row_env(env)
-        obs = base.observation_arrays(observations)
-        speed = manual_distribute_speed(obs["prox_values"], obs["prox_comm"], self.sensing)
-        return base.make_actions(speed=speed, message=np.zeros(len(speed), dtype=np.int64))
+    def __init__(self, reward: Literal["progress", "distance"] = "progress") -> None:
+        self.reward = check_choice("reward", reward, REWARDS)
+
+    def apply(self, core: RowsCore, values: np.ndarray) -> None:
+        w = core.world
+        # Both wheels get the same target: the robots stay on the x-axis.
+        w.motor_targets[core.agent_robots] = values[:, :1]
+        w.comm_tx[core.agent_robots] = values[:, 1].astype(np.int64)
+
+    def rewards(self, core: RowsCore, before: np.ndarray) -> np.ndarray:
+        gained = before - core.distances if self.reward == "progress" else -core.distances
+        return np.where(core.inner, gained, 0.0)
+
+    def solved(self, core: RowsCore) -> np.ndarray:
+        return ~np.any(core.inner & (core.distances >= GOAL_TOLERANCE_CM), axis=1)

@@ -34,6 +34,9 @@ LED_TABLE = np.array([LED_RGB[RED], LED_RGB[BLUE], LED_RGB[NO_COLOUR]])
 #: messages plus two hull radii, so they cannot see or hear each other.
 ROW_STRIDE_Y_CM = 200.0
 AGENT_PREFIX = "thymio"
+#: A network's message m in [0, 1) is the payload int(m * MESSAGE_SCALE) (0 ... 1023 of the 2048 a
+#: robot can send), and a payload p reads back as p / MESSAGE_SCALE.
+MESSAGE_SCALE = 1024
 
 
 def agent_name(index: int) -> str:
