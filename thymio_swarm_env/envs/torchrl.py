@@ -244,6 +244,16 @@ class ThymioVecEnv(EnvBase):
         # Seeding restarts the run counters: the same seed gives the same rows in the same order.
         self.core.seed(0 if seed is None else seed)
 
+    def reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        """torchrl's reset; a ``"_reset"`` mask (docs/vec_env.md) is checked first, and the first reset
+        starts every row whatever its mask says (there is no episode yet to keep)."""
+        if tensordict is not None:
+            self._reset_rows(tensordict)
+            if self.core.world is None:
+                # torchrl would return only the masked rows' outputs of a reset that started them all.
+                tensordict = tensordict.exclude("_reset", (GROUP, "_reset"))
+        return super().reset(tensordict, **kwargs)
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         # reset(seed=s), as in Gymnasium and PettingZoo: set_seed(s), then every row's first run of seed s.
         seed = kwargs.pop("seed", None)
