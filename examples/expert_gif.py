@@ -13,14 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from thymio_swarm_env import (
-    ColourEnv,
-    DistributeEnv,
-    ManualColour,
-    ManualDistribute,
-    OmniscientColour,
-    OmniscientDistribute,
-)
+from thymio_swarm_env import TASKS, ControllerPolicy, ThymioRowEnv
 from thymio_swarm_env.rendering import plot_trajectories, write_animation
 from thymio_swarm_env.rollout import run_episode
 
@@ -36,13 +29,13 @@ def parse_args() -> argparse.Namespace:
 
 def main() -> None:
     args = parse_args()
-    tasks = {
-        # The counting protocol needs ends that send 1 (docs/controllers.md#counting-protocol); the omniscient one ignores messages.
-        "distribute": (DistributeEnv, {}, {"omniscient": OmniscientDistribute(), "manual": ManualDistribute()}),
-        "colour": (ColourEnv, {"end_message": 1}, {"omniscient": OmniscientColour(), "manual": ManualColour()}),
-    }
-    for task, (cls, kwargs, controllers) in tasks.items():
-        env = cls(n_robots=args.n_robots, avg_gap=args.avg_gap, render_mode="rgb_array", render_rays=True, **kwargs)
+    for task in ("distribute", "colour"):
+        # Each task's controllers come from its table; the counting protocol needs ends that send
+        # 1 (docs/controllers.md#counting-protocol), and the omniscient one ignores messages.
+        controllers = {name: ControllerPolicy(task, name) for name in TASKS[task].controllers}
+        end_message = max(c.controller.end_message or 0 for c in controllers.values())
+        env = ThymioRowEnv(task, n_robots=args.n_robots, avg_gap=args.avg_gap, end_message=end_message,
+                           terminate_when_solved=True, render_mode="rgb_array", render_rays=True)  # fmt: skip
         # Draw one row and give it to every controller, so that they are compared on the same start.
         env.reset(seed=args.seed)
         row = {"positions": env.state_dict()["positions"][:, 0].tolist()}

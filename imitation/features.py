@@ -6,16 +6,17 @@ import torch
 from tensordict import TensorDict
 
 from thymio_swarm_env.sim.robot import BACK_SENSORS
+from thymio_swarm_env.tasks import rows
 
 INPUTS = ("prox_values", "prox_comm", "all_sensors")
 #: Networks read sensor values divided by this (docs/tasks.md#what-a-robot-observes).
 SENSOR_SCALE = 1000.0
 #: Networks read a payload p as p / MESSAGE_SCALE (docs/networks.md#deployment).
-MESSAGE_SCALE = 1024.0
+MESSAGE_SCALE = float(rows.MESSAGE_SCALE)
 
 
 def sensing(td: TensorDict, input_name: str) -> torch.Tensor:
-    """The network input `input_name` (docs/networks.md#distributed-network), divided by 1000: (..., 7) or (..., 14) for all_sensors."""
+    """The network input `input_name` (docs/networks.md#distributed-network), divided by `SENSOR_SCALE`: (..., N_SENSORS), or (..., 2 N_SENSORS) for all_sensors."""
     if input_name == "prox_values":
         x = td["prox_values"]
     elif input_name == "prox_comm":
@@ -35,7 +36,7 @@ LINKS = ("chain", "sensed")
 def heard(prox_comm: torch.Tensor) -> torch.Tensor:
     """(..., 2) 1.0 where a robot received a message from behind / from the front at that step, else 0.
 
-    Read from its communication intensities (..., 7) as the world sorts the messages
+    Read from its communication intensities (..., N_SENSORS) as the world sorts the messages
     (docs/robot-model.md#communication): a message with intensity on a back sensor comes from
     behind, any other from the front. A free gap beyond the reach of communication, or the blind
     spot of a robot almost touching the one in front, leaves a side silent.

@@ -16,7 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from .sim.robot import HULL_CM
+from .sim.robot import HULL_CM, RAY_LENGTH_CM
 from .tasks.rows import BLUE, RED
 
 #: Fill of a robot whose LED is off, and the colours of the goal markers.
@@ -92,7 +92,7 @@ class RowRenderer:
             reach = distances[:, :, distances.shape[2] // 2]
             ends = points + reach[..., None] * np.stack([np.cos(axes), np.sin(axes)], axis=-1)
             for p, e, d in zip(points.reshape(-1, 2), ends.reshape(-1, 2), reach.reshape(-1)):
-                ax.plot([p[0], e[0]], [p[1], e[1]], color="tab:orange" if d < 48 else "0.8", linewidth=0.5)
+                ax.plot([p[0], e[0]], [p[1], e[1]], color="tab:orange" if d < RAY_LENGTH_CM else "0.8", linewidth=0.5)
         if show_messages:
             for (x, y), m in zip(positions, state["messages"]):
                 ax.text(x + 2.5, y + 7.5, str(int(m)), ha="center", va="bottom", fontsize=7)

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 
 from ..sim import World
-from ..sim.robot import BACK_SENSORS, HULL_CM, MAX_WHEEL_SPEED_CM_S, SENSOR_POS_CM
+from ..sim.robot import BACK_SENSORS, HULL_CM, MAX_WHEEL_SPEED_CM_S, N_SENSORS, RAY_LENGTH_CM, SENSOR_POS_CM
 from .arguments import check_choice
 from .core import MESSAGE_FIELD, ROW_OBSERVATION, RowsCore
 from .rows import ROW_SPACING_CM
@@ -32,11 +32,11 @@ OMNISCIENT_GAIN = 10.0
 #: Gain of the manual proportional controller.
 MANUAL_GAIN = 5.0
 FRONT_SENSOR = 2
-FRONT_SENSORS = [0, 1, 2, 3, 4]
+FRONT_SENSORS = [i for i in range(N_SENSORS) if i not in BACK_SENSORS]
 Sensing = Literal["prox_values", "prox_comm", "all_sensors"]
 SENSINGS = ("all_sensors", "prox_values", "prox_comm")
-#: Free gaps of the simulated response tables: 0 ... 47 cm, the reach of the sensors and messages.
-RESPONSE_GAPS_CM = 48
+#: The simulated response tables cover the free gaps 0 ... 47 cm, up to the sensors' reach (48 cm).
+RESPONSE_GAPS_CM = int(RAY_LENGTH_CM)
 REWARDS = ("progress", "distance")
 SPEED_FIELD = ActionField("speed", -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S, False, "cm/s")
 
@@ -79,7 +79,7 @@ class ResponseTables:
     (docs/distribute.md, Controllers), keyed by the distance from the sensor to the hull it sees.
 
     Attributes:
-        front_distance, back_distance: (48,) cm, for the front sensor and the rear sensors.
+        front_distance, back_distance: (RESPONSE_GAPS_CM,) cm, for the front sensor and the rear sensors.
         prox_front, prox_back: proximity readings of sensor 2 and the mean of sensors 5 and 6.
         comm_front, comm_back: communication intensities of the same sensors.
     """
