@@ -15,6 +15,7 @@ from scipy import stats
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
+from thymio_swarm_env.tasks import get_task
 from thymio_swarm_env.tasks.arguments import check_int
 from thymio_swarm_env.tasks.rows import RowSpec
 
@@ -57,13 +58,9 @@ def make_controller(
 ) -> Controller:
     """The controller `name` for `task`: an expert ("omniscient", "manual") or a trained `model`."""
     if name in ("omniscient", "manual"):
-        policy = {
-            ("omniscient", "distribute"): experts.omniscient_distribute,
-            ("omniscient", "colour"): experts.omniscient_colour,
-            ("manual", "distribute"): lambda: experts.manual_distribute(sensing),
-            ("manual", "colour"): experts.manual_colour,
-        }[(name, task)]()
-        return Controller(name, policy, "zero", end_payload(task, name))
+        # The task's controller table says which options a controller takes (`sensing`, say).
+        options = {"sensing": sensing} if "sensing" in get_task(task).controller(name).options else {}
+        return Controller(name, experts.expert_policy(task, name, **options), "zero", end_payload(task, name))
     if model is None:
         raise ValueError(
             f"controller must be one of {CONTROLLER_NAMES}; a learned controller ({name!r}) needs its model"

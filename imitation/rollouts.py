@@ -31,7 +31,7 @@ ACTION_KEYS = ("speed", "colour", "message", "p_blue")
 def make_env(
     task: Literal["distribute", "colour"],
     rows: RowSpec,
-    num_rows: int,
+    num_envs: int,
     seed: int,
     *,
     first_run: int = 0,
@@ -41,12 +41,12 @@ def make_env(
     terminate_when_solved: bool = False,
     **kwargs: Any,
 ) -> ThymioVecEnv:
-    """The vector env for demonstrations and evaluation: `num_rows` rows from run `first_run` on, with
+    """The vector env for demonstrations and evaluation: `num_envs` rows from run `first_run` on, with
     the privileged record, and actions clipped to their bounds (a network's speed can exceed
     ±16.6 cm/s; the robot's motors clip it anyway). `kwargs` go to `make_vec_env` (the noise, say)."""
     return make_vec_env(
         task,
-        num_rows,
+        num_envs,
         seed=seed,
         first_run=first_run,
         n_robots=rows.n_robots,

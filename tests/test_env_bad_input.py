@@ -152,3 +152,44 @@ def test_malformed_reset_options(options, match: str) -> None:
 def test_unknown_reset_option_warns() -> None:
     with pytest.warns(UserWarning, match=r"reset options \['position'\] are ignored"):
         DistributeEnv().reset(options={"position": [0, 20, 40, 60, 80]})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"sensor_noise": 1}, ValueError, "sensor_noise must be True or False, got 1"),
+        ({"flat_action": "yes"}, ValueError, "flat_action must be True or False"),
+        ({"terminate_when_solved": None, "clip_actions": 0}, ValueError, "clip_actions must be True or False, got 0"),
+        ({"initial_message": "ones"}, ValueError, "initial_message must be 'zero' or 'random', got 'ones'"),
+        ({"first_run": -1}, ValueError, r"first_run must be an int in 0 \.\.\. 4611686018427387904, got -1"),
+        ({"max_cycle": 10}, TypeError, r"unexpected keyword arguments \['max_cycle'\].*task 'distribute' takes \['reward'\]"),
+    ],
+)
+def test_the_one_config_checks_every_setting_for_both_views(kwargs: dict, error: type, match: str) -> None:
+    from thymio_swarm_env import EnvConfig, make_vec_env
+
+    with pytest.raises(error, match=match):
+        DistributeEnv(**kwargs)
+    with pytest.raises(error, match=match):
+        make_vec_env("distribute", 2, **kwargs)
+    if error is ValueError:
+        with pytest.raises(ValueError, match=match):
+            EnvConfig(**kwargs)
+
+
+def test_a_config_is_frozen_and_shared_and_options_are_the_tasks_own() -> None:
+    import dataclasses
+
+    from thymio_swarm_env import EnvConfig, RowSpec, make_vec_env
+
+    config = EnvConfig(rows=RowSpec(6, 13), max_cycles=7, end_message=1)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        config.max_cycles = 8  # type: ignore[misc]
+    pz, vec = ColourEnv(config), make_vec_env("colour", 3, config=config)
+    assert pz.core.config == vec.core.config == dataclasses.replace(config, terminate_when_solved=False)
+    assert DistributeEnv(config).core.config.terminate_when_solved is True
+    with pytest.raises(ValueError, match=r"give the settings \['max_cycles'\] in config or as keywords, not both"):
+        make_vec_env("colour", 3, config=config, max_cycles=9)
+    with pytest.raises(TypeError, match=r"task 'colour' takes no options"):
+        ColourEnv(reward="distance")
+    assert DistributeEnv(reward="distance").task.reward == "distance"

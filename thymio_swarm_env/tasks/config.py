@@ -92,7 +92,8 @@ def task_and_config(task: type[Task], config: EnvConfig | None, kwargs: Mapping[
         options = dict(kwargs)
     else:
         config, options = EnvConfig.from_kwargs(kwargs)
-    allowed = [p for p in inspect.signature(task.__init__).parameters if p != "self"]
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    allowed = [n for n, p in inspect.signature(task.__init__).parameters.items() if n != "self" and p.kind in named]
     unknown = sorted(set(options) - set(allowed))
     if unknown:
         raise TypeError(
