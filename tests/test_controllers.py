@@ -186,3 +186,33 @@ def test_controllers_compare_on_the_same_rows() -> None:
     manual = run_episode(env, ManualDistribute(), seed=0, options={"positions": row})
     np.testing.assert_array_equal(expert.positions[0], manual.positions[0])
     assert expert.inner_distances()[-1].max() <= 0.1
+
+
+@pytest.mark.parametrize(
+    ("task", "name", "kwargs", "exact"),
+    [
+        ("distribute", "manual", {}, True),
+        ("colour", "manual", {"end_message": 1}, True),
+        ("colour", "omniscient", {}, True),
+        # The vector policy reads the poses from the float32 "state", the PettingZoo one from the world.
+        ("distribute", "omniscient", {}, False),
+    ],
+)
+def test_one_controller_table_drives_the_pettingzoo_and_the_vector_env_alike(task: str, name: str, kwargs: dict, exact: bool) -> None:
+    from thymio_swarm_env import ControllerPolicy, ThymioRowEnv, VecControllerPolicy, make_vec_env
+
+    settings = {"n_robots": 7, "avg_gap": 13, "max_cycles": 12, "terminate_when_solved": False, **kwargs}
+    pz = ThymioRowEnv(task, **settings)
+    observations, _ = pz.reset(seed=3)
+    policy = ControllerPolicy(task, name)
+    states = [pz.state()]
+    while pz.agents:
+        observations, *_ = pz.step(policy(observations, pz))
+        states.append(pz.state())
+    vec = make_vec_env(task, 1, seed=3, **settings)
+    rollout = vec.rollout(12, VecControllerPolicy(vec, name), break_when_any_done=False)
+    vec_states = np.concatenate([rollout["state"][0, :1].numpy(), rollout["next", "state"][0].numpy()])
+    if exact:
+        np.testing.assert_array_equal(vec_states, np.stack(states))
+    else:
+        np.testing.assert_allclose(vec_states, np.stack(states), atol=1e-3)

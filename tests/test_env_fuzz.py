@@ -89,3 +89,24 @@ def test_vector_actions_either_step_or_raise_a_value_error(task: str, flat: bool
         env.step(td)
     except ValueError:
         np.testing.assert_array_equal(env.core.state(), before)
+
+
+@SETTINGS
+@given(data=st.data())
+def test_vector_reset_masks_either_reset_or_raise_a_value_error(data: st.DataObject) -> None:
+    env = make_vec_env("distribute", 3, seed=0, avg_gap=(5, 24))
+    td = env.reset()
+    key = data.draw(st.sampled_from(["_reset", ("thymio", "_reset")]))
+    lead = (3,) if key == "_reset" else (3, env.n_agents)
+    shape = data.draw(st.sampled_from([lead, (*lead, 1), (*lead, 2)]))
+    mask = data.draw(_array(st.just(shape)))
+    td[key] = torch.from_numpy(mask)
+    runs = env.core.run_id.copy()
+    try:
+        env.reset(td)
+    except ValueError:
+        np.testing.assert_array_equal(env.core.run_id, runs)
+    else:
+        assert mask.dtype == np.bool_
+        reset = mask.reshape(3, -1).any(-1)
+        assert (env.core.run_id != runs).tolist() == reset.tolist()

@@ -57,11 +57,11 @@ def test_the_documented_partial_reset_restarts_only_the_masked_rows() -> None:
 @pytest.mark.parametrize(
     ("key", "mask", "match"),
     [
-        ("_reset", torch.ones(3), r"'_reset' must be a bool tensor of shape \(3,\) or \(3, 1\), got dtype torch.float32"),
-        ("_reset", torch.ones(3, dtype=torch.int64), "got dtype torch.int64"),
+        ("_reset", torch.ones(3), r"'_reset' must be a bool tensor of shape \(3,\) or \(3, 1\), got dtype float32"),
+        ("_reset", torch.ones(3, dtype=torch.int64), "got dtype int64"),
         ("_reset", torch.ones(3, 2, dtype=torch.bool), r"got shape \(3, 2\)"),
         (("thymio", "_reset"), torch.ones(3, 3, 2, dtype=torch.bool), r"\('thymio', '_reset'\) must be a bool tensor of shape \(3, 3\) or \(3, 3, 1\), got shape \(3, 3, 2\)"),
-        (("thymio", "_reset"), torch.ones(3, 3, 1), "got dtype torch.float32"),
+        (("thymio", "_reset"), torch.ones(3, 3, 1), "got dtype float32"),
     ],
 )
 def test_a_reset_mask_of_the_wrong_dtype_or_shape_is_a_clear_error(key, mask: torch.Tensor, match: str) -> None:

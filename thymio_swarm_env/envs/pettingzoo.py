@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 
 from ..sim import World
 from ..tasks import get_task
-from ..tasks.arguments import check_bool, numeric
+from ..tasks.arguments import check_bool, check_number_list, numeric
 from ..tasks.config import EnvConfig, task_and_config
 from ..tasks.core import RowsCore
 from ..tasks.rows import ROW_SPACING_CM, agent_name, row_from_gaps
@@ -198,12 +198,12 @@ class ThymioRowEnv(ParallelEnv):
             raise ValueError("options must give either 'positions' or 'gaps', not both")
         low, high = self.n_robots_range
         if "gaps" in options:
-            gaps = self._option_array("gaps", options["gaps"], low - 1, high - 1)
+            gaps = check_number_list("options['gaps']", options["gaps"], low - 1, high - 1, "cm")
             if np.any(gaps < 0):
                 raise ValueError(f"options['gaps'] must be free gaps >= 0 cm, got {gaps.tolist()}")
             return row_from_gaps(gaps)
         if "positions" in options:
-            x = self._option_array("positions", options["positions"], low, high)
+            x = check_number_list("options['positions']", options["positions"], low, high, "cm")
             spacing = np.diff(x)
             # Touching hulls are allowed; a rounding error's worth of overlap too.
             if np.any(spacing < ROW_SPACING_CM - 1e-9):
@@ -214,19 +214,6 @@ class ThymioRowEnv(ParallelEnv):
                 )
             return x
         return None
-
-    @staticmethod
-    def _option_array(key: str, value: Any, low: int, high: int) -> np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"options[{key!r}] must be a sequence of numbers (cm), got {value!r}") from None
-        if arr.ndim != 1 or not low <= len(arr) <= high:
-            n = f"{low}" if low == high else f"{low} ... {high}"
-            raise ValueError(f"options[{key!r}] must be a flat sequence of {n} numbers (cm), got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"options[{key!r}] must be finite, got {arr.tolist()}")
-        return arr
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Apply every agent's action, advance the simulator by 0.1 s, and observe.

@@ -29,7 +29,7 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from ..rollout import Policy
 from ..sim.robot import N_SENSORS
 from ..tasks import get_task
-from ..tasks.arguments import check_action_array, check_bool
+from ..tasks.arguments import check_action_array, check_bool, check_mask
 from ..tasks.config import EnvConfig, task_and_config
 from ..tasks.core import RowsCore, split_state
 from ..tasks.rows import AGENT_PREFIX, agent_name
@@ -274,13 +274,12 @@ class ThymioVecEnv(EnvBase):
             mask = tensordict.get(key, None)
             if mask is None:
                 continue
-            wanted = " or ".join(str(s) for s in shapes)
-            if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool:
-                got = f"dtype {mask.dtype}" if isinstance(mask, torch.Tensor) else type(mask).__name__
-                raise ValueError(f"the reset mask {key!r} must be a bool tensor of shape {wanted}, got {got}")
-            if tuple(mask.shape) not in shapes:
-                raise ValueError(f"the reset mask {key!r} must be a bool tensor of shape {wanted}, got shape {tuple(mask.shape)}")
-            return mask.reshape(b, -1).any(-1).cpu().numpy()
+            if not isinstance(mask, torch.Tensor):
+                raise ValueError(f"the reset mask {key!r} must be a bool tensor, got a {type(mask).__name__}")  # noqa: TRY004
+            # As numpy in its own dtype (numpy has no bfloat16), for the check to name it.
+            mask = mask.detach().cpu()
+            checked = check_mask(f"the reset mask {key!r}", (mask.float() if mask.dtype == torch.bfloat16 else mask).numpy(), shapes)
+            return checked.reshape(b, -1).any(-1)
         return None
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:

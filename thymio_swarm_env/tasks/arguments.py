@@ -102,3 +102,27 @@ def check_action_array(name: str, value: np.ndarray, shape: tuple[int, ...], dis
             where = tuple(int(i) for i in np.argwhere(fractional)[0])
             raise ValueError(f"{name} must hold ints, got {float(out[where])!r} at index {where}")
     return out
+
+
+def check_number_list(name: str, value: Any, low: int, high: int, unit: str) -> np.ndarray:
+    """`value` as a flat float array of `low` ... `high` finite numbers."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of numbers ({unit}), got {value!r}") from None
+    if arr.ndim != 1 or not low <= len(arr) <= high:
+        n = f"{low}" if low == high else f"{low} ... {high}"
+        raise ValueError(f"{name} must be a flat sequence of {n} numbers ({unit}), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def check_mask(name: str, value: np.ndarray, shapes: Sequence[tuple[int, ...]]) -> np.ndarray:
+    """`value`, a bool array of one of `shapes`."""
+    wanted = " or ".join(str(tuple(s)) for s in shapes)
+    if value.dtype != np.bool_:
+        raise ValueError(f"{name} must be a bool tensor of shape {wanted}, got dtype {value.dtype}")
+    if tuple(value.shape) not in [tuple(s) for s in shapes]:
+        raise ValueError(f"{name} must be a bool tensor of shape {wanted}, got shape {tuple(value.shape)}")
+    return value
