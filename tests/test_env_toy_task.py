@@ -131,3 +131,15 @@ def test_it_renders() -> None:
     frames.append(env.render())
     assert all(f.dtype == np.uint8 and f.ndim == 3 for f in frames)
     assert not np.array_equal(frames[0], frames[1]), "the broadcast payloads are written above the robots"
+
+
+def test_registration_checks_the_tables() -> None:
+    class Typo(Count):
+        name = "typo"
+        controllers: Mapping[str, Controller] = {"relay": Controller(_relay, ("message",))}
+
+    with pytest.raises(ValueError, match=r"controller 'relay' of task 'typo' reads \['message'\], which are neither"):
+        thymio_swarm_env.register(Typo)
+    with pytest.raises(ValueError, match="a task named 'count' is registered already"):
+        thymio_swarm_env.register(type("Count", (Count,), {}))
+    assert "typo" not in thymio_swarm_env.TASKS

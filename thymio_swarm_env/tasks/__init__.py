@@ -17,10 +17,11 @@ TASKS: dict[str, type[Task]] = {}
 
 
 def register_task(task: type[Task]) -> type[Task]:
-    """Add `task` to `TASKS` (a name taken by another class is an error); returns it, to serve as a
-    class decorator. `thymio_swarm_env.register` also registers it with PettingZoo."""
+    """Add `task` to `TASKS`, after checking its tables (a name taken by another class is an error);
+    returns it, to serve as a class decorator. `thymio_swarm_env.register` also registers it with PettingZoo."""
     if not (isinstance(task, type) and issubclass(task, Task)) or not task.name:
         raise ValueError(f"task must be a subclass of Task with a name, got {task!r}")
+    task.check_tables()
     if TASKS.get(task.name, task) is not task:
         raise ValueError(f"a task named {task.name!r} is registered already ({TASKS[task.name].__qualname__})")
     TASKS[task.name] = task

@@ -165,12 +165,24 @@ class Task:
         return cls.controllers[name]
 
     @classmethod
-    def observation_width(cls) -> int:
-        """Length of the flat observation."""
-        return sum(f.width for f in cls.observation_fields)
-
-    @classmethod
     def split_observation(cls, flat: np.ndarray) -> dict[str, np.ndarray]:
         """The named fields of flat observations (..., width), in `observation_fields` order."""
         cuts = np.cumsum([f.width for f in cls.observation_fields])[:-1]
         return dict(zip((f.name for f in cls.observation_fields), np.split(flat, cuts, axis=-1)))
+
+    @classmethod
+    def check_tables(cls) -> None:
+        """ValueError unless the tables are consistent: unique field names, and controllers that read
+        only observation keys and `PRIVILEGED_KEYS`."""
+        for kind, fields in (("action", cls.action_fields), ("observation", cls.observation_fields)):
+            names = [f.name for f in fields]
+            if not names or len(set(names)) != len(names):
+                raise ValueError(f"task {cls.name!r} needs {kind} fields with distinct names, got {names}")
+        known = {f.name for f in cls.observation_fields} | set(PRIVILEGED_KEYS)
+        for name, controller in cls.controllers.items():
+            unknown = sorted(set(controller.reads) - known)
+            if unknown:
+                raise ValueError(
+                    f"controller {name!r} of task {cls.name!r} reads {unknown}, which are neither observation keys "
+                    f"nor privileged keys {list(PRIVILEGED_KEYS)}"
+                )
