@@ -1,2 +1,3 @@
-"""The front ends of the batched task core: the PettingZoo `ParallelEnv` (one row) and the torchrl
-vector env (many rows)."""
+"""The views of the batched task core, generic over the registered tasks: the PettingZoo
+`ParallelEnv` (one row, `pettingzoo`), the torchrl vector env (many rows, `torchrl`), and the
+tasks' PettingZoo ids (`registration`)."""
