@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from .sim.robot import HULL_CM, RAY_LENGTH_CM
-from .tasks.rows import BLUE, RED
+from .tasks.rows import BLUE, DT, RED, STEPS_PER_SECOND
 
 #: Fill of a robot whose LED is off, and the colours of the goal markers.
 HULL_OFF = "#d9d9d9"
@@ -43,7 +43,7 @@ class RowRenderer:
         fps: frames per second of the window's refresh in human mode.
     """
 
-    def __init__(self, human: bool = False, fps: float = 10) -> None:
+    def __init__(self, human: bool = False, fps: float = STEPS_PER_SECOND) -> None:
         self.human = human
         self.fps = fps
         if human:
@@ -126,7 +126,7 @@ class RowRenderer:
             self._plt.close(self.figure)
 
 
-def write_animation(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10) -> Path:
+def write_animation(frames: Sequence[np.ndarray], path: str | Path, fps: float = STEPS_PER_SECOND) -> Path:
     """Write RGB frames (H, W, 3) uint8 as an animated GIF, or as an MP4 when `path` ends in .mp4.
 
     MP4 needs the optional package ``imageio-ffmpeg``; GIF needs only Pillow.
@@ -151,7 +151,7 @@ def write_animation(frames: Sequence[np.ndarray], path: str | Path, fps: float =
 
 
 def plot_trajectories(
-    positions: np.ndarray, goals: np.ndarray, dt: float = 0.1, title: str = "", path: str | Path | None = None
+    positions: np.ndarray, goals: np.ndarray, dt: float = DT, title: str = "", path: str | Path | None = None
 ) -> Figure:
     """Plot the x of every robot over time, with the goals dashed; save it when `path` is given.
 

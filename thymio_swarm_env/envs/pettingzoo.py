@@ -22,7 +22,7 @@ from ..tasks import get_task
 from ..tasks.arguments import check_bool, check_number_list, numeric
 from ..tasks.config import EnvConfig, task_and_config
 from ..tasks.core import RowsCore
-from ..tasks.rows import ROW_SPACING_CM, agent_name, row_from_gaps
+from ..tasks.rows import ROW_SPACING_CM, STEPS_PER_SECOND, agent_name, row_from_gaps
 from ..tasks.task import Task
 
 
@@ -45,7 +45,7 @@ class ThymioRowEnv(ParallelEnv):
         render_messages: write each robot's transmitted payload above it.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 10, "is_parallelizable": True}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": STEPS_PER_SECOND, "is_parallelizable": True}
 
     def __init__(
         self,

@@ -125,7 +125,7 @@ def response_tables() -> ResponseTables:
     for g in gaps:
         world = World(seed=0, sensor_noise=False, motor_noise=False)
         x = np.array([0.0, ROW_SPACING_CM + g, 2 * (ROW_SPACING_CM + g)])
-        world.add_robots(np.column_stack([x, np.zeros(3)]), np.zeros(3))
+        world.add_robots(np.column_stack([x, np.zeros(len(x))]), np.zeros(len(x)))
         world.comm_enabled[:] = True
         world.sense()
         back = list(BACK_SENSORS)

@@ -23,6 +23,8 @@ from .arguments import gap_range, int_range
 
 #: Simulation step of one environment step (s).
 DT = 0.1
+#: Environment steps per second of simulated time: what real-time rendering plays.
+STEPS_PER_SECOND = round(1 / DT)
 #: Centre spacing of two robots whose hulls touch: 11.0 cm (the thesis's 10.9 overlapped them by 0.1).
 ROW_SPACING_CM = ROBOT_LENGTH_CM
 #: Colour codes: red 0, blue 1, and -1 for "no colour shown" (the LED off).
