@@ -31,7 +31,7 @@ from .collect import CollectError, collect
 from .dagger import SELECTIONS, DaggerConfig, dagger
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
-from .experiments.grid import check_seed, resolve
+from .experiments.grid import resolve
 from .experiments.ray_backend import RayBackendError, RayRunner, require_ray
 from .experiments.rl_baseline import split_names
 from .experiments.run import reproduce
@@ -39,8 +39,8 @@ from .experts import CONTROLLERS
 from .features import INPUTS, LINKS
 from .files import WRITE_ERRNOS, FolderLocked, write_atomic
 from .models import MODEL_KINDS
-from .training import PRESETS as TRAIN_PRESETS
-from .training import CheckpointError, TrainConfig, train
+from .seeds import check_seed
+from .training import CheckpointError, train
 
 DEFAULT_ROOT = Path("runs")
 
@@ -143,7 +143,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="the sensing the network reads (default all_sensors; the colour network reads messages)")  # fmt: skip
     p.add_argument(
         "--preset",
-        choices=tuple(TRAIN_PRESETS),
+        choices=tuple(RUN_PRESETS),
         default="thesis",
         help="hyper-parameters (default thesis, as in docs/networks.md#training-settings; thesis-bptt: the same over whole runs)",
     )
@@ -259,8 +259,8 @@ def _cmd_collect(args: argparse.Namespace) -> None:
 def _cmd_train(args: argparse.Namespace) -> None:
     dataset = load_dataset(args.dataset)
     input_name = args.input or ("messages" if args.model == "colour" else "all_sensors")
-    config = TrainConfig.preset(
-        args.preset, args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+    config = RUN_PRESETS[args.preset].training.config(
+        args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
         seed=args.seed, quantise=args.quantise, hidden=args.hidden, init=None if args.init is None else str(args.init),
         links=args.links, end_message=args.end_message, **({} if args.unroll is None else {"unroll": args.unroll or None}),
     )  # fmt: skip

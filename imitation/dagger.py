@@ -12,7 +12,7 @@ labels the states it visits with the expert's action there, adds them to the dat
         train on the demonstrations and rounds 1 ... k: afresh, with the same configuration and
         seed, or (`warm_start`) on from the model of round k - 1 for `round_epochs` epochs.
     return the model of round K, or (`select="best"`) the round whose model does best in closed
-    loop on validation rows: rows like the demonstrations', drawn from `validation_seed(seed)`.
+    loop on validation rows: rows like the demonstrations', drawn from `seeds.dagger_validation(seed)`.
 
 Ross, Gordon and Bagnell return the best of the rounds' policies on validation. Here too one
 network's closed-loop result moves from round to round by more than late rounds improve it
@@ -22,8 +22,8 @@ neither training nor any evaluation sees.
 The messages stay the network's own whoever drives the speed (or colour), and stay latent: the
 communicating networks are still unrolled over whole recorded runs and supervised on the expert's
 speed (or the goal colour) only, so a round adds whole learner rollouts as sequences with expert
-labels. A round's rows are drawn from the seed `round_seed(seed, k)`, away from the
-demonstrations' (0 ... 9999) and the evaluation rows (10000 ... 19999).
+labels. A round's rows are drawn from the seed `imitation.seeds.dagger_round(seed, k)` and the
+validation rows from `imitation.seeds.dagger_validation(seed)`, apart from every other purpose's.
 
 Outputs, under `out`::
 
@@ -65,26 +65,11 @@ from .experts import expert_policy
 from .files import removed_on_error, write_atomic, write_memmap
 from .models import deploy, load_model, needs_random_start
 from .rollouts import make_env, robot_view, rollout_records
+from .seeds import MAX_ROUNDS, check_seed, dagger_round, dagger_validation
 from .training import TrainConfig, TrainResult, train
 
-#: Seeds of the DAgger rounds start here: above the demonstrations' and the evaluation rows' seeds.
-ROUND_SEED_BASE = 20_000
-#: Rounds per seed in the round-seed rule (K must stay below it).
-MAX_ROUNDS = 100
 #: Stream of the expert/learner draws, apart from the simulator's use of the round seed.
 _MIX_STREAM = 1
-
-
-def round_seed(seed: int, k: int) -> int:
-    """The seed of the rows (and noise, and expert/learner draws) of DAgger round `k` of a run seeded `seed`."""
-    return ROUND_SEED_BASE + seed * MAX_ROUNDS + k
-
-
-def validation_seed(seed: int) -> int:
-    """The seed of the validation rows of a run seeded `seed`: `round_seed(seed, 0)`, which no
-    round collects from (rounds are k >= 1), so validation shares no row with any round, the
-    demonstrations (0 ... 9999) or the evaluation rows (10000 ... 19999)."""
-    return round_seed(seed, 0)
 
 
 #: What each task's validation scores (lower is better): `closed_loop_summary`'s final figure.
@@ -389,12 +374,15 @@ def dagger(
     model, or with `dagger_config.select == "best"` the best round's on the validation rows.
 
     Every round trains with `config` (weights, shuffling and initial messages seeded by
-    `config.seed`, which also seeds the rounds' rows through `round_seed`), afresh or, with
+    `config.seed`, which also seeds the rounds' rows through `seeds.dagger_round`), afresh or, with
     `dagger_config.warm_start`, from the previous round's model. A stopped run resumes:
     finished rounds' data are reused (checked against their manifest), training resumes from its
     checkpoint.
     """
     out_dir = Path(out_dir)
+    # The rounds' rows come from the seed plan, which has room for seeds 0 ... SEEDS - 1: checked
+    # before round 0 trains.
+    check_seed(config.seed)
     if demos.task != config.task:
         raise ValueError(
             f"the {config.model} network learns task {config.task!r}, but {demos.path} holds {demos.task!r} demonstrations"
@@ -412,7 +400,7 @@ def dagger(
     for k in range(1, dagger_config.rounds + 1):
         b = dagger_config.beta(k)
         ds = collect_round(result.model_path, demos, out_dir / f"round_{k}" / "dataset", k=k, beta_=b,
-                           seed=round_seed(config.seed, k), runs=dagger_config.runs, batch_rows=dagger_config.batch_rows)  # fmt: skip
+                           seed=dagger_round(config.seed, k), runs=dagger_config.runs, batch_rows=dagger_config.batch_rows)  # fmt: skip
         parts.append(ds)
         result = _train_round(AggregatedDataset(parts), dagger_config.round_config(config, result.model_path),
                               out_dir / f"round_{k}" / "model", progress)  # fmt: skip
@@ -433,7 +421,7 @@ def validate(model_path: str | Path, demos: Dataset, config: TrainConfig, dagger
     c = demos.config
     model = load_model(model_path, kind=config.model)
     td = closed_loop(make_controller(config.model, c.task, model=model), c.task, c.rows, dagger_config.validation_runs,
-                     validation_seed(config.seed), max_steps=c.max_steps, batch_rows=dagger_config.batch_rows)  # fmt: skip
+                     dagger_validation(config.seed), max_steps=c.max_steps, batch_rows=dagger_config.batch_rows)  # fmt: skip
     return float(closed_loop_summary(config.model, td, c.task)[VALIDATION_METRIC[c.task]])
 
 
@@ -444,7 +432,7 @@ def select(rounds: list[dict]) -> int:
 
 
 def _validation_record(demos: Dataset, config: TrainConfig, dagger_config: DaggerConfig) -> dict:
-    return {"seed": validation_seed(config.seed), "runs": dagger_config.validation_runs,
+    return {"seed": dagger_validation(config.seed), "runs": dagger_config.validation_runs,
             "rows": demos.config.to_json()["rows"], "steps": demos.config.max_steps,
             "metric": VALIDATION_METRIC[demos.config.task]}  # fmt: skip
 

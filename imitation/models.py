@@ -14,7 +14,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.nn import functional as F
 
-from thymio_swarm_env.sim.robot import MAX_PAYLOAD
+from thymio_swarm_env.sim.robot import MAX_PAYLOAD, N_SENSORS
 
 from .features import INPUTS, MESSAGE_SCALE, sensing
 from .files import torch_bytes, write_atomic
@@ -22,17 +22,19 @@ from .files import torch_bytes, write_atomic
 MODEL_KINDS = ("distributed", "communication", "colour")
 MODEL_FORMAT_VERSION = 1
 HIDDEN = 10
+#: The widest hidden layers a network may have.
+MAX_HIDDEN = 1024
 
 
 def check_hidden(hidden: int) -> int:
-    """`hidden` if it is a width of the hidden layers: an integer in 1 ... 1024."""
-    if isinstance(hidden, bool) or not isinstance(hidden, int) or not 1 <= hidden <= 1024:
-        raise ValueError(f"hidden must be an integer in 1 ... 1024 (the thesis's is {HIDDEN}), got {hidden!r}")
+    """`hidden` if it is a width of the hidden layers: an integer in 1 ... MAX_HIDDEN."""
+    if isinstance(hidden, bool) or not isinstance(hidden, int) or not 1 <= hidden <= MAX_HIDDEN:
+        raise ValueError(f"hidden must be an integer in 1 ... {MAX_HIDDEN} (the thesis's is {HIDDEN}), got {hidden!r}")
     return hidden
 
 
 def check_end_message(end_message: int) -> int:
-    """`end_message` if it is a payload the end robots can broadcast: an integer in 0 ... 2047."""
+    """`end_message` if it is a payload the end robots can broadcast: an integer in 0 ... MAX_PAYLOAD."""
     if isinstance(end_message, bool) or not isinstance(end_message, int) or not 0 <= end_message <= MAX_PAYLOAD:
         raise ValueError(f"end_message must be an integer payload in 0 ... {MAX_PAYLOAD} (the thesis's is 0), got {end_message!r}")
     return end_message
@@ -46,16 +48,16 @@ def _mlp(n_in: int, n_out: int, hidden: int = HIDDEN) -> nn.Sequential:
 
 
 def input_size(input_name: str) -> int:
-    """Number of sensing inputs: 7 for prox_values or prox_comm, 14 for all_sensors."""
+    """Number of sensing inputs: N_SENSORS for prox_values or prox_comm, twice as many for all_sensors."""
     if input_name not in INPUTS:
         raise ValueError(f"input must be one of {INPUTS}, got {input_name!r}")
-    return 14 if input_name == "all_sensors" else 7
+    return 2 * N_SENSORS if input_name == "all_sensors" else N_SENSORS
 
 
 class DistributedNet(nn.Module):
     """Per-robot speed from local sensing only (docs/networks.md#distributed-network): Linear(S,10)-Tanh-Linear(10,10)-Tanh-Linear(10,1).
 
-    `forward(x)` maps sensing (..., S), already divided by 1000, to the speed (...) in cm/s.
+    `forward(x)` maps sensing (..., S), already divided by SENSOR_SCALE, to the speed (...) in cm/s.
     """
 
     kind = "distributed"
@@ -340,7 +342,7 @@ def state_dict_mismatch(model: nn.Module, state: object) -> str | None:
 # ---------------------------------------------------------------------- deployment
 def quantise(message: torch.Tensor) -> torch.Tensor:
     """A message in [0, 1] as the payload the robot sends, int(m * 1024) (docs/networks.md#deployment)."""
-    return torch.clamp((message * MESSAGE_SCALE).to(torch.int64), 0, 2047)
+    return torch.clamp((message * MESSAGE_SCALE).to(torch.int64), 0, MAX_PAYLOAD)
 
 
 def quantise_straight_through(message: torch.Tensor) -> torch.Tensor:
@@ -349,7 +351,7 @@ def quantise_straight_through(message: torch.Tensor) -> torch.Tensor:
     # 0, which the clamp sends to 0 either way. Staying in float saves two casts per unrolled step,
     # and rounding a detached view keeps it out of the backward graph.
     sent = message.detach()
-    return message + (torch.floor(sent * MESSAGE_SCALE).clamp_(0, 2047) / MESSAGE_SCALE - sent)
+    return message + (torch.floor(sent * MESSAGE_SCALE).clamp_(0, MAX_PAYLOAD) / MESSAGE_SCALE - sent)
 
 
 class _Deployed(nn.Module):

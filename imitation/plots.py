@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tensordict import TensorDict
 
+from .features import MESSAGE_SCALE
 from .files import write_atomic
 
 
@@ -97,7 +98,7 @@ def trajectories(td: TensorDict, path: Path, *, run: int = 0, colour_by_message:
     x = td["position"][run, :, :, 0].numpy()
     mask = td["mask"][run, 0].numpy()
     goal = td["goal"][run, 0].numpy()
-    msg = td["message"][run].numpy() / 1024.0
+    msg = td["message"][run].numpy() / MESSAGE_SCALE
     fig, ax = plt.subplots(figsize=(6, 4))
     steps = np.arange(x.shape[0])
     columns: dict[str, np.ndarray] = {"step": steps}

@@ -21,7 +21,7 @@ import io
 import json
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import torch
@@ -45,52 +45,6 @@ from .models import (
     save_model,
     state_dict_mismatch,
 )
-
-#: Hyper-parameters per preset and network. "thesis" is docs/networks.md#training-settings exactly, with the thesis's
-#: 2-step windows. A 2-step window trains the first update from random messages and one update from
-#: the network's own, never the messages it settles into over an episode; deployed, those collapse to
-#: a code the training never saw, and the robots drift away from their goals (c1 ends 1 cm away,
-#: twelve times d1) or half the colours flip (v6). "thesis-bptt" is the thesis with the
-#: communicating networks unrolled over whole recorded runs (full back-propagation through time),
-#: which fixes the colour network; the distribute data still stop once solved, so some
-#: communication networks still drift after the goal. "fast" trains on whole-episode demonstrations
-#: (imitation.experiments.grid) and unrolls over whole runs, with batches of 10 at lr 0.003 for 60 or 20
-#: epochs and the messages quantised as on the robots. "quick" is a smoke run of the whole grid in a
-#: few minutes: fewer epochs, and 2-step windows with batches of 100 for the communication network.
-_THESIS = {
-    "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-    "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500},
-    "colour": {"lr": 0.001, "batch_size": 10, "epochs": 100},
-}
-PRESETS: dict[str, dict[str, dict]] = {
-    "thesis": _THESIS,
-    "thesis-bptt": {
-        "distributed": _THESIS["distributed"],
-        "communication": {**_THESIS["communication"], "unroll": None},
-        "colour": {**_THESIS["colour"], "unroll": None},
-    },
-    "fast": {
-        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
-    },
-    # `fast`'s settings, with a colour network of 32 hidden units, which its long-row curriculum
-    # needs, whose end robots send 2047, above any payload a network sends (0 ... 1023), so that a
-    # silent link no longer reads as an end; the `beyond` grid preset adds DAgger and long rows
-    # around them (docs/reproduction.md#the-beyond-preset).
-    "beyond": {
-        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
-        "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None, "hidden": 32,
-                   "end_message": MAX_PAYLOAD},
-    },
-    "quick": {
-        "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 15},
-        "communication": {"lr": 0.01, "batch_size": 100, "epochs": 40, "quantise": True},
-        "colour": {"lr": 0.003, "batch_size": 10, "epochs": 10, "quantise": True, "unroll": None},
-    },
-}
-
 
 #: The fields of `TrainConfig` that a record holds only where they differ from these defaults.
 OPTIONAL = {"hidden": HIDDEN, "init": None, "links": "chain", "end_message": 0}
@@ -168,24 +122,78 @@ class TrainConfig:
                 del values[name]
         return values
 
-    @classmethod
-    def preset(cls, preset: str, model: str, input: str, **overrides) -> TrainConfig:
-        """The configuration of `preset` ("thesis", "fast", "quick") for `model`, with overrides."""
-        if preset not in PRESETS:
-            raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
-        if model not in MODEL_KINDS:
-            raise ValueError(f"model must be one of {MODEL_KINDS}, got {model!r}")
-        # None means "the preset's value"; pass unroll=None explicitly in the preset for whole runs.
-        values = {
-            **PRESETS[preset][model],
-            **{k: v for k, v in overrides.items() if v is not None or k == "unroll"},
-        }
-        return cls(model=model, input=input, **values)
-
     @property
     def task(self) -> str:
         """The task whose demonstrations train this network."""
         return "colour" if self.model == "colour" else "distribute"
+
+
+@dataclass(frozen=True)
+class TrainingPreset:
+    """How one recipe trains each of the three networks: a `TrainConfig` per network, whose input
+    and seed the experiment sets (`config`). `name` is what results record of it."""
+
+    name: str
+    distributed: TrainConfig
+    communication: TrainConfig
+    colour: TrainConfig
+
+    def __post_init__(self) -> None:
+        for model in MODEL_KINDS:
+            config = getattr(self, model)
+            if not isinstance(config, TrainConfig) or config.model != model:
+                raise ValueError(f"{model} must be a TrainConfig of the {model} network, got {config!r}")
+
+    def config(self, model: str, input: str, **overrides: object) -> TrainConfig:
+        """The configuration of `model` reading `input`, with `overrides` (None: this preset's
+        value; pass unroll=None for whole runs)."""
+        if model not in MODEL_KINDS:
+            raise ValueError(f"model must be one of {MODEL_KINDS}, got {model!r}")
+        changes = {k: v for k, v in overrides.items() if v is not None or k == "unroll"}
+        return replace(getattr(self, model), input=input, **changes)
+
+
+def _recipe(name: str, distributed: dict, communication: dict, colour: dict) -> TrainingPreset:
+    return TrainingPreset(name, TrainConfig("distributed", **distributed), TrainConfig("communication", **communication),
+                          TrainConfig("colour", "messages", **colour))  # fmt: skip
+
+
+# The training presets (the grid's presets, imitation.experiments.grid.PRESETS, hold them).
+# A 2-step window trains the first update from random messages and one update from the network's
+# own, never the messages it settles into over an episode; deployed, those collapse to a code the
+# training never saw, and the robots drift away from their goals (c1 ends 1 cm away, twelve times
+# d1) or half the colours flip (v6).
+_THESIS = {
+    "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
+    "communication": {"lr": 0.001, "batch_size": 10, "epochs": 500},
+    "colour": {"lr": 0.001, "batch_size": 10, "epochs": 100},
+}
+_FAST = {
+    "distributed": {"lr": 0.01, "batch_size": 100, "epochs": 50},
+    "communication": {"lr": 0.003, "batch_size": 10, "epochs": 60, "quantise": True, "unroll": None},
+    "colour": {"lr": 0.003, "batch_size": 10, "epochs": 20, "quantise": True, "unroll": None},
+}
+#: docs/networks.md#training-settings exactly, with the thesis's 2-step windows.
+THESIS = _recipe("thesis", **_THESIS)
+#: The thesis with the communicating networks unrolled over whole recorded runs (full
+#: back-propagation through time), which fixes the colour network; the distribute data still stop
+#: once solved, so some communication networks still drift after the goal.
+THESIS_BPTT = _recipe("thesis-bptt", _THESIS["distributed"], {**_THESIS["communication"], "unroll": None},
+                      {**_THESIS["colour"], "unroll": None})  # fmt: skip
+#: Whole-run unrolls with batches of 10 at lr 0.003 for 60 or 20 epochs and the messages quantised
+#: as on the robots (the grid's `fast` trains it on whole-episode demonstrations).
+FAST = _recipe("fast", **_FAST)
+#: `FAST` with a colour network of 32 hidden units, which its long-row curriculum needs, whose end
+#: robots send MAX_PAYLOAD, above any payload a network sends (0 ... MESSAGE_SCALE - 1), so that a
+#: silent link no longer reads as an end; the grid's `beyond` adds DAgger and long rows around it
+#: (docs/reproduction.md#the-beyond-preset).
+BEYOND = _recipe("beyond", _FAST["distributed"], _FAST["communication"],
+                 {**_FAST["colour"], "hidden": 32, "end_message": MAX_PAYLOAD})  # fmt: skip
+#: A smoke run of the whole grid in a few minutes: fewer epochs, and 2-step windows with batches of
+#: 100 for the communication network.
+QUICK = _recipe("quick", {"lr": 0.01, "batch_size": 100, "epochs": 15},
+                {"lr": 0.01, "batch_size": 100, "epochs": 40, "quantise": True},
+                {"lr": 0.003, "batch_size": 10, "epochs": 10, "quantise": True, "unroll": None})  # fmt: skip
 
 
 @dataclass

@@ -9,14 +9,14 @@ import json
 import pytest
 import torch
 
-from imitation import training
 from imitation.collect import collect
-from imitation.dagger import validation_seed
+from imitation.dagger import DaggerConfig
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, dataset_config
 from imitation.experiments.run import finished, fit, reproduce
-from imitation.models import load_model, make_model, save_model
-from imitation.training import TrainConfig, train
+from imitation.models import MODEL_KINDS, load_model, make_model, save_model
+from imitation.seeds import dagger_validation
+from imitation.training import BEYOND, TrainConfig, TrainingPreset, train
 from thymio_swarm_env import __version__
 from thymio_swarm_env.tasks.rows import RowSpec
 
@@ -40,9 +40,12 @@ def test_existing_presets_record_what_they_recorded_so_their_results_stay_finish
     (folder / "results.json").write_text(json.dumps(old))
     assert finished("d1", PRESETS["fast"], tmp_path, 0) == old
     # ...and one of another recipe is not.
-    changed = dataclasses.replace(PRESETS["fast"], dagger_rounds=1)
+    changed = dataclasses.replace(PRESETS["fast"], dagger=DaggerConfig(rounds=1, runs=500, validation_runs=200))
     assert finished("d1", changed, tmp_path, 0) is None
-    assert changed.record()["dagger_rounds"] == 1
+    assert {k: v for k, v in changed.record().items() if k.startswith("dagger")} == {"dagger_rounds": 1}
+    # A schedule setting those results never held is recorded too, and redoes them.
+    other = dataclasses.replace(changed, dagger=dataclasses.replace(changed.dagger, beta0=0.25))
+    assert other.record()["dagger_beta0"] == 0.25 and other.record()["dagger_rounds"] == 1
     # Nor one whose training preset has changed since: a v9 trained with the ends sending 0, when
     # `beyond`'s ends now send 2047.
     folder = tmp_path / "experiments" / "v9"
@@ -61,12 +64,13 @@ def test_existing_presets_record_what_they_recorded_so_their_results_stay_finish
 def test_beyond_resolves_for_every_network_and_records_its_settings():
     beyond = PRESETS["beyond"]
     for exp in EXPERIMENTS.values():
-        config = TrainConfig.preset(beyond.train, exp.model, exp.input)
+        config = beyond.train_config(exp, 0)
         assert config.unroll is None or exp.model == "distributed"
+        assert (config.model, config.input, config.seed) == (exp.model, exp.input, 0)
     record = beyond.record()
     assert record["dagger_rounds"] >= 1 and record["long_rows"]["n_robots"] == (5, 50) and record["long_init"]
     assert record["long_experiments"] == ("v9",)
-    assert TrainConfig.preset(beyond.train, "colour", "messages").hidden == 32
+    assert beyond.training.config("colour", "messages").hidden == 32
     assert record["scaling_steps"] == (40, 100, 200)
 
 
@@ -91,12 +95,11 @@ def test_experiments_named_for_more_rounds_redo_alone(tmp_path):
 
 @pytest.mark.parametrize(
     ("field", "value", "message"),
-    [("dagger_rounds", -1, "dagger_rounds must be an integer 0 ... 99"), ("long_steps", 1, "long_steps must be"),
+    [("dagger", 5, "dagger must be a DaggerConfig"), ("training", "fast", "training must be a TrainingPreset"),
+     ("rl", {"iterations": 3}, "rl must be a Budget"), ("long_steps", 1, "long_steps must be"),
      ("scaling_steps", (100, 40), "scaling_steps must be a non-empty increasing"),
      ("long_rows", (5, 50), "long_rows must be a RowSpec"), ("long_epochs", 0, "long_epochs must be an integer >= 1"),
      ("long_init", 1, "long_init must be True or False"),
-     ("dagger_warm_epochs", 0, "dagger_warm_epochs must be an integer >= 1 or None"),
-     ("dagger_select", "first", r"dagger_select must be one of \('last', 'best'\), got 'first'"),
      ("long_experiments", ("c1",), "long_experiments must be a tuple of scaling experiments"),
      ("dagger_rounds_for", (("v9", 8),), r"dagger_rounds_for must be a tuple of \(experiment of task 'distribute'"),
      ("dagger_rounds_for", (("c18", 100),), r"rounds 0 \.\.\. 99\) tuples, each experiment once, got \('c18', 100\)"),
@@ -105,19 +108,25 @@ def test_experiments_named_for_more_rounds_redo_alone(tmp_path):
      ("dagger_rounds_for", (("c18", True),), r"got \('c18', True\)")],
 )  # fmt: skip
 def test_bad_beyond_settings_name_the_field(field, value, message):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises((ValueError, TypeError), match=message):
         dataclasses.replace(PRESETS["beyond"], **{field: value})
 
 
-def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, monkeypatch):
+def test_rounds_for_named_experiments_need_a_schedule():
+    with pytest.raises(ValueError, match="dagger_rounds_for needs a DAgger schedule: dagger is None"):
+        dataclasses.replace(PRESETS["fast"], dagger_rounds_for=(("c18", 8),))
+
+
+def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path):
     # Our own preset, shrunk: 12 runs, 1 epoch, DAgger rounds of 3 runs (three rounds for c18, the
     # others five), long rows of 11 - 12 robots for c18 (DAgger and a long-row network in one
     # experiment).
-    tiny = dataclasses.replace(PRESETS["beyond"], runs=12, eval_runs=4, scaling_ns=(5, 12), scaling_runs=2,
-                               dagger_runs=3, dagger_rounds_for=(("c18", 3),), long_rows=RowSpec((11, 12), (5, 24)), long_epochs=2, long_experiments=("c18",),
-                               scaling_steps=(40, 45), response_samples=2)  # fmt: skip
-    small = {k: {**v, "epochs": 1} for k, v in training.PRESETS["beyond"].items()}
-    monkeypatch.setitem(training.PRESETS, "beyond", small)
+    beyond = PRESETS["beyond"]
+    small = TrainingPreset("beyond", *(dataclasses.replace(getattr(BEYOND, m), epochs=1) for m in MODEL_KINDS))
+    tiny = dataclasses.replace(beyond, runs=12, eval_runs=4, scaling_ns=(5, 12), scaling_runs=2, training=small,
+                               dagger=dataclasses.replace(beyond.dagger, runs=3, validation_runs=4),
+                               dagger_rounds_for=(("c18", 3),), long_rows=RowSpec((11, 12), (5, 24)), long_epochs=2,
+                               long_experiments=("c18",), scaling_steps=(40, 45), response_samples=2)  # fmt: skip
     root = tmp_path / "beyond"
     reproduce(["c18"], tiny, root, jobs=1, progress=False)
     out = root / "experiments" / "c18"
@@ -136,7 +145,7 @@ def test_beyond_experiment_runs_end_to_end_on_long_rows_and_resumes(tmp_path, mo
     scores = [k["validation"] for k in record["rounds"]]
     selected = r["train"]["dagger_selected_round"]
     assert record["selected_round"] == selected and scores[selected] == min(scores)
-    assert record["validation"]["runs"] == tiny.eval_runs and record["validation"]["seed"] == validation_seed(0)
+    assert record["validation"]["runs"] == 4 and record["validation"]["seed"] == dagger_validation(0)
     assert r["train"]["best_epoch"] == record["rounds"][selected]["best_epoch"]
     # The scaling network trained on the long rows: every run has 11 or 12 robots, padded to 12,
     # beyond the 10 of c18's own rows, for long_epochs, by behavioural cloning, starting from the
@@ -178,7 +187,8 @@ def test_beyond_trains_the_colour_network_without_dagger(tmp_path):
     ds = load_dataset(
         collect(DatasetConfig("colour", RowSpec(5, 8.0), runs=9, seed=0, batch_rows=9), tmp_path / "ds", progress=False)
     )
-    fit(ds, TrainConfig("colour", "messages", epochs=1, batch_size=3), tmp_path / "m", PRESETS["beyond"], False, rounds=5)
+    plan = dataclasses.replace(PRESETS["beyond"].dagger, rounds=5)
+    fit(ds, TrainConfig("colour", "messages", epochs=1, batch_size=3), tmp_path / "m", plan, False)
     assert (tmp_path / "m" / "model.pt").is_file() and not (tmp_path / "m" / "dagger.json").exists()
 
 

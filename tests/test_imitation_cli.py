@@ -8,8 +8,9 @@ import pytest
 from imitation.cli import main
 from imitation.experiments.grid import EXPERIMENTS, Preset, resolve
 from imitation.experiments.run import reproduce
+from imitation.training import QUICK
 
-TINY = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
+TINY = Preset("tiny", runs=12, training=QUICK, eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
 
 
 def _fails(argv, capsys) -> str:

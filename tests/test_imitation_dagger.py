@@ -18,19 +18,18 @@ from imitation.dagger import (
     collect_round,
     dagger,
     file_sha256,
-    round_seed,
-    validation_seed,
 )
 from imitation.dataset import DatasetConfig, DatasetError, load_dataset
 from imitation.evaluation import closed_loop, closed_loop_summary, make_controller
 from imitation.models import load_model
+from imitation.seeds import dagger_round, dagger_validation
 from imitation.training import TrainConfig, train
 from thymio_swarm_env.tasks.distribute import omniscient_distribute_speed
 from thymio_swarm_env.tasks.rows import RowSpec
 
 ROWS = RowSpec(5, 8.0)
 RUNS = 6
-SEED = round_seed(0, 1)
+SEED = dagger_round(0, 1)
 
 
 def _demos(root, task):
@@ -208,8 +207,8 @@ def test_select_best_keeps_the_round_that_does_best_on_validation_rows(distribut
     result = dagger(demos, config, plan, tmp_path / "best", progress=False)
     # Each round's score: its model in closed loop on the validation rows, whose seed is none of
     # this run's rounds', the demonstrations' or the evaluation rows'.
-    seed = validation_seed(3)
-    assert seed not in {round_seed(s, k) for s in range(10) for k in range(1, 4)} and seed >= 20_000
+    seed = dagger_validation(3)
+    assert json.loads((tmp_path / "best" / "dagger.json").read_text())["validation"]["seed"] == seed
     for r in result.rounds:
         controller = make_controller("communication", "distribute", model=load_model(r["model"]))
         td = closed_loop(controller, "distribute", ROWS, 5, seed, batch_rows=4)
@@ -236,7 +235,7 @@ def test_select_best_scores_colour_rounds_by_their_wrong_colours(colour, tmp_pat
     result = dagger(demos, config, plan, tmp_path / "best", progress=False)
     for r in result.rounds:
         controller = make_controller("colour", "colour", model=load_model(r["model"]))
-        td = closed_loop(controller, "colour", ROWS, 6, validation_seed(0), batch_rows=4)
+        td = closed_loop(controller, "colour", ROWS, 6, dagger_validation(0), batch_rows=4)
         # The fraction of inner robots not showing their goal colour at the end, from the states.
         wrong = ((td["colour"] != td["goal_colour"]) & td["inner"])[:, -2].sum(-1).double()
         fraction = (wrong / td["inner"][:, 0].sum(-1)).mean().item()

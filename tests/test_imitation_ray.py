@@ -17,8 +17,9 @@ import pytest
 from imitation.cli import main
 from imitation.experiments.grid import Preset
 from imitation.experiments.run import reproduce
+from imitation.training import QUICK
 
-TINY = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
+TINY = Preset("tiny", runs=12, training=QUICK, eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
 #: Wall-clock times, which differ from run to run; every other figure must not.
 TIMINGS = ("seconds", "collect_seconds")
 
@@ -121,8 +122,9 @@ def _free_port() -> int:
 
 #: The command line, in its own process, with the tiny preset added to the grid's presets.
 DRIVER = (
-    "import sys; from imitation.experiments.grid import PRESETS, Preset; from imitation.cli import main; "
-    "PRESETS['tiny'] = Preset('tiny', runs=12, train='quick', eval_runs=4, scaling_ns=(5, 7), scaling_runs=2); "
+    "import sys; from imitation.experiments.grid import PRESETS, Preset; from imitation.training import QUICK; "
+    "from imitation.cli import main; "
+    "PRESETS['tiny'] = Preset('tiny', runs=12, training=QUICK, eval_runs=4, scaling_ns=(5, 7), scaling_runs=2); "
     "sys.exit(main(sys.argv[1:]))"
 )
 

@@ -12,9 +12,11 @@ import torch
 from scipy import stats as scipy_stats
 
 from imitation.cli import main
-from imitation.experiments.grid import EVAL_SEED_OFFSET, PRESETS, Preset
+from imitation.experiments.grid import PRESETS, Preset
 from imitation.experiments.report import write_seeds_report
 from imitation.experiments.stats import beats, paired_difference, t_interval
+from imitation.seeds import EVALUATION
+from imitation.training import QUICK
 from thymio_swarm_env import __version__
 
 #: t(0.975) for 2 and 3 degrees of freedom, from a printed table of Student's t.
@@ -87,7 +89,7 @@ def test_report_gives_intervals_scaling_points_and_pair_claims(tmp_path):
         }
         for s in (0, 1, 2)
     }
-    preset = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 10), scaling_runs=2)
+    preset = Preset("tiny", runs=12, training=QUICK, eval_runs=4, scaling_ns=(5, 10), scaling_runs=2)
     text = write_seeds_report(by_seed, tmp_path, preset, 1.0, 12).read_text()
     record = json.loads((tmp_path / "report.json").read_text())
     c1 = record["experiments"]["c1"]["metrics"]["thesis_r2"]
@@ -109,7 +111,7 @@ def test_report_warns_when_its_seeds_come_from_different_platforms(tmp_path):
     other = {**one, "processor": "CPU B", "torch_cpu_capability": "AVX512"}
     by_seed = {s: {"c1": {**_distribute("c1", "communication", 0.7, 0.2), "platform": p}}
                for s, p in ((0, one), (1, one), (2, other))}  # fmt: skip
-    preset = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 10), scaling_runs=2)
+    preset = Preset("tiny", runs=12, training=QUICK, eval_runs=4, scaling_ns=(5, 10), scaling_runs=2)
     text = write_seeds_report(by_seed, tmp_path, preset, 1.0, 3).read_text()
     assert json.loads((tmp_path / "report.json").read_text())["platforms"] == [one, other]
     assert "CPU A (PyTorch CPU capability AVX2)" in text and "CPU B (PyTorch CPU capability AVX512)" in text
@@ -124,7 +126,7 @@ def _files(folder) -> dict:
 
 def test_multi_seed_run_resumes_without_recomputing_finished_seeds(tmp_path, monkeypatch, capsys):
     # The smallest configuration of an experiment, through the command line.
-    monkeypatch.setitem(PRESETS, "tiny", Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5,),
+    monkeypatch.setitem(PRESETS, "tiny", Preset("tiny", runs=12, training=QUICK, eval_runs=4, scaling_ns=(5,),
                                                 scaling_runs=2))  # fmt: skip
     root = tmp_path / "runs"
     base = ["reproduce", "v1", "--preset", "tiny", "--root", str(root)]
@@ -135,7 +137,7 @@ def test_multi_seed_run_resumes_without_recomputing_finished_seeds(tmp_path, mon
     assert main([*base, "--seeds", "0-1", "--jobs", "2"]) == 0
     assert _files(root / "seed-0") == seed0
     results = [json.loads((root / f"seed-{s}/experiments/v1/results.json").read_text()) for s in (0, 1)]
-    assert results[1]["seed"] == 1 and results[1]["evaluation_seed"] == 1 + EVAL_SEED_OFFSET
+    assert results[1]["seed"] == 1 and results[1]["evaluation_seed"] == 1 + EVALUATION
     assert results[1]["package_version"] == __version__ and results[1]["preset_config"]["runs"] == 12
     assert "seed1" in results[1]["dataset"] and results[0]["dataset"] != results[1]["dataset"]
     # Where it was made: this processor and these libraries, as the system and PyTorch report them.

@@ -21,7 +21,15 @@ from imitation.evaluation import (
 )
 from imitation.features import heard
 from imitation.models import load_model, make_model
-from imitation.training import TrainConfig, sequence_samples, train
+from imitation.training import (
+    QUICK,
+    THESIS,
+    THESIS_BPTT,
+    TrainConfig,
+    TrainingPreset,
+    sequence_samples,
+    train,
+)
 from thymio_swarm_env.tasks.rows import RowSpec
 
 ROWS = RowSpec(5, 8.0)
@@ -80,8 +88,10 @@ def test_wrong_task_or_values_are_refused(distribute, colour, tmp_path):
         TrainConfig("distributed", "all_sensors", epochs=0)
     with pytest.raises(ValueError, match="input for the colour network must be one of"):
         TrainConfig("colour", "prox_values")
-    with pytest.raises(ValueError, match="preset must be one of"):
-        TrainConfig.preset("huge", "colour", "messages")
+    with pytest.raises(ValueError, match="model must be one of"):
+        QUICK.config("swarm", "messages")
+    with pytest.raises(ValueError, match="colour must be a TrainConfig of the colour network"):
+        TrainingPreset("mixed", QUICK.distributed, QUICK.communication, QUICK.distributed)
 
 
 def test_trained_model_beats_untrained_in_closed_loop(distribute, tmp_path):
@@ -103,7 +113,7 @@ def test_trained_model_beats_untrained_in_closed_loop(distribute, tmp_path):
 def test_colour_network_learns_from_messages(colour, tmp_path):
     result = train(
         colour,
-        TrainConfig.preset("quick", "colour", "messages", epochs=8, unroll=2),
+        QUICK.config("colour", "messages", epochs=8, unroll=2),
         tmp_path,
         progress=False,
     )
@@ -178,8 +188,21 @@ def test_sensed_links_train_and_are_recorded(colour, tmp_path):
     # Whole runs: sequence k is run k, and its links are what each robot heard at each step.
     assert torch.equal(samples["links"], heard(td["prox_comm"]))
     assert "links" not in sequence_samples(td, "messages", None)
-    config = TrainConfig.preset("quick", "colour", "messages", epochs=1, links="sensed")
+    config = QUICK.config("colour", "messages", epochs=1, links="sensed")
     result = train(colour, config, tmp_path, progress=False)
     assert json.loads((tmp_path / "train_config.json").read_text())["config"]["links"] == "sensed"
     pred, target = offline_predictions(load_model(result.model_path), colour.split("val"), links="sensed")
     assert pred.shape == target.shape
+
+
+def test_the_thesis_preset_trains_with_the_thesis_settings():
+    # docs/networks.md#training-settings: Adam, lr 0.01 / batch 100 / 50 epochs for the distributed
+    # network, lr 0.001 / batch 10 / 500 and 100 epochs for the communication and colour networks,
+    # 2-step windows, exact messages; thesis-bptt unrolls the communicating networks over whole runs.
+    assert THESIS.config("distributed", "prox_values", seed=4) == TrainConfig(
+        "distributed", "prox_values", epochs=50, batch_size=100, lr=0.01, seed=4
+    )
+    assert THESIS.config("communication", "all_sensors") == TrainConfig("communication", epochs=500, batch_size=10, lr=0.001)
+    assert THESIS.config("colour", "messages") == TrainConfig("colour", "messages", epochs=100, batch_size=10, lr=0.001)
+    assert THESIS_BPTT.config("colour", "messages", epochs=None).unroll is None
+    assert THESIS_BPTT.config("colour", "messages", epochs=None).epochs == 100

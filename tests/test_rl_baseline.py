@@ -1,8 +1,9 @@
-"""The MAPPO baselines beside the grid (imitation.experiments.rl_baseline): real torchrl training with tiny
-budgets, evaluated on the grid's closed-loop rows, resumed, reported, and refused on bad input."""
+"""The MAPPO baselines beside the grid (imitation.experiments.rl_baseline, on imitation.mappo): real torchrl
+training with tiny budgets, evaluated on the grid's closed-loop rows, resumed, reported, and refused on bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -12,33 +13,33 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from imitation.cli import main
 from imitation.evaluation import closed_loop, closed_loop_summary, make_controller
-from imitation.experiments import rl_baseline
-from imitation.experiments.grid import EXPERIMENTS, PRESETS, Preset, evaluation_seed
-from imitation.experiments.rl_baseline import (
-    GROUP,
-    RL_EXPERIMENTS,
-    VALIDATION_SEED_OFFSET,
-    PPOConfig,
-    load_mappo,
-    make_mappo,
-    mappo_controller,
-    run_rl_experiment,
-)
+from imitation.experiments.grid import EXPERIMENTS, PRESETS, Preset
+from imitation.experiments.rl_baseline import RL_EXPERIMENTS, run_rl_experiment
+from imitation.mappo import GROUP, Budget, PPOConfig, load_mappo, make_mappo, mappo_controller
 from imitation.rollouts import make_env, robot_view
+from imitation.seeds import evaluation as evaluation_seed
+from imitation.seeds import rl_training, rl_validation
+from imitation.training import QUICK
 from thymio_swarm_env import __version__
 from thymio_swarm_env.tasks.rows import RowSpec
 
-TINY = Preset("tiny", runs=12, train="quick", eval_runs=20, scaling_ns=(5,), scaling_runs=2)
 #: One iteration of 16 rows x 40 steps, validated on 10 rows.
-SMALL = {"iterations": 1, "num_envs": 16, "frames_per_batch": 640, "minibatch_size": 320, "validation_runs": 10}
+SMALL = Budget(iterations=1, num_envs=16, frames_per_batch=640, minibatch_size=320, validation_runs=10)
+TINY = Preset("tiny", runs=12, training=QUICK, eval_runs=20, scaling_ns=(5,), scaling_runs=2, rl=SMALL)
 
 
 @pytest.fixture
 def tiny(monkeypatch: pytest.MonkeyPatch) -> Preset:
     """The preset "tiny" (grid and command line), whose baselines train for one small iteration."""
     monkeypatch.setitem(PRESETS, "tiny", TINY)
-    monkeypatch.setitem(rl_baseline.BUDGETS, "tiny", SMALL)
     return TINY
+
+
+def _with_budget(monkeypatch: pytest.MonkeyPatch, **budget: int) -> Preset:
+    """The preset "tiny" with another RL budget."""
+    preset = dataclasses.replace(TINY, rl=dataclasses.replace(SMALL, **budget))
+    monkeypatch.setitem(PRESETS, "tiny", preset)
+    return preset
 
 
 def _files(folder) -> dict:
@@ -56,8 +57,7 @@ def test_the_baselines_sit_on_their_grid_neighbours_rows():
 
 
 def test_untrained_policy_is_no_better_than_standing_still_and_the_expert_reaches_the_goal(tiny, monkeypatch, tmp_path):
-    monkeypatch.setitem(rl_baseline.BUDGETS, "tiny", {**SMALL, "iterations": 0})
-    r = run_rl_experiment("r10", tiny, tmp_path, seed=0, progress=False)
+    r = run_rl_experiment("r10", _with_budget(monkeypatch, iterations=0), tmp_path, seed=0, progress=False)
     cl = r["closed_loop"]
     # Step 0 is the same rows for every controller: the distance of robots that do not move.
     still = cl["omniscient"]["honest"]["p50"][0]
@@ -76,7 +76,8 @@ def test_training_writes_policy_and_results_evaluated_on_the_grids_rows(tiny, tm
     r = run_rl_experiment("r18", tiny, tmp_path, seed=3, progress=False)
     out = tmp_path / "experiments" / "r18"
     assert json.loads((out / "results.json").read_text()) == json.loads(json.dumps(r))
-    assert (r["seed"], r["training_seed"], r["validation_seed"], r["evaluation_seed"]) == (3, 3, 3 + VALIDATION_SEED_OFFSET, 10_003)
+    assert (r["seed"], r["training_seed"], r["validation_seed"], r["evaluation_seed"]) == (3, rl_training(3), rl_validation(3), 10_003)
+    assert r["results_format"] == 2
     assert r["package_version"] == __version__ and r["ppo"]["iterations"] == 1 and r["frames"] == 640
     assert r["preset"] == "tiny" and r["eval_runs"] == 20 and r["beside"] == ["c18", "d18"]
     assert len(r["curve"]) == 1 and r["best_validation"] == r["curve"][0]["validation"] > 0
@@ -154,7 +155,7 @@ def test_a_single_seed_report_has_the_table_and_another_budget_runs_again(tiny, 
     policy = tmp_path / "experiments/r10/policy.pt"
     saved = policy.read_bytes()
     assert main(argv) == 0 and policy.read_bytes() == saved
-    monkeypatch.setitem(rl_baseline.BUDGETS, "tiny", {**SMALL, "iterations": 2})
+    _with_budget(monkeypatch, iterations=2)
     assert main(argv) == 0
     assert json.loads((tmp_path / "experiments/r10/results.json").read_text())["ppo"]["iterations"] == 2
 

@@ -3,38 +3,20 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
 from thymio_swarm_env.tasks.rows import RowSpec
 
-from ..dagger import SELECTIONS
+from .. import seeds
+from ..dagger import DaggerConfig
 from ..dataset import DatasetConfig
 from ..features import INPUTS
+from ..mappo import Budget
+from ..seeds import MAX_ROUNDS
+from ..training import BEYOND, FAST, QUICK, THESIS, THESIS_BPTT, TrainConfig, TrainingPreset
 
 VARIABLE_N = (5, 10)
 VARIABLE_GAP = (5, 24)
-#: Closed-loop rows are drawn from another seed than the demonstrations'.
-EVAL_SEED_OFFSET = 10_000
-
-
-def check_seed(seed: int) -> int:
-    """`seed` if it is a seed of a reproduction: an integer in 0 ... EVAL_SEED_OFFSET - 1."""
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < EVAL_SEED_OFFSET:
-        raise ValueError(
-            f"seed must be an integer in 0 ... {EVAL_SEED_OFFSET - 1} (so that no seed's evaluation rows, "
-            f"seed + {EVAL_SEED_OFFSET}, are another seed's demonstrations), got {seed!r}"
-        )
-    return seed
-
-
-def evaluation_seed(seed: int) -> int:
-    """The seed of the closed-loop rows of a reproduction seeded `seed`.
-
-    One seed drives an experiment: its demonstrations (`dataset_config`), its training and, through
-    this, its evaluation rows, so each seed is an independent replicate of the whole pipeline, and
-    the twins of a pair (same seed) share their data and their evaluation rows.
-    """
-    return check_seed(seed) + EVAL_SEED_OFFSET
 
 
 @dataclass(frozen=True)
@@ -81,13 +63,13 @@ SCALING = ("d18", "c18", "v9")
 
 
 def _rounds_pair(pair: object) -> bool:
-    """Whether `pair` is an (experiment of task "distribute", rounds 0 ... 99) tuple."""
+    """Whether `pair` is an (experiment of task "distribute", rounds 0 ... MAX_ROUNDS - 1) tuple."""
     if not isinstance(pair, tuple) or len(pair) != 2:
         return False
     name, rounds = pair
     return (
         isinstance(name, str) and name in EXPERIMENTS and EXPERIMENTS[name].task == "distribute"
-        and type(rounds) is int and 0 <= rounds <= 99
+        and type(rounds) is int and 0 <= rounds < MAX_ROUNDS
     )  # fmt: skip
 
 
@@ -98,7 +80,8 @@ def _own_rounds(dagger_rounds: int, dagger_rounds_for: Iterable[Sequence], name:
 
 @dataclass(frozen=True)
 class Preset:
-    """Sizes of a reproduction: demonstration runs, training preset, closed-loop runs, scaling study.
+    """A reproduction's recipe: demonstration runs, how the networks train (`training`, and
+    `dagger`), closed-loop runs, the scaling study, and the MAPPO baselines' budget (`rl`).
 
     `full_episodes` records "distribute" demonstrations for the whole episode instead of stopping
     once solved as the thesis did: the networks then also see the expert hold the goal, which the
@@ -107,17 +90,12 @@ class Preset:
     The fields after `response_samples` go beyond the thesis's recipe (docs/reproduction.md#the-beyond-preset);
     their defaults leave it as it is:
 
-    * `dagger_rounds` K > 0 trains the networks of task "distribute" by DAgger (`imitation.dagger`):
-      K rounds of `dagger_runs` closed-loop runs each, labelled by the omniscient expert, after
-      behavioural cloning. (The colour network's robots stand still and it reads only messages,
-      which training regenerates, so a round would add rows, not states: it trains as before.)
-      With `dagger_warm_epochs` E each round trains on from the round before's model for E
-      epochs; None trains every round afresh with the whole training schedule. `dagger_select`
-      "best" keeps the round whose network does best in closed loop on DAgger's validation rows
-      (`imitation.dagger.validation_seed`, apart from the grid's rows; as many as `eval_runs`);
-      "last" keeps round K's. `dagger_rounds_for` gives named experiments of task "distribute"
-      another number of rounds, as (name, rounds) pairs: more rounds where they are measured to
-      help, without paying for them in all 36 networks.
+    * `dagger` trains the networks of task "distribute" by DAgger (`imitation.dagger`) after
+      behavioural cloning, with this schedule (None: behavioural cloning alone). (The colour
+      network's robots stand still and it reads only messages, which training regenerates, so a
+      round would add rows, not states: it trains as before.) `dagger_rounds_for` gives named
+      experiments of task "distribute" another number of rounds, as (name, rounds) pairs (0: none):
+      more rounds where they are measured to help, without paying for them in all 36 networks.
     * `long_rows`: the scaling experiments of `long_experiments` (of d18, c18, v9) also train a second network, on
       demonstrations of these rows (N up to 50) with `long_steps` steps each, and run the scaling
       study with it; their grid cell is still the network of the grid's rows. With `long_init`
@@ -126,20 +104,19 @@ class Preset:
       cloning, without DAgger rounds.
     * `scaling_steps`: the scaling study's figures after each of these numbers of steps (the first
       is the one the tables give).
+
+    `rl` sizes the MAPPO baselines (`imitation.experiments.rl_baseline`); it changes no imitation result.
     """
 
     name: str
     runs: int
-    train: str
+    training: TrainingPreset
     eval_runs: int
     scaling_ns: tuple[int, ...]
     scaling_runs: int
     full_episodes: bool = False
     response_samples: int = 100
-    dagger_rounds: int = 0
-    dagger_runs: int = 500
-    dagger_warm_epochs: int | None = None
-    dagger_select: str = "last"
+    dagger: DaggerConfig | None = None
     dagger_rounds_for: tuple[tuple[str, int], ...] = ()
     long_rows: RowSpec | None = None
     long_steps: int = 40
@@ -147,13 +124,17 @@ class Preset:
     long_epochs: int | None = None
     long_experiments: tuple[str, ...] = ("d18", "c18", "v9")
     scaling_steps: tuple[int, ...] = (40,)
+    rl: Budget = field(default_factory=Budget)
 
     def __post_init__(self) -> None:
-        for name, low, high in (("dagger_rounds", 0, 99), ("dagger_runs", 3, None), ("long_steps", 2, None)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
-                allowed = f"{low} ... {high}" if high is not None else f">= {low}"
-                raise ValueError(f"{name} must be an integer {allowed}, got {value!r}")
+        if not isinstance(self.training, TrainingPreset):
+            raise TypeError(f"training must be a TrainingPreset (imitation.training), got {self.training!r}")
+        if self.dagger is not None and not isinstance(self.dagger, DaggerConfig):
+            raise TypeError(f"dagger must be a DaggerConfig (imitation.dagger) or None, got {self.dagger!r}")
+        if not isinstance(self.rl, Budget):
+            raise TypeError(f"rl must be a Budget (imitation.mappo), got {self.rl!r}")
+        if type(self.long_steps) is not int or self.long_steps < 2:
+            raise ValueError(f"long_steps must be an integer >= 2, got {self.long_steps!r}")
         steps = self.scaling_steps
         if (
             not isinstance(steps, tuple)
@@ -162,12 +143,8 @@ class Preset:
             or list(steps) != sorted(set(steps))
         ):
             raise ValueError(f"scaling_steps must be a non-empty increasing tuple of integers >= 1, got {steps!r}")
-        if self.dagger_warm_epochs is not None and (type(self.dagger_warm_epochs) is not int or self.dagger_warm_epochs < 1):
-            raise ValueError(f"dagger_warm_epochs must be an integer >= 1 or None (rounds train afresh), got {self.dagger_warm_epochs!r}")
-        if self.dagger_select not in SELECTIONS:
-            raise ValueError(f"dagger_select must be one of {SELECTIONS}, got {self.dagger_select!r}")
         pairs = self.dagger_rounds_for
-        allowed = "a tuple of (experiment of task 'distribute', rounds 0 ... 99) tuples, each experiment once"
+        allowed = f"a tuple of (experiment of task 'distribute', rounds 0 ... {MAX_ROUNDS - 1}) tuples, each experiment once"
         bad = next((p for p in pairs if not _rounds_pair(p)), None) if isinstance(pairs, tuple) else pairs
         if bad is not None:
             where = "" if bad is pairs else f"{bad!r} in "
@@ -175,6 +152,8 @@ class Preset:
         names = [name for name, _ in pairs]
         if len(set(names)) != len(names):
             raise ValueError(f"dagger_rounds_for must be {allowed}, got {pairs!r}")
+        if pairs and self.dagger is None:
+            raise ValueError(f"dagger_rounds_for needs a DAgger schedule: dagger is None, got {pairs!r}")
         if self.long_epochs is not None and (type(self.long_epochs) is not int or self.long_epochs < 1):
             raise ValueError(f"long_epochs must be an integer >= 1 or None (the training preset's), got {self.long_epochs!r}")
         if not isinstance(self.long_experiments, tuple) or not set(self.long_experiments) <= set(SCALING):
@@ -184,22 +163,57 @@ class Preset:
         if self.long_rows is not None and not isinstance(self.long_rows, RowSpec):
             raise ValueError(f"long_rows must be a RowSpec or None, got {self.long_rows!r}")
 
+    def train_config(self, exp: Experiment, seed: int) -> TrainConfig:
+        """How experiment `exp`'s network trains in a reproduction seeded `seed`."""
+        return self.training.config(exp.model, exp.input, seed=seed)
+
+    def dagger_for(self, name: str) -> DaggerConfig | None:
+        """Experiment `name`'s DAgger schedule, with its own number of rounds; None where it trains
+        by behavioural cloning alone (always the colour network, which DAgger does not train)."""
+        if self.dagger is None or EXPERIMENTS[name].task != "distribute":
+            return None
+        rounds = _own_rounds(self.dagger.rounds, self.dagger_rounds_for, name)
+        return replace(self.dagger, rounds=rounds) if rounds else None
+
     def rounds_for(self, name: str) -> int:
-        """The DAgger rounds of experiment `name` (0 for the colour network, which DAgger does not
-        train)."""
-        if EXPERIMENTS[name].task != "distribute":
-            return 0
-        return _own_rounds(self.dagger_rounds, self.dagger_rounds_for, name)
+        """The DAgger rounds of experiment `name` (0 where it trains by behavioural cloning alone)."""
+        plan = self.dagger_for(name)
+        return 0 if plan is None else plan.rounds
 
     def record(self) -> dict:
-        """The preset as results record it (and `finished` compares): the fields beyond the
-        thesis's recipe only where they are not at their defaults, so that a preset without them
-        records what it recorded before they existed, and its results stay reusable."""
-        values = asdict(self)
+        """The preset as results record it (and `run.finished` compares), in the flat form results
+        have held since before the preset composed its parts: the fields beyond the thesis's recipe
+        only where they are not at their defaults, so that a preset without them records what it
+        recorded before they existed, and its results stay reusable. The RL budget is left out:
+        the baselines record their whole PPO configuration."""
+        values = {"name": self.name, "runs": self.runs, "train": self.training.name, "eval_runs": self.eval_runs,
+                  "scaling_ns": self.scaling_ns, "scaling_runs": self.scaling_runs, "full_episodes": self.full_episodes,
+                  "response_samples": self.response_samples, **_dagger_record(self.dagger, self.eval_runs)}  # fmt: skip
         for f in fields(self):
-            if f.name in BEYOND_FIELDS and getattr(self, f.name) == f.default:
-                del values[f.name]
+            if f.name in BEYOND_FIELDS and getattr(self, f.name) != f.default:
+                value = getattr(self, f.name)
+                values[f.name] = asdict(value) if isinstance(value, RowSpec) else value
         return values
+
+
+#: The DAgger schedule's fields that results record under these names, each left out at the value
+#: given (which results of presets without it have always meant).
+_DAGGER_RECORDED = {"rounds": ("dagger_rounds", 0), "runs": ("dagger_runs", 500),
+                    "round_epochs": ("dagger_warm_epochs", None), "select": ("dagger_select", "last")}  # fmt: skip
+
+
+def _dagger_record(plan: DaggerConfig | None, eval_runs: int) -> dict:
+    """`plan` in the record's flat fields (`dagger_rounds`, ...): those results have always held,
+    and the others (`dagger_beta0`, ...) only where they differ from what those results meant
+    (DaggerConfig's defaults, warm starts exactly where `dagger_warm_epochs` is set, as many
+    validation rows as evaluation rows)."""
+    if plan is None:
+        return {}
+    implied = replace(DaggerConfig(), warm_start=plan.round_epochs is not None, validation_runs=eval_runs)
+    out = {name: getattr(plan, key) for key, (name, default) in _DAGGER_RECORDED.items() if getattr(plan, key) != default}
+    out.update({f"dagger_{f.name}": getattr(plan, f.name) for f in fields(plan)
+                if f.name not in _DAGGER_RECORDED and getattr(plan, f.name) != getattr(implied, f.name)})  # fmt: skip
+    return out
 
 
 def relevant(record: dict, exp: Experiment) -> dict:
@@ -210,16 +224,14 @@ def relevant(record: dict, exp: Experiment) -> dict:
     `dagger_rounds_for` redoes it alone. A preset whose long-row training changes redoes those
     experiments alone."""
     out = dict(record)
+    dagger = [k for k in out if k.startswith("dagger_")]
     drop = ["dagger_rounds_for"]
-    if exp.task != "distribute":
-        drop += ["dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select"]
+    # An experiment's own number of rounds is what counts, however the preset states it.
+    rounds = _own_rounds(record.get("dagger_rounds", 0), record.get("dagger_rounds_for", ()), exp.name)
+    if exp.task == "distribute" and rounds:
+        out["dagger_rounds"] = rounds
     else:
-        # An experiment's own number of rounds is what counts, however the preset states it.
-        rounds = _own_rounds(record.get("dagger_rounds", 0), record.get("dagger_rounds_for", ()), exp.name)
-        if rounds:
-            out["dagger_rounds"] = rounds
-        else:
-            drop += ["dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select"]
+        drop += dagger
     if exp.name not in SCALING:
         drop += ["scaling_ns", "scaling_runs", "scaling_steps"]
     if record.get("long_rows") is None or exp.name not in record.get("long_experiments", Preset.long_experiments):
@@ -229,34 +241,35 @@ def relevant(record: dict, exp: Experiment) -> dict:
     return out
 
 
-#: The fields of `Preset` that go beyond the thesis's recipe, recorded only when set.
-BEYOND_FIELDS = ("dagger_rounds", "dagger_runs", "dagger_warm_epochs", "dagger_select", "dagger_rounds_for", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments", "scaling_steps")
-
-
+#: The fields of the record that go beyond the thesis's recipe, recorded only when set.
+BEYOND_FIELDS = ("dagger_rounds_for", "long_rows", "long_steps", "long_init", "long_epochs", "long_experiments",
+                 "scaling_steps")  # fmt: skip
+_FULL_SCALING = (5, 8, 10, 15, 20, 30, 40, 50)
 PRESETS = {
-    "thesis": Preset("thesis", 1000, "thesis", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
-    "thesis-bptt": Preset("thesis-bptt", 1000, "thesis-bptt", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100),
-    # The thesis's hyper-parameters with both faults of its recipe fixed: whole-run unrolls, and
-    # demonstrations that show the expert hold the goal.
-    "thesis-fixed": Preset(
-        "thesis-fixed", 1000, "thesis-bptt", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True
-    ),
-    "fast": Preset("fast", 1000, "fast", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True),
-    "quick": Preset("quick", 200, "quick", 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20),
-    # Beyond the thesis (docs/reproduction.md#the-beyond-preset), as measurements chose it: `fast`
-    # with DAgger for the distribute networks (five rounds, each training on from the last, and the
-    # best of them on validation rows; eight for d18 and c18, whose rows of 5 - 10 robots gain from
-    # the later rounds on held-out rows, where the other 34 networks' gain would not pay for its
-    # time), colour networks of 32 units (training preset
-    # "beyond"), and v9's scaling network trained on to rows of up to 50 robots from v9's own.
-    "beyond": Preset(
-        "beyond", 1000, "beyond", 200, (5, 8, 10, 15, 20, 30, 40, 50), 100, full_episodes=True,
-        dagger_rounds=5, dagger_runs=500, dagger_warm_epochs=20, dagger_select="best",
-        dagger_rounds_for=(("d18", 8), ("c18", 8)), long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40, long_init=True, long_epochs=120,
-        long_experiments=("v9",),
-        scaling_steps=(40, 100, 200),
-    ),
-}
+    p.name: p
+    for p in (
+        Preset("thesis", 1000, THESIS, 200, _FULL_SCALING, 100),
+        Preset("thesis-bptt", 1000, THESIS_BPTT, 200, _FULL_SCALING, 100),
+        # The thesis's hyper-parameters with both faults of its recipe fixed: whole-run unrolls, and
+        # demonstrations that show the expert hold the goal.
+        Preset("thesis-fixed", 1000, THESIS_BPTT, 200, _FULL_SCALING, 100, full_episodes=True),
+        Preset("fast", 1000, FAST, 200, _FULL_SCALING, 100, full_episodes=True),
+        Preset("quick", 200, QUICK, 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20,
+               rl=Budget(iterations=20)),
+        # Beyond the thesis (docs/reproduction.md#the-beyond-preset), as measurements chose it: `fast`
+        # with DAgger for the distribute networks (five rounds, each training on from the last, and the
+        # best of them on validation rows; eight for d18 and c18, whose rows of 5 - 10 robots gain from
+        # the later rounds on held-out rows, where the other 34 networks' gain would not pay for its
+        # time), colour networks of 32 units (training preset `BEYOND`), and v9's scaling network
+        # trained on to rows of up to 50 robots from v9's own.
+        Preset(
+            "beyond", 1000, BEYOND, 200, _FULL_SCALING, 100, full_episodes=True,
+            dagger=DaggerConfig(rounds=5, runs=500, warm_start=True, round_epochs=20, select="best", validation_runs=200),
+            dagger_rounds_for=(("d18", 8), ("c18", 8)), long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40,
+            long_init=True, long_epochs=120, long_experiments=("v9",), scaling_steps=(40, 100, 200),
+        ),
+    )
+}  # fmt: skip
 
 
 def resolve(names: list[str] | tuple[str, ...]) -> list[str]:
@@ -284,7 +297,7 @@ def order() -> list[str]:
 def dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig:
     """The demonstrations an experiment trains on."""
     stop = False if preset.full_episodes else None
-    return DatasetConfig(exp.task, exp.rows, runs=preset.runs, seed=seed, stop_when_done=stop)
+    return DatasetConfig(exp.task, exp.rows, runs=preset.runs, seed=seeds.demonstrations(seed), stop_when_done=stop)
 
 
 def long_dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetConfig | None:
@@ -294,5 +307,6 @@ def long_dataset_config(exp: Experiment, preset: Preset, seed: int) -> DatasetCo
         return None
     stop = False if preset.full_episodes else None
     return DatasetConfig(
-        exp.task, preset.long_rows, runs=preset.runs, seed=seed, max_steps=preset.long_steps, stop_when_done=stop
+        exp.task, preset.long_rows, runs=preset.runs, seed=seeds.demonstrations(seed), max_steps=preset.long_steps,
+        stop_when_done=stop,
     )

@@ -9,8 +9,8 @@ import torch
 from thymio_swarm_env.tasks.rows import ROW_STRIDE_Y_CM, RowSpec
 
 from ..evaluation import closed_loop, make_controller, run_distance, wrong_colours
-from ..features import sensing
-from ..models import DistributedNet
+from ..features import SENSOR_SCALE, sensing
+from ..models import DistributedNet, input_size
 from .grid import VARIABLE_GAP, Experiment, Preset
 
 
@@ -66,9 +66,9 @@ def response_to_sensing(model: torch.nn.Module) -> tuple[np.ndarray, dict[str, n
     With all_sensors the pattern is applied to the proximity readings (communication inputs 0); a
     communicating network reads the messages 0.
     """
-    size = 14 if model.input_name == "all_sensors" else 7
+    size = input_size(model.input_name)
     front, back = torch.zeros(len(RESPONSE_X), size), torch.zeros(len(RESPONSE_X), size)
-    x = torch.as_tensor(RESPONSE_X, dtype=torch.float32) / 1000.0
+    x = torch.as_tensor(RESPONSE_X, dtype=torch.float32) / SENSOR_SCALE
     front[:, 2] = x
     back[:, 5] = back[:, 6] = x
     return RESPONSE_X, {

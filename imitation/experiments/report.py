@@ -9,7 +9,8 @@ from pathlib import Path
 from thymio_swarm_env import __version__
 
 from ..files import write_atomic
-from .grid import EVAL_SEED_OFFSET, EXPERIMENTS, SCALING, Preset, order
+from ..seeds import EVALUATION
+from .grid import EXPERIMENTS, SCALING, Preset, order
 from .rl_report import comparison_lines, comparison_rows
 from .stats import LEVEL, beats, t_interval
 
@@ -307,7 +308,7 @@ def write_seeds_report(
             f"seed) pairs in {seconds:.0f} s wall time{' and reused the others' if ran < pairs else ''}; the "
             "experiments' own wall times add up "
             f"to {own:.0f} s. Each seed is a replicate "
-            f"of the whole pipeline: its demonstrations, training and closed-loop rows (seed + {EVAL_SEED_OFFSET}); "
+            f"of the whole pipeline: its demonstrations, training and closed-loop rows (seed + {EVALUATION}); "
             "every seed's outputs are under `seed-<seed>/`."
         ),
         "",

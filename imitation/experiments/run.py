@@ -12,7 +12,8 @@ omniscient and the manual controllers on the same closed-loop rows. Results go u
 With several seeds (`reproduce(..., seeds=[0, 1, 2])`, `--seeds 0-2`) each seed has that layout
 under `root/seed-<seed>/` (without its report.md), and `root/report.md` with `root/report.json`
 give the mean and 95 % confidence interval over seeds and every seed's figures. An experiment whose
-results.json exists for the same preset, seed and package version is not run again.
+results.json records what this run would (`identity`: the preset's settings that apply to it,
+its training, seed and package version) is not run again.
 """
 
 from __future__ import annotations
@@ -48,18 +49,19 @@ from ..evaluation import (
     roc_curve,
     thesis_r2,
 )
+from ..features import MESSAGE_SCALE
 from ..files import locked, write_atomic
 from ..models import load_model
 from ..provenance import platform_record
+from ..seeds import check_seed, evaluation
 from ..training import OPTIONAL, TrainConfig, TrainResult, train
+from . import rl_baseline
 from .grid import (
     EXPERIMENTS,
     SCALING,
     Experiment,
     Preset,
-    check_seed,
     dataset_config,
-    evaluation_seed,
     long_dataset_config,
     order,
     relevant,
@@ -67,7 +69,7 @@ from .grid import (
 )
 from .probes import response_to_position, response_to_sensing, scaling
 from .report import write_report, write_seeds_report
-from .rl_baseline import RL_EXPERIMENTS, finished_rl, run_rl_experiment, split_names
+from .rl_baseline import RL_EXPERIMENTS, run_rl_experiment, split_names
 
 
 def run_experiment(
@@ -90,9 +92,10 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         collect(dataset_config(exp, preset, seed), root / "datasets", progress=progress), task=exp.task
     )
     t_collect = time.perf_counter() - t0
-    config = TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed)
+    config = preset.train_config(exp, seed)
+    plan = preset.dagger_for(exp.name)
     t_train = time.perf_counter()
-    result, selected = fit(ds, config, out / "model", preset, progress, rounds=preset.rounds_for(exp.name))
+    result, selected = fit(ds, config, out / "model", plan, progress)
     t_train = time.perf_counter() - t_train
     model = load_model(result.model_path, kind=exp.model)
     pred, target = offline_predictions(model, ds.split("val"), seed, config.links)
@@ -108,15 +111,15 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         "train": {**train_record(config),
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
         "collect_seconds": t_collect,
-        "evaluation_seed": evaluation_seed(seed),
+        "evaluation_seed": evaluation(seed),
         "preset_config": preset.record(),
     }  # fmt: skip
-    if preset.rounds_for(exp.name):
+    if plan is not None:
         # Every DAgger round's training: result.seconds above is the last round's alone.
-        results["train"].update(dagger_rounds=preset.rounds_for(exp.name), dagger_runs=preset.dagger_runs, all_seconds=t_train)
-        if preset.dagger_warm_epochs is not None:
-            results["train"]["dagger_warm_epochs"] = preset.dagger_warm_epochs
-        results["train"].update(dagger_select=preset.dagger_select, dagger_selected_round=selected)
+        results["train"].update(dagger_rounds=plan.rounds, dagger_runs=plan.runs, all_seconds=t_train)
+        if plan.warm_start:
+            results["train"]["dagger_warm_epochs"] = plan.round_epochs
+        results["train"].update(dagger_select=plan.select, dagger_selected_round=selected)
     plots.losses(result.history, out / "losses.png")
     if exp.task == "distribute":
         results["thesis_r2"] = thesis_r2(pred, target)
@@ -127,7 +130,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         results["auc"] = auc(pred, target)
         results["accuracy"] = colour_accuracy(pred, target)
         plots.roc(fpr, tpr, results["auc"], out / "roc.png")
-    runs, eval_seed = preset.eval_runs, evaluation_seed(seed)
+    runs, eval_seed = preset.eval_runs, evaluation(seed)
     sensing_name = exp.input if exp.task == "distribute" else "all_sensors"
     tds = {
         "omniscient": closed_loop(
@@ -163,7 +166,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
             {k: (v["wrong_mean"], v["wrong_std"]) for k, v in results["closed_loop"].items()},
             out / "wrong_colours.png",
         )
-        plots.per_agent_over_time(tds[exp.model], "message", out / "messages.png", ylabel="message", scale=1024.0)
+        plots.per_agent_over_time(tds[exp.model], "message", out / "messages.png", ylabel="message", scale=MESSAGE_SCALE)
     if exp.name in SCALING:
         scaling_model = model
         long_config = long_dataset_config(exp, preset, seed)
@@ -176,7 +179,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
                 init=str(result.model_path) if preset.long_init else None,
                 epochs=preset.long_epochs or config.epochs,
             )
-            long_result, _ = fit(long_ds, long_train, out / "model_long", preset, progress, long_rows=True)
+            long_result, _ = fit(long_ds, long_train, out / "model_long", None, progress, resume=True)
             scaling_model = load_model(long_result.model_path, kind=exp.model)
             results["long_rows"] = {
                 "dataset": long_ds.meta["name"], "rows": long_config.rows.label(), "steps": long_config.max_steps,
@@ -193,26 +196,20 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
 
 
 def fit(
-    data: Dataset, config: TrainConfig, out: Path, preset: Preset, progress: bool, *, rounds: int = 0,
-    long_rows: bool = False,
+    data: Dataset, config: TrainConfig, out: Path, plan: DaggerConfig | None, progress: bool, *, resume: bool = False
 ) -> tuple[TrainResult, int | None]:
-    """Train `config` on `data` into `out`: behavioural cloning, or with `rounds` > 0 (the
-    experiment's `Preset.rounds_for`) DAgger with the preset's schedule for the networks of task
-    "distribute" (whose rounds resume where a stopped run left them, `imitation.dagger`; see
-    `Preset` for why not the colour network). Returns the training result of the model kept, and
-    with DAgger the round it comes from (else None).
+    """Train `config` on `data` into `out`: behavioural cloning, or with a DAgger schedule `plan`
+    (the experiment's `Preset.dagger_for`) DAgger for the networks of task "distribute" (whose
+    rounds resume where a stopped run left them, `imitation.dagger`; see `Preset` for why not the
+    colour network). Returns the training result of the model kept, and with DAgger the round it
+    comes from (else None).
 
-    A long-row network (`long_rows`) trains by behavioural cloning only, and resumes from its
-    checkpoint: DAgger rounds of long rows would multiply the cost of the grid's longest trainings
-    (docs/reproduction.md#the-beyond-preset).
+    With `resume`, behavioural cloning goes on from a checkpoint in `out`: the long-row network
+    (`Preset.long_rows`) does, and trains by behavioural cloning only, since DAgger rounds of long
+    rows would multiply the cost of the grid's longest trainings (docs/reproduction.md#the-beyond-preset).
     """
-    if long_rows:
-        return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress), None
-    if rounds == 0 or config.task == "colour":
-        return train(data, config, out, progress=progress), None
-    plan = DaggerConfig(rounds, preset.dagger_runs, warm_start=preset.dagger_warm_epochs is not None,
-                        round_epochs=preset.dagger_warm_epochs, select=preset.dagger_select,
-                        validation_runs=preset.eval_runs)  # fmt: skip
+    if plan is None or config.task == "colour":
+        return train(data, config, out, resume=resume and (out / "checkpoint.pt").is_file(), progress=progress), None
     result = dagger(data, config, plan, out, progress=progress)
     return result.result, result.selected
 
@@ -253,28 +250,56 @@ def seed_root(root: str | Path, seed: int) -> Path:
     return Path(root) / f"seed-{seed}"
 
 
+def identity(name: str, preset: Preset, seed: int) -> dict:
+    """What a results.json of experiment `name` (of the grid or a MAPPO baseline) must record for a
+    run of `preset` and `seed` to reuse it: for the grid, the preset's settings that apply to it
+    (`grid.relevant`), its training settings (`train_record`), its dataset (whose name holds the
+    seed) and the package version."""
+    if name in RL_EXPERIMENTS:
+        return rl_baseline.identity(RL_EXPERIMENTS[name], preset, seed)
+    exp = EXPERIMENTS[name]
+    return _as_json({"experiment": name, "preset": preset.name, "dataset": dataset_config(exp, preset, seed).name,
+                     "package_version": __version__, "preset_config": relevant(preset.record(), exp),
+                     "train": train_record(preset.train_config(exp, seed))})  # fmt: skip
+
+
+def _recorded(results: dict, key: str, wanted: object, name: str) -> object:
+    """What `results` records of identity field `key`, read as `identity` states it: a grid
+    result's preset less what does not apply to `name`, and its training settings with the
+    optional ones (`training.OPTIONAL`) at their defaults where not recorded. Results written before
+    a field was recorded (a preset, training settings or a version) stand for `wanted`."""
+    if key not in results:
+        return wanted if key in ("preset_config", "train", "package_version") else None
+    value = results[key]
+    if key == "preset_config" and isinstance(value, dict):
+        return relevant(value, EXPERIMENTS[name])
+    if key == "train" and isinstance(value, dict) and isinstance(wanted, dict):
+        if set(value) & (set(OPTIONAL) - set(wanted)):
+            return None
+        return {k: value.get(k, OPTIONAL.get(k)) for k in wanted}
+    return value
+
+
 def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
-    """The results of experiment `name` under `root` if a run of the same preset (its settings that
-    apply to `name`, `grid.relevant`), training settings, seed and package version finished there,
-    else None (also for an unreadable results.json: the run is redone)."""
+    """The results of experiment `name` (of the grid or a MAPPO baseline) under `root` if they
+    record this run's `identity` and their outputs are there, else None (also for an unreadable
+    results.json: the run is redone). A baseline of an older results format is redone, and says so."""
+    out = Path(root) / "experiments" / name
     try:
-        r = json.loads((Path(root) / "experiments" / name / "results.json").read_text())
+        r = json.loads((out / "results.json").read_text())
     except (OSError, ValueError):
         return None
-    # The dataset's name holds the seed; results written before the seed was recorded resume too.
-    same = isinstance(r, dict) and r.get("preset") == preset.name and r.get("experiment") == name
-    same = same and r.get("dataset") == dataset_config(EXPERIMENTS[name], preset, seed).name
-    exp = EXPERIMENTS[name]
-    wanted = _as_json(preset.record())
-    stored = r.get("preset_config", wanted) if same else None
-    same = isinstance(stored, dict) and relevant(stored, exp) == relevant(wanted, exp)
-    # The training preset's settings: a preset whose recipe changed redoes its experiments.
-    config = train_record(TrainConfig.preset(preset.train, exp.model, exp.input, seed=seed))
-    recorded = r.get("train") if same else None
-    if isinstance(recorded, dict):
-        same = {k: recorded.get(k, OPTIONAL.get(k)) for k in config} == _as_json(config)
-        same = same and not set(recorded) & (set(OPTIONAL) - set(config))
-    return r if same and r.get("package_version", __version__) == __version__ else None
+    if not isinstance(r, dict):
+        return None
+    if name in RL_EXPERIMENTS and r.get("results_format", 1) < rl_baseline.RESULTS_FORMAT:
+        tqdm.write(f"{out / 'results.json'} is of results format {r.get('results_format', 1)}: MAPPO's training and "
+                   f"validation rows moved in format {rl_baseline.RESULTS_FORMAT} (docs/reproduction.md#seeds); {name} runs again")  # fmt: skip
+        return None
+    wanted = identity(name, preset, seed)
+    if any(_recorded(r, key, value, name) != value for key, value in wanted.items()):
+        return None
+    outputs = rl_baseline.OUTPUTS if name in RL_EXPERIMENTS else ()
+    return r if all((out / f).is_file() for f in outputs) else None
 
 
 def train_record(config: TrainConfig) -> dict:
@@ -371,7 +396,7 @@ def reproduce(
     t0 = time.perf_counter()
     results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
     todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
-    rl_todo = [(n, s) for s in seed_list for n in rl_names if force or finished_rl(n, preset, where[s], s) is None]
+    rl_todo = [(n, s) for s in seed_list for n in rl_names if force or finished(n, preset, where[s], s) is None]
     runner = run_local if runner is None else runner
     for (name, s), r in (runner(todo, preset, where, jobs=jobs, progress=progress) if todo else {}).items():
         results[s][name] = r
@@ -379,11 +404,8 @@ def reproduce(
     for name, s in rl_todo:
         results[s][name] = run_rl_experiment(name, preset, where[s], seed=s, progress=progress)
     for s in seed_list:
-        for name in order():
+        for name in [*order(), *RL_EXPERIMENTS]:
             if name not in results[s] and (r := finished(name, preset, where[s], s)) is not None:
-                results[s][name] = r
-        for name in RL_EXPERIMENTS:
-            if name not in results[s] and (r := finished_rl(name, preset, where[s], s)) is not None:
                 results[s][name] = r
     seconds = time.perf_counter() - t0
     if seeds is None:
