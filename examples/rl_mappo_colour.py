@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,11 +44,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 import thymio_swarm_env
-from imitation.experiments.rl_baseline import PPOConfig, make_mappo, train_mappo
+from thymio_swarm_env.sim.robot import MAX_PAYLOAD
 from thymio_swarm_env.tasks.colour import counting_protocol
 
 
@@ -55,7 +61,7 @@ from thymio_swarm_env.tasks.colour import counting_protocol
 class Args:
     n_robots: int = 5
     """robots per row, ends included"""
-    vocabulary: int = PPOConfig.vocabulary
+    vocabulary: int = 4
     """payloads 0 ... vocabulary - 1 the agents may send"""
     reward: str = "team"
     """what each agent is trained on: "team", the mean reward of its row's agents, or "own", its own"""
@@ -63,20 +69,26 @@ class Args:
     """payload of the two ends (the env's default, as the thesis's learned controllers had it)"""
     seed: int = 0
     """seeds the training rows, the networks and the sampling"""
-    num_envs: int = PPOConfig.num_envs
+    lr: float = 1e-3
+    """Adam's learning rate, annealed linearly to 0 over the iterations"""
+    num_envs: int = 64
     """rows stepped together"""
-    frames_per_batch: int = PPOConfig.frames_per_batch
+    frames_per_batch: int = 2560
     """row-steps collected per iteration"""
     iterations: int = 60
     """collect-and-train iterations"""
-    epochs: int = PPOConfig.epochs
-    """PPO epochs over each batch"""
-    minibatch_size: int = PPOConfig.minibatch_size
-    lr: float = PPOConfig.lr
-    """Adam's learning rate, annealed linearly to 0 over the iterations"""
     gamma: float = 0.9
-    lmbda: float = PPOConfig.lmbda
+    """discount of future rewards"""
+    lmbda: float = 0.9
+    """GAE's lambda"""
+    minibatch_size: int = 640
+    """samples per gradient step"""
+    epochs: int = 4
+    """PPO epochs over each batch"""
+    clip_epsilon: float = 0.2
+    """PPO's clipping of the probability ratio"""
     entropy_coeff: float = 1e-2
+    """weight of the entropy bonus"""
     eval_every: int = 5
     """iterations between two points of the learning curve"""
     val_rows: int = 100
@@ -97,8 +109,10 @@ def parse_args() -> Args:
 
 
 args = parse_args()
-if not 2 <= args.vocabulary <= 2048:
-    raise SystemExit(f"--vocabulary must be in 2 ... 2048, got {args.vocabulary}")
+if not 2 <= args.vocabulary <= MAX_PAYLOAD + 1:
+    raise SystemExit(f"--vocabulary must be in 2 ... {MAX_PAYLOAD + 1}, got {args.vocabulary}")
+if args.frames_per_batch % args.num_envs:
+    raise SystemExit(f"--frames-per-batch must be a multiple of --num-envs ({args.num_envs}), got {args.frames_per_batch}")
 if args.reward not in ("team", "own"):
     raise SystemExit(f"--reward must be 'team' or 'own', got {args.reward!r}")
 torch.manual_seed(args.seed)
@@ -114,24 +128,49 @@ def make_env(num_envs: int, seed: int, end_message: int = args.end_message) -> E
     return thymio_swarm_env.make_vec_env("colour", num_envs, seed=seed, end_message=end_message, **ENV_KWARGS)
 
 
-# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
-# the ones of the MAPPO baselines in the reproduction's report.
-try:
-    config = PPOConfig.for_task(
-        "colour", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
-        minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
-        entropy_coeff=args.entropy_coeff, vocabulary=args.vocabulary, team_reward=args.reward == "team",
-        validate_every=args.eval_every,
-    )  # fmt: skip
-except ValueError as err:
-    raise SystemExit(f"rl_mappo_colour.py: {err}") from None
 env = make_env(args.num_envs, args.seed)
 n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
 obs_size = env.observation_spec[GROUP, "observation"].shape[-1]
 n_sensors = obs_size - 2  # the flat observation ends with the payloads from behind and from the front
 
-mappo = make_mappo(config, n_agents)
-policy = mappo.policy
+
+class Features(nn.Module):
+    """Readings / 1000, and the two received payloads one-hot (the last slot: outside the vocabulary)."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        payloads = obs[..., n_sensors:].long().clamp(max=args.vocabulary)
+        one_hot = nn.functional.one_hot(payloads, args.vocabulary + 1).flatten(-2).float()
+        return torch.cat([obs[..., :n_sensors] / 1000.0, one_hot], dim=-1)
+
+
+class ChoiceToAction(nn.Module):
+    """The env's flat action (colour, message) from the index of one choice, colour * vocabulary + message."""
+
+    def forward(self, choice: torch.Tensor) -> torch.Tensor:
+        return torch.stack([choice // args.vocabulary, choice % args.vocabulary], dim=-1).float()
+
+
+# The actor: one MLP (2 x 64, tanh) shared by the agents, each reading its own features, gives the
+# logits of a categorical over the 2 x vocabulary (colour, message) choices.
+width = n_sensors + 2 * (args.vocabulary + 1)
+mlp = {"depth": 2, "num_cells": 64, "activation_class": nn.Tanh, "share_params": True}
+actor_mlp = MultiAgentMLP(width, 2 * args.vocabulary, n_agents, centralised=False, **mlp)
+logits = TensorDictModule(nn.Sequential(Features(), actor_mlp), [(GROUP, "observation")], [(GROUP, "logits")])
+actor = ProbabilisticActor(logits, in_keys=[(GROUP, "logits")], out_keys=[(GROUP, "choice")],
+                           distribution_class=torch.distributions.Categorical, return_log_prob=True)  # fmt: skip
+policy = TensorDictSequential(actor, TensorDictModule(ChoiceToAction(), [(GROUP, "choice")], [(GROUP, "action")]))
+
+# The critic sees every agent's features (MAPPO's centralised critic).
+critic_mlp = MultiAgentMLP(width, 1, n_agents, centralised=True, **mlp)
+critic = TensorDictModule(nn.Sequential(Features(), critic_mlp), [(GROUP, "observation")], [(GROUP, "state_value")])
+
+# PPO's clipped objective, with the advantages from GAE; the keys are the env's, under the agent group.
+loss_module = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip_epsilon,
+                          entropy_coeff=args.entropy_coeff, normalize_advantage=False)  # fmt: skip
+loss_module.set_keys(reward=(GROUP, "reward"), action=(GROUP, "choice"), value=(GROUP, "state_value"),
+                     done=(GROUP, "done"), terminated=(GROUP, "terminated"), sample_log_prob=(GROUP, "choice_log_prob"))
+loss_module.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
+optimiser = torch.optim.Adam(loss_module.parameters(), lr=args.lr)
 
 
 def evaluate(actor_policy, rows: int, seed: int, end_message: int = args.end_message) -> np.ndarray:
@@ -169,18 +208,51 @@ def counting(td: TensorDictBase) -> TensorDictBase:
     return td
 
 
-def report(point: dict, batch: TensorDictBase) -> None:
+def report(point: dict) -> None:
     """Print the learning curve's point."""
     val = f"  validation: {point['validation']:6.1%} wrong at the end" if "validation" in point else ""
     print(f"iteration {point['iteration']:3d}  {point['frames']:7d} frames  {point['seconds']:6.1f} s  "
           f"reward per agent-step {point['train_reward']:5.3f}{val}", flush=True)  # fmt: skip
 
 
-# The policy of the last iteration is evaluated, whatever its validation (keep_best=False).
-curve = train_mappo(env, mappo, config, validate=lambda: float(evaluate(policy, args.val_rows, args.val_seed).mean()),
-                    keep_best=False, on_iteration=report)  # fmt: skip
+# The training loop: collect a batch with the current policy, give each agent its row's team reward
+# (or keep its own), compute the advantages, run PPO's epochs over the batch in minibatches. Only
+# training is timed; the validation rows are scored every `eval_every` iterations, and the policy
+# of the last iteration is the one evaluated.
+collector = Collector(env, policy, frames_per_batch=args.frames_per_batch, total_frames=args.frames_per_batch * args.iterations,
+                      auto_register_policy_transforms=False)  # fmt: skip
+curve: list[dict] = []
+train_seconds = train_cpu_seconds = 0.0
+tick, cpu_tick = time.perf_counter(), time.process_time()
+for iteration, batch in enumerate(collector):
+    for group in optimiser.param_groups:
+        group["lr"] = args.lr * (1 - iteration / args.iterations)
+    if args.reward == "team":
+        reward = batch["next", GROUP, "reward"]
+        batch["next", GROUP, "reward"] = reward.mean(-2, keepdim=True).expand_as(reward).clone()
+    with torch.no_grad():
+        loss_module.value_estimator(batch, params=loss_module.critic_network_params,
+                                    target_params=loss_module.target_critic_network_params)  # fmt: skip
+    samples = batch.reshape(-1)
+    for _epoch in range(args.epochs):
+        for minibatch in samples[torch.randperm(len(samples))].split(args.minibatch_size):
+            losses = loss_module(minibatch)
+            (losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]).backward()
+            nn.utils.clip_grad_norm_(loss_module.parameters(), 1.0)
+            optimiser.step()
+            optimiser.zero_grad()
+    collector.update_policy_weights_()
+    train_seconds += time.perf_counter() - tick
+    train_cpu_seconds += time.process_time() - cpu_tick
+    point = {"iteration": iteration, "frames": (iteration + 1) * args.frames_per_batch, "seconds": train_seconds,
+             "cpu_seconds": train_cpu_seconds, "train_reward": float(batch["next", GROUP, "reward"].mean())}  # fmt: skip
+    if (iteration + 1) % args.eval_every == 0 or iteration + 1 == args.iterations:
+        point["validation"] = float(evaluate(policy, args.val_rows, args.val_seed).mean())
+    curve.append(point)
+    report(point)
+    tick, cpu_tick = time.perf_counter(), time.process_time()
+collector.shutdown()
 env.close()
-train_seconds, train_cpu_seconds = (curve[-1]["seconds"], curve[-1]["cpu_seconds"]) if curve else (0.0, 0.0)
 
 per_slot = {
     "learned": evaluate(policy, args.eval_rows, args.eval_seed),

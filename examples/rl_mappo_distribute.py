@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,11 +33,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, SerialEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 import thymio_swarm_env
-from imitation.experiments.rl_baseline import PPOConfig, make_mappo, train_mappo
+from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S
 
 
 @dataclass
@@ -47,20 +53,26 @@ class Args:
     """seeds the training rows, the networks and the sampling"""
     backend: str = "vec"
     """"vec": make_vec_env; "pettingzoo": make_torchrl_env, the per-row wrapper (num_envs of them in a SerialEnv)"""
-    num_envs: int = PPOConfig.num_envs
+    lr: float = 1e-3
+    """Adam's learning rate, annealed linearly to 0 over the iterations"""
+    num_envs: int = 64
     """rows stepped together"""
-    frames_per_batch: int = PPOConfig.frames_per_batch
+    frames_per_batch: int = 2560
     """row-steps collected per iteration"""
     iterations: int = 150
     """collect-and-train iterations"""
-    epochs: int = PPOConfig.epochs
+    gamma: float = 0.95
+    """discount of future rewards"""
+    lmbda: float = 0.9
+    """GAE's lambda"""
+    minibatch_size: int = 640
+    """samples per gradient step"""
+    epochs: int = 4
     """PPO epochs over each batch"""
-    minibatch_size: int = PPOConfig.minibatch_size
-    lr: float = PPOConfig.lr
-    """Adam's learning rate, annealed linearly to 0 over the iterations"""
-    gamma: float = PPOConfig.gamma
-    lmbda: float = PPOConfig.lmbda
-    entropy_coeff: float = PPOConfig.entropy_coeff
+    clip_epsilon: float = 0.2
+    """PPO's clipping of the probability ratio"""
+    entropy_coeff: float = 1e-4
+    """weight of the entropy bonus"""
     eval_every: int = 5
     """iterations between two points of the learning curve"""
     val_rows: int = 100
@@ -103,22 +115,50 @@ def make_env(num_envs: int, seed: int) -> EnvBase:
     return env
 
 
-# The networks, PPO's loss and its training loop are the package's (imitation.experiments.rl_baseline),
-# the ones of the MAPPO baselines in the reproduction's report.
-try:
-    config = PPOConfig.for_task(
-        "distribute", args.iterations, num_envs=args.num_envs, frames_per_batch=args.frames_per_batch, epochs=args.epochs,
-        minibatch_size=args.minibatch_size, lr=args.lr, gamma=args.gamma, lmbda=args.lmbda,
-        entropy_coeff=args.entropy_coeff, centralised_critic=args.algorithm == "mappo", validate_every=args.eval_every,
-    )  # fmt: skip
-except ValueError as err:
-    raise SystemExit(f"rl_mappo_distribute.py: {err}") from None
+if args.frames_per_batch % args.num_envs:
+    raise SystemExit(f"--frames-per-batch must be a multiple of --num-envs ({args.num_envs}), got {args.frames_per_batch}")
 env = make_env(args.num_envs, args.seed)
 n_agents = env.full_action_spec[GROUP, "action"].shape[-2]
+obs_size = env.observation_spec[GROUP, "observation"].shape[-1]
 
 
-mappo = make_mappo(config, n_agents)
-policy = mappo.policy
+class Scale(nn.Module):
+    """Readings are in the thousands: bring them near 1 for the networks."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs / 1000.0
+
+
+class SpeedWithSilence(nn.Module):
+    """The env's flat action (speed, message) from the policy's speed: this task needs no message."""
+
+    def forward(self, speed: torch.Tensor) -> torch.Tensor:
+        return torch.cat([speed, torch.zeros_like(speed)], dim=-1)
+
+
+# The actor: one MLP (2 x 64, tanh) shared by the agents, each reading its own observation, gives
+# the mean and scale of a Gaussian squashed into the speed range. It is followed by the message 0.
+mlp = {"depth": 2, "num_cells": 64, "activation_class": nn.Tanh, "share_params": True}
+actor_mlp = MultiAgentMLP(obs_size, 2, n_agents, centralised=False, **mlp)
+actor = ProbabilisticActor(
+    TensorDictModule(nn.Sequential(Scale(), actor_mlp, NormalParamExtractor()),
+                     in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")]),
+    in_keys=[(GROUP, "loc"), (GROUP, "scale")], out_keys=[(GROUP, "speed")], distribution_class=TanhNormal,
+    distribution_kwargs={"low": -MAX_WHEEL_SPEED_CM_S, "high": MAX_WHEEL_SPEED_CM_S}, return_log_prob=True,
+)  # fmt: skip
+policy = TensorDictSequential(actor, TensorDictModule(SpeedWithSilence(), [(GROUP, "speed")], [(GROUP, "action")]))
+
+# The critic: MAPPO's sees every agent's observation (centralised), IPPO's only the agent's own.
+critic_mlp = MultiAgentMLP(obs_size, 1, n_agents, centralised=args.algorithm == "mappo", **mlp)
+critic = TensorDictModule(nn.Sequential(Scale(), critic_mlp), [(GROUP, "observation")], [(GROUP, "state_value")])
+
+# PPO's clipped objective, with the advantages from GAE; the keys are the env's, under the agent group.
+loss_module = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip_epsilon,
+                          entropy_coeff=args.entropy_coeff, normalize_advantage=False)  # fmt: skip
+loss_module.set_keys(reward=(GROUP, "reward"), action=(GROUP, "speed"), value=(GROUP, "state_value"),
+                     done=(GROUP, "done"), terminated=(GROUP, "terminated"), sample_log_prob=(GROUP, "speed_log_prob"))
+loss_module.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
+optimiser = torch.optim.Adam(loss_module.parameters(), lr=args.lr)
 
 
 def final_distances(rows: int, seed: int) -> np.ndarray:
@@ -141,19 +181,48 @@ def episode_stats(batch: TensorDictBase) -> float:
     return float(distance[done].median()) if done.any() else float("nan")
 
 
-def report(point: dict, batch: TensorDictBase) -> None:
-    """Add the training episodes' final distance to the learning curve's point and print it."""
-    point["train_final_distance"] = episode_stats(batch)
+def report(point: dict) -> None:
+    """Print the learning curve's point."""
     val = f"  validation {point['validation']:6.3f} cm" if "validation" in point else ""
     print(f"iteration {point['iteration']:3d}  {point['frames']:7d} frames  {point['seconds']:6.1f} s  "
           f"training episodes end at {point['train_final_distance']:6.3f} cm{val}", flush=True)  # fmt: skip
 
 
-# The policy of the last iteration is evaluated, whatever its validation (keep_best=False).
-curve = train_mappo(env, mappo, config, validate=lambda: float(np.median(final_distances(args.val_rows, args.val_seed))),
-                    keep_best=False, on_iteration=report)  # fmt: skip
+# The training loop: collect a batch with the current policy, compute its advantages, run PPO's
+# epochs over it in minibatches. Only training is timed; the validation rows are scored every
+# `eval_every` iterations, and the policy of the last iteration is the one evaluated.
+collector = Collector(env, policy, frames_per_batch=args.frames_per_batch, total_frames=args.frames_per_batch * args.iterations,
+                      auto_register_policy_transforms=False)
+curve: list[dict] = []
+train_seconds = train_cpu_seconds = 0.0
+tick, cpu_tick = time.perf_counter(), time.process_time()
+for iteration, batch in enumerate(collector):
+    for group in optimiser.param_groups:
+        group["lr"] = args.lr * (1 - iteration / args.iterations)
+    with torch.no_grad():
+        loss_module.value_estimator(batch, params=loss_module.critic_network_params,
+                                    target_params=loss_module.target_critic_network_params)  # fmt: skip
+    samples = batch.reshape(-1)
+    for _epoch in range(args.epochs):
+        for minibatch in torch.randperm(len(samples)).split(args.minibatch_size):
+            losses = loss_module(samples[minibatch])
+            loss = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+            optimiser.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(loss_module.parameters(), 1.0)
+            optimiser.step()
+    collector.update_policy_weights_()
+    train_seconds += time.perf_counter() - tick
+    train_cpu_seconds += time.process_time() - cpu_tick
+    point = {"iteration": iteration, "frames": (iteration + 1) * args.frames_per_batch, "seconds": train_seconds,
+             "cpu_seconds": train_cpu_seconds, "train_final_distance": episode_stats(batch)}  # fmt: skip
+    if (iteration + 1) % args.eval_every == 0 or iteration + 1 == args.iterations:
+        point["validation"] = float(np.median(final_distances(args.val_rows, args.val_seed)))
+    curve.append(point)
+    report(point)
+    tick, cpu_tick = time.perf_counter(), time.process_time()
+collector.shutdown()
 env.close()
-train_seconds, train_cpu_seconds = (curve[-1]["seconds"], curve[-1]["cpu_seconds"]) if curve else (0.0, 0.0)
 
 final = final_distances(args.eval_rows, args.eval_seed)
 frames = args.frames_per_batch * args.iterations

@@ -29,8 +29,7 @@ from torch import nn
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 
-from thymio_swarm_env import __version__, make_vec_env
-from thymio_swarm_env.torchrl_adapter import make_torchrl_env
+from thymio_swarm_env import __version__, make_torchrl_env, make_vec_env
 
 GROUP = "thymio"
 

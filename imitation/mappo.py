@@ -16,6 +16,7 @@ bottom, for reading; this module is the one the reproduction runs and tests.
 from __future__ import annotations
 
 import io
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -26,6 +27,8 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
@@ -263,6 +266,23 @@ def _team_reward(batch: TensorDictBase) -> None:
     batch["next", GROUP, "reward"] = mean.expand_as(reward).clone()
 
 
+class _Clock:
+    """Wall and CPU seconds summed over laps, each from `start()` to `lap()`: the training's time,
+    without its validation."""
+
+    def __init__(self) -> None:
+        self.seconds = self.cpu_seconds = 0.0
+        self.start()
+
+    def start(self) -> None:
+        self._wall, self._cpu = time.perf_counter(), time.process_time()
+
+    def lap(self) -> dict[str, float]:
+        self.seconds += time.perf_counter() - self._wall
+        self.cpu_seconds += time.process_time() - self._cpu
+        return {"seconds": self.seconds, "cpu_seconds": self.cpu_seconds}
+
+
 def train_mappo(
     env: EnvBase,
     mappo: Mappo,
@@ -289,9 +309,12 @@ def train_mappo(
     collector = Collector(env, mappo.policy, frames_per_batch=config.frames_per_batch,
                           total_frames=config.frames_per_batch * config.iterations,
                           auto_register_policy_transforms=False)  # fmt: skip
+    # Each epoch passes over the batch once, in minibatches drawn without replacement.
+    buffer = ReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch), sampler=SamplerWithoutReplacement(),
+                          batch_size=config.minibatch_size)  # fmt: skip
+    updates = math.ceil(config.frames_per_batch / config.minibatch_size)
     best: tuple[float, dict] | None = None
-    seconds = cpu_seconds = 0.0
-    start, cpu_start = time.perf_counter(), time.process_time()
+    clock = _Clock()
     bar = tqdm(total=config.iterations, desc=f"MAPPO {config.task}", unit="it", disable=not progress)
     try:
         for i, batch in enumerate(collector):
@@ -304,20 +327,17 @@ def train_mappo(
                 loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
                 if (GROUP, "mask") in batch.keys(include_nested=True):
                     batch["advantage"] = batch["advantage"] * batch[GROUP, "mask"].unsqueeze(-1)
-            flat = batch.reshape(-1)
-            for _ in range(config.epochs):
-                for index in torch.randperm(len(flat)).split(config.minibatch_size):
-                    terms = loss(flat[index])
-                    total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
-                    optimiser.zero_grad()
-                    total.backward()
-                    nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
-                    optimiser.step()
+            buffer.empty()
+            buffer.extend(batch.reshape(-1))
+            for _ in range(config.epochs * updates):
+                terms = loss(buffer.sample())
+                sum(terms[k] for k in ("loss_objective", "loss_critic", "loss_entropy")).backward()
+                nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
+                optimiser.step()
+                optimiser.zero_grad()
             collector.update_policy_weights_()
-            seconds += time.perf_counter() - start
-            cpu_seconds += time.process_time() - cpu_start
-            point = {"iteration": i, "frames": (i + 1) * config.frames_per_batch, "seconds": seconds,
-                     "cpu_seconds": cpu_seconds, "train_reward": float(batch["next", GROUP, "reward"].mean())}  # fmt: skip
+            point = {"iteration": i, "frames": (i + 1) * config.frames_per_batch, **clock.lap(),
+                     "train_reward": float(batch["next", GROUP, "reward"].mean())}  # fmt: skip
             if validate is not None and ((i + 1) % config.validate_every == 0 or i + 1 == config.iterations):
                 point["validation"] = value = float(validate())
                 if keep_best and (best is None or value < best[0]):
@@ -327,7 +347,7 @@ def train_mappo(
             if on_iteration is not None:
                 on_iteration(point, batch)
             bar.update()
-            start, cpu_start = time.perf_counter(), time.process_time()
+            clock.start()
     finally:
         bar.close()
         collector.shutdown()
