@@ -1,21 +1,19 @@
 """RL training speed: frames (row-steps) per second of examples/rl_mappo_distribute.py, collection and
 PPO updates together, on the per-row torchrl wrapper and on `make_vec_env`.
 
-Three ways, each in its own process, interleaved `--repeats` times:
+Two ways, each in its own process, interleaved `--repeats` times:
 
-* "original": the example as it was before `make_vec_env` (commit ORIGINAL, read with ``git show``):
-  `make_torchrl_env`, one row, 2,000 frames per iteration, minibatches of 400, 4 epochs. Its
-  frames/s come from the times it prints, leaving out the first iteration (start-up).
-* "pettingzoo": today's example with ``--backend pettingzoo --num-envs 1`` and the original's batch
-  sizes: the same training through the per-row wrapper.
-* "vec": today's example with its defaults (`make_vec_env`, 64 rows, 2,560 frames per iteration).
+* "pettingzoo" (the baseline): the example with ``--backend pettingzoo --num-envs 1``, one row
+  through the per-row wrapper (`make_torchrl_env`), 2,000 frames per iteration, minibatches of 400,
+  4 epochs: the way the example trained before `make_vec_env` existed.
+* "vec": the example with its defaults (`make_vec_env`, 64 rows, 2,560 frames per iteration).
 
 The example reports its own training time (wall and CPU, validation left out); the first iteration
 (start-up) is left out of every way's figure.
 
     python benchmarks/rl_speed.py --repeats 3 --iterations 6
 
-Prints a table (medians) and writes ``benchmarks/results/rl_speed.json``.
+Prints a table (medians, and ratios to the baseline) and writes ``benchmarks/results/rl_speed.json``.
 """
 
 from __future__ import annotations
@@ -23,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import statistics
 import subprocess
 import sys
@@ -35,36 +32,10 @@ from results_file import RESULTS_DIR, write_results
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "rl_mappo_distribute.py"
-#: The last commit with the example on the per-row wrapper.
-ORIGINAL = "da4c154"
-
-
-def run_original(iterations: int) -> dict:
-    """frames/s (wall and CPU) of the original example: 2,000 frames per iteration, from its printed
-    times, to which a CPU clock is added."""
-    source = subprocess.run(["git", "show", f"{ORIGINAL}:examples/rl_mappo_distribute.py"], cwd=ROOT, check=True,
-                            capture_output=True, text=True).stdout  # fmt: skip
-    clock = "{time.perf_counter() - start:6.1f} s"
-    if source.count(clock) != 1:
-        raise SystemExit(f"the original example at {ORIGINAL} does not print its time as expected")
-    source = source.replace("start = time.perf_counter()", "start, cpu_start = time.perf_counter(), time.process_time()")
-    source = source.replace(clock, clock + " {time.process_time() - cpu_start:6.1f} cpu")
-    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
-        f.write(source)
-    try:
-        out = _run([sys.executable, f.name, "--iterations", str(iterations)])
-    finally:
-        os.unlink(f.name)
-    times = re.findall(r"^iteration\s+\d+\s+([\d.]+) s\s+([\d.]+) cpu", out, flags=re.MULTILINE)
-    if len(times) < 2:
-        raise SystemExit(f"the original example printed fewer than 2 iterations:\n{out}")
-    (wall0, cpu0), (wall1, cpu1) = [(float(w), float(c)) for w, c in (times[0], times[-1])]
-    frames = 2000 * (len(times) - 1)
-    return {"frames_per_s": frames / (wall1 - wall0), "cpu_frames_per_s": frames / (cpu1 - cpu0)}
 
 
 def run_example(iterations: int, *options: str) -> dict:
-    """frames/s (wall and CPU) of today's example with `options`, from the JSON it writes."""
+    """frames/s (wall and CPU) of the example with `options`, from the JSON it writes."""
     with tempfile.TemporaryDirectory() as out:
         _run([sys.executable, str(EXAMPLE), "--iterations", str(iterations), "--eval-every", "1000000",
               "--val-rows", "2", "--eval-rows", "2", "--out", out, *options])  # fmt: skip
@@ -93,7 +64,6 @@ def main() -> None:
     args = parser.parse_args()
 
     ways = {
-        "original": lambda: run_original(args.iterations),
         "pettingzoo": lambda: run_example(
             args.iterations, "--backend", "pettingzoo", "--num-envs", "1", "--frames-per-batch", "2000", "--minibatch-size", "400"
         ),
@@ -120,7 +90,7 @@ def main() -> None:
         print(f"{r['way']:11} {r['frames_per_s']:9.0f} {r['frames_per_s'] / base['frames_per_s']:5.1f}x "
               f"{r['cpu_frames_per_s']:13.0f} {r['cpu_frames_per_s'] / base['cpu_frames_per_s']:5.1f}x")  # fmt: skip
     print(f"load average (1 min) during the runs: {min(loads):.1f} ... {max(loads):.1f}; {time.perf_counter() - start:.0f} s")
-    meta = {"iterations": args.iterations, "repeats": args.repeats, "statistic": "median", "original_commit": ORIGINAL,
+    meta = {"iterations": args.iterations, "repeats": args.repeats, "statistic": "median", "baseline": base["way"],
             "load_average_1min": loads, "cpus": os.cpu_count()}  # fmt: skip
     print(f"wrote {write_results({'meta': meta, 'results': rows}, args.out)}")
 

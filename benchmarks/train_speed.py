@@ -26,7 +26,8 @@ from results_file import write_results
 
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
-from imitation.training import PRESETS, TrainConfig, train
+from imitation.experiments.grid import PRESETS
+from imitation.training import train
 from thymio_swarm_env.tasks.rows import RowSpec
 
 
@@ -53,9 +54,9 @@ def main() -> None:
                 ("thesis-fixed", "thesis-bptt", "communication", "prox_values"),
                 ("fast", "fast", "communication", "prox_values"), ("fast", "fast", "colour", "messages")]  # fmt: skip
         for grid_preset, preset, model, input_name in jobs:
-            full_epochs = PRESETS[preset][model]["epochs"]
+            full_epochs = getattr(PRESETS[grid_preset].training, model).epochs
             epochs = min(args.epochs, full_epochs) if preset.startswith("thesis") else full_epochs
-            config = TrainConfig.preset(preset, model, input_name, epochs=epochs)
+            config = PRESETS[grid_preset].training.config(model, input_name, epochs=epochs)
             dataset = datasets[config.task, grid_preset in ("fast", "thesis-fixed")]
             start, cpu_start = time.perf_counter(), time.process_time()
             result = train(dataset, config, Path(root) / f"{grid_preset}_{model}", progress=False)

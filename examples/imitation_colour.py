@@ -24,7 +24,7 @@ from imitation.evaluation import (
     wrong_colours,
 )
 from imitation.models import load_model
-from imitation.training import TrainConfig, train
+from imitation.training import FAST, train
 from thymio_swarm_env.tasks.rows import RowSpec
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -41,7 +41,7 @@ dataset = load_dataset(collect(DatasetConfig("colour", rows, runs=args.runs, see
 
 # BCE on P(blue) at every step of the unrolled sequence; the message stays latent.
 result = train(
-    dataset, TrainConfig.preset("fast", "colour", "messages", epochs=args.epochs), args.out / "model"
+    dataset, FAST.config("colour", "messages", epochs=args.epochs), args.out / "model"
 )
 model = load_model(result.model_path)
 p_blue, blue = offline_predictions(model, dataset.split("val"))

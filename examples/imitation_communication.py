@@ -24,12 +24,13 @@ from imitation.evaluation import (
 )
 from imitation.export import export_onnx
 from imitation.models import load_model
-from imitation.training import TrainConfig, sequence_samples, train
+from imitation.training import FAST, QUICK, THESIS, sequence_samples, train
 from thymio_swarm_env.tasks.rows import RowSpec
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--runs", type=int, default=300)
 parser.add_argument("--preset", default="fast", choices=("thesis", "fast", "quick"), help="hyper-parameters")
+PRESETS = {p.name: p for p in (THESIS, FAST, QUICK)}
 parser.add_argument("--epochs", type=int, default=40)
 parser.add_argument("--input", default="prox_values", choices=("prox_values", "prox_comm", "all_sensors"))
 parser.add_argument("--unroll", type=int, default=2, help="steps per training sequence (the thesis: 2)")
@@ -49,7 +50,7 @@ print("one sample:", {k: tuple(v.shape) for k, v in sample.items()})
 
 # Training unrolls one shared per-robot network over the row and over time; the ends send 0, the
 # agents start from random messages U(0, 1), and the loss sees only the speeds.
-config = TrainConfig.preset(args.preset, "communication", args.input, epochs=args.epochs, unroll=args.unroll)
+config = PRESETS[args.preset].config("communication", args.input, epochs=args.epochs, unroll=args.unroll)
 result = train(dataset, config, args.out / "model")
 model = load_model(result.model_path)
 pred, target = offline_predictions(model, dataset.split("val"))

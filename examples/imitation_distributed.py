@@ -24,7 +24,7 @@ from imitation.evaluation import (
     thesis_r2,
 )
 from imitation.models import load_model
-from imitation.training import TrainConfig, train
+from imitation.training import THESIS, train
 from thymio_swarm_env.tasks.rows import RowSpec
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -47,7 +47,7 @@ print(
 )
 
 # 2. Behavioural cloning with torchrl's BCLoss: each (agent, step) is one sample, MSE on the speed.
-config = TrainConfig.preset("thesis", "distributed", args.input, epochs=args.epochs)
+config = THESIS.config("distributed", args.input, epochs=args.epochs)
 result = train(dataset, config, args.out / "model")
 model = load_model(result.model_path)
 print(

@@ -12,6 +12,10 @@ disjoint ranges:
 | DAgger round k (1 ... 99)        | `20,000 + seed * MAX_ROUNDS + k`          | (the same block)        |
 | MAPPO's training rows            | `1,020,000 + seed`                        | 1,020,000 ... 1,029,999 |
 | MAPPO's validation rows          | `1,030,000 + seed`                        | 1,030,000 ... 1,039,999 |
+| studies' held-out rows (studies/) | `seed + HELD_OUT + 10,000`                | 10,100 ... 10,199 for seeds 0 ... 99 |
+
+The studies choose settings on held-out rows: the evaluation rows of seed + HELD_OUT, which no
+reproduction of seeds 0 ... HELD_OUT - 1 runs.
 
 The first four are where they have always been, so datasets and imitation results do not move.
 MAPPO's rows moved in results format 2 (docs/reproduction.md#seeds): it used to train on the
@@ -33,6 +37,8 @@ RL_TRAINING = DAGGER + SEEDS * MAX_ROUNDS
 RL_VALIDATION = RL_TRAINING + SEEDS
 #: The first seed past the plan.
 END = RL_VALIDATION + SEEDS
+#: The studies' held-out rows are the evaluation rows of seed + HELD_OUT.
+HELD_OUT = 100
 
 
 def check_seed(seed: int) -> int:
@@ -75,3 +81,11 @@ def rl_training(seed: int) -> int:
 def rl_validation(seed: int) -> int:
     """The seed of the rows MAPPO keeps its best weights on."""
     return RL_VALIDATION + check_seed(seed)
+
+
+def held_out(seed: int) -> int:
+    """The seed of the rows the studies (studies/) choose settings on, for seeds 0 ... HELD_OUT - 1:
+    the evaluation rows of seed + HELD_OUT, apart from the evaluation rows of those seeds."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < HELD_OUT:
+        raise ValueError(f"seed must be an integer in 0 ... {HELD_OUT - 1} for held-out rows, got {seed!r}")
+    return evaluation(seed + HELD_OUT)

@@ -22,6 +22,7 @@ def _seeds_of_each_purpose() -> dict[str, set[int]]:
         "dagger rounds": {seeds.dagger_round(s, k) for s in SEEDS for k in ROUNDS},
         "rl training": {seeds.rl_training(s) for s in SEEDS},
         "rl validation": {seeds.rl_validation(s) for s in SEEDS},
+        "studies' held-out rows": {seeds.held_out(s) for s in SEEDS},
     }
 
 
@@ -55,6 +56,7 @@ def test_the_rows_of_datasets_evaluation_and_dagger_did_not_move():
     assert [seeds.evaluation(s) for s in (0, 3)] == [10_000, 10_003]
     assert seeds.dagger_round(0, 1) == 20_001 and seeds.dagger_round(2, 5) == 20_205
     assert seeds.dagger_validation(3) == 20_300
+    assert seeds.held_out(0) == 10_100  # the studies' figures in the docs were measured on these
 
 
 def test_the_grid_draws_its_demonstrations_from_the_plan():

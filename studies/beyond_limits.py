@@ -14,29 +14,34 @@ information, not a weak network (a learned one could still guess early, from loc
 
 "model": one trained model (a `model.pt`) on the same rows, with the same figures.
 
-    PYTHONPATH=$PWD python benchmarks/beyond_limits.py experts --n 50 --runs 20
-    PYTHONPATH=$PWD python benchmarks/beyond_limits.py model runs/x/model.pt --n 50 --runs 20
+    python studies/beyond_limits.py experts --n 50 --runs 20
+    python studies/beyond_limits.py model runs/x/model.pt --n 50 --runs 20
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
-from results_file import write_results
 from tensordict.nn import TensorDictModule
 from torch import nn
 
 from imitation.evaluation import Controller, closed_loop, make_controller, run_distance, wrong_colours
 from imitation.experiments.grid import VARIABLE_GAP
 from imitation.experts import omniscient_distribute
+from imitation.files import write_atomic
 from imitation.models import load_model
+from imitation.seeds import evaluation
 from thymio_swarm_env.tasks.rows import RowSpec
 
 STEPS = (40, 100, 200)
+#: Where the results files go by default (not tracked).
+RESULTS = Path(__file__).resolve().parent / "results"
 
 
 class _LightCone(nn.Module):
@@ -73,8 +78,9 @@ def main() -> None:
     parser.add_argument("model", nargs="?", default=None)
     parser.add_argument("--n", type=int, nargs="+", default=[50])
     parser.add_argument("--runs", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=10_000)
+    parser.add_argument("--seed", type=int, default=evaluation(0), help="the rows' seed (default: seed 0's evaluation rows)")
     parser.add_argument("--name", default=None)
+    parser.add_argument("--results", type=Path, default=RESULTS, help="folder of the results file")
     args = parser.parse_args()
     torch.set_num_threads(1)
     t0, load = time.perf_counter(), os.getloadavg()
@@ -96,7 +102,8 @@ def main() -> None:
             print(task, args.model, f"N={n}", {s: round(v, 4) for s, v in f.items()}, flush=True)
     out["seconds"] = time.perf_counter() - t0
     print(f"{out['seconds']:.0f} s, load {load[0]:.1f}")
-    write_results(out, name=args.name or f"beyond_limits_{args.what}")
+    args.results.mkdir(parents=True, exist_ok=True)
+    print(write_atomic(args.results / f"{args.name or f'beyond_limits_{args.what}'}.json", json.dumps(out, indent=2)))
 
 
 if __name__ == "__main__":

@@ -20,8 +20,8 @@ where every link is heard. With two models or more it also counts the inner robo
 first two show different colours at the end, and those both get wrong: whether they share their
 errors.
 
-    PYTHONPATH=$PWD python benchmarks/colour_reach.py runs/beyond/experiments/v9/model/model.pt --seed 0
-    PYTHONPATH=$PWD python benchmarks/colour_reach.py runs/beyond/experiments/v9/model_long/model.pt \\
+    python studies/colour_reach.py runs/beyond/experiments/v9/model/model.pt --seed 0
+    python studies/colour_reach.py runs/beyond/experiments/v9/model_long/model.pt \\
         --n 50 --n-range 5 50 --runs 100 --seed 0
 """
 
@@ -29,20 +29,25 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
-from results_file import write_results
 
 from imitation.evaluation import closed_loop, make_controller
-from imitation.experiments.grid import EVAL_SEED_OFFSET, EXPERIMENTS, VARIABLE_GAP
+from imitation.experiments.grid import EXPERIMENTS, VARIABLE_GAP
 from imitation.features import heard
+from imitation.files import write_atomic
 from imitation.models import load_model
 from imitation.rollouts import make_env
+from imitation.seeds import evaluation
 from thymio_swarm_env.tasks.rows import RowSpec
 
 PROBE_STEPS = 5
+#: Where the results files go by default (not tracked).
+RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def links(rows: RowSpec, runs: int, seed: int) -> np.ndarray:
@@ -98,15 +103,16 @@ def main() -> None:
     parser.add_argument("--experiment", default="v9", choices=[n for n, e in EXPERIMENTS.items() if e.task == "colour"])
     parser.add_argument("--n", type=int, default=None, help="rows of this N (gap 5-24), as the scaling study, instead of the experiment's")
     parser.add_argument("--n-range", type=int, nargs=2, default=None, help="the N a controller may assume (default: the rows')")
-    parser.add_argument("--seed", type=int, default=0, help="the grid's seed: its evaluation rows are seed + 10000")
+    parser.add_argument("--seed", type=int, default=0, help="the grid's seed: its evaluation rows (imitation.seeds.evaluation)")
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--name", default=None)
+    parser.add_argument("--results", type=Path, default=RESULTS, help="folder of the results file")
     args = parser.parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     rows = RowSpec(args.n, VARIABLE_GAP) if args.n else EXPERIMENTS[args.experiment].rows
     n_range = tuple(args.n_range) if args.n_range else (rows.n_min, rows.n_max)
-    seed = args.seed + EVAL_SEED_OFFSET
+    seed = evaluation(args.seed)
     hear = links(rows, args.runs, seed)
     runs = {"manual": closed_loop(make_controller("manual", "colour"), "colour", rows, args.runs, seed)}
     for path in args.models:
@@ -153,7 +159,9 @@ def main() -> None:
         print(f"the first two models' colours differ on {out['models_differ_on']} inner robots; "
               f"both are wrong on {out['wrong_by_both']}")  # fmt: skip
     out["seconds"] = time.perf_counter() - t0
-    write_results(out, name=args.name or f"colour_reach_{args.n or args.experiment}_seed{args.seed}")
+    args.results.mkdir(parents=True, exist_ok=True)
+    name = args.name or f"colour_reach_{args.n or args.experiment}_seed{args.seed}"
+    print(write_atomic(args.results / f"{name}.json", json.dumps(out, indent=2)))
 
 
 if __name__ == "__main__":

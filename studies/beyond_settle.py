@@ -3,7 +3,7 @@
 
 Each controller (trained `model.pt` files, and the hand-written one) runs 200 steps on rows of
 c18's setting (N 5-10, gap 5-24, or `--n` robots), by default the held-out rows of seed 0 (seed
-10100, which no report of seeds 0 ... 99 runs). Printed per controller:
+10100, `imitation.seeds.held_out`, which no report of seeds 0 ... 99 runs). Printed per controller:
 
 * the median final distance after 10 ... 200 steps (median over runs of each run's median agent);
 * the median |speed| of the agents after 40 and 100 steps, and the correlation of each agent's
@@ -21,9 +21,9 @@ identity on the rows it ran, and prints the gain of that integral for independen
 median |offset| / median |imbalance|, per N: how well the robots must balance their gaps to end
 within a given distance.
 
-    PYTHONPATH=$PWD python benchmarks/beyond_settle.py runs/beyond/experiments/c18/model/round_5/model/model.pt
-    PYTHONPATH=$PWD python benchmarks/beyond_settle.py <model.pt> --n 50 --runs 100
-    PYTHONPATH=$PWD python benchmarks/beyond_settle.py <model.pt> --speed-scale 0.5 1 2
+    python studies/beyond_settle.py runs/beyond/experiments/c18/model/round_5/model/model.pt
+    python studies/beyond_settle.py <model.pt> --n 50 --runs 100
+    python studies/beyond_settle.py <model.pt> --speed-scale 0.5 1 2
 
 `--speed-scale` multiplies a network's speed output (its last layer's speed row) by each factor:
 the loop gain changed and nothing else, to tell a row held back by its gain (too high: it
@@ -33,21 +33,24 @@ overshoots; too low: it creeps) from one held back by where the network's speed 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from dagger_c18 import HELDOUT
-from results_file import write_results
 
 from imitation.evaluation import closed_loop, make_controller, run_distance
-from imitation.experiments.grid import EXPERIMENTS, VARIABLE_GAP, evaluation_seed
+from imitation.experiments.grid import EXPERIMENTS, VARIABLE_GAP
+from imitation.files import write_atomic
 from imitation.models import load_model
+from imitation.seeds import held_out
 from thymio_swarm_env.tasks.rows import RowSpec
 
 STEPS = (10, 20, 30, 40, 60, 100, 200)
+#: Where the results files go by default (not tracked).
+RESULTS = Path(__file__).resolve().parent / "results"
 #: The step of the episodes the grid scores, at which the imbalances and offsets are read.
 EPISODE = 40
 #: From this step on the rows have had time to settle: speeds and their step-to-step correlation.
@@ -114,13 +117,14 @@ def main() -> None:
     parser.add_argument("models", nargs="*", type=Path, help="trained distribute networks (model.pt)")
     parser.add_argument("--n", type=int, default=None, help="rows of N robots, gap 5-24 (default: c18's N 5-10)")
     parser.add_argument("--runs", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0, help="rows of evaluation_seed(seed + 100)")
+    parser.add_argument("--seed", type=int, default=0, help="rows of imitation.seeds.held_out(seed)")
     parser.add_argument("--speed-scale", type=float, nargs="+", default=[1.0], help="factors on the networks' speed")
     parser.add_argument("--name", default=None, help="results file name (default: beyond_settle_seed<seed>[_n<n>])")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="folder of the results file")
     args = parser.parse_args()
     torch.set_num_threads(1)
     t0, load = time.perf_counter(), os.getloadavg()
-    rows_seed = evaluation_seed(args.seed + HELDOUT)
+    rows_seed = held_out(args.seed)
     rows = EXPERIMENTS["c18"].rows if args.n is None else RowSpec(args.n, VARIABLE_GAP)
     out: dict = {"n": args.n, "runs": args.runs, "rows_seed": rows_seed, "load": load, "controllers": {}}
     n_range = range(5, 11) if args.n is None else [args.n]
@@ -145,7 +149,8 @@ def main() -> None:
     out["seconds"] = time.perf_counter() - t0
     print(f"{out['seconds']:.0f} s, load {load[0]:.1f}")
     name = args.name or f"beyond_settle_seed{args.seed}" + ("" if args.n is None else f"_n{args.n}")
-    print(write_results(out, name=name))
+    args.results.mkdir(parents=True, exist_ok=True)
+    print(write_atomic(args.results / f"{name}.json", json.dumps(out, indent=2)))
 
 
 if __name__ == "__main__":

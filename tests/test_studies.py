@@ -1,0 +1,65 @@
+"""The research scripts under studies/ stand alone (they import only installed packages, never one
+another or the benchmarks) and run, on a few rows, to figures that physics or the rules fix."""
+
+from __future__ import annotations
+
+import ast
+import json
+import runpy
+import sys
+from pathlib import Path
+
+import pytest
+
+from imitation import seeds
+
+ROOT = Path(__file__).resolve().parent.parent
+STUDIES = sorted((ROOT / "studies").glob("*.py"))
+SCRIPTS = {p.stem for p in STUDIES} | {p.stem for p in (ROOT / "benchmarks").glob("*.py")} | {p.stem for p in (ROOT / "examples").glob("*.py")}
+
+
+def test_the_studies_are_the_three_analyses():
+    assert [p.stem for p in STUDIES] == ["beyond_limits", "beyond_settle", "colour_reach"]
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
+def test_a_study_imports_no_other_script(path: Path):
+    # What a study imports must come from an installed package: then `python studies/x.py` runs
+    # without PYTHONPATH, and no study depends on another.
+    tree = ast.parse(path.read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module and node.level == 0}  # fmt: skip
+    assert not any(isinstance(node, ast.ImportFrom) and node.level for node in ast.walk(tree))
+    assert imported.isdisjoint(SCRIPTS), imported & SCRIPTS
+
+
+def _run(name: str, *args: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict:
+    monkeypatch.setattr(sys, "argv", [f"{name}.py", *args, "--name", "out", "--results", str(tmp_path)])
+    runpy.run_path(str(ROOT / "studies" / f"{name}.py"), run_name="__main__")
+    return json.loads((tmp_path / "out.json").read_text())
+
+
+def test_beyond_limits_the_omniscient_expert_holds_short_rows_at_their_goals(tmp_path, monkeypatch):
+    out = _run("beyond_limits", "experts", "--n", "5", "--runs", "3", tmp_path=tmp_path, monkeypatch=monkeypatch)
+    assert out["seed"] == seeds.evaluation(0)
+    # It sees every goal: within a tenth of a millimetre after 40 steps; so does the light cone,
+    # which at N = 5 waits at most 2 steps for the ends' information.
+    for key in ("distribute/omniscient/n5", "distribute/lightcone/n5"):
+        assert all(v < 0.01 for v in out[key].values()), out[key]
+    assert all(v == 0.0 for v in out["colour/omniscient/n5"].values())
+
+
+def test_beyond_settle_runs_on_the_held_out_rows(tmp_path, monkeypatch):
+    out = _run("beyond_settle", "--n", "5", "--runs", "3", tmp_path=tmp_path, monkeypatch=monkeypatch)
+    assert out["rows_seed"] == seeds.held_out(0) == 10_100
+    # The hand-written controller settles near the goal but not on it, having only local sensing.
+    final = out["controllers"]["manual"]["final_distance_median"]
+    assert 0 < final["200"] < 1.0 and final["10"] > final["40"]
+
+
+def test_colour_reach_the_counting_protocol_is_right_wherever_every_link_is_heard(tmp_path, monkeypatch):
+    out = _run("colour_reach", "--runs", "3", tmp_path=tmp_path, monkeypatch=monkeypatch)
+    assert out["seed"] == seeds.evaluation(0)
+    assert sum(out["robots_by_reach"].values()) == out["inner_robots"] > 0
+    assert out["controllers"]["manual"]["wrong_in_rows_all_heard"] == 0
