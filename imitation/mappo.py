@@ -27,7 +27,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import ReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -310,8 +310,6 @@ def train_mappo(
                           total_frames=config.frames_per_batch * config.iterations,
                           auto_register_policy_transforms=False)  # fmt: skip
     # Each epoch passes over the batch once, in minibatches drawn without replacement.
-    buffer = ReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch), sampler=SamplerWithoutReplacement(),
-                          batch_size=config.minibatch_size)  # fmt: skip
     updates = math.ceil(config.frames_per_batch / config.minibatch_size)
     best: tuple[float, dict] | None = None
     clock = _Clock()
@@ -327,8 +325,8 @@ def train_mappo(
                 loss.value_estimator(batch, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
                 if (GROUP, "mask") in batch.keys(include_nested=True):
                     batch["advantage"] = batch["advantage"] * batch[GROUP, "mask"].unsqueeze(-1)
-            buffer.empty()
-            buffer.extend(batch.reshape(-1))
+            buffer = ReplayBuffer(storage=TensorStorage(batch.reshape(-1)), sampler=SamplerWithoutReplacement(),
+                                  batch_size=config.minibatch_size)  # fmt: skip
             for _ in range(config.epochs * updates):
                 terms = loss(buffer.sample())
                 sum(terms[k] for k in ("loss_objective", "loss_critic", "loss_entropy")).backward()

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import math
 
+from ..mappo import CONTROLLER
 from .grid import EXPERIMENTS
-from .rl_baseline import CONTROLLER, RL_EXPERIMENTS
+from .rl_baseline import RL_EXPERIMENTS
 from .stats import LEVEL, t_interval
 
 #: Per task, the columns: (label, key of closed_loop_summary, digits, scale).
@@ -61,7 +62,7 @@ def comparison_lines(by_seed: dict[int, dict[str, dict]]) -> list[str]:
     lines = ["", "## Imitation against reinforcement learning", "",
              ("Each setting's controllers on the same closed-loop rows (those of the seed's evaluation seed): the "
               "omniscient expert, the hand-written controller, the imitation networks of this preset and MAPPO "
-              "trained from reward (`rl_baseline.py`, docs/imitation.md). Figures are the mean over the seeds ± the "
+              "trained from reward (`imitation.mappo`, docs/imitation.md). Figures are the mean over the seeds ± the "
               f"half-width of its {100 * LEVEL:.0f} % Student-t confidence interval (no ± for one seed).")]  # fmt: skip
     for task in ("distribute", "colour"):
         task_rows = [r for r in rows if r["task"] == task]
