@@ -18,7 +18,7 @@ The studies choose settings on held-out rows: the evaluation rows of seed + HELD
 reproduction of seeds 0 ... HELD_OUT - 1 runs.
 
 The first four are where they have always been, so datasets and imitation results do not move.
-MAPPO's rows moved in results format 2 (docs/reproduction.md#seeds): it used to train on the
+MAPPO's rows moved in results format 2 (docs/reproduction.md#the-seed-plan): it used to train on the
 demonstrations' seed and validate on `seed + 20,000`, which is DAgger's block (seed 1's MAPPO
 validation rows were seed 0's DAgger round 1).
 """

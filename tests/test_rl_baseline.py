@@ -15,6 +15,7 @@ from imitation.cli import main
 from imitation.evaluation import closed_loop, closed_loop_summary, make_controller
 from imitation.experiments.grid import EXPERIMENTS, PRESETS, Preset
 from imitation.experiments.rl_baseline import RL_EXPERIMENTS, run_rl_experiment
+from imitation.experiments.run import finished
 from imitation.mappo import GROUP, Budget, PPOConfig, load_mappo, make_mappo, mappo_controller
 from imitation.rollouts import make_env, robot_view
 from imitation.seeds import evaluation as evaluation_seed
@@ -158,6 +159,20 @@ def test_a_single_seed_report_has_the_table_and_another_budget_runs_again(tiny, 
     _with_budget(monkeypatch, iterations=2)
     assert main(argv) == 0
     assert json.loads((tmp_path / "experiments/r10/results.json").read_text())["ppo"]["iterations"] == 2
+
+
+def test_a_baseline_of_the_old_results_format_trains_again_and_says_why(tiny, tmp_path, capsys):
+    run_rl_experiment("r10", tiny, tmp_path, seed=0, progress=False)
+    assert finished("r10", tiny, tmp_path, 0) is not None
+    path = tmp_path / "experiments/r10/results.json"
+    old = json.loads(path.read_text())
+    # Format 1 trained on the demonstrations' seed and validated on seed + 20,000, DAgger's rows.
+    del old["results_format"]
+    path.write_text(json.dumps({**old, "training_seed": 0, "validation_seed": 20_000}))
+    capsys.readouterr()
+    assert finished("r10", tiny, tmp_path, 0) is None
+    err = capsys.readouterr().err
+    assert "is of results format 1" in err and "r10 runs again" in err and len(err.strip().splitlines()) == 1
 
 
 def test_bad_input_is_refused(tiny, tmp_path, capsys):

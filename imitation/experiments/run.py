@@ -24,6 +24,7 @@ import json
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -293,7 +294,8 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
         return None
     if name in RL_EXPERIMENTS and r.get("results_format", 1) < rl_baseline.RESULTS_FORMAT:
         tqdm.write(f"{out / 'results.json'} is of results format {r.get('results_format', 1)}: MAPPO's training and "
-                   f"validation rows moved in format {rl_baseline.RESULTS_FORMAT} (docs/reproduction.md#seeds); {name} runs again")  # fmt: skip
+                   f"validation rows moved in format {rl_baseline.RESULTS_FORMAT} (docs/reproduction.md#the-seed-plan); {name} runs again",
+                   file=sys.stderr)  # fmt: skip
         return None
     wanted = identity(name, preset, seed)
     if any(_recorded(r, key, value, name) != value for key, value in wanted.items()):
