@@ -4,20 +4,20 @@ A row (its robots, goals, noise) is drawn from a (seed, run) pair, so two purpos
 different seeds never share a row. Every seed a reproduction draws rows from comes from here, in
 disjoint ranges:
 
-| purpose                          | seed                                      | range                   |
-| -------------------------------- | ----------------------------------------- | ----------------------- |
-| demonstrations (train, val, test) | `seed`                                    | 0 ... 9,999             |
-| closed-loop evaluation           | `seed + 10,000`                           | 10,000 ... 19,999       |
-| DAgger's validation rows         | `20,000 + seed * MAX_ROUNDS`              | 20,000 ... 1,019,999    |
-| DAgger round k (1 ... 99)        | `20,000 + seed * MAX_ROUNDS + k`          | (the same block)        |
-| MAPPO's training rows            | `1,020,000 + seed`                        | 1,020,000 ... 1,029,999 |
-| MAPPO's validation rows          | `1,030,000 + seed`                        | 1,030,000 ... 1,039,999 |
-| studies' held-out rows (studies/) | `seed + HELD_OUT + 10,000`                | 10,100 ... 10,199 for seeds 0 ... 99 |
+| purpose                            | seed                             | range                     |
+| ---------------------------------- | -------------------------------- | ------------------------- |
+| demonstrations (train, val, test)  | `seed`                           | 0 ... 9,999               |
+| closed-loop evaluation             | `seed + 10,000`                  | 10,000 ... 19,999         |
+| DAgger's validation rows           | `20,000 + seed * MAX_ROUNDS`     | 20,000 ... 1,019,999      |
+| DAgger round k (1 ... 99)          | `20,000 + seed * MAX_ROUNDS + k` | (the same block)          |
+| MAPPO's training rows              | `1,020,000 + seed`               | 1,020,000 ... 1,029,999   |
+| MAPPO's validation rows            | `1,030,000 + seed`               | 1,030,000 ... 1,039,999   |
+| studies' held-out rows (studies/)  | `seed + HELD_OUT + 10,000`       | 10,100 ... 10,199         |
 
-The studies choose settings on held-out rows: the evaluation rows of seed + HELD_OUT, which no
-reproduction of seeds 0 ... HELD_OUT - 1 runs.
+The studies choose settings on held-out rows (seeds 0 ... HELD_OUT - 1): the evaluation rows of
+seed + HELD_OUT, which no reproduction of seeds 0 ... HELD_OUT - 1 runs.
 
-The first four are where they have always been, so datasets and imitation results do not move.
+The demonstrations, evaluation and DAgger rows are where they have always been, so datasets and imitation results do not move.
 MAPPO's rows moved in results format 2 (docs/reproduction.md#the-seed-plan): it used to train on the
 demonstrations' seed and validate on `seed + 20,000`, which is DAgger's block (seed 1's MAPPO
 validation rows were seed 0's DAgger round 1).
