@@ -8,7 +8,18 @@ robot.motor_left_target = robot.motor_right_target = 10.0
 world.step(0.1)
 """
 
-from .thymio import Thymio2
-from .world import ProxCommEvent, World
+from .arena import Arena, Circle, ConvexPolygon, Rectangle
+from .communication import ProxCommEvent
+from .thymio import CircularObject, RectangularObject, Thymio2, World
 
-__all__ = ["ProxCommEvent", "Thymio2", "World"]
+__all__ = [
+    "Arena",
+    "Circle",
+    "CircularObject",
+    "ConvexPolygon",
+    "ProxCommEvent",
+    "RectangularObject",
+    "Rectangle",
+    "Thymio2",
+    "World",
+]

@@ -24,10 +24,20 @@ from numba.extending import intrinsic
 from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _cp
 
+from .arena import WALLS_CIRCLE, WALLS_NONE, WALLS_RECTANGLE, Arena
 from .geometry import KERNEL
 from .robot import HULL_BOUNDING_RADIUS_CM, HULL_CM, hull_edges
 
-__all__ = ["COINCIDENT_CM", "COLLISION_PASSES", "CONTACT_REACH_CM", "CONTACT_TOLERANCE_CM", "Hulls", "pair_contacts", "separate"]
+__all__ = [
+    "COINCIDENT_CM",
+    "COLLISION_PASSES",
+    "CONTACT_REACH_CM",
+    "CONTACT_TOLERANCE_CM",
+    "Hulls",
+    "ObstacleShapes",
+    "pair_contacts",
+    "separate",
+]
 
 #: Separating one overlap can create another (a robot pushing a chain); each pass resolves all
 #: current overlaps at once, and what survives the last pass is left for the next step.
@@ -96,6 +106,30 @@ class Hulls:
     def __reduce__(self) -> tuple:
         # The polygons hold nothing between calls: a copy (of a world, say) gets new ones.
         return (Hulls, ())
+
+
+class ObstacleShapes:
+    """pymunk shapes of an arena's obstacles (polygons and circles), at their place in the world,
+    for `separate`'s narrow phase between robots and obstacles: their addresses in `handles` (K,)."""
+
+    def __init__(self, arena: Arena) -> None:
+        identity = _ffi.new("cpTransform *", (1.0, 0.0, 0.0, 1.0, 0.0, 0.0))[0]
+        self._arena = arena
+        self._shapes = []
+        for obstacle in arena.obstacles:
+            polygon = obstacle.polygon()
+            if polygon is None:
+                shape = _cp.cpCircleShapeNew(_ffi.NULL, obstacle.radius, (obstacle.x, obstacle.y))
+            else:
+                vertices = [(float(x), float(y)) for x, y in polygon]
+                shape = _cp.cpPolyShapeNew(_ffi.NULL, len(vertices), vertices, identity, 0.0)
+            # World-frame data and bounding box, as a static body at the origin would give them.
+            _cp.cpShapeUpdate(shape, identity)
+            self._shapes.append(_ffi.gc(shape, _cp.cpShapeFree))
+        self.handles = np.array([int(_ffi.cast("uintptr_t", shape)) for shape in self._shapes], dtype=np.intp)
+
+    def __reduce__(self) -> tuple:
+        return (ObstacleShapes, (self._arena,))
 
 
 _I8_PTR = ir.IntType(8).as_pointer()
@@ -310,6 +344,94 @@ def _separation(
     return m, separated, involved, math.sqrt(drift2)
 
 
+@numba.njit(inline="always", **KERNEL)
+def _wall_shift(x: float, y: float, c: float, s: float, kind: int, walls: np.ndarray) -> tuple[float, float]:
+    """The shift (cm) that brings the hull of a robot at (x, y) with heading (cos c, sin s) back
+    inside the walls (`arena.WALLS_*`): along each wall's normal, by the depth of the hull's
+    farthest vertex beyond it (0 for a depth within `CONTACT_TOLERANCE_CM`)."""
+    sx, sy = 0.0, 0.0
+    if kind == WALLS_RECTANGLE:
+        lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
+        for v in range(N_EDGES):
+            px = x + (c * HULL_CM[v, 0] - s * HULL_CM[v, 1])
+            py = y + (s * HULL_CM[v, 0] + c * HULL_CM[v, 1])
+            lo_x, hi_x, lo_y, hi_y = min(lo_x, px), max(hi_x, px), min(lo_y, py), max(hi_y, py)
+        if walls[0] - lo_x > CONTACT_TOLERANCE_CM:
+            sx += walls[0] - lo_x
+        if hi_x - walls[2] > CONTACT_TOLERANCE_CM:
+            sx += walls[2] - hi_x
+        if walls[1] - lo_y > CONTACT_TOLERANCE_CM:
+            sy += walls[1] - lo_y
+        if hi_y - walls[3] > CONTACT_TOLERANCE_CM:
+            sy += walls[3] - hi_y
+    elif kind == WALLS_CIRCLE:
+        deepest, dx, dy = CONTACT_TOLERANCE_CM, 0.0, 0.0
+        for v in range(N_EDGES):
+            px = x + (c * HULL_CM[v, 0] - s * HULL_CM[v, 1]) - walls[0]
+            py = y + (s * HULL_CM[v, 0] + c * HULL_CM[v, 1]) - walls[1]
+            r = math.sqrt(px * px + py * py)
+            if r - walls[2] > deepest:
+                deepest, dx, dy = r - walls[2], px / r, py / r
+        if deepest > CONTACT_TOLERANCE_CM:
+            sx, sy = -deepest * dx, -deepest * dy
+    return sx, sy
+
+
+@numba.njit(**KERNEL)
+def _push_out(
+    positions: np.ndarray, angles: np.ndarray, fixed: np.ndarray, reference: np.ndarray, walls_kind: int,
+    walls: np.ndarray, bounds: np.ndarray, obstacles: np.ndarray, handles: np.ndarray,
+) -> tuple[int, np.ndarray, np.ndarray, float]:
+    """One pass of pushing robots out of the walls and the obstacles, which do not move (as a
+    fixed robot does not): the number of robots pushed, their positions after the pass, which
+    robots were pushed (N,) and the largest distance of one from its position in `reference` (N, 2).
+
+    Each robot moves by the sum of its wall shifts (`_wall_shift`) and, for each obstacle
+    (bounding circles `bounds` (K, 3), pymunk shapes at the addresses `obstacles` (K,)) that
+    pymunk's narrow phase finds overlapping its hull, the minimum translation vector, all
+    computed from the positions at the start of the pass. `handles` are those of a `Hulls`."""
+    n = len(positions)
+    separated = positions.copy()
+    touched = np.zeros(n, dtype=np.bool_)
+    contact_set = np.empty(_CONTACT_SET_WORDS)
+    out = contact_set.ctypes.data
+    words = contact_set.view(np.int32)
+    count = 0
+    drift2 = 0.0
+    for i in range(n):
+        if fixed[i]:
+            continue
+        x, y, a = positions[i, 0], positions[i, 1], angles[i]
+        c, s = math.cos(a), math.sin(a)
+        sx, sy = _wall_shift(x, y, c, s, walls_kind, walls)
+        posed = False
+        for o in range(len(bounds)):
+            dx, dy = x - bounds[o, 0], y - bounds[o, 1]
+            reach = HULL_BOUNDING_RADIUS_CM + bounds[o, 2] + _APART_MARGIN_CM
+            if dx * dx + dy * dy > reach * reach:
+                continue
+            if not posed:
+                _pose(handles[0], handles[2], x, y, a)
+                posed = True
+            _shapes_collide(handles[4], handles[0], obstacles[o], out)
+            deepest = 0.0
+            for p in range(words[0]):
+                deepest = min(deepest, contact_set[7 + 5 * p])
+            if -deepest > CONTACT_TOLERANCE_CM:
+                # The normal points from the robot to the obstacle; the distance is negative.
+                sx += contact_set[1] * deepest
+                sy += contact_set[2] * deepest
+        if sx == 0.0 and sy == 0.0:
+            continue
+        separated[i, 0] += sx
+        separated[i, 1] += sy
+        touched[i] = True
+        count += 1
+        ex, ey = separated[i, 0] - reference[i, 0], separated[i, 1] - reference[i, 1]
+        drift2 = max(drift2, ex * ex + ey * ey)
+    return count, separated, touched, math.sqrt(drift2)
+
+
 @numba.njit(**KERNEL)
 def separate(
     first: np.ndarray,
@@ -321,23 +443,38 @@ def separate(
     handles: np.ndarray,
     skin: float,
     max_passes: int,
+    walls_kind: int,
+    walls: np.ndarray,
+    bounds: np.ndarray,
+    obstacles: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int, bool]:
     """Separation passes (`_separation`) over the pairs of a neighbour list (`first`, `second`:
     the pairs within `CONTACT_REACH_CM` + 2 `skin` of `positions`, its reference), each with the
     contacts of `pair_contacts` for the pairs with a robot in the last pass's contacts
     (`involved`; an empty array for all robots).
 
-    Stops when no pair overlaps, after `max_passes`, or after a pass that moved a robot farther
+    With walls (`walls_kind`, `walls`) or obstacles (`bounds`, `obstacles`: see `_push_out`),
+    each pass also pushes the robots out of them.
+
+    Stops when no pair overlaps and no robot overlaps a wall or an obstacle, after `max_passes`, or after a pass that moved a robot farther
     than `skin` from its reference position (the list may then miss a pair). Returns the
     positions, the robots of the last pass's contacts, the number of passes made and whether the
     robots are settled (no pair overlaps)."""
     reference = positions
     drift = 0.0
+    arena = walls_kind != WALLS_NONE or len(bounds) > 0
     for done in range(max_passes):
         pairs, counts, floats = pair_contacts(first, second, involved, positions, angles, handles)
-        if len(pairs) == 0:
+        if len(pairs) == 0 and not arena:
             return positions, involved, done, True
         count, separated, involved, moved = _separation(pairs, counts, floats, fixed, positions, reference)
+        if arena:
+            pushed, separated, touched, pushed_drift = _push_out(
+                separated, angles, fixed, reference, walls_kind, walls, bounds, obstacles, handles
+            )
+            count += pushed
+            involved |= touched
+            moved = max(moved, pushed_drift)
         if count == 0:
             return positions, involved, done + 1, True
         positions = separated

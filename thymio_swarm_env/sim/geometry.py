@@ -14,6 +14,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
+from .arena import WALLS_CIRCLE, WALLS_RECTANGLE
 from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
 
 #: Options of every kernel: compiled once per machine and cached next to the source. numba's cache
@@ -266,4 +267,132 @@ def ray_distances(
                 ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
                 uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
                 d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
+    return d
+
+
+@numba.njit(inline="always", **KERNEL)
+def _ray_to_walls(ox: float, oy: float, ux: float, uy: float, kind: int, walls: np.ndarray, limit: float) -> float:
+    """Distance along the ray from (ox, oy) in the unit direction (ux, uy) to the arena's walls
+    (`arena.WALLS_*`), 0 from a point outside them, or `limit` if that is nearer."""
+    if kind == WALLS_RECTANGLE:
+        x0, y0, x1, y1 = walls[0], walls[1], walls[2], walls[3]
+        if not (x0 <= ox <= x1 and y0 <= oy <= y1):
+            return 0.0
+        t = limit
+        if ux > 0:
+            t = min(t, (x1 - ox) / ux)
+        elif ux < 0:
+            t = min(t, (x0 - ox) / ux)
+        if uy > 0:
+            t = min(t, (y1 - oy) / uy)
+        elif uy < 0:
+            t = min(t, (y0 - oy) / uy)
+        return t
+    if kind == WALLS_CIRCLE:
+        wx, wy, r = ox - walls[0], oy - walls[1], walls[2]
+        c = wx * wx + wy * wy - r * r
+        if c > 0:
+            return 0.0
+        b = wx * ux + wy * uy
+        # The root ahead of a point inside the circle: the other one lies behind it.
+        return min(-b + math.sqrt(b * b - c), limit)
+    return limit
+
+
+@numba.njit(inline="always", **KERNEL)
+def _ray_to_polygon(
+    ox: float, oy: float, ux: float, uy: float, normals: np.ndarray, offsets: np.ndarray, a: int, b: int, limit: float
+) -> float:
+    """Cyrus-Beck: distance along the ray to the convex polygon of edges a ... b - 1, 0 from a
+    point inside it, or `limit` for a miss or a hit no nearer."""
+    t_enter, t_exit = -np.inf, np.inf
+    for e in range(a, b):
+        num = offsets[e] - (normals[e, 0] * ox + normals[e, 1] * oy)
+        den = normals[e, 0] * ux + normals[e, 1] * uy
+        if den == 0:
+            if num < 0:
+                return limit
+            continue
+        t = num / den
+        if den < 0:
+            t_enter = max(t_enter, t)
+            if t_enter >= limit:
+                return limit
+        else:
+            t_exit = min(t_exit, t)
+        if t_enter > t_exit or t_exit < 0:
+            return limit
+    return min(max(t_enter, 0.0), limit)
+
+
+@numba.njit(inline="always", **KERNEL)
+def _ray_to_circle(ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, r: float, limit: float) -> float:
+    """Distance along the ray to the disc of radius r at (cx, cy), 0 from a point inside it, or
+    `limit` for a miss or a hit no nearer. Only the disc ahead of the ray counts (Enki's code also
+    hits a disc behind the sensor, docs/simulator.md#arenas-and-obstacles)."""
+    wx, wy = ox - cx, oy - cy
+    c = wx * wx + wy * wy - r * r
+    if c <= 0:
+        return 0.0
+    b = wx * ux + wy * uy
+    disc = b * b - c
+    if b >= 0 or disc < 0:
+        return limit
+    return min(-b - math.sqrt(disc), limit)
+
+
+@numba.njit(**KERNEL)
+def arena_ray_distances(
+    points: np.ndarray,
+    axes: np.ndarray,
+    positions: np.ndarray,
+    robot_distances: np.ndarray,
+    walls_kind: int,
+    walls: np.ndarray,
+    bounds: np.ndarray,
+    is_circle: np.ndarray,
+    visible: np.ndarray,
+    start: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    max_range: float,
+    reach: float,
+) -> np.ndarray:
+    """The ray distances (N, 7, 5) of `robot_distances`, each lowered to the nearest hit on the
+    walls (`arena.WALLS_*`, `walls`) or a visible obstacle (the arrays of an `arena.Arena`).
+
+    An obstacle is tested only for the robots whose centre lies within `reach` (the rays' length
+    plus the robot's bounding radius) of its bounding circle, and the sensors within `max_range`.
+    """
+    d = robot_distances.copy()
+    n_obstacles = len(bounds)
+    for i in range(len(positions)):
+        for k in range(N_SENSORS):
+            ox, oy = points[i, k, 0], points[i, k, 1]
+            ax, ay = axes[i, k, 0], axes[i, k, 1]
+            for q in range(N_RAYS):
+                ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
+                d[i, k, q] = _ray_to_walls(ox, oy, ux, uy, walls_kind, walls, d[i, k, q])
+        for o in range(n_obstacles):
+            if not visible[o]:
+                continue
+            cx, cy, r = bounds[o, 0], bounds[o, 1], bounds[o, 2]
+            dx, dy = positions[i, 0] - cx, positions[i, 1] - cy
+            if dx * dx + dy * dy > (reach + r) * (reach + r):
+                continue
+            for k in range(N_SENSORS):
+                ox, oy = points[i, k, 0], points[i, k, 1]
+                ax, ay = axes[i, k, 0], axes[i, k, 1]
+                wx, wy = cx - ox, cy - oy
+                # The bounding circle must lie within range and not wholly behind the sensor.
+                if wx * wx + wy * wy > (max_range + r) * (max_range + r) or wx * ax + wy * ay < -r:
+                    continue
+                for q in range(N_RAYS):
+                    ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                    uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
+                    if is_circle[o]:
+                        d[i, k, q] = _ray_to_circle(ox, oy, ux, uy, cx, cy, r, d[i, k, q])
+                    else:
+                        d[i, k, q] = _ray_to_polygon(ox, oy, ux, uy, normals, offsets, start[o], start[o + 1], d[i, k, q])
     return d

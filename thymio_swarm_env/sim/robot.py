@@ -46,6 +46,8 @@ SENSOR_POS_CM = np.array(
 )
 SENSOR_AXIS_RAD = np.array([0.69813, 0.34906, 0.0, -0.34906, -0.69813, np.pi, np.pi])
 BACK_SENSORS = (5, 6)
+#: Height of the sensors above the ground (cm): an obstacle lower than this is invisible to them.
+SENSOR_HEIGHT_CM = 3.4
 
 # Proximity sensors (docs/robot-model.md#proximity-sensors).
 #: Ray directions relative to each sensor's axis (rad): -30, -15, 0, +15, +30 degrees.

@@ -1,17 +1,22 @@
-"""`Thymio2`: a pyenki-compatible face on one row of a `World`'s arrays."""
+"""The pyenki-compatible face: `World` with `add_object`, `Thymio2` robots (a face on one row of
+the world's arrays), `RectangularObject` and `CircularObject`, and the `controlStep` loop.
+
+It sits above `sim/world.py`, whose `World` it extends; that module imports nothing from here.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from . import world as core
+from .arena import DEFAULT_OBSTACLE_HEIGHT_CM, Circle, Obstacle, Rectangle
 from .communication import ProxCommEvent
 from .robot import MAX_PAYLOAD, N_SENSORS
 from .validation import check_finite
 
-if TYPE_CHECKING:
-    from .world import World
+__all__ = ["CircularObject", "RectangularObject", "Thymio2", "World"]
 
 
 class Thymio2:
@@ -205,3 +210,162 @@ class Thymio2:
             return self._detached["led_top"]
         r, g, b = self._world.led_top[self._index]
         return (float(r), float(g), float(b))
+
+
+class _PhysicalObject:
+    """What pyenki's objects share: a pose, a height, a mass (< 0: static) and a colour, which
+    no sensor reads. Only static objects are simulated; the pose is fixed once added."""
+
+    def __init__(self, height: float, mass: float, color: object) -> None:
+        self._world: World | None = None
+        self.height = float(height)
+        try:
+            self.mass = float(mass)
+        except (TypeError, ValueError):
+            raise ValueError(f"mass must be a number (< 0 for a static object), got {mass!r}") from None
+        if not self.mass < 0:
+            raise ValueError(
+                f"mass must be < 0 (a static object, as pyenki's mass -1): movable objects are not simulated yet, "
+                f"got {mass!r}"
+            )
+        self.color = color
+        self._position = (0.0, 0.0)
+        self._angle = 0.0
+
+    @property
+    def position(self) -> tuple[float, float]:
+        return self._position
+
+    @position.setter
+    def position(self, value: tuple[float, float]) -> None:
+        self._check_loose("position")
+        v = np.asarray(value, dtype=float)
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"position must be finite (x, y), got {value!r}")
+        self._position = (float(v[0]), float(v[1]))
+
+    @property
+    def angle(self) -> float:
+        return self._angle
+
+    @angle.setter
+    def angle(self, value: float) -> None:
+        self._check_loose("angle")
+        value = float(value)
+        if not np.isfinite(value):
+            raise ValueError(f"angle must be finite, got {value}")
+        self._angle = value
+
+    def _check_loose(self, name: str) -> None:
+        if self._world is not None:
+            raise ValueError(f"{name}: a static object does not move once it is in a world")
+
+    def obstacle(self) -> Obstacle:
+        """The obstacle of the world's arena that this object is."""
+        raise NotImplementedError
+
+
+class RectangularObject(_PhysicalObject):
+    """pyenki's `RectangularObject(l1, l2, height, mass, color)`: a box centred on `position`, l1
+    along its own x-axis, turned by `angle`. Static (mass < 0) only."""
+
+    def __init__(
+        self, l1: float, l2: float, height: float = DEFAULT_OBSTACLE_HEIGHT_CM, mass: float = -1.0, color: object = None
+    ) -> None:
+        super().__init__(height, mass, color)
+        self.l1, self.l2 = l1, l2
+        self.obstacle()  # checks the sizes now
+
+    def obstacle(self) -> Rectangle:
+        return Rectangle(*self._position, self.l1, self.l2, self._angle, self.height)
+
+
+class CircularObject(_PhysicalObject):
+    """pyenki's `CircularObject(radius, height, mass, color)`: a disc centred on `position`.
+    Static (mass < 0) only."""
+
+    def __init__(
+        self, radius: float, height: float = DEFAULT_OBSTACLE_HEIGHT_CM, mass: float = -1.0, color: object = None
+    ) -> None:
+        super().__init__(height, mass, color)
+        self.radius = radius
+        self.obstacle()
+
+    def obstacle(self) -> Circle:
+        return Circle(*self._position, self.radius, self.height)
+
+
+class World(core.World):
+    """A `sim.world.World` with pyenki's face: `World()`, `World(radius)`, `World(width, height)`,
+    `add_object` for `Thymio2` robots and static objects, `robots`, and the `controlStep` of
+    every robot whose class overrides it, called at the start of each step as pyenki does."""
+
+    def __init__(self, *size: float, **options: Any) -> None:
+        self._robots: list[Thymio2 | None] = []
+        self._controlled: list[Thymio2] = []
+        self._objects: list[_PhysicalObject] = []
+        super().__init__(*size, **options)
+
+    @property
+    def robots(self) -> list[Thymio2]:
+        """The robots as pyenki-style `Thymio2` objects (created on demand for array-added robots)."""
+        for i, robot in enumerate(self._robots):
+            if robot is None:
+                self._robots[i] = Thymio2._attached(self, i)
+        return list(self._robots)  # type: ignore[arg-type]
+
+    @property
+    def objects(self) -> list[RectangularObject | CircularObject]:
+        """The objects added with `add_object`, in order."""
+        return list(self._objects)  # type: ignore[arg-type]
+
+    def add_robots(self, *args: Any, **kwargs: Any) -> np.ndarray:
+        indices = super().add_robots(*args, **kwargs)
+        self._robots += [None] * len(indices)
+        return indices
+
+    def add_object(self, thing: Thymio2 | RectangularObject | CircularObject) -> None:
+        """Add a `Thymio2` or a static `RectangularObject` or `CircularObject` (pyenki's name for
+        it). A robot's attributes then live in this world."""
+        if isinstance(thing, _PhysicalObject):
+            if thing._world is not None:
+                raise ValueError("object is already in a world")
+            self.add_obstacle(thing.obstacle())
+            thing._world = self
+            self._objects.append(thing)
+            return
+        if not isinstance(thing, Thymio2):
+            raise TypeError(
+                f"add_object takes a Thymio2, RectangularObject or CircularObject, got {type(thing).__name__}"
+            )
+        if thing._world is not None:
+            raise ValueError("robot is already in a world")
+        init = thing._detached
+        (index,) = self.add_robots([init["position"]], [init["angle"]])
+        thing._attach(self, int(index))
+        self._robots[index] = thing
+        if type(thing).controlStep is not Thymio2.controlStep:
+            self._controlled.append(thing)
+
+    def step(self, dt: float) -> None:
+        """Call the robots' `controlStep(dt)`, then advance the world by dt seconds."""
+        dt = core.check_dt(dt)
+        for robot in self._controlled:
+            robot.controlStep(dt)
+        super().step(dt)
+
+    def events_of(self, index: int) -> list[ProxCommEvent]:
+        """The messages robot `index` received in the last step, as pyenki-style events."""
+        rows = np.flatnonzero(self.comm_receiver == index)
+        events = []
+        for row in rows:
+            intensities = self.comm_intensities[row]
+            payload = int(self.comm_payload[row])
+            events.append(
+                ProxCommEvent(
+                    rx=payload,
+                    payloads=tuple(payload if i > 0 else 0 for i in intensities),
+                    intensities=tuple(int(i) for i in intensities),
+                )
+            )
+        return events

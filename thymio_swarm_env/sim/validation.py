@@ -33,3 +33,13 @@ def check_finite(name: str, value: np.ndarray) -> None:
         raise ValueError(
             f"{name} must be finite; robot(s) {bad.tolist()} have {np.asarray(value)[bad].tolist()}"
         )
+
+
+def check_seed(seed: object) -> object:
+    """`seed`, unchanged, if it is None or an integer >= 0 (what seeds a numpy generator), else a
+    ValueError that says so."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    return seed

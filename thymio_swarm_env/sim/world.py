@@ -1,8 +1,8 @@
-"""A world of Thymio II robots on an unbounded plane, with pymunk's collision detection.
+"""A world of Thymio II robots, in an arena or on an unbounded plane, with pymunk's collision detection.
 
 The state of every robot lives in numpy arrays (one row per robot), which compiled kernels read
-and write for all robots at once (docs/simulator.md, "How it is fast"). `Thymio2` objects are a
-pyenki-compatible face on those arrays.
+and write for all robots at once (docs/simulator.md, "How it is fast"). The pyenki-compatible face
+on those arrays (`Thymio2`, `add_object`) is `sim/thymio.py`, above this module.
 
 One step, `World.step(dt)` (docs/robot-model.md#one-simulation-step):
 
@@ -10,7 +10,8 @@ One step, `World.step(dt)` (docs/robot-model.md#one-simulation-step):
    each robot a velocity along its mid-step heading, integrated as pymunk's step would (a kernel,
    bit for bit); pymunk's narrow phase finds the hulls that now overlap, among the robots close
    enough to (sim/contacts.py); overlapping robots are separated along the minimum translation
-   vector, half each, as Enki does (a fixed robot does not move: the other takes all of it).
+   vector, half each, as Enki does (a fixed robot does not move: the other takes all of it);
+   robots that overlap a wall or a static obstacle are pushed out of it, all the way.
 2. Proximity sensing of the new configuration.
 3. Communication: every robot with communication enabled broadcasts the payload set before this
    step, and every robot receives.
@@ -21,13 +22,15 @@ set before `step(dt)` moves the robot during that same step (observe, act, advan
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 
 from . import communication, contacts, geometry, proximity
-from .communication import ProxCommEvent
+from .arena import WALLS_NONE, Arena, Obstacle
 from .contacts import COLLISION_PASSES
 from .geometry import KERNEL
 from .robot import (
@@ -46,10 +49,9 @@ from .robot import (
     SENSOR_NOISE_SD,
     WHEEL_DISTANCE_CM,
 )
-from .thymio import Thymio2
-from .validation import check_finite, shaped
+from .validation import check_finite, check_seed, shaped
 
-__all__ = ["INTERACTION_RANGE_CM", "MAX_DT_S", "ProxCommEvent", "World"]
+__all__ = ["INTERACTION_RANGE_CM", "MAX_DT_S", "StepStats", "World", "check_dt"]
 
 #: Robots whose centres are farther apart than this cannot see or hear each other: a sensor sits
 #: within the bounding radius of its centre, and rays and messages reach 48 cm.
@@ -71,6 +73,39 @@ _CONTACT_SKIN_CM = 1.0
 _NO_MOTOR_NOISE, _NO_SENSOR_NOISE = np.empty((0, 2)), np.empty(0)
 #: In place of the robots of the last pass's contacts: every robot (the first pass).
 _ALL_ROBOTS = np.empty(0, dtype=np.bool_)
+#: A robot's rays reach obstacles whose bounding circle lies this close to its centre (cm).
+_OBSTACLE_REACH_CM = RAY_LENGTH_CM + HULL_BOUNDING_RADIUS_CM
+
+
+@dataclass(frozen=True)
+class StepStats:
+    """What the last `World.step` did: a public record for benchmarks and diagnostics.
+
+    Attributes:
+        collision_passes: separation passes of the collision phase (0 when nothing overlapped).
+        motion_s, collisions_s, sensing_s: CPU seconds of the motion kernel, the collision phase
+            and the sensing and communication, when the world was built with `profile=True`
+            (0.0 otherwise: timing costs a few microseconds a step).
+    """
+
+    collision_passes: int = 0
+    motion_s: float = 0.0
+    collisions_s: float = 0.0
+    sensing_s: float = 0.0
+
+
+def check_dt(dt: object) -> float:
+    """`dt` as a step length in seconds, in (0, MAX_DT_S], or a ValueError that says why not."""
+    try:
+        if isinstance(dt, (str, bytes, bool)):
+            raise TypeError
+        value = float(dt)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt!r}") from None
+    if not 0 < value <= MAX_DT_S:
+        advice = " (longer steps let robots pass through each other: split them)" if value > MAX_DT_S else ""
+        raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {value}{advice}")
+    return value
 
 
 def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
@@ -128,12 +163,20 @@ class World:
     """A 2-D world of Thymio II robots: physics, proximity sensing and infrared communication.
 
     Args:
-        seed: seeds the world's single random generator, from which all noise is drawn.
+        *size: the arena, as pyenki has it: nothing for an unbounded plane, `World(radius)` for a
+            circular arena centred at the origin, `World(width, height)` for the rectangle with
+            walls x = 0, x = width, y = 0, y = height (cm). Walls are seen by the proximity
+            sensors and stop robots (docs/simulator.md#arenas-and-obstacles).
+        seed: seeds the world's single random generator, from which all noise is drawn: None
+            or an integer >= 0.
         sensor_noise: add N(0, 2.87) to every proximity and communication reading.
         motor_noise: multiply every wheel speed by 1 + U(-0.027, 0.027) each step.
         comm_angular_weights: use the angular weights that Enki's source intends
             (cos^18 at the emitter, cos^9 at the receiver) instead of the weights of 1 that the
             thesis's build of Enki had. Off by default, as in the reference data.
+        obstacles: static obstacles (`arena.Rectangle`, `arena.Circle`, `arena.ConvexPolygon`),
+            which `add_obstacle` adds to as well.
+        profile: time the phases of each step into `stats` (CPU seconds).
 
     Array interface (one row per robot, in the order they were added): `positions` (N, 2) cm,
     `angles` (N,) rad, `motor_targets` (N, 2) cm/s (left, right; writable), `wheel_speeds`
@@ -142,25 +185,30 @@ class World:
     (N,) bool (writable: fixed robots never move), `prox_comm` (N, 7), and the events of the last
     step as parallel arrays `comm_receiver`, `comm_sender`, `comm_payload` (E,) and
     `comm_intensities` (E, 7). The arrays are rebound at every step: read them from the world.
+    `arena` holds the walls and obstacles, `stats` (a `StepStats`) what the last step did.
     """
 
     def __init__(
         self,
-        *,
+        *size: float,
         seed: int | None = None,
         sensor_noise: bool = True,
         motor_noise: bool = True,
         comm_angular_weights: bool = False,
+        obstacles: Sequence[Obstacle] = (),
+        profile: bool = False,
     ) -> None:
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(check_seed(seed))
+        self.arena = Arena.from_size(size)
+        self._obstacle_shapes = contacts.ObstacleShapes(self.arena)
+        self.profile = bool(profile)
+        self.stats = StepStats()
         self.sensor_noise = bool(sensor_noise)
         self.motor_noise = bool(motor_noise)
         self.comm_angular_weights = bool(comm_angular_weights)
         self.time = 0.0
         self._hulls = contacts.Hulls()
         self._scratch = communication.Scratch()
-        self._robots: list[Thymio2 | None] = []
-        self._controlled: list[Thymio2] = []
         self._publish_poses(np.empty((0, 2)), np.empty(0))
         self.motor_targets = np.empty((0, 2))
         self.wheel_speeds = np.empty((0, 2))
@@ -173,6 +221,8 @@ class World:
         self.prox_comm = np.empty((0, N_SENSORS))
         self._exact: tuple | None = None
         self._clear_events()
+        for obstacle in obstacles:
+            self.add_obstacle(obstacle)
 
     # ------------------------------------------------------------------ building the world
     @property
@@ -180,13 +230,40 @@ class World:
         """Number of robots in the world."""
         return len(self.angles)
 
-    @property
-    def robots(self) -> list[Thymio2]:
-        """The robots as pyenki-style `Thymio2` objects (created on demand for array-added robots)."""
-        for i, robot in enumerate(self._robots):
-            if robot is None:
-                self._robots[i] = Thymio2._attached(self, i)
-        return list(self._robots)  # type: ignore[arg-type]
+    def add_obstacle(self, obstacle: Obstacle) -> None:
+        """Add a static obstacle (`arena.Rectangle`, `arena.Circle` or `arena.ConvexPolygon`).
+
+        It must lie inside the walls, and no robot's centre may lie inside it. Sensing is updated
+        at once."""
+        arena = self.arena.with_obstacle(obstacle)
+        inside = arena.inside_obstacle(self.positions)
+        if np.any(inside == len(arena.obstacles) - 1):
+            robots = np.flatnonzero(inside == len(arena.obstacles) - 1)
+            raise ValueError(f"obstacle {obstacle} would hold robot(s) {robots.tolist()}: robots may not start inside an obstacle")
+        self.arena = arena
+        self._obstacle_shapes = contacts.ObstacleShapes(arena)
+        self._exact = None
+        self._sense()
+
+    def _check_placement(self, positions: np.ndarray, indices: np.ndarray) -> None:
+        """A ValueError naming the robots (`indices`) whose centres (K, 2) lie outside the walls
+        or inside an obstacle. A hull that only overlaps a wall or an obstacle is pushed out by
+        the next step."""
+        if not self.arena.has_contacts:
+            return
+        outside = np.flatnonzero(~self.arena.inside_walls(positions))
+        if len(outside):
+            raise ValueError(
+                f"position of robot(s) {indices[outside].tolist()} must lie inside the arena "
+                f"({self.arena.describe_walls()}), got {positions[outside].tolist()}"
+            )
+        inside = self.arena.inside_obstacle(positions)
+        bad = np.flatnonzero(inside >= 0)
+        if len(bad):
+            raise ValueError(
+                f"position of robot(s) {indices[bad].tolist()} lies inside obstacle(s) "
+                f"{inside[bad].tolist()} ({self.arena.obstacles[inside[bad[0]]]}): robots may not start inside an obstacle"
+            )
 
     def add_robots(
         self,
@@ -214,7 +291,7 @@ class World:
         check_finite("position", positions)
         check_finite("angle", angles)
         first = self.n_robots
-        self._robots += [None] * k
+        self._check_placement(positions, np.arange(first, first + k))
         self._publish_poses(
             np.concatenate([self.positions, positions]), np.concatenate([self.angles, angles])
         )
@@ -226,19 +303,6 @@ class World:
         self.fixed = np.concatenate([self.fixed, fixed])
         self._sense()
         return np.arange(first, first + k)
-
-    def add_object(self, robot: Thymio2) -> None:
-        """Add a `Thymio2` (pyenki's name for it). The robot's attributes then live in this world."""
-        if not isinstance(robot, Thymio2):
-            raise TypeError(f"robot must be a Thymio2, got {type(robot).__name__}")
-        if robot._world is not None:
-            raise ValueError("robot is already in a world")
-        init = robot._detached
-        (index,) = self.add_robots([init["position"]], [init["angle"]])
-        robot._attach(self, int(index))
-        self._robots[index] = robot
-        if type(robot).controlStep is not Thymio2.controlStep:
-            self._controlled.append(robot)
 
     def set_poses(
         self,
@@ -257,6 +321,7 @@ class World:
             raise IndexError(f"robot index out of range 0 ... {self.n_robots - 1}: {idx.tolist()}")
         pos = shaped("positions", positions, (len(idx), 2))
         check_finite("position", pos)
+        self._check_placement(np.asarray(pos, dtype=float), idx)
         new_positions, new_angles = self.positions.copy(), self.angles.copy()
         new_positions[idx] = pos
         if angles is not None:
@@ -269,20 +334,21 @@ class World:
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float) -> None:
         """Advance the world by dt seconds: motion, collisions, proximity sensing, communication."""
-        try:
-            if isinstance(dt, (str, bytes, bool)):
-                raise TypeError
-            dt = float(dt)
-        except (TypeError, ValueError):
-            raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt!r}") from None
-        if not 0 < dt <= MAX_DT_S:
-            advice = " (longer steps let robots pass through each other: split them)" if dt > MAX_DT_S else ""
-            raise ValueError(f"dt must be a number of seconds in (0, {MAX_DT_S}], got {dt}{advice}")
-        for robot in self._controlled:
-            robot.controlStep(dt)
+        dt = check_dt(dt)
         self._validate_inputs()
-        self._move(dt)
-        self._sense()
+        if self.profile:
+            clock = time.process_time
+            t0 = clock()
+            self._move(dt)
+            t1 = clock()
+            passes = self._separate()
+            t2 = clock()
+            self._sense()
+            self.stats = StepStats(passes, t1 - t0, t2 - t1, clock() - t2)
+        else:
+            self._move(dt)
+            self.stats = StepStats(self._separate())
+            self._sense()
         self.time += dt
 
     def _validate_inputs(self) -> None:
@@ -317,6 +383,7 @@ class World:
             )
 
     def _move(self, dt: float) -> None:
+        """Motion: wheel speeds and the poses after dt, before the collisions."""
         n = self.n_robots
         if n == 0:
             return
@@ -327,27 +394,31 @@ class World:
             self.motor_targets, noise, self.fixed, self.positions, self.angles, dt
         )
         self._publish_poses(positions, angles)
-        self._separate()
 
-    def _separate(self) -> None:
-        """Push overlapping robots apart (`contacts.separate`) until none overlap, or for at most
-        `COLLISION_PASSES` passes, with a neighbour list rebuilt whenever a robot has moved farther
-        than `_CONTACT_SKIN_CM` since it was built."""
+    def _separate(self) -> int:
+        """Push overlapping robots apart, and out of the walls and obstacles (`contacts.separate`),
+        until none overlap, or for at most `COLLISION_PASSES` passes, with a neighbour list rebuilt
+        whenever a robot has moved farther than `_CONTACT_SKIN_CM` since it was built. Returns the
+        number of passes."""
+        if self.n_robots == 0:
+            return 0
         involved = _ALL_ROBOTS
-        # The passes of this step (read by benchmarks/vs_vmas.py).
-        self._passes = 0
-        while self._passes < COLLISION_PASSES:
+        arena = self.arena
+        passes = 0
+        while passes < COLLISION_PASSES:
             positions = self.positions
             first, second = geometry.neighbour_pairs(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
             half = len(first) // 2
             positions, involved, done, settled = contacts.separate(
                 first[:half], second[:half], involved, self.fixed, positions, self.angles, self._hulls.handles,
-                _CONTACT_SKIN_CM, COLLISION_PASSES - self._passes,
+                _CONTACT_SKIN_CM, COLLISION_PASSES - passes, arena.walls_kind, arena.walls, arena.bounds,
+                self._obstacle_shapes.handles,
             )
-            self._passes += done
+            passes += done
             self._publish_poses(positions, self.angles)
             if settled:
-                return
+                break
+        return passes
 
     def _publish_poses(self, positions: np.ndarray, angles: np.ndarray) -> None:
         # Read-only: a pose written in place would not be sensed; `set_poses` teleports.
@@ -403,6 +474,12 @@ class World:
             points, axes, positions, owner, target, _CULL_CONES, _CULL_LENGTH_CM, HULL_BOUNDING_RADIUS_CM
         )
         ray_distances = geometry.ray_distances(points, axes, positions, cos, sin, owner, target, sees, RAY_LENGTH_CM)
+        arena = self.arena
+        if arena.walls_kind != WALLS_NONE or arena.visible.any():
+            ray_distances = geometry.arena_ray_distances(
+                points, axes, positions, ray_distances, arena.walls_kind, arena.walls, arena.bounds, arena.is_circle,
+                arena.visible, arena.start, arena.normals, arena.offsets, RAY_LENGTH_CM, _OBSTACLE_REACH_CM,
+            )
         prox = proximity.proximity_response(ray_distances)
         receiver, sender, intensities = communication.transmit(
             points, axes, ray_distances, owner, target, sees, hears, self.comm_enabled, self.comm_angular_weights,
@@ -419,22 +496,6 @@ class World:
         self.comm_payload = np.empty(0, dtype=np.int64)
         self.comm_intensities = np.empty((0, N_SENSORS))
         self.prox_comm = np.zeros((self.n_robots, N_SENSORS))
-
-    def events_of(self, index: int) -> list[ProxCommEvent]:
-        """The messages robot `index` received in the last step, as pyenki-style events."""
-        rows = np.flatnonzero(self.comm_receiver == index)
-        events = []
-        for row in rows:
-            intensities = self.comm_intensities[row]
-            payload = int(self.comm_payload[row])
-            events.append(
-                ProxCommEvent(
-                    rx=payload,
-                    payloads=tuple(payload if i > 0 else 0 for i in intensities),
-                    intensities=tuple(int(i) for i in intensities),
-                )
-            )
-        return events
 
     def received_messages(self) -> tuple[np.ndarray, np.ndarray]:
         """Per robot, the payload from the neighbour behind and from the neighbour in front, (N,) each.
