@@ -414,13 +414,18 @@ def _push_out(
                 _pose(handles[0], handles[2], x, y, a)
                 posed = True
             _shapes_collide(handles[4], handles[0], obstacles[o], out)
+            # The normal points from the robot to the obstacle, and the distance (pB - pA) . n is
+            # negative where they overlap. It is computed from the points: chipmunk's own
+            # distance has the wrong sign when it swapped the shapes (a circle comes first).
+            nx, ny = contact_set[1], contact_set[2]
             deepest = 0.0
             for p in range(words[0]):
-                deepest = min(deepest, contact_set[7 + 5 * p])
+                ax, ay = contact_set[3 + 5 * p], contact_set[4 + 5 * p]
+                bx, by = contact_set[5 + 5 * p], contact_set[6 + 5 * p]
+                deepest = min(deepest, (bx - ax) * nx + (by - ay) * ny)
             if -deepest > CONTACT_TOLERANCE_CM:
-                # The normal points from the robot to the obstacle; the distance is negative.
-                sx += contact_set[1] * deepest
-                sy += contact_set[2] * deepest
+                sx += nx * deepest
+                sy += ny * deepest
         if sx == 0.0 and sy == 0.0:
             continue
         separated[i, 0] += sx
