@@ -187,7 +187,7 @@ PARTS = {
         "communication": ["noisy_events"],
         "World": ["_noisy"],
     },
-    "contacts (separation)": {"World": ["_separate"], "world": ["_separation"]},
+    "contacts (separation)": {"contacts": ["separate"], "world": ["_separation"]},
 }
 PYMUNK_PART = "pymunk (step, batch transfers)"
 
@@ -197,7 +197,9 @@ def profile_step(simulator: ModuleType, n: int, steps: int = 5) -> dict[str, flo
     of the CPU time of a whole step is "the rest"."""
     recorder = CallRecorder()
     modules = {
-        name: sys.modules[f"{simulator.__name__}.{name}"] for name in ("geometry", "proximity", "communication", "world")
+        name: sys.modules[f"{simulator.__name__}.{name}"]
+        for name in ("geometry", "proximity", "communication", "world", "contacts")
+        if f"{simulator.__name__}.{name}" in sys.modules
     }
     world_cls = modules["world"].World
     patched: list[tuple[object, str, object]] = []
@@ -209,8 +211,8 @@ def profile_step(simulator: ModuleType, n: int, steps: int = 5) -> dict[str, flo
 
     for part, names in PARTS.items():
         for where, functions in names.items():
-            owner = world_cls if where == "World" else modules[where]
-            for name in functions:
+            owner = world_cls if where == "World" else modules.get(where)
+            for name in functions if owner is not None else ():
                 patch(owner, name, part)
     for name in ("get_space_arbiters", "get_space_bodies", "set_space_bodies"):
         patch(pymunk.batch, name, PYMUNK_PART)

@@ -21,8 +21,8 @@ system one run, then the next repeat), so that the runs of a repeat share the ma
 median printed. Results go to benchmarks/results/vs_vmas.json.
 
 `--breakdown` then says where a step of ours goes at N = 5 and `--envs` rows: `--steps` steps with
-the world's parts (the collisions, the sensing, the rest of the world's step) timed around their
-calls.
+the world's parts (motion, collisions, sensing and communication) as its per-step record
+`World.stats` times them, and the rest of the env's step.
 """
 
 from __future__ import annotations
@@ -118,60 +118,35 @@ class Vmas:
 
 
 def breakdown(n_robots: int, rows: int, steps: int) -> dict:
-    """CPU ms per env step of the world's parts, timed around their calls, and the separation
-    passes per step."""
-    from thymio_swarm_env.sim import world
-
-    spent: dict[str, float] = {}
-    passes = [0]
-
-    def timed(owner, name: str, part: str) -> None:
-        original = getattr(owner, name)
-
-        def wrapper(*args, **kwargs):
-            start = time.process_time()
-            try:
-                return original(*args, **kwargs)
-            finally:
-                spent[part] = spent.get(part, 0.0) + time.process_time() - start
-
-        setattr(owner, name, wrapper)
-        restore.append((owner, name, original))
-
-    restore: list = []
-    timed(world.World, "_sense", "sensing and communication")
-    timed(world.World, "step", "World.step")
-    original_separate = world.World._separate
-
-    def counted(self) -> None:
-        original_separate(self)
-        passes[0] += self._passes
-
-    world.World._separate = counted
-    restore.append((world.World, "_separate", original_separate))
-    timed(world.World, "_separate", "collisions (separation passes, narrow phase)")
-    try:
-        env, _ = make_ours(n_robots, rows)
-        torch.manual_seed(0)
-        td = env.reset()
-        for _ in range(3):
-            td = env.rand_step(td)["next"]
-        spent.clear()
-        passes[0] = 0
-        start = time.process_time()
-        for _ in range(steps):
-            td = env.rand_step(td)["next"]
-        total = time.process_time() - start
-    finally:
-        for owner, name, original in reversed(restore):
-            setattr(owner, name, original)
-    parts = {part: 1e3 * t / steps for part, t in spent.items()}
-    parts["World.step besides those (input checks, motion kernel)"] = parts["World.step"] - sum(
-        parts[p] for p in ("collisions (separation passes, narrow phase)", "sensing and communication")
-    )
-    parts["env step outside World.step"] = 1e3 * (total - spent["World.step"]) / steps
+    """CPU ms per env step of the world's parts and its separation passes per step, from the
+    world's public per-step record (`World.stats`, with `profile` on)."""
+    env, _ = make_ours(n_robots, rows)
+    torch.manual_seed(0)
+    td = env.reset()
+    for _ in range(3):
+        td = env.rand_step(td)["next"]
+    world = env.core.world
+    world.profile = True
+    names = {
+        "motion_s": "motion kernel",
+        "collisions_s": "collisions (separation passes, narrow phase)",
+        "sensing_s": "sensing and communication",
+    }
+    spent = dict.fromkeys(names, 0.0)
+    passes = 0
+    start = time.process_time()
+    for _ in range(steps):
+        td = env.rand_step(td)["next"]
+        stats = world.stats
+        passes += stats.collision_passes
+        for field in names:
+            spent[field] += getattr(stats, field)
+    total = time.process_time() - start
+    world.profile = False
+    parts = {names[field]: 1e3 * t / steps for field, t in spent.items()}
+    parts["env step besides those (input checks, actions, observations)"] = 1e3 * (total - sum(spent.values())) / steps
     return {"n_robots": n_robots, "envs": rows, "steps": steps, "ms_per_step": 1e3 * total / steps,
-            "passes_per_step": passes[0] / steps, "parts_ms": parts}
+            "passes_per_step": passes / steps, "parts_ms": parts}
 
 
 def main() -> None:

@@ -274,3 +274,25 @@ def test_a_copied_or_pickled_world_steps_as_the_original_bit_for_bit():
         assert other.positions.tobytes() == world.positions.tobytes()
         assert other.prox_values.tobytes() == world.prox_values.tobytes()
         assert other.prox_comm.tobytes() == world.prox_comm.tobytes()
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "7", True])
+def test_bad_seed_is_refused_with_our_message(seed):
+    with pytest.raises(ValueError, match=r"seed must be None or an integer >= 0, got "):
+        World(seed=seed)
+
+
+def test_step_stats_are_a_public_record():
+    """`World.stats` says how many separation passes the last step took, and, with `profile`,
+    where its CPU time went."""
+    world = World(seed=0, sensor_noise=False, motor_noise=False, profile=True)
+    world.add_robots([(0.0, 0.0), (11.5, 0.0)])
+    world.motor_targets[0] = 10.0
+    world.step(0.1)
+    # One pass separates the two, the next finds them apart.
+    assert world.stats.collision_passes == 2
+    assert world.stats.sensing_s > 0 and world.stats.collisions_s > 0
+    world.set_poses([1], [(30.0, 0.0)])
+    world.profile = False
+    world.step(0.1)
+    assert world.stats == (0, 0.0, 0.0, 0.0)

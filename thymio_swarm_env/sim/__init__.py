@@ -18,8 +18,8 @@ __all__ = [
     "CircularObject",
     "ConvexPolygon",
     "ProxCommEvent",
-    "RectangularObject",
     "Rectangle",
+    "RectangularObject",
     "Thymio2",
     "World",
 ]

@@ -22,14 +22,14 @@ from .robot import SENSOR_HEIGHT_CM
 
 __all__ = [
     "DEFAULT_OBSTACLE_HEIGHT_CM",
+    "WALLS_CIRCLE",
+    "WALLS_NONE",
+    "WALLS_RECTANGLE",
     "Arena",
     "Circle",
     "ConvexPolygon",
     "Obstacle",
     "Rectangle",
-    "WALLS_CIRCLE",
-    "WALLS_NONE",
-    "WALLS_RECTANGLE",
 ]
 
 #: The kind of walls, for the kernels: none (an unbounded plane), the rectangle
@@ -44,9 +44,9 @@ _GEOMETRY_TOLERANCE_CM = 1e-9
 def _number(name: str, value: object, *, positive: bool = False) -> float:
     """`value` as a finite float (> 0 if `positive`), or a ValueError that names it."""
     rule = "a finite number of cm > 0" if positive else "a finite number"
-    if isinstance(value, (bool, np.bool_, str, bytes)):
-        raise ValueError(f"{name} must be {rule}, got {value!r}")
     try:
+        if isinstance(value, (bool, np.bool_, str, bytes)):
+            raise TypeError
         x = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be {rule}, got {value!r}") from None
@@ -144,6 +144,9 @@ class Arena:
     """The walls of a world: none, a rectangle [0, width] x [0, height], or a circle of `radius`
     centred at the origin; and the static obstacles inside them.
 
+    `has_contacts`: whether a robot can touch anything but robots; `is_seen`: whether the
+    sensors can see anything but robots (walls, or an obstacle at least as high as they are).
+
     The kernels read `walls_kind` and `walls` (4,) (see `WALLS_RECTANGLE`, `WALLS_CIRCLE`) and the
     obstacle arrays: `bounds` (K, 3), each obstacle's bounding circle (centre and radius; for a
     circle, the circle itself), `is_circle` (K,), `visible` (K,) (at least as high as the sensors)
@@ -166,6 +169,12 @@ class Arena:
             object.__setattr__(self, "height", _number("height", self.height, positive=True))
         if self.radius is not None:
             object.__setattr__(self, "radius", _number("radius", self.radius, positive=True))
+        if self.width is not None:
+            kind = WALLS_RECTANGLE
+        else:
+            kind = WALLS_CIRCLE if self.radius is not None else WALLS_NONE
+        # A plain attribute, not a property: a world reads it at every step.
+        object.__setattr__(self, "walls_kind", kind)
         for k, obstacle in enumerate(self.obstacles):
             if not isinstance(obstacle, (Rectangle, Circle, ConvexPolygon)):
                 raise TypeError(
@@ -191,17 +200,6 @@ class Arena:
         return Arena(self.width, self.height, self.radius, (*self.obstacles, obstacle))
 
     # ------------------------------------------------------------------ geometry
-    @property
-    def walls_kind(self) -> int:
-        if self.width is not None:
-            return WALLS_RECTANGLE
-        return WALLS_CIRCLE if self.radius is not None else WALLS_NONE
-
-    @property
-    def has_contacts(self) -> bool:
-        """Whether anything but robots can touch a robot."""
-        return self.walls_kind != WALLS_NONE or len(self.obstacles) > 0
-
     def inside_walls(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Which points (M, 2) lie inside the walls, at least `margin` cm from them (M,)."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -278,6 +276,8 @@ class Arena:
             offsets.append(np.einsum("ij,ij->i", n, polygon))
             vertices.append(polygon)
             start[q + 1] = start[q] + len(polygon)
+        object.__setattr__(self, "has_contacts", kind != WALLS_NONE or k > 0)
+        object.__setattr__(self, "is_seen", kind != WALLS_NONE or bool(visible.any()))
         for name, value in (
             ("walls", walls),
             ("bounds", bounds),

@@ -352,7 +352,7 @@ class World(core.World):
         dt = core.check_dt(dt)
         for robot in self._controlled:
             robot.controlStep(dt)
-        super().step(dt)
+        self._advance(dt)
 
     def events_of(self, index: int) -> list[ProxCommEvent]:
         """The messages robot `index` received in the last step, as pyenki-style events."""

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from . import communication, contacts, geometry, proximity
-from .arena import WALLS_NONE, Arena, Obstacle
+from .arena import Arena, Obstacle
 from .contacts import COLLISION_PASSES
 from .geometry import KERNEL
 from .robot import (
@@ -77,8 +77,7 @@ _ALL_ROBOTS = np.empty(0, dtype=np.bool_)
 _OBSTACLE_REACH_CM = RAY_LENGTH_CM + HULL_BOUNDING_RADIUS_CM
 
 
-@dataclass(frozen=True)
-class StepStats:
+class StepStats(NamedTuple):
     """What the last `World.step` did: a public record for benchmarks and diagnostics.
 
     Attributes:
@@ -334,7 +333,10 @@ class World:
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float) -> None:
         """Advance the world by dt seconds: motion, collisions, proximity sensing, communication."""
-        dt = check_dt(dt)
+        self._advance(check_dt(dt))
+
+    def _advance(self, dt: float) -> None:
+        """`step` of a checked dt."""
         self._validate_inputs()
         if self.profile:
             clock = time.process_time
@@ -475,7 +477,7 @@ class World:
         )
         ray_distances = geometry.ray_distances(points, axes, positions, cos, sin, owner, target, sees, RAY_LENGTH_CM)
         arena = self.arena
-        if arena.walls_kind != WALLS_NONE or arena.visible.any():
+        if arena.is_seen:
             ray_distances = geometry.arena_ray_distances(
                 points, axes, positions, ray_distances, arena.walls_kind, arena.walls, arena.bounds, arena.is_circle,
                 arena.visible, arena.start, arena.normals, arena.offsets, RAY_LENGTH_CM, _OBSTACLE_REACH_CM,
