@@ -62,8 +62,10 @@ N_EDGES = len(HULL_CM)
 #: normal (x, y), then per contact point a (x, y), point b (x, y) and a distance.
 _CONTACT_SET_BYTES = _ffi.sizeof("cpContactPointSet")
 _CONTACT_SET_WORDS = _CONTACT_SET_BYTES // 8
+#: The words of the normal and of the first point, and the words per point.
+_NORMAL_WORD, _POINTS_WORD, _POINT_WORDS = 1, 3, 5
 assert (_CONTACT_SET_WORDS, _ffi.offsetof("cpContactPointSet", "normal"), _ffi.offsetof("cpContactPointSet", "points")) == (
-    13, 8, 24
+    _POINTS_WORD + 2 * _POINT_WORDS, 8 * _NORMAL_WORD, 8 * _POINTS_WORD
 ), "unexpected layout of pymunk's cpContactPointSet"
 #: Where chipmunk's `cpPolyShape` (chipmunk_structs.h, opaque to pymunk's bindings) keeps, on 64-bit
 #: machines: its bounding box (l, b, r, t; pymunk's GJK starts from the line between the two boxes'
@@ -268,11 +270,11 @@ def pair_contacts(
             _shapes_collide(handles[4], handles[0], handles[1], out)
             count = words[0]
             counts[k] = count
-            nx, ny = contact_set[1], contact_set[2]
+            nx, ny = contact_set[_NORMAL_WORD], contact_set[_NORMAL_WORD + 1]
             floats[k, 0], floats[k, 1] = nx, ny
             for c in range(count):
-                ax, ay = contact_set[3 + 5 * c], contact_set[4 + 5 * c]
-                bx, by = contact_set[5 + 5 * c], contact_set[6 + 5 * c]
+                w = _POINTS_WORD + _POINT_WORDS * c
+                ax, ay, bx, by = contact_set[w], contact_set[w + 1], contact_set[w + 2], contact_set[w + 3]
                 ux = ((bx - positions[j, 0]) - (ax - positions[i, 0])) + (positions[j, 0] - positions[i, 0])
                 uy = ((by - positions[j, 1]) - (ay - positions[i, 1])) + (positions[j, 1] - positions[i, 1])
                 floats[k, 2 + c] = ux * nx + uy * ny
@@ -417,11 +419,11 @@ def _push_out(
             # The normal points from the robot to the obstacle, and the distance (pB - pA) . n is
             # negative where they overlap. It is computed from the points: chipmunk's own
             # distance has the wrong sign when it swapped the shapes (a circle comes first).
-            nx, ny = contact_set[1], contact_set[2]
+            nx, ny = contact_set[_NORMAL_WORD], contact_set[_NORMAL_WORD + 1]
             deepest = 0.0
             for p in range(words[0]):
-                ax, ay = contact_set[3 + 5 * p], contact_set[4 + 5 * p]
-                bx, by = contact_set[5 + 5 * p], contact_set[6 + 5 * p]
+                w = _POINTS_WORD + _POINT_WORDS * p
+                ax, ay, bx, by = contact_set[w], contact_set[w + 1], contact_set[w + 2], contact_set[w + 3]
                 deepest = min(deepest, (bx - ax) * nx + (by - ay) * ny)
             if -deepest > CONTACT_TOLERANCE_CM:
                 sx += nx * deepest
