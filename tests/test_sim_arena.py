@@ -46,7 +46,7 @@ def quiet_world(*size: float) -> World:
 
 
 def pyenki_object(spec: dict) -> RectangularObject | CircularObject:
-    """The object of a reference case, static (the readings do not depend on mass, NOTES.md §4)."""
+    """The object of a reference case, static (in Enki too the readings do not depend on mass)."""
     if spec["type"] == "rect":
         thing = RectangularObject(spec["l1"], spec["l2"], spec["height"], -1.0, spec["color"])
         thing.angle = spec["angle"]
@@ -90,7 +90,7 @@ def sensor_rays(world: World) -> tuple[np.ndarray, np.ndarray]:
 
 def test_circular_arena_matches_enki_where_enki_is_right_and_geometry_everywhere():
     """World(50): Enki's inward rays get negative distances and saturate their sensor at 4505
-    (NOTES.md §5.1); the simulator intersects each ray with the circle. Every reading that Enki
+    (docs/simulator.md#where-the-simulator-departs-from-enki); the simulator intersects each ray with the circle. Every reading that Enki
     did not saturate must match it; every ray must end on the circle (or miss it within 48 cm);
     and a sensor farther from the wall than any sensor can see reads 0."""
     found = cases(

@@ -1,5 +1,6 @@
 """Robots against walls and static obstacles: Enki's trajectories (tests/data/enki/walls/), the
-physics where Enki is unphysical (NOTES.md §5.2, §5.3), no interpenetration, and bad geometry.
+physics where Enki is unphysical (docs/simulator.md#where-the-simulator-departs-from-enki), no
+interpenetration, and bad geometry.
 
 Enki applies a wheel target one step late; here a target set before a step moves the robot in that
 step (docs/simulator.md#timing-one-difference-from-enki). So our state after step k is compared
@@ -100,7 +101,7 @@ def test_into_a_wall_at_an_angle_the_robot_slides_at_the_tangential_speed(label,
     latency), then x stays at Enki's 92.019 / 92.332 (the hull on the wall) and the heading does
     not change. The robot then slides at the tangential part of its speed, 10 sin(θ) cm/s (5.000,
     8.660): the wall takes the normal part only. Enki slides at 5.163 and 8.833 cm/s, because a
-    contact impulse tilts its next step's velocity (NOTES.md §5.3)."""
+    contact impulse tilts its next step's velocity (docs/simulator.md#where-the-simulator-departs-from-enki)."""
     run, states = wall_run(label)
     theta = np.deg2rad(heading_deg)
     hull_x = [hull(p, a)[:, 0].max() for p, a, _ in states]
@@ -193,7 +194,7 @@ def obstacle_depth(world: World, position: np.ndarray, angle: float) -> float:
 def test_driving_into_a_static_box_or_backing_into_a_circle_stops_as_in_enki(label):
     """Front-first into a box, or back-first into a box or a circle, the robot stops touching it
     (x = -18 and -13) at Enki's step and stays there. Backing into the box, Enki's robot also
-    drifts 0.097 cm a step sideways (a contact impulse, NOTES.md §5.3); ours does not move
+    drifts 0.097 cm a step sideways (a contact impulse); ours does not move
     sideways at all."""
     run, world, states = push_run(label)
     for k, (position, angle) in enumerate(states):
@@ -209,7 +210,7 @@ def test_driving_into_a_static_box_or_backing_into_a_circle_stops_as_in_enki(lab
 @pytest.mark.parametrize("label,radius", [("circle_r10_static_centred", 10.0), ("circle_r3_static_centred", 3.0)])
 def test_driving_front_first_into_a_circle_stops_at_it(label, radius):
     """Enki pushes a robot that drives front-first into a circle about 30 cm forward, through it
-    (its polygon-circle test picks the back edge, NOTES.md §5.2). Physics: the robot stops with
+    (its polygon-circle test picks the back edge). Physics: the robot stops with
     its tip on the circle, x = -radius - 8, until the end."""
     run, world, states = push_run(label)
     assert run["trajectory"][-1]["robot"]["x"] > radius  # Enki's robot ended beyond the circle
