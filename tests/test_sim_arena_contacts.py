@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import json
+import pickle
 from functools import cache
 from pathlib import Path
 
@@ -270,6 +271,30 @@ def test_a_crowd_never_enters_walls_or_obstacles():
                 worst = max(worst, depth)
     assert worst <= TOUCH_CM
     assert world.stats.collision_passes >= 1
+
+
+def test_an_arena_world_is_seeded_and_copies_carry_on_bit_for_bit():
+    """With noise on, one seed gives one trajectory in an arena, and a pickled copy continues it."""
+
+    def build() -> World:
+        world = World(100.0, 100.0, seed=5, obstacles=[Circle(50.0, 50.0, 5.0), Rectangle(20.0, 20.0, 5.0, 5.0)])
+        world.add_robots([(50.0, 40.0), (30.0, 30.0), (90.0, 90.0)], [1.5, 0.2, 0.8])
+        world.comm_enabled[:] = True
+        world.motor_targets[:] = 12.0
+        return world
+
+    a, b = build(), build()
+    for _ in range(10):
+        a.step(DT)
+        b.step(DT)
+    c = pickle.loads(pickle.dumps(a))
+    for _ in range(40):
+        for world in (a, b, c):
+            world.step(DT)
+        for other in (b, c):
+            assert np.array_equal(a.positions, other.positions) and np.array_equal(a.prox_values, other.prox_values)
+            assert np.array_equal(a.comm_intensities, other.comm_intensities)
+    assert a.prox_values.any()
 
 
 # ---------------------------------------------------------------------------------- bad geometry

@@ -1,4 +1,5 @@
-"""Geometry kernels: sensor frames, neighbour search, cone culls and rays against robot hulls.
+"""Geometry kernels: sensor frames, neighbour search, cone culls, and rays against robot hulls,
+walls and obstacles.
 
 The kernels are compiled with numba (no fast-math: every operation rounds as numpy's would) and
 loop over robots, sensors and rays; see docs/simulator.md ("How it is fast") for why.
@@ -258,10 +259,19 @@ def ray_distances(
     for p in _nearest_first(owner, target, positions):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
+        outer_x, outer_y = cx + c * _OUTER_X, cy + s * _OUTER_X
         for k in range(N_SENSORS):
             if not sees[p, k]:
                 continue
             ox, oy = points[i, k, 0], points[i, k, 1]
+            # No point of the hull's enclosing circle is nearer than any ray's hit so far: none
+            # of the rays can gain (the common case behind the nearest neighbours).
+            farthest = d[i, k, 0]
+            for q in range(1, N_RAYS):
+                farthest = max(farthest, d[i, k, q])
+            wx, wy = outer_x - ox, outer_y - oy
+            if wx * wx + wy * wy > (farthest + _OUTER_R) * (farthest + _OUTER_R):
+                continue
             ax, ay = axes[i, k, 0], axes[i, k, 1]
             for q in range(N_RAYS):
                 ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
