@@ -219,3 +219,21 @@ def test_communication_is_blocked_as_in_enki():
     assert not comm_world(by_id[1]).events_of(0) and not comm_world(by_id[1]).events_of(1)
     near_a = comm_world(by_id[25])
     assert near_a.events_of(0) and not near_a.events_of(1)
+
+
+def test_noise_on_wall_readings_is_the_model_s():
+    """With sensor noise, readings of a wall scatter around the noise-free value with the sd of
+    2.87 that Enki's noisy build shows, and zeros stay 0."""
+    case = next(c for c in cases("walls_sweep.json", "front") if c["heading_rel_wall_normal_deg"] == 15 and c["clearance_cm"] == 3.0)
+    world = World(100.0, 100.0, seed=4, sensor_noise=True, motor_noise=False)
+    world.add_robots([(case["x"], case["y"])], [case["angle"]])
+    samples = []
+    for _ in range(400):
+        world.step(0.1)
+        samples.append(world.prox_values[0].copy())
+    samples, exact = np.array(samples), np.array(case["prox_values"])
+    assert np.all(samples[:, exact == 0] == 0)
+    seen = (exact > 0) & (exact < PROX_MAX - 10)
+    assert seen.sum() >= 3
+    np.testing.assert_allclose(samples[:, seen].mean(axis=0), exact[seen], atol=0.5)
+    np.testing.assert_allclose(samples[:, seen].std(axis=0), 2.87, atol=0.4)
