@@ -246,11 +246,14 @@ def test_bad_poses_and_rebound_arrays_are_rejected_with_their_names():
         world.step(0.1)
 
 
-def test_neighbour_sweep_finds_exactly_the_close_pairs_of_a_crowd():
-    """Above the dense limit the pairs come from a sweep; it must find every pair within the
-    radius and nothing else, as testing all pairs does."""
+@pytest.mark.parametrize("spread", [(1.0, 0.3), (300.0, 0.3)])
+def test_neighbour_search_finds_exactly_the_close_pairs_of_a_crowd(spread):
+    """Above the dense limit the pairs come from a grid of cells (a crowd) or a sweep (robots
+    spread far apart: 150 robots over 900 m); either must find every pair within the radius and
+    nothing else, as testing all pairs does."""
     rng = np.random.default_rng(4)
-    positions = rng.uniform(-150.0, 150.0, (150, 2)) * [1.0, 0.3]
+    positions = rng.uniform(-150.0, 150.0, (150, 2)) * spread
+    positions[1::3] = positions[::3][: len(positions[1::3])] + rng.uniform(-30, 30, (len(positions[1::3]), 2))
     i, j = neighbour_pairs(positions, 40.0)
     d = np.hypot(*(positions[:, None] - positions[None]).transpose(2, 0, 1))
     expected = {(a, b) for a, b in zip(*np.nonzero(d <= 40.0)) if a != b}

@@ -163,7 +163,12 @@ def _room(sender: np.ndarray, emits: np.ndarray, hears: np.ndarray, enabled: np.
     room = 0
     for p in range(n_pairs):
         if enabled[sender[p]]:
-            room += emits[p].sum() * hears[(p + half) % n_pairs].sum()
+            back = (p + half) % n_pairs
+            n_emit, n_hear = 0, 0
+            for k in range(N_SENSORS):
+                n_emit += emits[p, k]
+                n_hear += hears[back, k]
+            room += n_emit * n_hear
     return room
 
 

@@ -37,8 +37,10 @@ _INNER_R2 = (float(np.min(_HULL_OFFSETS - _HULL_NORMALS[:, 0] * _INNER_X)) - 1e-
 #: The order in which a ray is clipped by the hull's edges (any order gives the same result): the
 #: long back and side edges first, which end most misses soonest.
 _EDGE_ORDER = np.array([5, 11, 10, 12, 0, 9, 1, 8, 2, 7, 3, 6, 4], dtype=np.intp)
-#: Below this many robots every pair is tested; above, a sweep along the longer side of the scene.
+#: Below this many robots every pair is tested; above, a grid of cells or a sweep.
 DENSE_NEIGHBOUR_LIMIT = 64
+#: Above this many cells per robot the neighbour search sweeps instead of filling a grid.
+SPARSE_CELLS_PER_ROBOT = 4
 
 
 @intrinsic
@@ -84,8 +86,12 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
 
     Returns the two index arrays, of even length 2M: the first M pairs have i < j and the last M
     are the same pairs reversed, so pair q and pair (q + M) % 2M look at each other. Above
-    `DENSE_NEIGHBOUR_LIMIT` robots the pairs come from a sweep along the longer side of the scene,
-    whose cost grows with the pairs in each robot's strip, not with N^2.
+    `DENSE_NEIGHBOUR_LIMIT` robots the pairs come from a grid of square cells of side `radius`
+    (each robot against the robots of its own and the 8 cells around), or, where that grid would
+    have more than `SPARSE_CELLS_PER_ROBOT` cells per robot (robots far apart, such as rows
+    stacked far from each other), a sweep along the longer side of the scene. Either way the cost
+    grows with the pairs near each robot, not with N^2. The order of the pairs differs between the
+    three; nothing that uses them depends on it.
     """
     n = len(positions)
     r2 = radius * radius
@@ -97,6 +103,40 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                 if dx * dx + dy * dy <= r2:
                     first.append(i)
                     second.append(j)
+        return _both_ways(first, second)
+    x, y = positions[:, 0], positions[:, 1]
+    # Wider than the radius by far more than rounding, so that two robots within it always lie in
+    # the same or neighbouring cells.
+    side = radius * (1 + 1e-9)
+    x0, y0 = x.min(), y.min()
+    columns_f, rows_f = math.floor((x.max() - x0) / side) + 1.0, math.floor((y.max() - y0) / side) + 1.0
+    if columns_f * rows_f <= SPARSE_CELLS_PER_ROBOT * n:
+        columns, rows = int(columns_f), int(rows_f)
+        cell = np.empty(n, dtype=np.intp)
+        start = np.zeros(columns * rows + 1, dtype=np.intp)
+        for i in range(n):
+            cell[i] = int((x[i] - x0) / side) * rows + int((y[i] - y0) / side)
+            start[cell[i] + 1] += 1
+        for c in range(columns * rows):
+            start[c + 1] += start[c]
+        fill = start[:-1].copy()
+        members = np.empty(n, dtype=np.intp)
+        for i in range(n):
+            members[fill[cell[i]]] = i
+            fill[cell[i]] += 1
+        for i in range(n):
+            column, row = cell[i] // rows, cell[i] % rows
+            for a in range(max(column - 1, 0), min(column + 2, columns)):
+                for b in range(max(row - 1, 0), min(row + 2, rows)):
+                    c = a * rows + b
+                    for m in range(start[c], start[c + 1]):
+                        j = members[m]
+                        if j <= i:
+                            continue
+                        dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
+                        if dx * dx + dy * dy <= r2:
+                            first.append(i)
+                            second.append(j)
     else:
         x, y = positions[:, 0], positions[:, 1]
         axis = 0 if x.max() - x.min() >= y.max() - y.min() else 1
@@ -111,6 +151,12 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                 if dx * dx + dy * dy <= r2:
                     first.append(min(i, j))
                     second.append(max(i, j))
+    return _both_ways(first, second)
+
+
+@numba.njit(**KERNEL)
+def _both_ways(first: list, second: list) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (first, second), then the same pairs reversed, as two index arrays."""
     m = len(first)
     owner, target = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
     for q in range(m):
@@ -255,7 +301,16 @@ def ray_distances(
     hit and the farther hulls, which cannot beat it, are rejected cheaply; the result is the
     minimum over the targets whatever their order.
     """
-    d = np.full((len(positions), N_SENSORS, N_RAYS), max_range)
+    n = len(positions)
+    d = np.full((n, N_SENSORS, N_RAYS), max_range)
+    # Each ray's direction once, not once per target.
+    directions = np.empty((n, N_SENSORS, N_RAYS, 2))
+    for i in range(n):
+        for k in range(N_SENSORS):
+            ax, ay = axes[i, k, 0], axes[i, k, 1]
+            for q in range(N_RAYS):
+                directions[i, k, q, 0] = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                directions[i, k, q, 1] = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
     for p in _nearest_first(owner, target, positions):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
@@ -272,10 +327,8 @@ def ray_distances(
             wx, wy = outer_x - ox, outer_y - oy
             if wx * wx + wy * wy > (farthest + _OUTER_R) * (farthest + _OUTER_R):
                 continue
-            ax, ay = axes[i, k, 0], axes[i, k, 1]
             for q in range(N_RAYS):
-                ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
-                uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
+                ux, uy = directions[i, k, q, 0], directions[i, k, q, 1]
                 d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
     return d
 
