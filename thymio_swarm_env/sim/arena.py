@@ -200,10 +200,10 @@ class Arena:
         return Arena(self.width, self.height, self.radius, (*self.obstacles, obstacle))
 
     # ------------------------------------------------------------------ geometry
-    def inside_walls(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """Which points (M, 2) lie inside the walls, at least `margin` cm from them (M,)."""
+    def inside_walls(self, points: np.ndarray) -> np.ndarray:
+        """Which points (M, 2) lie inside the walls or on them (M,)."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        tol = _GEOMETRY_TOLERANCE_CM - margin
+        tol = _GEOMETRY_TOLERANCE_CM
         if self.walls_kind == WALLS_RECTANGLE:
             return (p[:, 0] >= -tol) & (p[:, 0] <= self.width + tol) & (p[:, 1] >= -tol) & (p[:, 1] <= self.height + tol)
         if self.walls_kind == WALLS_CIRCLE:
