@@ -1,12 +1,14 @@
 """Memory soak: step the raw world and each environment for a long time and print RSS against steps.
 
-    python benchmarks/soak.py [--targets world distribute colour batched] [--steps 1000000]
+    python benchmarks/soak.py [--targets world arena distribute colour batched] [--steps 1000000]
         [--seconds 600] [--warmup 50000] [--every 50000]
 
 Each target runs in a process of its own, so that their memory does not mix:
 
 * "world": a `World` of 10 robots in a row, communication and noise on, whose wheels swing back
   and forth so that the robots also collide;
+* "arena": 10 robots in a 100 x 100 cm arena with a box and a circle, communication and noise on,
+  driving about at random, so that they also run into the walls and the obstacles;
 * "distribute", "colour": the PettingZoo parallel envs `pettingzoo.make("parallel",
   "thymio/<task>-v1")`, random actions, reset at the end of each episode;
 * "batched": the batched env `thymio_swarm_env.make_vec_env`, 16 rows of 5 robots, random
@@ -34,7 +36,7 @@ from pathlib import Path
 
 from results_file import RESULTS_DIR, write_results
 
-TARGETS = ("world", "distribute", "colour", "batched")
+TARGETS = ("world", "arena", "distribute", "colour", "batched")
 #: Most growth of the resident set after the warm-up that counts as flat (MB).
 FLAT_MB = 5.0
 #: Rows of the batched target.
@@ -61,6 +63,26 @@ def world_steps() -> Iterator[None]:
     while True:
         world.comm_tx[:] = (phase + t) % 2048
         world.motor_targets[:] = (12.0 * np.sin(0.05 * t + phase))[:, None]
+        world.step(0.1)
+        t += 1
+        yield
+
+
+def arena_steps() -> Iterator[None]:
+    import numpy as np
+
+    from thymio_swarm_env.sim import Circle, Rectangle, World
+
+    n = 10
+    world = World(100.0, 100.0, seed=0, obstacles=[Rectangle(30.0, 50.0, 15.0, 10.0, 0.5), Circle(70.0, 50.0, 6.0)])
+    world.add_robots(np.column_stack([10.0 + 9.0 * np.arange(n), np.full(n, 15.0)]), np.linspace(0, 3, n))
+    world.comm_enabled[:] = True
+    rng = np.random.default_rng(0)
+    t = 0
+    while True:
+        if t % 20 == 0:
+            world.motor_targets[:] = rng.uniform(-16.6, 16.6, (n, 2))
+        world.comm_tx[:] = (np.arange(n) + t) % 2048
         world.step(0.1)
         t += 1
         yield
@@ -100,6 +122,7 @@ def run_target(name: str, steps: int, seconds: float, warmup: int, every: int) -
     """Step one target in this process and record RSS against steps."""
     make: dict[str, Callable[[], Iterator[None]]] = {
         "world": world_steps,
+        "arena": arena_steps,
         "distribute": lambda: env_steps("distribute"),
         "colour": lambda: env_steps("colour"),
         "batched": batched_steps,
