@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from thymio_swarm_env.sim import CircularObject, RectangularObject, World
+from thymio_swarm_env.sim import CircularObject, ConvexPolygon, RectangularObject, World
 from thymio_swarm_env.sim.robot import (
     COMM_D_OFFSET_CM,
     COMM_GAIN,
@@ -158,6 +158,32 @@ def test_obstacles_match_enki(subset):
     if subset == "height":
         low = [c for c in found if c["object"]["height"] < 3.4]
         assert low and all(not any(c["prox_values"]) for c in low)
+
+
+def test_a_convex_polygon_reads_as_enki_s_box_and_its_rays_end_on_its_edges():
+    """A ConvexPolygon with the corners of Enki's 20 x 20 box (given clockwise) reads as the box
+    in Enki's data; turned into a triangle, every ray that hits it ends on one of its edges."""
+    for c in cases("obstacles_sweep.json", "rect20x20")[::7]:
+        world = quiet_world()
+        world.add_obstacle(ConvexPolygon(((-10.0, -10.0), (-10.0, 10.0), (10.0, 10.0), (10.0, -10.0))))
+        assert_matches(readings(world, c), np.array(c["prox_values"]), c["id"])
+    triangle = np.array([(-10.0, -12.0), (9.0, 0.0), (-10.0, 12.0)])
+    hits = 0
+    for heading in np.linspace(-1.2, 1.2, 9):
+        world = quiet_world()
+        world.add_obstacle(ConvexPolygon(tuple(map(tuple, triangle))))
+        world.add_robots([(-30.0, 3.0)], [heading])
+        origins, directions = sensor_rays(world)
+        d = world.ray_distances[0]
+        hit = d < RAY_LENGTH_CM
+        ends = (origins + d[..., None] * directions)[hit]
+        edges = np.roll(triangle, -1, axis=0) - triangle
+        normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.hypot(*edges.T)[:, None]
+        # Each end lies on the triangle's boundary: inside or on every edge's line, on one of them.
+        signed = np.einsum("pej,ej->pe", ends[:, None, :] - triangle[None], normals)
+        assert np.all(signed <= 1e-9) and np.all(np.abs(signed).min(axis=1) <= 1e-9)
+        hits += len(ends)
+    assert hits > 50
 
 
 def comm_world(case: dict) -> World:
