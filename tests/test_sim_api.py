@@ -246,11 +246,14 @@ def test_bad_poses_and_rebound_arrays_are_rejected_with_their_names():
         world.step(0.1)
 
 
-def test_neighbour_sweep_finds_exactly_the_close_pairs_of_a_crowd():
-    """Above the dense limit the pairs come from a sweep; it must find every pair within the
-    radius and nothing else, as testing all pairs does."""
+@pytest.mark.parametrize("spread", [(1.0, 0.3), (300.0, 0.3)])
+def test_neighbour_search_finds_exactly_the_close_pairs_of_a_crowd(spread):
+    """Above the dense limit the pairs come from a grid of cells (a crowd) or a sweep (robots
+    spread far apart: 150 robots over 900 m); either must find every pair within the radius and
+    nothing else, as testing all pairs does."""
     rng = np.random.default_rng(4)
-    positions = rng.uniform(-150.0, 150.0, (150, 2)) * [1.0, 0.3]
+    positions = rng.uniform(-150.0, 150.0, (150, 2)) * spread
+    positions[1::3] = positions[::3][: len(positions[1::3])] + rng.uniform(-30, 30, (len(positions[1::3]), 2))
     i, j = neighbour_pairs(positions, 40.0)
     d = np.hypot(*(positions[:, None] - positions[None]).transpose(2, 0, 1))
     expected = {(a, b) for a, b in zip(*np.nonzero(d <= 40.0)) if a != b}
@@ -274,3 +277,25 @@ def test_a_copied_or_pickled_world_steps_as_the_original_bit_for_bit():
         assert other.positions.tobytes() == world.positions.tobytes()
         assert other.prox_values.tobytes() == world.prox_values.tobytes()
         assert other.prox_comm.tobytes() == world.prox_comm.tobytes()
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "7", True])
+def test_bad_seed_is_refused_with_our_message(seed):
+    with pytest.raises(ValueError, match=r"seed must be None or an integer >= 0, got "):
+        World(seed=seed)
+
+
+def test_step_stats_are_a_public_record():
+    """`World.stats` says how many separation passes the last step took, and, with `profile`,
+    where its CPU time went."""
+    world = World(seed=0, sensor_noise=False, motor_noise=False, profile=True)
+    world.add_robots([(0.0, 0.0), (11.5, 0.0)])
+    world.motor_targets[0] = 10.0
+    world.step(0.1)
+    # One pass separates the two, the next finds them apart.
+    assert world.stats.collision_passes == 2
+    assert world.stats.sensing_s > 0 and world.stats.collisions_s > 0
+    world.set_poses([1], [(30.0, 0.0)])
+    world.profile = False
+    world.step(0.1)
+    assert world.stats == (0, 0.0, 0.0, 0.0)

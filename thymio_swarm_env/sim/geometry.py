@@ -1,4 +1,5 @@
-"""Geometry kernels: sensor frames, neighbour search, cone culls and rays against robot hulls.
+"""Geometry kernels: sensor frames, neighbour search, cone culls, and rays against robot hulls,
+walls and obstacles.
 
 The kernels are compiled with numba (no fast-math: every operation rounds as numpy's would) and
 loop over robots, sensors and rays; see docs/simulator.md ("How it is fast") for why.
@@ -14,6 +15,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
+from .arena import WALLS_CIRCLE, WALLS_RECTANGLE
 from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
 
 #: Options of every kernel: compiled once per machine and cached next to the source. numba's cache
@@ -35,8 +37,10 @@ _INNER_R2 = (float(np.min(_HULL_OFFSETS - _HULL_NORMALS[:, 0] * _INNER_X)) - 1e-
 #: The order in which a ray is clipped by the hull's edges (any order gives the same result): the
 #: long back and side edges first, which end most misses soonest.
 _EDGE_ORDER = np.array([5, 11, 10, 12, 0, 9, 1, 8, 2, 7, 3, 6, 4], dtype=np.intp)
-#: Below this many robots every pair is tested; above, a sweep along the longer side of the scene.
+#: Below this many robots every pair is tested; above, a grid of cells or a sweep.
 DENSE_NEIGHBOUR_LIMIT = 64
+#: Above this many cells per robot the neighbour search sweeps instead of filling a grid.
+SPARSE_CELLS_PER_ROBOT = 4
 
 
 @intrinsic
@@ -82,8 +86,12 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
 
     Returns the two index arrays, of even length 2M: the first M pairs have i < j and the last M
     are the same pairs reversed, so pair q and pair (q + M) % 2M look at each other. Above
-    `DENSE_NEIGHBOUR_LIMIT` robots the pairs come from a sweep along the longer side of the scene,
-    whose cost grows with the pairs in each robot's strip, not with N^2.
+    `DENSE_NEIGHBOUR_LIMIT` robots the pairs come from a grid of square cells of side `radius`
+    (each robot against the robots of its own and the 8 cells around), or, where that grid would
+    have more than `SPARSE_CELLS_PER_ROBOT` cells per robot (robots far apart, such as rows
+    stacked far from each other), a sweep along the longer side of the scene. Either way the cost
+    grows with the pairs near each robot, not with N^2. The order of the pairs differs between the
+    three; nothing that uses them depends on it.
     """
     n = len(positions)
     r2 = radius * radius
@@ -95,6 +103,40 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                 if dx * dx + dy * dy <= r2:
                     first.append(i)
                     second.append(j)
+        return _both_ways(first, second)
+    x, y = positions[:, 0], positions[:, 1]
+    # Wider than the radius by far more than rounding, so that two robots within it always lie in
+    # the same or neighbouring cells.
+    side = radius * (1 + 1e-9)
+    x0, y0 = x.min(), y.min()
+    columns_f, rows_f = math.floor((x.max() - x0) / side) + 1.0, math.floor((y.max() - y0) / side) + 1.0
+    if columns_f * rows_f <= SPARSE_CELLS_PER_ROBOT * n:
+        columns, rows = int(columns_f), int(rows_f)
+        cell = np.empty(n, dtype=np.intp)
+        start = np.zeros(columns * rows + 1, dtype=np.intp)
+        for i in range(n):
+            cell[i] = int((x[i] - x0) / side) * rows + int((y[i] - y0) / side)
+            start[cell[i] + 1] += 1
+        for c in range(columns * rows):
+            start[c + 1] += start[c]
+        fill = start[:-1].copy()
+        members = np.empty(n, dtype=np.intp)
+        for i in range(n):
+            members[fill[cell[i]]] = i
+            fill[cell[i]] += 1
+        for i in range(n):
+            column, row = cell[i] // rows, cell[i] % rows
+            for a in range(max(column - 1, 0), min(column + 2, columns)):
+                for b in range(max(row - 1, 0), min(row + 2, rows)):
+                    c = a * rows + b
+                    for m in range(start[c], start[c + 1]):
+                        j = members[m]
+                        if j <= i:
+                            continue
+                        dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
+                        if dx * dx + dy * dy <= r2:
+                            first.append(i)
+                            second.append(j)
     else:
         x, y = positions[:, 0], positions[:, 1]
         axis = 0 if x.max() - x.min() >= y.max() - y.min() else 1
@@ -109,6 +151,12 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                 if dx * dx + dy * dy <= r2:
                     first.append(min(i, j))
                     second.append(max(i, j))
+    return _both_ways(first, second)
+
+
+@numba.njit(**KERNEL)
+def _both_ways(first: list, second: list) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (first, second), then the same pairs reversed, as two index arrays."""
     m = len(first)
     owner, target = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
     for q in range(m):
@@ -253,17 +301,161 @@ def ray_distances(
     hit and the farther hulls, which cannot beat it, are rejected cheaply; the result is the
     minimum over the targets whatever their order.
     """
-    d = np.full((len(positions), N_SENSORS, N_RAYS), max_range)
+    n = len(positions)
+    d = np.full((n, N_SENSORS, N_RAYS), max_range)
+    # Each ray's direction once, not once per target.
+    directions = np.empty((n, N_SENSORS, N_RAYS, 2))
+    for i in range(n):
+        for k in range(N_SENSORS):
+            ax, ay = axes[i, k, 0], axes[i, k, 1]
+            for q in range(N_RAYS):
+                directions[i, k, q, 0] = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                directions[i, k, q, 1] = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
     for p in _nearest_first(owner, target, positions):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
+        outer_x, outer_y = cx + c * _OUTER_X, cy + s * _OUTER_X
         for k in range(N_SENSORS):
             if not sees[p, k]:
                 continue
+            ox, oy = points[i, k, 0], points[i, k, 1]
+            # No point of the hull's enclosing circle is nearer than any ray's hit so far: none
+            # of the rays can gain (the common case behind the nearest neighbours).
+            farthest = d[i, k, 0]
+            for q in range(1, N_RAYS):
+                farthest = max(farthest, d[i, k, q])
+            wx, wy = outer_x - ox, outer_y - oy
+            if wx * wx + wy * wy > (farthest + _OUTER_R) * (farthest + _OUTER_R):
+                continue
+            for q in range(N_RAYS):
+                ux, uy = directions[i, k, q, 0], directions[i, k, q, 1]
+                d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
+    return d
+
+
+@numba.njit(inline="always", **KERNEL)
+def _ray_to_walls(ox: float, oy: float, ux: float, uy: float, kind: int, walls: np.ndarray, limit: float) -> float:
+    """Distance along the ray from (ox, oy) in the unit direction (ux, uy) to the arena's walls
+    (`arena.WALLS_*`), 0 from a point outside them, or `limit` if that is nearer."""
+    if kind == WALLS_RECTANGLE:
+        x0, y0, x1, y1 = walls[0], walls[1], walls[2], walls[3]
+        if not (x0 <= ox <= x1 and y0 <= oy <= y1):
+            return 0.0
+        t = limit
+        if ux > 0:
+            t = min(t, (x1 - ox) / ux)
+        elif ux < 0:
+            t = min(t, (x0 - ox) / ux)
+        if uy > 0:
+            t = min(t, (y1 - oy) / uy)
+        elif uy < 0:
+            t = min(t, (y0 - oy) / uy)
+        return t
+    if kind == WALLS_CIRCLE:
+        wx, wy, r = ox - walls[0], oy - walls[1], walls[2]
+        c = wx * wx + wy * wy - r * r
+        if c > 0:
+            return 0.0
+        b = wx * ux + wy * uy
+        # The root ahead of a point inside the circle: the other one lies behind it.
+        return min(-b + math.sqrt(b * b - c), limit)
+    return limit
+
+
+@numba.njit(inline="always", **KERNEL)
+def _ray_to_polygon(
+    ox: float, oy: float, ux: float, uy: float, normals: np.ndarray, offsets: np.ndarray, a: int, b: int, limit: float
+) -> float:
+    """Cyrus-Beck: distance along the ray to the convex polygon of edges a ... b - 1, 0 from a
+    point inside it, or `limit` for a miss or a hit no nearer."""
+    t_enter, t_exit = -np.inf, np.inf
+    for e in range(a, b):
+        num = offsets[e] - (normals[e, 0] * ox + normals[e, 1] * oy)
+        den = normals[e, 0] * ux + normals[e, 1] * uy
+        if den == 0:
+            if num < 0:
+                return limit
+            continue
+        t = num / den
+        if den < 0:
+            t_enter = max(t_enter, t)
+            if t_enter >= limit:
+                return limit
+        else:
+            t_exit = min(t_exit, t)
+        if t_enter > t_exit or t_exit < 0:
+            return limit
+    return min(max(t_enter, 0.0), limit)
+
+
+@numba.njit(inline="always", **KERNEL)
+def _ray_to_circle(ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, r: float, limit: float) -> float:
+    """Distance along the ray to the disc of radius r at (cx, cy), 0 from a point inside it, or
+    `limit` for a miss or a hit no nearer. Only the disc ahead of the ray counts (Enki's code also
+    hits a disc behind the sensor, docs/simulator.md#arenas-and-obstacles)."""
+    wx, wy = ox - cx, oy - cy
+    c = wx * wx + wy * wy - r * r
+    if c <= 0:
+        return 0.0
+    b = wx * ux + wy * uy
+    disc = b * b - c
+    if b >= 0 or disc < 0:
+        return limit
+    return min(-b - math.sqrt(disc), limit)
+
+
+@numba.njit(**KERNEL)
+def arena_ray_distances(
+    points: np.ndarray,
+    axes: np.ndarray,
+    positions: np.ndarray,
+    robot_distances: np.ndarray,
+    walls_kind: int,
+    walls: np.ndarray,
+    bounds: np.ndarray,
+    is_circle: np.ndarray,
+    visible: np.ndarray,
+    start: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    max_range: float,
+    reach: float,
+) -> np.ndarray:
+    """The ray distances (N, 7, 5) of `robot_distances`, each lowered to the nearest hit on the
+    walls (`arena.WALLS_*`, `walls`) or a visible obstacle (the arrays of an `arena.Arena`).
+
+    An obstacle is tested only for the robots whose centre lies within `reach` (the rays' length
+    plus the robot's bounding radius) of its bounding circle, and the sensors within `max_range`.
+    """
+    d = robot_distances.copy()
+    n_obstacles = len(bounds)
+    for i in range(len(positions)):
+        for k in range(N_SENSORS):
             ox, oy = points[i, k, 0], points[i, k, 1]
             ax, ay = axes[i, k, 0], axes[i, k, 1]
             for q in range(N_RAYS):
                 ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
                 uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
-                d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
+                d[i, k, q] = _ray_to_walls(ox, oy, ux, uy, walls_kind, walls, d[i, k, q])
+        for o in range(n_obstacles):
+            if not visible[o]:
+                continue
+            cx, cy, r = bounds[o, 0], bounds[o, 1], bounds[o, 2]
+            dx, dy = positions[i, 0] - cx, positions[i, 1] - cy
+            if dx * dx + dy * dy > (reach + r) * (reach + r):
+                continue
+            for k in range(N_SENSORS):
+                ox, oy = points[i, k, 0], points[i, k, 1]
+                ax, ay = axes[i, k, 0], axes[i, k, 1]
+                wx, wy = cx - ox, cy - oy
+                # The bounding circle must lie within range and not wholly behind the sensor.
+                if wx * wx + wy * wy > (max_range + r) * (max_range + r) or wx * ax + wy * ay < -r:
+                    continue
+                for q in range(N_RAYS):
+                    ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                    uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
+                    if is_circle[o]:
+                        d[i, k, q] = _ray_to_circle(ox, oy, ux, uy, cx, cy, r, d[i, k, q])
+                    else:
+                        d[i, k, q] = _ray_to_polygon(ox, oy, ux, uy, normals, offsets, start[o], start[o + 1], d[i, k, q])
     return d
