@@ -217,9 +217,11 @@ def fit(
     return result.result, result.selected
 
 
-def _worker_init() -> None:
-    # A pool process must not outlive a reproduce killed with kill -9.
-    die_with_parent(os.getppid())
+def _worker_init(parent: int) -> None:
+    # A pool process must not outlive a reproduce killed with kill -9. The parent's pid comes from
+    # the parent: a spawned worker imports torch for seconds before it gets here, and if the parent
+    # died meanwhile, os.getppid() would already name init.
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, _leave_quietly)
     # Two processes on two cores: each keeps to one thread.
     torch.set_num_threads(1)
@@ -317,7 +319,9 @@ def run_local(
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
         configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init) as pool, _cancelled_on_interrupt(pool):
+        with ProcessPoolExecutor(
+            jobs, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+        ) as pool, _cancelled_on_interrupt(pool):
             done = pool.map(collect_dataset, [c for c, _ in configs], [w for _, w in configs])
             for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
                 pass
