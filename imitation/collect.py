@@ -17,6 +17,8 @@ removes the unfinished chunk and the staging folder; finished chunks stay for re
 from __future__ import annotations
 
 import ctypes
+import json
+import logging
 import math
 import multiprocessing as mp
 import os
@@ -35,10 +37,12 @@ import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
-from .dataset import DatasetConfig, load_dataset, write_dataset
+from .dataset import FORMAT_VERSION, DatasetConfig, data_checksum, load_dataset, write_dataset
 from .experts import end_payload, expert_policy
-from .files import FolderLocked, removed_on_error, take_lock, write_memmap
+from .files import FolderLocked, removed_on_error, take_lock, write_atomic, write_memmap
 from .rollouts import RobotPolicy, make_env, rollout_records
+
+log = logging.getLogger(__name__)
 
 #: `collect` uses at most this many processes unless told otherwise (the gain flattens beyond).
 MAX_DEFAULT_WORKERS = 2
@@ -52,6 +56,14 @@ class CollectError(RuntimeError):
 
 class DatasetLocked(CollectError, FolderLocked):
     """Another process is collecting into the same dataset folder."""
+
+
+class BadChunk(CollectError):
+    """A chunk in `<name>.partial/` fails its check: the message says what fails."""
+
+
+#: The file in a chunk's folder that records what the chunk holds (see `_write_chunk`).
+CHUNK_MANIFEST = "chunk.json"
 
 
 #: Fields that stay the same over a run; the others are what was simulated.
@@ -138,11 +150,82 @@ def _collect_chunks(
             states, _ = rollout_records(env, policy, config.max_steps, stop_when_solved=config.stop_when_done)
             entries = _record(states, config)[: config.runs - k * size]
             tmp = partial / f"tmp_{k:05d}"
-            shutil.rmtree(tmp, ignore_errors=True)
+            _remove(tmp)
             with removed_on_error(tmp):
-                write_memmap(entries, tmp)
-                tmp.rename(partial / f"chunk_{k:05d}")
+                _write_chunk(tmp, config, k, entries)
+                tmp.rename(_chunk_path(partial, k))
             report(k, len(entries))
+
+
+def _chunk_path(partial: Path, k: int) -> Path:
+    return partial / f"chunk_{k:05d}"
+
+
+def _chunk_record(config: DatasetConfig, k: int) -> dict:
+    """What chunk `k` of `config` must record, but for its shape's robot axis and its checksum."""
+    size = min(config.batch_rows, config.runs)
+    first = k * size
+    return {"format_version": FORMAT_VERSION, "config": config.to_json(), "chunk": k,
+            "run_ids": list(range(first, min(first + size, config.runs)))}  # fmt: skip
+
+
+def _write_chunk(folder: Path, config: DatasetConfig, k: int, entries: TensorDict) -> None:
+    """Write chunk `k` into the new folder `folder`: its data and `CHUNK_MANIFEST`, which records
+    the configuration, the chunk, its run ids, its shape and the checksum of all of that and the data."""
+    folder.mkdir()
+    write_memmap(entries, folder / "data")
+    record = {**_chunk_record(config, k), "run_ids": entries["run_id"][:, 0].tolist(),
+              "shape": [*entries.batch_size, int(entries["mask"].shape[-1])]}  # fmt: skip
+    record["checksum_sha256"] = data_checksum(folder / "data", record)
+    write_atomic(folder / CHUNK_MANIFEST, json.dumps(record))
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _checked_chunk(folder: Path, config: DatasetConfig, k: int) -> TensorDict:
+    """The data of chunk `k` in `folder`, once its manifest, checksum, shape and run ids have been
+    checked against `config`; raises `BadChunk` saying what fails."""
+    try:
+        record = json.loads((folder / CHUNK_MANIFEST).read_bytes())
+    except FileNotFoundError:
+        raise BadChunk(f"it has no {CHUNK_MANIFEST}") from None
+    except (OSError, ValueError, RecursionError) as err:
+        raise BadChunk(f"its {CHUNK_MANIFEST} cannot be read ({type(err).__name__})") from None
+    if not isinstance(record, dict):
+        raise BadChunk(f"its {CHUNK_MANIFEST} is not a JSON object")
+    for key, value in _chunk_record(config, k).items():
+        if record.get(key) != value:
+            raise BadChunk(f"it records {key} {_short(record.get(key))}, this collection's chunk has {_short(value)}")
+    runs, shape = len(record["run_ids"]), record.get("shape")
+    if not (
+        isinstance(shape, list) and len(shape) == 3 and shape[:2] == [runs, config.max_steps]
+        and isinstance(shape[2], int) and shape[2] >= config.rows.n_max
+    ):  # fmt: skip
+        raise BadChunk(f"it records shape {_short(shape)}, not [{runs}, {config.max_steps}, >= {config.rows.n_max}]")
+    try:
+        if data_checksum(folder / "data", record) != record.get("checksum_sha256"):
+            raise BadChunk("its data do not match its checksum")
+        data = TensorDict.load_memmap(folder / "data")
+        found = [*data.batch_size, int(data["mask"].shape[-1])]
+        ids = data["run_id"][:, 0].tolist()
+    except BadChunk:
+        raise
+    except Exception as err:  # noqa: BLE001 (tensordict raises many kinds of errors for broken files)
+        raise BadChunk(f"its data cannot be read ({type(err).__name__}: {err})") from None
+    if found != shape or ids != record["run_ids"]:
+        raise BadChunk(f"its data have shape {found} and runs {_short(ids)}, it records {shape} and {_short(record['run_ids'])}")
+    return data
+
+
+def _remove(path: Path) -> None:
+    """Remove a file, a folder or a symbolic link (not what it points to), if there."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def die_with_parent(parent: int) -> None:
@@ -254,14 +337,16 @@ def collect(
     workers = default_workers() if workers is None else _check_workers(workers)
     root = Path(root)
     final = root / config.name
-    if final.exists() and not force:
-        load_dataset(final)  # raises if it is not a sound dataset
-        return final
     partial = root / f"{config.name}.partial"
+    for path in (final, partial) if force or not final.exists() else (partial,):
+        if path.is_symlink():
+            raise CollectError(f"{path} is a symbolic link, not a folder that collect made: remove it, or collect into another --root")
+    if final.exists() and not force:
+        return _reused(final, config)
     fd = _lock(partial)
     try:
         if final.exists() and not force:  # another process finished it while we waited
-            load_dataset(final)
+            _reused(final, config)
             shutil.rmtree(partial)
             return final
         try:
@@ -271,15 +356,21 @@ def collect(
                 shutil.rmtree(partial, ignore_errors=True)
             raise
         chunk = min(config.batch_rows, config.runs)
-        chunks = [_load_chunk(partial / f"chunk_{k:05d}") for k in range(math.ceil(config.runs / chunk))]
-        data = torch.cat([c.to_tensordict() for c in chunks], dim=0)
+        chunks = []
+        for k in range(math.ceil(config.runs / chunk)):
+            try:
+                chunks.append(_checked_chunk(_chunk_path(partial, k), config, k).to_tensordict())
+            except BadChunk as err:
+                raise CollectError(
+                    f"{_chunk_path(partial, k)} fails its check after collection ({err}); collect again to collect it anew"
+                ) from None
+        data = torch.cat(chunks, dim=0)
         staging = root / f"{config.name}.tmp"
-        shutil.rmtree(staging, ignore_errors=True)
+        _remove(staging)
         with removed_on_error(staging):
             staging.mkdir(parents=True)
             write_dataset(staging, config, data)
-        if final.exists():
-            shutil.rmtree(final)
+        _remove(final)
         staging.rename(final)
         shutil.rmtree(partial)
     finally:
@@ -287,20 +378,36 @@ def collect(
     return final
 
 
-def _load_chunk(path: Path) -> TensorDict:
-    try:
-        return TensorDict.load_memmap(path)
-    except Exception as err:  # noqa: BLE001 (tensordict raises many kinds of errors for broken files)
+def _reused(final: Path, config: DatasetConfig) -> Path:
+    """`final`, checked to be a sound dataset of exactly `config` (else DatasetError, CollectError)."""
+    found = load_dataset(final).config
+    if found != config:
         raise CollectError(
-            f"{path} is damaged ({type(err).__name__}: {err}); delete it, and collect again to collect it anew"
-        ) from None
+            f"{final} holds another configuration than the one requested ({'; '.join(found.differences(config))}): "
+            "move it away, or replace it with --force"
+        )
+    return final
 
 
 def _collect_missing(config: DatasetConfig, partial: Path, workers: int, progress: bool) -> None:
     """Collect the chunks that `partial` does not hold yet."""
     chunk = min(config.batch_rows, config.runs)
     n_chunks = math.ceil(config.runs / chunk)
-    missing = [k for k in range(n_chunks) if not (partial / f"chunk_{k:05d}").is_dir()]
+    missing = []
+    for k in range(n_chunks):
+        path = _chunk_path(partial, k)
+        if not os.path.lexists(path):
+            missing.append(k)
+            continue
+        try:
+            if path.is_symlink() or not path.is_dir():
+                raise BadChunk("it is not a folder")
+            _checked_chunk(path, config, k)
+        except BadChunk as err:
+            # Resumed data are data this process did not write: whatever fails is collected again.
+            log.warning(f"collect: {path} fails its check ({err}); collecting it again")
+            _remove(path)
+            missing.append(k)
     if not missing:
         return
     done_runs = config.runs - sum(min(chunk, config.runs - k * chunk) for k in missing)

@@ -109,16 +109,34 @@ class DatasetConfig:
 
     @property
     def name(self) -> str:
-        """The dataset's folder name: every setting that changes the data is in it."""
+        """The dataset's folder name: every setting that changes the data is in it, exactly, so that
+        two configurations never share a folder (a gap of 10.1234561 cm is not one of 10.12345)."""
+        return self._name(exact_label(self.rows))
+
+    @property
+    def legacy_name(self) -> str:
+        """The name that earlier releases gave this configuration: with the rows' `RowSpec.label`,
+        whose 6 significant digits made different gaps (and robot counts >= 10**6) share a name. A
+        folder of that name still loads; `collect` writes only `name`."""
+        return self._name(self.rows.label())
+
+    def _name(self, rows: str) -> str:
         stop = (
             ""
             if self.stop_when_done == (self.task == "distribute")
             else ("_stop" if self.stop_when_done else "_full")
         )
         return (
-            f"{self.task}_{self.controller}_{self.rows.label()}_runs{self.runs}_steps{self.max_steps}"
+            f"{self.task}_{self.controller}_{rows}_runs{self.runs}_steps{self.max_steps}"
             f"_b{self.batch_rows}_seed{self.seed}{stop}_v{FORMAT_VERSION}"
         )
+
+    def differences(self, other: DatasetConfig) -> list[str]:
+        """The settings in which `other` differs from this configuration, as "setting: this vs other"."""
+        mine, theirs = self.to_json(), other.to_json()
+        mine.update(mine.pop("rows"))
+        theirs.update(theirs.pop("rows"))
+        return [f"{k} {mine[k]!r}, not {theirs[k]!r}" for k in mine if mine[k] != theirs[k]]
 
     def to_json(self) -> dict:
         """The configuration as JSON-able values (ranges as lists)."""
@@ -133,6 +151,22 @@ class DatasetConfig:
         return cls(**{**d, "rows": rows})
 
 
+def exact_label(rows: RowSpec) -> str:
+    """`RowSpec.label` with every value exact: 'n5_gap8', 'n5-10_gap5-24', 'n5_gap10.1234561'.
+
+    A number is written as `:g` writes it where that reads back as the same number, else in full."""
+
+    def part(v: float | tuple[int, int]) -> str:
+        if isinstance(v, tuple):
+            return f"{v[0]}-{v[1]}"
+        if isinstance(v, (int, np.integer)):
+            return str(int(v))
+        short = f"{v:g}"
+        return short if float(short) == v else repr(float(v))
+
+    return f"n{part(rows.n_robots)}_gap{part(rows.avg_gap)}"
+
+
 def split_runs(runs: int, seed: int) -> dict[str, np.ndarray]:
     """Assign runs to train / val / test, 60 / 20 / 20 by run, for any runs >= 3 (each split non-empty)."""
     if runs < 3:
@@ -145,7 +179,7 @@ def split_runs(runs: int, seed: int) -> dict[str, np.ndarray]:
     return {s: np.sort(order[bounds[i] : bounds[i + 1]]) for i, s in enumerate(SPLITS)}
 
 
-def _checksum(folder: Path, meta: dict) -> str:
+def data_checksum(folder: Path, meta: dict) -> str:
     """SHA-256 of the data files (by relative path and content) and of the manifest without its checksum."""
     digest = hashlib.sha256()
     for path in sorted(p for p in folder.rglob("*") if p.is_file()):
@@ -174,7 +208,7 @@ def write_dataset(folder: Path, config: DatasetConfig, data: TensorDict, extra: 
         "split": {s: v.tolist() for s, v in split.items()},
         **(extra or {}),
     }
-    meta["checksum_sha256"] = _checksum(folder / "data", meta)
+    meta["checksum_sha256"] = data_checksum(folder / "data", meta)
     write_atomic(folder / "meta.json", json.dumps(meta, indent=1))
 
 
@@ -220,7 +254,7 @@ def load_dataset(path: str | Path, *, task: str | None = None, verify: bool = Tr
     config = check_manifest(meta, meta_path)
     if task is not None and config.task != task:
         raise DatasetError(f"{path} holds task {config.task!r} demonstrations, expected task {task!r}")
-    if verify and _checksum(path / "data", meta) != meta["checksum_sha256"]:
+    if verify and data_checksum(path / "data", meta) != meta["checksum_sha256"]:
         raise DatasetError(
             f"{path}: the data or meta.json do not match the checksum in meta.json, so the dataset is "
             f"corrupt or was edited: {_HINT}"
@@ -268,7 +302,7 @@ def check_manifest(meta: object, meta_path: Path) -> DatasetConfig:
         config = DatasetConfig.from_json(meta["config"])
     except (TypeError, ValueError, KeyError, AttributeError) as err:
         raise bad(f"'config' is not a dataset configuration ({type(err).__name__}: {err})") from None
-    if meta["name"] != config.name:
+    if meta["name"] not in (config.name, config.legacy_name):
         raise bad(f"'name' is {meta['name']!r}, but its configuration is named {config.name!r}")
     if meta["seed"] != config.seed:
         raise bad(f"'seed' is {meta['seed']}, but its configuration has seed {config.seed}")

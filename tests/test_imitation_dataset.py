@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from imitation.collect import collect, default_workers
+from imitation.collect import _write_chunk, collect, default_workers
 from imitation.dataset import DatasetConfig, DatasetError, load_dataset, split_runs
 from thymio_swarm_env.tasks.rows import RowSpec
 
@@ -108,7 +108,7 @@ def test_resume_reuses_finished_chunks(dataset_path, tmp_path):
     partial.mkdir()
     chunk = reference[:5].to_tensordict()
     chunk["speed"][0, 0, 1] = 123.0  # a mark: only a reused chunk can carry it
-    chunk.memmap_(partial / "chunk_00000")
+    _write_chunk(partial / "chunk_00000", CONFIG, 0, chunk)
     resumed = load_dataset(collect(CONFIG, tmp_path, progress=False)).data
     assert float(resumed["speed"][0, 0, 1]) == 123.0
     assert (resumed[5:] == reference[5:]).all()
@@ -169,7 +169,7 @@ def test_resume_collects_whichever_chunks_are_missing(dataset_path, tmp_path):
     reference = load_dataset(dataset_path)
     partial = tmp_path / f"{CONFIG.name}.partial"
     partial.mkdir()
-    reference.data[5:].to_tensordict().memmap_(partial / "chunk_00001")  # the second chunk only
+    _write_chunk(partial / "chunk_00001", CONFIG, 1, reference.data[5:].to_tensordict())  # the second chunk only
     resumed = load_dataset(collect(CONFIG, tmp_path, progress=False, workers=2))
     assert resumed.meta["checksum_sha256"] == reference.meta["checksum_sha256"]
 
