@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -25,6 +26,7 @@ from typing import NoReturn
 import torch
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks.arguments import check_int
 from thymio_swarm_env.tasks.rows import RowSpec
 
 from .collect import CollectError, collect
@@ -43,6 +45,8 @@ from .training import PRESETS as TRAIN_PRESETS
 from .training import CheckpointError, TrainConfig, train
 
 DEFAULT_ROOT = Path("runs")
+#: The largest seed `train` takes: torch seeds its generators with 64-bit integers (and validation with seed + 1).
+MAX_SEED = 2**63 - 1
 
 
 def _int_or_range(text: str, name: str, integer: bool) -> int | float | tuple[int, int]:
@@ -60,17 +64,24 @@ def _int_or_range(text: str, name: str, integer: bool) -> int | float | tuple[in
 
 def _seeds(text: str) -> list[int]:
     """A seed or an inclusive range LO-HI of seeds, for `reproduce --seeds`."""
-    lo, _, hi = text.partition("-")
-    try:
-        first, last = int(lo), int(hi or lo)
-    except ValueError:
-        first, last = 0, -1
+    match = re.fullmatch(r"([0-9]+)(?:-([0-9]+))?", text.strip())
+    first, last = (int(match[1]), int(match[2] or match[1])) if match else (0, -1)
     if first > last:
         raise argparse.ArgumentTypeError(f"--seeds takes integers or ranges LO-HI with LO <= HI (e.g. 0-2), got {text!r}")
     try:
         return list(range(check_seed(first), check_seed(last) + 1))
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _path(text: str) -> Path:
+    """A path argument: any bytes the system takes but none (an empty one would mean the current
+    folder without saying so)."""
+    if not text:
+        raise argparse.ArgumentTypeError("a path must not be empty (use . for the current folder)")
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"a path cannot hold a NUL byte, got {text!r}")
+    return Path(text)
 
 
 def _rows(args: argparse.Namespace) -> RowSpec:
@@ -124,7 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--root",
-        type=Path,
+        type=_path,
         default=DEFAULT_ROOT / "datasets",
         help="folder of datasets (default runs/datasets)",
     )
@@ -137,7 +148,7 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a network on a dataset",
                        description="Behavioural cloning of the expert; writes losses.csv, checkpoint.pt and the best model.pt.")  # fmt: skip
-    p.add_argument("--dataset", type=Path, required=True, help="a dataset folder made by `collect`")
+    p.add_argument("--dataset", type=_path, required=True, help="a dataset folder made by `collect`")
     p.add_argument("--model", choices=MODEL_KINDS, required=True, help="the network to train")
     p.add_argument("--input", choices=(*INPUTS, "messages"), default=None,
                    help="the sensing the network reads (default all_sensors; the colour network reads messages)")  # fmt: skip
@@ -160,11 +171,11 @@ def _parser() -> argparse.ArgumentParser:
         "--seed", type=int, default=0, help="seeds weights, shuffling and initial messages (default 0)"
     )
     p.add_argument(
-        "--out", type=Path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)"
+        "--out", type=_path, help="output folder (default runs/models/<dataset>_<model>_<input>_<preset>)"
     )
     p.add_argument("--hidden", type=int, default=None, metavar="H",
                    help="units in each of the two hidden layers (default 10, the thesis's)")
-    p.add_argument("--init", type=Path, default=None, metavar="MODEL",
+    p.add_argument("--init", type=_path, default=None, metavar="MODEL",
                    help="start from the weights of this model.pt of the same network (a curriculum), not random ones")
     p.add_argument("--links", choices=LINKS, default=None,
                    help="how the communicating networks' unroll passes messages: 'chain' from every neighbour (the "
@@ -192,21 +203,21 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
                        description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
-    p.add_argument("--model", type=Path, required=True, help="a model.pt made by `train`")
+    p.add_argument("--model", type=_path, required=True, help="a model.pt made by `train`")
     _add_rows(p)
     p.add_argument("--runs", type=int, default=200, help="closed-loop runs per controller (default 200)")
     p.add_argument("--seed", type=int, default=10_000, help="seeds the evaluation rows (default 10000)")
     p.add_argument("--max-steps", type=int, default=40, help="steps per run (default 40)")
-    p.add_argument("--out", type=Path, help="output folder (default: next to the model, evaluation/)")
+    p.add_argument("--out", type=_path, help="output folder (default: next to the model, evaluation/)")
 
     p = sub.add_parser("plot", help="redraw the plots of an evaluation or experiment from its results.json",
                        description="Redraw distance-over-time, wrong-colour and scaling plots from a results.json.")  # fmt: skip
-    p.add_argument("results", type=Path, help="a results.json written by `evaluate` or `reproduce`")
+    p.add_argument("results", type=_path, help="a results.json written by `evaluate` or `reproduce`")
 
     p = sub.add_parser("export", help="export a trained model's per-robot step to ONNX",
                        description="Export the per-robot control step of a model.pt to ONNX, as the thesis ran it on the robots.")  # fmt: skip
-    p.add_argument("--model", type=Path, required=True, help="a model.pt made by `train`")
-    p.add_argument("--out", type=Path, help="the .onnx file (default: model.onnx next to the model)")
+    p.add_argument("--model", type=_path, required=True, help="a model.pt made by `train`")
+    p.add_argument("--out", type=_path, help="the .onnx file (default: model.onnx next to the model)")
 
     p = sub.add_parser("reproduce", help="run experiments of the thesis's grid by name and write a report",
                        description="Collect, train and evaluate experiments of docs/experiment-grid.md and write <root>/report.md "
@@ -226,7 +237,7 @@ def _parser() -> argparse.ArgumentParser:
                               "95 %% confidence intervals: seeds or ranges LO-HI, e.g. 0 1 2 or 0-2")  # fmt: skip
     p.add_argument("--force", action="store_true",
                    help="run again the experiments that finished under the root (default: reuse them)")  # fmt: skip
-    p.add_argument("--root", type=Path, help="output folder (default runs/<preset>)")
+    p.add_argument("--root", type=_path, help="output folder (default runs/<preset>)")
     p.add_argument("--jobs", type=int, default=None,
                    help="experiments run at once (default: the number of cores; with --address, the cluster's "
                         "CPUs over --cpus-per-task)")  # fmt: skip
@@ -256,7 +267,34 @@ def _cmd_collect(args: argparse.Namespace) -> None:
     print(path)
 
 
+def _outside_datasets(path: Path, option: str) -> Path:
+    """`path`, an output of `option`, if neither it nor a folder above it is a dataset (whose checksum
+    a file written there would break); else ValueError."""
+    for folder in (path, *path.absolute().parents):
+        if (folder / "meta.json").is_file() and (folder / "data").is_dir():
+            raise ValueError(f"{option} {path} is inside the dataset {folder}: write outputs outside datasets")
+    return path
+
+
+def _load_model(path: Path):
+    """The model in `path`, as `models.load_model` reads it, checked to have only finite weights;
+    ValueError (one line) for any file it is not."""
+    from .export import check_finite
+    from .models import load_model
+
+    try:
+        model = load_model(path)
+    except (ValueError, FileNotFoundError):
+        raise
+    except Exception as err:  # noqa: BLE001 (whatever a damaged file makes torch or the network raise)
+        raise ValueError(f"{path} is not a model file of this package ({type(err).__name__}: {err})") from None
+    check_finite(model, path)
+    return model
+
+
 def _cmd_train(args: argparse.Namespace) -> None:
+    # The core's rule for seeds, as collect and evaluate apply it.
+    check_int("seed", args.seed, 0, MAX_SEED)
     dataset = load_dataset(args.dataset)
     input_name = args.input or ("messages" if args.model == "colour" else "all_sensors")
     config = TrainConfig.preset(
@@ -268,6 +306,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         args.out
         or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}_{input_name}_{args.preset}"
     )
+    _outside_datasets(out, "--out")
     args.writes_to = out
     if args.dagger_rounds:
         if args.dagger_rounds < 0:
@@ -289,14 +328,14 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
+    from . import plots
     from .evaluation import closed_loop, closed_loop_summary, make_controller
-    from .models import load_model
 
-    model = load_model(args.model)
+    model = _load_model(args.model)
     task = "colour" if model.kind == "colour" else "distribute"
     rows = _rows(args)
     sensing = model.input_name if task == "distribute" else "all_sensors"
-    out = args.out or args.model.parent / "evaluation"
+    out = _outside_datasets(args.out or args.model.parent / "evaluation", "--out")
     # Everything is computed (and so every value checked) before the output folder is made.
     summaries = {}
     for name in ("omniscient", "manual", model.kind):
@@ -307,100 +346,54 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
                "max_steps": args.max_steps, "package_version": __version__, "closed_loop": summaries}  # fmt: skip
     args.writes_to = out
     out.mkdir(parents=True, exist_ok=True)
+    # The plots first: a results.json exists only with every plot of it written.
+    plots.plot_results(results, out)
     write_atomic(out / "results.json", json.dumps(results, indent=1))
-    _plot(results, out)
     for name, s in summaries.items():
         key = "final_distance_median" if task == "distribute" else "final_wrong_fraction"
         print(f"{name}: {key} {s[key]:.3f}")
     print(out / "results.json")
 
 
-def _plot(results: dict, out: Path) -> None:
-    from . import plots
-
-    cl = results["closed_loop"]
-    if "honest" in next(iter(cl.values())):
-        plots.distance_over_time({k: v["honest"] for k, v in cl.items()}, out / "distance.png", "honest")
-        plots.distance_over_time(
-            {k: v["original"] for k, v in cl.items()}, out / "distance_original.png", "original"
-        )
-    else:
-        plots.wrong_colours(
-            {k: (v["wrong_mean"], v["wrong_std"]) for k, v in cl.items()}, out / "wrong_colours.png"
-        )
-    if "scaling" in results:
-        plots.scaling(results["scaling"], results.get("task", ""), out / "scaling.png")
-
-
-_PERCENTILE_KEYS = ("p10", "p25", "p50", "p75", "p90")
-
-
-def _numbers(values: object, length: int | None = None) -> bool:
-    """Whether `values` is a list of numbers (NaN included, as json writes it), of `length` if given."""
-    return (
-        isinstance(values, list)
-        and (length is None or len(values) == length)
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
-    )
-
-
-def _results_problem(results: object) -> str | None:
-    """What keeps `results` from being plotted, or None: the shape that `evaluate` and `reproduce` write."""
-    if not isinstance(results, dict):
-        return f"it holds a JSON {type(results).__name__}, not an object"
-    cl = results.get("closed_loop")
-    if not isinstance(cl, dict) or not cl or not all(isinstance(v, dict) for v in cl.values()):
-        return "it has no 'closed_loop' object of controllers"
-    kinds = {"honest" in v for v in cl.values()}
-    if len(kinds) != 1:
-        return "its controllers mix distances and colours"
-    for name, v in cl.items():
-        if kinds == {True}:
-            for statistic in ("honest", "original"):
-                stats = v.get(statistic)
-                if not isinstance(stats, dict) or not all(k in stats for k in _PERCENTILE_KEYS):
-                    return f"controller {name!r} lacks {statistic!r} percentiles {_PERCENTILE_KEYS}"
-                if not all(_numbers(stats[k], len(stats["p50"])) for k in _PERCENTILE_KEYS):
-                    return f"the {statistic!r} percentiles of {name!r} are not lists of numbers of one length"
-        elif not _numbers(v.get("wrong_mean")) or not _numbers(v.get("wrong_std"), len(v["wrong_mean"])):
-            return f"controller {name!r} has neither distance percentiles nor 'wrong_mean' and 'wrong_std'"
-    scaling = results.get("scaling")
-    if scaling is not None:
-        if not isinstance(scaling, dict) or not _numbers(scaling.get("n")) or not isinstance(scaling.get("metric"), str):
-            return "its 'scaling' lacks 'n' (a list of numbers) or 'metric'"
-        for name, values in scaling.items():
-            if name not in ("n", "metric") and not _numbers(values, len(scaling["n"])):
-                return f"scaling of {name!r} is not a list of {len(scaling['n'])} numbers"
-    return None
+#: A results.json larger than this is refused before it is parsed: `evaluate` and `reproduce`
+#: write at most a few MB (one number per step and percentile of each controller).
+MAX_RESULTS_BYTES = 256 * 2**20
 
 
 def _read_results(path: Path) -> dict:
     """A results.json of `evaluate` or `reproduce`, checked so that plotting it cannot fail halfway."""
+    from . import plots
+
     if not path.is_file():
         raise FileNotFoundError(f"no results file at {path}: run `thymio-swarm evaluate` or `reproduce` first")
+    size = path.stat().st_size
+    if size > MAX_RESULTS_BYTES:
+        raise ValueError(f"{path} is {size / 2**20:.0f} MB, more than the {MAX_RESULTS_BYTES // 2**20} MB of any "
+                         "results file of `evaluate` or `reproduce`")  # fmt: skip
     try:
-        results = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"{path} is not valid JSON ({err})") from None
-    problem = _results_problem(results)
+        results = json.loads(path.read_bytes())
+    except (ValueError, RecursionError) as err:  # JSON, encodings, numbers of too many digits, nesting
+        raise ValueError(f"{path} is not valid JSON ({type(err).__name__}: {err})") from None
+    problem = plots.results_problem(results)
     if problem:
         raise ValueError(f"{path} is not a results file of `evaluate` or `reproduce`: {problem}")
     return results
 
 
 def _cmd_plot(args: argparse.Namespace) -> None:
+    from . import plots
+
     results = _read_results(args.results)
     args.writes_to = args.results.parent
-    _plot(results, args.results.parent)
+    plots.plot_results(results, args.results.parent, progress=None)
     print(args.results.parent)
 
 
 def _cmd_export(args: argparse.Namespace) -> None:
     from .export import export_onnx
-    from .models import load_model
 
-    out = args.out or args.model.with_suffix(".onnx")
-    model = load_model(args.model)
+    out = _outside_datasets(args.out or args.model.with_suffix(".onnx"), "--out")
+    model = _load_model(args.model)
     args.writes_to = out.parent
     print(export_onnx(model, out))
 
@@ -457,7 +450,19 @@ def main(argv: list[str] | None = None) -> int:
         # Every output is written atomically, so what an interrupt leaves is what a kill leaves.
         hint = RESUMING.get(args.command, "nothing was left half-written")
         parser.exit(128 + signal.SIGINT, f"thymio-swarm {args.command}: interrupted; {hint}\n")
+    except MemoryError:
+        parser.exit(2, f"thymio-swarm {args.command}: error: out of memory: ask for fewer runs, rows or steps\n")
+    except Exception as err:
+        # A bug of this package, still one line; the traceback on request.
+        if os.environ.get(TRACEBACK_VARIABLE):
+            raise
+        parser.exit(2, f"thymio-swarm {args.command}: error: unexpected {type(err).__name__}: {_one_line(err)} "
+                       f"(a bug of thymio-swarm {__version__}; {TRACEBACK_VARIABLE}=1 shows where)\n")  # fmt: skip
     return 0
+
+
+#: Set, it lets an unexpected error end in its traceback instead of one line.
+TRACEBACK_VARIABLE = "THYMIO_SWARM_TRACEBACK"
 
 
 #: What an interrupted command leaves to go on from (docs/cli.md#exit-status-and-what-survives-a-crash).

@@ -39,11 +39,24 @@ def step_input_size(model: nn.Module) -> int:
     return 2 if model.kind == "colour" else input_size(model.input_name) + 2
 
 
+def check_finite(model: nn.Module, source: str | Path = "the model") -> nn.Module:
+    """`model` if every weight is finite; else ValueError naming the first weight with NaN or inf.
+
+    A diverged training or an edited file can hold one; the network would run on to NaN speeds and
+    messages, which the simulator refuses as actions, and an exported graph would compute NaN."""
+    for name, tensor in model.state_dict().items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise ValueError(f"{source} holds weights that are not finite (NaN or inf) in {name!r}: train it again")
+    return model
+
+
 def export_onnx(model: nn.Module, path: str | Path) -> Path:
-    """Write the network's per-robot step to `path` (ONNX), atomically, and check the file."""
+    """Write the network's per-robot step to `path` (ONNX), atomically, and check the file. A model
+    with weights that are not finite is refused (ValueError) before anything is written."""
     import onnx
 
     path = Path(path)
+    check_finite(model)
     if path.is_dir():
         raise ValueError(f"{path} is a folder: give the path of the .onnx file to write")
     check_writable(path)  # in milliseconds, not after seconds of export

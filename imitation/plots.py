@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from tensordict import TensorDict
+from tqdm.auto import tqdm
 
 from .files import write_atomic
 
@@ -178,3 +179,72 @@ def scaling(s: dict, task: str, path: Path) -> None:
     ax.set(xlabel="N", ylabel=s["metric"], title=f"scaling, task {task}")
     ax.legend()
     _save(fig, path, {"n": s["n"], **series})
+
+
+# ---------------------------------------------------------------------- results.json
+_PERCENTILE_KEYS = ("p10", "p25", "p50", "p75", "p90")
+
+
+def _numbers(values: object, length: int | None = None) -> bool:
+    """Whether `values` is a list of numbers (NaN included, as json writes it), of `length` if given."""
+    return (
+        isinstance(values, list)
+        and (length is None or len(values) == length)
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    )
+
+
+def results_problem(results: object) -> str | None:
+    """What keeps `results` from being plotted by `plot_results`, or None: the shape of the
+    results.json that `evaluate` and `reproduce` write."""
+    if not isinstance(results, dict):
+        return f"it holds a JSON {type(results).__name__}, not an object"
+    cl = results.get("closed_loop")
+    if not isinstance(cl, dict) or not cl or not all(isinstance(v, dict) for v in cl.values()):
+        return "it has no 'closed_loop' object of controllers"
+    kinds = {"honest" in v for v in cl.values()}
+    if len(kinds) != 1:
+        return "its controllers mix distances and colours"
+    for name, v in cl.items():
+        if kinds == {True}:
+            for statistic in ("honest", "original"):
+                stats = v.get(statistic)
+                if not isinstance(stats, dict) or not all(k in stats for k in _PERCENTILE_KEYS):
+                    return f"controller {name!r} lacks {statistic!r} percentiles {_PERCENTILE_KEYS}"
+                if not _numbers(stats["p50"]) or not all(_numbers(stats[k], len(stats["p50"])) for k in _PERCENTILE_KEYS):
+                    return f"the {statistic!r} percentiles of {name!r} are not lists of numbers of one length"
+                if not all(_numbers(values) for values in stats.values()):
+                    return f"the {statistic!r} statistics of {name!r} are not all lists of numbers"
+        elif not _numbers(v.get("wrong_mean")) or not _numbers(v.get("wrong_std"), len(v["wrong_mean"])):
+            return f"controller {name!r} has neither distance percentiles nor 'wrong_mean' and 'wrong_std'"
+    scaling = results.get("scaling")
+    if scaling is not None:
+        if not isinstance(scaling, dict) or not _numbers(scaling.get("n")) or not isinstance(scaling.get("metric"), str):
+            return "its 'scaling' lacks 'n' (a list of numbers) or 'metric'"
+        n = len(scaling["n"])
+        for name, values in scaling.items():
+            if isinstance(values, list) and name != "n" and not _numbers(values, n):
+                return f"scaling of {name!r} is not a list of {n} numbers"
+        at_steps = scaling.get("at_steps", {})
+        if not isinstance(at_steps, dict) or not all(
+            isinstance(by_name, dict) and all(_numbers(values, n) for values in by_name.values())
+            for by_name in at_steps.values()
+        ):
+            return f"scaling's 'at_steps' is not an object of steps, each of controllers' lists of {n} numbers"
+    return None
+
+
+def plot_results(results: dict, out: Path, *, progress: bool | None = False) -> None:
+    """Draw the plots of a results.json (checked by `results_problem`) into `out`, with a progress
+    bar over the plots (`progress` None: only on a terminal)."""
+    cl = results["closed_loop"]
+    jobs = []
+    if "honest" in next(iter(cl.values())):
+        for statistic, name in (("honest", "distance.png"), ("original", "distance_original.png")):
+            jobs.append((distance_over_time, ({k: v[statistic] for k, v in cl.items()}, out / name, statistic)))
+    else:
+        jobs.append((wrong_colours, ({k: (v["wrong_mean"], v["wrong_std"]) for k, v in cl.items()}, out / "wrong_colours.png")))
+    if "scaling" in results:
+        jobs.append((scaling, (results["scaling"], str(results.get("task", "")), out / "scaling.png")))
+    for draw, args in tqdm(jobs, desc="plot", unit="plot", disable=None if progress is None else not progress):
+        draw(*args)

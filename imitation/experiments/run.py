@@ -66,7 +66,7 @@ from .grid import (
     resolve,
 )
 from .probes import response_to_position, response_to_sensing, scaling
-from .report import write_report, write_seeds_report
+from .report import metrics, summary_rows, write_report, write_seeds_report
 from .rl_baseline import RL_EXPERIMENTS, finished_rl, run_rl_experiment, split_names
 
 
@@ -258,11 +258,16 @@ def seed_root(root: str | Path, seed: int) -> Path:
 def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
     """The results of experiment `name` under `root` if a run of the same preset (its settings that
     apply to `name`, `grid.relevant`), training settings, seed and package version finished there,
-    else None (also for an unreadable results.json: the run is redone)."""
+    else None: also for a results.json that cannot be read, or that the report and the plots could
+    not use (the run is redone, and its results.json replaced)."""
     try:
-        r = json.loads((Path(root) / "experiments" / name / "results.json").read_text())
-    except (OSError, ValueError):
+        r = json.loads((Path(root) / "experiments" / name / "results.json").read_bytes())
+        return r if _same_run(r, name, preset, seed) and _usable(r, name) else None
+    except (OSError, ValueError, RecursionError, TypeError, KeyError, AttributeError, IndexError):
         return None
+
+
+def _same_run(r: object, name: str, preset: Preset, seed: int) -> bool:
     # The dataset's name holds the seed; results written before the seed was recorded resume too.
     same = isinstance(r, dict) and r.get("preset") == preset.name and r.get("experiment") == name
     same = same and r.get("dataset") == dataset_config(EXPERIMENTS[name], preset, seed).name
@@ -276,7 +281,16 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
     if isinstance(recorded, dict):
         same = {k: recorded.get(k, OPTIONAL.get(k)) for k in config} == _as_json(config)
         same = same and not set(recorded) & (set(OPTIONAL) - set(config))
-    return r if same and r.get("package_version", __version__) == __version__ else None
+    return bool(same) and r.get("package_version", __version__) == __version__
+
+
+def _usable(r: dict, name: str) -> bool:
+    """Whether the report (its figures and its table) and the plots can read results `r` of `name`;
+    raises, or returns False, where they could not."""
+    figures = metrics(r)
+    summary_rows({name: r})
+    numbers = all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in figures.values())
+    return numbers and plots.results_problem(r) is None
 
 
 def train_record(config: TrainConfig) -> dict:
