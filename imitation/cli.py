@@ -355,9 +355,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     print(out / "results.json")
 
 
-#: A results.json larger than this is refused before it is parsed: `evaluate` and `reproduce`
-#: write at most a few MB (one number per step and percentile of each controller).
-MAX_RESULTS_BYTES = 256 * 2**20
+#: `plot` refuses a results.json larger than this before parsing it (which takes about 10 times
+#: its size in memory). The grid's are under 1 MB; `evaluate --max-steps 10**6` writes about 300 MB.
+MAX_RESULTS_BYTES = 2**30
 
 
 def _read_results(path: Path) -> dict:
@@ -368,8 +368,8 @@ def _read_results(path: Path) -> dict:
         raise FileNotFoundError(f"no results file at {path}: run `thymio-swarm evaluate` or `reproduce` first")
     size = path.stat().st_size
     if size > MAX_RESULTS_BYTES:
-        raise ValueError(f"{path} is {size / 2**20:.0f} MB, more than the {MAX_RESULTS_BYTES // 2**20} MB of any "
-                         "results file of `evaluate` or `reproduce`")  # fmt: skip
+        raise ValueError(f"{path} is {size / 2**20:.0f} MB, more than the {MAX_RESULTS_BYTES // 2**20} MB that "
+                         "`plot` reads: plot the CSV files beside it instead")  # fmt: skip
     try:
         results = json.loads(path.read_bytes())
     except (ValueError, RecursionError) as err:  # JSON, encodings, numbers of too many digits, nesting

@@ -76,19 +76,32 @@ def roc(fpr: np.ndarray, tpr: np.ndarray, area: float, path: Path) -> None:
     _save(fig, path, {"fpr": fpr, "tpr": tpr})
 
 
+#: Steps drawn per curve at most: a figure 660 pixels wide shows no more, and bands of millions of
+#: points take minutes to draw. Longer curves are drawn at every k-th step (the CSV has every step).
+MAX_DRAWN_STEPS = 2000
+
+
+def _drawn_steps(length: int) -> tuple[np.ndarray, str]:
+    """The steps of a curve of `length` steps that are drawn, and a note for the axis label."""
+    stride = max(1, -(-length // MAX_DRAWN_STEPS))
+    return np.arange(0, length, stride), "" if stride == 1 else f" (every {stride}th drawn)"
+
+
 def distance_over_time(stats: dict[str, dict[str, list[float]]], path: Path, statistic: str) -> None:
     """Median distance from goal per step with the 25 - 75 % and 10 - 90 % bands, per controller."""
     fig, ax = plt.subplots(figsize=(6, 4))
     columns: dict[str, list] = {}
+    note = ""
     for i, (name, s) in enumerate(stats.items()):
-        steps = np.arange(len(s["p50"]))
+        steps, note = _drawn_steps(len(s["p50"]))
+        at = {k: np.asarray(s[k], dtype=float)[steps] for k in ("p10", "p25", "p50", "p75", "p90")}
         colour = f"C{i}"
-        ax.plot(steps, s["p50"], color=colour, label=name)
-        ax.fill_between(steps, s["p25"], s["p75"], color=colour, alpha=0.25)
-        ax.fill_between(steps, s["p10"], s["p90"], color=colour, alpha=0.1)
+        ax.plot(steps, at["p50"], color=colour, label=name)
+        ax.fill_between(steps, at["p25"], at["p75"], color=colour, alpha=0.25)
+        ax.fill_between(steps, at["p10"], at["p90"], color=colour, alpha=0.1)
         for key, values in s.items():
             columns[f"{name}_{key}"] = values
-    ax.set(xlabel="step", ylabel="distance from goal (cm)", title=f"closed loop ({statistic} statistic)")
+    ax.set(xlabel=f"step{note}", ylabel="distance from goal (cm)", title=f"closed loop ({statistic} statistic)")
     ax.legend()
     _save(fig, path, {"step": list(range(max(len(v) for v in columns.values()))), **columns})
 
@@ -155,12 +168,14 @@ def wrong_colours(stats: dict[str, tuple[list[float], list[float]]], path: Path)
     """Wrong colours per step, mean ± std over runs, per controller."""
     fig, ax = plt.subplots(figsize=(6, 4))
     columns: dict[str, list] = {}
+    note = ""
     for name, (mean, std) in stats.items():
-        mean, std = np.asarray(mean), np.asarray(std)
-        ax.plot(mean, label=name)
-        ax.fill_between(np.arange(len(mean)), mean - std, mean + std, alpha=0.2)
+        mean, std = np.asarray(mean, dtype=float), np.asarray(std, dtype=float)
+        steps, note = _drawn_steps(len(mean))
+        ax.plot(steps, mean[steps], label=name)
+        ax.fill_between(steps, (mean - std)[steps], (mean + std)[steps], alpha=0.2)
         columns[f"{name}_mean"], columns[f"{name}_std"] = mean, std
-    ax.set(xlabel="step", ylabel="wrong colours")
+    ax.set(xlabel=f"step{note}", ylabel="wrong colours")
     ax.legend()
     _save(fig, path, {"step": np.arange(len(mean)), **columns})
 
