@@ -83,8 +83,10 @@ MAX_DRAWN_STEPS = 2000
 
 def _drawn_steps(length: int) -> tuple[np.ndarray, str]:
     """The steps of a curve of `length` steps that are drawn, and a note for the axis label."""
-    stride = max(1, -(-length // MAX_DRAWN_STEPS))
-    return np.arange(0, length, stride), "" if stride == 1 else f" (every {stride}th drawn)"
+    stride = max(1, -(-(length - 1) // (MAX_DRAWN_STEPS - 1)))
+    # The last step too: the final figure is the one the report quotes.
+    steps = np.unique(np.append(np.arange(0, length, stride), max(length - 1, 0)))[:length]
+    return steps, "" if stride == 1 else f" (1 step in {stride} drawn)"
 
 
 def distance_over_time(stats: dict[str, dict[str, list[float]]], path: Path, statistic: str) -> None:

@@ -538,3 +538,13 @@ def test_atomic_write_removes_its_temporary_file_when_the_disk_refuses(small_dis
         write_atomic(disk / "big", b"x" * 100_000)
     assert info.value.errno == errno.ENOSPC
     assert not (disk / "big").exists() and not (disk / "big.tmp").exists()
+
+
+def test_full_disk_while_evaluating_leaves_no_results_file_without_its_plots(small_disk, model_path, capsys):
+    disk, fill, _ = small_disk
+    out = disk / "evaluation"
+    fill(20_000)  # room for results.json (a few kB), not for the plots (tens of kB each)
+    err = _fails(["evaluate", "--model", str(model_path), "--runs", "2", "--max-steps", "3", "--out", str(out)], capsys)
+    assert f"cannot write to {out}: No space left on device" in err
+    assert not (out / "results.json").exists()  # results.json is the last file written: it vouches for its plots
+    assert not list(out.glob("*.tmp"))
