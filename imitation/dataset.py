@@ -246,11 +246,13 @@ def load_dataset(path: str | Path, *, task: str | None = None, verify: bool = Tr
         raise DatasetError(f"no dataset at {path}: {_HINT}")
     meta_path = path / "meta.json"
     try:
-        meta = json.loads(meta_path.read_text())
+        meta = json.loads(meta_path.read_bytes())
     except FileNotFoundError:
         raise DatasetError(f"{path} has no meta.json, so it is not a complete dataset: {_HINT}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise DatasetError(f"{meta_path} is not valid JSON ({err}): {_HINT}") from None
+    except IsADirectoryError:
+        raise DatasetError(f"{meta_path} is a folder, not a manifest: {_HINT}") from None
+    except (ValueError, RecursionError) as err:  # JSON, encodings, numbers of too many digits, nesting
+        raise DatasetError(f"{meta_path} is not valid JSON ({type(err).__name__}: {err}): {_HINT}") from None
     config = check_manifest(meta, meta_path)
     if task is not None and config.task != task:
         raise DatasetError(f"{path} holds task {config.task!r} demonstrations, expected task {task!r}")

@@ -261,7 +261,7 @@ def plot_results(results: dict, out: Path, *, progress: bool | None = False) -> 
             jobs.append((distance_over_time, ({k: v[statistic] for k, v in cl.items()}, out / name, statistic)))
     else:
         jobs.append((wrong_colours, ({k: (v["wrong_mean"], v["wrong_std"]) for k, v in cl.items()}, out / "wrong_colours.png")))
-    if "scaling" in results:
+    if results.get("scaling") is not None:
         jobs.append((scaling, (results["scaling"], str(results.get("task", "")), out / "scaling.png")))
     for draw, args in tqdm(jobs, desc="plot", unit="plot", disable=None if progress is None else not progress):
         draw(*args)

@@ -262,7 +262,7 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
     not use (the run is redone, and its results.json replaced)."""
     try:
         r = json.loads((Path(root) / "experiments" / name / "results.json").read_bytes())
-        return r if _same_run(r, name, preset, seed) and _usable(r, name) else None
+        return r if _same_run(r, name, preset, seed) and _usable(r, name, seed) else None
     except (OSError, ValueError, RecursionError, TypeError, KeyError, AttributeError, IndexError):
         return None
 
@@ -284,13 +284,17 @@ def _same_run(r: object, name: str, preset: Preset, seed: int) -> bool:
     return bool(same) and r.get("package_version", __version__) == __version__
 
 
-def _usable(r: dict, name: str) -> bool:
-    """Whether the report (its figures and its table) and the plots can read results `r` of `name`;
-    raises, or returns False, where they could not."""
+def _usable(r: dict, name: str, seed: int) -> bool:
+    """Whether the report (its figures and its table) and the plots can read results `r` of `name`
+    and `seed`; raises, or returns False, where they could not."""
+
+    def number(v: object) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
     figures = metrics(r)
     summary_rows({name: r})
-    numbers = all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in figures.values())
-    return numbers and plots.results_problem(r) is None
+    scalars = r.get("seed", seed) == seed and number(r.get("seconds", 0.0)) and isinstance(r.get("description"), str)
+    return scalars and all(v is None or number(v) for v in figures.values()) and plots.results_problem(r) is None
 
 
 def train_record(config: TrainConfig) -> dict:
