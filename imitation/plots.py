@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from tensordict import TensorDict
+from tqdm.auto import tqdm
 
 from .features import MESSAGE_SCALE
 from .files import write_atomic
@@ -76,19 +77,34 @@ def roc(fpr: np.ndarray, tpr: np.ndarray, area: float, path: Path) -> None:
     _save(fig, path, {"fpr": fpr, "tpr": tpr})
 
 
+#: Steps drawn per curve at most: a figure 660 pixels wide shows no more, and bands of millions of
+#: points take minutes to draw. Longer curves are drawn at every k-th step (the CSV has every step).
+MAX_DRAWN_STEPS = 2000
+
+
+def _drawn_steps(length: int) -> tuple[np.ndarray, str]:
+    """The steps of a curve of `length` steps that are drawn, and a note for the axis label."""
+    stride = max(1, -(-(length - 1) // (MAX_DRAWN_STEPS - 1)))
+    # The last step too: the final figure is the one the report quotes.
+    steps = np.unique(np.append(np.arange(0, length, stride), max(length - 1, 0)))[:length]
+    return steps, "" if stride == 1 else f" (1 step in {stride} drawn)"
+
+
 def distance_over_time(stats: dict[str, dict[str, list[float]]], path: Path, statistic: str) -> None:
     """Median distance from goal per step with the 25 - 75 % and 10 - 90 % bands, per controller."""
     fig, ax = plt.subplots(figsize=(6, 4))
     columns: dict[str, list] = {}
+    note = ""
     for i, (name, s) in enumerate(stats.items()):
-        steps = np.arange(len(s["p50"]))
+        steps, note = _drawn_steps(len(s["p50"]))
+        at = {k: np.asarray(s[k], dtype=float)[steps] for k in ("p10", "p25", "p50", "p75", "p90")}
         colour = f"C{i}"
-        ax.plot(steps, s["p50"], color=colour, label=name)
-        ax.fill_between(steps, s["p25"], s["p75"], color=colour, alpha=0.25)
-        ax.fill_between(steps, s["p10"], s["p90"], color=colour, alpha=0.1)
+        ax.plot(steps, at["p50"], color=colour, label=name)
+        ax.fill_between(steps, at["p25"], at["p75"], color=colour, alpha=0.25)
+        ax.fill_between(steps, at["p10"], at["p90"], color=colour, alpha=0.1)
         for key, values in s.items():
             columns[f"{name}_{key}"] = values
-    ax.set(xlabel="step", ylabel="distance from goal (cm)", title=f"closed loop ({statistic} statistic)")
+    ax.set(xlabel=f"step{note}", ylabel="distance from goal (cm)", title=f"closed loop ({statistic} statistic)")
     ax.legend()
     _save(fig, path, {"step": list(range(max(len(v) for v in columns.values()))), **columns})
 
@@ -155,12 +171,14 @@ def wrong_colours(stats: dict[str, tuple[list[float], list[float]]], path: Path)
     """Wrong colours per step, mean ± std over runs, per controller."""
     fig, ax = plt.subplots(figsize=(6, 4))
     columns: dict[str, list] = {}
+    note = ""
     for name, (mean, std) in stats.items():
-        mean, std = np.asarray(mean), np.asarray(std)
-        ax.plot(mean, label=name)
-        ax.fill_between(np.arange(len(mean)), mean - std, mean + std, alpha=0.2)
+        mean, std = np.asarray(mean, dtype=float), np.asarray(std, dtype=float)
+        steps, note = _drawn_steps(len(mean))
+        ax.plot(steps, mean[steps], label=name)
+        ax.fill_between(steps, (mean - std)[steps], (mean + std)[steps], alpha=0.2)
         columns[f"{name}_mean"], columns[f"{name}_std"] = mean, std
-    ax.set(xlabel="step", ylabel="wrong colours")
+    ax.set(xlabel=f"step{note}", ylabel="wrong colours")
     ax.legend()
     _save(fig, path, {"step": np.arange(len(mean)), **columns})
 
@@ -179,3 +197,72 @@ def scaling(s: dict, task: str, path: Path) -> None:
     ax.set(xlabel="N", ylabel=s["metric"], title=f"scaling, task {task}")
     ax.legend()
     _save(fig, path, {"n": s["n"], **series})
+
+
+# ---------------------------------------------------------------------- results.json
+_PERCENTILE_KEYS = ("p10", "p25", "p50", "p75", "p90")
+
+
+def _numbers(values: object, length: int | None = None) -> bool:
+    """Whether `values` is a list of numbers (NaN included, as json writes it), of `length` if given."""
+    return (
+        isinstance(values, list)
+        and (length is None or len(values) == length)
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    )
+
+
+def results_problem(results: object) -> str | None:
+    """What keeps `results` from being plotted by `plot_results`, or None: the shape of the
+    results.json that `evaluate` and `reproduce` write."""
+    if not isinstance(results, dict):
+        return f"it holds a JSON {type(results).__name__}, not an object"
+    cl = results.get("closed_loop")
+    if not isinstance(cl, dict) or not cl or not all(isinstance(v, dict) for v in cl.values()):
+        return "it has no 'closed_loop' object of controllers"
+    kinds = {"honest" in v for v in cl.values()}
+    if len(kinds) != 1:
+        return "its controllers mix distances and colours"
+    for name, v in cl.items():
+        if kinds == {True}:
+            for statistic in ("honest", "original"):
+                stats = v.get(statistic)
+                if not isinstance(stats, dict) or not all(k in stats for k in _PERCENTILE_KEYS):
+                    return f"controller {name!r} lacks {statistic!r} percentiles {_PERCENTILE_KEYS}"
+                if not _numbers(stats["p50"]) or not all(_numbers(stats[k], len(stats["p50"])) for k in _PERCENTILE_KEYS):
+                    return f"the {statistic!r} percentiles of {name!r} are not lists of numbers of one length"
+                if not all(_numbers(values) for values in stats.values()):
+                    return f"the {statistic!r} statistics of {name!r} are not all lists of numbers"
+        elif not _numbers(v.get("wrong_mean")) or not _numbers(v.get("wrong_std"), len(v["wrong_mean"])):
+            return f"controller {name!r} has neither distance percentiles nor 'wrong_mean' and 'wrong_std'"
+    scaling = results.get("scaling")
+    if scaling is not None:
+        if not isinstance(scaling, dict) or not _numbers(scaling.get("n")) or not isinstance(scaling.get("metric"), str):
+            return "its 'scaling' lacks 'n' (a list of numbers) or 'metric'"
+        n = len(scaling["n"])
+        for name, values in scaling.items():
+            if isinstance(values, list) and name != "n" and not _numbers(values, n):
+                return f"scaling of {name!r} is not a list of {n} numbers"
+        at_steps = scaling.get("at_steps", {})
+        if not isinstance(at_steps, dict) or not all(
+            isinstance(by_name, dict) and all(_numbers(values, n) for values in by_name.values())
+            for by_name in at_steps.values()
+        ):
+            return f"scaling's 'at_steps' is not an object of steps, each of controllers' lists of {n} numbers"
+    return None
+
+
+def plot_results(results: dict, out: Path, *, progress: bool | None = False) -> None:
+    """Draw the plots of a results.json (checked by `results_problem`) into `out`, with a progress
+    bar over the plots (`progress` None: only on a terminal)."""
+    cl = results["closed_loop"]
+    jobs = []
+    if "honest" in next(iter(cl.values())):
+        for statistic, name in (("honest", "distance.png"), ("original", "distance_original.png")):
+            jobs.append((distance_over_time, ({k: v[statistic] for k, v in cl.items()}, out / name, statistic)))
+    else:
+        jobs.append((wrong_colours, ({k: (v["wrong_mean"], v["wrong_std"]) for k, v in cl.items()}, out / "wrong_colours.png")))
+    if results.get("scaling") is not None:
+        jobs.append((scaling, (results["scaling"], str(results.get("task", "")), out / "scaling.png")))
+    for draw, args in tqdm(jobs, desc="plot", unit="plot", disable=None if progress is None else not progress):
+        draw(*args)

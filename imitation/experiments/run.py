@@ -69,7 +69,7 @@ from .grid import (
     resolve,
 )
 from .probes import response_to_position, response_to_sensing, scaling
-from .report import write_report, write_seeds_report
+from .report import metrics, summary_rows, write_report, write_seeds_report
 from .rl_baseline import RL_EXPERIMENTS, run_rl_experiment, split_names
 
 
@@ -215,9 +215,11 @@ def fit(
     return result.result, result.selected
 
 
-def _worker_init() -> None:
-    # A pool process must not outlive a reproduce killed with kill -9.
-    die_with_parent(os.getppid())
+def _worker_init(parent: int) -> None:
+    # A pool process must not outlive a reproduce killed with kill -9. The parent's pid comes from
+    # the parent: a spawned worker imports torch for seconds before it gets here, and if the parent
+    # died meanwhile, os.getppid() would already name init.
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, _leave_quietly)
     # Two processes on two cores: each keeps to one thread.
     torch.set_num_threads(1)
@@ -284,11 +286,12 @@ def _recorded(results: dict, key: str, wanted: object, name: str) -> object:
 def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
     """The results of experiment `name` (of the grid or a MAPPO baseline) under `root` if they
     record this run's `identity` and their outputs are there, else None (also for an unreadable
-    results.json: the run is redone). A baseline of an older results format is redone, and says so."""
+    results.json, or one that the report and the plots could not use: the run is redone, and its
+    results.json replaced). A baseline of an older results format is redone, and says so."""
     out = Path(root) / "experiments" / name
     try:
-        r = json.loads((out / "results.json").read_text())
-    except (OSError, ValueError):
+        r = json.loads((out / "results.json").read_bytes())
+    except (OSError, ValueError, RecursionError):
         return None
     if not isinstance(r, dict):
         return None
@@ -298,10 +301,28 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
                    file=sys.stderr)  # fmt: skip
         return None
     wanted = identity(name, preset, seed)
-    if any(_recorded(r, key, value, name) != value for key, value in wanted.items()):
+    try:
+        if any(_recorded(r, key, value, name) != value for key, value in wanted.items()):
+            return None
+        if name not in RL_EXPERIMENTS and not _usable(r, name, seed):
+            return None
+    except (TypeError, KeyError, AttributeError, IndexError, ValueError, RecursionError):
         return None
     outputs = rl_baseline.OUTPUTS if name in RL_EXPERIMENTS else ()
     return r if all((out / f).is_file() for f in outputs) else None
+
+
+def _usable(r: dict, name: str, seed: int) -> bool:
+    """Whether the report (its figures and its table) and the plots can read results `r` of `name`
+    and `seed`; raises, or returns False, where they could not."""
+
+    def number(v: object) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    figures = metrics(r)
+    summary_rows({name: r})
+    scalars = r.get("seed", seed) == seed and number(r.get("seconds", 0.0)) and isinstance(r.get("description"), str)
+    return scalars and all(v is None or number(v) for v in figures.values()) and plots.results_problem(r) is None
 
 
 def train_record(config: TrainConfig) -> dict:
@@ -344,7 +365,9 @@ def run_local(
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
         configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init) as pool, _cancelled_on_interrupt(pool):
+        with ProcessPoolExecutor(
+            jobs, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+        ) as pool, _cancelled_on_interrupt(pool):
             done = pool.map(collect_dataset, [c for c, _ in configs], [w for _, w in configs])
             for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
                 pass
