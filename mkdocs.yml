@@ -8,6 +8,7 @@ exclude_docs: |
   *.py
 theme:
   name: material
+  font: false
   features:
     - navigation.sections
     - navigation.top
