@@ -226,9 +226,9 @@ def mappo_colour(r: dict, figures: dict[str, bytes]) -> list[str]:
     return lines + ["", "![MAPPO learning curve on task colour](results/rl_mappo_colour.png)", ""]
 
 
-def generate() -> tuple[str, dict[str, bytes]]:
-    """The page's Markdown and its figures (file name -> PNG bytes), from the results files."""
-    load = {name: json.loads((RESULTS / name).read_text()) for name in SOURCES}
+def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
+    """The page's Markdown and its figures (file name -> PNG bytes), from the results files in `results`."""
+    load = {name: json.loads((results / name).read_text()) for name in SOURCES}
     figures: dict[str, bytes] = {}
     lines = [
         "# Results",

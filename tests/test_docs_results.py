@@ -1,0 +1,73 @@
+"""The Results page and its figures are what docs/generate_results.py makes of the results files."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGE = ROOT / "docs" / "results.md"
+RESULTS = ROOT / "docs" / "results"
+
+
+@pytest.fixture(scope="module")
+def generator():
+    spec = importlib.util.spec_from_file_location("generate_results", ROOT / "docs" / "generate_results.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_page_and_figures_match_their_results_files(generator) -> None:
+    page, figures = generator.generate()
+    assert generator.differences(page, figures) == [], "run: python docs/generate_results.py"
+
+
+def test_an_edited_number_is_caught(generator, tmp_path: Path) -> None:
+    for name in generator.SOURCES:
+        shutil.copy(RESULTS / name, tmp_path / name)
+    record = json.loads((tmp_path / "rl_mappo_distribute.json").read_text())
+    record["eval_median_final_distance_cm"] += 0.01
+    (tmp_path / "rl_mappo_distribute.json").write_text(json.dumps(record))
+    found = generator.differences(*generator.generate(tmp_path))
+    assert found == [f"{PAGE} differs from what its results files give"]
+
+
+def test_an_edited_curve_is_caught_in_its_figure(generator, tmp_path: Path) -> None:
+    for name in generator.SOURCES:
+        shutil.copy(RESULTS / name, tmp_path / name)
+    record = json.loads((tmp_path / "rl_mappo_colour.json").read_text())
+    point = next(p for p in record["curve"] if "validation" in p)
+    point["validation"] = 0.5 if point["validation"] < 0.4 else 0.1
+    (tmp_path / "rl_mappo_colour.json").write_text(json.dumps(record))
+    found = generator.differences(*generator.generate(tmp_path))
+    assert found == [f"{RESULTS / 'rl_mappo_colour.png'} differs from what its results file gives"]
+
+
+def test_page_figures_are_the_files_figures() -> None:
+    """Read back from the page, independently of the generator: MAPPO's row, and d1's final distance."""
+    page = PAGE.read_text()
+    rl = json.loads((RESULTS / "rl_mappo_distribute.json").read_text())
+    section = page[page.index("## MAPPO on task distribute"):]
+    row = re.search(r"^\| ([\d.]+) \| ([\d.]+) \| (\d+) % \|", section, re.MULTILINE)
+    assert float(row.group(1)) == pytest.approx(rl["eval_median_final_distance_cm"], abs=5e-4)
+    assert float(row.group(2)) == pytest.approx(rl["eval_mean_final_distance_cm"], abs=5e-4)
+    assert int(row.group(3)) == round(100 * rl["eval_solved_fraction"])
+    grid = json.loads((RESULTS / "reproduction_quick.json").read_text())
+    d1 = re.search(r"^\| d1 \| [^|]+ \| ([\d.-]+) \| ([\d.]+) \|", page, re.MULTILINE)
+    (r2,) = grid["experiments"]["d1"]["metrics"]["thesis_r2"]["values"]
+    (final,) = grid["experiments"]["d1"]["metrics"]["final_distance"]["values"]
+    assert (float(d1.group(1)), float(d1.group(2))) == (pytest.approx(r2, abs=5e-3), pytest.approx(final, abs=5e-3))
+
+
+def test_every_file_the_page_names_exists() -> None:
+    page = PAGE.read_text()
+    named = re.findall(r"\]\((results/[^)]+)\)", page)
+    assert len(named) >= 6
+    for link in named:
+        assert (PAGE.parent / link).is_file(), link
