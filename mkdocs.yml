@@ -58,7 +58,7 @@ markdown_extensions:
   - pymdownx.inlinehilite
   - pymdownx.superfences
 validation:
-  omitted_files: warn
+  omitted_files: info
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn
