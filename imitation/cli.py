@@ -21,7 +21,7 @@ import re
 import signal
 import sys
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, TextIO
 
 import torch
 
@@ -95,11 +95,28 @@ def _add_rows(p: argparse.ArgumentParser) -> None:
                    help="mean free gap between robots in cm, or an integer range LO-HI drawn per run (default 8)")  # fmt: skip
 
 
+def _printable(text: str, stream: TextIO) -> str:
+    """`text` as `stream` can write it: characters its encoding lacks, such as the undecodable bytes of
+    a path (lone surrogates), written as backslash escapes instead of failing."""
+    encoding = getattr(stream, "encoding", None) or "utf-8"
+    return text.encode(encoding, "backslashreplace").decode(encoding, "replace")
+
+
+def _print(*values: object) -> None:
+    print(_printable(" ".join(str(v) for v in values), sys.stdout))
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse's parser, whose errors are one line as every other error of the command is."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def exit(self, status: int = 0, message: str | None = None) -> NoReturn:
+        # One line whatever the message holds: a path may hold a line break of any kind.
+        if message:
+            message = _printable(" ".join(message.splitlines()), sys.stderr) + "\n"
+        super().exit(status, message)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -264,7 +281,7 @@ def _cmd_collect(args: argparse.Namespace) -> None:
     )
     args.writes_to = args.root
     path = collect(config, args.root, force=args.force, workers=args.workers)
-    print(path)
+    _print(path)
 
 
 def _outside_datasets(path: Path, option: str) -> Path:
@@ -318,11 +335,11 @@ def _cmd_train(args: argparse.Namespace) -> None:
         result = dagger(dataset, config, plan, out)
         final = result.rounds[result.selected]
         score = "" if final["validation"] is None else f", closed-loop validation {final['validation']:.4g}"
-        print(f"DAgger round {final['round']} of {plan.rounds}: best epoch {final['best_epoch']}, "
+        _print(f"DAgger round {final['round']} of {plan.rounds}: best epoch {final['best_epoch']}, "
               f"validation loss {final['best_val_loss']:.5g}{score}: {final['model']}")
         return
     result = train(dataset, config, out, resume=args.resume)
-    print(
+    _print(
         f"best epoch {result.best_epoch}, validation loss {result.best_val_loss:.5g}, {result.seconds:.1f} s: {result.model_path}"
     )
 
@@ -351,8 +368,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     write_atomic(out / "results.json", json.dumps(results, indent=1))
     for name, s in summaries.items():
         key = "final_distance_median" if task == "distribute" else "final_wrong_fraction"
-        print(f"{name}: {key} {s[key]:.3f}")
-    print(out / "results.json")
+        _print(f"{name}: {key} {s[key]:.3f}")
+    _print(out / "results.json")
 
 
 #: `plot` refuses a results.json larger than this before parsing it (which takes about 10 times
@@ -386,7 +403,7 @@ def _cmd_plot(args: argparse.Namespace) -> None:
     results = _read_results(args.results)
     args.writes_to = args.results.parent
     plots.plot_results(results, args.results.parent, progress=None)
-    print(args.results.parent)
+    _print(args.results.parent)
 
 
 def _cmd_export(args: argparse.Namespace) -> None:
@@ -395,7 +412,7 @@ def _cmd_export(args: argparse.Namespace) -> None:
     out = _outside_datasets(args.out or args.model.with_suffix(".onnx"), "--out")
     model = _load_model(args.model)
     args.writes_to = out.parent
-    print(export_onnx(model, out))
+    _print(export_onnx(model, out))
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
@@ -413,7 +430,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
         raise ValueError("--address and --cpus-per-task need --backend ray")
     jobs = args.jobs if args.jobs is not None or runner is not None else os.cpu_count() or 1
     report = reproduce(names, preset, root, seed=args.seed, seeds=seeds, jobs=jobs, force=args.force, runner=runner)
-    print(report)
+    _print(report)
 
 
 COMMANDS = {"collect": _cmd_collect, "train": _cmd_train, "evaluate": _cmd_evaluate, "plot": _cmd_plot,
