@@ -75,12 +75,17 @@ def _seeds(text: str) -> list[int]:
 
 
 def _path(text: str) -> Path:
-    """A path argument: any bytes the system takes but none (an empty one would mean the current
-    folder without saying so)."""
+    """A path argument: any characters the system takes, but not none (an empty path would mean the
+    current folder without saying so) and not bytes that are not UTF-8, which the system takes but
+    torch's memory maps and files do not."""
     if not text:
         raise argparse.ArgumentTypeError("a path must not be empty (use . for the current folder)")
     if "\0" in text:
         raise argparse.ArgumentTypeError(f"a path cannot hold a NUL byte, got {text!r}")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise argparse.ArgumentTypeError(f"a path must be UTF-8 (torch opens no other), got {text!r}") from None
     return Path(text)
 
 
