@@ -1,9 +1,12 @@
 """Collecting demonstration datasets (see `imitation.dataset` for the format) on `make_vec_env`.
 
-Collection runs in chunks of `batch_rows` runs, each written atomically into `<name>.partial/`, so an
-interrupted collection resumes where it stopped (it collects whichever chunks are missing); the
-finished dataset is assembled in a temporary folder and renamed into place, so a dataset folder is
-either complete or absent. Several processes (`workers`) can share the chunks: each chunk is seeded
+Collection runs in chunks of `batch_rows` runs, each written atomically into `<name>.partial/` with a
+record of what it holds (`CHUNK_MANIFEST`: configuration, chunk, run ids, shape, checksum), so an
+interrupted collection resumes where it stopped: it checks every chunk it finds against the
+request, collects again (and names) any that fails, and collects whichever are missing. The
+finished dataset is assembled from chunks checked once more, in a temporary folder renamed into
+place, so a dataset folder is either complete or absent. A folder already at the dataset's name
+is reused only if its manifest holds the requested configuration. Several processes (`workers`) can share the chunks: each chunk is seeded
 from (seed, its first run, batch size) only, so the dataset is the same for any number of them.
 
 One process at a time collects into a dataset folder: it holds an exclusive lock (`flock`) on
