@@ -421,7 +421,7 @@ def sibling_results(folder: Path, preset_name: str, seeds: list[int]) -> dict[in
                     continue
                 try:
                     r = json.loads((base / "experiments" / name / "results.json").read_text())
-                except (OSError, ValueError):
+                except (OSError, ValueError, RecursionError):
                     continue
                 if isinstance(r, dict) and r.get("preset") == preset_name and r.get("seed", 0) == seed:
                     found[name] = r
