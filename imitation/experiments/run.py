@@ -258,12 +258,21 @@ def seed_root(root: str | Path, seed: int) -> Path:
 def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
     """The results of experiment `name` under `root` if a run of the same preset (its settings that
     apply to `name`, `grid.relevant`), training settings, seed and package version finished there,
-    else None: also for a results.json that cannot be read, or that the report and the plots could
-    not use (the run is redone, and its results.json replaced)."""
+    else None (also for a results.json that cannot be read: the run is redone)."""
     try:
         r = json.loads((Path(root) / "experiments" / name / "results.json").read_bytes())
-        return r if _same_run(r, name, preset, seed) and _usable(r, name, seed) else None
+        return r if _same_run(r, name, preset, seed) else None
     except (OSError, ValueError, RecursionError, TypeError, KeyError, AttributeError, IndexError):
+        return None
+
+
+def reusable(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
+    """`finished`'s results of `name` if the report (its figures and its table) and the plots can
+    use them too, else None: `reproduce` runs the experiment again and replaces its results.json."""
+    r = finished(name, preset, root, seed)
+    try:
+        return r if r is not None and _usable(r, name, seed) else None
+    except (ValueError, TypeError, KeyError, AttributeError, IndexError):
         return None
 
 
@@ -392,7 +401,7 @@ def reproduce(
     where = {s: root if seeds is None else seed_root(root, s) for s in seed_list}
     t0 = time.perf_counter()
     results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
-    todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
+    todo = [(n, s) for s in seed_list for n in names if force or reusable(n, preset, where[s], s) is None]
     rl_todo = [(n, s) for s in seed_list for n in rl_names if force or finished_rl(n, preset, where[s], s) is None]
     runner = run_local if runner is None else runner
     for (name, s), r in (runner(todo, preset, where, jobs=jobs, progress=progress) if todo else {}).items():
@@ -402,7 +411,7 @@ def reproduce(
         results[s][name] = run_rl_experiment(name, preset, where[s], seed=s, progress=progress)
     for s in seed_list:
         for name in order():
-            if name not in results[s] and (r := finished(name, preset, where[s], s)) is not None:
+            if name not in results[s] and (r := reusable(name, preset, where[s], s)) is not None:
                 results[s][name] = r
         for name in RL_EXPERIMENTS:
             if name not in results[s] and (r := finished_rl(name, preset, where[s], s)) is not None:
