@@ -41,6 +41,18 @@ def _session(sid: int) -> list[int]:
     return found
 
 
+def _described(pids: list[int]) -> list[str]:
+    """Each process as pid, state and the start of its command line."""
+    out = []
+    for pid in pids:
+        try:
+            cmdline = (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            cmdline = "?"
+        out.append(f"{pid} ({(_stat(str(pid)) or ['gone'])[0]}) {cmdline[:90]}")
+    return out
+
+
 def _spawned_workers(parent: int) -> list[int]:
     """The pool workers that `parent` has spawned so far (running or still importing)."""
     found = []
@@ -72,7 +84,7 @@ def _kill_at(root: Path, moment: Callable[[int], bool], sig: signal.Signals) -> 
         # none can appear.
         while (left := _session(child.pid)) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not left, f"processes {left} of a reproduce killed with {sig.name} are still running 10 s later"
+        assert not left, f"processes {_described(left)} of a reproduce killed with {sig.name} are still running 10 s later"
     finally:
         for pid in _session(child.pid):
             os.kill(pid, signal.SIGKILL)

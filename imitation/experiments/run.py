@@ -21,11 +21,15 @@ import contextlib
 import dataclasses
 import json
 import multiprocessing
+import multiprocessing.context
+import multiprocessing.popen_spawn_posix
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import spawn
 from pathlib import Path
 
 import torch
@@ -34,7 +38,7 @@ from tqdm.auto import tqdm
 from thymio_swarm_env import __version__
 
 from .. import plots
-from ..collect import collect, die_with_parent
+from ..collect import PR_SET_PDEATHSIG, collect, die_with_parent
 from ..dagger import DaggerConfig, dagger
 from ..dataset import Dataset, DatasetConfig, load_dataset
 from ..evaluation import (
@@ -217,6 +221,45 @@ def fit(
     return result.result, result.selected
 
 
+class _DyingPopen(multiprocessing.popen_spawn_posix.Popen):
+    """spawn's start of a process, whose first statements, before Python imports anything of the
+    pool (torch: seconds, more on a busy machine), ask the kernel to kill it when this process dies
+    (Linux `prctl(PR_SET_PDEATHSIG, SIGKILL)`), and end it if this process is already gone."""
+
+    def _launch(self, process_obj: object) -> None:
+        command_line = spawn.get_command_line
+        arm = (f"import ctypes, os; ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, {int(signal.SIGKILL)}, 0, 0, 0); "
+               f"os.getppid() == {os.getpid()} or os._exit(1); ")  # fmt: skip
+
+        def armed(**kwargs: object) -> list[str]:
+            line = command_line(**kwargs)
+            at = line.index("-c") + 1
+            return [*line[:at], arm + line[at], *line[at + 1 :]]
+
+        # The pool starts its processes from this thread only: the swap is seen by no other start.
+        spawn.get_command_line = armed
+        try:
+            super()._launch(process_obj)
+        finally:
+            spawn.get_command_line = command_line
+
+
+class _DyingProcess(multiprocessing.context.SpawnProcess):
+    @staticmethod
+    def _Popen(process_obj: object) -> _DyingPopen:
+        return _DyingPopen(process_obj)
+
+
+class _DyingSpawnContext(multiprocessing.context.SpawnContext):
+    """The spawn context, whose processes die with this one from their first statement (Linux)."""
+
+    Process = _DyingProcess
+
+
+def _pool_context() -> multiprocessing.context.BaseContext:
+    return _DyingSpawnContext() if sys.platform.startswith("linux") else multiprocessing.get_context("spawn")
+
+
 def _worker_init(parent: int) -> None:
     # A pool process must not outlive a reproduce killed with kill -9. The parent's pid comes from
     # the parent: a spawned worker imports torch for seconds before it gets here, and if the parent
@@ -345,7 +388,7 @@ def run_local(
     else:
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
         configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
-        context = multiprocessing.get_context("spawn")
+        context = _pool_context()
         with ProcessPoolExecutor(
             jobs, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
         ) as pool, _cancelled_on_interrupt(pool):
