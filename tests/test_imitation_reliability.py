@@ -321,7 +321,7 @@ def _processes_naming(root: Path) -> list[int]:
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if str(root) in (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode():
+                if str(root) in (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"):
                     found.append(int(entry.name))
             except OSError:
                 continue

@@ -22,12 +22,15 @@ import contextlib
 import dataclasses
 import json
 import multiprocessing
+import multiprocessing.context
+import multiprocessing.popen_spawn_posix
 import os
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import spawn
 from pathlib import Path
 
 import torch
@@ -36,7 +39,7 @@ from tqdm.auto import tqdm
 from thymio_swarm_env import __version__
 
 from .. import plots
-from ..collect import collect, die_with_parent
+from ..collect import PR_SET_PDEATHSIG, collect, die_with_parent
 from ..dagger import DaggerConfig, dagger
 from ..dataset import Dataset, DatasetConfig, load_dataset
 from ..evaluation import (
@@ -215,6 +218,45 @@ def fit(
     return result.result, result.selected
 
 
+class _DyingPopen(multiprocessing.popen_spawn_posix.Popen):
+    """spawn's start of a process, whose first statements, before Python imports anything of the
+    pool (torch: seconds, more on a busy machine), ask the kernel to kill it when this process dies
+    (Linux `prctl(PR_SET_PDEATHSIG, SIGKILL)`), and end it if this process is already gone."""
+
+    def _launch(self, process_obj: object) -> None:
+        command_line = spawn.get_command_line
+        arm = (f"import ctypes, os; ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, {int(signal.SIGKILL)}, 0, 0, 0); "
+               f"os.getppid() == {os.getpid()} or os._exit(1); ")  # fmt: skip
+
+        def armed(**kwargs: object) -> list[str]:
+            line = command_line(**kwargs)
+            at = line.index("-c") + 1
+            return [*line[:at], arm + line[at], *line[at + 1 :]]
+
+        # The pool starts its processes from this thread only: the swap is seen by no other start.
+        spawn.get_command_line = armed
+        try:
+            super()._launch(process_obj)
+        finally:
+            spawn.get_command_line = command_line
+
+
+class _DyingProcess(multiprocessing.context.SpawnProcess):
+    @staticmethod
+    def _Popen(process_obj: object) -> _DyingPopen:
+        return _DyingPopen(process_obj)
+
+
+class _DyingSpawnContext(multiprocessing.context.SpawnContext):
+    """The spawn context, whose processes die with this one from their first statement (Linux)."""
+
+    Process = _DyingProcess
+
+
+def _pool_context() -> multiprocessing.context.BaseContext:
+    return _DyingSpawnContext() if sys.platform.startswith("linux") else multiprocessing.get_context("spawn")
+
+
 def _worker_init(parent: int) -> None:
     # A pool process must not outlive a reproduce killed with kill -9. The parent's pid comes from
     # the parent: a spawned worker imports torch for seconds before it gets here, and if the parent
@@ -286,8 +328,7 @@ def _recorded(results: dict, key: str, wanted: object, name: str) -> object:
 def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
     """The results of experiment `name` (of the grid or a MAPPO baseline) under `root` if they
     record this run's `identity` and their outputs are there, else None (also for an unreadable
-    results.json, or one that the report and the plots could not use: the run is redone, and its
-    results.json replaced). A baseline of an older results format is redone, and says so."""
+    results.json: the run is redone). A baseline of an older results format is redone, and says so."""
     out = Path(root) / "experiments" / name
     try:
         r = json.loads((out / "results.json").read_bytes())
@@ -304,12 +345,22 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
     try:
         if any(_recorded(r, key, value, name) != value for key, value in wanted.items()):
             return None
-        if name not in RL_EXPERIMENTS and not _usable(r, name, seed):
-            return None
     except (TypeError, KeyError, AttributeError, IndexError, ValueError, RecursionError):
         return None
     outputs = rl_baseline.OUTPUTS if name in RL_EXPERIMENTS else ()
     return r if all((out / f).is_file() for f in outputs) else None
+
+
+def reusable(name: str, preset: Preset, root: str | Path, seed: int) -> dict | None:
+    """`finished`'s results of `name` if the report (its figures and its table) and the plots can
+    use them too, else None: `reproduce` runs the experiment again and replaces its results.json."""
+    r = finished(name, preset, root, seed)
+    if r is None or name in RL_EXPERIMENTS:
+        return r
+    try:
+        return r if _usable(r, name, seed) else None
+    except (ValueError, TypeError, KeyError, AttributeError, IndexError):
+        return None
 
 
 def _usable(r: dict, name: str, seed: int) -> bool:
@@ -364,7 +415,7 @@ def run_local(
     else:
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
         configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
-        context = multiprocessing.get_context("spawn")
+        context = _pool_context()
         with ProcessPoolExecutor(
             jobs, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
         ) as pool, _cancelled_on_interrupt(pool):
@@ -420,8 +471,8 @@ def reproduce(
     where = {s: root if seeds is None else seed_root(root, s) for s in seed_list}
     t0 = time.perf_counter()
     results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
-    todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
-    rl_todo = [(n, s) for s in seed_list for n in rl_names if force or finished(n, preset, where[s], s) is None]
+    todo = [(n, s) for s in seed_list for n in names if force or reusable(n, preset, where[s], s) is None]
+    rl_todo = [(n, s) for s in seed_list for n in rl_names if force or reusable(n, preset, where[s], s) is None]
     runner = run_local if runner is None else runner
     for (name, s), r in (runner(todo, preset, where, jobs=jobs, progress=progress) if todo else {}).items():
         results[s][name] = r
@@ -430,7 +481,7 @@ def reproduce(
         results[s][name] = run_rl_experiment(name, preset, where[s], seed=s, progress=progress)
     for s in seed_list:
         for name in [*order(), *RL_EXPERIMENTS]:
-            if name not in results[s] and (r := finished(name, preset, where[s], s)) is not None:
+            if name not in results[s] and (r := reusable(name, preset, where[s], s)) is not None:
                 results[s][name] = r
     seconds = time.perf_counter() - t0
     if seeds is None:
