@@ -21,16 +21,17 @@ from hypothesis import strategies as st
 from imitation.cli import _load_model, main
 from imitation.collect import CHUNK_MANIFEST, BadChunk, _checked_chunk, _collect_chunks
 from imitation.dataset import Dataset, DatasetConfig, DatasetError, load_dataset
-from imitation.experiments.grid import EXPERIMENTS, Preset, dataset_config, evaluation_seed
+from imitation.experiments.grid import EXPERIMENTS, Preset, dataset_config
 from imitation.experiments.run import reproduce, train_record
 from imitation.models import make_model, save_model
-from imitation.training import TrainConfig
+from imitation.seeds import evaluation as evaluation_seed
+from imitation.training import QUICK
 from thymio_swarm_env import __version__
 from thymio_swarm_env.tasks.rows import RowSpec
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck), database=None)
 CONFIG = DatasetConfig("distribute", RowSpec(5, 8.0), runs=3, seed=1, batch_rows=3, max_steps=4)
-TINY = Preset("tiny", runs=12, train="quick", eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
+TINY = Preset("tiny", runs=12, training=QUICK, eval_runs=4, scaling_ns=(5, 7), scaling_runs=2)
 
 # ---------------------------------------------------------------------- malformed content, generated
 SCALARS = (st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats() | st.text(max_size=8)
@@ -101,7 +102,7 @@ def _percentiles(steps: int) -> dict:
 def _experiment_results(name: str) -> dict:
     """A results.json of experiment `name` of preset TINY, seed 0, as `run_experiment` writes it."""
     exp = EXPERIMENTS[name]
-    config = TrainConfig.preset(TINY.train, exp.model, exp.input, seed=0)
+    config = TINY.train_config(exp, 0)
     results = {"experiment": name, "description": exp.describe(), "task": exp.task, "preset": TINY.name, "seed": 0,
                "package_version": __version__, "dataset": dataset_config(exp, TINY, 0).name,
                "train": {**train_record(config), "seconds": 1.0, "best_epoch": 1, "best_val_loss": 0.1},
