@@ -80,9 +80,8 @@ def test_wheel_installs_and_runs_in_a_fresh_venv(dist: Path, tmp_path: Path) -> 
     # and the command line imports torch and torchrl.
     run = subprocess.Popen([python, "-c", example + check], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            env=clean, cwd=tmp_path)  # fmt: skip
-    cli = subprocess.run([bindir / "thymio-swarm", "--help"], check=False, capture_output=True, text=True, env=clean,
-                         cwd=tmp_path,
-                         timeout=300)  # fmt: skip
+    cli = subprocess.run([bindir / "thymio-swarm", "--help"], check=False, capture_output=True, text=True,
+                         env=clean, cwd=tmp_path, timeout=300)  # fmt: skip
     out, err = run.communicate(timeout=300)
     assert run.returncode == 0, err
     lines = dict(line.split(" ", 1) for line in out.splitlines())
