@@ -1,0 +1,205 @@
+"""Task "spread": robots started in a cluster spread out until they cover the arena evenly.
+
+One file: the task's tables and rules (`Spread`, whose docstring is the env's reference) and its
+controllers, each a vectorised function over robots:
+
+* `drive_to(positions, angles, goals)`: the omniscient expert's wheels, towards the goal each
+  robot is assigned to (an optimal assignment to the centroidal Voronoi points of the arena);
+* `repel_wheels(prox_values, prox_comm)`: the hand-written decentralised controller, which drives
+  away from what its sensors see.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..sim.robot import COMM_MAX, MAX_WHEEL_SPEED_CM_S, PROX_MAX, SENSOR_AXIS_RAD, WHEEL_DISTANCE_CM
+from .arena_core import ARENA_SENSING, LEFT_FIELD, RIGHT_FIELD, ArenaCore, ArenaTask
+from .layouts import ArenaSpec
+from .task import Controller
+
+#: A robot within this fraction of a Voronoi cell's side (sqrt(area / N)) of its assigned point
+#: covers its cell; the arena is covered when every robot does.
+COVER_TOLERANCE = 0.25
+#: Lloyd iterations and sample spacing (cm) of the centroidal Voronoi points.
+LLOYD_ITERATIONS = 80
+LLOYD_SAMPLE_CM = 2.0
+#: Expert: forward gain (1/s) and turning gain (1/s); it stops within 0.5 cm of its goal.
+DRIVE_GAIN, TURN_GAIN, STOP_CM = 2.0, 4.0, 0.5
+#: Hand-written controller: cruise speed (cm/s), the summed closeness below which it stands
+#: still, and how much a wall (proximity reading) counts beside a robot (communication intensity).
+REPEL_SPEED_CM_S = 10.0
+REPEL_DEADBAND = 0.15
+_SENSOR_UNIT = np.stack([np.cos(SENSOR_AXIS_RAD), np.sin(SENSOR_AXIS_RAD)], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------- geometry
+@functools.lru_cache(maxsize=256)
+def coverage_points(n: int, width: float, height: float, obstacles: tuple = ()) -> np.ndarray:
+    """The N points (N, 2) of a centroidal Voronoi partition of the free arena (Lloyd's algorithm on
+    a 2 cm grid, from a deterministic start): each is the centroid of the region nearest to it."""
+    xs = np.arange(LLOYD_SAMPLE_CM / 2, width, LLOYD_SAMPLE_CM)
+    ys = np.arange(LLOYD_SAMPLE_CM / 2, height, LLOYD_SAMPLE_CM)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    for o in obstacles:
+        grid = grid[np.hypot(grid[:, 0] - o.x, grid[:, 1] - o.y) > o.radius]
+    # Start from a low-discrepancy sequence over the arena: the same for the same arena.
+    k = np.arange(1, n + 1)
+    golden = (np.sqrt(5) - 1) / 2
+    points = np.column_stack([(k * golden % 1.0) * width, (k - 0.5) / n * height])
+    for _ in range(LLOYD_ITERATIONS):
+        nearest = np.argmin(((grid[:, None, :] - points[None]) ** 2).sum(-1), axis=1)
+        counts = np.bincount(nearest, minlength=n)
+        sums = np.stack([np.bincount(nearest, grid[:, d], minlength=n) for d in (0, 1)], axis=-1)
+        points = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], points)
+    points.flags.writeable = False
+    return points
+
+
+def assign(positions: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Each robot's point (N, 2) under the assignment of least total squared distance."""
+    cost = ((positions[:, None, :] - points[None]) ** 2).sum(-1)
+    rows, cols = linear_sum_assignment(cost)
+    out = np.empty_like(positions)
+    out[rows] = points[cols]
+    return out
+
+
+# ---------------------------------------------------------------------------------------- controllers
+def drive_to(positions: np.ndarray, angles: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel targets (left, right) (K,) cm/s that drive each robot to its goal: turn towards it,
+    and drive forward in proportion to the distance times the cosine of the heading error."""
+    d = goals - positions
+    dist = np.hypot(d[:, 0], d[:, 1])
+    error = (np.arctan2(d[:, 1], d[:, 0]) - angles + np.pi) % (2 * np.pi) - np.pi
+    forward = np.clip(DRIVE_GAIN * dist, 0, MAX_WHEEL_SPEED_CM_S) * np.maximum(np.cos(error), 0.0)
+    turn = TURN_GAIN * error * WHEEL_DISTANCE_CM / 2
+    left, right = forward - turn, forward + turn
+    # Scaled together, so that a saturated wheel keeps the turn's ratio.
+    scale = np.maximum(1.0, np.maximum(np.abs(left), np.abs(right)) / MAX_WHEEL_SPEED_CM_S)
+    stop = dist < STOP_CM
+    return np.where(stop, 0.0, left / scale), np.where(stop, 0.0, right / scale)
+
+
+def repel_wheels(prox_values: np.ndarray, prox_comm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel targets (left, right) (K,) cm/s of the hand-written spreading controller.
+
+    Each sensor's closeness is the larger of its proximity reading / 4505 (walls, obstacles and
+    robots up to about 10 cm) and its communication intensity / 4600 (other robots up to 48 cm).
+    The robot drives away from the closeness-weighted sum of the sensors' directions: it turns to
+    face away and moves forward at up to 10 cm/s as the push grows; below a summed closeness of
+    0.15 it stands still, so that robots settle where they barely hear each other.
+    """
+    closeness = np.maximum(prox_values / PROX_MAX, prox_comm / COMM_MAX)
+    push = -(closeness @ _SENSOR_UNIT)
+    strength = closeness.sum(axis=1)
+    error = np.arctan2(push[:, 1], push[:, 0])
+    forward = REPEL_SPEED_CM_S * np.minimum(1.0, strength) * np.maximum(np.cos(error), 0.0)
+    turn = TURN_GAIN * error * WHEEL_DISTANCE_CM / 2
+    left, right = np.clip(forward - turn, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S), np.clip(forward + turn, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+    still = strength < REPEL_DEADBAND
+    return np.where(still, 0.0, left), np.where(still, 0.0, right)
+
+
+def _expert(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    left, right = drive_to(inputs["positions"], inputs["angles"], inputs["goals"])
+    return {"left": left, "right": right}
+
+
+def _repel(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    left, right = repel_wheels(inputs["prox_values"], inputs["prox_comm"])
+    return {"left": left, "right": right}
+
+
+# ---------------------------------------------------------------------------------------- the task
+class Spread(ArenaTask):
+    """N Thymio II robots start in a cluster in a walled arena and spread until they cover it evenly.
+
+    ## Agents
+    ``thymio_0`` ... ``thymio_{N-1}``; `possible_agents` covers the largest N of `n_robots`.
+
+    ## Action space (per agent)
+    ``Dict`` (``flat_action=True``: ``Box(-16.6, 16.6, (2,))`` = (left, right)):
+
+    | key     | space                              | unit | meaning                 |
+    |---------|------------------------------------|------|-------------------------|
+    | `left`  | `Box(-16.6, 16.6, (1,), float32)`  | cm/s | left wheel target       |
+    | `right` | `Box(-16.6, 16.6, (1,), float32)`  | cm/s | right wheel target      |
+
+    Every robot broadcasts payload 0, so that the others sense it (`prox_comm`).
+
+    ## Observation space (per agent)
+    ``Dict`` (``flat_observation=True``: one ``Box(28,)`` in this order):
+
+    | key                 | shape | bounds     | meaning                                             |
+    |---------------------|-------|------------|-----------------------------------------------------|
+    | `prox_values`       | (7,)  | 0 ... 4505 | proximity readings (walls, obstacles, robots)       |
+    | `prox_comm`         | (7,)  | 0 ... 4600 | strongest communication intensity per sensor        |
+    | `message_payload`   | (7,)  | 0 ... 2047 | per receiving sensor, the payload heard strongest there |
+    | `message_intensity` | (7,)  | 0 ... 4600 | its intensity there (0: nothing heard)              |
+
+    ## Rewards
+    Each robot is assigned a point of the arena's centroidal Voronoi partition (N points), by the
+    assignment of least total squared distance, recomputed every step. The reward is the decrease
+    of the robot's distance to its point in the step (cm): within ±1.66 cm for a robot that drives
+    freely; the points go to the state (``goals``) and infos.
+
+    ## Starting state
+    The robots in a disc around a random point, not overlapping, with random headings; arena
+    `width` x `height` (default 120 x 120 cm), `obstacles` random discs (default 0). Run r's start
+    depends only on (seed, r).
+
+    ## Episode end
+    Solved when every robot is within 0.25 sqrt(w h / N) of its point (a quarter of a cell's side:
+    10.6 cm for 8 robots in 120 x 120 cm); termination when solved (``terminate_when_solved``,
+    default True); truncation after `max_cycles` steps (default 250, 25 s).
+
+    ## Controllers
+    ``"omniscient"`` (reads poses and goals; `drive_to`) and ``"repel"`` (reads its own sensing;
+    `repel_wheels`).
+
+    ## Version history
+    * v0: first version.
+    """
+
+    name = "spread"
+    version = 0
+    action_fields = (LEFT_FIELD, RIGHT_FIELD)
+    observation_fields = ARENA_SENSING
+    state_fields = (("goals", 2, -np.inf, np.inf),)
+    controllers: Mapping[str, Controller] = {
+        "omniscient": Controller(_expert, ("positions", "angles", "goals"), doc="drives to its assigned Voronoi point"),
+        "repel": Controller(_repel, ("prox_values", "prox_comm"), doc="drives away from what it senses"),
+    }
+    default_layout = ArenaSpec(n_robots=8, width=120.0, height=120.0, start="cluster")
+    max_cycles = 250
+    terminate_when_solved = True
+    reward_range = (-np.inf, np.inf)
+
+    def _assign(self, core: ArenaCore, positions: np.ndarray) -> np.ndarray:
+        goals = np.zeros_like(positions)
+        for b, lay in enumerate(core.layouts):
+            n = lay.n_robots
+            points = coverage_points(n, lay.width, lay.height, lay.obstacles)
+            goals[b, :n] = assign(positions[b, :n], points)
+        return goals
+
+    def reset_rows(self, core: ArenaCore, rows: np.ndarray) -> None:
+        if not hasattr(core, "goals"):
+            core.goals = np.zeros((core.num_envs, core.n_max, 2))
+            core.tolerance = np.zeros(core.num_envs)
+        core.goals[rows] = self._assign(core, core.positions())[rows]
+        core.tolerance[rows] = COVER_TOLERANCE * np.sqrt(core.size[rows].prod(axis=1) / core.n[rows])
+
+    def rewards(self, core: ArenaCore, before: np.ndarray) -> np.ndarray:
+        after = core.positions()
+        core.goals = self._assign(core, after)
+        return np.hypot(*(before - core.goals).transpose(2, 0, 1)) - np.hypot(*(after - core.goals).transpose(2, 0, 1))
+
+    def solved(self, core: ArenaCore) -> np.ndarray:
+        dist = np.hypot(*(core.positions() - core.goals).transpose(2, 0, 1))
+        return ~np.any(core.mask & (dist > core.tolerance[:, None]), axis=1)
