@@ -5,6 +5,7 @@ Importing the package registers the tasks with PettingZoo::
     import pettingzoo, thymio_swarm_env
     env = pettingzoo.make("parallel", "thymio/distribute-v1", n_robots=5, avg_gap=8)
     aec = pettingzoo.make("aec", "thymio/colour-v2", end_message=1)
+    arena = pettingzoo.make("parallel", "thymio/spread-v0", n_robots=(6, 10), width=(100, 140))
 
 and offers many rows at once as one torchrl env (docs/vec_env.md)::
 
@@ -16,26 +17,36 @@ and a `make_vec_env` name.
 
 from .colour_v2 import ColourEnv, ManualColour, OmniscientColour
 from .distribute_v1 import DistributeEnv, ManualDistribute, OmniscientDistribute
+from .envs.arena_pettingzoo import ThymioArenaEnv
 from .envs.pettingzoo import ControllerPolicy, ThymioRowEnv
 from .envs.registration import register, register_retired
-from .tasks import TASKS, Colour, Distribute, EnvConfig, RowSpec, Task
+from .tasks import TASKS, Colour, Distribute, EnvConfig, Hops, Majority, MajorityMoving, RowSpec, Spread, Task
+from .tasks.arena_core import ArenaConfig
+from .tasks.layouts import ArenaSpec
 
 __version__ = "0.1.0"
 
 __all__ = [
     "TASKS",
+    "ArenaConfig",
+    "ArenaSpec",
     "Colour",
     "ColourEnv",
     "ControllerPolicy",
     "Distribute",
     "DistributeEnv",
     "EnvConfig",
+    "Hops",
+    "Majority",
+    "MajorityMoving",
     "ManualColour",
     "ManualDistribute",
     "OmniscientColour",
     "OmniscientDistribute",
     "RowSpec",
+    "Spread",
     "Task",
+    "ThymioArenaEnv",
     "ThymioRowEnv",
     "VecControllerPolicy",
     "__version__",

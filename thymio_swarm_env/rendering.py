@@ -1,4 +1,4 @@
-"""Drawing the row with matplotlib: frames, animations and trajectory plots.
+"""Drawing the row and the 2-D arenas with matplotlib: frames, animations and trajectory plots.
 
 Headless-safe: "rgb_array" frames are drawn on an Agg canvas directly, without pyplot, so no display
 or backend choice is involved. Only "human" mode uses pyplot, and it shows a window only where the
@@ -23,6 +23,9 @@ from .tasks.rows import BLUE, DT, RED, STEPS_PER_SECOND
 HULL_OFF = "#d9d9d9"
 GOAL_COLOURS = {BLUE: "tab:blue", RED: "tab:red"}
 FIGSIZE_IN = (10.0, 2.6)
+#: Size of an arena frame, and the margin drawn around the walls (cm).
+ARENA_FIGSIZE_IN = (6.0, 5.0)
+WALL_MARGIN_CM = 5.0
 DPI = 100
 
 
@@ -124,6 +127,65 @@ class RowRenderer:
     def close(self) -> None:
         if self.human:
             self._plt.close(self.figure)
+
+
+class ArenaRenderer(RowRenderer):
+    """Draws frames of one arena of a 2-D task (`ArenaCore`): its walls and obstacles, the hulls
+    in their LED colours, the message links of the last step (a thin line from each sender to each
+    robot that heard it strongest on some sensor) and the payloads, and the task's marks (the
+    goals of "spread", the marked robot of "hops")."""
+
+    def __init__(self, human: bool = False, fps: float = STEPS_PER_SECOND) -> None:
+        super().__init__(human, fps)
+        self.figure.set_size_inches(*ARENA_FIGSIZE_IN)
+
+    def draw_arena(self, core: Any, b: int = 0, show_messages: bool = True, title: str = "") -> np.ndarray | None:
+        """Draw arena `b` of `core`; returns the frame as (H, W, 3) uint8, or None in human mode."""
+        from matplotlib.patches import Circle as CirclePatch
+        from matplotlib.patches import Rectangle as RectanglePatch
+
+        ax = self.ax
+        ax.clear()
+        layout = core.layouts[b]
+        n, (width, height) = int(core.n[b]), core.size[b]
+        positions, angles = core.positions()[b, :n], core.angles()[b, :n]
+        ax.add_patch(RectanglePatch((0, 0), width, height, fill=False, edgecolor="black", linewidth=2.5))
+        for o in layout.obstacles:
+            ax.add_patch(CirclePatch((o.x, o.y), o.radius, facecolor="0.45", edgecolor="black"))
+        goals = getattr(core, "goals", None)
+        if goals is not None and goals.ndim == 3:
+            ax.plot(goals[b, :n, 0], goals[b, :n, 1], "x", color="0.3", markersize=6)
+        sender = core.message_sender[b, :n]
+        first = int(np.concatenate([[0], np.cumsum(core.n)])[b])
+        for i in range(n):
+            for j in set(sender[i][sender[i] >= 0].tolist()):
+                p, q = positions[j - first], positions[i]
+                ax.plot([p[0], q[0]], [p[1], q[1]], color="tab:orange", linewidth=0.5, alpha=0.6, zorder=1)
+        led = core.world.led_top[core.flat[b, :n]]
+        for hull, colour in zip(hull_polygons(positions, angles), led):
+            face = HULL_OFF if not np.any(colour) else tuple(colour)
+            ax.add_patch(Polygon(hull, closed=True, facecolor=face, edgecolor="black", linewidth=0.8, zorder=2))
+        source = getattr(core, "source", None)
+        if source is not None:
+            for x, y in positions[source[b, :n, 0] > 0]:
+                ax.add_patch(CirclePatch((x, y), 11.0, fill=False, edgecolor="black", linestyle="--", zorder=3))
+        if show_messages:
+            sent = core.world.comm_tx[core.flat[b, :n]]
+            for (x, y), m in zip(positions, sent):
+                ax.text(x, y + 9.0, str(int(m)), ha="center", va="bottom", fontsize=6, zorder=4)
+        ax.set_aspect("equal")
+        ax.set_xlim(-WALL_MARGIN_CM, width + WALL_MARGIN_CM)
+        ax.set_ylim(-WALL_MARGIN_CM, height + WALL_MARGIN_CM)
+        ax.set_xlabel("x (cm)")
+        ax.set_title(title, fontsize=9)
+        self.figure.tight_layout()
+        if self.human:
+            self.figure.canvas.draw_idle()
+            if self._interactive:
+                self._plt.pause(1.0 / self.fps)
+            return None
+        self.figure.canvas.draw()
+        return np.asarray(self.figure.canvas.buffer_rgba())[..., :3].copy()
 
 
 def write_animation(frames: Sequence[np.ndarray], path: str | Path, fps: float = STEPS_PER_SECOND) -> Path:

@@ -443,8 +443,10 @@ class ControllerPolicy:
 
     def __call__(self, observations: dict[str, Any], env: Any) -> dict[str, Any]:
         base = getattr(env, "unwrapped", env)
-        if not isinstance(base, ThymioRowEnv) or type(base.task) is not self.task:
+        # A row env or a 2-D one (envs/arena_pettingzoo.py): both give controller_inputs and make_actions.
+        if type(getattr(base, "task", None)) is not self.task or not hasattr(base, "controller_inputs"):
             raise ValueError(f"env must be a {self.task.name!r} env of thymio_swarm_env (or a wrapper of one), got {type(base).__name__}")
-        self.controller.check_end_message(base.end_message, f"{self.task.name!r} {self.name!r}")
+        if isinstance(base, ThymioRowEnv):
+            self.controller.check_end_message(base.end_message, f"{self.task.name!r} {self.name!r}")
         out = self.controller.fn(base.controller_inputs(observations, self.controller.reads), **self.options)
         return base.make_actions(**out)

@@ -12,9 +12,11 @@ from pettingzoo import AECEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 from pettingzoo.utils.deprecated_module import DeprecatedEnv
 
-from ..tasks import TASKS, register_task
+from ..tasks import TASKS, get_task, register_task
+from ..tasks.arena_core import ArenaConfig, ArenaTask
 from ..tasks.config import EnvConfig
 from ..tasks.task import Task
+from .arena_pettingzoo import ThymioArenaEnv
 from .pettingzoo import ThymioRowEnv
 
 #: What each retired version's user must know: (task, version) -> what changed since.
@@ -29,8 +31,10 @@ RETIRED = {
 }
 
 
-def parallel_env(task: str | type[Task], config: EnvConfig | None = None, **kwargs: Any) -> ThymioRowEnv:
-    """The parallel env of a task; the keywords are those of `ThymioRowEnv`."""
+def parallel_env(task: str | type[Task], config: EnvConfig | ArenaConfig | None = None, **kwargs: Any) -> ThymioRowEnv | ThymioArenaEnv:
+    """The parallel env of a task; the keywords are those of `ThymioRowEnv` (`ThymioArenaEnv` for a 2-D task)."""
+    if issubclass(get_task(task), ArenaTask):
+        return ThymioArenaEnv(task, config, **kwargs)
     return ThymioRowEnv(task, config, **kwargs)
 
 

@@ -29,6 +29,7 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from ..rollout import Policy
 from ..sim.robot import N_SENSORS
 from ..tasks import get_task
+from ..tasks.arena_core import ArenaTask
 from ..tasks.arguments import check_action_array, check_bool, check_mask
 from ..tasks.config import EnvConfig, task_and_config
 from ..tasks.core import RowsCore, split_state
@@ -65,6 +66,11 @@ def make_vec_env(
         record_robots: add the privileged per-robot record "robots" (B, M) and "row" (B,) that
             demonstrations keep (docs/vec_env.md).
     """
+    if issubclass(get_task(task), ArenaTask):
+        # A 2-D task (tasks/arena_core.py): the same keys, over arenas (envs/arena_torchrl.py).
+        from .arena_torchrl import ArenaVecEnv
+
+        return ArenaVecEnv(task, num_envs, seed=seed, device=device, config=config, record_robots=record_robots, **kwargs)
     return ThymioVecEnv(task, num_envs, seed=seed, device=device, config=config, record_robots=record_robots, **kwargs)
 
 

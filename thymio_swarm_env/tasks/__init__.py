@@ -1,5 +1,7 @@
-"""The row tasks, each defined once in its own module (`distribute`, `colour`), over the shared rows
-and seeding (`rows`), settings (`config`), task tables (`task`) and batched core (`core`). The
+"""The tasks, each defined once in its own module: the row tasks (`distribute`, `colour`) over the
+shared rows and seeding (`rows`), settings (`config`), task tables (`task`) and batched core
+(`core`); the 2-D tasks (`spread`, `majority`, `hops`) over the arena core (`arena_core`) and
+starts (`layouts`). The
 PettingZoo env and `make_vec_env` (thymio_swarm_env.envs) are generic views of any registered task."""
 
 from __future__ import annotations
@@ -9,7 +11,10 @@ from .colour import Colour
 from .config import EnvConfig
 from .core import RowsCore
 from .distribute import Distribute
+from .hops import Hops
+from .majority import Majority, MajorityMoving
 from .rows import RowSpec
+from .spread import Spread
 from .task import ActionField, Controller, ObservationField, Task
 
 #: The registered tasks by name.
@@ -38,8 +43,11 @@ def get_task(task: str | type[Task]) -> type[Task]:
 
 register_task(Distribute)
 register_task(Colour)
+# The 2-D tasks (arena_core, layouts).
+for _task in (Spread, Majority, MajorityMoving, Hops):
+    register_task(_task)
 
 __all__ = [
-    "TASKS", "ActionField", "Colour", "Controller", "Distribute", "EnvConfig", "ObservationField", "RowSpec",
-    "RowsCore", "Task", "get_task", "register_task",
+    "TASKS", "ActionField", "Colour", "Controller", "Distribute", "EnvConfig", "Hops", "Majority", "MajorityMoving",
+    "ObservationField", "RowSpec", "RowsCore", "Spread", "Task", "get_task", "register_task",
 ]

@@ -97,7 +97,7 @@ class ArenaConfig:
 
     def __post_init__(self) -> None:
         if self.layout is not None and not isinstance(self.layout, ArenaSpec):
-            raise ValueError(f"layout must be an ArenaSpec, got {type(self.layout).__name__}")  # noqa: TRY004
+            raise ValueError(f"layout must be an ArenaSpec, got {type(self.layout).__name__}")
         set_ = lambda name, value: object.__setattr__(self, name, value)
         if self.max_cycles is not None:
             set_("max_cycles", check_int("max_cycles", self.max_cycles, 1))
@@ -348,7 +348,7 @@ class ArenaCore:
         new = {int(r): self.layout.draw(self.seed_value, int(run)) for r, run in zip(which, runs)}
         same = not first and all(self.layouts[r].geometry() == new[r].geometry() for r in new)
         self.run_id[which] = runs
-        old_flat, old_mask, old = (None, None, None) if first else (self.flat, self.mask, self.world)
+        old_flat, old = (None, None) if first else (self.flat, self.world)
         for r, lay in new.items():
             self.layouts[r] = lay
             self.task_rngs[r] = task_rng(self.seed_value, int(self.run_id[r]))
@@ -360,7 +360,7 @@ class ArenaCore:
         elif not same:
             world = World(seed=0, sensor_noise=self.config.sensor_noise, motor_noise=self.config.motor_noise)
             world.rng = old.rng
-            self._build(world, (old, old_flat, old_mask, rows))
+            self._build(world, (old, old_flat, rows))
         else:
             idx = self.flat[which][self.mask[which]]
             pos = np.concatenate([new[int(r)].positions + self._origin[r] for r in which])
@@ -382,7 +382,7 @@ class ArenaCore:
 
     def _build(self, world: World, keep: tuple | None) -> None:
         """Fill a new world with every arena's walls, obstacles and robots; with `keep` (the old
-        world, its slots, mask and the arenas being reset), the other arenas keep their state."""
+        world, its slots and the arenas being reset), the other arenas keep their state."""
         obstacles = []
         for b, lay in enumerate(self.layouts):
             x0 = float(self._origin[b, 0])
@@ -397,7 +397,7 @@ class ArenaCore:
             pos[b, : lay.n_robots] = lay.positions + self._origin[b]
             ang[b, : lay.n_robots] = lay.angles
         if keep is not None:
-            old, old_flat, old_mask, rows = keep
+            old, old_flat, rows = keep
             kept = self.mask & ~rows[:, None]
             pos[kept] = old.positions[old_flat[kept]]
             ang[kept] = old.angles[old_flat[kept]]

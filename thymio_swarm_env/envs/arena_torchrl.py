@@ -1,0 +1,160 @@
+"""The torchrl view of the 2-D task core: B arenas in one world as one torchrl env of batch size (B,).
+
+`make_vec_env("<2-D task>", B)` returns an `ArenaVecEnv`. Its keys follow the row tasks'
+(docs/vec_env.md): one group ``"thymio"`` of `n_robots` max agents, observations at
+``("thymio", "observation", key)`` (or flat), actions at ``("thymio", "action", field)`` (or
+flat), per-agent ``reward``, ``done`` / ``terminated`` / ``truncated`` in the group and at the root,
+the privileged per-agent infos at ``("thymio", "info")`` (the state's per-robot fields), the global
+state at ``"state"``, with a variable `n_robots` the mask of present agents at ``("thymio", "mask")``,
+and partial resets through ``"_reset"``. It reuses `ThymioVecEnv`'s reset, step and action checks.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ..tasks import get_task
+from ..tasks.arena_core import ArenaConfig, ArenaCore, arena_task_and_config
+from ..tasks.rows import agent_name
+from .torchrl import GROUP, ThymioVecEnv, _check_device
+
+
+class ArenaVecEnv(ThymioVecEnv):
+    """B arenas of a 2-D task in one world, as a torchrl multi-agent env of batch size (B,).
+
+    Args: those of `make_vec_env` (``record_robots`` is for the row tasks and must stay False).
+    """
+
+    def __init__(
+        self,
+        task: Any,
+        num_envs: int,
+        *,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        config: ArenaConfig | None = None,
+        record_robots: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        if record_robots:
+            raise ValueError("record_robots is for the row tasks; a 2-D task's privileged record is its ('thymio', 'info') and 'state'")
+        rules, config = arena_task_and_config(get_task(task), config, kwargs)
+        self.core = ArenaCore(rules, config, num_envs, seed=seed)
+        EnvBase.__init__(self, batch_size=torch.Size([self.core.num_envs]), device=_check_device(device))
+        self.task = rules
+        self.config = config
+        self.num_envs = self.core.num_envs
+        self.flat_observation = config.flat_observation
+        self.flat_action = config.flat_action
+        self.clip_actions = config.clip_actions
+        self.record_robots = False
+        self.variable = config.layout.variable
+        self.n_agents = self.core.n_agents
+        self.agent_names = [agent_name(i) for i in range(self.n_agents)]
+        self.group_map = {GROUP: self.agent_names}
+        self._make_specs()
+
+    def _info_widths(self) -> dict[str, int]:
+        return {name: width for name, width, _, _ in self.core.state_fields if name != "present"}
+
+    def _make_specs(self) -> None:
+        # The row view's specs of the observations, actions, rewards and flags hold as they are;
+        # the infos and the state are the 2-D task's.
+        super()._make_specs()
+        b, a = self.num_envs, self.n_agents
+        agents = (b, a)
+        info = Composite(
+            {"index": Unbounded(agents), **{k: Unbounded((*agents, w)) if w > 1 else Unbounded(agents) for k, w in self._info_widths().items()}},
+            shape=agents,
+        )
+        group = self.full_observation_spec[GROUP].clone()
+        group["info"] = info
+        low, high = self.core.state_bounds()
+        self.full_observation_spec = Composite(
+            {GROUP: group, "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))},
+            shape=(b,),
+        )
+
+    def _output(self, with_reward: bool) -> TensorDictBase:
+        core = self.core
+        b, a = self.num_envs, self.n_agents
+        present = core.agent_mask
+        as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+        parts = {f.name: np.where(present[..., None], f.read(core), 0.0) for f in self.task.observation_fields}
+        if self.flat_observation:
+            observation = as_f(np.concatenate(list(parts.values()), axis=-1))
+        else:
+            observation = TensorDict({k: as_f(v) for k, v in parts.items()}, batch_size=(b, a))
+        state = core.state()
+        privileged = core.privileged(state)
+        info = {"index": as_f(np.where(present, np.arange(a)[None, :], 0))}
+        info.update({k: as_f(privileged[k]) for k in self._info_widths()})
+        group = {"observation": observation, "info": TensorDict(info, batch_size=(b, a))}
+        if self.variable:
+            group["mask"] = torch.from_numpy(present.copy())
+        terminated, truncated = core.terminated[:, None], core.truncated[:, None]
+        done = terminated | truncated
+        absent = ~present[..., None]
+        for key, flag in (("terminated", terminated), ("truncated", truncated), ("done", done)):
+            group[key] = torch.from_numpy(flag[:, None] | absent)
+        if with_reward:
+            group["reward"] = as_f(core.rewards[..., None])
+        out = TensorDict(
+            {GROUP: TensorDict(group, batch_size=(b, a)), "state": torch.from_numpy(state), "done": torch.from_numpy(done),
+             "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
+            batch_size=(b,),
+        )
+        return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
+
+
+class ArenaControllerPolicy:
+    """A controller of a 2-D task's table as a torchrl policy (``td -> td``) over all arenas of an
+    `ArenaVecEnv`: observations from the tensordict, privileged inputs from ``"state"``. Absent
+    agents get zero actions.
+
+    Args:
+        env: the vector env; controller: a name in the task's table (``"omniscient"``, ...).
+    """
+
+    def __init__(self, env: ArenaVecEnv, controller: str = "omniscient", *args: Any, **options: Any) -> None:
+        self.env = env
+        self.name = controller
+        self.controller = env.task.controller(controller)
+        self.options = self.controller.bind(*args, **options)
+
+    def actions(self, td: TensorDictBase) -> np.ndarray:
+        """The controller's actions (B, A, fields) for the arenas of `td`."""
+        env = self.env
+        privileged = env.core.privileged(td.get("state").detach().cpu().numpy())
+        present = privileged["present"] > 0
+        observation = td.get((GROUP, "observation"))
+        if env.flat_observation:
+            observed = env.task.split_observation(observation.detach().cpu().numpy())
+        else:
+            observed = {f.name: observation.get(f.name).detach().cpu().numpy() for f in env.task.observation_fields}
+        inputs = {}
+        for key in self.controller.reads:
+            value = observed[key] if key in observed else privileged[key]
+            inputs[key] = value.reshape(-1, *value.shape[present.ndim :])
+        out = self.controller.fn(inputs, **self.options)
+        values = np.stack([np.reshape(out[f.name], present.shape) for f in env.task.action_fields], axis=-1)
+        return np.where(present[..., None], values, 0.0)
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        values = self.actions(td)
+        env = self.env
+        if env.flat_action:
+            action = torch.as_tensor(values, dtype=torch.float32, device=td.device)
+        else:
+            action = TensorDict(
+                {f.name: torch.as_tensor(values[..., i], dtype=torch.int64 if f.discrete else torch.float32) for i, f in enumerate(env.task.action_fields)},
+                batch_size=values.shape[:-1],
+            )
+        td.set((GROUP, "action"), action)
+        return td
