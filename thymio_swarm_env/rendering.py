@@ -151,7 +151,9 @@ class ArenaRenderer(RowRenderer):
         positions, angles = core.positions()[b, :n], core.angles()[b, :n]
         ax.add_patch(RectanglePatch((0, 0), width, height, fill=False, edgecolor="black", linewidth=2.5))
         for o in layout.obstacles:
-            ax.add_patch(CirclePatch((o.x, o.y), o.radius, facecolor="0.45", edgecolor="black"))
+            polygon = o.polygon()
+            style = {"facecolor": "0.45", "edgecolor": "black"}
+            ax.add_patch(CirclePatch((o.x, o.y), o.radius, **style) if polygon is None else Polygon(polygon, closed=True, **style))
         goals = getattr(core, "goals", None)
         if goals is not None and goals.ndim == 3:
             ax.plot(goals[b, :n, 0], goals[b, :n, 1], "x", color="0.3", markersize=6)

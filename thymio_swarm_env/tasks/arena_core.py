@@ -28,7 +28,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from ..sim import World
-from ..sim.arena import Circle, Rectangle
+from ..sim.arena import ConvexPolygon, Obstacle, Rectangle
 from ..sim.robot import COMM_MAX, MAX_PAYLOAD, MAX_WHEEL_SPEED_CM_S, N_SENSORS, PROX_MAX
 from .arguments import MAX_RUN, check_bool, check_choice, check_int
 from .config import INITIAL_MESSAGES
@@ -222,6 +222,13 @@ def _walls(x0: float, width: float, height: float) -> list[Rectangle]:
     ]
 
 
+def _shifted(obstacle: Obstacle, dx: float) -> Obstacle:
+    """`obstacle` moved by dx along x (from an arena's frame to the world's)."""
+    if isinstance(obstacle, ConvexPolygon):
+        return ConvexPolygon(tuple((x + dx, y) for x, y in obstacle.vertices), obstacle.height)
+    return dataclasses.replace(obstacle, x=obstacle.x + dx)
+
+
 def strongest_per_sensor(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per robot and receiving sensor, the payload whose intensity there was strongest in the last
     step, that intensity, and its sender, (N, 7) each; 0 (sender -1) where nothing arrived."""
@@ -387,7 +394,7 @@ class ArenaCore:
         for b, lay in enumerate(self.layouts):
             x0 = float(self._origin[b, 0])
             obstacles += _walls(x0, lay.width, lay.height)
-            obstacles += [Circle(o.x + x0, o.y, o.radius, o.height) for o in lay.obstacles]
+            obstacles += [_shifted(o, x0) for o in lay.obstacles]
         for o in obstacles:
             world.add_obstacle(o)
         self._set_layout()

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..sim.arena import Circle
+from ..sim.arena import Circle, Obstacle
 from ..sim.robot import HULL_BOUNDING_RADIUS_CM
 from .arguments import check_choice, int_range
 
@@ -47,11 +47,12 @@ FloatRange = tuple[float, float]
 
 @dataclass(frozen=True)
 class Layout:
-    """One drawn start: the arena's size, its obstacles and the robots' poses in the arena's frame."""
+    """One drawn start: the arena's size, its obstacles (discs here; any `sim.arena` obstacle for a
+    layout of one's own) and the robots' poses in the arena's frame."""
 
     width: float
     height: float
-    obstacles: tuple[Circle, ...]
+    obstacles: tuple[Obstacle, ...]
     positions: np.ndarray
     angles: np.ndarray
 

@@ -82,7 +82,9 @@ def drive_to(positions: np.ndarray, angles: np.ndarray, goals: np.ndarray) -> tu
     # Scaled together, so that a saturated wheel keeps the turn's ratio.
     scale = np.maximum(1.0, np.maximum(np.abs(left), np.abs(right)) / MAX_WHEEL_SPEED_CM_S)
     stop = dist < STOP_CM
-    return np.where(stop, 0.0, left / scale), np.where(stop, 0.0, right / scale)
+    # Clipped after the scaling, whose rounding can pass the bound by an ulp.
+    clip = lambda v: np.clip(np.where(stop, 0.0, v / scale), -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+    return clip(left), clip(right)
 
 
 def repel_wheels(prox_values: np.ndarray, prox_comm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,82 @@
+"""The controllers' figures of the 2-D tasks: every controller of each task's table on the same
+starts (seed 0, runs 0 ... B-1), noise on, through `make_vec_env` and `ArenaControllerPolicy`.
+
+    python benchmarks/arena_controllers.py [--episodes 64] [--tasks spread majority majority_moving hops]
+
+Per task and controller: the share of episodes solved at their last step (and, for "spread",
+which terminates when solved, the share solved at all and the median steps to it), and the mean
+reward per agent and step. "hops" also reports the hop distances of its starts. Results go to
+benchmarks/results/arena_controllers.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from results_file import RESULTS_DIR, write_results
+
+import thymio_swarm_env
+from thymio_swarm_env import make_vec_env
+from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
+
+
+def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
+    env = make_vec_env(task, episodes, seed=seed)
+    policy = ArenaControllerPolicy(env, controller)
+    core = env.core
+    td = env.reset()
+    start = core.positions().copy() if task == "spread" else None
+    solved_at = np.full(episodes, -1)
+    reward = np.zeros(episodes)
+    hops = core.hops[core.mask].copy() if task == "hops" else None
+    live = np.ones(episodes, dtype=bool)
+    with torch.no_grad():
+        for t in range(core.max_cycles):
+            td = env.step(policy(td))["next"]
+            reward += np.where(live, core.rewards.sum(axis=1) / core.n, 0.0)
+            solved_at[(solved_at < 0) & core.solved] = t + 1
+            # A terminated episode is over: its arena is not counted after it.
+            live &= ~core.terminated
+    out = {
+        "solved_at_end": float(core.solved.mean()),
+        "solved_ever": float((solved_at > 0).mean()),
+        "median_steps_to_solve": float(np.median(solved_at[solved_at > 0])) if (solved_at > 0).any() else None,
+        "reward_per_agent_step": float((reward / core.max_cycles).mean()),
+    }
+    if task == "spread":
+        d = np.hypot(*(core.positions() - core.goals).transpose(2, 0, 1))[core.mask]
+        out["final_mean_distance_cm"] = float(d.mean())
+        out["tolerance_cm"] = float(core.tolerance.mean())
+        goals = core.task._assign(core, start)
+        out["start_mean_distance_cm"] = float(np.hypot(*(start - goals).transpose(2, 0, 1))[core.mask].mean())
+    if hops is not None:
+        reached = hops[hops >= 0]
+        out["hops_at_start"] = {"max": int(reached.max()), "share_3_or_more": float((reached >= 3).mean()), "unreached": float((hops < 0).mean())}
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=64)
+    parser.add_argument("--tasks", nargs="+", default=["spread", "majority", "majority_moving", "hops"])
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "arena_controllers.json")
+    args = parser.parse_args()
+    results = {}
+    for task in args.tasks:
+        results[task] = {}
+        for controller in thymio_swarm_env.TASKS[task].controllers:
+            t0 = time.process_time()
+            r = results[task][controller] = evaluate(task, controller, args.episodes)
+            print(f"{task:16s} {controller:11s} solved at end {r['solved_at_end']:.3f}  ever {r['solved_ever']:.3f}  "
+                  f"reward/agent/step {r['reward_per_agent_step']:.3f}  "
+                  + " ".join(f"{k} {v}" for k, v in r.items() if k.endswith("cm") or k == "hops_at_start")
+                  + f"  ({time.process_time() - t0:.1f} s CPU)")
+    write_results({"episodes": args.episodes, "seed": 0, "version": thymio_swarm_env.__version__, "results": results}, args.out)
+
+
+if __name__ == "__main__":
+    main()
