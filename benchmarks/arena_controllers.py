@@ -33,6 +33,7 @@ def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
     solved_at = np.full(episodes, -1)
     reward = np.zeros(episodes)
     hops = core.hops[core.mask].copy() if task == "hops" else None
+    source = core.source[core.mask][:, 0].copy() if task == "hops" else None
     live = np.ones(episodes, dtype=bool)
     with torch.no_grad():
         for t in range(core.max_cycles):
@@ -55,7 +56,15 @@ def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
         out["start_mean_distance_cm"] = float(np.hypot(*(start - goals).transpose(2, 0, 1))[core.mask].mean())
     if hops is not None:
         reached = hops[hops >= 0]
-        out["hops_at_start"] = {"max": int(reached.max()), "share_3_or_more": float((reached >= 3).mean()), "unreached": float((hops < 0).mean())}
+        others = hops[(hops >= 0) & (source == 0)] % 3
+        shares = np.bincount(others, minlength=3) / len(hops)
+        out["hops_at_start"] = {
+            "max": int(reached.max()), "share_3_or_more": float((reached >= 3).mean()), "unreached": float((hops < 0).mean()),
+            # Without messages a robot knows only whether it is marked: the best it can do is one colour
+            # for all the others, which scores the marked, the unreached and that colour's share.
+            "colour_shares_of_the_others": shares.round(4).tolist(),
+            "best_silent_score": float((source.sum() + (hops < 0).sum()) / len(hops) + shares.max()),
+        }
     return out
 
 

@@ -29,7 +29,9 @@ __version__ = "0.1.0"
 __all__ = [
     "TASKS",
     "ArenaConfig",
+    "ArenaControllerPolicy",
     "ArenaSpec",
+    "ArenaVecEnv",
     "Colour",
     "ColourEnv",
     "ControllerPolicy",
@@ -62,6 +64,10 @@ def __getattr__(name: str):
         from .envs import torchrl
 
         return getattr(torchrl, name)
+    if name in ("ArenaControllerPolicy", "ArenaVecEnv"):
+        from .envs import arena_torchrl
+
+        return getattr(arena_torchrl, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

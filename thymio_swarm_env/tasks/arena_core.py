@@ -25,6 +25,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
+import numba
 import numpy as np
 
 from ..sim import World
@@ -229,29 +230,29 @@ def _shifted(obstacle: Obstacle, dx: float) -> Obstacle:
     return dataclasses.replace(obstacle, x=obstacle.x + dx)
 
 
+@numba.njit(cache=True)
+def _strongest(receiver: np.ndarray, sender: np.ndarray, payload: np.ndarray, intensities: np.ndarray, n: int) -> tuple:
+    best_payload = np.zeros((n, intensities.shape[1]), dtype=np.int64)
+    best = np.zeros((n, intensities.shape[1]))
+    best_sender = np.full((n, intensities.shape[1]), -1, dtype=np.int64)
+    for e in range(len(receiver)):
+        r = receiver[e]
+        for s in range(intensities.shape[1]):
+            # Strictly stronger wins: of equal intensities, the first event in the world's order.
+            if intensities[e, s] > best[r, s]:
+                best[r, s] = intensities[e, s]
+                best_payload[r, s] = payload[e]
+                best_sender[r, s] = sender[e]
+    return best_payload, best, best_sender
+
+
 def strongest_per_sensor(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per robot and receiving sensor, the payload whose intensity there was strongest in the last
     step, that intensity, and its sender, (N, 7) each; 0 (sender -1) where nothing arrived."""
-    n = world.n_robots
-    payload = np.zeros((n, N_SENSORS), dtype=np.int64)
-    strength = np.zeros((n, N_SENSORS))
-    sender = np.full((n, N_SENSORS), -1, dtype=np.int64)
-    inten = world.comm_intensities
-    if len(inten):
-        key = (world.comm_receiver[:, None] * N_SENSORS + np.arange(N_SENSORS)[None, :]).ravel()
-        value = inten.ravel()
-        pay = np.repeat(world.comm_payload, N_SENSORS)
-        who = np.repeat(world.comm_sender, N_SENSORS)
-        heard = value > 0
-        key, value, pay, who = key[heard], value[heard], pay[heard], who[heard]
-        # Sorted by key, then intensity: the last of each key is its strongest.
-        order = np.lexsort((value, key))
-        key, value, pay, who = key[order], value[order], pay[order], who[order]
-        last = np.r_[key[1:] != key[:-1], True]
-        payload.ravel()[key[last]] = pay[last]
-        strength.ravel()[key[last]] = value[last]
-        sender.ravel()[key[last]] = who[last]
-    return payload, strength, sender
+    return _strongest(
+        world.comm_receiver.astype(np.int64), world.comm_sender.astype(np.int64), world.comm_payload.astype(np.int64),
+        np.ascontiguousarray(world.comm_intensities, dtype=np.float64), world.n_robots,
+    )
 
 
 class ArenaCore:

@@ -58,8 +58,8 @@ def _expert(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def _silent(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     source = inputs["source"][:, 0]
-    # Alone, a robot knows only whether it is the marked one: the others guess blue, the colour of
-    # the most robots at one hop or four (docs/hops.md).
+    # Alone, a robot knows only whether it is the marked one: the others show one constant colour
+    # (blue, 30.5 % of them; green, the most common, is 30.9 %: docs/hops.md).
     colour = np.where(source > 0, 0, 1).astype(np.int64)
     return {"colour": colour, "message": np.zeros_like(colour)}
 
@@ -98,7 +98,7 @@ class Hops(ArenaTask):
     start) cannot know anything: it scores 1 whatever it shows, and does not hold up success.
 
     ## Starting state
-    A chain (default 12 robots in 300 x 80 cm): each robot 18 ... 26 cm from one of the three
+    A chain (default 12 robots in 200 x 80 cm): each robot 18 ... 26 cm from one of the three
     placed before it, leaning along +x; random headings; robot 0 (the first placed, near the x = 0
     wall); the marked robot is drawn uniformly among them. Run r's start depends only on (seed, r).
 
@@ -124,7 +124,7 @@ class Hops(ArenaTask):
         "relay": Controller(_relay, ("source", "message_payload"), doc="distributed breadth-first search"),
         "silent": Controller(_silent, ("source",), doc="no communication: red if marked, else blue"),
     }
-    default_layout = ArenaSpec(n_robots=12, width=300.0, height=80.0, start="chain")
+    default_layout = ArenaSpec(n_robots=12, width=200.0, height=80.0, start="chain")
     max_cycles = 40
     terminate_when_solved = False
     reward_range = (0.0, 1.0)
