@@ -35,16 +35,16 @@ def test_coverage_points_of_a_square_are_the_centres_of_its_quarters() -> None:
 
 
 def test_the_spread_expert_solves_every_arena_and_repel_only_spreads() -> None:
-    core, solved, _ = _run("spread", "omniscient", steps=60)
+    _, solved, _ = _run("spread", "omniscient", steps=60)
     assert solved[-1].all(), "16 cm/s covers the 27 cm of a start's mean distance well within 6 s"
-    core, solved, reward = _run("spread", "repel", steps=150)
+    _, solved, reward = _run("spread", "repel", steps=150)
     assert not solved.any()
     # It spreads the cluster (positive progress on average) without covering the arena.
     assert reward > 0
 
 
 def test_majority_gossip_beats_silence_and_silence_solves_only_unanimous_starts() -> None:
-    core, solved, expert = _run("majority", "omniscient", steps=20)
+    _, solved, expert = _run("majority", "omniscient", steps=20)
     assert solved.all() and expert == 1.0
     core, solved, silent = _run("majority", "silent", steps=20)
     opinions = core.opinion[..., 0]

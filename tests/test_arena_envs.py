@@ -157,3 +157,20 @@ def test_bad_settings_name_the_parameter() -> None:
         ThymioArenaEnv("spread", n_robots=80, width=60.0, height=60.0).reset(seed=0)
     with pytest.raises(TypeError, match="unexpected keyword"):
         ThymioArenaEnv("spread", avg_gap=3)
+
+
+@pytest.mark.parametrize("task", ["majority", "hops"])
+def test_the_per_robot_record_feeds_the_imitation_experts(task: str) -> None:
+    # imitation's expert modules read the record by the controllers' key names: they give the
+    # actions of the env's own controller policy.
+    from imitation.experts import expert_policy
+    from imitation.rollouts import robot_view
+
+    env = make_vec_env(task, 3, seed=0, n_robots=(4, 6), record_robots=True, max_cycles=5)
+    check_env_specs(env)
+    td = env.reset()
+    for name in env.task.controllers:
+        view = expert_policy(task, name)(robot_view(td))
+        expected = ArenaControllerPolicy(env, name).actions(td)
+        for i, f in enumerate(env.task.action_fields):
+            np.testing.assert_array_equal(view[f.name].numpy(), expected[..., i])

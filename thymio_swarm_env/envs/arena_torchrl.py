@@ -16,11 +16,12 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..tasks import get_task
 from ..tasks.arena_core import ArenaConfig, ArenaCore, arena_task_and_config
+from ..tasks.arguments import check_bool
 from ..tasks.rows import agent_name
 from .torchrl import GROUP, ThymioVecEnv, _check_device
 
@@ -28,7 +29,11 @@ from .torchrl import GROUP, ThymioVecEnv, _check_device
 class ArenaVecEnv(ThymioVecEnv):
     """B arenas of a 2-D task in one world, as a torchrl multi-agent env of batch size (B,).
 
-    Args: those of `make_vec_env` (``record_robots`` is for the row tasks and must stay False).
+    Args: those of `make_vec_env`. With ``record_robots`` the outputs hold the per-robot record
+    "robots" (B, M) that demonstrations keep, keyed as the controllers read it: every observation
+    field, every per-robot state field (``positions``, ``angles``, the task's), ``arena`` and
+    ``n_robots``, and ``index``, ``mask``, ``inner`` (every robot is an agent: ``inner`` is
+    ``mask``); and "row" (B,): ``n_robots``, ``run_id``, ``step``, ``solved``.
     """
 
     def __init__(
@@ -42,8 +47,6 @@ class ArenaVecEnv(ThymioVecEnv):
         record_robots: bool = False,
         **kwargs: Any,
     ) -> None:
-        if record_robots:
-            raise ValueError("record_robots is for the row tasks; a 2-D task's privileged record is its ('thymio', 'info') and 'state'")
         rules, config = arena_task_and_config(get_task(task), config, kwargs)
         self.core = ArenaCore(rules, config, num_envs, seed=seed)
         EnvBase.__init__(self, batch_size=torch.Size([self.core.num_envs]), device=_check_device(device))
@@ -53,7 +56,7 @@ class ArenaVecEnv(ThymioVecEnv):
         self.flat_observation = config.flat_observation
         self.flat_action = config.flat_action
         self.clip_actions = config.clip_actions
-        self.record_robots = False
+        self.record_robots = check_bool("record_robots", record_robots)
         self.variable = config.layout.variable
         self.n_agents = self.core.n_agents
         self.agent_names = [agent_name(i) for i in range(self.n_agents)]
@@ -76,10 +79,38 @@ class ArenaVecEnv(ThymioVecEnv):
         group = self.full_observation_spec[GROUP].clone()
         group["info"] = info
         low, high = self.core.state_bounds()
-        self.full_observation_spec = Composite(
-            {GROUP: group, "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))},
-            shape=(b,),
-        )
+        observed = {GROUP: group, "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))}
+        if self.record_robots:
+            observed.update(self._record_specs())
+        self.full_observation_spec = Composite(observed, shape=(b,))
+
+    def _record_specs(self) -> dict[str, Composite]:
+        b, m = self.num_envs, self.core.n_max
+        robots = (b, m)
+        # An observation key names what the robot observes, also where the state holds it too.
+        observed = {f.name for f in self.task.observation_fields}
+        width = {name: w for name, w, _, _ in self.core.state_fields if name not in observed and name != "present"}
+        width.update({f.name: f.width for f in self.task.observation_fields}, arena=2, n_robots=1)
+        leaves = {k: Unbounded((*robots, w)) if w > 1 or k in {f.name for f in self.task.observation_fields} else Unbounded(robots)
+                  for k, w in width.items()}  # fmt: skip
+        leaves.update(index=Unbounded(robots, dtype=torch.int64), mask=Categorical(2, robots, dtype=torch.bool),
+                      inner=Categorical(2, robots, dtype=torch.bool))  # fmt: skip
+        row = Composite(n_robots=Unbounded((b,), dtype=torch.int64), run_id=Unbounded((b,), dtype=torch.int64),
+                        step=Unbounded((b,), dtype=torch.int64), solved=Categorical(2, (b,), dtype=torch.bool), shape=(b,))  # fmt: skip
+        return {"robots": Composite(leaves, shape=robots), "row": row}
+
+    def _record(self, state: np.ndarray) -> dict[str, TensorDict]:
+        core = self.core
+        b, m = self.num_envs, core.n_max
+        f32 = lambda x: torch.from_numpy(np.array(x, dtype=np.float32))
+        privileged = core.privileged(state)
+        robots = {f.name: f32(f.read(core)) for f in self.task.observation_fields}
+        robots.update({k: f32(v) for k, v in privileged.items() if k != "present" and k not in robots})
+        robots.update(index=torch.from_numpy(np.where(core.mask, np.arange(m)[None, :], 0)), mask=torch.from_numpy(core.mask.copy()),
+                      inner=torch.from_numpy(core.mask.copy()))  # fmt: skip
+        row = {"n_robots": torch.from_numpy(core.n.copy()), "run_id": torch.from_numpy(core.run_id.copy()),
+               "step": torch.from_numpy(core.steps.copy()), "solved": torch.from_numpy(core.solved.copy())}  # fmt: skip
+        return {"robots": TensorDict(robots, batch_size=(b, m)), "row": TensorDict(row, batch_size=(b,))}
 
     def _output(self, with_reward: bool) -> TensorDictBase:
         core = self.core
@@ -110,6 +141,8 @@ class ArenaVecEnv(ThymioVecEnv):
              "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
             batch_size=(b,),
         )
+        if self.record_robots:
+            out.update(self._record(state))
         return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
 
 
