@@ -125,9 +125,11 @@ def test_arena_b_draws_runs_b_b_plus_B_whatever_the_batch() -> None:
             assert tuple(core.size[b]) == s["arena"]
 
 
-def test_partial_resets_leave_the_other_arenas_undisturbed() -> None:
-    vec = make_vec_env("majority_moving", 3, seed=0, n_robots=(4, 6), sensor_noise=False, motor_noise=False, max_cycles=50)
-    policy = ArenaControllerPolicy(vec, "gossip")
+@pytest.mark.parametrize(("task", "kwargs"), [("majority_moving", {"n_robots": (4, 6)}), ("spread", {"obstacles": 2})])
+def test_partial_resets_leave_the_other_arenas_undisturbed(task: str, kwargs: dict) -> None:
+    # A new geometry rebuilds the world (variable N); the same one moves the robots (fixed N and size).
+    vec = make_vec_env(task, 3, seed=0, sensor_noise=False, motor_noise=False, max_cycles=50, **kwargs)
+    policy = ArenaControllerPolicy(vec, "omniscient")
     td = policy(vec.reset())
     _, td = vec.step_and_maybe_reset(td)
     before = vec.core.positions().copy(), vec.core.run_id.copy()
@@ -138,6 +140,8 @@ def test_partial_resets_leave_the_other_arenas_undisturbed() -> None:
     for b in (0, 2):
         np.testing.assert_array_equal(after[b], before[0][b])
     assert vec.core.steps.tolist() == [1, 0, 1]
+    start = vec.core.layout.draw(0, 4)
+    np.testing.assert_allclose(after[1, : start.n_robots], start.positions, atol=1e-9)
 
 
 def test_arenas_in_one_world_cannot_see_or_hear_each_other() -> None:
