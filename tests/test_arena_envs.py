@@ -178,3 +178,15 @@ def test_the_per_robot_record_feeds_the_imitation_experts(task: str) -> None:
         expected = ArenaControllerPolicy(env, name).actions(td)
         for i, f in enumerate(env.task.action_fields):
             np.testing.assert_array_equal(view[f.name].numpy(), expected[..., i])
+
+
+@QUIET
+@pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL")
+@pytest.mark.parametrize("n", [6, (4, 6)])
+def test_the_pettingzoo_env_in_torchrls_wrapper(n) -> None:
+    from thymio_swarm_env import make_torchrl_env
+
+    env = make_torchrl_env("hops", max_cycles=4, n_robots=n, width=160.0)
+    check_env_specs(env)
+    rollout = env.rollout(4)
+    assert rollout["next", "thymio", "reward"].shape == (4, 6, 1) and rollout["next", "truncated"][-1].all()

@@ -400,7 +400,12 @@ def make_torchrl_env(task: str | type[Task], device: str = "cpu", batched_step: 
     actions ignored; the episode ends when all agents are done. ``batched_step=False`` steps with
     torchrl's own per-agent code instead (the same output, slower).
     """
-    env = ThymioRowEnv(task, **kwargs)
+    if issubclass(get_task(task), ArenaTask):
+        from .arena_pettingzoo import ThymioArenaEnv
+
+        env: ThymioRowEnv | ThymioArenaEnv = ThymioArenaEnv(task, **kwargs)
+    else:
+        env = ThymioRowEnv(task, **kwargs)
     variable = env.n_robots_range[0] != env.n_robots_range[1]
     env.ignore_inactive_agent_actions = variable
     wrapper = ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
