@@ -198,7 +198,9 @@ class World:
         profile: bool = False,
     ) -> None:
         self.rng = np.random.default_rng(check_seed(seed))
-        self.arena = Arena.from_size(size)
+        walls = Arena.from_size(size)
+        # All at once: adding them one by one rebuilds the arena each time (quadratic in their number).
+        self.arena = Arena(walls.width, walls.height, walls.radius, tuple(obstacles))
         self._obstacle_shapes = contacts.ObstacleShapes(self.arena)
         self.profile = bool(profile)
         self.stats = StepStats()
@@ -220,8 +222,6 @@ class World:
         self.prox_comm = np.empty((0, N_SENSORS))
         self._exact: tuple | None = None
         self._clear_events()
-        for obstacle in obstacles:
-            self.add_obstacle(obstacle)
 
     # ------------------------------------------------------------------ building the world
     @property

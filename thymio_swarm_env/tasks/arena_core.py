@@ -364,11 +364,9 @@ class ArenaCore:
             self.size[r] = (lay.width, lay.height)
         if bool(rows.all()):
             seed = np.random.SeedSequence([self.seed_value, int(runs[0]), b]).generate_state(1)[0]
-            self._build(World(seed=seed, sensor_noise=self.config.sensor_noise, motor_noise=self.config.motor_noise), None)
+            self._build(int(seed), None)
         elif not same:
-            world = World(seed=0, sensor_noise=self.config.sensor_noise, motor_noise=self.config.motor_noise)
-            world.rng = old.rng
-            self._build(world, (old, old_flat, rows))
+            self._build(None, (old, old_flat, rows))
         else:
             idx = self.flat[which][self.mask[which]]
             pos = np.concatenate([new[int(r)].positions + self._origin[r] for r in which])
@@ -388,16 +386,18 @@ class ArenaCore:
         """The runs the next resets of arenas `which` draw (the rows' rule)."""
         return self.config.first_run + which + self.resets[which] * self.num_envs
 
-    def _build(self, world: World, keep: tuple | None) -> None:
-        """Fill a new world with every arena's walls, obstacles and robots; with `keep` (the old
-        world, its slots and the arenas being reset), the other arenas keep their state."""
+    def _build(self, seed: int | None, keep: tuple | None) -> None:
+        """A new world of every arena's walls, obstacles and robots, its noise seeded by `seed`; with
+        `keep` (the old world, its slots and the arenas being reset), the other arenas keep their
+        state and the noise generator goes on."""
         obstacles = []
         for b, lay in enumerate(self.layouts):
             x0 = float(self._origin[b, 0])
             obstacles += _walls(x0, lay.width, lay.height)
             obstacles += [_shifted(o, x0) for o in lay.obstacles]
-        for o in obstacles:
-            world.add_obstacle(o)
+        world = World(seed=seed or 0, sensor_noise=self.config.sensor_noise, motor_noise=self.config.motor_noise, obstacles=obstacles)
+        if keep is not None:
+            world.rng = keep[0].rng
         self._set_layout()
         pos = np.zeros((self.num_envs, self.n_max, 2))
         ang = np.zeros((self.num_envs, self.n_max))
