@@ -125,20 +125,25 @@ def test_arena_b_draws_runs_b_b_plus_B_whatever_the_batch() -> None:
             assert tuple(core.size[b]) == s["arena"]
 
 
-@pytest.mark.parametrize(("task", "kwargs"), [("majority_moving", {"n_robots": (4, 6)}), ("spread", {"obstacles": 2})])
+@pytest.mark.parametrize(
+    ("task", "kwargs"), [("majority_moving", {"n_robots": (4, 6)}), ("spread", {"obstacles": 2}), ("hops", {"n_robots": (5, 8)})]
+)
 def test_partial_resets_leave_the_other_arenas_undisturbed(task: str, kwargs: dict) -> None:
     # A new geometry rebuilds the world (variable N); the same one moves the robots (fixed N and size).
     vec = make_vec_env(task, 3, seed=0, sensor_noise=False, motor_noise=False, max_cycles=50, **kwargs)
     policy = ArenaControllerPolicy(vec, "omniscient")
     td = policy(vec.reset())
     _, td = vec.step_and_maybe_reset(td)
-    before = vec.core.positions().copy(), vec.core.run_id.copy()
+    before = vec.core.positions().copy(), vec.core.run_id.copy(), vec.core.state()
     td["_reset"] = torch.tensor([False, True, False])
     td = vec.reset(td)
     after = vec.core.positions()
     assert vec.core.run_id.tolist() == [before[1][0], 4, before[1][2]]
+    state = vec.core.state()
     for b in (0, 2):
         np.testing.assert_array_equal(after[b], before[0][b])
+        # Everything else of theirs too: LEDs, broadcasts, the task's state (hop distances, goals).
+        np.testing.assert_array_equal(state[b], before[2][b])
     assert vec.core.steps.tolist() == [1, 0, 1]
     start = vec.core.layout.draw(0, 4)
     np.testing.assert_allclose(after[1, : start.n_robots], start.positions, atol=1e-9)

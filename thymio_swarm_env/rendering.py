@@ -158,10 +158,9 @@ class ArenaRenderer(RowRenderer):
         if goals is not None and goals.ndim == 3:
             ax.plot(goals[b, :n, 0], goals[b, :n, 1], "x", color="0.3", markersize=6)
         sender = core.message_sender[b, :n]
-        first = int(np.concatenate([[0], np.cumsum(core.n)])[b])
         for i in range(n):
             for j in set(sender[i][sender[i] >= 0].tolist()):
-                p, q = positions[j - first], positions[i]
+                p, q = positions[j], positions[i]
                 ax.plot([p[0], q[0]], [p[1], q[1]], color="tab:orange", linewidth=0.5, alpha=0.6, zorder=1)
         led = core.world.led_top[core.flat[b, :n]]
         for hull, colour in zip(hull_polygons(positions, angles), led):

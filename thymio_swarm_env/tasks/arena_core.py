@@ -292,6 +292,7 @@ class ArenaCore:
         self.message_payload = np.zeros((b, m, N_SENSORS), dtype=np.int64)
         self.message_intensity = np.zeros((b, m, N_SENSORS))
         self.sent = np.zeros((b, m, 1), dtype=np.int64)
+        self.message_sender = np.full((b, m, N_SENSORS), -1, dtype=np.int64)
         self.solved = np.zeros(b, dtype=bool)
         self.terminated = np.zeros(b, dtype=bool)
         self.truncated = np.zeros(b, dtype=bool)
@@ -470,10 +471,11 @@ class ArenaCore:
     def _observe(self, rows: np.ndarray) -> None:
         w = self.world
         payload, strength, sender = strongest_per_sensor(w)
-        # Privileged (the task's rules may read it, the agents do not): the world index of the
-        # robot heard strongest at each sensor, -1 for none.
-        self.message_sender = np.where(self.mask[..., None], self.per_slot(sender), -1)
+        # Privileged (the task's rules may read it, the agents do not): the slot, in its own arena,
+        # of the robot heard strongest at each sensor, -1 for none (messages never cross arenas).
+        slot_of = np.r_[self._slots[None, :].repeat(self.num_envs, 0)[self.mask], -1]
         new = {
+            "message_sender": np.where(self.mask[..., None], slot_of[self.per_slot(sender)], -1),
             "prox_values": self.per_slot(w.prox_values),
             "prox_comm": self.per_slot(w.prox_comm),
             "message_payload": self.per_slot(payload),

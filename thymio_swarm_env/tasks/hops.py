@@ -139,15 +139,13 @@ class Hops(ArenaTask):
 
     def update_hops(self, core: ArenaCore) -> None:
         """The hop distances of the links of the last step (at reset: of the sensing of the start)."""
-        # World robot -> slot; links never cross arenas (walls block messages).
         sender = core.message_sender
-        first = np.concatenate([[0], np.cumsum(core.n)[:-1]])
         core.hops[:] = UNREACHED
         for b in range(core.num_envs):
             n = int(core.n[b])
             heard = sender[b, :n] >= 0
             r = np.nonzero(heard)[0]
-            s = sender[b, :n][heard] - first[b]
+            s = sender[b, :n][heard]
             core.hops[b, :n] = hop_distances(n, s, r, int(np.argmax(core.source[b, :n, 0])))
 
     def state_arrays(self, core: ArenaCore) -> dict[str, np.ndarray]:
