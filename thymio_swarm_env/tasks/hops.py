@@ -94,13 +94,14 @@ class Hops(ArenaTask):
     ## Rewards
     1 per agent and step when its LED shows (hops mod 3), with hops its distance from the marked
     robot in the directed graph of the links of that step (j -> i when j's message was the strongest
-    at one of i's sensors), else 0. A robot the marked one cannot reach (rare from the chain
-    start) cannot know anything: it scores 1 whatever it shows, and does not hold up success.
+    at one of i's sensors), else 0. A robot the marked one cannot reach (10 % of the robots of the
+    default starts) cannot know anything: it scores 1 whatever it shows, and does not hold up success.
 
     ## Starting state
-    A chain (default 12 robots in 200 x 80 cm): each robot 18 ... 26 cm from one of the three
-    placed before it, leaning along +x; random headings; robot 0 (the first placed, near the x = 0
-    wall); the marked robot is drawn uniformly among them. Run r's start depends only on (seed, r).
+    A chain (default 12 robots in 200 x 80 cm): the first near the x = 0 wall, each next one
+    18 ... 26 cm from one of the three placed before it, leaning along +x; every robot faces along
+    the x-axis, either way, within 30 degrees. The marked robot is drawn uniformly. Run r's start
+    depends only on (seed, r).
 
     ## Episode end
     Solved when every robot shows its colour; not terminated when solved by default;
