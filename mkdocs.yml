@@ -73,6 +73,9 @@ nav:
       - What the tasks share: tasks.md
       - Distribute: distribute.md
       - Colour: colour.md
+      - Spread (2-D): spread.md
+      - Majority (2-D): majority.md
+      - Hops (2-D): hops.md
       - Controllers: controllers.md
   - Guides:
       - Reinforcement learning: guides/rl.md
