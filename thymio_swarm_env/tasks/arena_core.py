@@ -81,8 +81,8 @@ class ArenaConfig:
         layout: how starts are drawn (`ArenaSpec`: ``n_robots``, ``width``, ``height``, ``obstacles``,
             ``start``); None takes the task's default.
         max_cycles: steps after which an episode is truncated; None takes the task's default.
-        sensor_noise, motor_noise, initial_message, first_run, terminate_when_solved,
-        clip_actions, flat_observation, flat_action: as in `EnvConfig`.
+        sensor_noise: as in `EnvConfig`, and so are motor_noise, initial_message, first_run,
+            terminate_when_solved, clip_actions, flat_observation and flat_action.
     """
 
     layout: ArenaSpec | None = None
