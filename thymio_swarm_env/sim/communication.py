@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .geometry import KERNEL
+from .kernels import KERNEL
 from .robot import (
     COMM_CUTOFF,
     COMM_D_OFFSET_CM,
@@ -234,7 +234,7 @@ def _receive(
     sender: np.ndarray,
     receiver: np.ndarray,
     index: np.ndarray,
-    d: np.ndarray,
+    line: np.ndarray,
     a_emit: np.ndarray,
     a_recv: np.ndarray,
     angular: np.ndarray,
@@ -243,7 +243,8 @@ def _receive(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sum the slice weights of the triples per (pair, receiving sensor) and keep the pairs heard on
     at least one sensor, sorted by receiver, then sender. `angular` holds each triple's angular
-    weight, or nothing for weights of 1. The triples come grouped by pair (`_candidates`), so
+    weight, or nothing for weights of 1; `line` (T, 5) the triples' lines, as `_candidates` wrote
+    them (the length last). The triples come grouped by pair (`_candidates`), so
     each pair's sums are made and read before the next pair's. `heard` (T,) and
     `heard_intensities` (T, 7) are working arrays, overwritten."""
     n_triples = len(index)
@@ -256,15 +257,16 @@ def _receive(
         reached = False
         while t < n_triples and index[t, 0] == p:
             e, r = index[t, 1], index[t, 2]
+            d = line[t, 4]
             count = 0.0
             for k in range(N_SLICES):
-                if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d[t] <= slice_radius(ray_distances, sender[p], e, k):
+                if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d <= slice_radius(ray_distances, sender[p], e, k):
                     count += 1.0
-            weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d[t] <= COMM_RANGE_CM else 0.0
+            weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d <= COMM_RANGE_CM else 0.0
             if len(angular):
                 weight = weight * angular[t]
             # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
-            gap = max(d[t] - COMM_D_OFFSET_CM, 1e-9)
+            gap = max(d - COMM_D_OFFSET_CM, 1e-9)
             s[r] += weight / (gap * gap)
             reached |= weight > 0
             t += 1
@@ -347,4 +349,4 @@ def transmit(
         else line[:0, 0]
     )
     heard, heard_intensities = scratch.take("heard", t, (), np.intp), scratch.take("heard_intensities", t, (N_SENSORS,), np.float64)
-    return _receive(ray_distances, sender, receiver, index, line[:, 4], a_emit, a_recv, angular, heard, heard_intensities)
+    return _receive(ray_distances, sender, receiver, index, line, a_emit, a_recv, angular, heard, heard_intensities)

@@ -27,7 +27,7 @@ from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _cp
 
 from .arena import WALLS_CIRCLE, WALLS_NONE, WALLS_RECTANGLE, Arena
-from .geometry import KERNEL
+from .kernels import KERNEL
 from .robot import HULL_BOUNDING_RADIUS_CM, HULL_CM, hull_edges
 
 __all__ = [
@@ -284,6 +284,29 @@ def pair_contacts(
     return pairs[:k], counts[:k], floats[:k]
 
 
+@numba.njit(inline="always", **KERNEL)
+def _by_pair(a: np.ndarray, b: np.ndarray, m: int, n: int) -> np.ndarray:
+    """The order of the first m pairs (a, b) of robots (of n) by a, then b: stable, as a counting
+    sort by a and, within a robot's pairs, an insertion by b (a robot has few contacts). Plain
+    loops, where numpy's argsort would cost seconds to compile."""
+    start = np.zeros(n + 1, dtype=np.intp)
+    for q in range(m):
+        start[a[q] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    order = np.empty(m, dtype=np.intp)
+    for q in range(m):
+        i = a[q]
+        slot = fill[i]
+        fill[i] += 1
+        while slot > start[i] and b[order[slot - 1]] > b[q]:
+            order[slot] = order[slot - 1]
+            slot -= 1
+        order[slot] = q
+    return order
+
+
 @numba.njit(**KERNEL)
 def _separation(
     pairs: np.ndarray, counts: np.ndarray, floats: np.ndarray, fixed: np.ndarray, positions: np.ndarray,
@@ -320,7 +343,7 @@ def _separation(
             sx, sy = floats[q, 0] * depth, floats[q, 1] * depth
         a[m], b[m], shift[m, 0], shift[m, 1] = i, j, sx, sy
         m += 1
-    order = np.argsort(a[:m] * n + b[:m], kind="mergesort")
+    order = _by_pair(a, b, m, n)
     moved = np.zeros((n, 2))
     share = np.empty(m)
     for q in order:

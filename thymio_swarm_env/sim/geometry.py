@@ -16,11 +16,8 @@ from numba.core import types
 from numba.extending import intrinsic
 
 from .arena import WALLS_CIRCLE, WALLS_RECTANGLE
+from .kernels import KERNEL
 from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
-
-#: Options of every kernel: compiled once per machine and cached next to the source. numba's cache
-#: of a kernel follows the kernel's own file only, so kernels call no kernels of other modules.
-KERNEL = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
 N_EDGES = len(HULL_CM)
@@ -95,15 +92,18 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
     """
     n = len(positions)
     r2 = radius * radius
-    first, second = [], []
+    # The pairs found so far, i < j, in pairs[:found], grown when full.
+    pairs = np.empty((4 * n + 16, 2), dtype=np.intp)
+    found = 0
     if n <= DENSE_NEIGHBOUR_LIMIT:
         for i in range(n):
             for j in range(i + 1, n):
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    first.append(i)
-                    second.append(j)
-        return _both_ways(first, second)
+                    pairs = _room_for_one(pairs, found)
+                    pairs[found, 0], pairs[found, 1] = i, j
+                    found += 1
+        return _both_ways(pairs, found)
     x, y = positions[:, 0], positions[:, 1]
     # Wider than the radius by far more than rounding, so that two robots within it always lie in
     # the same or neighbouring cells.
@@ -135,12 +135,13 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                             continue
                         dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                         if dx * dx + dy * dy <= r2:
-                            first.append(i)
-                            second.append(j)
+                            pairs = _room_for_one(pairs, found)
+                            pairs[found, 0], pairs[found, 1] = i, j
+                            found += 1
     else:
         x, y = positions[:, 0], positions[:, 1]
         axis = 0 if x.max() - x.min() >= y.max() - y.min() else 1
-        order = np.argsort(positions[:, axis], kind="mergesort")
+        order = _stable_order(positions, axis)
         for a in range(n):
             i = order[a]
             for b in range(a + 1, n):
@@ -149,19 +150,57 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                     break
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    first.append(min(i, j))
-                    second.append(max(i, j))
-    return _both_ways(first, second)
+                    pairs = _room_for_one(pairs, found)
+                    pairs[found, 0], pairs[found, 1] = min(i, j), max(i, j)
+                    found += 1
+    return _both_ways(pairs, found)
 
 
 @numba.njit(**KERNEL)
-def _both_ways(first: list, second: list) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs (first, second), then the same pairs reversed, as two index arrays."""
-    m = len(first)
+def _room_for_one(pairs: np.ndarray, m: int) -> np.ndarray:
+    """`pairs`, or a copy of its first m rows in an array twice as long when it is full."""
+    if m < len(pairs):
+        return pairs
+    grown = np.empty((2 * len(pairs), 2), dtype=np.intp)
+    for q in range(m):
+        grown[q, 0], grown[q, 1] = pairs[q, 0], pairs[q, 1]
+    return grown
+
+
+@numba.njit(**KERNEL)
+def _stable_order(positions: np.ndarray, axis: int) -> np.ndarray:
+    """The indices that sort the positions (N, 2) along `axis`, equal keys in their order (a
+    bottom-up merge sort: what numpy's stable argsort gives, in plain loops that compile in a
+    fraction of its time)."""
+    n = len(positions)
+    order, merged = np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp)
+    for i in range(n):
+        order[i] = i
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid, hi = min(lo + width, n), min(lo + 2 * width, n)
+            a, b = lo, mid
+            for out in range(lo, hi):
+                # The left run first on ties: stable.
+                if a < mid and (b >= hi or positions[order[a], axis] <= positions[order[b], axis]):
+                    merged[out] = order[a]
+                    a += 1
+                else:
+                    merged[out] = order[b]
+                    b += 1
+        order, merged = merged, order
+        width *= 2
+    return order
+
+
+@numba.njit(**KERNEL)
+def _both_ways(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs pairs[:m] (i, j), then the same pairs reversed (j, i), as two index arrays."""
     owner, target = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
     for q in range(m):
-        owner[q], target[q] = first[q], second[q]
-        owner[q + m], target[q + m] = second[q], first[q]
+        owner[q], target[q] = pairs[q, 0], pairs[q, 1]
+        owner[q + m], target[q + m] = pairs[q, 1], pairs[q, 0]
     return owner, target
 
 

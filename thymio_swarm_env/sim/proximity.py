@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .geometry import KERNEL
+from .kernels import KERNEL
 from .robot import (
     CENTRAL_RAY,
     INCIDENCE_RANGE_CM,

@@ -32,7 +32,7 @@ import numpy as np
 from . import communication, contacts, geometry, proximity
 from .arena import Arena, Obstacle
 from .contacts import COLLISION_PASSES
-from .geometry import KERNEL
+from .kernels import KERNEL
 from .robot import (
     BACK_SENSORS,
     COMM_RANGE_CM,
