@@ -90,20 +90,32 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
     grows with the pairs near each robot, not with N^2. The order of the pairs differs between the
     three; nothing that uses them depends on it.
     """
+    # Room for a few pairs per robot; where there are more, a second search fills an array of
+    # the right size.
+    pairs = np.empty((4 * len(positions) + 16, 2), dtype=np.intp)
+    found = _find_pairs(positions, radius, pairs)
+    if found > len(pairs):
+        pairs = np.empty((found, 2), dtype=np.intp)
+        _find_pairs(positions, radius, pairs)
+    return _both_ways(pairs, found)
+
+
+@numba.njit(**KERNEL)
+def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
+    """The pairs (i, j), i < j, of `neighbour_pairs`, written into `pairs` (M, 2) as far as they
+    fit; returns how many there are."""
     n = len(positions)
     r2 = radius * radius
-    # The pairs found so far, i < j, in pairs[:found], grown when full.
-    pairs = np.empty((4 * n + 16, 2), dtype=np.intp)
     found = 0
     if n <= DENSE_NEIGHBOUR_LIMIT:
         for i in range(n):
             for j in range(i + 1, n):
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    pairs = _room_for_one(pairs, found)
-                    pairs[found, 0], pairs[found, 1] = i, j
+                    if found < len(pairs):
+                        pairs[found, 0], pairs[found, 1] = i, j
                     found += 1
-        return _both_ways(pairs, found)
+        return found
     x, y = positions[:, 0], positions[:, 1]
     # Wider than the radius by far more than rounding, so that two robots within it always lie in
     # the same or neighbouring cells.
@@ -135,8 +147,8 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                             continue
                         dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                         if dx * dx + dy * dy <= r2:
-                            pairs = _room_for_one(pairs, found)
-                            pairs[found, 0], pairs[found, 1] = i, j
+                            if found < len(pairs):
+                                pairs[found, 0], pairs[found, 1] = i, j
                             found += 1
     else:
         x, y = positions[:, 0], positions[:, 1]
@@ -150,21 +162,10 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                     break
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    pairs = _room_for_one(pairs, found)
-                    pairs[found, 0], pairs[found, 1] = min(i, j), max(i, j)
+                    if found < len(pairs):
+                        pairs[found, 0], pairs[found, 1] = min(i, j), max(i, j)
                     found += 1
-    return _both_ways(pairs, found)
-
-
-@numba.njit(**KERNEL)
-def _room_for_one(pairs: np.ndarray, m: int) -> np.ndarray:
-    """`pairs`, or a copy of its first m rows in an array twice as long when it is full."""
-    if m < len(pairs):
-        return pairs
-    grown = np.empty((2 * len(pairs), 2), dtype=np.intp)
-    for q in range(m):
-        grown[q, 0], grown[q, 1] = pairs[q, 0], pairs[q, 1]
-    return grown
+    return found
 
 
 @numba.njit(**KERNEL)
@@ -174,8 +175,9 @@ def _stable_order(positions: np.ndarray, axis: int) -> np.ndarray:
     fraction of its time)."""
     n = len(positions)
     order, merged = np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp)
+    keys, merged_keys = np.empty(n), np.empty(n)
     for i in range(n):
-        order[i] = i
+        order[i], keys[i] = i, positions[i, axis]
     width = 1
     while width < n:
         for lo in range(0, n, 2 * width):
@@ -183,13 +185,14 @@ def _stable_order(positions: np.ndarray, axis: int) -> np.ndarray:
             a, b = lo, mid
             for out in range(lo, hi):
                 # The left run first on ties: stable.
-                if a < mid and (b >= hi or positions[order[a], axis] <= positions[order[b], axis]):
-                    merged[out] = order[a]
+                if a < mid and (b >= hi or keys[a] <= keys[b]):
+                    merged[out], merged_keys[out] = order[a], keys[a]
                     a += 1
                 else:
-                    merged[out] = order[b]
+                    merged[out], merged_keys[out] = order[b], keys[b]
                     b += 1
         order, merged = merged, order
+        keys, merged_keys = merged_keys, keys
         width *= 2
     return order
 
