@@ -345,14 +345,6 @@ def ray_distances(
     """
     n = len(positions)
     d = np.full((n, N_SENSORS, N_RAYS), max_range)
-    # Each ray's direction once, not once per target.
-    directions = np.empty((n, N_SENSORS, N_RAYS, 2))
-    for i in range(n):
-        for k in range(N_SENSORS):
-            ax, ay = axes[i, k, 0], axes[i, k, 1]
-            for q in range(N_RAYS):
-                directions[i, k, q, 0] = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
-                directions[i, k, q, 1] = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
     for p in _nearest_first(owner, target, positions):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
@@ -369,8 +361,11 @@ def ray_distances(
             wx, wy = outer_x - ox, outer_y - oy
             if wx * wx + wy * wy > (farthest + _OUTER_R) * (farthest + _OUTER_R):
                 continue
+            # The rays' directions, made anew for each target: cheaper than keeping them in memory.
+            ax, ay = axes[i, k, 0], axes[i, k, 1]
             for q in range(N_RAYS):
-                ux, uy = directions[i, k, q, 0], directions[i, k, q, 1]
+                ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
                 d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
     return d
 
