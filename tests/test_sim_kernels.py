@@ -117,7 +117,8 @@ def test_each_kernel_is_compiled_once_and_a_later_process_loads_them_all():
     # process compiles a kernel again because its first step looked different.
     many = {name: sigs for name, sigs in first["signatures"].items() if len(sigs) > 1}
     assert not many
-    assert len([s for s in first["signatures"].values() if s]) >= 20
+    # The kernels called from Python (those called only from other kernels live in their code).
+    assert len([s for s in first["signatures"].values() if s]) >= 12
     later = run_python(SCENARIOS)
     assert json.loads(later.stdout.splitlines()[-1])["compiled"] == 0
     assert "compiling the simulator's kernels" not in later.stderr
