@@ -103,7 +103,7 @@ class _CompilingNotice(event.Listener):
         where = getattr(getattr(dispatcher, "_cache", None), "cache_path", None)
         print(
             f"{_PACKAGE}: compiling the simulator's kernels for this machine, once "
-            f"(some seconds; later processes load them from numba's cache{f' in {where}' if where else ''})",
+            f"(about 20 s of CPU; later processes load them from numba's cache{f' in {where}' if where else ''})",
             file=sys.stderr,
             flush=True,
         )
