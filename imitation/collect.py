@@ -37,6 +37,8 @@ import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
+from thymio_swarm_env.sim.kernels import warm_up
+
 from .dataset import FORMAT_VERSION, DatasetConfig, data_checksum, load_dataset, write_dataset
 from .experts import end_payload, expert_policy
 from .files import FolderLocked, removed_on_error, take_lock, write_atomic, write_memmap
@@ -271,6 +273,9 @@ def _collect_in_processes(
     """Split `chunks` into `workers` consecutive shares, one process each, and wait for them."""
     # fork starts a worker in milliseconds; spawn re-imports torch (seconds) where fork is missing.
     context = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    # The kernels, compiled or loaded here once: the workers inherit them (fork) or load them
+    # from the cache (spawn) rather than each compiling them at once on a first run.
+    warm_up()
     queue = context.Queue()
     shares = [s.tolist() for s in np.array_split(np.asarray(chunks), workers) if len(s)]
     processes = [

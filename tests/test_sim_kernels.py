@@ -70,8 +70,8 @@ def run_python(code: str, **env: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True, text=True, timeout=600, check=True)
 
 
-#: Worlds and envs of many kinds; prints the signatures each kernel was compiled for and how many
-#: kernels this process compiled.
+#: `warm_up`, then worlds and envs of many kinds; prints the signatures each kernel was compiled
+#: for after the warm-up and at the end, and how many kernels this process compiled.
 SCENARIOS = r"""
 import json, sys
 import numpy as np, torch
@@ -80,6 +80,16 @@ from numba.core.registry import CPUDispatcher
 from thymio_swarm_env.sim import kernels
 from thymio_swarm_env.sim.arena import Circle, Rectangle
 from thymio_swarm_env.sim.world import World
+kernels.warm_up()
+def compiled_signatures():
+    found = {}
+    for name, module in list(sys.modules.items()):
+        if name.startswith("thymio_swarm_env.sim."):
+            for attr, value in vars(module).items():
+                if isinstance(value, CPUDispatcher) and value.__module__ == name:
+                    found[f"{name}.{attr}"] = [str(s) for s in value.signatures]
+    return found
+after_warm_up = compiled_signatures()
 rng = np.random.default_rng(0)
 worlds = [World(seed=1), World(seed=2, comm_angular_weights=True, sensor_noise=False, motor_noise=False),
           World(120, 80, seed=3, obstacles=[Rectangle(60, 40, 10, 20), Circle(25, 20, 5)]), World(60, seed=4)]
@@ -100,17 +110,12 @@ for task in ("distribute", "colour"):
     td = env.reset()
     for _ in range(3):
         td = env.rand_step(td)["next"]
-signatures = {}
-for name, module in list(sys.modules.items()):
-    if name.startswith("thymio_swarm_env.sim."):
-        for attr, value in vars(module).items():
-            if isinstance(value, CPUDispatcher) and value.__module__ == name:
-                signatures[f"{name}.{attr}"] = [str(s) for s in value.signatures]
-print(json.dumps({"signatures": signatures, "compiled": kernels.compiling_notice.compiled}))
+signatures = compiled_signatures()
+print(json.dumps({"signatures": signatures, "after_warm_up": after_warm_up, "compiled": kernels.compiling_notice.compiled}))
 """
 
 
-def test_each_kernel_is_compiled_once_and_a_later_process_loads_them_all():
+def test_each_kernel_is_compiled_once_the_warm_up_readies_them_all_and_a_later_process_loads_them():
     first = json.loads(run_python(SCENARIOS).stdout.splitlines()[-1])
     # One specialisation per kernel: what the arguments' types are never depends on the scene
     # (an array of one element is contiguous to numba, a longer slice is not), so no later
@@ -119,6 +124,9 @@ def test_each_kernel_is_compiled_once_and_a_later_process_loads_them_all():
     assert not many
     # The kernels called from Python (those called only from other kernels live in their code).
     assert len([s for s in first["signatures"].values() if s]) >= 12
+    # The warm-up readied every kernel that all these worlds and envs step with: workers forked
+    # after it compile and load nothing.
+    assert first["after_warm_up"] == first["signatures"]
     later = run_python(SCENARIOS)
     assert json.loads(later.stdout.splitlines()[-1])["compiled"] == 0
     assert "compiling the simulator's kernels" not in later.stderr

@@ -28,6 +28,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from thymio_swarm_env.sim.kernels import warm_up
+
 from ..dataset import DatasetConfig
 from ..files import write_atomic
 from .grid import EXPERIMENTS, Preset, dataset_config
@@ -161,6 +163,9 @@ class RayRunner:
             (w / _MARKER.parent).mkdir(parents=True, exist_ok=True)
             write_atomic(w / _MARKER, json.dumps({"run": run_id, "driver": socket.gethostname()}))
         options = {"num_cpus": self.cpus_per_task, "max_retries": self.retries}
+        # The kernels, compiled here once if they are not cached yet: the workers on this host
+        # load them from the cache rather than each compiling them at once.
+        warm_up()
         collect_remote = ray.remote(**options)(_collect_task)
         experiment_remote = ray.remote(**options)(_experiment_task)
         pending = list(todo)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from numba.core import caching, config, event
 
-__all__ = ["CACHE_DIGEST", "KERNEL", "cache_dir", "compiling_notice"]
+__all__ = ["CACHE_DIGEST", "KERNEL", "cache_dir", "compiling_notice", "warm_up"]
 
 #: Options of every kernel: compiled once and cached (see above); no fast-math, so every operation
 #: rounds as numpy's would.
@@ -115,3 +115,27 @@ class _CompilingNotice(event.Listener):
 #: The listener, registered when the simulator is imported.
 compiling_notice = _CompilingNotice()
 event.register("numba:compile", compiling_notice)
+
+
+def warm_up() -> None:
+    """Compile, or load from the cache, every kernel a world steps with, now.
+
+    For a parent about to start worker processes: forked workers then find the kernels compiled,
+    spawned ones find them cached, instead of each compiling them at the same time on a first run.
+    Takes well under a second where the kernels are cached."""
+    from .arena import Circle
+    from .world import World
+
+    worlds = (
+        (World(seed=0), [[0.0, 0.0], [9.0, 0.5], [1.0, 9.0]]),
+        (World(60.0, 40.0, seed=0, obstacles=[Circle(50.0, 20.0, 3.0)]), [[5.0, 5.0], [14.0, 5.5], [44.0, 20.0]]),
+        (World(30.0, seed=0), [[-24.0, 0.0], [-15.0, 0.5], [0.0, 9.0]]),
+    )
+    for world, positions in worlds:
+        # Close enough to touch: the separation passes run too.
+        world.add_robots(positions, [0.0, 3.0, 1.0])
+        world.comm_enabled[:] = True
+        world.motor_targets[:] = 10.0
+        for _ in range(2):
+            world.step(0.1)
+        world.received_messages()
