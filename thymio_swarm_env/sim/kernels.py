@@ -122,7 +122,7 @@ def warm_up() -> None:
 
     For a parent about to start worker processes: forked workers then find the kernels compiled,
     spawned ones find them cached, instead of each compiling them at the same time on a first run.
-    Takes well under a second where the kernels are cached."""
+    About 0.6 s of CPU where the kernels are cached (loading them)."""
     from .arena import Circle
     from .world import World
 
