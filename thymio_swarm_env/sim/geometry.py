@@ -16,11 +16,8 @@ from numba.core import types
 from numba.extending import intrinsic
 
 from .arena import WALLS_CIRCLE, WALLS_RECTANGLE
+from .kernels import KERNEL
 from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
-
-#: Options of every kernel: compiled once per machine and cached next to the source. numba's cache
-#: of a kernel follows the kernel's own file only, so kernels call no kernels of other modules.
-KERNEL = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
 N_EDGES = len(HULL_CM)
@@ -93,17 +90,32 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
     grows with the pairs near each robot, not with N^2. The order of the pairs differs between the
     three; nothing that uses them depends on it.
     """
+    # Room for a few pairs per robot; where there are more, a second search fills an array of
+    # the right size.
+    pairs = np.empty((4 * len(positions) + 16, 2), dtype=np.intp)
+    found = _find_pairs(positions, radius, pairs)
+    if found > len(pairs):
+        pairs = np.empty((found, 2), dtype=np.intp)
+        _find_pairs(positions, radius, pairs)
+    return _both_ways(pairs, found)
+
+
+@numba.njit(**KERNEL)
+def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
+    """The pairs (i, j), i < j, of `neighbour_pairs`, written into `pairs` (M, 2) as far as they
+    fit; returns how many there are."""
     n = len(positions)
     r2 = radius * radius
-    first, second = [], []
+    found = 0
     if n <= DENSE_NEIGHBOUR_LIMIT:
         for i in range(n):
             for j in range(i + 1, n):
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    first.append(i)
-                    second.append(j)
-        return _both_ways(first, second)
+                    if found < len(pairs):
+                        pairs[found, 0], pairs[found, 1] = i, j
+                    found += 1
+        return found
     x, y = positions[:, 0], positions[:, 1]
     # Wider than the radius by far more than rounding, so that two robots within it always lie in
     # the same or neighbouring cells.
@@ -135,12 +147,13 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                             continue
                         dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                         if dx * dx + dy * dy <= r2:
-                            first.append(i)
-                            second.append(j)
+                            if found < len(pairs):
+                                pairs[found, 0], pairs[found, 1] = i, j
+                            found += 1
     else:
         x, y = positions[:, 0], positions[:, 1]
         axis = 0 if x.max() - x.min() >= y.max() - y.min() else 1
-        order = np.argsort(positions[:, axis], kind="mergesort")
+        order = _stable_order(positions, axis)
         for a in range(n):
             i = order[a]
             for b in range(a + 1, n):
@@ -149,19 +162,48 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
                     break
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    first.append(min(i, j))
-                    second.append(max(i, j))
-    return _both_ways(first, second)
+                    if found < len(pairs):
+                        pairs[found, 0], pairs[found, 1] = min(i, j), max(i, j)
+                    found += 1
+    return found
 
 
 @numba.njit(**KERNEL)
-def _both_ways(first: list, second: list) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs (first, second), then the same pairs reversed, as two index arrays."""
-    m = len(first)
+def _stable_order(positions: np.ndarray, axis: int) -> np.ndarray:
+    """The indices that sort the positions (N, 2) along `axis`, equal keys in their order (a
+    bottom-up merge sort: what numpy's stable argsort gives, in plain loops that compile in a
+    fraction of its time)."""
+    n = len(positions)
+    order, merged = np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp)
+    keys, merged_keys = np.empty(n), np.empty(n)
+    for i in range(n):
+        order[i], keys[i] = i, positions[i, axis]
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid, hi = min(lo + width, n), min(lo + 2 * width, n)
+            a, b = lo, mid
+            for out in range(lo, hi):
+                # The left run first on ties: stable.
+                if a < mid and (b >= hi or keys[a] <= keys[b]):
+                    merged[out], merged_keys[out] = order[a], keys[a]
+                    a += 1
+                else:
+                    merged[out], merged_keys[out] = order[b], keys[b]
+                    b += 1
+        order, merged = merged, order
+        keys, merged_keys = merged_keys, keys
+        width *= 2
+    return order
+
+
+@numba.njit(**KERNEL)
+def _both_ways(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs pairs[:m] (i, j), then the same pairs reversed (j, i), as two index arrays."""
     owner, target = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
     for q in range(m):
-        owner[q], target[q] = first[q], second[q]
-        owner[q + m], target[q + m] = second[q], first[q]
+        owner[q], target[q] = pairs[q, 0], pairs[q, 1]
+        owner[q + m], target[q + m] = pairs[q, 1], pairs[q, 0]
     return owner, target
 
 
@@ -303,14 +345,6 @@ def ray_distances(
     """
     n = len(positions)
     d = np.full((n, N_SENSORS, N_RAYS), max_range)
-    # Each ray's direction once, not once per target.
-    directions = np.empty((n, N_SENSORS, N_RAYS, 2))
-    for i in range(n):
-        for k in range(N_SENSORS):
-            ax, ay = axes[i, k, 0], axes[i, k, 1]
-            for q in range(N_RAYS):
-                directions[i, k, q, 0] = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
-                directions[i, k, q, 1] = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
     for p in _nearest_first(owner, target, positions):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
@@ -327,8 +361,11 @@ def ray_distances(
             wx, wy = outer_x - ox, outer_y - oy
             if wx * wx + wy * wy > (farthest + _OUTER_R) * (farthest + _OUTER_R):
                 continue
+            # The rays' directions, made anew for each target: cheaper than keeping them in memory.
+            ax, ay = axes[i, k, 0], axes[i, k, 1]
             for q in range(N_RAYS):
-                ux, uy = directions[i, k, q, 0], directions[i, k, q, 1]
+                ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
                 d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
     return d
 
