@@ -76,8 +76,8 @@ def test_wheel_installs_and_runs_in_a_fresh_venv(dist: Path, tmp_path: Path) -> 
         "print('from', p.__file__)\n"
         "print('worst', max(info['distance_to_goal'] for info in infos.values()))\n"
     )
-    # The two run side by side: the first world of a fresh install compiles the simulator's kernels,
-    # and the command line imports torch and torchrl.
+    # The two run side by side: each imports torch, and the example may compile the simulator's
+    # kernels where this machine has not cached them yet.
     run = subprocess.Popen([python, "-c", example + check], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            env=clean, cwd=tmp_path)  # fmt: skip
     cli = subprocess.run([bindir / "thymio-swarm", "--help"], check=False, capture_output=True, text=True,
