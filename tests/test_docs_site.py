@@ -27,6 +27,11 @@ ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 
+# CI installs the browser (.ci/run), so there a missing one fails; elsewhere the tests say what to install.
+if not os.environ.get("CI") and not (Path(CHROMIUM).is_file() and Path(DRIVER).is_file()):
+    pytest.skip("needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver)",
+                allow_module_level=True)
+
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
