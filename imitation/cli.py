@@ -237,6 +237,9 @@ def _parser() -> argparse.ArgumentParser:
                               "95 %% confidence intervals: seeds or ranges LO-HI, e.g. 0 1 2 or 0-2")  # fmt: skip
     p.add_argument("--force", action="store_true",
                    help="run again the experiments that finished under the root (default: reuse them)")  # fmt: skip
+    p.add_argument("--no-batch-seeds", dest="batch_seeds", action="store_false",
+                   help="with --seeds: run each (experiment, seed) on its own instead of training an experiment's "
+                        "seeds together as one batched network (docs/networks.md#training-seeds-together)")  # fmt: skip
     p.add_argument("--root", type=_path, help="output folder (default runs/<preset>)")
     p.add_argument("--jobs", type=int, default=None,
                    help="experiments run at once (default: the number of cores; with --address, the cluster's "
@@ -412,7 +415,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
     elif args.address is not None or args.cpus_per_task != 1:
         raise ValueError("--address and --cpus-per-task need --backend ray")
     jobs = args.jobs if args.jobs is not None or runner is not None else os.cpu_count() or 1
-    report = reproduce(names, preset, root, seed=args.seed, seeds=seeds, jobs=jobs, force=args.force, runner=runner)
+    report = reproduce(names, preset, root, seed=args.seed, seeds=seeds, jobs=jobs, force=args.force, runner=runner,
+                       batch_seeds=args.batch_seeds)  # fmt: skip
     print(report)
 
 

@@ -47,6 +47,7 @@ import json
 import math
 import os
 import shutil
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -66,7 +67,7 @@ from .files import removed_on_error, write_atomic, write_memmap
 from .models import deploy, load_model, needs_random_start
 from .rollouts import make_env, robot_view, rollout_records
 from .seeds import MAX_ROUNDS, check_seed, dagger_round, dagger_validation
-from .training import TrainConfig, TrainResult, train
+from .training import TrainConfig, TrainResult, train_seeds
 
 #: Stream of the expert/learner draws, apart from the simulator's use of the round seed.
 _MIX_STREAM = 1
@@ -379,40 +380,65 @@ def dagger(
     finished rounds' data are reused (checked against their manifest), training resumes from its
     checkpoint.
     """
-    out_dir = Path(out_dir)
-    # The rounds' rows come from the seed plan, which has room for seeds 0 ... SEEDS - 1: checked
-    # before round 0 trains.
-    check_seed(config.seed)
-    if demos.task != config.task:
-        raise ValueError(
-            f"the {config.model} network learns task {config.task!r}, but {demos.path} holds {demos.task!r} demonstrations"
-        )
-    parts: list[Dataset] = [demos]
-    rounds: list[dict] = []
-    result = _train_round(demos, config, out_dir / "round_0" / "model", progress)
-    results = [result]
+    return dagger_seeds([demos], [config], dagger_config, [out_dir], progress=progress)[0]
+
+
+def dagger_seeds(
+    demos: Sequence[Dataset],
+    configs: Sequence[TrainConfig],
+    dagger_config: DaggerConfig,
+    out_dirs: Sequence[str | Path],
+    *,
+    progress: bool = True,
+) -> list[DaggerResult]:
+    """`dagger` for K seeds at once, seed k's run of `configs[k]` on `demos[k]` into `out_dirs[k]`:
+    each round collects every seed's data, then trains the K networks as one
+    (`imitation.training.train_seeds`), so each seed's files are those `dagger` writes for it."""
+    if not (len(demos) == len(configs) == len(out_dirs) >= 1):
+        raise ValueError(f"dagger_seeds needs as many demonstrations and out_dirs as configs (>= 1), got "
+                         f"{len(demos)}, {len(out_dirs)} and {len(configs)}")  # fmt: skip
+    outs = [Path(d) for d in out_dirs]
+    for ds, config in zip(demos, configs):
+        # The rounds' rows come from the seed plan, which has room for seeds 0 ... SEEDS - 1:
+        # checked before round 0 trains.
+        check_seed(config.seed)
+        if ds.task != config.task:
+            raise ValueError(
+                f"the {config.model} network learns task {config.task!r}, but {ds.path} holds {ds.task!r} demonstrations"
+            )
+    parts: list[list[Dataset]] = [[ds] for ds in demos]
+    rounds: list[list[dict]] = [[] for _ in demos]
+    results = [[r] for r in _train_round(list(demos), list(configs), [o / "round_0" / "model" for o in outs], progress)]
     best = dagger_config.select == "best"
 
-    def score(r: TrainResult) -> float | None:
-        return validate(r.model_path, demos, config, dagger_config) if best else None
+    def score(r: TrainResult, i: int) -> float | None:
+        return validate(r.model_path, demos[i], configs[i], dagger_config) if best else None
 
-    rounds.append(_summary(0, 1.0, None, result, score(result)))
+    for i, rs in enumerate(results):
+        rounds[i].append(_summary(0, 1.0, None, rs[0], score(rs[0], i)))
     for k in range(1, dagger_config.rounds + 1):
         b = dagger_config.beta(k)
-        ds = collect_round(result.model_path, demos, out_dir / f"round_{k}" / "dataset", k=k, beta_=b,
-                           seed=dagger_round(config.seed, k), runs=dagger_config.runs, batch_rows=dagger_config.batch_rows)  # fmt: skip
-        parts.append(ds)
-        result = _train_round(AggregatedDataset(parts), dagger_config.round_config(config, result.model_path),
-                              out_dir / f"round_{k}" / "model", progress)  # fmt: skip
-        results.append(result)
-        rounds.append(_summary(k, b, ds, result, score(result)))
-        # Until round K is done, the selection is of the rounds so far.
-        selected = select(rounds) if best else k
-        write_atomic(out_dir / "dagger.json", json.dumps({"train": asdict(config), "dagger": asdict(dagger_config),
-                                                           "demonstrations": demos.meta["name"], "package_version": __version__,
-                                                           "validation": _validation_record(demos, config, dagger_config) if best else None,
-                                                           "selected_round": selected, "rounds": rounds}, indent=1))  # fmt: skip
-    return DaggerResult(selected, rounds, results[selected])
+        datasets = []
+        for i, config in enumerate(configs):
+            ds = collect_round(results[i][-1].model_path, demos[i], outs[i] / f"round_{k}" / "dataset", k=k, beta_=b,
+                               seed=dagger_round(config.seed, k), runs=dagger_config.runs,
+                               batch_rows=dagger_config.batch_rows)  # fmt: skip
+            parts[i].append(ds)
+            datasets.append(ds)
+        trained = _train_round([AggregatedDataset(p) for p in parts],
+                               [dagger_config.round_config(c, results[i][-1].model_path) for i, c in enumerate(configs)],
+                               [o / f"round_{k}" / "model" for o in outs], progress)  # fmt: skip
+        for i, result in enumerate(trained):
+            results[i].append(result)
+            rounds[i].append(_summary(k, b, datasets[i], result, score(result, i)))
+            # Until round K is done, the selection is of the rounds so far.
+            selected = select(rounds[i]) if best else k
+            write_atomic(outs[i] / "dagger.json", json.dumps({"train": asdict(configs[i]), "dagger": asdict(dagger_config),
+                                                               "demonstrations": demos[i].meta["name"], "package_version": __version__,
+                                                               "validation": _validation_record(demos[i], configs[i], dagger_config) if best else None,
+                                                               "selected_round": selected, "rounds": rounds[i]}, indent=1))  # fmt: skip
+    chosen = [select(r) if best else dagger_config.rounds for r in rounds]
+    return [DaggerResult(c, r, res[c]) for c, r, res in zip(chosen, rounds, results)]
 
 
 def validate(model_path: str | Path, demos: Dataset, config: TrainConfig, dagger_config: DaggerConfig) -> float:
@@ -438,9 +464,9 @@ def _validation_record(demos: Dataset, config: TrainConfig, dagger_config: Dagge
 
 
 def _train_round(
-    data: Dataset | AggregatedDataset, config: TrainConfig, out: Path, progress: bool
-) -> TrainResult:
-    return train(data, config, out, resume=(out / "checkpoint.pt").is_file(), progress=progress)
+    data: list[Dataset | AggregatedDataset], configs: list[TrainConfig], outs: list[Path], progress: bool
+) -> list[TrainResult]:
+    return train_seeds(data, configs, outs, resume=[(o / "checkpoint.pt").is_file() for o in outs], progress=progress)
 
 
 def _summary(k: int, b: float, ds: Dataset | None, result: TrainResult, validation: float | None) -> dict:

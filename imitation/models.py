@@ -7,6 +7,7 @@ a message, and carry the fixed message slot 0.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import torch
@@ -107,6 +108,9 @@ class _RowRecurrentNet(nn.Module):
         generator: torch.Generator | None = None,
         quantise: bool = False,
         links: torch.Tensor | None = None,
+        *,
+        net: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        initial: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Unroll over `steps` steps of sequences of rows.
 
@@ -120,27 +124,30 @@ class _RowRecurrentNet(nn.Module):
             links: (B, L, M, 2) 1 where a robot hears its neighbour behind / in front at a step, 0
                 where that message does not arrive (`imitation.features.heard`); None: every
                 neighbour is heard, as in a chain.
+            net: what stands in for `self.net`: `StackedNets.net` unrolls K networks of this kind
+                at once, every tensor then with a leading seed axis (K, B, ...).
+            initial: the initial draws (B, M) from U(0, 1), in place of the generator's.
 
         Returns:
             (outputs, messages), each (B, L, M): output 0 and the message sent at every step
             (0 outside the agents).
         """
-        net = _Unrolled(self.net)
+        net = _Unrolled(self.net) if net is None else net
         hearing = _hearing(inner.shape[-1], inner.device)
         mask = inner.float()
         # Adding a zero would be exact, but it is one op more per step, forward and backward.
         ends = self.end_message / MESSAGE_SCALE * _ends(inner) if self.end_message else None
-        messages = torch.rand(inner.shape, generator=generator) * mask
+        messages = (torch.rand(inner.shape, generator=generator) if initial is None else initial) * mask
         if quantise:
             messages = quantise_straight_through(messages)
         if ends is not None:
             messages = messages + ends
-        inputs = [None] * steps if sensing is None else sensing.unbind(1)
+        inputs = [None] * steps if sensing is None else sensing.unbind(-3)
         outputs, sent = [], []
         for t in range(steps):
-            incoming = torch.mm(messages, hearing).view(*messages.shape, 2)
+            incoming = torch.mm(messages.reshape(-1, messages.shape[-1]), hearing).view(*messages.shape, 2)
             if links is not None:
-                incoming = incoming * links[:, t]
+                incoming = incoming * links.select(-3, t)
             out, messages = self.cell(inputs[t], incoming, net)
             messages = messages * mask
             if quantise:
@@ -150,7 +157,7 @@ class _RowRecurrentNet(nn.Module):
             outputs.append(out)
             sent.append(messages)
         # Masked once for all steps: output t feeds nothing later, so the mask can wait.
-        return torch.stack(outputs, dim=1) * mask[:, None], torch.stack(sent, dim=1)
+        return torch.stack(outputs, dim=-2) * mask.unsqueeze(-2), torch.stack(sent, dim=-2)
 
 
 def _hearing(robots: int, device: torch.device | None = None) -> torch.Tensor:
@@ -202,6 +209,126 @@ class _Unrolled:
         for layer in self.layers:
             x = torch.addmm(layer[0], x, layer[1]) if isinstance(layer, tuple) else layer(x)
         return x.view(*shape, x.shape[-1])
+
+
+#: Below this many multiply-adds per seed (rows x inputs x outputs), PyTorch's batched product
+#: runs its own loop instead of the BLAS product that nn.Linear runs.
+_SMALL_PRODUCT = 400
+#: MKL's matrix product rounds by the alignment of its operands: each seed's slice starts on this
+#: many floats (64 bytes, where PyTorch's allocator puts every tensor), as it would alone.
+_ALIGN = 16
+
+
+def _aligned(tensors: Sequence[torch.Tensor] | torch.Tensor) -> torch.Tensor:
+    """(K, R, F) with seed k's (R, F) slice a copy of `tensors[k]`, contiguous and starting on a
+    64-byte boundary, as a tensor of its own would."""
+    k = len(tensors)
+    rows, cols = tensors[0].shape
+    stride = -(-rows * cols // _ALIGN) * _ALIGN
+    out = torch.empty(k * stride).as_strided((k, rows, cols), (stride, cols, 1))
+    for dst, src in zip(out, tensors):
+        dst.copy_(src)
+    return out
+
+
+class _StackedLinear(torch.autograd.Function):
+    """K linear layers at once, each optionally followed by tanh: x (K, R, F), and each seed's
+    weight (H, F) and bias (H) -> (K, R, H).
+
+    Each seed's slice is computed by the very kernels that nn.Linear's `addmm` and tanh run on it
+    alone, on operands laid out and aligned as its own (forward x W^T + b, gradients g W, g^T x and
+    the sum of g over rows), so a seed's results are the same bits as training it alone.
+    Autograd's own `baddbmm` backward would form the weight's gradient as x^T g, and elementwise
+    kernels over K seeds at once split vector and scalar lanes elsewhere, which round differently.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, k: int, tanh: bool, *params: torch.Tensor) -> torch.Tensor:
+        weights, biases = params[:k], params[k:]
+        x = _aligned(x)
+        weight = _aligned(weights)
+        out = _aligned([b.expand(x.shape[1], -1) for b in biases]).baddbmm_(x, weight.transpose(1, 2))
+        if tanh:
+            out.tanh_()
+        ctx.tanh = tanh
+        ctx.save_for_backward(x, weight, out)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple:
+        x, weight, out = ctx.saved_tensors
+        if ctx.tanh:
+            grad = torch.ops.aten.tanh_backward(grad, out)
+        grad_x = torch.bmm(grad, weight) if ctx.needs_input_grad[0] else None
+        return grad_x, None, None, *torch.bmm(grad.transpose(1, 2), x).unbind(0), *grad.sum(1).unbind(0)
+
+
+class _StackedUnrolled:
+    """K networks of one architecture applied to (K, ..., F), seed k's rows by network k: the
+    stacked counterpart of `_Unrolled`."""
+
+    def __init__(self, nets: Sequence[nn.Sequential]) -> None:
+        self.layers: list[tuple[list, list, bool]] = []
+        for layers in zip(*nets):
+            first = layers[0]
+            if isinstance(first, nn.Linear):
+                self.layers.append(([m.weight for m in layers], [m.bias for m in layers], False))
+            elif isinstance(first, nn.Tanh) and self.layers and not self.layers[-1][2]:
+                self.layers[-1] = (*self.layers[-1][:2], True)
+            else:
+                raise TypeError(f"cannot stack a {type(first).__name__} layer here")
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        shape = x.shape[:-1]
+        k = shape[0]
+        x = x.reshape(k, -1, x.shape[-1])
+        rows = x.shape[1]
+        for weights, biases, tanh in self.layers:
+            if rows == 1 or rows * weights[0].numel() < _SMALL_PRODUCT:
+                # The batched product computes these (a last batch of one sample, an output layer
+                # of a few rows) by another kernel, which rounds differently from nn.Linear's:
+                # they go seed by seed.
+                x = torch.stack([_seed_layer(r, w, b, tanh) for r, w, b in zip(x, weights, biases)])
+            else:
+                x = _StackedLinear.apply(x, k, tanh, *weights, *biases)
+        return x.view(*shape, x.shape[-1])
+
+
+def _seed_layer(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, tanh: bool) -> torch.Tensor:
+    out = torch.addmm(bias, x.clone(), weight.t())
+    return torch.tanh(out) if tanh else out
+
+
+class StackedNets:
+    """K networks of one kind, input, width and end message, run as one: every tensor carries a
+    leading seed axis K, and seed k's slice is what network k computes alone, bit for bit."""
+
+    def __init__(self, models: Sequence[nn.Module]) -> None:
+        first = models[0]
+        signature = (first.kind, first.input_name, first.hidden, first.end_message)
+        for m in models[1:]:
+            if (m.kind, m.input_name, m.hidden, m.end_message) != signature:
+                raise ValueError(f"networks stack only with one kind, input, hidden and end_message; got {signature} and "
+                                 f"{(m.kind, m.input_name, m.hidden, m.end_message)}")
+        self.models = list(models)
+        self.kind = first.kind
+
+    def net(self) -> _StackedUnrolled:
+        """The stacked MLP, with the networks' current weights (prepare it again after a step)."""
+        return _StackedUnrolled([m.net for m in self.models])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The distributed networks' speeds (K, ...) from sensing (K, ..., S)."""
+        return self.net()(x).squeeze(-1)
+
+    def unroll(
+        self, sensing: torch.Tensor | None, inner: torch.Tensor, steps: int, initial: torch.Tensor,
+        quantise: bool = False, links: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`_RowRecurrentNet.unroll` of the K communicating networks, each tensor (K, B, ...), with
+        the initial draws `initial` (K, B, M)."""
+        return self.models[0].unroll(sensing, inner, steps, quantise=quantise, links=links, net=self.net(),
+                                     initial=initial)  # fmt: skip
 
 
 class CommunicationNet(_RowRecurrentNet):

@@ -15,13 +15,14 @@ for; any other change of the configuration or the dataset makes it another run, 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import time
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -38,6 +39,7 @@ from .files import locked, torch_bytes, write_atomic
 from .models import (
     HIDDEN,
     MODEL_KINDS,
+    StackedNets,
     check_end_message,
     check_hidden,
     load_model,
@@ -254,6 +256,53 @@ def sequence_samples(td: TensorDict, input_name: str, unroll: int | None, links:
 
 
 # ---------------------------------------------------------------------- losses
+def _masked_loss(
+    kind: str, out: torch.Tensor, target: torch.Tensor, inner: torch.Tensor, step_mask: torch.Tensor
+) -> torch.Tensor:
+    """MSE on the speed, or BCE on P(blue) for the colour network, of outputs (B, L, M), averaged
+    over the agents and the recorded steps only."""
+    weight = (inner[:, None, :] & step_mask[:, :, None]).float()
+    if kind == "colour":
+        per = F.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), target, reduction="none")
+    else:
+        per = (out - target) ** 2
+    return (per * weight).sum() / weight.sum().clamp(min=1)
+
+
+def seed_losses(
+    nets: StackedNets,
+    batch: Mapping[str, torch.Tensor],
+    generators: Sequence[torch.Generator | None],
+    quantise: bool = False,
+) -> list[torch.Tensor]:
+    """The loss of each of K networks on its own batch, every tensor of `batch` (K, B, ...) with
+    seed k's samples in slice k, and seed k's initial messages drawn from `generators[k]`.
+
+    The distributed network's loss is the mean squared error on the expert's speed: torchrl's
+    BCLoss(loss_function="mse") written out (the same mean of F.mse_loss, so the same bits), as
+    BCLoss swaps the parameters into the actor and copies the batch at every call, which costs more
+    than the network itself. The communicating networks supervise output 0 at every step of the
+    unrolled sequence, and the message stays latent (docs/networks.md#communication-network).
+    """
+    if nets.kind == "distributed":
+        out = nets.forward(batch["observation"])
+        return [F.mse_loss(o, a, reduction="none").mean() for o, a in zip(out, batch["action"])]
+    # Steps past every sequence's end cannot change the loss (the unroll is causal): each seed's
+    # loss stops at its batch's longest run, and the unroll at the longest of all.
+    step_mask, inner = batch["step_mask"], batch["inner"]
+    lengths = step_mask.sum(-1).amax(-1).clamp(min=1).tolist()
+    length = max(lengths)
+    sensing, links = batch.get("sensing", None), batch.get("links", None)
+    if sensing is not None:
+        sensing = sensing[:, :, :length]
+    if links is not None:
+        links = links[:, :, :length]
+    initial = torch.stack([torch.rand(inner.shape[1:], generator=g) for g in generators])
+    out, _ = nets.unroll(sensing, inner, length, initial, quantise, links)
+    return [_masked_loss(nets.kind, o[:, :n], t[:, :n], i, m[:, :n])
+            for o, t, i, m, n in zip(out, batch["target"], inner, step_mask, lengths)]  # fmt: skip
+
+
 def sequence_loss(
     model: torch.nn.Module,
     batch: Mapping[str, torch.Tensor],
@@ -265,44 +314,7 @@ def sequence_loss(
     MSE on the speed for the communication network, BCE on P(blue) for the colour network, averaged
     over the agents and the recorded steps only (padding, ends and steps past a run's end are masked).
     """
-    # Steps past every sequence's end cannot change the loss (the unroll is causal): skip them.
-    step_mask = batch["step_mask"]
-    length = max(int(step_mask.sum(1).max()), 1)
-    step_mask, target = step_mask[:, :length], batch["target"][:, :length]
-    sensing, links = batch.get("sensing", None), batch.get("links", None)
-    if sensing is not None:
-        sensing = sensing[:, :length]
-    if links is not None:
-        links = links[:, :length]
-    out, _ = model.unroll(sensing, batch["inner"], length, generator, quantise, links)
-    weight = (batch["inner"][:, None, :] & step_mask[:, :, None]).float()
-    if model.kind == "colour":
-        per = F.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), target, reduction="none")
-    else:
-        per = (out - target) ** 2
-    return (per * weight).sum() / weight.sum().clamp(min=1)
-
-
-class _Objective:
-    """The loss of one network: the mean squared error on the expert's speed for the distributed
-    network, the masked sequence loss otherwise.
-
-    The distributed loss is torchrl's BCLoss(loss_function="mse") written out (the same mean of
-    F.mse_loss, so the same bits): BCLoss swaps the parameters into the actor and copies the batch
-    at every call, which costs more than the network itself and made it a third slower to train.
-    """
-
-    def __init__(self, model: torch.nn.Module, quantise: bool = False) -> None:
-        self.model = model
-        self.quantise = quantise
-
-    def parameters(self):
-        return self.model.parameters()
-
-    def __call__(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None) -> torch.Tensor:
-        if self.model.kind == "distributed":
-            return F.mse_loss(self.model(batch["observation"]), batch["action"], reduction="none").mean()
-        return sequence_loss(self.model, batch, generator, self.quantise)
+    return seed_losses(StackedNets([model]), {k: v.unsqueeze(0) for k, v in batch.items()}, [generator], quantise)[0]
 
 
 def _samples(dataset: Dataset, split: str, config: TrainConfig) -> TensorDict:
@@ -377,23 +389,79 @@ def train(
     progress: bool = True,
 ) -> TrainResult:
     """Train `config.model` on `dataset`'s train split, keeping the best model on its val split."""
+    return train_seeds([dataset], [config], [out_dir], resume=resume, progress=progress)[0]
+
+
+def train_seeds(
+    datasets: Sequence[Dataset],
+    configs: Sequence[TrainConfig],
+    out_dirs: Sequence[str | Path],
+    *,
+    resume: bool | Sequence[bool] = False,
+    progress: bool = True,
+) -> list[TrainResult]:
+    """Train K networks at once, network k by `configs[k]` on `datasets[k]` into `out_dirs[k]`,
+    each folder as `train` writes it, and return their results.
+
+    The configurations may differ in `seed` and `init` only. Each network keeps its own data order,
+    initial messages, validation and kept weights; the K networks run as one batched network
+    (`imitation.models.StackedNets`) whose every product is the one that network computes alone,
+    so each network's files are those of `train` with its configuration, bit for bit. `resume`
+    (one flag, or one per network) resumes each from its own checkpoint.
+    """
+    k = len(configs)
+    if k == 0 or len(datasets) != k or len(out_dirs) != k:
+        raise ValueError(f"train_seeds needs as many datasets and out_dirs as configs (>= 1), got "
+                         f"{len(datasets)}, {len(out_dirs)} and {len(configs)}")  # fmt: skip
+    shared = {replace(c, seed=0, init=None) for c in configs}
+    if len(shared) != 1:
+        raise ValueError(f"the configs of train_seeds may differ only in seed and init, got {list(configs)!r}")
+    dirs = [Path(d) for d in out_dirs]
+    if len({d.resolve() for d in dirs}) != k:
+        raise ValueError(f"out_dirs must be {k} different folders, got {[str(d) for d in dirs]}")
+    resumes = [resume] * k if isinstance(resume, bool) else list(resume)
     # The networks are tiny: intra-op threads only add synchronisation, up to 20x slower on 2 busy cores.
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _train(dataset, config, out_dir, resume=resume, progress=progress)
+        # Everything is checked before anything is written, so that a refused resume or init
+        # leaves every folder as it was.
+        runs = [_prepare(ds, c, d, r) for ds, c, d, r in zip(datasets, configs, dirs, resumes, strict=True)]
+        with contextlib.ExitStack() as stack:
+            for run in runs:
+                run.out_dir.mkdir(parents=True, exist_ok=True)
+                stack.enter_context(locked(run.out_dir, "training into"))
+            return _epochs(runs, progress)
     finally:
         torch.set_num_threads(threads)
 
 
-def _train(
-    dataset: Dataset, config: TrainConfig, out_dir: str | Path, *, resume: bool, progress: bool
-) -> TrainResult:
+@dataclass
+class _Run:
+    """One network of a (batched) training: what it trains on, and where it stands."""
+
+    dataset: Dataset
+    config: TrainConfig
+    out_dir: Path
+    record: dict
+    ckpt: dict | None
+    init: dict | None
+    model: torch.nn.Module | None = None
+    generator: torch.Generator | None = None
+    torch_rng: torch.Tensor | None = None
+    train_set: dict | None = None
+    val_set: dict | None = None
+    history: list = field(default_factory=list)
+    best: tuple = (float("inf"), -1)
+    start: int = 0
+
+
+def _prepare(dataset: Dataset, config: TrainConfig, out_dir: Path, resume: bool) -> _Run:
+    """Check one network's run (task, checkpoint, init) and return it, writing nothing."""
     if dataset.task != config.task:
         raise ValueError(
             f"the {config.model} network learns task {config.task!r}, but {dataset.path} holds {dataset.task!r} demonstrations"
         )
-    out_dir = Path(out_dir)
     # A resume compares the configuration and the dataset only (see _load_checkpoint).
     record = {
         "config": config.record(),
@@ -404,13 +472,8 @@ def _train(
     if config.init is not None:
         # The starting weights are part of the run: another file at the same path is another run.
         record["init_sha256"] = hashlib.sha256(Path(config.init).read_bytes()).hexdigest()
-    ckpt_path = out_dir / "checkpoint.pt"
-    # Checked before anything is written, so that a refused resume or init leaves the folder as it was.
-    ckpt = _load_checkpoint(ckpt_path, record) if resume else None
-    init = _init_weights(config)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with locked(out_dir, "training into"):
-        return _epochs(dataset, config, out_dir, record, ckpt, init, progress)
+    ckpt = _load_checkpoint(out_dir / "checkpoint.pt", record) if resume else None
+    return _Run(dataset, config, out_dir, record, ckpt, _init_weights(config))
 
 
 def _init_weights(config: TrainConfig) -> dict | None:
@@ -427,95 +490,203 @@ def _init_weights(config: TrainConfig) -> dict | None:
     return state
 
 
-def _epochs(
-    dataset: Dataset, config: TrainConfig, out_dir: Path, record: dict, ckpt: dict | None, init: dict | None,
-    progress: bool,
-) -> TrainResult:
-    """The training itself, from the weights `init` (None: drawn) or resumed from `ckpt`, with the
-    lock of `out_dir` held."""
-    ckpt_path = out_dir / "checkpoint.pt"
+def _start(run: _Run) -> None:
+    """Draw (or load) the network of `run`, its samples and its stream, with the lock of its folder held."""
+    config, ckpt_path = run.config, run.out_dir / "checkpoint.pt"
     torch.manual_seed(config.seed)
-    model = make_model(config.model, config.input, config.hidden, config.end_message)
-    if init is not None:
-        model.load_state_dict(init)
-    objective = _Objective(model, config.quantise)
-    # One fused kernel for all parameters: Adam's per-tensor loop costs a third of a training step of
-    # these small networks (about 0.4 ms against 0.15 ms fused).
-    optimiser = torch.optim.Adam(objective.parameters(), lr=config.lr, fused=True)
-    generator = torch.Generator().manual_seed(config.seed)
-    train_set, val_set = _samples(dataset, "train", config), _samples(dataset, "val", config)
-    history: list[dict] = []
-    best = (float("inf"), -1)
-    start = 0
+    run.model = make_model(config.model, config.input, config.hidden, config.end_message)
+    if run.init is not None:
+        run.model.load_state_dict(run.init)
+    run.torch_rng = torch.get_rng_state()
+    run.generator = torch.Generator().manual_seed(config.seed)
+    run.train_set = dict(_samples(run.dataset, "train", config).items())
+    run.val_set = dict(_samples(run.dataset, "val", config).items())
+    ckpt = run.ckpt
     if ckpt is not None:
-        mismatch = state_dict_mismatch(model, ckpt["model"])
+        mismatch = state_dict_mismatch(run.model, ckpt["model"])
         if mismatch:
             raise CheckpointError(
                 f"{ckpt_path} does not match the {config.model} network reading {config.input}: {mismatch}; "
                 "use a new output folder"
             )
         try:
-            model.load_state_dict(ckpt["model"])
-            optimiser.load_state_dict(ckpt["optimiser"])
-            generator.set_state(ckpt["generator"])
-            torch.set_rng_state(ckpt["torch_rng"])
+            run.model.load_state_dict(ckpt["model"])
+            run.generator.set_state(ckpt["generator"])
+            run.torch_rng = ckpt["torch_rng"]
         except (RuntimeError, ValueError, KeyError, TypeError) as err:
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise CheckpointError(
-                f"{ckpt_path} does not match the {config.model} network reading {config.input} ({first}); "
-                "use a new output folder"
-            ) from None
-        history, best, start = ckpt["history"], tuple(ckpt["best"]), ckpt["epoch"] + 1
+            raise _mismatch(ckpt_path, config, err) from None
+        run.history, run.best, run.start = ckpt["history"], tuple(ckpt["best"]), ckpt["epoch"] + 1
     else:
         for stale in ("checkpoint.pt", "model.pt", "losses.csv"):
-            (out_dir / stale).unlink(missing_ok=True)
-    write_atomic(out_dir / "train_config.json", json.dumps(record, indent=1))
-    t_start = time.perf_counter() - sum(h["seconds"] for h in history)
-    bar = tqdm(range(start, config.epochs), total=config.epochs, initial=start, disable=not progress,
-               desc=f"train {config.model}/{config.input}", unit="epoch")  # fmt: skip
-    # The batches index each tensor itself: a TensorDict's indexing costs a tenth of a distributed
-    # network's training step.
-    columns = dict(train_set.items())
+            (run.out_dir / stale).unlink(missing_ok=True)
+    write_atomic(run.out_dir / "train_config.json", json.dumps(run.record, indent=1))
+
+
+def _mismatch(path: Path, config: TrainConfig, err: Exception) -> CheckpointError:
+    first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    return CheckpointError(
+        f"{path} does not match the {config.model} network reading {config.input} ({first}); use a new output folder"
+    )
+
+
+class _Optimiser:
+    """One fused Adam over the parameters of every network, with each network's state as that
+    network's own Adam would hold it (its checkpoint's "optimiser").
+
+    Adam's update is per parameter tensor, so one optimiser over all K networks updates each as
+    its own would; a network without a batch at a step has no gradients, and Adam leaves it (and
+    its step count) as it is.
+    """
+
+    def __init__(self, runs: list[_Run]) -> None:
+        self.params = [list(run.model.parameters()) for run in runs]
+        # One fused kernel for all parameters: Adam's per-tensor loop costs a third of a training
+        # step of these small networks (about 0.4 ms against 0.15 ms fused).
+        self.adam = torch.optim.Adam([p for ps in self.params for p in ps], lr=runs[0].config.lr, fused=True)
+        saved = [(i, run.ckpt["optimiser"]) for i, run in enumerate(runs) if run.ckpt is not None]
+        if saved:
+            try:
+                state = {self._index(i, j): v for i, sd in saved for j, v in sd["state"].items()}
+                group = {key: v for key, v in saved[0][1]["param_groups"][0].items() if key != "params"}
+                self.adam.load_state_dict({"state": state, "param_groups": [{**group, "params": list(range(self._count))}]})
+            except (RuntimeError, ValueError, KeyError, TypeError, IndexError) as err:
+                raise _mismatch(runs[saved[0][0]].out_dir / "checkpoint.pt", runs[0].config, err) from None
+
+    @property
+    def _count(self) -> int:
+        return sum(len(ps) for ps in self.params)
+
+    def _index(self, run: int, j: int) -> int:
+        if not 0 <= int(j) < len(self.params[run]):
+            raise IndexError(f"parameter {j} of {len(self.params[run])}")
+        return sum(len(ps) for ps in self.params[:run]) + int(j)
+
+    def step(self, loss: torch.Tensor) -> None:
+        self.adam.zero_grad()
+        loss.backward()
+        self.adam.step()
+
+    def state_dict(self, run: int) -> dict:
+        """Network `run`'s Adam state, as its own optimiser's state_dict."""
+        full = self.adam.state_dict()
+        first = self._index(run, 0)
+        n = len(self.params[run])
+        group = {key: v for key, v in full["param_groups"][0].items() if key != "params"}
+        return {"state": {j: full["state"][first + j] for j in range(n) if first + j in full["state"]},
+                "param_groups": [{**group, "params": list(range(n))}]}  # fmt: skip
+
+
+def _groups(runs: list[_Run], split: str) -> list[list[_Run]]:
+    """The networks whose samples of `split` stack: as many, of the same shapes."""
+    groups: dict[tuple, list[_Run]] = {}
+    for run in runs:
+        columns = run.train_set if split == "train" else run.val_set
+        key = tuple((name, tuple(c.shape), c.dtype) for name, c in columns.items())
+        groups.setdefault(key, []).append(run)
+    return list(groups.values())
+
+
+def _epochs(runs: list[_Run], progress: bool) -> list[TrainResult]:
+    """The training itself of `runs` (each from the weights of its init, drawn, or resumed from its
+    checkpoint), with the locks of their folders held."""
+    for run in runs:
+        _start(run)
+    config = runs[0].config
+    optimiser = _Optimiser(runs)
+    train_groups, val_groups = _groups(runs, "train"), _groups(runs, "val")
+    first_epoch = min(run.start for run in runs)
+    desc = f"train {config.model}/{config.input}" + (f" x{len(runs)} seeds" if len(runs) > 1 else "")
+    bar = tqdm(range(first_epoch, config.epochs), total=config.epochs, initial=first_epoch, disable=not progress,
+               desc=desc, unit="epoch")  # fmt: skip
     for epoch in bar:
         t0 = time.perf_counter()
-        model.train()
-        order = torch.randperm(len(train_set), generator=generator)
-        total = 0.0
-        for first in range(0, len(order), config.batch_size):
-            picked = order[first : first + config.batch_size]
-            loss = objective({key: column[picked] for key, column in columns.items()}, generator)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            total += float(loss.detach()) * len(picked)
-        val_loss = validation_loss(model, val_set, config.seed, config.quantise)
-        row = {
-            "epoch": epoch,
-            "train_loss": total / len(train_set),
-            "val_loss": val_loss,
-            "seconds": time.perf_counter() - t0,
-        }
-        history.append(row)
-        if val_loss < best[0]:
-            best = (val_loss, epoch)
-            save_model(model, out_dir / "model.pt", {"train": record, "epoch": epoch, "val_loss": val_loss})
-        checkpoint = {
-            "record": record, "model": model.state_dict(), "optimiser": optimiser.state_dict(),
-            "generator": generator.get_state(), "torch_rng": torch.get_rng_state(),
-            "history": history, "best": list(best), "epoch": epoch,
-        }  # fmt: skip
-        write_atomic(ckpt_path, torch_bytes(checkpoint))
-        _write_losses(out_dir / "losses.csv", history)
-        bar.set_postfix(train=f"{row['train_loss']:.4g}", val=f"{val_loss:.4g}")
+        active = [run for run in runs if run.start <= epoch]
+        for run in active:
+            run.model.train()
+        # One gather per network and epoch, stacked per group; each batch is then a view.
+        shuffled = []
+        for group in train_groups:
+            members = [run for run in group if run.start <= epoch]
+            if members:
+                orders = [torch.randperm(_size(run.train_set), generator=run.generator) for run in members]
+                columns = {name: _stack([run.train_set[name][o] for run, o in zip(members, orders)])
+                           for name in members[0].train_set}  # fmt: skip
+                shuffled.append((members, columns, len(orders[0])))
+        totals = {id(run): 0.0 for run in active}
+        size = config.batch_size
+        for first in range(0, max(n for _, _, n in shuffled), size):
+            losses, owners = [], []
+            for members, columns, n in shuffled:
+                if first < n:
+                    batch = {name: c[:, first : first + size] for name, c in columns.items()}
+                    losses += seed_losses(StackedNets([run.model for run in members]), batch,
+                                          [run.generator for run in members], config.quantise)  # fmt: skip
+                    owners += [(run, min(size, n - first)) for run in members]
+            optimiser.step(losses[0] if len(losses) == 1 else torch.stack(losses).sum())
+            for (run, picked), value in zip(owners, torch.stack(losses).detach().tolist()):
+                totals[id(run)] += value * picked
+        val_losses = _validation_losses([[run for run in group if run.start <= epoch] for group in val_groups])
+        seconds = (time.perf_counter() - t0) / len(active)
+        for run in active:
+            _end_epoch(run, epoch, totals[id(run)] / _size(run.train_set), val_losses[id(run)], seconds, optimiser,
+                       runs.index(run))  # fmt: skip
+        if len(active) == 1:
+            bar.set_postfix(train=f"{active[0].history[-1]['train_loss']:.4g}", val=f"{val_losses[id(active[0])]:.4g}")
+        else:
+            bar.set_postfix(val=" ".join(f"{val_losses[id(run)]:.4g}" for run in active))
     bar.close()
-    return TrainResult(out_dir / "model.pt", best[1], best[0], history, time.perf_counter() - t_start)
+    return [TrainResult(run.out_dir / "model.pt", run.best[1], run.best[0], run.history,
+                        sum(h["seconds"] for h in run.history)) for run in runs]  # fmt: skip
+
+
+def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
+    return tensors[0].unsqueeze(0) if len(tensors) == 1 else torch.stack(tensors)
+
+
+def _size(columns: dict) -> int:
+    return len(next(iter(columns.values())))
+
+
+def _validation_losses(groups: list[list[_Run]]) -> dict[int, float]:
+    """Each network's loss over its val split at once, with fixed initial messages so that epochs compare."""
+    out: dict[int, float] = {}
+    with torch.no_grad():
+        for members in groups:
+            if not members:
+                continue
+            for run in members:
+                run.model.eval()
+            batch = {name: _stack([run.val_set[name] for run in members]) for name in members[0].val_set}
+            generators = [torch.Generator().manual_seed(run.config.seed + 1) for run in members]
+            losses = seed_losses(StackedNets([run.model for run in members]), batch, generators, members[0].config.quantise)
+            out.update({id(run): float(loss) for run, loss in zip(members, losses)})
+    return out
+
+
+def _end_epoch(
+    run: _Run, epoch: int, train_loss: float, val_loss: float, seconds: float, optimiser: _Optimiser, index: int
+) -> None:
+    """Record one network's epoch: its losses, its best model, its checkpoint."""
+    row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "seconds": seconds}
+    run.history.append(row)
+    if val_loss < run.best[0]:
+        run.best = (val_loss, epoch)
+        save_model(run.model, run.out_dir / "model.pt", {"train": run.record, "epoch": epoch, "val_loss": val_loss})
+    checkpoint = {
+        "record": run.record, "model": run.model.state_dict(), "optimiser": optimiser.state_dict(index),
+        "generator": run.generator.get_state(), "torch_rng": run.torch_rng,
+        "history": run.history, "best": list(run.best), "epoch": epoch,
+    }  # fmt: skip
+    write_atomic(run.out_dir / "checkpoint.pt", torch_bytes(checkpoint))
+    _write_losses(run.out_dir / "losses.csv", run.history)
 
 
 def validation_loss(model: torch.nn.Module, samples: TensorDict, seed: int, quantise: bool = False) -> float:
     """The loss over `samples` at once, with fixed initial messages so that epochs compare."""
     model.eval()
     with torch.no_grad():
-        return float(_Objective(model, quantise)(samples, torch.Generator().manual_seed(seed + 1)))
+        batch = {k: v.unsqueeze(0) for k, v in samples.items()}
+        return float(seed_losses(StackedNets([model]), batch, [torch.Generator().manual_seed(seed + 1)], quantise)[0])
 
 
 def _write_losses(path: Path, history: list[dict]) -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import multiprocessing
 import os
@@ -37,7 +38,7 @@ from thymio_swarm_env import __version__
 
 from .. import plots
 from ..collect import collect, die_with_parent
-from ..dagger import DaggerConfig, dagger
+from ..dagger import DaggerConfig, dagger_seeds
 from ..dataset import Dataset, DatasetConfig, load_dataset
 from ..evaluation import (
     auc,
@@ -55,7 +56,7 @@ from ..files import locked, write_atomic
 from ..models import load_model
 from ..provenance import platform_record
 from ..seeds import check_seed, evaluation
-from ..training import OPTIONAL, TrainConfig, TrainResult, train
+from ..training import OPTIONAL, TrainConfig, TrainResult, train_seeds
 from . import rl_baseline
 from .grid import (
     EXPERIMENTS,
@@ -79,25 +80,72 @@ def run_experiment(
     """Collect, train and evaluate experiment `name`; write its results and plots; return the
     results. One process at a time runs an experiment into its folder: it holds the folder's lock
     (`imitation.files.locked`), and another is refused with the holder's pid."""
+    return run_experiment_seeds(name, preset, {seed: root}, progress=progress)[seed]
+
+
+def run_experiment_seeds(
+    name: str, preset: Preset, roots: dict[int, str | Path], *, progress: bool = True
+) -> dict[int, dict]:
+    """`run_experiment` for several seeds at once, seed s under `roots[s]`: the seeds' networks
+    train together as one batched network (`imitation.training.train_seeds`, and DAgger's rounds
+    by `imitation.dagger.dagger_seeds`), every other step runs seed by seed. Each seed's folder is
+    locked and written as `run_experiment` writes it; returns the results by seed."""
     exp = EXPERIMENTS[resolve([name])[0]]
-    root = Path(root)
-    out = root / "experiments" / exp.name
-    out.mkdir(parents=True, exist_ok=True)
-    with locked(out, "running an experiment in"):
-        return _run_experiment(exp, preset, root, out, seed, progress)
+    seeds = [check_seed(s) for s in roots]
+    roots_ = {s: Path(roots[s]) for s in seeds}
+    outs = {s: roots_[s] / "experiments" / exp.name for s in seeds}
+    with contextlib.ExitStack() as stack:
+        for out in outs.values():
+            out.mkdir(parents=True, exist_ok=True)
+            stack.enter_context(locked(out, "running an experiment in"))
+        return _run_experiment(exp, preset, roots_, outs, progress)
 
 
-def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed: int, progress: bool) -> dict:
-    t0 = time.perf_counter()
-    ds = load_dataset(
-        collect(dataset_config(exp, preset, seed), root / "datasets", progress=progress), task=exp.task
-    )
-    t_collect = time.perf_counter() - t0
-    config = preset.train_config(exp, seed)
+def _run_experiment(
+    exp: Experiment, preset: Preset, roots: dict[int, Path], outs: dict[int, Path], progress: bool
+) -> dict[int, dict]:
+    seeds = list(roots)
+    datasets, collect_seconds = {}, {}
+    for s in seeds:
+        t0 = time.perf_counter()
+        datasets[s] = load_dataset(collect(dataset_config(exp, preset, s), roots[s] / "datasets", progress=progress),
+                                   task=exp.task)  # fmt: skip
+        collect_seconds[s] = time.perf_counter() - t0
+    configs = {s: preset.train_config(exp, s) for s in seeds}
     plan = preset.dagger_for(exp.name)
-    t_train = time.perf_counter()
-    result, selected = fit(ds, config, out / "model", plan, progress)
-    t_train = time.perf_counter() - t_train
+    t0 = time.perf_counter()
+    fitted = fit_seeds([datasets[s] for s in seeds], [configs[s] for s in seeds], [outs[s] / "model" for s in seeds],
+                       plan, progress)  # fmt: skip
+    # A batched training's time is shared evenly among its seeds.
+    train_seconds = (time.perf_counter() - t0) / len(seeds)
+    long_rows: dict[int, tuple] = {}
+    long_configs = {s: long_dataset_config(exp, preset, s) for s in seeds} if exp.name in SCALING else {}
+    long_seeds = [s for s, c in long_configs.items() if c is not None]
+    if long_seeds:
+        # The grid cell keeps the network of its own rows; the scaling study runs one that saw long rows.
+        long_ds = {s: load_dataset(collect(long_configs[s], roots[s] / "datasets", progress=progress), task=exp.task)
+                   for s in long_seeds}  # fmt: skip
+        t0 = time.perf_counter()
+        long_train = [dataclasses.replace(configs[s], init=str(fitted[seeds.index(s)][0].model_path) if preset.long_init else None,
+                                          epochs=preset.long_epochs or configs[s].epochs) for s in long_seeds]  # fmt: skip
+        long_fitted = fit_seeds([long_ds[s] for s in long_seeds], long_train, [outs[s] / "model_long" for s in long_seeds],
+                                None, progress, resume=True)  # fmt: skip
+        seconds = (time.perf_counter() - t0) / len(long_seeds)
+        long_rows = {s: (long_ds[s], long_configs[s], r, seconds) for s, (r, _) in zip(long_seeds, long_fitted)}
+    return {s: _evaluate(exp, preset, outs[s], s, datasets[s], configs[s], plan, fitted[i], long_rows.get(s),
+                         collect_seconds[s], train_seconds, len(seeds))
+            for i, s in enumerate(seeds)}  # fmt: skip
+
+
+def _evaluate(
+    exp: Experiment, preset: Preset, out: Path, seed: int, ds: Dataset, config: TrainConfig,
+    plan: DaggerConfig | None, fitted: tuple[TrainResult, int | None], long_rows: tuple | None,
+    t_collect: float, t_train: float, batched: int,
+) -> dict:
+    """Evaluate seed `seed`'s trained network of `exp` (and its long-row network), write its
+    results.json and plots, and return the results."""
+    t0 = time.perf_counter()
+    result, selected = fitted
     model = load_model(result.model_path, kind=exp.model)
     pred, target = offline_predictions(model, ds.split("val"), seed, config.links)
     results: dict = {
@@ -112,6 +160,7 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         "train": {**train_record(config),
                   "seconds": result.seconds, "best_epoch": result.best_epoch, "best_val_loss": result.best_val_loss},
         "collect_seconds": t_collect,
+        **({"trained_with_seeds": batched} if batched > 1 else {}),
         "evaluation_seed": evaluation(seed),
         "preset_config": preset.record(),
     }  # fmt: skip
@@ -170,28 +219,19 @@ def _run_experiment(exp: Experiment, preset: Preset, root: Path, out: Path, seed
         plots.per_agent_over_time(tds[exp.model], "message", out / "messages.png", ylabel="message", scale=MESSAGE_SCALE)
     if exp.name in SCALING:
         scaling_model = model
-        long_config = long_dataset_config(exp, preset, seed)
-        if long_config is not None:
-            # The grid cell keeps the network of its own rows; the scaling study runs one that saw long rows.
-            long_ds = load_dataset(collect(long_config, root / "datasets", progress=progress), task=exp.task)
-            t_long = time.perf_counter()
-            long_train = dataclasses.replace(
-                config,
-                init=str(result.model_path) if preset.long_init else None,
-                epochs=preset.long_epochs or config.epochs,
-            )
-            long_result, _ = fit(long_ds, long_train, out / "model_long", None, progress, resume=True)
+        if long_rows is not None:
+            long_ds, long_config, long_result, long_seconds = long_rows
             scaling_model = load_model(long_result.model_path, kind=exp.model)
             results["long_rows"] = {
                 "dataset": long_ds.meta["name"], "rows": long_config.rows.label(), "steps": long_config.max_steps,
                 "best_epoch": long_result.best_epoch, "best_val_loss": long_result.best_val_loss,
-                "seconds": time.perf_counter() - t_long,
+                "seconds": long_seconds,
             }  # fmt: skip
         results["scaling"] = scaling(exp, scaling_model, preset, eval_seed)
-        if long_config is not None:
-            results["scaling"]["trained_on"] = long_config.rows.label()
+        if long_rows is not None:
+            results["scaling"]["trained_on"] = long_rows[1].rows.label()
         plots.scaling(results["scaling"], exp.task, out / "scaling.png")
-    results["seconds"] = time.perf_counter() - t0
+    results["seconds"] = t_collect + t_train + (long_rows[3] if long_rows is not None else 0.0) + time.perf_counter() - t0
     write_atomic(out / "results.json", json.dumps(results, indent=1))
     return results
 
@@ -209,10 +249,18 @@ def fit(
     (`Preset.long_rows`) does, and trains by behavioural cloning only, since DAgger rounds of long
     rows would multiply the cost of the grid's longest trainings (docs/reproduction.md#the-beyond-preset).
     """
-    if plan is None or config.task == "colour":
-        return train(data, config, out, resume=resume and (out / "checkpoint.pt").is_file(), progress=progress), None
-    result = dagger(data, config, plan, out, progress=progress)
-    return result.result, result.selected
+    return fit_seeds([data], [config], [out], plan, progress, resume=resume)[0]
+
+
+def fit_seeds(
+    data: list[Dataset], configs: list[TrainConfig], outs: list[Path], plan: DaggerConfig | None, progress: bool,
+    *, resume: bool = False,
+) -> list[tuple[TrainResult, int | None]]:
+    """`fit` for several seeds, their networks trained together as one batched network."""
+    if plan is None or configs[0].task == "colour":
+        resumes = [resume and (out / "checkpoint.pt").is_file() for out in outs]
+        return [(r, None) for r in train_seeds(data, configs, outs, resume=resumes, progress=progress)]
+    return [(r.result, r.selected) for r in dagger_seeds(data, configs, plan, outs, progress=progress)]
 
 
 def _worker_init(parent: int) -> None:
@@ -352,15 +400,22 @@ def _expected_cost(name: str, preset: Preset) -> tuple:
 
 
 def run_local(
-    todo: list[tuple[str, int]], preset: Preset, where: dict[int, Path], *, jobs: int | None, progress: bool
+    todo: list[tuple[str, int]], preset: Preset, where: dict[int, Path], *, jobs: int | None, progress: bool,
+    batch_seeds: bool = True,
 ) -> dict[tuple[str, int], dict]:
     """Run every (experiment, seed) of `todo` here: in this process, or in `jobs` processes (None: one
-    per core)."""
+    per core). With `batch_seeds`, an experiment's seeds are one job, whose networks train together
+    (`run_experiment_seeds`); else each (experiment, seed) is a job of its own."""
     jobs = jobs or os.cpu_count() or 1
+    groups: dict[str, list[int]] = {}
+    for name, s in todo:
+        groups.setdefault(name, []).append(s)
+    tasks = [(n, ss) for n, seeds in groups.items() for ss in ([seeds] if batch_seeds else [[s] for s in seeds])]
     results: dict[tuple[str, int], dict] = {}
     if jobs == 1:
-        for name, s in todo:
-            results[(name, s)] = run_experiment(name, preset, where[s], seed=s, progress=progress)
+        for name, seeds in tasks:
+            for s, r in run_experiment_seeds(name, preset, {s: where[s] for s in seeds}, progress=progress).items():
+                results[(name, s)] = r
     else:
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
         configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
@@ -373,17 +428,15 @@ def run_local(
                 pass
             # Longest first, so that the grid does not end on one long job beside idle workers.
             futures = {
-                pool.submit(run_experiment, n, preset, where[s], seed=s, progress=False): (n, s)
-                for n, s in sorted(todo, key=lambda job: _expected_cost(job[0], preset))
+                pool.submit(run_experiment_seeds, n, preset, {s: where[s] for s in seeds}, progress=False): n
+                for n, seeds in sorted(tasks, key=lambda job: _expected_cost(job[0], preset))
             }
-            for future in tqdm(
-                as_completed(futures),
-                total=len(futures),
-                desc="experiments",
-                unit="exp",
-                disable=not progress,
-            ):
-                results[futures[future]] = future.result()
+            bar = tqdm(total=len(todo), desc="experiments", unit="exp", disable=not progress)
+            for future in as_completed(futures):
+                for s, r in future.result().items():
+                    results[(futures[future], s)] = r
+                    bar.update()
+            bar.close()
     return results
 
 
@@ -398,6 +451,7 @@ def reproduce(
     jobs: int | None = 1,
     force: bool = False,
     runner: Runner | None = None,
+    batch_seeds: bool = True,
 ) -> Path:
     """Run the named experiments, `jobs` at a time, and write `root/report.md` (with earlier results of
     the same preset and seed found under root).
@@ -407,7 +461,10 @@ def reproduce(
     again unless `force`. `runner` runs the others (default `run_local`, processes on this machine;
     `ray_backend.RayRunner` runs them on Ray); `jobs` None lets it use every CPU it has. The MAPPO
     baselines among `names` (r10, r18, rv9, or "rl": `rl_baseline.RL_EXPERIMENTS`) run in this
-    process after the grid's experiments.
+    process after the grid's experiments. With `batch_seeds` (the default) and the local runner,
+    an experiment's seeds train together in one process (`run_experiment_seeds`), each seed's
+    results the same as alone (docs/networks.md#training-seeds-together); False runs each
+    (experiment, seed) on its own.
     """
     names, rl_names = split_names(names)
     names = resolve(names) if names or not rl_names else []
@@ -422,7 +479,7 @@ def reproduce(
     results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
     todo = [(n, s) for s in seed_list for n in names if force or finished(n, preset, where[s], s) is None]
     rl_todo = [(n, s) for s in seed_list for n in rl_names if force or finished(n, preset, where[s], s) is None]
-    runner = run_local if runner is None else runner
+    runner = functools.partial(run_local, batch_seeds=batch_seeds) if runner is None else runner
     for (name, s), r in (runner(todo, preset, where, jobs=jobs, progress=progress) if todo else {}).items():
         results[s][name] = r
     # The MAPPO baselines (rl_baseline.py) train here, one after another, after the grid.
