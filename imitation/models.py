@@ -219,16 +219,27 @@ _SMALL_PRODUCT = 400
 _ALIGN = 16
 
 
+def _aligned_zeros(k: int, rows: int, cols: int) -> torch.Tensor:
+    """(K, R, F) zeros whose every seed's (R, F) slice is contiguous and starts on a 64-byte
+    boundary, as a tensor of its own would."""
+    # At least one float of padding: a batch that is contiguous as a whole takes MKL's batched
+    # product, which rounds otherwise than the product of each seed alone.
+    stride = (rows * cols // _ALIGN + 1) * _ALIGN
+    return torch.zeros(k * stride).as_strided((k, rows, cols), (stride, cols, 1))
+
+
 def _aligned(tensors: Sequence[torch.Tensor] | torch.Tensor) -> torch.Tensor:
-    """(K, R, F) with seed k's (R, F) slice a copy of `tensors[k]`, contiguous and starting on a
-    64-byte boundary, as a tensor of its own would."""
-    k = len(tensors)
-    rows, cols = tensors[0].shape
-    stride = -(-rows * cols // _ALIGN) * _ALIGN
-    out = torch.empty(k * stride).as_strided((k, rows, cols), (stride, cols, 1))
+    """(K, R, F) with seed k's slice a copy of `tensors[k]`, laid out as `_aligned_zeros`."""
+    out = _aligned_zeros(len(tensors), *tensors[0].shape)
     for dst, src in zip(out, tensors):
         dst.copy_(src)
     return out
+
+
+def _product(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a @ b per seed, (K, R, N) @ (K, N, F), into an output laid out as `_aligned_zeros` (MKL
+    rounds by the alignment of its output too)."""
+    return _aligned_zeros(a.shape[0], a.shape[1], b.shape[2]).baddbmm_(a, b, beta=0)
 
 
 class _StackedLinear(torch.autograd.Function):
@@ -259,8 +270,10 @@ class _StackedLinear(torch.autograd.Function):
         x, weight, out = ctx.saved_tensors
         if ctx.tanh:
             grad = torch.ops.aten.tanh_backward(grad, out)
-        grad_x = torch.bmm(grad, weight) if ctx.needs_input_grad[0] else None
-        return grad_x, None, None, *torch.bmm(grad.transpose(1, 2), x).unbind(0), *grad.sum(1).unbind(0)
+        # The gradient's reductions and products round by its alignment too.
+        grad = _aligned(grad)
+        grad_x = _product(grad, weight) if ctx.needs_input_grad[0] else None
+        return grad_x, None, None, *_product(grad.transpose(1, 2), x).unbind(0), *grad.sum(1).unbind(0)
 
 
 class _StackedUnrolled:
