@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
@@ -27,6 +28,7 @@ from imitation.training import (
     THESIS_BPTT,
     TrainConfig,
     TrainingPreset,
+    _samples,
     sequence_samples,
     train,
 )
@@ -161,7 +163,8 @@ def test_distributed_loss_and_gradients_are_torchrls_bc_loss_bit_for_bit():
     from tensordict.nn import TensorDictModule
     from torchrl.objectives import BCLoss
 
-    from imitation.training import _Objective
+    from imitation.models import StackedNets
+    from imitation.training import seed_losses
 
     torch.manual_seed(0)
     model = make_model("distributed", "all_sensors")
@@ -173,7 +176,7 @@ def test_distributed_loss_and_gradients_are_torchrls_bc_loss_bit_for_bit():
     expected.backward()
     grads = [p.grad.clone() for p in model.parameters()]
     model.zero_grad()
-    got = _Objective(model)(batch.clone(), None)
+    got = seed_losses(StackedNets([model]), {k: v.unsqueeze(0) for k, v in batch.items()}, [None])[0]
     got.backward()
     assert torch.equal(got, expected)
     assert all(torch.equal(p.grad, g) for p, g in zip(model.parameters(), grads))
@@ -206,3 +209,65 @@ def test_the_thesis_preset_trains_with_the_thesis_settings():
     assert THESIS.config("colour", "messages") == TrainConfig("colour", "messages", epochs=100, batch_size=10, lr=0.001)
     assert THESIS_BPTT.config("colour", "messages", epochs=None).unroll is None
     assert THESIS_BPTT.config("colour", "messages", epochs=None).epochs == 100
+
+
+def _per_batch_training(dataset, config):
+    """Training as it was before one gather per epoch: each batch indexed from the samples, the
+    networks' own forward and unroll, the loss of each batch on its own. The weights and the
+    epochs' losses."""
+    torch.manual_seed(config.seed)
+    model = make_model(config.model, config.input, config.hidden, config.end_message)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr, fused=True)
+    generator = torch.Generator().manual_seed(config.seed)
+    samples = {split: dict(_samples(dataset, split, config).items()) for split in ("train", "val")}
+
+    def loss_of(batch, gen):
+        if config.model == "distributed":
+            return F.mse_loss(model(batch["observation"]), batch["action"], reduction="none").mean()
+        step_mask = batch["step_mask"]
+        length = max(int(step_mask.sum(1).max()), 1)
+        step_mask, target = step_mask[:, :length], batch["target"][:, :length]
+        sensing = batch["sensing"][:, :length] if "sensing" in batch else None
+        links = batch["links"][:, :length] if "links" in batch else None
+        out, _ = model.unroll(sensing, batch["inner"], length, gen, config.quantise, links)
+        weight = (batch["inner"][:, None, :] & step_mask[:, :, None]).float()
+        if config.model == "colour":
+            per = F.binary_cross_entropy(out.clamp(1e-6, 1 - 1e-6), target, reduction="none")
+        else:
+            per = (out - target) ** 2
+        return (per * weight).sum() / weight.sum().clamp(min=1)
+
+    history = []
+    torch.set_num_threads(1)
+    for _ in range(config.epochs):
+        order = torch.randperm(len(next(iter(samples["train"].values()))), generator=generator)
+        total = 0.0
+        for first in range(0, len(order), config.batch_size):
+            picked = order[first : first + config.batch_size]
+            loss = loss_of({k: c[picked] for k, c in samples["train"].items()}, generator)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(picked)
+        with torch.no_grad():
+            val = float(loss_of(samples["val"], torch.Generator().manual_seed(config.seed + 1)))
+        history.append((total / len(order), val))
+    return model.state_dict(), history
+
+
+@pytest.mark.parametrize("model, input_name, extra", [
+    ("distributed", "prox_values", {"batch_size": 7}),
+    ("communication", "all_sensors", {"unroll": None, "quantise": True, "end_message": 2047}),
+    ("communication", "prox_comm", {"unroll": 2}),
+    ("colour", "messages", {"unroll": None, "quantise": True, "hidden": 32, "links": "sensed"}),
+])  # fmt: skip
+def test_one_gather_per_epoch_trains_as_indexing_each_batch_did(distribute, colour, tmp_path, model, input_name, extra):
+    # Batches are views of one shuffled copy per epoch, and the loss runs through the batched
+    # network of one seed; the bits are those of indexing each batch and the network's own calls.
+    config = TrainConfig(model, input_name, epochs=2, lr=0.01, **{"batch_size": 10, **extra})
+    data = colour if model == "colour" else distribute
+    weights, history = _per_batch_training(data, config)
+    result = train(data, config, tmp_path, progress=False)
+    assert [(h["train_loss"], h["val_loss"]) for h in result.history] == history
+    final = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["model"]
+    assert all(torch.equal(final[k], weights[k]) for k in weights)
