@@ -12,11 +12,23 @@ gives the CPU time of the process (what a shared machine does not inflate much) 
     python benchmarks/train_speed.py --epochs 10
 
 Prints a table and writes ``benchmarks/results/train_speed.json``.
+
+With ``--seeds K`` it times instead K seeds of each of `beyond`'s networks trained together
+(`imitation.training.train_seeds`, as `reproduce --seeds` does) against the same K seeds trained
+one after another in the same process, on K datasets of c18's rows (N 5 - 10, gap 5 - 24, whole
+episodes), each seed's own: the median CPU time of `--repeats` repeats of each, the two taking
+turns, their ratio, and whether the two gave the same weights (they must):
+
+    python benchmarks/train_speed.py --seeds 3 --runs 300 --epochs 3 --repeats 3
+
+writes ``benchmarks/results/train_speed_seeds.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -27,7 +39,7 @@ from results_file import write_results
 from imitation.collect import collect
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.experiments.grid import PRESETS
-from imitation.training import train
+from imitation.training import train, train_seeds
 from thymio_swarm_env.tasks.rows import RowSpec
 
 
@@ -36,8 +48,14 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--epochs", type=int, default=5, help="epochs timed per thesis network (default 5)")
+    parser.add_argument("--seeds", type=int, help="time K seeds trained together against one after another")
+    parser.add_argument("--runs", type=int, default=1000, help="with --seeds: runs per seed's dataset (default 1000)")
+    parser.add_argument("--repeats", type=int, default=3, help="with --seeds: repeats of each (default 3)")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.seeds is not None:
+        seeds_together(args.seeds, args.runs, args.epochs, args.repeats)
+        return
     rows = RowSpec(5, 8.0)
     results = []
     with tempfile.TemporaryDirectory() as root:
@@ -72,6 +90,45 @@ def main() -> None:
                   f"wall {seconds:7.1f} s -> {row['seconds_for_preset']:7.1f} s for {full_epochs} epochs, "
                   f"val loss {result.best_val_loss:.4g}")  # fmt: skip
     print(write_results(results, name="train_speed"))
+
+
+def seeds_together(k: int, runs: int, epochs: int, repeats: int) -> None:
+    """K seeds of `beyond`'s networks: trained together against one after another, CPU time."""
+    preset = PRESETS["beyond"]
+    rows = RowSpec((5, 10), (5.0, 24.0))
+    results = []
+    with tempfile.TemporaryDirectory() as root:
+        datasets = {task: [load_dataset(collect(DatasetConfig(task, rows, runs=runs, seed=s, stop_when_done=False), root,
+                                                progress=False)) for s in range(k)]
+                    for task in ("distribute", "colour")}  # fmt: skip
+        for model, input_name in (("distributed", "all_sensors"), ("communication", "all_sensors"), ("colour", "messages")):
+            configs = [preset.training.config(model, input_name, seed=s, epochs=epochs) for s in range(k)]
+            data = datasets[configs[0].task]
+            times: dict[str, list[float]] = {"together": [], "one_by_one": []}
+            weights = {}
+            for r in range(repeats):
+                # Taking turns, so that a drift of the machine's load falls on both.
+                for mode in (("together", "one_by_one") if r % 2 == 0 else ("one_by_one", "together")):
+                    outs = [Path(root) / f"{model}_{mode}_{r}_{s}" for s in range(k)]
+                    cpu = time.process_time()
+                    if mode == "together":
+                        done = train_seeds(data, configs, outs, progress=False)
+                    else:
+                        done = [train(d, c, o, progress=False) for d, c, o in zip(data, configs, outs)]
+                    times[mode].append(time.process_time() - cpu)
+                    weights[mode] = [torch.load(x.model_path, weights_only=True)["state_dict"] for x in done]
+            same = all(torch.equal(a[n], b[n]) for a, b in zip(weights["together"], weights["one_by_one"]) for n in a)
+            median = {mode: statistics.median(v) for mode, v in times.items()}
+            row = {"model": model, "seeds": k, "runs": runs, "epochs": epochs, "repeats": repeats,
+                   "cpu_seconds_together": times["together"], "cpu_seconds_one_by_one": times["one_by_one"],
+                   "median_together": median["together"], "median_one_by_one": median["one_by_one"],
+                   "ratio": median["one_by_one"] / median["together"], "same_weights": same,
+                   "load_average": os.getloadavg()}  # fmt: skip
+            results.append(row)
+            print(f"{model:<14} {k} seeds, {epochs} epochs: together {median['together']:6.1f} CPU-s, one by one "
+                  f"{median['one_by_one']:6.1f} CPU-s (medians of {repeats}): {row['ratio']:.2f}x, "
+                  f"same weights: {same}, load {os.getloadavg()[0]:.1f}")  # fmt: skip
+    print(write_results(results, name="train_speed_seeds"))
 
 
 if __name__ == "__main__":

@@ -219,27 +219,24 @@ _SMALL_PRODUCT = 400
 _ALIGN = 16
 
 
-def _aligned_zeros(k: int, rows: int, cols: int) -> torch.Tensor:
-    """(K, R, F) zeros whose every seed's (R, F) slice is contiguous and starts on a 64-byte
-    boundary, as a tensor of its own would."""
+def _aligned_empty(k: int, rows: int, cols: int, zeros: bool = False) -> torch.Tensor:
+    """(K, R, F) whose every seed's (R, F) slice is contiguous and starts on a 64-byte boundary,
+    as a tensor of its own would."""
     # At least one float of padding: a batch that is contiguous as a whole takes MKL's batched
     # product, which rounds otherwise than the product of each seed alone.
     stride = (rows * cols // _ALIGN + 1) * _ALIGN
-    return torch.zeros(k * stride).as_strided((k, rows, cols), (stride, cols, 1))
+    return (torch.zeros if zeros else torch.empty)(k * stride).as_strided((k, rows, cols), (stride, cols, 1))
 
 
-def _aligned(tensors: Sequence[torch.Tensor] | torch.Tensor) -> torch.Tensor:
-    """(K, R, F) with seed k's slice a copy of `tensors[k]`, laid out as `_aligned_zeros`."""
-    out = _aligned_zeros(len(tensors), *tensors[0].shape)
-    for dst, src in zip(out, tensors):
-        dst.copy_(src)
-    return out
+def _aligned(x: torch.Tensor) -> torch.Tensor:
+    """A copy of `x` (K, R, F) laid out as `_aligned_empty`."""
+    return _aligned_empty(*x.shape).copy_(x)
 
 
 def _product(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """a @ b per seed, (K, R, N) @ (K, N, F), into an output laid out as `_aligned_zeros` (MKL
+    """a @ b per seed, (K, R, N) @ (K, N, F), into an output laid out as `_aligned_empty` (MKL
     rounds by the alignment of its output too)."""
-    return _aligned_zeros(a.shape[0], a.shape[1], b.shape[2]).baddbmm_(a, b, beta=0)
+    return _aligned_empty(a.shape[0], a.shape[1], b.shape[2], zeros=True).baddbmm_(a, b, beta=0)
 
 
 class _StackedLinear(torch.autograd.Function):
@@ -257,8 +254,8 @@ class _StackedLinear(torch.autograd.Function):
     def forward(ctx, x: torch.Tensor, k: int, tanh: bool, *params: torch.Tensor) -> torch.Tensor:
         weights, biases = params[:k], params[k:]
         x = _aligned(x)
-        weight = _aligned(weights)
-        out = _aligned([b.expand(x.shape[1], -1) for b in biases]).baddbmm_(x, weight.transpose(1, 2))
+        weight = _aligned(torch.stack(weights))
+        out = _aligned(torch.stack(biases).unsqueeze(1).expand(-1, x.shape[1], -1)).baddbmm_(x, weight.transpose(1, 2))
         if tanh:
             out.tanh_()
         ctx.tanh = tanh

@@ -577,11 +577,12 @@ class _Optimiser:
 
 
 def _groups(runs: list[_Run], split: str) -> list[list[_Run]]:
-    """The networks whose samples of `split` stack: as many, of the same shapes."""
+    """The networks whose samples of `split` stack: samples of the same shapes, and for the val
+    split (one batch each) as many."""
     groups: dict[tuple, list[_Run]] = {}
     for run in runs:
         columns = run.train_set if split == "train" else run.val_set
-        key = tuple((name, tuple(c.shape), c.dtype) for name, c in columns.items())
+        key = tuple((name, tuple(c.shape[1 if split == "train" else 0 :]), c.dtype) for name, c in columns.items())
         groups.setdefault(key, []).append(run)
     return list(groups.values())
 
@@ -603,25 +604,33 @@ def _epochs(runs: list[_Run], progress: bool) -> list[TrainResult]:
         active = [run for run in runs if run.start <= epoch]
         for run in active:
             run.model.train()
-        # One gather per network and epoch, stacked per group; each batch is then a view.
+        # One gather per network and epoch, into one tensor per group; each batch is then a view.
         shuffled = []
         for group in train_groups:
             members = [run for run in group if run.start <= epoch]
             if members:
                 orders = [torch.randperm(_size(run.train_set), generator=run.generator) for run in members]
-                columns = {name: _stack([run.train_set[name][o] for run, o in zip(members, orders)])
-                           for name in members[0].train_set}  # fmt: skip
-                shuffled.append((members, columns, len(orders[0])))
+                shuffled.append((members, _shuffled(members, orders), [len(o) for o in orders]))
         totals = {id(run): 0.0 for run in active}
         size = config.batch_size
-        for first in range(0, max(n for _, _, n in shuffled), size):
+        for first in range(0, max(max(n) for _, _, n in shuffled), size):
             losses, owners = [], []
-            for members, columns, n in shuffled:
-                if first < n:
-                    batch = {name: c[:, first : first + size] for name, c in columns.items()}
-                    losses += seed_losses(StackedNets([run.model for run in members]), batch,
-                                          [run.generator for run in members], config.quantise)  # fmt: skip
-                    owners += [(run, min(size, n - first)) for run in members]
+            for members, columns, sizes in shuffled:
+                # The networks with a batch at this step, by its size: a network's last batch may
+                # be smaller than the others', and a network of fewer samples has none left.
+                by_size: dict[int, list[int]] = {}
+                for k, n in enumerate(sizes):
+                    if first < n:
+                        by_size.setdefault(min(size, n - first), []).append(k)
+                for picked, ks in by_size.items():
+                    batch = {name: c[:, first : first + picked] for name, c in columns.items()}
+                    if len(ks) < len(members):
+                        index = torch.tensor(ks)
+                        batch = {name: c.index_select(0, index) for name, c in batch.items()}
+                    nets = [members[k] for k in ks]
+                    losses += seed_losses(StackedNets([run.model for run in nets]), batch,
+                                          [run.generator for run in nets], config.quantise)  # fmt: skip
+                    owners += [(run, picked) for run in nets]
             optimiser.step(losses[0] if len(losses) == 1 else torch.stack(losses).sum())
             for (run, picked), value in zip(owners, torch.stack(losses).detach().tolist()):
                 totals[id(run)] += value * picked
@@ -637,6 +646,18 @@ def _epochs(runs: list[_Run], progress: bool) -> list[TrainResult]:
     bar.close()
     return [TrainResult(run.out_dir / "model.pt", run.best[1], run.best[0], run.history,
                         sum(h["seconds"] for h in run.history)) for run in runs]  # fmt: skip
+
+
+def _shuffled(members: list[_Run], orders: list[torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Each column of the members' train samples in their orders, one tensor (K, largest, ...)."""
+    if len(members) == 1:
+        return {name: c[orders[0]].unsqueeze(0) for name, c in members[0].train_set.items()}
+    out = {}
+    for name, c in members[0].train_set.items():
+        out[name] = torch.empty((len(members), max(len(o) for o in orders), *c.shape[1:]), dtype=c.dtype)
+        for k, (run, order) in enumerate(zip(members, orders)):
+            torch.index_select(run.train_set[name], 0, order, out=out[name][k, : len(order)])
+    return out
 
 
 def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
