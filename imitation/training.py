@@ -11,6 +11,11 @@ Each file is replaced atomically (`imitation.files.write_atomic`), so a run kill
 resumes from its last finished epoch. One run at a time trains into a folder: it holds the lock
 `.lock` there (`imitation.files.locked`), and a second is refused with the first one's pid. A resumed run may go on to more epochs than it first asked
 for; any other change of the configuration or the dataset makes it another run, which is refused.
+
+`train_seeds` trains the networks of several seeds in one process as one batched network, each
+into its own folder, each seed's files the same bits as `train` writes for it alone
+(docs/networks.md#training-seeds-together); an epoch's `seconds` are then the batched epoch's
+time shared evenly among the seeds that trained in it.
 """
 
 from __future__ import annotations
@@ -700,14 +705,6 @@ def _end_epoch(
     }  # fmt: skip
     write_atomic(run.out_dir / "checkpoint.pt", torch_bytes(checkpoint))
     _write_losses(run.out_dir / "losses.csv", run.history)
-
-
-def validation_loss(model: torch.nn.Module, samples: TensorDict, seed: int, quantise: bool = False) -> float:
-    """The loss over `samples` at once, with fixed initial messages so that epochs compare."""
-    model.eval()
-    with torch.no_grad():
-        batch = {k: v.unsqueeze(0) for k, v in samples.items()}
-        return float(seed_losses(StackedNets([model]), batch, [torch.Generator().manual_seed(seed + 1)], quantise)[0])
 
 
 def _write_losses(path: Path, history: list[dict]) -> None:
