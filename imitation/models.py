@@ -304,6 +304,16 @@ class _StackedUnrolled:
         return x.view(*shape, x.shape[-1])
 
 
+class _OneUnrolled(_Unrolled):
+    """`_Unrolled` of one network on (1, ..., F): its own calls, which cost less than the stacked
+    function's, on an input aligned as a tensor of its own (MKL rounds by alignment)."""
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if not x.is_contiguous() or x.data_ptr() % (4 * _ALIGN):
+            x = x.contiguous() if not x.is_contiguous() else x.clone()
+        return super().__call__(x)
+
+
 def _seed_layer(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, tanh: bool) -> torch.Tensor:
     out = torch.addmm(bias, x.clone(), weight.t())
     return torch.tanh(out) if tanh else out
@@ -323,8 +333,10 @@ class StackedNets:
         self.models = list(models)
         self.kind = first.kind
 
-    def net(self) -> _StackedUnrolled:
+    def net(self) -> Callable[[torch.Tensor], torch.Tensor]:
         """The stacked MLP, with the networks' current weights (prepare it again after a step)."""
+        if len(self.models) == 1:
+            return _OneUnrolled(self.models[0].net)
         return _StackedUnrolled([m.net for m in self.models])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
