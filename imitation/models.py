@@ -219,29 +219,32 @@ _SMALL_PRODUCT = 400
 _ALIGN = 16
 
 
-def _aligned_empty(k: int, rows: int, cols: int, zeros: bool = False) -> torch.Tensor:
+def _aligned_empty(k: int, rows: int, cols: int) -> torch.Tensor:
     """(K, R, F) whose every seed's (R, F) slice is contiguous and starts on a 64-byte boundary,
     as a tensor of its own would."""
     # At least one float of padding: a batch that is contiguous as a whole takes MKL's batched
     # product, which rounds otherwise than the product of each seed alone.
-    stride = (rows * cols // _ALIGN + 1) * _ALIGN
-    return (torch.zeros if zeros else torch.empty)(k * stride).as_strided((k, rows, cols), (stride, cols, 1))
+    return torch.empty_strided((k, rows, cols), ((rows * cols // _ALIGN + 1) * _ALIGN, cols, 1))
 
 
 def _aligned(x: torch.Tensor) -> torch.Tensor:
-    """A copy of `x` (K, R, F) laid out as `_aligned_empty`."""
-    return _aligned_empty(*x.shape).copy_(x)
+    """`x` (K, R, F), or a copy of it, laid out as `_aligned_empty`."""
+    k, rows, cols = x.shape
+    stride = x.stride()
+    if stride[1:] == (cols, 1) and stride[0] % _ALIGN == 0 and stride[0] > rows * cols and x.data_ptr() % (4 * _ALIGN) == 0:
+        return x
+    return _aligned_empty(k, rows, cols).copy_(x)
 
 
 def _product(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """a @ b per seed, (K, R, N) @ (K, N, F), into an output laid out as `_aligned_empty` (MKL
-    rounds by the alignment of its output too)."""
-    return _aligned_empty(a.shape[0], a.shape[1], b.shape[2], zeros=True).baddbmm_(a, b, beta=0)
+    rounds by the alignment of its output too; with beta 0 the output's contents are ignored)."""
+    return _aligned_empty(a.shape[0], a.shape[1], b.shape[2]).baddbmm_(a, b, beta=0)
 
 
 class _StackedLinear(torch.autograd.Function):
-    """K linear layers at once, each optionally followed by tanh: x (K, R, F), and each seed's
-    weight (H, F) and bias (H) -> (K, R, H).
+    """K linear layers at once, each optionally followed by tanh: x (K, R, F), weight (K, H, F) and
+    bias (K, H) -> (K, R, H).
 
     Each seed's slice is computed by the very kernels that nn.Linear's `addmm` and tanh run on it
     alone, on operands laid out and aligned as its own (forward x W^T + b, gradients g W, g^T x and
@@ -251,11 +254,11 @@ class _StackedLinear(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, x: torch.Tensor, k: int, tanh: bool, *params: torch.Tensor) -> torch.Tensor:
-        weights, biases = params[:k], params[k:]
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, tanh: bool) -> torch.Tensor:
         x = _aligned(x)
-        weight = _aligned(torch.stack(weights))
-        out = _aligned(torch.stack(biases).unsqueeze(1).expand(-1, x.shape[1], -1)).baddbmm_(x, weight.transpose(1, 2))
+        k, rows, _ = x.shape
+        out = _aligned_empty(k, rows, weight.shape[1]).copy_(bias.unsqueeze(1).expand(-1, rows, -1))
+        out.baddbmm_(x, weight.transpose(1, 2))
         if tanh:
             out.tanh_()
         ctx.tanh = tanh
@@ -265,42 +268,43 @@ class _StackedLinear(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: torch.Tensor) -> tuple:
         x, weight, out = ctx.saved_tensors
-        if ctx.tanh:
-            grad = torch.ops.aten.tanh_backward(grad, out)
         # The gradient's reductions and products round by its alignment too.
-        grad = _aligned(grad)
+        if ctx.tanh:
+            grad = torch.ops.aten.tanh_backward.grad_input(grad, out, grad_input=_aligned_empty(*out.shape))
+        else:
+            grad = _aligned(grad)
         grad_x = _product(grad, weight) if ctx.needs_input_grad[0] else None
-        return grad_x, None, None, *_product(grad.transpose(1, 2), x).unbind(0), *grad.sum(1).unbind(0)
+        return grad_x, _product(grad.transpose(1, 2), x), grad.sum(1), None
 
 
 class _StackedUnrolled:
     """K networks of one architecture applied to (K, ..., F), seed k's rows by network k: the
-    stacked counterpart of `_Unrolled`."""
+    stacked counterpart of `_Unrolled`, its weights stacked once for as many calls as it is kept."""
 
     def __init__(self, nets: Sequence[nn.Sequential]) -> None:
-        self.layers: list[tuple[list, list, bool]] = []
+        self.layers: list[list] = []
         for layers in zip(*nets):
             first = layers[0]
             if isinstance(first, nn.Linear):
-                self.layers.append(([m.weight for m in layers], [m.bias for m in layers], False))
-            elif isinstance(first, nn.Tanh) and self.layers and not self.layers[-1][2]:
-                self.layers[-1] = (*self.layers[-1][:2], True)
+                weights, biases = [m.weight for m in layers], [m.bias for m in layers]
+                self.layers.append([weights, biases, _aligned(torch.stack(weights)), torch.stack(biases), False])
+            elif isinstance(first, nn.Tanh) and self.layers and not self.layers[-1][4]:
+                self.layers[-1][4] = True
             else:
                 raise TypeError(f"cannot stack a {type(first).__name__} layer here")
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         shape = x.shape[:-1]
-        k = shape[0]
-        x = x.reshape(k, -1, x.shape[-1])
+        x = x.reshape(shape[0], -1, x.shape[-1])
         rows = x.shape[1]
-        for weights, biases, tanh in self.layers:
+        for weights, biases, weight, bias, tanh in self.layers:
             if rows == 1 or rows * weights[0].numel() < _SMALL_PRODUCT:
                 # The batched product computes these (a last batch of one sample, an output layer
                 # of a few rows) by another kernel, which rounds differently from nn.Linear's:
                 # they go seed by seed.
                 x = torch.stack([_seed_layer(r, w, b, tanh) for r, w, b in zip(x, weights, biases)])
             else:
-                x = _StackedLinear.apply(x, k, tanh, *weights, *biases)
+                x = _StackedLinear.apply(x, weight, bias, tanh)
         return x.view(*shape, x.shape[-1])
 
 
