@@ -11,7 +11,9 @@ omniscient and the manual controllers on the same closed-loop rows. Results go u
 
 With several seeds (`reproduce(..., seeds=[0, 1, 2])`, `--seeds 0-2`) each seed has that layout
 under `root/seed-<seed>/` (without its report.md), and `root/report.md` with `root/report.json`
-give the mean and 95 % confidence interval over seeds and every seed's figures. An experiment whose
+give the mean and 95 % confidence interval over seeds and every seed's figures; an experiment's seeds
+train together in one process (`run_experiment_seeds`), each seed's results those of running it
+alone (docs/networks.md#training-seeds-together). An experiment whose
 results.json records what this run would (`identity`: the preset's settings that apply to it,
 its training, seed and package version) is not run again.
 """
