@@ -14,7 +14,7 @@ from imitation.dagger import DaggerConfig, dagger, dagger_seeds
 from imitation.dataset import DatasetConfig, load_dataset
 from imitation.experiments.grid import PRESETS, Preset
 from imitation.experiments.run import reproduce
-from imitation.models import StackedNets, _StackedUnrolled
+from imitation.models import StackedNets, _StackedUnrolled, make_model
 from imitation.training import QUICK, TrainConfig, train, train_seeds
 from thymio_swarm_env.tasks.rows import RowSpec
 
@@ -103,13 +103,7 @@ def test_train_seeds_refuses_configs_that_differ_beyond_the_seed(data, tmp_path)
     with pytest.raises(ValueError, match="out_dirs must be 2 different folders"):
         train_seeds([ds, ds], [a, dataclasses.replace(a, seed=1)], [tmp_path / "a", tmp_path / "a"])
     with pytest.raises(ValueError, match="networks stack only with one kind"):
-        StackedNets([nn.Module(), nn.Module()] and [_net("distributed"), _net("communication")])
-
-
-def _net(kind):
-    from imitation.models import make_model
-
-    return make_model(kind, "all_sensors")
+        StackedNets([make_model("distributed", "all_sensors"), make_model("communication", "all_sensors")])
 
 
 def test_stacked_layers_are_each_networks_own_at_every_size():
