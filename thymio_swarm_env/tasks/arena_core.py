@@ -20,7 +20,6 @@ With noise on, an arena's trajectory depends on the batch it is stepped in (not 
 from __future__ import annotations
 
 import dataclasses
-import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
@@ -31,8 +30,9 @@ import numpy as np
 from ..sim import World
 from ..sim.arena import ConvexPolygon, Obstacle, Rectangle
 from ..sim.robot import COMM_MAX, MAX_PAYLOAD, MAX_WHEEL_SPEED_CM_S, N_SENSORS, PROX_MAX
-from .arguments import MAX_RUN, check_bool, check_choice, check_int
-from .config import INITIAL_MESSAGES
+from .arguments import check_int
+from .batched import BatchedCore, field_bounds, split_fields
+from .config import build_task, check_settings
 from .layouts import ArenaSpec, Layout, task_rng
 from .rows import DT, MESSAGE_SCALE
 from .task import ActionField, ObservationField, Task
@@ -99,15 +99,7 @@ class ArenaConfig:
     def __post_init__(self) -> None:
         if self.layout is not None and not isinstance(self.layout, ArenaSpec):
             raise ValueError(f"layout must be an ArenaSpec, got {type(self.layout).__name__}")
-        set_ = lambda name, value: object.__setattr__(self, name, value)
-        if self.max_cycles is not None:
-            set_("max_cycles", check_int("max_cycles", self.max_cycles, 1))
-        set_("initial_message", check_choice("initial_message", self.initial_message, INITIAL_MESSAGES))
-        set_("first_run", check_int("first_run", self.first_run, 0, MAX_RUN))
-        for name in ("sensor_noise", "motor_noise", "clip_actions", "flat_observation", "flat_action"):
-            set_(name, check_bool(name, getattr(self, name)))
-        if self.terminate_when_solved is not None:
-            set_("terminate_when_solved", check_bool("terminate_when_solved", self.terminate_when_solved))
+        check_settings(self, task_max_cycles=True)
 
     def for_task(self, task: type[ArenaTask]) -> ArenaConfig:
         """This config with the task's defaults where it says None."""
@@ -141,15 +133,8 @@ def arena_task_and_config(task: type[ArenaTask], config: ArenaConfig | None, kwa
             layout = dataclasses.replace(task.default_layout, **given)
         config = ArenaConfig(layout=layout, **{k: v for k, v in kwargs.items() if k in names})
         options = {k: v for k, v in kwargs.items() if k not in names and k not in LAYOUT_KEYS}
-    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-    allowed = [n for n, p in inspect.signature(task.__init__).parameters.items() if n != "self" and p.kind in named]
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise TypeError(
-            f"unexpected keyword arguments {unknown}: the settings are those of ArenaConfig (n_robots, width, height, "
-            f"obstacles, start, max_cycles, ...) and task {task.name!r} takes {allowed or 'no options'}"
-        )
-    return task(**options), config.for_task(task)
+    built = build_task(task, options, "ArenaConfig (n_robots, width, height, obstacles, start, max_cycles, ...)")
+    return built, config.for_task(task)
 
 
 class ArenaTask(Task):
@@ -255,7 +240,7 @@ def strongest_per_sensor(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarr
     )
 
 
-class ArenaCore:
+class ArenaCore(BatchedCore):
     """B arenas of Thymio II robots in one world: reset, act, step, observe, reward, end, state.
 
     Args:
@@ -299,13 +284,6 @@ class ArenaCore:
         self._origin = np.stack([np.arange(b) * self.stride, np.zeros(b)], axis=-1)
 
     # ------------------------------------------------------------------ seeding and layout
-    def seed(self, seed: int | None) -> None:
-        """Reseed: the next reset of arena b draws run first_run + b again."""
-        if seed is None:
-            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
-        self.seed_value = check_int("seed", seed, 0)
-        self.resets = np.zeros(self.num_envs, dtype=np.int64)
-
     @property
     def agent_mask(self) -> np.ndarray:
         """(B, M) bool: agent slot j of arena b is a robot of it (every robot is an agent)."""
@@ -364,8 +342,7 @@ class ArenaCore:
             self.n[r] = lay.n_robots
             self.size[r] = (lay.width, lay.height)
         if bool(rows.all()):
-            seed = np.random.SeedSequence([self.seed_value, int(runs[0]), b]).generate_state(1)[0]
-            self._build(int(seed), None)
+            self._build(int(self.world_seed(runs)), None)
         elif not same:
             self._build(None, (old, old_flat, rows))
         else:
@@ -382,10 +359,6 @@ class ArenaCore:
         self.truncated[which] = False
         self._observe(rows)
         self.solved[which] = self.task.solved(self)[which]
-
-    def first_run_of(self, which: np.ndarray) -> np.ndarray:
-        """The runs the next resets of arenas `which` draw (the rows' rule)."""
-        return self.config.first_run + which + self.resets[which] * self.num_envs
 
     def _build(self, seed: int | None, keep: tuple | None) -> None:
         """A new world of every arena's walls, obstacles and robots, its noise seeded by `seed`; with
@@ -424,38 +397,13 @@ class ArenaCore:
         self.colours[rows] = OFF
         tx = np.zeros((self.num_envs, self.n_max), dtype=np.int64)
         if self.config.initial_message == "random":
-            rng = np.random.default_rng([self.seed_value, int(runs[0]), int(rows.sum()), 1])
+            rng = self.message_rng(runs)
             tx[reset] = (rng.uniform(0.0, 1.0, int(reset.sum())) * MESSAGE_SCALE).astype(np.int64)
         w.comm_tx[self.flat[reset]] = tx[reset]
         self.task.reset_rows(self, rows)
         w.led_top[self.flat[reset]] = LED_RGB[self.colours[reset]]
 
     # ------------------------------------------------------------------ acting and stepping
-    @property
-    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds (fields,) of an action, as float32 spaces hold them."""
-        fields = self.task.action_fields
-        low = np.array([f.low for f in fields], dtype=np.float32).astype(float)
-        high = np.array([f.high for f in fields], dtype=np.float32).astype(float)
-        return low, high
-
-    def check_actions(self, values: np.ndarray, clip: bool) -> tuple[np.ndarray, tuple[int, int, int] | None]:
-        """As `RowsCore.check_actions`, over (B, M, fields)."""
-        low, high = self.action_bounds
-        fields = self.task.action_fields
-        if clip:
-            exact_low = np.array([f.low for f in fields], dtype=float)
-            exact_high = np.array([f.high for f in fields], dtype=float)
-            values = np.where(np.isnan(values), values, np.clip(values, exact_low, exact_high))
-        bad = self.agent_mask[..., None] & (~np.isfinite(values) | (values < low) | (values > high))
-        if bad.any():
-            return values, tuple(int(i) for i in np.argwhere(bad)[0])
-        discrete = np.array([f.discrete for f in fields], dtype=bool)
-        if discrete.any():
-            values = values.copy()
-            values[..., discrete] = np.rint(values[..., discrete])
-        return values, None
-
     def step(self, values: np.ndarray) -> None:
         """Apply the agents' checked actions (B, M, fields), advance the world by 0.1 s, observe."""
         self.task.apply(self, values[self.mask])
@@ -511,19 +459,13 @@ class ArenaCore:
 
     def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (S,) float32 of `state()`."""
-        m = self.n_max
-        low = np.concatenate([np.full(w * m, lo) for _, w, lo, _ in self.state_fields] + [np.zeros(2)]).astype(np.float32)
-        high = np.concatenate([np.full(w * m, hi) for _, w, _, hi in self.state_fields] + [np.full(2, np.inf)]).astype(np.float32)
-        return low, high
+        low, high = field_bounds(self.state_fields, self.n_max)
+        return np.concatenate([low, np.zeros(2)]).astype(np.float32), np.concatenate([high, np.full(2, np.inf)]).astype(np.float32)
 
     def split_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
         """The named fields of `state()` vectors (..., S): (..., M, w) for fields of width w > 1,
         (..., M) for the others, and ``arena`` (..., 2)."""
-        out, start, m = {}, 0, self.n_max
-        for name, width, _, _ in self.state_fields:
-            part = state[..., start : start + width * m]
-            out[name] = part.reshape(*state.shape[:-1], m, width) if width > 1 else part
-            start += width * m
+        out, start = split_fields(state, self.state_fields, self.n_max)
         out["arena"] = state[..., start : start + 2]
         return out
 

@@ -14,6 +14,34 @@ from .rows import RowSpec
 from .task import Task
 
 INITIAL_MESSAGES = ("zero", "random")
+#: The boolean settings of every task's episodes.
+BOOL_SETTINGS = ("sensor_noise", "motor_noise", "clip_actions", "flat_observation", "flat_action")
+
+
+def check_settings(config: Any, *, task_max_cycles: bool = False) -> None:
+    """Validate, in place, the settings every task's config has (`EnvConfig`, `ArenaConfig`):
+    ``max_cycles`` (None too with `task_max_cycles`: the task's default), ``initial_message``,
+    ``first_run``, the `BOOL_SETTINGS` and ``terminate_when_solved`` (None or a bool)."""
+    set_ = lambda name, value: object.__setattr__(config, name, value)
+    if config.max_cycles is not None or not task_max_cycles:
+        set_("max_cycles", check_int("max_cycles", config.max_cycles, 1))
+    set_("initial_message", check_choice("initial_message", config.initial_message, INITIAL_MESSAGES))
+    set_("first_run", check_int("first_run", config.first_run, 0, MAX_RUN))
+    for name in BOOL_SETTINGS:
+        set_(name, check_bool(name, getattr(config, name)))
+    if config.terminate_when_solved is not None:
+        set_("terminate_when_solved", check_bool("terminate_when_solved", config.terminate_when_solved))
+
+
+def build_task(task: type[Task], options: Mapping[str, Any], settings: str) -> Task:
+    """The task built with its `options`, or a TypeError naming the unknown ones; `settings` names
+    the config's settings for the message."""
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    allowed = [n for n, p in inspect.signature(task.__init__).parameters.items() if n != "self" and p.kind in named]
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise TypeError(f"unexpected keyword arguments {unknown}: the settings are those of {settings} and task {task.name!r} takes {allowed or 'no options'}")
+    return task(**options)
 
 
 @dataclass(frozen=True)
@@ -51,15 +79,8 @@ class EnvConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.rows, RowSpec):
             raise ValueError(f"rows must be a RowSpec, got {type(self.rows).__name__}")  # noqa: TRY004
-        set_ = lambda name, value: object.__setattr__(self, name, value)
-        set_("max_cycles", check_int("max_cycles", self.max_cycles, 1))
-        set_("end_message", check_int("end_message", self.end_message, 0, MAX_PAYLOAD))
-        set_("initial_message", check_choice("initial_message", self.initial_message, INITIAL_MESSAGES))
-        set_("first_run", check_int("first_run", self.first_run, 0, MAX_RUN))
-        for name in ("sensor_noise", "motor_noise", "clip_actions", "flat_observation", "flat_action"):
-            set_(name, check_bool(name, getattr(self, name)))
-        if self.terminate_when_solved is not None:
-            set_("terminate_when_solved", check_bool("terminate_when_solved", self.terminate_when_solved))
+        check_settings(self)
+        object.__setattr__(self, "end_message", check_int("end_message", self.end_message, 0, MAX_PAYLOAD))
 
     @classmethod
     def from_kwargs(cls, kwargs: Mapping[str, Any]) -> tuple[EnvConfig, dict[str, Any]]:
@@ -92,12 +113,5 @@ def task_and_config(task: type[Task], config: EnvConfig | None, kwargs: Mapping[
         options = dict(kwargs)
     else:
         config, options = EnvConfig.from_kwargs(kwargs)
-    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-    allowed = [n for n, p in inspect.signature(task.__init__).parameters.items() if n != "self" and p.kind in named]
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise TypeError(
-            f"unexpected keyword arguments {unknown}: the settings are those of EnvConfig (n_robots, avg_gap, "
-            f"max_cycles, ...) and task {task.name!r} takes {allowed or 'no options'}"
-        )
-    return task(**options), config.for_task(task.terminate_when_solved)
+    built = build_task(task, options, "EnvConfig (n_robots, avg_gap, max_cycles, ...)")
+    return built, config.for_task(task.terminate_when_solved)

@@ -28,6 +28,7 @@ import numpy as np
 from ..sim import World
 from ..sim.robot import COMM_MAX, MAX_PAYLOAD, N_SENSORS, PROX_MAX
 from .arguments import check_int
+from .batched import BatchedCore, field_bounds, split_fields
 from .config import EnvConfig
 from .rows import DT, LED_TABLE, MESSAGE_SCALE, NO_COLOUR, ROW_STRIDE_Y_CM, goal_colours, goal_positions
 from .task import ActionField, ObservationField, Task
@@ -56,7 +57,7 @@ ROW_OBSERVATION = (
 )
 
 
-class RowsCore:
+class RowsCore(BatchedCore):
     """B rows of Thymio II robots in one world: reset, act, step, observe, reward, end, state.
 
     Args:
@@ -104,13 +105,6 @@ class RowsCore:
         self._positions: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ seeding and layout
-    def seed(self, seed: int | None) -> None:
-        """Reseed: the next reset of row b draws run first_run + b again."""
-        if seed is None:
-            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
-        self.seed_value = check_int("seed", seed, 0)
-        self.resets = np.zeros(self.num_envs, dtype=np.int64)
-
     @property
     def agent_mask(self) -> np.ndarray:
         """(B, M-2) bool: agent slot j of row b is a robot of the row (index j + 1 <= N - 2)."""
@@ -169,7 +163,7 @@ class RowsCore:
         if not rows.any():
             return
         which = np.flatnonzero(rows)
-        runs = self.first_run + which + self.resets[which] * b
+        runs = self.first_run_of(which)
         self.resets[which] += 1
         xs = {int(r): self.rows.draw(self.seed_value, int(run)) for r, run in zip(which, runs)}
         xs.update(given or {})
@@ -179,8 +173,7 @@ class RowsCore:
         full = bool(rows.all())
         move = not full and np.array_equal(new_n, self.n)
         if full:
-            seed = np.random.SeedSequence([self.seed_value, int(runs[0]), b]).generate_state(1)[0]
-            self.world = World(seed=seed, sensor_noise=self.sensor_noise, motor_noise=self.motor_noise)
+            self.world = World(seed=self.world_seed(runs), sensor_noise=self.sensor_noise, motor_noise=self.motor_noise)
             self.n = new_n
             self._layout()
             self._add_rows(np.arange(b), xs)
@@ -253,7 +246,7 @@ class RowsCore:
         tx[reset_mask & ~self.inner] = self.end_message
         if self.initial_message == "random":
             agents = reset_mask & self.inner
-            rng = np.random.default_rng([self.seed_value, int(runs[0]), len(which), 1])
+            rng = self.message_rng(runs)
             tx[agents] = (rng.uniform(0.0, 1.0, int(agents.sum())) * MESSAGE_SCALE).astype(np.int64)
         w.comm_tx[self.flat[reset_mask]] = tx[reset_mask]
         w.led_top[self.flat[reset_mask]] = LED_TABLE[self.colours[reset_mask]]
@@ -268,41 +261,6 @@ class RowsCore:
         self.solved[which] = self.task.solved(self)[which]
 
     # ------------------------------------------------------------------ acting and stepping
-    def check_actions(self, values: np.ndarray, clip: bool) -> tuple[np.ndarray, tuple[int, int, int] | None]:
-        """The agents' actions (B, M-2, fields) checked against the fields' bounds, integer fields
-        rounded; with `clip`, out-of-bounds values are clipped to the bounds (NaN is never valid).
-
-        Returns the actions and, where one is out of bounds, (row, agent slot, field) of the first.
-        """
-        low, high = self.action_bounds
-        present = self.agent_mask[..., None]
-        if clip:
-            # To the exact bounds (16.6, not float32's 16.6000004), as the motors clamp.
-            exact_low = np.array([f.low for f in self.task.action_fields], dtype=float)
-            exact_high = np.array([f.high for f in self.task.action_fields], dtype=float)
-            values = np.where(np.isnan(values), values, np.clip(values, exact_low, exact_high))
-        bad = present & (~np.isfinite(values) | (values < low) | (values > high))
-        if bad.any():
-            return values, tuple(int(i) for i in np.argwhere(bad)[0])
-        discrete = self._discrete
-        if discrete.any():
-            values = values.copy()
-            values[..., discrete] = np.rint(values[..., discrete])
-        return values, None
-
-    @property
-    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds (fields,) of an action, as float32 spaces hold them."""
-        fields = self.task.action_fields
-        # As float32 spaces hold them, so that a sampled 16.6f passes.
-        low = np.array([f.low for f in fields], dtype=np.float32).astype(float)
-        high = np.array([f.high for f in fields], dtype=np.float32).astype(float)
-        return low, high
-
-    @property
-    def _discrete(self) -> np.ndarray:
-        return np.array([f.discrete for f in self.task.action_fields], dtype=bool)
-
     def step(self, values: np.ndarray) -> None:
         """Apply the agents' checked actions (B, M-2, fields), advance the world by 0.1 s, observe."""
         self.task.apply(self, values[self.agent_mask])
@@ -358,17 +316,11 @@ class RowsCore:
     @staticmethod
     def state_bounds(n_max: int) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (8 n_max,) float32 of `state()`."""
-        low = np.concatenate([np.full(w * n_max, lo) for _, w, lo, _ in STATE_FIELDS]).astype(np.float32)
-        high = np.concatenate([np.full(w * n_max, hi) for _, w, _, hi in STATE_FIELDS]).astype(np.float32)
-        return low, high
+        low, high = field_bounds(STATE_FIELDS, n_max)
+        return low.astype(np.float32), high.astype(np.float32)
 
 
 def split_state(state: np.ndarray, n_max: int) -> dict[str, np.ndarray]:
     """The named fields of `state()` vectors (..., 8 n_max): (..., n_max, 2) for ``positions``,
     (..., n_max) for the others."""
-    out, start = {}, 0
-    for name, width, _, _ in STATE_FIELDS:
-        part = state[..., start : start + width * n_max]
-        out[name] = part.reshape(*state.shape[:-1], n_max, width) if width > 1 else part
-        start += width * n_max
-    return out
+    return split_fields(state, STATE_FIELDS, n_max)[0]

@@ -23,6 +23,7 @@ import numpy as np
 from ..sim.arena import Circle, Obstacle
 from ..sim.robot import HULL_BOUNDING_RADIUS_CM
 from .arguments import check_choice, int_range
+from .rows import RobotCounts
 
 #: Two robot centres at least this far apart never overlap (twice the hull's bounding radius, 8 cm,
 #: and a little air).
@@ -80,7 +81,7 @@ def _side_range(name: str, value: Any) -> FloatRange:
 
 
 @dataclass(frozen=True)
-class ArenaSpec:
+class ArenaSpec(RobotCounts):
     """How 2-D starts are drawn.
 
     Attributes:
@@ -106,19 +107,6 @@ class ArenaSpec:
             lo, hi = _side_range(name, value)
             object.__setattr__(self, name, (lo, hi) if isinstance(value, Sequence) else lo)
         object.__setattr__(self, "start", check_choice("start", self.start, STARTS))
-
-    @property
-    def n_max(self) -> int:
-        return self.n_robots[1] if isinstance(self.n_robots, tuple) else self.n_robots
-
-    @property
-    def n_min(self) -> int:
-        return self.n_robots[0] if isinstance(self.n_robots, tuple) else self.n_robots
-
-    @property
-    def variable(self) -> bool:
-        """Whether arenas can hold different numbers of robots."""
-        return self.n_min != self.n_max
 
     @property
     def max_width(self) -> float:

@@ -75,8 +75,29 @@ def goal_colours(n_robots: int) -> np.ndarray:
 IntRange = tuple[int, int]
 
 
+class RobotCounts:
+    """The bounds of a spec's ``n_robots``, an int or an (low, high) range of ints."""
+
+    n_robots: int | tuple[int, int]
+
+    @property
+    def n_max(self) -> int:
+        """The largest number of robots an episode can have."""
+        return self.n_robots[1] if isinstance(self.n_robots, tuple) else self.n_robots
+
+    @property
+    def n_min(self) -> int:
+        """The smallest number of robots an episode can have."""
+        return self.n_robots[0] if isinstance(self.n_robots, tuple) else self.n_robots
+
+    @property
+    def variable(self) -> bool:
+        """Whether episodes can have different numbers of robots."""
+        return self.n_min != self.n_max
+
+
 @dataclass(frozen=True)
-class RowSpec:
+class RowSpec(RobotCounts):
     """How initial rows are drawn.
 
     Attributes:
@@ -97,21 +118,6 @@ class RowSpec:
         object.__setattr__(self, "n_robots", (low, high) if _is_pair(self.n_robots) else int(low))
         if drawn:
             object.__setattr__(self, "avg_gap", (int(g_low), int(g_high)))
-
-    @property
-    def n_max(self) -> int:
-        """The largest number of robots a row can have."""
-        return self.n_robots[1] if isinstance(self.n_robots, tuple) else self.n_robots
-
-    @property
-    def n_min(self) -> int:
-        """The smallest number of robots a row can have."""
-        return self.n_robots[0] if isinstance(self.n_robots, tuple) else self.n_robots
-
-    @property
-    def variable(self) -> bool:
-        """Whether rows can have different numbers of robots."""
-        return self.n_min != self.n_max
 
     def label(self) -> str:
         """A short name, e.g. 'n5_gap8' or 'n5-10_gap5-24'."""
