@@ -324,14 +324,11 @@ class ArenaCore(BatchedCore):
     # ------------------------------------------------------------------ reset
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Start new episodes in the arenas `rows` (B,) bool (all when None, and at the first reset)."""
-        b = self.num_envs
         first = self.world is None
-        rows = np.ones(b, dtype=bool) if rows is None or first else np.asarray(rows, dtype=bool).reshape(b)
-        if not rows.any():
+        drawn = self._runs_to_start(rows)
+        if drawn is None:
             return
-        which = np.flatnonzero(rows)
-        runs = self.first_run_of(which)
-        self.resets[which] += 1
+        rows, which, runs = drawn
         new = {int(r): self.layout.draw(self.seed_value, int(run)) for r, run in zip(which, runs)}
         same = not first and all(self.layouts[r].geometry() == new[r].geometry() for r in new)
         self.run_id[which] = runs
@@ -353,12 +350,7 @@ class ArenaCore(BatchedCore):
             self.world.motor_targets[idx] = 0.0
         self._start(rows, runs)
         self.world.sense()
-        self.steps[which] = 0
-        self.rewards[which] = 0.0
-        self.terminated[which] = False
-        self.truncated[which] = False
-        self._observe(rows)
-        self.solved[which] = self.task.solved(self)[which]
+        self._finish_rows(rows, which)
 
     def _build(self, seed: int | None, keep: tuple | None) -> None:
         """A new world of every arena's walls, obstacles and robots, its noise seeded by `seed`; with

@@ -36,6 +36,7 @@ class BatchedCore:
     task: Any
     config: Any
     num_envs: int
+    world: Any
 
     # ------------------------------------------------------------------ seeding
     def seed(self, seed: int | None) -> None:
@@ -54,6 +55,30 @@ class BatchedCore:
     def message_rng(self, runs: np.ndarray) -> np.random.Generator:
         """The generator of the random initial payloads of a reset of the slots whose runs are `runs`."""
         return np.random.default_rng([self.seed_value, int(runs[0]), len(runs), 1])
+
+    # ------------------------------------------------------------------ reset
+    def _runs_to_start(self, rows: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The slots `rows` (B,) bool to reset (all when None, and at the first reset: there is no
+        episode yet to keep going), their indices and the runs they draw, counted as drawn; None
+        when no slot is to be reset."""
+        b = self.num_envs
+        first = self.world is None
+        rows = np.ones(b, dtype=bool) if rows is None or first else np.asarray(rows, dtype=bool).reshape(b)
+        if not rows.any():
+            return None
+        which = np.flatnonzero(rows)
+        runs = self.first_run_of(which)
+        self.resets[which] += 1
+        return rows, which, runs
+
+    def _finish_rows(self, rows: np.ndarray, which: np.ndarray) -> None:
+        """Episode counters and the first observation of the slots just reset, after the sensing."""
+        self.steps[which] = 0
+        self.rewards[which] = 0.0
+        self.terminated[which] = False
+        self.truncated[which] = False
+        self._observe(rows)
+        self.solved[which] = self.task.solved(self)[which]
 
     # ------------------------------------------------------------------ actions
     @property

@@ -158,13 +158,10 @@ class RowsCore(BatchedCore):
                 (the run counter still advances).
         """
         b = self.num_envs
-        first = self.world is None
-        rows = np.ones(b, dtype=bool) if rows is None or first else np.asarray(rows, dtype=bool).reshape(b)
-        if not rows.any():
+        drawn = self._runs_to_start(rows)
+        if drawn is None:
             return
-        which = np.flatnonzero(rows)
-        runs = self.first_run_of(which)
-        self.resets[which] += 1
+        rows, which, runs = drawn
         xs = {int(r): self.rows.draw(self.seed_value, int(run)) for r, run in zip(which, runs)}
         xs.update(given or {})
         new_n = self.n.copy()
@@ -250,15 +247,6 @@ class RowsCore(BatchedCore):
             tx[agents] = (rng.uniform(0.0, 1.0, int(agents.sum())) * MESSAGE_SCALE).astype(np.int64)
         w.comm_tx[self.flat[reset_mask]] = tx[reset_mask]
         w.led_top[self.flat[reset_mask]] = LED_TABLE[self.colours[reset_mask]]
-
-    def _finish_rows(self, rows: np.ndarray, which: np.ndarray) -> None:
-        """Episode counters and the first observation of the rows just reset, after the sensing."""
-        self.steps[which] = 0
-        self.rewards[which] = 0.0
-        self.terminated[which] = False
-        self.truncated[which] = False
-        self._observe(rows)
-        self.solved[which] = self.task.solved(self)[which]
 
     # ------------------------------------------------------------------ acting and stepping
     def step(self, values: np.ndarray) -> None:
