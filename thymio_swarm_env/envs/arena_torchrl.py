@@ -6,7 +6,8 @@
 flat), per-agent ``reward``, ``done`` / ``terminated`` / ``truncated`` in the group and at the root,
 the privileged per-agent infos at ``("thymio", "info")`` (the state's per-robot fields), the global
 state at ``"state"``, with a variable `n_robots` the mask of present agents at ``("thymio", "mask")``,
-and partial resets through ``"_reset"``. It reuses `ThymioVecEnv`'s reset, step and action checks.
+and partial resets through ``"_reset"``. It is `ThymioVecEnv` over an `ArenaCore` (the same
+construction, reset, step and action checks), with the 2-D tasks' infos, state and record.
 """
 
 from __future__ import annotations
@@ -17,13 +18,9 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
 
-from ..tasks import get_task
-from ..tasks.arena_core import ArenaConfig, ArenaCore, arena_task_and_config
-from ..tasks.arguments import check_bool
-from ..tasks.rows import agent_name
-from .torchrl import GROUP, ThymioVecEnv, _check_device
+from ..tasks.arena_core import ArenaCore
+from .torchrl import GROUP, ThymioVecEnv
 
 
 class ArenaVecEnv(ThymioVecEnv):
@@ -36,32 +33,7 @@ class ArenaVecEnv(ThymioVecEnv):
     ``mask``); and "row" (B,): ``n_robots``, ``run_id``, ``step``, ``solved``.
     """
 
-    def __init__(
-        self,
-        task: Any,
-        num_envs: int,
-        *,
-        seed: int = 0,
-        device: str | torch.device = "cpu",
-        config: ArenaConfig | None = None,
-        record_robots: bool = False,
-        **kwargs: Any,
-    ) -> None:
-        rules, config = arena_task_and_config(get_task(task), config, kwargs)
-        self.core = ArenaCore(rules, config, num_envs, seed=seed)
-        EnvBase.__init__(self, batch_size=torch.Size([self.core.num_envs]), device=_check_device(device))
-        self.task = rules
-        self.config = config
-        self.num_envs = self.core.num_envs
-        self.flat_observation = config.flat_observation
-        self.flat_action = config.flat_action
-        self.clip_actions = config.clip_actions
-        self.record_robots = check_bool("record_robots", record_robots)
-        self.variable = config.layout.variable
-        self.n_agents = self.core.n_agents
-        self.agent_names = [agent_name(i) for i in range(self.n_agents)]
-        self.group_map = {GROUP: self.agent_names}
-        self._make_specs()
+    core_class = ArenaCore
 
     def _info_widths(self) -> dict[str, int]:
         return {name: width for name, width, _, _ in self.core.state_fields if name != "present"}

@@ -1,10 +1,12 @@
 """The PettingZoo view of the task core: one row (B = 1) of any registered task, agents as dicts,
 gymnasium spaces.
 
-`ThymioRowEnv(task, config)` is generic: it reads the task's tables (action and observation fields,
-controllers) and runs its rules through the core. The N-2 inner robots of the row are the agents,
-named ``thymio_1`` ... ``thymio_{N-2}`` by their index in the row. `ControllerPolicy` runs a
-controller of a task's table as a ``policy(observations, env)``.
+`CoreEnv` is the view of any batched core (tasks/batched.py) of one env slot: it reads the task's
+tables (action and observation fields) and runs its rules through the core. `ThymioRowEnv(task,
+config)` is it over a `RowsCore`, and adds the row's infos, state, reset options and rendering: the
+N-2 inner robots of the row are the agents, named ``thymio_1`` ... ``thymio_{N-2}`` by their index
+in the row. `ThymioArenaEnv` (envs/arena_pettingzoo.py) is it over an `ArenaCore`. `ControllerPolicy`
+runs a controller of a task's table as a ``policy(observations, env)``.
 """
 
 from __future__ import annotations
@@ -20,76 +22,53 @@ from pettingzoo import ParallelEnv
 from ..sim import World
 from ..tasks import get_task
 from ..tasks.arguments import check_bool, check_number_list, numeric
-from ..tasks.config import EnvConfig, task_and_config
+from ..tasks.batched import BatchedCore
+from ..tasks.config import EnvConfig
 from ..tasks.core import RowsCore
 from ..tasks.rows import ROW_SPACING_CM, STEPS_PER_SECOND, agent_name, row_from_gaps
 from ..tasks.task import Task
 
 
-class ThymioRowEnv(ParallelEnv):
-    """The PettingZoo env of one row of a task: spaces, reset, checks of actions, observations,
-    state, infos and rendering, over a `RowsCore` of one row. The task's docstring
-    (`Distribute`, `Colour`) tables its spaces, rewards and episode end.
-
-    Args:
-        task: a registered task's name ("distribute", "colour") or a `Task` subclass.
-        config: the episodes' settings; or give them as keywords: n_robots, avg_gap, max_cycles,
-            sensor_noise, motor_noise, end_message, initial_message, terminate_when_solved,
-            clip_actions, flat_observation, flat_action (`EnvConfig`). The other keywords are the
-            task's options (``reward`` of "distribute").
-        ignore_inactive_agent_actions: accept (and ignore) actions for agents of `possible_agents`
-            that are not in the current episode, as torchrl's `PettingZooWrapper` sends them for
-            a variable `n_robots`. Names outside `possible_agents` are always an error.
-        render_mode: None, "human" or "rgb_array".
-        render_rays: draw the central ray of every proximity sensor.
-        render_messages: write each robot's transmitted payload above it.
-    """
+class CoreEnv(ParallelEnv):
+    """The PettingZoo env of one env slot (B = 1) of a batched core: spaces, reset, step, checks of
+    actions, the controllers' formats, the state and rendering's checks. A subclass gives the core
+    class and its task family's infos (`_observe`), `controller_inputs`, `state_dict` and `_draw`."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": STEPS_PER_SECOND, "is_parallelizable": True}
 
-    def __init__(
+    def _setup(
         self,
-        task: str | type[Task],
-        config: EnvConfig | None = None,
-        *,
-        ignore_inactive_agent_actions: bool = False,
-        render_mode: str | None = None,
-        render_rays: bool = False,
-        render_messages: bool = True,
-        **kwargs: Any,
+        core_class: type[BatchedCore],
+        task: Any,
+        config: Any,
+        kwargs: dict[str, Any],
+        ignore_inactive_agent_actions: bool,
+        render_mode: str | None,
+        render_messages: bool,
     ) -> None:
         task_cls = get_task(task)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        rules, config = task_and_config(task_cls, config, kwargs)
-        self.task = rules
-        self.config = config
-        self.core = RowsCore(rules, config, 1)
-        self.metadata = {**ThymioRowEnv.metadata, "name": f"thymio_{task_cls.name}_v{task_cls.version}"}
-        rows = config.rows
-        self.n_robots_range = (rows.n_min, rows.n_max)
-        self.max_cycles = config.max_cycles
-        self.sensor_noise = config.sensor_noise
-        self.motor_noise = config.motor_noise
-        self.end_message = config.end_message
-        self.terminate_when_solved = config.terminate_when_solved
-        self.flat_observation = config.flat_observation
-        self.flat_action = config.flat_action
-        self.clip_actions = config.clip_actions
+        self.task, self.config = core_class.configure(task_cls, config, kwargs)
+        self.core = core = core_class(self.task, self.config, 1)
+        self.metadata = {**CoreEnv.metadata, "name": f"thymio_{task_cls.name}_v{task_cls.version}"}
+        counts = core.counts
+        self.n_robots_range = (counts.n_min, counts.n_max)
+        self.max_cycles = core.max_cycles
+        self.flat_observation = self.config.flat_observation
+        self.flat_action = self.config.flat_action
+        self.clip_actions = self.config.clip_actions
         self.ignore_inactive_agent_actions = check_bool("ignore_inactive_agent_actions", ignore_inactive_agent_actions)
         self.render_mode = render_mode
-        self.render_rays = check_bool("render_rays", render_rays)
         self.render_messages = check_bool("render_messages", render_messages)
-
-        self.max_n_robots = rows.n_max
-        self.possible_agents = [agent_name(i) for i in range(1, self.max_n_robots - 1)]
+        self.possible_agents = [agent_name(core.agent_offset + j) for j in range(core.n_agents)]
         self.agents: list[str] = []
         self._started = False
         # One space object per agent, so that seeding one agent's space does not reseed another's; the
         # dicts as PettingZoo's own envs keep them, which some wrappers read.
         self.observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
         self.action_spaces = {a: self._make_action_space() for a in self.possible_agents}
-        low, high = RowsCore.state_bounds(self.max_n_robots)
+        low, high = core.state_limits()
         self.state_space = gymnasium.spaces.Box(low, high, low.shape, np.float32)
         self._renderer = None
 
@@ -119,7 +98,7 @@ class ThymioRowEnv(ParallelEnv):
             raise ValueError(f"unknown agent {agent!r}: the agents are {self.possible_agents[0]} ... {self.possible_agents[-1]}")
         return agent
 
-    # ------------------------------------------------------------------ the row of this episode
+    # ------------------------------------------------------------------ the episode
     @property
     def world(self) -> World | None:
         """The simulator world of the current episode (None before the first reset)."""
@@ -127,28 +106,14 @@ class ThymioRowEnv(ParallelEnv):
 
     @property
     def n_robots(self) -> int:
-        """Robots in the current episode, ends included."""
+        """Robots in the current episode (of a row, ends included)."""
         return int(self.core.n[0])
 
     @property
     def inner(self) -> np.ndarray:
-        """Row indices of the inner robots (the agents), in the order of `agents` at reset."""
-        return np.arange(1, self.n_robots - 1)
-
-    @property
-    def goals(self) -> np.ndarray:
-        """Goal x (N,) of every robot (cm)."""
-        return self.core.goals[0, : self.n_robots].copy()
-
-    @property
-    def goal_colours(self) -> np.ndarray:
-        """Goal colour (N,) of every robot: 1 blue, 0 red."""
-        return self.core.goal_colours[0, : self.n_robots].copy()
-
-    @property
-    def colours(self) -> np.ndarray:
-        """Colour (N,) each robot shows: 1 blue, 0 red, -1 none."""
-        return self.core.colours[0, : self.n_robots].copy()
+        """Robot indices of the agents, in the order of `agents` at reset."""
+        offset = self.core.agent_offset
+        return np.arange(offset, self.n_robots - offset)
 
     @property
     def num_cycles(self) -> int:
@@ -160,60 +125,30 @@ class ThymioRowEnv(ParallelEnv):
         """The run number of the current episode: 0 after ``reset(seed=s)``, then 1, 2, ..."""
         return int(self.core.run_id[0])
 
-    # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Start an episode.
 
         Args:
-            seed: the seed of the rows and the noise. ``reset(seed=s)`` draws run 0 of seed s, and
+            seed: the seed of the starts and the noise. ``reset(seed=s)`` draws run 0 of seed s, and
                 the resets after it without a seed draw runs 1, 2, ...: run r's row depends only on
                 (s, r), so the batched env (`make_vec_env`) gives the same rows for the same seed.
                 Without any seed, one is drawn from the operating system at the first reset.
-            options: ``{"positions": [x_0, ..., x_{N-1}]}`` (cm, increasing, hulls not
-                overlapping) or ``{"gaps": [g_0, ..., g_{N-2}]}`` (free gaps >= 0 cm, row from
+            options: for a row task, ``{"positions": [x_0, ..., x_{N-1}]}`` (cm, increasing, hulls
+                not overlapping) or ``{"gaps": [g_0, ..., g_{N-2}]}`` (free gaps >= 0 cm, row from
                 x = 0) give the row explicitly, so that controllers can be compared on the same
                 rows. Its length sets N, which must lie in the `n_robots` range. The run number
-                still advances.
+                still advances. The 2-D tasks take no options (a warning says they are ignored).
         """
-        x = self._row_from_options(options)
+        given = self._reset_options(options)
         if seed is not None or not self._started:
             self.core.seed(seed)
             self._started = True
-        self.core.reset(given=None if x is None else {0: x})
+        self.core.reset(**given)
         self.agents = [agent_name(i) for i in self.inner]
         observations, infos = self._observe()
         if self.render_mode == "human":
             self.render()
         return observations, infos
-
-    def _row_from_options(self, options: dict | None) -> np.ndarray | None:
-        if options is None:
-            return None
-        if not isinstance(options, Mapping):
-            raise ValueError(f"options must be a dict with 'positions' or 'gaps', got {type(options).__name__}")  # noqa: TRY004
-        unknown = set(options) - {"positions", "gaps"}
-        if unknown:
-            warnings.warn(f"reset options {sorted(unknown)} are ignored; the known options are 'positions' and 'gaps'", stacklevel=3)
-        if "positions" in options and "gaps" in options:
-            raise ValueError("options must give either 'positions' or 'gaps', not both")
-        low, high = self.n_robots_range
-        if "gaps" in options:
-            gaps = check_number_list("options['gaps']", options["gaps"], low - 1, high - 1, "cm")
-            if np.any(gaps < 0):
-                raise ValueError(f"options['gaps'] must be free gaps >= 0 cm, got {gaps.tolist()}")
-            return row_from_gaps(gaps)
-        if "positions" in options:
-            x = check_number_list("options['positions']", options["positions"], low, high, "cm")
-            spacing = np.diff(x)
-            # Touching hulls are allowed; a rounding error's worth of overlap too.
-            if np.any(spacing < ROW_SPACING_CM - 1e-9):
-                bad = np.flatnonzero(spacing < ROW_SPACING_CM - 1e-9)
-                raise ValueError(
-                    f"options['positions'] must be increasing x (cm) at least {ROW_SPACING_CM} apart "
-                    f"(hulls not overlapping); robots {bad.tolist()} and {(bad + 1).tolist()} are closer"
-                )
-            return x
-        return None
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Apply every agent's action, advance the simulator by 0.1 s, and observe.
@@ -322,6 +257,139 @@ class ThymioRowEnv(ParallelEnv):
         keys = [f.name for f in self.task.observation_fields]
         return {k: np.stack([np.asarray(observations[a][k], dtype=np.float32) for a in self.agents]) for k in keys}
 
+    def state(self) -> np.ndarray:
+        """The global state (the core's `state`) as one float32 vector: each per-robot field of the
+        state for robots 0 ... max N-1 (field-major, robots padded with 0 and ``present`` = 0 beyond N)."""
+        if self.world is None:
+            raise ValueError("the env has no state before the first reset(): call reset() first")
+        return self.core.state()[0]
+
+    def render(self) -> np.ndarray | None:
+        """Draw the episode (the task family's drawing: `_draw`).
+
+        Returns an RGB array (H, W, 3) uint8 in "rgb_array" mode, None in "human" mode.
+        """
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; set render_mode='rgb_array' or 'human'")
+            return None
+        if self.world is None:
+            raise ValueError("render() needs an episode: call reset() first")
+        return self._draw(f"{self.metadata['name']}  step {self.num_cycles}")
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ the task family's parts
+    def _reset_options(self, options: dict | None) -> dict[str, Any]:
+        """The keywords of the core's reset from `reset`'s options (checked before any seeding)."""
+        raise NotImplementedError
+
+    def _observe(self) -> tuple[dict[str, Any], dict[str, dict]]:
+        """Observations and infos of the agents, from the core after the last sensing."""
+        raise NotImplementedError
+
+    def controller_inputs(self, observations: dict[str, Any], keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """The inputs `keys` of a controller (tasks/task.py) for the agents, in `agents` order."""
+        raise NotImplementedError
+
+    def state_dict(self) -> dict[str, Any]:
+        """The global state's named fields."""
+        raise NotImplementedError
+
+    def _draw(self, title: str) -> np.ndarray | None:
+        raise NotImplementedError
+
+
+class ThymioRowEnv(CoreEnv):
+    """The PettingZoo env of one row of a task: spaces, reset, checks of actions, observations,
+    state, infos and rendering, over a `RowsCore` of one row. The task's docstring
+    (`Distribute`, `Colour`) tables its spaces, rewards and episode end.
+
+    Args:
+        task: a registered task's name ("distribute", "colour") or a `Task` subclass.
+        config: the episodes' settings; or give them as keywords: n_robots, avg_gap, max_cycles,
+            sensor_noise, motor_noise, end_message, initial_message, terminate_when_solved,
+            clip_actions, flat_observation, flat_action (`EnvConfig`). The other keywords are the
+            task's options (``reward`` of "distribute").
+        ignore_inactive_agent_actions: accept (and ignore) actions for agents of `possible_agents`
+            that are not in the current episode, as torchrl's `PettingZooWrapper` sends them for
+            a variable `n_robots`. Names outside `possible_agents` are always an error.
+        render_mode: None, "human" or "rgb_array".
+        render_rays: draw the central ray of every proximity sensor.
+        render_messages: write each robot's transmitted payload above it.
+    """
+
+    def __init__(
+        self,
+        task: str | type[Task],
+        config: EnvConfig | None = None,
+        *,
+        ignore_inactive_agent_actions: bool = False,
+        render_mode: str | None = None,
+        render_rays: bool = False,
+        render_messages: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        self._setup(RowsCore, task, config, kwargs, ignore_inactive_agent_actions, render_mode, render_messages)
+        config = self.config
+        self.sensor_noise = config.sensor_noise
+        self.motor_noise = config.motor_noise
+        self.end_message = config.end_message
+        self.terminate_when_solved = config.terminate_when_solved
+        self.render_rays = check_bool("render_rays", render_rays)
+        self.max_n_robots = config.rows.n_max
+
+    # ------------------------------------------------------------------ the row of this episode
+    @property
+    def goals(self) -> np.ndarray:
+        """Goal x (N,) of every robot (cm)."""
+        return self.core.goals[0, : self.n_robots].copy()
+
+    @property
+    def goal_colours(self) -> np.ndarray:
+        """Goal colour (N,) of every robot: 1 blue, 0 red."""
+        return self.core.goal_colours[0, : self.n_robots].copy()
+
+    @property
+    def colours(self) -> np.ndarray:
+        """Colour (N,) each robot shows: 1 blue, 0 red, -1 none."""
+        return self.core.colours[0, : self.n_robots].copy()
+
+    def _reset_options(self, options: dict | None) -> dict[str, Any]:
+        x = self._row_from_options(options)
+        return {"given": None if x is None else {0: x}}
+
+    def _row_from_options(self, options: dict | None) -> np.ndarray | None:
+        if options is None:
+            return None
+        if not isinstance(options, Mapping):
+            raise ValueError(f"options must be a dict with 'positions' or 'gaps', got {type(options).__name__}")  # noqa: TRY004
+        unknown = set(options) - {"positions", "gaps"}
+        if unknown:
+            warnings.warn(f"reset options {sorted(unknown)} are ignored; the known options are 'positions' and 'gaps'", stacklevel=4)
+        if "positions" in options and "gaps" in options:
+            raise ValueError("options must give either 'positions' or 'gaps', not both")
+        low, high = self.n_robots_range
+        if "gaps" in options:
+            gaps = check_number_list("options['gaps']", options["gaps"], low - 1, high - 1, "cm")
+            if np.any(gaps < 0):
+                raise ValueError(f"options['gaps'] must be free gaps >= 0 cm, got {gaps.tolist()}")
+            return row_from_gaps(gaps)
+        if "positions" in options:
+            x = check_number_list("options['positions']", options["positions"], low, high, "cm")
+            spacing = np.diff(x)
+            # Touching hulls are allowed; a rounding error's worth of overlap too.
+            if np.any(spacing < ROW_SPACING_CM - 1e-9):
+                bad = np.flatnonzero(spacing < ROW_SPACING_CM - 1e-9)
+                raise ValueError(
+                    f"options['positions'] must be increasing x (cm) at least {ROW_SPACING_CM} apart "
+                    f"(hulls not overlapping); robots {bad.tolist()} and {(bad + 1).tolist()} are closer"
+                )
+            return x
+        return None
+
     def controller_inputs(self, observations: dict[str, Any], keys: tuple[str, ...]) -> dict[str, np.ndarray]:
         """The inputs `keys` of a controller (tasks/task.py) for the agents, in `agents` order: the
         observation keys from `observations`, the privileged keys from the true state."""
@@ -385,24 +453,9 @@ class ThymioRowEnv(ParallelEnv):
             "step": self.num_cycles,
         }
 
-    def state(self) -> np.ndarray:
-        """The global state as one float32 vector: each field of `STATE_FIELDS` (tasks/core.py) for
-        robots 0 ... max N-1 (field-major, robots padded with 0 and ``present`` = 0 beyond N)."""
-        if self.world is None:
-            raise ValueError("the env has no state before the first reset(): call reset() first")
-        return self.core.state()[0]
-
     # ------------------------------------------------------------------ rendering
-    def render(self) -> np.ndarray | None:
-        """Draw the row: hulls in their LED colours, goals, optionally rays and messages.
-
-        Returns an RGB array (H, W, 3) uint8 in "rgb_array" mode, None in "human" mode.
-        """
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; set render_mode='rgb_array' or 'human'")
-            return None
-        if self.world is None:
-            raise ValueError("render() needs an episode: call reset() first")
+    def _draw(self, title: str) -> np.ndarray | None:
+        """Draw the row: hulls in their LED colours, goals, optionally rays and messages."""
         # Imported here: matplotlib costs about half a second, and most envs never render.
         from ..rendering import RowRenderer
 
@@ -413,16 +466,10 @@ class ThymioRowEnv(ParallelEnv):
         if self.render_rays:
             points, axes = w.sensor_frames()
             rays = (points, axes, w.ray_distances)
-        title = f"{self.metadata['name']}  step {self.num_cycles}"
         return self._renderer.draw(
             self.state_dict(), led=w.led_top, rays=rays, show_messages=self.render_messages, title=title,
             goal_x=self.task.goal_marker_x(self.core, 0),
         )
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 class ControllerPolicy:

@@ -31,7 +31,8 @@ from ..sim.robot import N_SENSORS
 from ..tasks import get_task
 from ..tasks.arena_core import ArenaTask
 from ..tasks.arguments import check_action_array, check_bool, check_mask
-from ..tasks.config import EnvConfig, task_and_config
+from ..tasks.batched import BatchedCore
+from ..tasks.config import EnvConfig
 from ..tasks.core import RowsCore, split_state
 from ..tasks.rows import AGENT_PREFIX, agent_name
 from ..tasks.task import Task
@@ -85,6 +86,8 @@ class ThymioVecEnv(EnvBase):
 
     #: The version of this view's interface (docs/vec_env.md, version history).
     version: ClassVar[int] = 2
+    #: The batched core this view runs (tasks/batched.py).
+    core_class: ClassVar[type[BatchedCore]] = RowsCore
 
     def __init__(
         self,
@@ -97,8 +100,8 @@ class ThymioVecEnv(EnvBase):
         record_robots: bool = False,
         **kwargs: Any,
     ) -> None:
-        rules, config = task_and_config(get_task(task), config, kwargs)
-        self.core = RowsCore(rules, config, num_envs, seed=seed)
+        rules, config = self.core_class.configure(get_task(task), config, kwargs)
+        self.core = self.core_class(rules, config, num_envs, seed=seed)
         device = _check_device(device)
         super().__init__(batch_size=torch.Size([self.core.num_envs]), device=device)
         self.task = rules
@@ -108,9 +111,9 @@ class ThymioVecEnv(EnvBase):
         self.flat_action = config.flat_action
         self.clip_actions = config.clip_actions
         self.record_robots = check_bool("record_robots", record_robots)
-        self.variable = config.rows.variable
+        self.variable = self.core.counts.variable
         self.n_agents = self.core.n_agents
-        self.agent_names = [agent_name(i) for i in range(1, config.rows.n_max - 1)]
+        self.agent_names = [agent_name(self.core.agent_offset + j) for j in range(self.n_agents)]
         self.group_map = {GROUP: self.agent_names}
         self._make_specs()
 
@@ -136,7 +139,7 @@ class ThymioVecEnv(EnvBase):
         group = {"observation": observation, "info": info}
         if self.variable:
             group["mask"] = Categorical(2, agents, dtype=torch.bool)
-        low, high = RowsCore.state_bounds(self.core.n_max)
+        low, high = self.core.state_limits()
         observed = {GROUP: Composite(group, shape=agents), "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))}
         if self.record_robots:
             observed.update(self._record_specs())

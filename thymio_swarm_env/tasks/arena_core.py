@@ -250,6 +250,8 @@ class ArenaCore(BatchedCore):
         seed: the seed of the starts and the noise (None: drawn from the operating system).
     """
 
+    configure = staticmethod(arena_task_and_config)
+
     def __init__(self, task: ArenaTask, config: ArenaConfig, num_envs: int = 1, *, seed: int | None = None) -> None:
         self.task = task
         self.config = config = config.for_task(type(task))
@@ -284,6 +286,10 @@ class ArenaCore(BatchedCore):
         self._origin = np.stack([np.arange(b) * self.stride, np.zeros(b)], axis=-1)
 
     # ------------------------------------------------------------------ seeding and layout
+    @property
+    def counts(self) -> ArenaSpec:
+        return self.layout
+
     @property
     def agent_mask(self) -> np.ndarray:
         """(B, M) bool: agent slot j of arena b is a robot of it (every robot is an agent)."""
@@ -453,6 +459,9 @@ class ArenaCore(BatchedCore):
         """Lower and upper bounds (S,) float32 of `state()`."""
         low, high = field_bounds(self.state_fields, self.n_max)
         return np.concatenate([low, np.zeros(2)]).astype(np.float32), np.concatenate([high, np.full(2, np.inf)]).astype(np.float32)
+
+    def state_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.state_bounds()
 
     def split_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
         """The named fields of `state()` vectors (..., S): (..., M, w) for fields of width w > 1,

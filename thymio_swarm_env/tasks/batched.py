@@ -1,10 +1,10 @@
 """What every batched task core shares: the seeding rule, the checks of actions, the layout of the state.
 
 `RowsCore` (tasks/core.py) and `ArenaCore` (tasks/arena_core.py) both derive from `BatchedCore`, and
-the views (envs/) read any core through its interface: ``num_envs``, ``n_max``, ``n_agents``,
-``mask``, ``agent_mask``, ``n``, ``run_id``, ``steps``, ``rewards``, ``solved``, ``terminated``,
-``truncated``, ``world``, ``seed``, ``reset``, ``check_actions``, ``step``, ``state`` and
-``action_bounds``.
+the views (envs/) read any core through its interface: ``configure``, ``counts``, ``agent_offset``,
+``num_envs``, ``n_max``, ``n_agents``, ``max_cycles``, ``mask``, ``agent_mask``, ``n``, ``run_id``,
+``steps``, ``rewards``, ``solved``, ``terminated``, ``truncated``, ``world``, ``seed``, ``reset``,
+``check_actions``, ``action_bounds``, ``step``, ``state`` and ``state_limits``.
 
 Seeding: env slot b draws the runs first_run + b, first_run + b + B, ... of the seed, in the order
 of its resets. When every slot is reset at once the world's noise comes from (seed, run of slot 0, B);
@@ -13,11 +13,13 @@ random initial payloads come from (seed, run of the first slot reset, slots rese
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .arguments import check_int
+from .rows import RobotCounts
 
 #: A per-robot field of a global state: (name, width, low, high).
 StateField = tuple[str, int, float, float]
@@ -37,6 +39,23 @@ class BatchedCore:
     config: Any
     num_envs: int
     world: Any
+    #: Agent slot j is robot j + agent_offset: the first and last `agent_offset` robots of an
+    #: episode are not agents (a row's two ends).
+    agent_offset: ClassVar[int] = 0
+
+    @staticmethod
+    def configure(task: type, config: Any, kwargs: Mapping[str, Any]) -> tuple[Any, Any]:
+        """The task built with its options and the config, from a view's keyword arguments."""
+        raise NotImplementedError
+
+    @property
+    def counts(self) -> RobotCounts:
+        """The bounds of the episodes' number of robots."""
+        raise NotImplementedError
+
+    def state_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (S,) float32 of a slot's `state()`."""
+        raise NotImplementedError
 
     # ------------------------------------------------------------------ seeding
     def seed(self, seed: int | None) -> None:

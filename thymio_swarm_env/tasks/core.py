@@ -28,8 +28,8 @@ import numpy as np
 from ..sim import World
 from ..sim.robot import COMM_MAX, MAX_PAYLOAD, N_SENSORS, PROX_MAX
 from .arguments import check_int
-from .batched import BatchedCore, field_bounds, split_fields
-from .config import EnvConfig
+from .batched import BatchedCore, RobotCounts, field_bounds, split_fields
+from .config import EnvConfig, task_and_config
 from .rows import DT, LED_TABLE, MESSAGE_SCALE, NO_COLOUR, ROW_STRIDE_Y_CM, goal_colours, goal_positions
 from .task import ActionField, ObservationField, Task
 
@@ -66,6 +66,9 @@ class RowsCore(BatchedCore):
         num_envs: B, the rows stepped together.
         seed: the seed of the rows and the noise (None: drawn from the operating system).
     """
+
+    agent_offset = 1
+    configure = staticmethod(task_and_config)
 
     def __init__(self, task: Task, config: EnvConfig, num_envs: int = 1, *, seed: int | None = None) -> None:
         self.task = task
@@ -105,6 +108,10 @@ class RowsCore(BatchedCore):
         self._positions: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ seeding and layout
+    @property
+    def counts(self) -> RobotCounts:
+        return self.rows
+
     @property
     def agent_mask(self) -> np.ndarray:
         """(B, M-2) bool: agent slot j of row b is a robot of the row (index j + 1 <= N - 2)."""
@@ -300,6 +307,9 @@ class RowsCore(BatchedCore):
             out[:, start : start + w * m] = np.reshape(fields[name], (b, m * w))
             start += w * m
         return out
+
+    def state_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.state_bounds(self.n_max)
 
     @staticmethod
     def state_bounds(n_max: int) -> tuple[np.ndarray, np.ndarray]:
