@@ -20,7 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
 from ..tasks.arena_core import ArenaCore
-from .torchrl import GROUP, ThymioVecEnv
+from .torchrl import GROUP, ThymioVecEnv, VecControllerPolicy
 
 
 class ArenaVecEnv(ThymioVecEnv):
@@ -84,7 +84,7 @@ class ArenaVecEnv(ThymioVecEnv):
                "step": torch.from_numpy(core.steps.copy()), "solved": torch.from_numpy(core.solved.copy())}  # fmt: skip
         return {"robots": TensorDict(robots, batch_size=(b, m)), "row": TensorDict(row, batch_size=(b,))}
 
-    def _output(self, with_reward: bool) -> TensorDictBase:
+    def _agent_outputs(self, state: np.ndarray) -> dict[str, TensorDictBase]:
         core = self.core
         b, a = self.num_envs, self.n_agents
         present = core.agent_mask
@@ -94,72 +94,21 @@ class ArenaVecEnv(ThymioVecEnv):
             observation = as_f(np.concatenate(list(parts.values()), axis=-1))
         else:
             observation = TensorDict({k: as_f(v) for k, v in parts.items()}, batch_size=(b, a))
-        state = core.state()
         privileged = core.privileged(state)
         info = {"index": as_f(np.where(present, np.arange(a)[None, :], 0))}
         info.update({k: as_f(privileged[k]) for k in self._info_widths()})
-        group = {"observation": observation, "info": TensorDict(info, batch_size=(b, a))}
-        if self.variable:
-            group["mask"] = torch.from_numpy(present.copy())
-        terminated, truncated = core.terminated[:, None], core.truncated[:, None]
-        done = terminated | truncated
-        absent = ~present[..., None]
-        for key, flag in (("terminated", terminated), ("truncated", truncated), ("done", done)):
-            group[key] = torch.from_numpy(flag[:, None] | absent)
-        if with_reward:
-            group["reward"] = as_f(core.rewards[..., None])
-        out = TensorDict(
-            {GROUP: TensorDict(group, batch_size=(b, a)), "state": torch.from_numpy(state), "done": torch.from_numpy(done),
-             "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
-            batch_size=(b,),
-        )
-        if self.record_robots:
-            out.update(self._record(state))
-        return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
+        return {"observation": observation, "info": TensorDict(info, batch_size=(b, a))}
 
 
-class ArenaControllerPolicy:
+class ArenaControllerPolicy(VecControllerPolicy):
     """A controller of a 2-D task's table as a torchrl policy (``td -> td``) over all arenas of an
-    `ArenaVecEnv`: observations from the tensordict, privileged inputs from ``"state"``. Absent
-    agents get zero actions.
+    `ArenaVecEnv`: `VecControllerPolicy`, whose privileged inputs are the 2-D task's state fields
+    (`ArenaCore.privileged`). Absent agents get zero actions.
 
     Args:
         env: the vector env; controller: a name in the task's table (``"omniscient"``, ...).
     """
 
-    def __init__(self, env: ArenaVecEnv, controller: str = "omniscient", *args: Any, **options: Any) -> None:
-        self.env = env
-        self.name = controller
-        self.controller = env.task.controller(controller)
-        self.options = self.controller.bind(*args, **options)
-
-    def actions(self, td: TensorDictBase) -> np.ndarray:
-        """The controller's actions (B, A, fields) for the arenas of `td`."""
-        env = self.env
-        privileged = env.core.privileged(td.get("state").detach().cpu().numpy())
-        present = privileged["present"] > 0
-        observation = td.get((GROUP, "observation"))
-        if env.flat_observation:
-            observed = env.task.split_observation(observation.detach().cpu().numpy())
-        else:
-            observed = {f.name: observation.get(f.name).detach().cpu().numpy() for f in env.task.observation_fields}
-        inputs = {}
-        for key in self.controller.reads:
-            value = observed[key] if key in observed else privileged[key]
-            inputs[key] = value.reshape(-1, *value.shape[present.ndim :])
-        out = self.controller.fn(inputs, **self.options)
-        values = np.stack([np.reshape(out[f.name], present.shape) for f in env.task.action_fields], axis=-1)
-        return np.where(present[..., None], values, 0.0)
-
-    def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        values = self.actions(td)
-        env = self.env
-        if env.flat_action:
-            action = torch.as_tensor(values, dtype=torch.float32, device=td.device)
-        else:
-            action = TensorDict(
-                {f.name: torch.as_tensor(values[..., i], dtype=torch.int64 if f.discrete else torch.float32) for i, f in enumerate(env.task.action_fields)},
-                batch_size=values.shape[:-1],
-            )
-        td.set((GROUP, "action"), action)
-        return td
+    def _privileged(self, state: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        privileged = self.env.core.privileged(state)
+        return privileged["present"] > 0, {k: (lambda v=v: v) for k, v in privileged.items()}

@@ -199,9 +199,10 @@ class ThymioVecEnv(EnvBase):
             ),
         }
 
-    def _record(self) -> dict[str, TensorDict]:
+    def _record(self, state: np.ndarray) -> dict[str, TensorDict]:
         """The privileged per-robot record of every row (``record_robots=True``): what demonstrations
-        and closed-loop evaluation keep, for all M robot slots, ends and padding included."""
+        and closed-loop evaluation keep, for all M robot slots, ends and padding included (from the
+        core's arrays; `state` is the same step's `core.state()`)."""
         core = self.core
         b, m = self.batch_size[0], core.n_max
         w = core.world
@@ -335,6 +336,36 @@ class ThymioVecEnv(EnvBase):
         return np.stack(columns, axis=-1)
 
     def _output(self, with_reward: bool) -> TensorDictBase:
+        """The env's output after a reset or a step: the task family's observations and infos
+        (`_agent_outputs`), then the mask, flags, rewards, state and record every core has."""
+        core = self.core
+        b, a = self.batch_size[0], self.n_agents
+        present = core.agent_mask
+        state = core.state()
+        group = self._agent_outputs(state)
+        if self.variable:
+            group["mask"] = torch.from_numpy(present.copy())
+        # The flags in numpy, whose small operations cost a fraction of torch's; each is a new array.
+        terminated, truncated = core.terminated[:, None], core.truncated[:, None]
+        done = terminated | truncated
+        absent = ~present[..., None]
+        # Agents absent from a row (masked) count as done, as in torchrl's PettingZooWrapper.
+        for key, flag in (("terminated", terminated), ("truncated", truncated), ("done", done)):
+            group[key] = torch.from_numpy(flag[:, None] | absent)
+        if with_reward:
+            offset = core.agent_offset
+            group["reward"] = torch.from_numpy(np.ascontiguousarray(core.rewards[:, offset : core.n_max - offset, None], dtype=np.float32))
+        out = TensorDict(
+            {GROUP: TensorDict(group, batch_size=(b, a)), "state": torch.from_numpy(state), "done": torch.from_numpy(done),
+             "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
+            batch_size=(b,),
+        )
+        if self.record_robots:
+            out.update(self._record(state))
+        return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
+
+    def _agent_outputs(self, state: np.ndarray) -> dict[str, TensorDictBase]:
+        """The agents' ``observation`` and ``info`` of every row."""
         core = self.core
         b, a = self.batch_size[0], self.n_agents
         present = core.agent_mask
@@ -361,26 +392,7 @@ class ThymioVecEnv(EnvBase):
             },
             batch_size=(b, a),
         )
-        group = {"observation": observation, "info": info}
-        if self.variable:
-            group["mask"] = torch.from_numpy(present.copy())
-        # The flags in numpy, whose small operations cost a fraction of torch's; each is a new array.
-        terminated, truncated = core.terminated[:, None], core.truncated[:, None]
-        done = terminated | truncated
-        absent = ~present[..., None]
-        # Agents absent from a row (masked) count as done, as in torchrl's PettingZooWrapper.
-        for key, flag in (("terminated", terminated), ("truncated", truncated), ("done", done)):
-            group[key] = torch.from_numpy(flag[:, None] | absent)
-        if with_reward:
-            group["reward"] = as_f(core.rewards[:, agents, None])
-        out = TensorDict(
-            {GROUP: TensorDict(group, batch_size=(b, a)), "state": torch.from_numpy(core.state()), "done": torch.from_numpy(done),
-             "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
-            batch_size=(b,),
-        )
-        if self.record_robots:
-            out.update(self._record())
-        return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
+        return {"observation": observation, "info": info}
 
 
 def _check_device(device: str | torch.device) -> torch.device:
@@ -562,12 +574,28 @@ class VecControllerPolicy:
         self.name = controller
         self.controller = env.task.controller(controller)
         self.options = self.controller.bind(*args, **options)
-        self.controller.check_end_message(env.core.end_message, f"{env.task.name!r} {controller!r}")
+        # The ends of a row broadcast `end_message`; the 2-D tasks have no ends.
+        if hasattr(env.core, "end_message"):
+            self.controller.check_end_message(env.core.end_message, f"{env.task.name!r} {controller!r}")
 
     def actions(self, td: TensorDictBase) -> np.ndarray:
         """The controller's actions (B, A, fields) for the rows of `td`, in the task's field order."""
         env = self.env
-        state = split_state(td.get("state").detach().cpu().numpy(), env.core.n_max)
+        present, privileged = self._privileged(td.get("state").detach().cpu().numpy())
+        shape = present.shape
+        observation = self._observations(td)
+        inputs = {}
+        for key in self.controller.reads:
+            value = observation[key] if key in observation else privileged[key]()
+            inputs[key] = value.reshape(-1, *value.shape[len(shape):])
+        out = self.controller.fn(inputs, **self.options)
+        values = np.stack([np.reshape(out[f.name], shape) for f in env.task.action_fields], axis=-1)
+        return np.where(present[..., None], values, 0.0)
+
+    def _privileged(self, state: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        """The agents present (..., A) bool in `state` vectors (..., S), and the privileged inputs
+        (..., A, ...) of the agents, each made when a controller reads it."""
+        state = split_state(state, self.env.core.n_max)
         present = state["present"][..., 1:-1] > 0
         shape = present.shape
         privileged = {
@@ -577,14 +605,7 @@ class VecControllerPolicy:
             "goal_colour": lambda: state["goal_colours"][..., 1:-1],
             "n_robots": lambda: np.broadcast_to(state["present"].sum(-1, keepdims=True).astype(np.int64), shape),
         }
-        observation = self._observations(td)
-        inputs = {}
-        for key in self.controller.reads:
-            value = observation[key] if key in observation else privileged[key]()
-            inputs[key] = value.reshape(-1, *value.shape[len(shape):])
-        out = self.controller.fn(inputs, **self.options)
-        values = np.stack([np.reshape(out[f.name], shape) for f in env.task.action_fields], axis=-1)
-        return np.where(present[..., None], values, 0.0)
+        return present, privileged
 
     def _observations(self, td: TensorDictBase) -> dict[str, np.ndarray]:
         observation = td.get((GROUP, "observation"))
