@@ -42,19 +42,11 @@ GROUP = AGENT_PREFIX
 INFO_KEYS = ("index", "position", "goal", "distance_to_goal", "goal_colour", "colour")
 
 
-def make_vec_env(
-    task: str | type[Task],
-    num_envs: int,
-    *,
-    seed: int = 0,
-    device: str | torch.device = "cpu",
-    config: EnvConfig | None = None,
-    record_robots: bool = False,
-    **kwargs: Any,
-) -> ThymioVecEnv:
-    """`num_envs` rows of a task as one torchrl env of batch size ``(num_envs,)`` (docs/vec_env.md).
+def make_vec_env(task: str | type[Task], num_envs: int, **kwargs: Any) -> ThymioVecEnv:
+    """`num_envs` rows of a task as one torchrl env of batch size ``(num_envs,)`` (docs/vec_env.md):
+    a `ThymioVecEnv`, or for a 2-D task an `ArenaVecEnv` (the arenas' settings: `ArenaConfig`).
 
-    Args:
+    Args (the keywords are the env class's, keyword-only):
         task: a registered task's name ("distribute", "colour") or a `Task` subclass.
         num_envs: B, the rows stepped together in one world.
         seed: row b draws the runs first_run + b, first_run + b + B, ... of this seed in the order
@@ -71,8 +63,8 @@ def make_vec_env(
         # A 2-D task (tasks/arena_core.py): the same keys, over arenas (envs/arena_torchrl.py).
         from .arena_torchrl import ArenaVecEnv
 
-        return ArenaVecEnv(task, num_envs, seed=seed, device=device, config=config, record_robots=record_robots, **kwargs)
-    return ThymioVecEnv(task, num_envs, seed=seed, device=device, config=config, record_robots=record_robots, **kwargs)
+        return ArenaVecEnv(task, num_envs, **kwargs)
+    return ThymioVecEnv(task, num_envs, **kwargs)
 
 
 class ThymioVecEnv(EnvBase):
