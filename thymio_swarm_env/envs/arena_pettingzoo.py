@@ -15,7 +15,6 @@ import numpy as np
 
 from ..tasks import get_task
 from ..tasks.arena_core import ArenaConfig, ArenaCore, ArenaTask
-from ..tasks.rows import agent_name
 from .pettingzoo import CoreEnv
 
 
@@ -54,17 +53,9 @@ class ThymioArenaEnv(CoreEnv):
             gymnasium.logger.warn(f"reset options {sorted(options)} are ignored by the 2-D tasks")
         return {}
 
-    def _observe(self) -> tuple[dict[str, Any], dict[str, dict]]:
-        core, n = self.core, self.n_robots
-        parts = {f.name: f.read(core)[0, :n].astype(np.float32) for f in self.task.observation_fields}
-        names = [agent_name(i) for i in range(n)]
-        if self.flat_observation:
-            observations = dict(zip(names, np.concatenate(list(parts.values()), axis=1)))
-        else:
-            observations = {a: {k: v[j] for k, v in parts.items()} for j, a in enumerate(names)}
-        privileged = core.privileged(core.state()[0])
-        infos = {a: {"index": j, **{k: v[j].copy() for k, v in privileged.items() if k != "present"}} for j, a in enumerate(names)}
-        return observations, infos
+    def _infos(self) -> dict[str, dict]:
+        privileged = self.core.privileged(self.core.state()[0])
+        return {a: {"index": j, **{k: v[j].copy() for k, v in privileged.items() if k != "present"}} for j, a in enumerate(self.agents)}
 
     def controller_inputs(self, observations: dict[str, Any], keys: tuple[str, ...]) -> dict[str, np.ndarray]:
         """The inputs `keys` of a controller for the agents, in `agents` order: observation keys

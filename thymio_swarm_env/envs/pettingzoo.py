@@ -281,13 +281,24 @@ class CoreEnv(ParallelEnv):
             self._renderer.close()
             self._renderer = None
 
+    def _observe(self) -> tuple[dict[str, Any], dict[str, dict]]:
+        """Observations and infos (`_infos`) of the agents, from the core after the last sensing."""
+        core, inner = self.core, self.inner
+        parts = {f.name: f.read(core)[0, inner].astype(np.float32) for f in self.task.observation_fields}
+        if self.flat_observation:
+            flat = np.concatenate(list(parts.values()), axis=1)
+            observations = dict(zip(self.agents, flat))
+        else:
+            observations = {a: {k: v[j] for k, v in parts.items()} for j, a in enumerate(self.agents)}
+        return observations, self._infos()
+
     # ------------------------------------------------------------------ the task family's parts
     def _reset_options(self, options: dict | None) -> dict[str, Any]:
         """The keywords of the core's reset from `reset`'s options (checked before any seeding)."""
         raise NotImplementedError
 
-    def _observe(self) -> tuple[dict[str, Any], dict[str, dict]]:
-        """Observations and infos of the agents, from the core after the last sensing."""
+    def _infos(self) -> dict[str, dict]:
+        """The infos of the agents, from the core after the last sensing."""
         raise NotImplementedError
 
     def controller_inputs(self, observations: dict[str, Any], keys: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -303,8 +314,8 @@ class CoreEnv(ParallelEnv):
 
 
 class ThymioRowEnv(CoreEnv):
-    """The PettingZoo env of one row of a task: spaces, reset, checks of actions, observations,
-    state, infos and rendering, over a `RowsCore` of one row. The task's docstring
+    """The PettingZoo env of one row of a task: `CoreEnv` over a `RowsCore` of one row, with the
+    row's infos, state, reset options and rendering. The task's docstring
     (`Distribute`, `Colour`) tables its spaces, rewards and episode end.
 
     Args:
@@ -407,18 +418,13 @@ class ThymioRowEnv(CoreEnv):
         return {k: observed[k] if k in observed else privileged[k]() for k in keys}
 
     # ------------------------------------------------------------------ observing
-    def _observe(self) -> tuple[dict[str, Any], dict[str, dict]]:
-        """Observations and infos of the agents, from the core after the last sensing."""
+    def _infos(self) -> dict[str, dict]:
+        """Per agent its row index, position, goal, distance to it, goal colour, colour shown and
+        the raw payloads received from behind and from the front."""
         core, inner = self.core, self.inner
-        parts = {f.name: f.read(core)[0, inner].astype(np.float32) for f in self.task.observation_fields}
-        if self.flat_observation:
-            flat = np.concatenate(list(parts.values()), axis=1)
-            observations = dict(zip(self.agents, flat))
-        else:
-            observations = {a: {k: v[j] for k, v in parts.items()} for j, a in enumerate(self.agents)}
         x = core.positions()[0, :, 0]
         behind, front = core.messages[0, :, 0], core.messages[0, :, 1]
-        infos = {
+        return {
             a: {
                 "index": int(i),
                 "position": float(x[i]),
@@ -430,7 +436,6 @@ class ThymioRowEnv(CoreEnv):
             }
             for a, i in zip(self.agents, inner)
         }
-        return observations, infos
 
     def state_dict(self) -> dict[str, Any]:
         """The global state with named arrays for all N robots, ends included.

@@ -69,7 +69,10 @@ def make_vec_env(task: str | type[Task], num_envs: int, **kwargs: Any) -> Thymio
 
 class ThymioVecEnv(EnvBase):
     """B rows of a task in one world, as a torchrl multi-agent env of batch size (B,); see
-    `make_vec_env` for the arguments and docs/vec_env.md for the keys.
+    `make_vec_env` for the arguments and docs/vec_env.md for the keys. Everything but the agents'
+    observations and infos (`_agent_outputs`), the record and the infos' specs reads the core
+    through the interface every batched core has (tasks/batched.py): `ArenaVecEnv` is this env
+    over an `ArenaCore` (`core_class`).
 
     Episodes end per row; torchrl's partial resets (``"_reset"``) start new episodes in the rows
     that are done, so collectors and ``rollout(..., break_when_any_done=False)`` run rows whose
