@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
 from ..tasks.arena_core import ArenaCore
@@ -84,20 +84,14 @@ class ArenaVecEnv(ThymioVecEnv):
                "step": torch.from_numpy(core.steps.copy()), "solved": torch.from_numpy(core.solved.copy())}  # fmt: skip
         return {"robots": TensorDict(robots, batch_size=(b, m)), "row": TensorDict(row, batch_size=(b,))}
 
-    def _agent_outputs(self, state: np.ndarray) -> dict[str, TensorDictBase]:
+    def _infos(self, state: np.ndarray) -> TensorDict:
         core = self.core
         b, a = self.num_envs, self.n_agents
-        present = core.agent_mask
         as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
-        parts = {f.name: np.where(present[..., None], f.read(core), 0.0) for f in self.task.observation_fields}
-        if self.flat_observation:
-            observation = as_f(np.concatenate(list(parts.values()), axis=-1))
-        else:
-            observation = TensorDict({k: as_f(v) for k, v in parts.items()}, batch_size=(b, a))
         privileged = core.privileged(state)
-        info = {"index": as_f(np.where(present, np.arange(a)[None, :], 0))}
+        info = {"index": as_f(np.where(core.agent_mask, np.arange(a)[None, :], 0))}
         info.update({k: as_f(privileged[k]) for k in self._info_widths()})
-        return {"observation": observation, "info": TensorDict(info, batch_size=(b, a))}
+        return TensorDict(info, batch_size=(b, a))
 
 
 class ArenaControllerPolicy(VecControllerPolicy):

@@ -360,13 +360,14 @@ class ThymioVecEnv(EnvBase):
         return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
 
     def _agent_outputs(self, state: np.ndarray) -> dict[str, TensorDictBase]:
-        """The agents' ``observation`` and ``info`` of every row."""
+        """The agents' ``observation`` (0 for absent agents) and ``info`` (`_infos`) of every env slot."""
         core = self.core
         b, a = self.batch_size[0], self.n_agents
         present = core.agent_mask
-        agents = slice(1, core.n_max - 1)
+        offset = core.agent_offset
+        agents = slice(offset, core.n_max - offset)
         as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
-        # Agent slot j is robot j + 1, so in a shorter row the first absent slot is its end robot.
+        # Agent slot j is robot j + offset, so in a shorter row the first absent slot is its end robot.
         full = bool(present.all())
         absent_slot = lambda x: x if full else np.where(present[..., None], x, 0.0)
         parts = {f.name: absent_slot(f.read(core)[:, agents]) for f in self.task.observation_fields}
@@ -374,8 +375,19 @@ class ThymioVecEnv(EnvBase):
             observation = as_f(np.concatenate(list(parts.values()), axis=-1))
         else:
             observation = TensorDict({k: as_f(v) for k, v in parts.items()}, batch_size=(b, a))
+        return {"observation": observation, "info": self._infos(state)}
+
+    def _infos(self, state: np.ndarray) -> TensorDict:
+        """The agents' infos (B, A) of every row: `INFO_KEYS` and the raw payloads received."""
+        core = self.core
+        b, a = self.batch_size[0], self.n_agents
+        present = core.agent_mask
+        agents = slice(1, core.n_max - 1)
+        as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+        full = bool(present.all())
+        absent_slot = lambda x: x if full else np.where(present[..., None], x, 0.0)
         x = core.positions()[:, agents, 0]
-        info = TensorDict(
+        return TensorDict(
             {
                 "index": as_f(np.where(present, np.arange(1, core.n_max - 1)[None, :], 0)),
                 "position": as_f(np.where(present, x, 0.0)),
@@ -387,7 +399,6 @@ class ThymioVecEnv(EnvBase):
             },
             batch_size=(b, a),
         )
-        return {"observation": observation, "info": info}
 
 
 def _check_device(device: str | torch.device) -> torch.device:
