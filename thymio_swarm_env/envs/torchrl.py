@@ -37,6 +37,7 @@ from ..tasks.core import RowsCore, split_state
 from ..tasks.rows import AGENT_PREFIX, agent_name
 from ..tasks.task import Task
 from .pettingzoo import ThymioRowEnv
+from .registration import parallel_env
 
 GROUP = AGENT_PREFIX
 INFO_KEYS = ("index", "position", "goal", "distance_to_goal", "goal_colour", "colour")
@@ -415,18 +416,14 @@ def _check_device(device: str | torch.device) -> torch.device:
 
 
 def make_torchrl_env(task: str | type[Task], device: str = "cpu", batched_step: bool = True, **kwargs: Any) -> ThymioPettingZooWrapper:
-    """A task's PettingZoo env (one row) wrapped for torchrl; `kwargs` go to `ThymioRowEnv`.
+    """A task's PettingZoo env (one row, or one arena) wrapped for torchrl; `kwargs` go to
+    `ThymioRowEnv` (`ThymioArenaEnv` for a 2-D task).
 
     With a variable `n_robots` the absent agents are masked (``("thymio", "mask")``) and their
     actions ignored; the episode ends when all agents are done. ``batched_step=False`` steps with
     torchrl's own per-agent code instead (the same output, slower).
     """
-    if issubclass(get_task(task), ArenaTask):
-        from .arena_pettingzoo import ThymioArenaEnv
-
-        env: ThymioRowEnv | ThymioArenaEnv = ThymioArenaEnv(task, **kwargs)
-    else:
-        env = ThymioRowEnv(task, **kwargs)
+    env = parallel_env(task, **kwargs)
     variable = env.n_robots_range[0] != env.n_robots_range[1]
     env.ignore_inactive_agent_actions = variable
     wrapper = ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
