@@ -31,29 +31,23 @@ from ..sim.robot import N_SENSORS
 from ..tasks import get_task
 from ..tasks.arena_core import ArenaTask
 from ..tasks.arguments import check_action_array, check_bool, check_mask
-from ..tasks.config import EnvConfig, task_and_config
+from ..tasks.batched import BatchedCore
+from ..tasks.config import EnvConfig
 from ..tasks.core import RowsCore, split_state
 from ..tasks.rows import AGENT_PREFIX, agent_name
 from ..tasks.task import Task
 from .pettingzoo import ThymioRowEnv
+from .registration import parallel_env
 
 GROUP = AGENT_PREFIX
 INFO_KEYS = ("index", "position", "goal", "distance_to_goal", "goal_colour", "colour")
 
 
-def make_vec_env(
-    task: str | type[Task],
-    num_envs: int,
-    *,
-    seed: int = 0,
-    device: str | torch.device = "cpu",
-    config: EnvConfig | None = None,
-    record_robots: bool = False,
-    **kwargs: Any,
-) -> ThymioVecEnv:
-    """`num_envs` rows of a task as one torchrl env of batch size ``(num_envs,)`` (docs/vec_env.md).
+def make_vec_env(task: str | type[Task], num_envs: int, **kwargs: Any) -> ThymioVecEnv:
+    """`num_envs` rows of a task as one torchrl env of batch size ``(num_envs,)`` (docs/vec_env.md):
+    a `ThymioVecEnv`, or for a 2-D task an `ArenaVecEnv` (the arenas' settings: `ArenaConfig`).
 
-    Args:
+    Args (the keywords are the env class's, keyword-only):
         task: a registered task's name ("distribute", "colour") or a `Task` subclass.
         num_envs: B, the rows stepped together in one world.
         seed: row b draws the runs first_run + b, first_run + b + B, ... of this seed in the order
@@ -70,13 +64,16 @@ def make_vec_env(
         # A 2-D task (tasks/arena_core.py): the same keys, over arenas (envs/arena_torchrl.py).
         from .arena_torchrl import ArenaVecEnv
 
-        return ArenaVecEnv(task, num_envs, seed=seed, device=device, config=config, record_robots=record_robots, **kwargs)
-    return ThymioVecEnv(task, num_envs, seed=seed, device=device, config=config, record_robots=record_robots, **kwargs)
+        return ArenaVecEnv(task, num_envs, **kwargs)
+    return ThymioVecEnv(task, num_envs, **kwargs)
 
 
 class ThymioVecEnv(EnvBase):
     """B rows of a task in one world, as a torchrl multi-agent env of batch size (B,); see
-    `make_vec_env` for the arguments and docs/vec_env.md for the keys.
+    `make_vec_env` for the arguments and docs/vec_env.md for the keys. Everything but the agents'
+    observations and infos (`_agent_outputs`), the record and the infos' specs reads the core
+    through the interface every batched core has (tasks/batched.py): `ArenaVecEnv` is this env
+    over an `ArenaCore` (`core_class`).
 
     Episodes end per row; torchrl's partial resets (``"_reset"``) start new episodes in the rows
     that are done, so collectors and ``rollout(..., break_when_any_done=False)`` run rows whose
@@ -85,6 +82,8 @@ class ThymioVecEnv(EnvBase):
 
     #: The version of this view's interface (docs/vec_env.md, version history).
     version: ClassVar[int] = 2
+    #: The batched core this view runs (tasks/batched.py).
+    core_class: ClassVar[type[BatchedCore]] = RowsCore
 
     def __init__(
         self,
@@ -97,8 +96,8 @@ class ThymioVecEnv(EnvBase):
         record_robots: bool = False,
         **kwargs: Any,
     ) -> None:
-        rules, config = task_and_config(get_task(task), config, kwargs)
-        self.core = RowsCore(rules, config, num_envs, seed=seed)
+        rules, config = self.core_class.configure(get_task(task), config, kwargs)
+        self.core = self.core_class(rules, config, num_envs, seed=seed)
         device = _check_device(device)
         super().__init__(batch_size=torch.Size([self.core.num_envs]), device=device)
         self.task = rules
@@ -108,9 +107,9 @@ class ThymioVecEnv(EnvBase):
         self.flat_action = config.flat_action
         self.clip_actions = config.clip_actions
         self.record_robots = check_bool("record_robots", record_robots)
-        self.variable = config.rows.variable
+        self.variable = self.core.counts.variable
         self.n_agents = self.core.n_agents
-        self.agent_names = [agent_name(i) for i in range(1, config.rows.n_max - 1)]
+        self.agent_names = [agent_name(self.core.agent_offset + j) for j in range(self.n_agents)]
         self.group_map = {GROUP: self.agent_names}
         self._make_specs()
 
@@ -136,7 +135,7 @@ class ThymioVecEnv(EnvBase):
         group = {"observation": observation, "info": info}
         if self.variable:
             group["mask"] = Categorical(2, agents, dtype=torch.bool)
-        low, high = RowsCore.state_bounds(self.core.n_max)
+        low, high = self.core.state_limits()
         observed = {GROUP: Composite(group, shape=agents), "state": Bounded(torch.as_tensor(low).expand(b, -1), torch.as_tensor(high).expand(b, -1), (b, len(low)))}
         if self.record_robots:
             observed.update(self._record_specs())
@@ -196,9 +195,10 @@ class ThymioVecEnv(EnvBase):
             ),
         }
 
-    def _record(self) -> dict[str, TensorDict]:
+    def _record(self, state: np.ndarray) -> dict[str, TensorDict]:
         """The privileged per-robot record of every row (``record_robots=True``): what demonstrations
-        and closed-loop evaluation keep, for all M robot slots, ends and padding included."""
+        and closed-loop evaluation keep, for all M robot slots, ends and padding included (from the
+        core's arrays; `state` is the same step's `core.state()`)."""
         core = self.core
         b, m = self.batch_size[0], core.n_max
         w = core.world
@@ -332,12 +332,43 @@ class ThymioVecEnv(EnvBase):
         return np.stack(columns, axis=-1)
 
     def _output(self, with_reward: bool) -> TensorDictBase:
+        """The env's output after a reset or a step: the task family's observations and infos
+        (`_agent_outputs`), then the mask, flags, rewards, state and record every core has."""
         core = self.core
         b, a = self.batch_size[0], self.n_agents
         present = core.agent_mask
-        agents = slice(1, core.n_max - 1)
+        state = core.state()
+        group = self._agent_outputs(state)
+        if self.variable:
+            group["mask"] = torch.from_numpy(present.copy())
+        # The flags in numpy, whose small operations cost a fraction of torch's; each is a new array.
+        terminated, truncated = core.terminated[:, None], core.truncated[:, None]
+        done = terminated | truncated
+        absent = ~present[..., None]
+        # Agents absent from a row (masked) count as done, as in torchrl's PettingZooWrapper.
+        for key, flag in (("terminated", terminated), ("truncated", truncated), ("done", done)):
+            group[key] = torch.from_numpy(flag[:, None] | absent)
+        if with_reward:
+            offset = core.agent_offset
+            group["reward"] = torch.from_numpy(np.ascontiguousarray(core.rewards[:, offset : core.n_max - offset, None], dtype=np.float32))
+        out = TensorDict(
+            {GROUP: TensorDict(group, batch_size=(b, a)), "state": torch.from_numpy(state), "done": torch.from_numpy(done),
+             "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
+            batch_size=(b,),
+        )
+        if self.record_robots:
+            out.update(self._record(state))
+        return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
+
+    def _agent_outputs(self, state: np.ndarray) -> dict[str, TensorDictBase]:
+        """The agents' ``observation`` (0 for absent agents) and ``info`` (`_infos`) of every env slot."""
+        core = self.core
+        b, a = self.batch_size[0], self.n_agents
+        present = core.agent_mask
+        offset = core.agent_offset
+        agents = slice(offset, core.n_max - offset)
         as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
-        # Agent slot j is robot j + 1, so in a shorter row the first absent slot is its end robot.
+        # Agent slot j is robot j + offset, so in a shorter row the first absent slot is its end robot.
         full = bool(present.all())
         absent_slot = lambda x: x if full else np.where(present[..., None], x, 0.0)
         parts = {f.name: absent_slot(f.read(core)[:, agents]) for f in self.task.observation_fields}
@@ -345,8 +376,19 @@ class ThymioVecEnv(EnvBase):
             observation = as_f(np.concatenate(list(parts.values()), axis=-1))
         else:
             observation = TensorDict({k: as_f(v) for k, v in parts.items()}, batch_size=(b, a))
+        return {"observation": observation, "info": self._infos(state)}
+
+    def _infos(self, state: np.ndarray) -> TensorDict:
+        """The agents' infos (B, A) of every row: `INFO_KEYS` and the raw payloads received."""
+        core = self.core
+        b, a = self.batch_size[0], self.n_agents
+        present = core.agent_mask
+        agents = slice(1, core.n_max - 1)
+        as_f = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+        full = bool(present.all())
+        absent_slot = lambda x: x if full else np.where(present[..., None], x, 0.0)
         x = core.positions()[:, agents, 0]
-        info = TensorDict(
+        return TensorDict(
             {
                 "index": as_f(np.where(present, np.arange(1, core.n_max - 1)[None, :], 0)),
                 "position": as_f(np.where(present, x, 0.0)),
@@ -358,26 +400,6 @@ class ThymioVecEnv(EnvBase):
             },
             batch_size=(b, a),
         )
-        group = {"observation": observation, "info": info}
-        if self.variable:
-            group["mask"] = torch.from_numpy(present.copy())
-        # The flags in numpy, whose small operations cost a fraction of torch's; each is a new array.
-        terminated, truncated = core.terminated[:, None], core.truncated[:, None]
-        done = terminated | truncated
-        absent = ~present[..., None]
-        # Agents absent from a row (masked) count as done, as in torchrl's PettingZooWrapper.
-        for key, flag in (("terminated", terminated), ("truncated", truncated), ("done", done)):
-            group[key] = torch.from_numpy(flag[:, None] | absent)
-        if with_reward:
-            group["reward"] = as_f(core.rewards[:, agents, None])
-        out = TensorDict(
-            {GROUP: TensorDict(group, batch_size=(b, a)), "state": torch.from_numpy(core.state()), "done": torch.from_numpy(done),
-             "terminated": torch.from_numpy(terminated.copy()), "truncated": torch.from_numpy(truncated.copy())},
-            batch_size=(b,),
-        )
-        if self.record_robots:
-            out.update(self._record())
-        return out if self.device is None or self.device == torch.device("cpu") else out.to(self.device)
 
 
 def _check_device(device: str | torch.device) -> torch.device:
@@ -394,18 +416,14 @@ def _check_device(device: str | torch.device) -> torch.device:
 
 
 def make_torchrl_env(task: str | type[Task], device: str = "cpu", batched_step: bool = True, **kwargs: Any) -> ThymioPettingZooWrapper:
-    """A task's PettingZoo env (one row) wrapped for torchrl; `kwargs` go to `ThymioRowEnv`.
+    """A task's PettingZoo env (one row, or one arena) wrapped for torchrl; `kwargs` go to
+    `ThymioRowEnv` (`ThymioArenaEnv` for a 2-D task).
 
     With a variable `n_robots` the absent agents are masked (``("thymio", "mask")``) and their
     actions ignored; the episode ends when all agents are done. ``batched_step=False`` steps with
     torchrl's own per-agent code instead (the same output, slower).
     """
-    if issubclass(get_task(task), ArenaTask):
-        from .arena_pettingzoo import ThymioArenaEnv
-
-        env: ThymioRowEnv | ThymioArenaEnv = ThymioArenaEnv(task, **kwargs)
-    else:
-        env = ThymioRowEnv(task, **kwargs)
+    env = parallel_env(task, **kwargs)
     variable = env.n_robots_range[0] != env.n_robots_range[1]
     env.ignore_inactive_agent_actions = variable
     wrapper = ThymioPettingZooWrapper(env, return_state=True, use_mask=variable, done_on_any=False, device=device)
@@ -559,12 +577,28 @@ class VecControllerPolicy:
         self.name = controller
         self.controller = env.task.controller(controller)
         self.options = self.controller.bind(*args, **options)
-        self.controller.check_end_message(env.core.end_message, f"{env.task.name!r} {controller!r}")
+        # The ends of a row broadcast `end_message`; the 2-D tasks have no ends.
+        if hasattr(env.core, "end_message"):
+            self.controller.check_end_message(env.core.end_message, f"{env.task.name!r} {controller!r}")
 
     def actions(self, td: TensorDictBase) -> np.ndarray:
         """The controller's actions (B, A, fields) for the rows of `td`, in the task's field order."""
         env = self.env
-        state = split_state(td.get("state").detach().cpu().numpy(), env.core.n_max)
+        present, privileged = self._privileged(td.get("state").detach().cpu().numpy())
+        shape = present.shape
+        observation = self._observations(td)
+        inputs = {}
+        for key in self.controller.reads:
+            value = observation[key] if key in observation else privileged[key]()
+            inputs[key] = value.reshape(-1, *value.shape[len(shape):])
+        out = self.controller.fn(inputs, **self.options)
+        values = np.stack([np.reshape(out[f.name], shape) for f in env.task.action_fields], axis=-1)
+        return np.where(present[..., None], values, 0.0)
+
+    def _privileged(self, state: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        """The agents present (..., A) bool in `state` vectors (..., S), and the privileged inputs
+        (..., A, ...) of the agents, each made when a controller reads it."""
+        state = split_state(state, self.env.core.n_max)
         present = state["present"][..., 1:-1] > 0
         shape = present.shape
         privileged = {
@@ -574,14 +608,7 @@ class VecControllerPolicy:
             "goal_colour": lambda: state["goal_colours"][..., 1:-1],
             "n_robots": lambda: np.broadcast_to(state["present"].sum(-1, keepdims=True).astype(np.int64), shape),
         }
-        observation = self._observations(td)
-        inputs = {}
-        for key in self.controller.reads:
-            value = observation[key] if key in observation else privileged[key]()
-            inputs[key] = value.reshape(-1, *value.shape[len(shape):])
-        out = self.controller.fn(inputs, **self.options)
-        values = np.stack([np.reshape(out[f.name], shape) for f in env.task.action_fields], axis=-1)
-        return np.where(present[..., None], values, 0.0)
+        return present, privileged
 
     def _observations(self, td: TensorDictBase) -> dict[str, np.ndarray]:
         observation = td.get((GROUP, "observation"))
