@@ -275,8 +275,9 @@ class _DyingPopen(multiprocessing.popen_spawn_posix.Popen):
 
     def _launch(self, process_obj: object) -> None:
         command_line = spawn.get_command_line
-        arm = (f"import ctypes, os; ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, {int(signal.SIGKILL)}, 0, 0, 0); "
-               f"os.getppid() == {os.getpid()} or os._exit(1); ")  # fmt: skip
+        # Until `_worker_init` gives it `_leave_quietly`, a Ctrl-C of the group is the parent's to report.
+        arm = (f"import ctypes, os, signal; ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, {int(signal.SIGKILL)}, 0, 0, 0); "
+               f"os.getppid() == {os.getpid()} or os._exit(1); signal.signal(signal.SIGINT, signal.SIG_IGN); ")  # fmt: skip
 
         def armed(**kwargs: object) -> list[str]:
             line = command_line(**kwargs)
@@ -333,6 +334,13 @@ def _cancelled_on_interrupt(pool: ProcessPoolExecutor) -> Iterator[None]:
     except KeyboardInterrupt:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
+    except SystemExit as stop:
+        # A worker's job that ended on the same Ctrl-C (`_leave_quietly`) can reach this process
+        # before its own KeyboardInterrupt does: it is the same interrupt.
+        if stop.code != 128 + signal.SIGINT:
+            raise
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise KeyboardInterrupt from None
 
 
 def collect_dataset(config: DatasetConfig, root: Path) -> Path:
@@ -484,12 +492,12 @@ def run_local(
                 pool.submit(run_experiment_seeds, n, preset, {s: where[s] for s in seeds}, progress=False): n
                 for n, seeds in sorted(tasks, key=lambda job: _expected_cost(job[0], preset))
             }
-            bar = tqdm(total=len(todo), desc="experiments", unit="exp", disable=not progress)
-            for future in as_completed(futures):
-                for s, r in future.result().items():
-                    results[(futures[future], s)] = r
-                    bar.update()
-            bar.close()
+            # Closed on an interrupt too, so that the one line the command ends with stands on its own.
+            with tqdm(total=len(todo), desc="experiments", unit="exp", disable=not progress) as bar:
+                for future in as_completed(futures):
+                    for s, r in future.result().items():
+                        results[(futures[future], s)] = r
+                        bar.update()
     return results
 
 
