@@ -195,3 +195,21 @@ def test_the_pettingzoo_env_in_torchrls_wrapper(n) -> None:
     check_env_specs(env)
     rollout = env.rollout(4)
     assert rollout["next", "thymio", "reward"].shape == (4, 6, 1) and rollout["next", "truncated"][-1].all()
+
+
+def test_the_record_names_who_was_heard() -> None:
+    # message_sender is what imitation unrolls learned messages through: at every sensor that heard
+    # something, the payload heard is the one its named sender broadcast, from the same arena.
+    env = make_vec_env("majority", 4, seed=3, record_robots=True, max_cycles=5)
+    td = env.reset()
+    policy = ArenaControllerPolicy(env, "gossip")
+    for _ in range(3):
+        td = env.step(policy(td))["next"]
+    robots = td["robots"]
+    sender, payload, sent = robots["message_sender"], robots["message_payload"].long(), robots["sent"].long()[..., 0]
+    heard = sender >= 0
+    assert heard.float().mean() > 0.3
+    assert ((robots["message_intensity"] > 0) == heard).all()
+    expected = torch.gather(sent, 1, sender.clamp_min(0).flatten(1)).view_as(sender)
+    assert (payload[heard] == expected[heard]).all() and (payload[heard] > 0).all()
+    assert (sender[heard] != torch.arange(sender.shape[1])[None, :, None].expand_as(sender)[heard]).all()

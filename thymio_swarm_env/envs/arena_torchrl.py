@@ -19,6 +19,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
+from ..sim.robot import N_SENSORS
 from ..tasks.arena_core import ArenaCore
 from .torchrl import GROUP, ThymioVecEnv, VecControllerPolicy
 
@@ -29,8 +30,9 @@ class ArenaVecEnv(ThymioVecEnv):
     Args: those of `make_vec_env`. With ``record_robots`` the outputs hold the per-robot record
     "robots" (B, M) that demonstrations keep, keyed as the controllers read it: every observation
     field, every per-robot state field (``positions``, ``angles``, the task's), ``arena`` and
-    ``n_robots``, and ``index``, ``mask``, ``inner`` (every robot is an agent: ``inner`` is
-    ``mask``); and "row" (B,): ``n_robots``, ``run_id``, ``step``, ``solved``.
+    ``n_robots``, ``message_sender`` (B, M, 7), the slot of the robot heard strongest at each
+    receiving sensor (-1 for none), and ``index``, ``mask``, ``inner`` (every robot is an agent:
+    ``inner`` is ``mask``); and "row" (B,): ``n_robots``, ``run_id``, ``step``, ``solved``.
     """
 
     core_class = ArenaCore
@@ -65,6 +67,7 @@ class ArenaVecEnv(ThymioVecEnv):
         width.update({f.name: f.width for f in self.task.observation_fields}, arena=2, n_robots=1)
         leaves = {k: Unbounded((*robots, w)) if w > 1 or k in {f.name for f in self.task.observation_fields} else Unbounded(robots)
                   for k, w in width.items()}  # fmt: skip
+        leaves.update(message_sender=Unbounded((*robots, N_SENSORS), dtype=torch.int64))
         leaves.update(index=Unbounded(robots, dtype=torch.int64), mask=Categorical(2, robots, dtype=torch.bool),
                       inner=Categorical(2, robots, dtype=torch.bool))  # fmt: skip
         row = Composite(n_robots=Unbounded((b,), dtype=torch.int64), run_id=Unbounded((b,), dtype=torch.int64),
@@ -78,6 +81,8 @@ class ArenaVecEnv(ThymioVecEnv):
         privileged = core.privileged(state)
         robots = {f.name: f32(f.read(core)) for f in self.task.observation_fields}
         robots.update({k: f32(v) for k, v in privileged.items() if k != "present" and k not in robots})
+        # Who was heard: what imitation needs to unroll learned messages through the same links.
+        robots["message_sender"] = torch.from_numpy(core.message_sender.copy())
         robots.update(index=torch.from_numpy(np.where(core.mask, np.arange(m)[None, :], 0)), mask=torch.from_numpy(core.mask.copy()),
                       inner=torch.from_numpy(core.mask.copy()))  # fmt: skip
         row = {"n_robots": torch.from_numpy(core.n.copy()), "run_id": torch.from_numpy(core.run_id.copy()),
