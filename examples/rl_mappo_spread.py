@@ -2,8 +2,8 @@
 
 Eight robots start in a cluster in a 120 x 120 cm arena and must spread until each is within
 10.6 cm of a point of the arena's centroidal Voronoi partition (docs/spread.md). Each agent sees
-only its own 28 readings (prox_values, prox_comm, and per sensor the payload and intensity heard
-strongest) and sets its two wheels; its reward is the decrease of its distance to its assigned
+only its own 29 readings (prox_values, prox_comm, per sensor the payload and intensity heard
+strongest, and the payload it sent last) and sets its two wheels and the payload it sends; its reward is the decrease of its distance to its assigned
 point in the step (cm). One policy is shared by the agents (decentralised execution); the critic
 is centralised (it sees every agent's observation), as in MAPPO.
 
@@ -112,7 +112,8 @@ policy = ProbabilisticActor(
     in_keys=[(GROUP, "loc"), (GROUP, "scale")],
     out_keys=[(GROUP, "action")],
     distribution_class=TanhNormal,
-    distribution_kwargs={"low": env.task.action_fields[0].low, "high": env.task.action_fields[0].high},
+    # Per action (left, right, message): the message is a payload in 0 ... 2047, which the env rounds down.
+    distribution_kwargs={"low": action_spec.space.low[0, 0], "high": action_spec.space.high[0, 0]},
     return_log_prob=True,
 )
 critic = TensorDictModule(

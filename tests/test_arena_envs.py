@@ -12,6 +12,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
+import thymio_swarm_env
 from thymio_swarm_env import ControllerPolicy, ThymioArenaEnv, make_vec_env
 from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
 from thymio_swarm_env.tasks.arena_core import WALL_CM
@@ -27,10 +28,10 @@ QUIET = pytest.mark.filterwarnings("ignore:Observation is not a NumPy array", "i
 @QUIET
 @pytest.mark.parametrize("task", TASKS)
 def test_parallel_and_aec_api(task: str) -> None:
-    env = pettingzoo.make("parallel", f"thymio/{task}-v0", max_cycles=12, **SMALL[task])
+    env = pettingzoo.make("parallel", thymio_swarm_env.TASKS[task].env_name(), max_cycles=12, **SMALL[task])
     assert isinstance(env.unwrapped, ThymioArenaEnv)
     parallel_api_test(env, num_cycles=30)
-    api_test(pettingzoo.make("aec", f"thymio/{task}-v0", max_cycles=12, **SMALL[task]), num_cycles=30)
+    api_test(pettingzoo.make("aec", thymio_swarm_env.TASKS[task].env_name(), max_cycles=12, **SMALL[task]), num_cycles=30)
 
 
 @QUIET

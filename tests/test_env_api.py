@@ -114,6 +114,7 @@ def test_registered_on_import(task: str) -> None:
         ("distribute-v0", "distribute-v1", r"\(seed, r\)"),
         ("colour-v0", "colour-v2", r"\(seed, r\).*terminate_when_solved=True"),
         ("colour-v1", "colour-v2", "terminate_when_solved=True for v1's episodes"),
+        ("spread-v0", "spread-v1", "adds the payload a robot broadcasts"),
     ],
 )
 def test_retired_versions_name_the_current_one_and_what_changed(old: str, current: str, changed: str) -> None:
@@ -125,6 +126,8 @@ def test_retired_versions_name_the_current_one_and_what_changed(old: str, curren
     for env_type in ("parallel", "aec"):
         with pytest.raises(DeprecatedEnv, match=message):
             pettingzoo.make(env_type, f"thymio/{old}", n_robots=6)
+    if old.startswith("spread"):
+        return  # The 2-D tasks have no PettingZoo-style module per version.
     module = importlib.import_module(f"thymio_swarm_env.{old.replace('-', '_')}")
     with pytest.raises(DeprecatedEnv, match=message):
         module.parallel_env(n_robots=6)

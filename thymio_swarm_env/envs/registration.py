@@ -26,6 +26,8 @@ RETIRED = {
     ("colour", 0): "v1 draws the row of run r from (seed, r), so a seed gives other rows and noise; v2 no "
     "longer ends an episode when every robot shows its goal colour: pass terminate_when_solved=True for "
     "that (docs/colour.md, version history)",
+    ("spread", 0): "v1 adds the payload a robot broadcasts to its action (`message`) and the last one it "
+    "sent to its observation (`sent`); the rules are the same (docs/spread.md, version history)",
     ("colour", 1): "v2 no longer ends an episode when every robot shows its goal colour: pass "
     "terminate_when_solved=True for v1's episodes (docs/colour.md, version history)",
 }

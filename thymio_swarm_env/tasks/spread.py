@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..sim.robot import COMM_MAX, MAX_WHEEL_SPEED_CM_S, PROX_MAX, SENSOR_AXIS_RAD, WHEEL_DISTANCE_CM
-from .arena_core import ARENA_SENSING, LEFT_FIELD, RIGHT_FIELD, ArenaCore, ArenaTask
+from .arena_core import ARENA_MESSAGE_FIELD, ARENA_SENSING, LEFT_FIELD, RIGHT_FIELD, SENT_FIELD, ArenaCore, ArenaTask
 from .layouts import ArenaSpec
 from .task import Controller
 
@@ -109,12 +109,12 @@ def repel_wheels(prox_values: np.ndarray, prox_comm: np.ndarray) -> tuple[np.nda
 
 def _expert(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     left, right = drive_to(inputs["positions"], inputs["angles"], inputs["goals"])
-    return {"left": left, "right": right}
+    return {"left": left, "right": right, "message": np.zeros(len(left), dtype=np.int64)}
 
 
 def _repel(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     left, right = repel_wheels(inputs["prox_values"], inputs["prox_comm"])
-    return {"left": left, "right": right}
+    return {"left": left, "right": right, "message": np.zeros(len(left), dtype=np.int64)}
 
 
 # ---------------------------------------------------------------------------------------- the task
@@ -125,17 +125,20 @@ class Spread(ArenaTask):
     ``thymio_0`` ... ``thymio_{N-1}``; `possible_agents` covers the largest N of `n_robots`.
 
     ## Action space (per agent)
-    ``Dict`` (``flat_action=True``: ``Box(-16.6, 16.6, (2,))`` = (left, right)):
+    ``Dict`` (``flat_action=True``: ``Box([-16.6, -16.6, 0], [16.6, 16.6, 2047], (3,))`` = (left,
+    right, message)):
 
-    | key     | space                              | unit | meaning                 |
-    |---------|------------------------------------|------|-------------------------|
-    | `left`  | `Box(-16.6, 16.6, (1,), float32)`  | cm/s | left wheel target       |
-    | `right` | `Box(-16.6, 16.6, (1,), float32)`  | cm/s | right wheel target      |
+    | key       | space                              | unit    | meaning                         |
+    |-----------|------------------------------------|---------|---------------------------------|
+    | `left`    | `Box(-16.6, 16.6, (1,), float32)`  | cm/s    | left wheel target               |
+    | `right`   | `Box(-16.6, 16.6, (1,), float32)`  | cm/s    | right wheel target              |
+    | `message` | `Discrete(2048)`                   | payload | broadcast in this step, received after it |
 
-    Every robot broadcasts payload 0, so that the others sense it (`prox_comm`).
+    Whatever it sends, a robot's broadcast lets the others sense it (`prox_comm`); the controllers of
+    the table send 0.
 
     ## Observation space (per agent)
-    ``Dict`` (``flat_observation=True``: one ``Box(28,)`` in this order):
+    ``Dict`` (``flat_observation=True``: one ``Box(29,)`` in this order):
 
     | key                 | shape | bounds     | meaning                                             |
     |---------------------|-------|------------|-----------------------------------------------------|
@@ -143,6 +146,7 @@ class Spread(ArenaTask):
     | `prox_comm`         | (7,)  | 0 ... 4600 | strongest communication intensity per sensor        |
     | `message_payload`   | (7,)  | 0 ... 2047 | per receiving sensor, the payload heard strongest there |
     | `message_intensity` | (7,)  | 0 ... 4600 | its intensity there (0: nothing heard)              |
+    | `sent`              | (1,)  | 0 ... 2047 | the payload it broadcast in the last step           |
 
     ## Rewards
     Each robot is assigned a point of the arena's centroidal Voronoi partition (N points), by the
@@ -165,13 +169,15 @@ class Spread(ArenaTask):
     `repel_wheels`).
 
     ## Version history
-    * v0: first version.
+    * v1: the robots choose the payload they broadcast (`message`) and observe the last one they
+      sent (`sent`), so that a controller can learn to communicate while it spreads.
+    * v0: first version (every robot broadcast payload 0).
     """
 
     name = "spread"
-    version = 0
-    action_fields = (LEFT_FIELD, RIGHT_FIELD)
-    observation_fields = ARENA_SENSING
+    version = 1
+    action_fields = (LEFT_FIELD, RIGHT_FIELD, ARENA_MESSAGE_FIELD)
+    observation_fields = (*ARENA_SENSING, SENT_FIELD)
     state_fields = (("goals", 2, -np.inf, np.inf),)
     controllers: Mapping[str, Controller] = {
         "omniscient": Controller(_expert, ("positions", "angles", "goals"), doc="drives to its assigned Voronoi point"),
