@@ -18,7 +18,15 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..sim.robot import COMM_MAX, MAX_WHEEL_SPEED_CM_S, PROX_MAX, SENSOR_AXIS_RAD, WHEEL_DISTANCE_CM
-from .arena_core import ARENA_MESSAGE_FIELD, ARENA_SENSING, LEFT_FIELD, RIGHT_FIELD, SENT_FIELD, ArenaCore, ArenaTask
+from .arena_core import (
+    ARENA_MESSAGE_FIELD,
+    ARENA_SENSING,
+    LEFT_FIELD,
+    RIGHT_FIELD,
+    SENT_FIELD,
+    ArenaCore,
+    ArenaTask,
+)
 from .layouts import ArenaSpec
 from .task import Controller
 
