@@ -27,15 +27,57 @@ DOCS = Path(__file__).resolve().parent
 RESULTS = DOCS / "results"
 PAGE = DOCS / "results.md"
 
-#: The results files, and the command that wrote each (run from the repository's root).
+#: The reproduction reports, by preset: the command that writes each one's report.json (run from
+#: the repository's root), copied to docs/results/reproduction_<preset>.json. A preset whose file is
+#: not here is listed on the page as not measured.
+REPORTS = {
+    "quick": "thymio-swarm reproduce all rl --quick --seeds 0 --root runs/quick",
+    "fast": "thymio-swarm reproduce all rl --preset fast --root runs/fast",
+    "thesis-fixed": "thymio-swarm reproduce all --preset thesis-fixed --root runs/thesis-fixed",
+    "thesis-bptt": "thymio-swarm reproduce all --preset thesis-bptt --root runs/thesis-bptt",
+    "thesis": "thymio-swarm reproduce all --preset thesis --root runs/thesis",
+    "beyond": "thymio-swarm reproduce all --preset beyond --seeds 0 1 2 --root runs/beyond",
+}
+
+#: The MAPPO baselines of the `fast` preset, seed 0: each experiment's own results.json.
+BASELINES = {
+    name: f"thymio-swarm reproduce r10 r18 rv9 --preset fast --root runs/fast "
+    f"&& cp runs/fast/experiments/{name}/results.json docs/results/mappo_fast_{name}.json"
+    for name in ("r10", "r18", "rv9")
+}
+
+#: The benchmarks (benchmarks/*.py), by the results file each writes to benchmarks/results/ and is
+#: copied from: a title and the command. A file's tables are whatever rows it holds, so a benchmark
+#: that records a new figure shows it without a change here.
+BENCHMARKS = {
+    "sim_speed.json": ("Simulator speed", "python benchmarks/sim_speed.py --repeats 5 --seconds 0.3 --sizes 5 10 50 200"),
+    "arena_speed.json": ("Simulator speed in an arena", "python benchmarks/arena_speed.py"),
+    "arena_env_speed.json": ("The batched 2-D env on the arena scene", "python benchmarks/arena_env_speed.py"),
+    "arena_controllers.json": ("The 2-D tasks' controllers", "python benchmarks/arena_controllers.py"),
+    "first_step.json": ("The first step", "python benchmarks/first_step.py --repeats 3 --venv --read-only"),
+    "vs_vmas.json": ("Batched env against VMAS", "python benchmarks/vs_vmas.py --repeats 5 --steps 50 --breakdown"),
+    "env_speed.json": ("Environment speed", "python benchmarks/env_speed.py --repeats 5 --steps 400"),
+    "collect_speed.json": ("Collection speed", "python benchmarks/collect_speed.py --quick --repeats 5"),
+    "train_speed.json": ("Training speed", "python benchmarks/train_speed.py"),
+    "train_speed_seeds.json": ("Seeds trained together",
+                               "python benchmarks/train_speed.py --seeds 3 --runs 1000 --epochs 2 --repeats 3"),
+    "rl_speed.json": ("Reinforcement learning speed", "python benchmarks/rl_speed.py --repeats 3 --iterations 4"),
+    "soak.json": ("Memory soak", "python benchmarks/soak.py --targets world arena batched --steps 1000000 "
+                  "--seconds 100 --warmup 50000 --every 50000"),
+    "ray_quick_grid.json": ("The quick grid on Ray", "python benchmarks/ray_quick_grid.py"),
+}  # fmt: skip
+
+#: Every results file the page can read, and the command that wrote it. Only those present are read.
 SOURCES = {
-    "reproduction_quick.json": "thymio-swarm reproduce all rl --quick --seeds 0 --root runs/quick "
-    "&& cp runs/quick/report.json docs/results/reproduction_quick.json",
+    **{f"reproduction_{preset}.json": f"{command} && cp {command.split('--root ')[1]}/report.json "
+       f"docs/results/reproduction_{preset}.json" for preset, command in REPORTS.items()},
+    **{f"mappo_fast_{name}.json": command for name, command in BASELINES.items()},
     "rl_mappo_distribute.json": "python examples/rl_mappo_distribute.py --out runs/rl "
     "&& cp runs/rl/rl_mappo_distribute.json docs/results/",
     "rl_mappo_colour.json": "python examples/rl_mappo_colour.py --out runs/rl "
     "&& cp runs/rl/rl_mappo_colour.json docs/results/",
-}
+    **{name: f"{command} && cp benchmarks/results/{name} docs/results/" for name, (_, command) in BENCHMARKS.items()},
+}  # fmt: skip
 
 
 def _mean(entry: dict) -> float | None:
@@ -71,26 +113,66 @@ def _png(fig: plt.Figure) -> bytes:
     return buf.getvalue()
 
 
-def reproduction(report: dict, figures: dict[str, bytes]) -> list[str]:
-    """The experiment grid of one preset: tables of every experiment, the scaling study and the
-    comparison with MAPPO, and a figure of the scaling study."""
+def _not_measured(name: str, what: str) -> list[str]:
+    return [f"Not measured: {what} has no results file in the repository. `{SOURCES[name]}` writes it.", ""]
+
+
+def _pairs(report: dict) -> list[str]:
+    """Each pair of twins: communication minus its distributed twin, on "R²" and final distance."""
+    pairs = report.get("pairs") or {}
+    if not pairs:
+        return []
+    several = len(report["seeds"]) > 1
+    lines = ["### Communication against its distributed twin", "",
+             ('Per pair, the communication network minus its distributed twin, on "R²" (higher is better) and on '
+              "final distance (lower is better)" + (
+                  ", with the 95 % Student-t interval of the difference paired over the seeds and its verdict "
+                  '("better": communication\'s side of 0; "within CI": the interval holds 0).' if several else
+                  "; one seed, so no interval.")), "",
+             '| pair | "R²" c − d | verdict | final distance c − d (cm) | verdict |',
+             "|---|---|---|---|---|"]  # fmt: skip
+    won = beyond = 0
+    for name, pair in pairs.items():
+        r2, dist = pair["thesis_r2"], pair["final_distance"]
+        cells = []
+        for figure in (r2, dist):
+            d = figure["difference"]
+            text = f"{d['mean']:+.2f}"
+            if d.get("low") is not None and d.get("high") is not None:
+                text += f" [{d['low']:+.2f}, {d['high']:+.2f}]"
+            cells += [text, figure.get("verdict", "")]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        won += r2["difference"]["mean"] > 0 and dist["difference"]["mean"] < 0
+        beyond += bool(pair.get("holds"))
+    lines += ["", (f"On the means, communication has the higher \"R²\" and ends closer in {won} of {len(pairs)} pairs"
+                   + (f"; beyond the interval on both in {beyond}." if several else "."))]  # fmt: skip
+    return lines + [""]
+
+
+def reproduction(name: str, report: dict, figures: dict[str, bytes]) -> list[str]:
+    """The experiment grid of one preset: tables of every experiment, the pairs, the scaling study
+    and the comparison with MAPPO, and a figure of the scaling study."""
     exps = report["experiments"]
+    preset = report["preset"]
     seeds = ", ".join(str(s) for s in report["seeds"])
     platform = report["platforms"][0] if report["platforms"] else {}
+    config = report["preset_config"]
     lines = [
-        f"## The experiment grid, preset `{report['preset']}`",
+        f"## The experiment grid, preset `{preset}`",
         "",
-        *_source("reproduction_quick.json"),
+        *_source(name),
         (
-            f"{len(exps)} experiments ([the experiment grid](experiment-grid.md)), seed {seeds}, "
-            f"{report['preset_config']['runs']} demonstration runs each and "
-            f"{report['preset_config']['eval_runs']} closed-loop runs per controller on the same rows; "
-            f"{report['seconds']:.0f} s wall time on {platform.get('processor', 'an unnamed processor')} "
+            f"{len(exps)} experiments ([the experiment grid](experiment-grid.md)), seed{'s' if len(report['seeds']) > 1 else ''} "
+            f"{seeds}, {config['runs']} demonstration runs each and "
+            f"{config['eval_runs']} closed-loop runs per controller on the same rows; "
+            f"{report['seconds']:.0f} s wall time for the experiments it ran ({report['experiment_seconds']:.0f} s "
+            f"of experiments' own wall time) on {platform.get('processor', 'an unnamed processor')} "
             f"(torch {platform.get('torch', '?')}, package {report['package_version']}). "
             "The final distance is the median over runs of each run's median distance to goal at the "
             'end; "R²" is the thesis\'s score ([the evaluation](evaluation.md)); the thesis\'s own '
-            "figures are in [what the thesis reports](thesis-results.md). The quick preset is small: "
-            "[reproducing the thesis](reproduction.md) runs the full-size ones."
+            "figures are in [what the thesis reports](thesis-results.md)."
+            + (" Over several seeds a figure is the mean ± the half-width of its 95 % Student-t interval."
+               if len(report["seeds"]) > 1 else "")
         ),
         "",
         "### Task distribute",
@@ -98,12 +180,12 @@ def reproduction(report: dict, figures: dict[str, bytes]) -> list[str]:
         '| experiment | setting | "R²" | final distance (cm) | steps to 1 cm | omniscient / manual final (cm) |',
         "|---|---|---|---|---|---|",
     ]
-    for name, e in exps.items():
+    for exp, e in exps.items():
         if e["task"] != "distribute":
             continue
         m = e["metrics"]
         lines.append(
-            f"| {name} | {e['description']} | {_metric(m['thesis_r2'])} | {_metric(m['final_distance'])} | "
+            f"| {exp} | {e['description']} | {_metric(m['thesis_r2'])} | {_metric(m['final_distance'])} | "
             f"{_metric(m['steps_to_1cm'], 0)} | {_metric(m['omniscient_final_distance'])} / "
             f"{_metric(m['manual_final_distance'])} |"
         )
@@ -114,36 +196,41 @@ def reproduction(report: dict, figures: dict[str, bytes]) -> list[str]:
         "| experiment | setting | AUC | wrong at the end (%) | steps to 99 % right | manual wrong at the end (%) |",
         "|---|---|---|---|---|---|",
     ]
-    for name, e in exps.items():
+    for exp, e in exps.items():
         if e["task"] != "colour":
             continue
         m = e["metrics"]
         lines.append(
-            f"| {name} | {e['description']} | {_metric(m['auc'], 3)} | {_metric(m['final_wrong_fraction'], 1, 100)} | "
+            f"| {exp} | {e['description']} | {_metric(m['auc'], 3)} | {_metric(m['final_wrong_fraction'], 1, 100)} | "
             f"{_metric(m['steps_to_99pct_right'], 0)} | {_metric(m['manual_final_wrong_fraction'], 1, 100)} |"
         )
+    lines += ["", *_pairs(report)]
     scaled = [n for n, e in exps.items() if "scaling" in e]
     if scaled:
+        figure = f"scaling_{preset}.png"
         fig, axes = plt.subplots(1, len(scaled), figsize=(4 * len(scaled), 3.2), squeeze=False)
-        lines += ["", "### Scaling to longer rows", "",
-                  "The networks trained on rows of 5 to 10 robots, run on longer rows (gaps 5 to 24 cm).", "",
-                  "| experiment | controller | " + " | ".join(f"N = {n}" for n in exps[scaled[0]]["scaling"]["n"]) + " |",
-                  "|---|---|" + "---|" * len(exps[scaled[0]]["scaling"]["n"])]  # fmt: skip
-        for ax, name in zip(axes[0], scaled, strict=True):
-            s = exps[name]["scaling"]
-            colour = exps[name]["task"] == "colour"
+        ns = exps[scaled[0]]["scaling"]["n"]
+        lines += ["### Scaling to longer rows", "",
+                  "The networks trained on rows of 5 to 10 robots, run on longer rows (gaps 5 to 24 cm), beside "
+                  "the hand-written controllers: final distance (cm) for d18 and c18, wrong colours at the end (%) "
+                  "for v9.", "",
+                  "| experiment | controller | " + " | ".join(f"N = {n}" for n in ns) + " |",
+                  "|---|---|" + "---|" * len(ns)]  # fmt: skip
+        for ax, exp in zip(axes[0], scaled, strict=True):
+            s = exps[exp]["scaling"]
+            colour = exps[exp]["task"] == "colour"
             scale, unit = (100, "wrong colours at the end (%)") if colour else (1, "final distance (cm)")
-            for ctrl in [k for k in s if k not in ("n", "metric")]:
+            for ctrl in [k for k in s if k not in ("n", "metric") and isinstance(s[k], list)]:
                 values = [_mean(e) for e in s[ctrl]]
-                lines.append(f"| {name} | {ctrl} | " + " | ".join(_num(v, 1 if colour else 2, scale) for v in values) + " |")
+                lines.append(f"| {exp} | {ctrl} | " + " | ".join(_num(v, 1 if colour else 2, scale) for v in values) + " |")
                 ax.plot(s["n"], [scale * v if v is not None else np.nan for v in values], marker="o", label=ctrl)
-            ax.set(title=name, xlabel="N robots", ylabel=unit, xscale="log")
+            ax.set(title=exp, xlabel="N robots", ylabel=unit, xscale="log")
             ax.set_xticks(s["n"], [str(n) for n in s["n"]])
             ax.minorticks_off()
             ax.legend()
         fig.tight_layout()
-        figures["scaling_quick.png"] = _png(fig)
-        lines += ["", "![Scaling of the networks to longer rows](results/scaling_quick.png)", ""]
+        figures[figure] = _png(fig)
+        lines += ["", f"![Scaling of the networks to longer rows](results/{figure})", ""]
     rows = report.get("imitation_vs_rl") or []
     if rows:
         lines += ["### Imitation against MAPPO", "",
@@ -162,6 +249,37 @@ def reproduction(report: dict, figures: dict[str, bytes]) -> list[str]:
             lines.append(f"| {r['setting']} | {r['controller']} | {r['from']} | {figure} | {never} |")
         lines.append("")
     return lines
+
+
+def baselines(load: dict[str, dict]) -> list[str]:
+    """The `fast` preset's MAPPO baselines, seed 0, beside the experts on the same rows."""
+    lines = ["## MAPPO baselines, preset `fast`", ""]
+    present = [name for name in BASELINES if f"mappo_fast_{name}.json" in load]
+    if not present:
+        return lines + _not_measured("mappo_fast_r10.json", "the `fast` preset's MAPPO baselines")
+    lines += [f"- {_source(f'mappo_fast_{name}.json')[0]}" for name in present]
+    first = load[f"mappo_fast_{present[0]}.json"]
+    lines += ["", (f"The baselines of the experiment grid ([imitation learning](imitation.md#imitation-against-"
+                   f"reinforcement-learning)), seed {first['seed']}, results format {first['results_format']}, "
+                   f"package {first['package_version']}: MAPPO trained from reward, and the omniscient and "
+                   f"hand-written controllers on the same {first['eval_runs']} closed-loop rows (seed "
+                   f"{first['evaluation_seed']}), those the imitation networks beside them are scored on."), "",
+              "| baseline | setting | controller | final distance (cm) or wrong colours (%) | steps to 1 cm or to 99 % right | runs never solved | MAPPO's training, CPU s |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name in present:
+        r = load[f"mappo_fast_{name}.json"]
+        for ctrl, c in r["closed_loop"].items():
+            if "final_distance_median" in c:
+                figure, steps = _num(c["final_distance_median"], 3), _num(c["steps_to_1cm"], 0)
+            else:
+                figure, steps = _num(c["final_wrong_fraction"], 1, 100), _num(c["steps_to_99pct_right"], 0)
+            cpu = f"{r['train_cpu_seconds']:.0f}" if ctrl == "mappo" else ""
+            lines.append(f"| {name} | {r['description'].split(', ', 1)[1]} | {ctrl} | {figure} | {steps} | "
+                         f"{c['unfinished_runs']} | {cpu} |")  # fmt: skip
+    missing = [name for name in BASELINES if name not in present]
+    if missing:
+        lines += ["", *_not_measured(f"mappo_fast_{missing[0]}.json", ", ".join(missing))]
+    return lines + [""]
 
 
 def mappo_distribute(r: dict, figures: dict[str, bytes]) -> list[str]:
@@ -226,24 +344,121 @@ def mappo_colour(r: dict, figures: dict[str, bytes]) -> list[str]:
     return lines + ["", "![MAPPO learning curve on task colour](results/rl_mappo_colour.png)", ""]
 
 
+def _cell(value: object) -> str | None:
+    """A scalar as a table cell; None for a list or a mapping, which a cell does not show."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if value is None:
+        return "–"
+    if isinstance(value, int):
+        return f"{value:,}"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "–"
+        return f"{value:,.0f}" if abs(value) >= 1000 else f"{value:.4g}"
+    if isinstance(value, str):
+        return value.replace("|", "\\|")
+    return None
+
+
+def _flat(row: dict) -> dict[str, str]:
+    """A row's scalar fields as cells, a mapping's fields one level down as "key.field"."""
+    out = {}
+    for key, value in row.items():
+        if isinstance(value, dict):
+            out.update({f"{key}.{k}": c for k, v in value.items() if (c := _cell(v)) is not None})
+        elif (c := _cell(value)) is not None:
+            out[key] = c
+    return out
+
+
+def _table(rows: list[dict], first: str | None = None) -> list[str]:
+    """Rows of (flattened) fields as a Markdown table, one column per field any row has."""
+    flat = [_flat(r) for r in rows]
+    columns = list(dict.fromkeys(k for r in flat for k in r))
+    if not columns:
+        return []
+    return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns),
+            *("| " + " | ".join(r.get(c, "") for c in columns) + " |" for r in flat), ""]  # fmt: skip
+
+
+def benchmark(name: str, data: object) -> list[str]:
+    """A benchmark's results file as tables: each list of records a table, each mapping of records a
+    table keyed by its names, and the file's scalar settings in one line. Unknown fields become columns."""
+    lines: list[str] = []
+    if isinstance(data, list):
+        data = {"results": data}
+    settings = {}
+    for key, value in data.items():
+        if key == "out":
+            continue
+        if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            lines += ([f"`{key}`:", ""] if key != "results" else []) + _table(value)
+        elif isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
+            lines += ([f"`{key}`:", ""] if key != "results" else []) + _table([{"": k, **v} for k, v in value.items()])
+        elif isinstance(value, dict):
+            settings.update({f"{k}": c for k, v in value.items() if k != "out" and (c := _cell(v)) is not None})
+        elif (c := _cell(value)) is not None:
+            settings[key] = c
+        elif isinstance(value, list) and all(_cell(v) is not None for v in value):
+            settings[key] = ", ".join(_cell(v) for v in value)
+    head = ["Recorded with " + "; ".join(f"{k} = {v}" for k, v in settings.items()) + ".", ""] if settings else []
+    return head + lines
+
+
+def benchmarks(load: dict[str, object]) -> list[str]:
+    """Every benchmark's latest figures, or a line saying that its results file is not here."""
+    lines = ["## Benchmarks", "",
+             "The latest figures of each benchmark of [benchmarks](benchmarks.md), as its results file holds them "
+             "(speeds are CPU-time figures; on a shared machine compare figures of the same file only).", ""]  # fmt: skip
+    for name, (title, _) in BENCHMARKS.items():
+        lines += [f"### {title}", ""]
+        if name in load:
+            lines += [*_source(name), *benchmark(name, load[name])]
+        else:
+            lines += _not_measured(name, "this benchmark")
+    return lines
+
+
 def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
     """The page's Markdown and its figures (file name -> PNG bytes), from the results files in `results`."""
-    load = {name: json.loads((results / name).read_text()) for name in SOURCES}
+    load = {name: json.loads((results / name).read_text()) for name in SOURCES if (results / name).exists()}
     figures: dict[str, bytes] = {}
     lines = [
         "# Results",
         "",
         "<!-- Written by docs/generate_results.py from docs/results/*.json: edit those, not this page. -->",
         "",
-        ("What the package's controllers and learners get, each figure read from a results file kept in the "
-        "repository and written by the command stated beside it. `python docs/generate_results.py` writes this "
-        "page and its figures from those files; the test suite fails when they disagree. What changed between "
-        "versions is in the [changelog](changelog.md)."),
+        ("What the package's controllers and learners get, and how fast it runs, each figure read from a results "
+         "file kept in the repository and written by the command stated beside it. `python docs/generate_results.py` "
+         "writes this page and its figures from those files; the test suite fails when they disagree. A result "
+         "whose file is not here is marked not measured. What changed between versions is in the "
+         "[changelog](changelog.md)."),
         "",
-    ]
-    lines += reproduction(load["reproduction_quick.json"], figures)
-    lines += mappo_distribute(load["rl_mappo_distribute.json"], figures)
-    lines += mappo_colour(load["rl_mappo_colour.json"], figures)
+    ]  # fmt: skip
+    missing = []
+    for preset in REPORTS:
+        name = f"reproduction_{preset}.json"
+        if name in load:
+            lines += reproduction(name, load[name], figures)
+        else:
+            missing.append(name)
+    if missing:
+        lines += ["## The experiment grid, other presets", "",
+                  "Not measured: these presets' reports have no results file in the repository. Each command "
+                  "writes one ([reproducing the thesis](reproduction.md)).", "",
+                  *(f"- `{n.removeprefix('reproduction_').removesuffix('.json')}`: `{SOURCES[n]}`" for n in missing),
+                  ""]  # fmt: skip
+    lines += baselines(load)
+    if "rl_mappo_distribute.json" in load:
+        lines += mappo_distribute(load["rl_mappo_distribute.json"], figures)
+    else:
+        lines += ["## MAPPO on task distribute", "", *_not_measured("rl_mappo_distribute.json", "the example")]
+    if "rl_mappo_colour.json" in load:
+        lines += mappo_colour(load["rl_mappo_colour.json"], figures)
+    else:
+        lines += ["## MAPPO on task colour", "", *_not_measured("rl_mappo_colour.json", "the example")]
+    lines += benchmarks(load)
     return "\n".join(lines).rstrip() + "\n", figures
 
 

@@ -28,9 +28,14 @@ def test_page_and_figures_match_their_results_files(generator) -> None:
     assert generator.differences(page, figures) == [], "run: python docs/generate_results.py"
 
 
-def test_an_edited_number_is_caught(generator, tmp_path: Path) -> None:
+def _copy(generator, to: Path) -> None:
     for name in generator.SOURCES:
-        shutil.copy(RESULTS / name, tmp_path / name)
+        if (RESULTS / name).exists():
+            shutil.copy(RESULTS / name, to / name)
+
+
+def test_an_edited_number_is_caught(generator, tmp_path: Path) -> None:
+    _copy(generator, tmp_path)
     record = json.loads((tmp_path / "rl_mappo_distribute.json").read_text())
     record["eval_median_final_distance_cm"] += 0.01
     (tmp_path / "rl_mappo_distribute.json").write_text(json.dumps(record))
@@ -39,8 +44,7 @@ def test_an_edited_number_is_caught(generator, tmp_path: Path) -> None:
 
 
 def test_an_edited_curve_is_caught_in_its_figure(generator, tmp_path: Path) -> None:
-    for name in generator.SOURCES:
-        shutil.copy(RESULTS / name, tmp_path / name)
+    _copy(generator, tmp_path)
     record = json.loads((tmp_path / "rl_mappo_colour.json").read_text())
     point = next(p for p in record["curve"] if "validation" in p)
     point["validation"] = 0.5 if point["validation"] < 0.4 else 0.1
@@ -71,3 +75,38 @@ def test_every_file_the_page_names_exists() -> None:
     assert len(named) >= 6
     for link in named:
         assert (PAGE.parent / link).is_file(), link
+
+
+def test_a_missing_file_is_marked_not_measured(generator, tmp_path: Path) -> None:
+    _copy(generator, tmp_path)
+    (tmp_path / "mappo_fast_r18.json").unlink()
+    page, _ = generator.generate(tmp_path)
+    section = page[page.index("## MAPPO baselines"):page.index("## MAPPO on task distribute")]
+    assert "| r10 |" in section and "| r18 |" not in section
+    assert "Not measured: r18 has no results file in the repository." in section
+
+
+def test_a_benchmark_file_shows_every_field_it_records(generator, tmp_path: Path) -> None:
+    """A benchmark that records a new figure needs no change to the generator."""
+    record = {"meta": {"repeats": 5, "load_average": [1.5, 1.2, 1.0]},
+              "results": [{"n": 10, "steps_per_s": 20817.4, "new_figure": 0.25}, {"n": 50, "steps_per_s": 14829.0}]}  # fmt: skip
+    (tmp_path / "sim_speed.json").write_text(json.dumps(record))
+    page, _ = generator.generate(tmp_path)
+    section = page[page.index("### Simulator speed\n"):]
+    section = section[: section.index("\n### ")]
+    assert "Recorded with repeats = 5." in section
+    assert "| n | steps_per_s | new_figure |" in section
+    assert "| 10 | 20,817 | 0.25 |" in section and "| 50 | 14,829 |  |" in section
+
+
+def test_the_baselines_table_is_the_files_figures() -> None:
+    """Read back from the page, independently of the generator: MAPPO's row of each baseline."""
+    page = PAGE.read_text()
+    section = page[page.index("## MAPPO baselines"):page.index("## MAPPO on task distribute")]
+    for name in ("r10", "r18", "rv9"):
+        record = json.loads((RESULTS / f"mappo_fast_{name}.json").read_text())
+        mappo = record["closed_loop"]["mappo"]
+        row = re.search(rf"^\| {name} \| [^|]+ \| mappo \| ([\d.]+) \| [^|]+ \| (\d+) \|", section, re.MULTILINE)
+        figure = mappo.get("final_distance_median", 100 * mappo.get("final_wrong_fraction", 0))
+        assert float(row.group(1)) == pytest.approx(figure, abs=0.051)
+        assert int(row.group(2)) == mappo["unfinished_runs"]
