@@ -62,8 +62,8 @@ BENCHMARKS = {
     "train_speed_seeds.json": ("Seeds trained together",
                                "python benchmarks/train_speed.py --seeds 3 --runs 1000 --epochs 2 --repeats 3"),
     "rl_speed.json": ("Reinforcement learning speed", "python benchmarks/rl_speed.py --repeats 3 --iterations 4"),
-    "soak.json": ("Memory soak", "python benchmarks/soak.py --targets world arena batched --steps 1000000 "
-                  "--seconds 100 --warmup 50000 --every 50000"),
+    "soak.json": ("Memory soak", ("python benchmarks/soak.py --targets world arena batched --steps 1000000 "
+                  "--seconds 100 --warmup 50000 --every 50000")),
     "ray_quick_grid.json": ("The quick grid on Ray", "python benchmarks/ray_quick_grid.py"),
 }  # fmt: skip
 
@@ -169,10 +169,13 @@ def reproduction(name: str, report: dict, figures: dict[str, bytes]) -> list[str
             f"of experiments' own wall time) on {platform.get('processor', 'an unnamed processor')} "
             f"(torch {platform.get('torch', '?')}, package {report['package_version']}). "
             "The final distance is the median over runs of each run's median distance to goal at the "
-            'end; "R²" is the thesis\'s score ([the evaluation](evaluation.md)); the thesis\'s own '
+            "end; \"R²\" is the thesis's score ([the evaluation](evaluation.md)); the thesis's own "
             "figures are in [what the thesis reports](thesis-results.md)."
-            + (" Over several seeds a figure is the mean ± the half-width of its 95 % Student-t interval."
-               if len(report["seeds"]) > 1 else "")
+            + (
+                " Over several seeds a figure is the mean ± the half-width of its 95 % Student-t interval."
+                if len(report["seeds"]) > 1
+                else ""
+            )
         ),
         "",
         "### Task distribute",
@@ -211,9 +214,9 @@ def reproduction(name: str, report: dict, figures: dict[str, bytes]) -> list[str
         fig, axes = plt.subplots(1, len(scaled), figsize=(4 * len(scaled), 3.2), squeeze=False)
         ns = exps[scaled[0]]["scaling"]["n"]
         lines += ["### Scaling to longer rows", "",
-                  "The networks trained on rows of 5 to 10 robots, run on longer rows (gaps 5 to 24 cm), beside "
+                  ("The networks trained on rows of 5 to 10 robots, run on longer rows (gaps 5 to 24 cm), beside "
                   "the hand-written controllers: final distance (cm) for d18 and c18, wrong colours at the end (%) "
-                  "for v9.", "",
+                  "for v9."), "",
                   "| experiment | controller | " + " | ".join(f"N = {n}" for n in ns) + " |",
                   "|---|---|" + "---|" * len(ns)]  # fmt: skip
         for ax, exp in zip(axes[0], scaled, strict=True):
@@ -222,8 +225,14 @@ def reproduction(name: str, report: dict, figures: dict[str, bytes]) -> list[str
             scale, unit = (100, "wrong colours at the end (%)") if colour else (1, "final distance (cm)")
             for ctrl in [k for k in s if k not in ("n", "metric") and isinstance(s[k], list)]:
                 values = [_mean(e) for e in s[ctrl]]
-                lines.append(f"| {exp} | {ctrl} | " + " | ".join(_num(v, 1 if colour else 2, scale) for v in values) + " |")
-                ax.plot(s["n"], [scale * v if v is not None else np.nan for v in values], marker="o", label=ctrl)
+                lines.append(
+                    f"| {exp} | {ctrl} | "
+                    + " | ".join(_num(v, 1 if colour else 2, scale) for v in values)
+                    + " |"
+                )
+                ax.plot(
+                    s["n"], [scale * v if v is not None else np.nan for v in values], marker="o", label=ctrl
+                )
             ax.set(title=exp, xlabel="N robots", ylabel=unit, xscale="log")
             ax.set_xticks(s["n"], [str(n) for n in s["n"]])
             ax.minorticks_off()
@@ -307,8 +316,10 @@ def mappo_distribute(r: dict, figures: dict[str, bytes]) -> list[str]:
         "",
         "| median final distance (cm) | mean final distance (cm) | rows within 0.1 cm | training wall time (s) | frames/s |",
         "|---|---|---|---|---|",
-        (f"| {r['eval_median_final_distance_cm']:.3f} | {r['eval_mean_final_distance_cm']:.3f} | "
-        f"{100 * r['eval_solved_fraction']:.0f} % | {r['train_seconds']:.0f} | {r['frames_per_s']:,.0f} |"),
+        (
+            f"| {r['eval_median_final_distance_cm']:.3f} | {r['eval_mean_final_distance_cm']:.3f} | "
+            f"{100 * r['eval_solved_fraction']:.0f} % | {r['train_seconds']:.0f} | {r['frames_per_s']:,.0f} |"
+        ),
         "",
         "![MAPPO learning curve on task distribute](results/rl_mappo_distribute.png)",
         "",
@@ -395,22 +406,30 @@ def benchmark(name: str, data: object) -> list[str]:
         if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
             lines += ([f"`{key}`:", ""] if key != "results" else []) + _table(value)
         elif isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
-            lines += ([f"`{key}`:", ""] if key != "results" else []) + _table([{"": k, **v} for k, v in value.items()])
+            lines += ([f"`{key}`:", ""] if key != "results" else []) + _table(
+                [{"": k, **v} for k, v in value.items()]
+            )
         elif isinstance(value, dict):
-            settings.update({f"{k}": c for k, v in value.items() if k != "out" and (c := _cell(v)) is not None})
+            settings.update(
+                {f"{k}": c for k, v in value.items() if k != "out" and (c := _cell(v)) is not None}
+            )
         elif (c := _cell(value)) is not None:
             settings[key] = c
         elif isinstance(value, list) and all(_cell(v) is not None for v in value):
             settings[key] = ", ".join(_cell(v) for v in value)
-    head = ["Recorded with " + "; ".join(f"{k} = {v}" for k, v in settings.items()) + ".", ""] if settings else []
+    head = (
+        ["Recorded with " + "; ".join(f"{k} = {v}" for k, v in settings.items()) + ".", ""]
+        if settings
+        else []
+    )
     return head + lines
 
 
 def benchmarks(load: dict[str, object]) -> list[str]:
     """Every benchmark's latest figures, or a line saying that its results file is not here."""
     lines = ["## Benchmarks", "",
-             "The latest figures of each benchmark of [benchmarks](benchmarks.md), as its results file holds them "
-             "(speeds are CPU-time figures; on a shared machine compare figures of the same file only).", ""]  # fmt: skip
+             ("The latest figures of each benchmark of [benchmarks](benchmarks.md), as its results file holds them "
+             "(speeds are CPU-time figures; on a shared machine compare figures of the same file only)."), ""]  # fmt: skip
     for name, (title, _) in BENCHMARKS.items():
         lines += [f"### {title}", ""]
         if name in load:
@@ -445,15 +464,19 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
             missing.append(name)
     if missing:
         lines += ["## The experiment grid, other presets", "",
-                  "Not measured: these presets' reports have no results file in the repository. Each command "
-                  "writes one ([reproducing the thesis](reproduction.md)).", "",
+                  ("Not measured: these presets' reports have no results file in the repository. Each command "
+                  "writes one ([reproducing the thesis](reproduction.md))."), "",
                   *(f"- `{n.removeprefix('reproduction_').removesuffix('.json')}`: `{SOURCES[n]}`" for n in missing),
                   ""]  # fmt: skip
     lines += baselines(load)
     if "rl_mappo_distribute.json" in load:
         lines += mappo_distribute(load["rl_mappo_distribute.json"], figures)
     else:
-        lines += ["## MAPPO on task distribute", "", *_not_measured("rl_mappo_distribute.json", "the example")]
+        lines += [
+            "## MAPPO on task distribute",
+            "",
+            *_not_measured("rl_mappo_distribute.json", "the example"),
+        ]
     if "rl_mappo_colour.json" in load:
         lines += mappo_colour(load["rl_mappo_colour.json"], figures)
     else:
@@ -481,8 +504,12 @@ def differences(page: str, figures: dict[str, bytes], docs: Path = DOCS) -> list
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--check", action="store_true", help="only check that the page and figures are up to date")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--check", action="store_true", help="only check that the page and figures are up to date"
+    )
     args = parser.parse_args()
     page, figures = generate()
     if args.check:

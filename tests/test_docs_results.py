@@ -57,7 +57,7 @@ def test_page_figures_are_the_files_figures() -> None:
     """Read back from the page, independently of the generator: MAPPO's row, and d1's final distance."""
     page = PAGE.read_text()
     rl = json.loads((RESULTS / "rl_mappo_distribute.json").read_text())
-    section = page[page.index("## MAPPO on task distribute"):]
+    section = page[page.index("## MAPPO on task distribute") :]
     row = re.search(r"^\| ([\d.]+) \| ([\d.]+) \| (\d+) % \|", section, re.MULTILINE)
     assert float(row.group(1)) == pytest.approx(rl["eval_median_final_distance_cm"], abs=5e-4)
     assert float(row.group(2)) == pytest.approx(rl["eval_mean_final_distance_cm"], abs=5e-4)
@@ -66,7 +66,10 @@ def test_page_figures_are_the_files_figures() -> None:
     d1 = re.search(r"^\| d1 \| [^|]+ \| ([\d.-]+) \| ([\d.]+) \|", page, re.MULTILINE)
     (r2,) = grid["experiments"]["d1"]["metrics"]["thesis_r2"]["values"]
     (final,) = grid["experiments"]["d1"]["metrics"]["final_distance"]["values"]
-    assert (float(d1.group(1)), float(d1.group(2))) == (pytest.approx(r2, abs=5e-3), pytest.approx(final, abs=5e-3))
+    assert (float(d1.group(1)), float(d1.group(2))) == (
+        pytest.approx(r2, abs=5e-3),
+        pytest.approx(final, abs=5e-3),
+    )
 
 
 def test_every_file_the_page_names_exists() -> None:
@@ -81,7 +84,7 @@ def test_a_missing_file_is_marked_not_measured(generator, tmp_path: Path) -> Non
     _copy(generator, tmp_path)
     (tmp_path / "mappo_fast_r18.json").unlink()
     page, _ = generator.generate(tmp_path)
-    section = page[page.index("## MAPPO baselines"):page.index("## MAPPO on task distribute")]
+    section = page[page.index("## MAPPO baselines") : page.index("## MAPPO on task distribute")]
     assert "| r10 |" in section and "| r18 |" not in section
     assert "Not measured: r18 has no results file in the repository." in section
 
@@ -92,7 +95,7 @@ def test_a_benchmark_file_shows_every_field_it_records(generator, tmp_path: Path
               "results": [{"n": 10, "steps_per_s": 20817.4, "new_figure": 0.25}, {"n": 50, "steps_per_s": 14829.0}]}  # fmt: skip
     (tmp_path / "sim_speed.json").write_text(json.dumps(record))
     page, _ = generator.generate(tmp_path)
-    section = page[page.index("### Simulator speed\n"):]
+    section = page[page.index("### Simulator speed\n") :]
     section = section[: section.index("\n### ")]
     assert "Recorded with repeats = 5." in section
     assert "| n | steps_per_s | new_figure |" in section
@@ -102,11 +105,13 @@ def test_a_benchmark_file_shows_every_field_it_records(generator, tmp_path: Path
 def test_the_baselines_table_is_the_files_figures() -> None:
     """Read back from the page, independently of the generator: MAPPO's row of each baseline."""
     page = PAGE.read_text()
-    section = page[page.index("## MAPPO baselines"):page.index("## MAPPO on task distribute")]
+    section = page[page.index("## MAPPO baselines") : page.index("## MAPPO on task distribute")]
     for name in ("r10", "r18", "rv9"):
         record = json.loads((RESULTS / f"mappo_fast_{name}.json").read_text())
         mappo = record["closed_loop"]["mappo"]
-        row = re.search(rf"^\| {name} \| [^|]+ \| mappo \| ([\d.]+) \| [^|]+ \| (\d+) \|", section, re.MULTILINE)
+        row = re.search(
+            rf"^\| {name} \| [^|]+ \| mappo \| ([\d.]+) \| [^|]+ \| (\d+) \|", section, re.MULTILINE
+        )
         figure = mappo.get("final_distance_median", 100 * mappo.get("final_wrong_fraction", 0))
         assert float(row.group(1)) == pytest.approx(figure, abs=0.051)
         assert int(row.group(2)) == mappo["unfinished_runs"]
