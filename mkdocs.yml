@@ -79,7 +79,7 @@ nav:
       - Controllers: controllers.md
   - Guides:
       - Reinforcement learning: guides/rl.md
-      - "RL: settings and measurements": rl.md
+      - "RL: the examples in detail": rl.md
       - Imitation learning: imitation.md
       - Reproducing the thesis: reproduction.md
       - Running on a cluster: cluster.md
