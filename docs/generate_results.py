@@ -383,7 +383,7 @@ def _flat(row: dict) -> dict[str, str]:
     return out
 
 
-def _table(rows: list[dict], first: str | None = None) -> list[str]:
+def _table(rows: list[dict]) -> list[str]:
     """Rows of (flattened) fields as a Markdown table, one column per field any row has."""
     flat = [_flat(r) for r in rows]
     columns = list(dict.fromkeys(k for r in flat for k in r))
@@ -393,36 +393,59 @@ def _table(rows: list[dict], first: str | None = None) -> list[str]:
             *("| " + " | ".join(r.get(c, "") for c in columns) + " |" for r in flat), ""]  # fmt: skip
 
 
-def benchmark(name: str, data: object) -> list[str]:
-    """A benchmark's results file as tables: each list of records a table, each mapping of records a
-    table keyed by its names, and the file's scalar settings in one line. Unknown fields become columns."""
-    lines: list[str] = []
+def _is_record(value: object) -> bool:
+    return isinstance(value, dict) and any(_cell(v) is not None for v in value.values())
+
+
+def _records(value: object, names: tuple[str, ...] = ()) -> list[dict] | None:
+    """A list of records, or records under one or more levels of names (a name column per level,
+    headed blank), as table rows; None for anything else."""
+    keys = {" " * i: name for i, name in enumerate(names)}
+    if _is_record(value):
+        return [{**keys, **value}]
+    if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        return [{**keys, **v} for v in value]
+    if isinstance(value, dict) and value and all(isinstance(v, dict | list) for v in value.values()):
+        rows = []
+        for name, inner in value.items():
+            found = _records(inner, (*names, str(name)))
+            if found is None:
+                return None
+            rows += found
+        return rows
+    return None
+
+
+def benchmark(data: object) -> list[str]:
+    """A benchmark's results file as tables: each list or mapping of records a table (the results'
+    own first, unlabelled), and the file's scalar settings in one line. Unknown fields become columns."""
     if isinstance(data, list):
         data = {"results": data}
-    settings = {}
+    settings, tables = {}, []
     for key, value in data.items():
         if key == "out":
             continue
-        if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
-            lines += ([f"`{key}`:", ""] if key != "results" else []) + _table(value)
-        elif isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
-            lines += ([f"`{key}`:", ""] if key != "results" else []) + _table(
-                [{"": k, **v} for k, v in value.items()]
-            )
+        rows = None if _is_record(value) else _records(value)
+        if rows:
+            tables += ([] if key == "results" else [f"`{key}`:", ""]) + _table(rows)
         elif isinstance(value, dict):
-            settings.update(
-                {f"{k}": c for k, v in value.items() if k != "out" and (c := _cell(v)) is not None}
-            )
+            for k, v in value.items():
+                if k == "out":
+                    continue
+                if (c := _cell(v)) is not None:
+                    settings[k] = c
+                elif isinstance(v, list) and v and all(_cell(x) is not None for x in v):
+                    settings[k] = ", ".join(_cell(x) for x in v)
         elif (c := _cell(value)) is not None:
             settings[key] = c
-        elif isinstance(value, list) and all(_cell(v) is not None for v in value):
-            settings[key] = ", ".join(_cell(v) for v in value)
+        elif isinstance(value, list) and value and all(_cell(x) is not None for x in value):
+            settings[key] = ", ".join(_cell(x) for x in value)
     head = (
         ["Recorded with " + "; ".join(f"{k} = {v}" for k, v in settings.items()) + ".", ""]
         if settings
         else []
     )
-    return head + lines
+    return head + tables
 
 
 def benchmarks(load: dict[str, object]) -> list[str]:
@@ -433,7 +456,7 @@ def benchmarks(load: dict[str, object]) -> list[str]:
     for name, (title, _) in BENCHMARKS.items():
         lines += [f"### {title}", ""]
         if name in load:
-            lines += [*_source(name), *benchmark(name, load[name])]
+            lines += [*_source(name), *benchmark(load[name])]
         else:
             lines += _not_measured(name, "this benchmark")
     return lines

@@ -97,7 +97,7 @@ def test_a_benchmark_file_shows_every_field_it_records(generator, tmp_path: Path
     page, _ = generator.generate(tmp_path)
     section = page[page.index("### Simulator speed\n") :]
     section = section[: section.index("\n### ")]
-    assert "Recorded with repeats = 5." in section
+    assert "Recorded with repeats = 5; load_average = 1.5, 1.2, 1." in section
     assert "| n | steps_per_s | new_figure |" in section
     assert "| 10 | 20,817 | 0.25 |" in section and "| 50 | 14,829 |  |" in section
 
@@ -115,3 +115,13 @@ def test_the_baselines_table_is_the_files_figures() -> None:
         figure = mappo.get("final_distance_median", 100 * mappo.get("final_wrong_fraction", 0))
         assert float(row.group(1)) == pytest.approx(figure, abs=0.051)
         assert int(row.group(2)) == mappo["unfinished_runs"]
+
+
+def test_nested_records_become_rows_with_their_names(generator) -> None:
+    """Records under names (task, then controller) are one row each, a name column per level."""
+    record = {"episodes": 64, "results": {"spread": {"greedy": {"solved": 0.5}, "assign": {"solved": 1.0}},
+                                           "hops": {"manual": {"solved": 0.25, "hops_at_start": 3}}}}  # fmt: skip
+    lines = generator.benchmark(record)
+    assert lines[0] == "Recorded with episodes = 64."
+    assert "|  |   | solved | hops_at_start |" in lines
+    assert "| spread | greedy | 0.5 |  |" in lines and "| hops | manual | 0.25 | 3 |" in lines
