@@ -129,8 +129,9 @@ def _pairs(report: dict) -> list[str]:
                   ", with the 95 % Student-t interval of the difference paired over the seeds and its verdict "
                   '("better": communication\'s side of 0; "within CI": the interval holds 0).' if several else
                   "; one seed, so no interval.")), "",
-             '| pair | "R²" c − d | verdict | final distance c − d (cm) | verdict |',
-             "|---|---|---|---|---|"]  # fmt: skip
+             ('| pair | "R²" c − d | verdict | final distance c − d (cm) | verdict |' if several else
+              '| pair | "R²" c − d | final distance c − d (cm) |'),
+             "|---|---|---|---|---|" if several else "|---|---|---|"]  # fmt: skip
     won = beyond = 0
     for name, pair in pairs.items():
         r2, dist = pair["thesis_r2"], pair["final_distance"]
@@ -140,7 +141,7 @@ def _pairs(report: dict) -> list[str]:
             text = f"{d['mean']:+.2f}"
             if d.get("low") is not None and d.get("high") is not None:
                 text += f" [{d['low']:+.2f}, {d['high']:+.2f}]"
-            cells += [text, figure.get("verdict", "")]
+            cells += [text, figure.get("verdict", "")] if several else [text]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
         won += r2["difference"]["mean"] > 0 and dist["difference"]["mean"] < 0
         beyond += bool(pair.get("holds"))
@@ -207,7 +208,7 @@ def reproduction(name: str, report: dict, figures: dict[str, bytes]) -> list[str
             f"| {exp} | {e['description']} | {_metric(m['auc'], 3)} | {_metric(m['final_wrong_fraction'], 1, 100)} | "
             f"{_metric(m['steps_to_99pct_right'], 0)} | {_metric(m['manual_final_wrong_fraction'], 1, 100)} |"
         )
-    lines += ["", *_pairs(report)]
+    lines += ["", *_pairs(report), *side_by_side(report)]
     scaled = [n for n, e in exps.items() if "scaling" in e]
     if scaled:
         figure = f"scaling_{preset}.png"
@@ -258,6 +259,43 @@ def reproduction(name: str, report: dict, figures: dict[str, bytes]) -> list[str
             lines.append(f"| {r['setting']} | {r['controller']} | {r['from']} | {figure} | {never} |")
         lines.append("")
     return lines
+
+
+def side_by_side(report: dict) -> list[str]:
+    """A `beyond` report's figures beside the other presets' (read from their sibling runs) and the
+    thesis's, with the paired differences where both presets ran a seed."""
+    rows = report.get("side_by_side") or []
+    if not rows:
+        return []
+    presets = list(dict.fromkeys(c for r in rows for c in r["values"]))
+    others = list(dict.fromkeys(o for r in rows for o in r.get("difference", {})))
+    lines = [f"### `{report['preset']}` beside the other presets and the thesis", "",
+             ("Per experiment and figure, the mean over the seeds of each preset that ran it (\"—\": not run there; "
+              '"better" / "worse": beyond its interval against the thesis\'s figure), and the paired difference of '
+              f"`{report['preset']}` minus each other preset with its 95 % interval and verdict."), "",
+             "| experiment | figure | thesis | " + " | ".join(f"`{c}`" for c in presets)
+             + "".join(f" | `{report['preset']}` − `{o}`" for o in others) + " |",
+             "|---|---|---|" + "---|" * (len(presets) + len(others))]  # fmt: skip
+    for r in rows:
+        digits, scale = r.get("digits", 2), r.get("scale", 1.0)
+        cells = [_num(r.get("thesis"), digits, scale, never="—")]
+        for c in presets:
+            values = [v for v in r["values"].get(c, {}).values() if v is not None]
+            text = _num(float(np.mean(values)), digits, scale) if values else "—"
+            verdict = r.get("against_thesis", {}).get(c, "")
+            cells.append(f"{text} {verdict}" if verdict in ("better", "worse") else text)
+        for o in others:
+            d = r.get("difference", {}).get(o)
+            if d is None:
+                cells.append("")
+                continue
+            diff = d["difference"]
+            text = f"{scale * diff['mean']:+.{digits}f}"
+            if diff.get("low") is not None and diff.get("high") is not None:
+                text += f" [{scale * diff['low']:+.{digits}f}, {scale * diff['high']:+.{digits}f}]"
+            cells.append(f"{text}, {d.get('verdict', '')}")
+        lines.append(f"| {r['experiment']} | {r['figure']} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def baselines(load: dict[str, dict]) -> list[str]:

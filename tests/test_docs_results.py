@@ -125,3 +125,20 @@ def test_nested_records_become_rows_with_their_names(generator) -> None:
     assert lines[0] == "Recorded with episodes = 64."
     assert "|  |   | solved | hops_at_start |" in lines
     assert "| spread | greedy | 0.5 |  |" in lines and "| hops | manual | 0.25 | 3 |" in lines
+
+
+def test_a_beyond_report_is_set_beside_the_other_presets(generator) -> None:
+    row = {"experiment": "c18", "figure": "final distance (cm)", "digits": 2, "scale": 1.0, "thesis": 1.0,
+           "values": {"beyond": {"0": 0.5, "1": 0.7}, "thesis-fixed": {"0": 1.5, "1": 1.9}, "thesis": {}},
+           "against_thesis": {"beyond": "better", "thesis-fixed": "", "thesis": ""},
+           "difference": {"thesis-fixed": {"seeds": [0, 1], "verdict": "better",
+                                           "difference": {"mean": -1.1, "low": -1.5, "high": -0.7}}}}  # fmt: skip
+    lines = generator.side_by_side({"preset": "beyond", "side_by_side": [row]})
+    assert (
+        "| experiment | figure | thesis | `beyond` | `thesis-fixed` | `thesis` | `beyond` − `thesis-fixed` |"
+        in lines
+    )
+    assert (
+        "| c18 | final distance (cm) | 1.00 | 0.60 better | 1.70 | — | -1.10 [-1.50, -0.70], better |"
+        in lines
+    )
