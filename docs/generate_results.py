@@ -4,8 +4,11 @@
     python docs/generate_results.py --check    # exit 1, naming what differs, if they are out of date
 
 Every number and figure on the page is read from one of the JSON files below, each written by the
-command stated beside it; nothing on the page is typed by hand. To update a result, rerun its
-command, copy the JSON it wrote into docs/results/ and run this script.
+command stated beside it (`SOURCES`); nothing on the page is typed by hand. To update a result, or
+to add one that is marked not measured, rerun its command, copy the JSON it wrote into
+docs/results/ under the name `SOURCES` gives it and run this script. The files are read by name,
+and a field the generator does not know is kept (a benchmark's new figure becomes a column), so
+results files of a newer version of a script need no change here.
 """
 
 from __future__ import annotations
