@@ -1,7 +1,7 @@
 """Task "distribute" in BenchMARL (MAPPO), from its own virtual environment.
 
 BenchMARL 1.5.2 pins ``torchrl < 0.12``; this package needs torchrl 0.14, so the two cannot share
-an environment. In a separate venv, from a checkout of this repository (docs/rl.md explains each line):
+an environment. In a separate venv, from a checkout of this repository (docs/guides/rl.md explains each line):
 
     python -m venv ~/venvs/benchmarl
     ~/venvs/benchmarl/bin/pip install torch==2.13.0          # a CPU build first, or pip pulls CUDA's
