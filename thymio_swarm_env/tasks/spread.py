@@ -5,8 +5,10 @@ controllers, each a vectorised function over robots:
 
 * `drive_to(positions, angles, goals)`: the omniscient expert's wheels, towards the goal each
   robot is assigned to (an optimal assignment to the centroidal Voronoi points of the arena);
-* `repel_wheels(prox_values, prox_comm)`: the hand-written decentralised controller, which drives
-  away from what its sensors see.
+* `repel_wheels(prox_values, prox_comm)`: the hand-written decentralised controller, which turns on
+  the spot to sweep its sensors and drives away from what they sense;
+* `coverage_cost(positions, mask, width, height)`: how evenly robots cover an arena (the spreading
+  score that the expert's figure is the reference of).
 """
 
 from __future__ import annotations
@@ -30,23 +32,41 @@ LLOYD_ITERATIONS = 80
 LLOYD_SAMPLE_CM = 2.0
 #: Expert: forward gain (1/s) and turning gain (1/s); it stops within 0.5 cm of its goal.
 DRIVE_GAIN, TURN_GAIN, STOP_CM = 2.0, 4.0, 0.5
-#: Hand-written controller: cruise speed (cm/s), the summed closeness below which it stands
-#: still, and how much a wall (proximity reading) counts beside a robot (communication intensity).
-REPEL_SPEED_CM_S = 10.0
-REPEL_DEADBAND = 0.15
+#: Hand-written controller ("repel", `repel_wheels`): it turns on the spot at `REPEL_SPIN_RAD_S`,
+#: plus up to `REPEL_ALIGN_RAD_S` towards the axis of the push it senses (fully from a push of
+#: `REPEL_ALIGN_PUSH`), and drives along its heading at `REPEL_GAIN_CM_S` times the push's
+#: component on it, within `REPEL_SPEED_CM_S`. A sensor's push is `REPEL_WALL` times its proximity
+#: reading / 4505 plus ((intensity / 4600 - `REPEL_HEARD`) / (1 - `REPEL_HEARD`))^2 above
+#: `REPEL_HEARD`. Tuned on the starts of seed 123 (docs/spread.md#controllers).
+REPEL_SPIN_RAD_S = 2.0
+REPEL_ALIGN_RAD_S = 2.0
+REPEL_ALIGN_PUSH = 1.0
+REPEL_GAIN_CM_S = 22.0
+REPEL_SPEED_CM_S = 11.0
+REPEL_WALL = 5.0
+REPEL_HEARD = 0.45
 _SENSOR_UNIT = np.stack([np.cos(SENSOR_AXIS_RAD), np.sin(SENSOR_AXIS_RAD)], axis=-1)
 
 
 # ---------------------------------------------------------------------------------------- geometry
 @functools.lru_cache(maxsize=256)
-def coverage_points(n: int, width: float, height: float, obstacles: tuple = ()) -> np.ndarray:
-    """The N points (N, 2) of a centroidal Voronoi partition of the free arena (Lloyd's algorithm on
-    a 2 cm grid, from a deterministic start): each is the centroid of the region nearest to it."""
+def free_grid(width: float, height: float, obstacles: tuple = ()) -> np.ndarray:
+    """The centres (P, 2) of the `LLOYD_SAMPLE_CM` grid cells of the arena outside its obstacles:
+    the samples of the free area that the coverage points and the coverage cost are computed on."""
     xs = np.arange(LLOYD_SAMPLE_CM / 2, width, LLOYD_SAMPLE_CM)
     ys = np.arange(LLOYD_SAMPLE_CM / 2, height, LLOYD_SAMPLE_CM)
     grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
     for o in obstacles:
         grid = grid[np.hypot(grid[:, 0] - o.x, grid[:, 1] - o.y) > o.radius]
+    grid.flags.writeable = False
+    return grid
+
+
+@functools.lru_cache(maxsize=256)
+def coverage_points(n: int, width: float, height: float, obstacles: tuple = ()) -> np.ndarray:
+    """The N points (N, 2) of a centroidal Voronoi partition of the free arena (Lloyd's algorithm on
+    a 2 cm grid, from a deterministic start): each is the centroid of the region nearest to it."""
+    grid = free_grid(width, height, obstacles)
     # Start from a low-discrepancy sequence over the arena: the same for the same arena.
     k = np.arange(1, n + 1)
     golden = (np.sqrt(5) - 1) / 2
@@ -58,6 +78,40 @@ def coverage_points(n: int, width: float, height: float, obstacles: tuple = ()) 
         points = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], points)
     points.flags.writeable = False
     return points
+
+
+def coverage_cost(positions: np.ndarray, mask: np.ndarray, width: float, height: float, obstacles: tuple = ()) -> np.ndarray:
+    """How well robots cover their arenas: per arena, the mean over the free arena's 2 cm grid
+    (`free_grid`) of the distance (cm) from each point to the nearest robot.
+
+    The locational cost that a centroidal Voronoi partition keeps low (with distances rather than
+    their squares): a robot alone at the centre of a square of side a scores 0.3826 a, robots at
+    the coverage points about 0.39 sqrt(w h / N) (16.5 cm for 8 robots in 120 x 120 cm), and the
+    more unevenly robots stand, the more it grows.
+
+    Args:
+        positions: (B, M, 2) robot centres in the arena's frame (cm).
+        mask: (B, M) bool, the real robots (at least one per arena).
+        width, height, obstacles: the arena, the same for the B arenas (as in `coverage_points`).
+
+    Returns:
+        (B,) float, cm.
+    """
+    positions = np.asarray(positions, dtype=float)
+    mask = np.asarray(mask, dtype=bool)
+    if positions.ndim != 3 or positions.shape[2] != 2 or mask.shape != positions.shape[:2]:
+        raise ValueError(f"positions must be (B, M, 2) and mask (B, M), got {positions.shape} and {mask.shape}")
+    if not mask.any(axis=1).all():
+        raise ValueError("mask: every arena needs at least one robot")
+    grid = free_grid(float(width), float(height), tuple(obstacles))
+    out = np.empty(len(positions))
+    # In chunks of arenas, so that the (arenas, points, robots) distances stay small.
+    step = max(1, 2**22 // (len(grid) * positions.shape[1]))
+    for start in range(0, len(positions), step):
+        p, m = positions[start : start + step], mask[start : start + step]
+        d = np.hypot(grid[None, :, None, 0] - p[:, None, :, 0], grid[None, :, None, 1] - p[:, None, :, 1])
+        out[start : start + step] = np.where(m[:, None, :], d, np.inf).min(axis=2).mean(axis=1)
+    return out
 
 
 def assign(positions: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -88,23 +142,30 @@ def drive_to(positions: np.ndarray, angles: np.ndarray, goals: np.ndarray) -> tu
 
 
 def repel_wheels(prox_values: np.ndarray, prox_comm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Wheel targets (left, right) (K,) cm/s of the hand-written spreading controller.
+    """Wheel targets (left, right) (K,) cm/s of the hand-written spreading controller, from each
+    robot's own proximity readings and communication intensities (K, 7).
 
-    Each sensor's closeness is the larger of its proximity reading / 4505 (walls, obstacles and
-    robots up to about 10 cm) and its communication intensity / 4600 (other robots up to 48 cm).
-    The robot drives away from the closeness-weighted sum of the sensors' directions: it turns to
-    face away and moves forward at up to 10 cm/s as the push grows; below a summed closeness of
-    0.15 it stands still, so that robots settle where they barely hear each other.
+    Every sensor pushes the robot away along its axis: by `REPEL_WALL` times its proximity reading
+    / 4505 (walls, obstacles and robots within about 11 cm) plus a push from the intensity it hears
+    (other robots up to 48 cm), which is 0 below `REPEL_HEARD` of 4600 and grows quadratically to 1
+    at 4600. The sensors look only ahead and behind, and a neighbour is heard only while it faces
+    the robot, so the robot never stands still: it turns on the spot (`REPEL_SPIN_RAD_S`) so that
+    its sensors sweep every direction, turns faster or slower to line its axis up with the push
+    (`REPEL_ALIGN_RAD_S`), and drives forwards or backwards along its heading by the push's
+    component on it (`REPEL_GAIN_CM_S`, within `REPEL_SPEED_CM_S`). Over a turn it moves, on
+    average, down the summed push: robots spread until their pushes balance against each other and
+    the walls, about 40 cm apart and 15 ... 20 cm from the walls.
     """
-    closeness = np.maximum(prox_values / PROX_MAX, prox_comm / COMM_MAX)
-    push = -(closeness @ _SENSOR_UNIT)
-    strength = closeness.sum(axis=1)
-    error = np.arctan2(push[:, 1], push[:, 0])
-    forward = REPEL_SPEED_CM_S * np.minimum(1.0, strength) * np.maximum(np.cos(error), 0.0)
-    turn = TURN_GAIN * error * WHEEL_DISTANCE_CM / 2
-    left, right = np.clip(forward - turn, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S), np.clip(forward + turn, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
-    still = strength < REPEL_DEADBAND
-    return np.where(still, 0.0, left), np.where(still, 0.0, right)
+    heard = np.clip((prox_comm / COMM_MAX - REPEL_HEARD) / (1.0 - REPEL_HEARD), 0.0, 1.0) ** 2
+    push = -((REPEL_WALL * prox_values / PROX_MAX + heard) @ _SENSOR_UNIT)
+    along, across = push[:, 0], push[:, 1]
+    forward = np.clip(REPEL_GAIN_CM_S * along, -REPEL_SPEED_CM_S, REPEL_SPEED_CM_S)
+    # sin(2 phi) turns the nearer end of the robot's axis, front or back, towards the push.
+    phi = np.arctan2(across, along)
+    rate = REPEL_SPIN_RAD_S + REPEL_ALIGN_RAD_S * np.sin(2 * phi) * np.minimum(1.0, np.hypot(along, across) / REPEL_ALIGN_PUSH)
+    turn = rate * WHEEL_DISTANCE_CM / 2
+    clip = lambda v: np.clip(v, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+    return clip(forward - turn), clip(forward + turn)
 
 
 def _expert(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -175,7 +236,7 @@ class Spread(ArenaTask):
     state_fields = (("goals", 2, -np.inf, np.inf),)
     controllers: Mapping[str, Controller] = {
         "omniscient": Controller(_expert, ("positions", "angles", "goals"), doc="drives to its assigned Voronoi point"),
-        "repel": Controller(_repel, ("prox_values", "prox_comm"), doc="drives away from what it senses"),
+        "repel": Controller(_repel, ("prox_values", "prox_comm"), doc="turns on the spot and drives away from what it senses"),
     }
     default_layout = ArenaSpec(n_robots=8, width=120.0, height=120.0, start="cluster")
     max_cycles = 250
