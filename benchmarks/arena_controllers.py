@@ -5,8 +5,12 @@ starts (seed 0, runs 0 ... B-1), noise on, through `make_vec_env` and `ArenaCont
 
 Per task and controller: the share of episodes solved at their last step (and, for "spread",
 which terminates when solved, the share solved at all and the median steps to it), and the mean
-reward per agent and step. "hops" also reports the hop distances of its starts. Results go to
-benchmarks/results/arena_controllers.json.
+reward per agent and step. Every arena is stepped for the whole max_cycles, past its termination.
+"spread" also reports the coverage cost (`coverage_cost`, cm) at the start, at the episode's end
+(its termination, or truncation) and after max_cycles, with that of the coverage points themselves,
+and the share of arenas that end within the tolerance of the coverage points turned or mirrored by
+one of the arena's symmetries (which a controller without a compass cannot tell apart). "hops"
+also reports the hop distances of its starts. Results go to benchmarks/results/arena_controllers.json.
 """
 
 from __future__ import annotations
@@ -22,6 +26,32 @@ from results_file import RESULTS_DIR, write_results
 import thymio_swarm_env
 from thymio_swarm_env import make_vec_env
 from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
+from thymio_swarm_env.tasks.spread import assign, coverage_cost, coverage_points
+
+
+def arena_coverage(core, positions: np.ndarray) -> np.ndarray:
+    """The coverage cost (B,) cm of `positions` (B, M, 2), each arena with its own geometry."""
+    return np.array([
+        coverage_cost(positions[b : b + 1, : core.n[b]], core.mask[b : b + 1, : core.n[b]], *core.size[b], core.layouts[b].obstacles)[0]
+        for b in range(core.num_envs)
+    ])
+
+
+def solved_up_to_symmetry(core) -> np.ndarray:
+    """(B,) bool: every robot within the tolerance of the coverage points mapped by one of the
+    arena's symmetries (mirrors, and for a square its quarter turns), with no obstacles."""
+    out = np.zeros(core.num_envs, dtype=bool)
+    positions = core.positions()
+    for b, lay in enumerate(core.layouts):
+        if lay.obstacles:
+            continue
+        n, (w, h) = core.n[b], core.size[b]
+        images = [coverage_points(n, lay.width, lay.height) * s + (w, h) * (s < 0) for s in np.array([(1, 1), (-1, 1), (1, -1), (-1, -1)])]
+        if w == h:
+            images += [p[:, ::-1] for p in images]
+        p = positions[b, :n]
+        out[b] = any(np.hypot(*(p - assign(p, q)).T).max() <= core.tolerance[b] for q in images)
+    return out
 
 
 def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
@@ -35,11 +65,15 @@ def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
     hops = core.hops[core.mask].copy() if task == "hops" else None
     source = core.source[core.mask][:, 0].copy() if task == "hops" else None
     live = np.ones(episodes, dtype=bool)
+    at_end = start.copy() if task == "spread" else None
     with torch.no_grad():
         for t in range(core.max_cycles):
             td = env.step(policy(td))["next"]
             reward += np.where(live, core.rewards.sum(axis=1) / core.n, 0.0)
             solved_at[(solved_at < 0) & core.solved] = t + 1
+            ending = live & (core.terminated | core.truncated)
+            if at_end is not None:
+                at_end[ending] = core.positions()[ending]
             # A terminated episode is over: its arena is not counted after it.
             live &= ~core.terminated
     out = {
@@ -54,6 +88,14 @@ def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
         out["tolerance_cm"] = float(core.tolerance.mean())
         goals = core.task._assign(core, start)
         out["start_mean_distance_cm"] = float(np.hypot(*(start - goals).transpose(2, 0, 1))[core.mask].mean())
+        points = np.zeros_like(start)
+        for b, lay in enumerate(core.layouts):
+            points[b, : core.n[b]] = coverage_points(int(core.n[b]), lay.width, lay.height, lay.obstacles)
+        out["start_coverage_cm"] = float(arena_coverage(core, start).mean())
+        out["coverage_at_episode_end_cm"] = float(arena_coverage(core, at_end).mean())
+        out["coverage_after_max_cycles_cm"] = float(arena_coverage(core, core.positions()).mean())
+        out["coverage_of_the_points_cm"] = float(arena_coverage(core, points).mean())
+        out["solved_up_to_symmetry_at_end"] = float(solved_up_to_symmetry(core).mean())
     if hops is not None:
         reached = hops[hops >= 0]
         others = hops[(hops >= 0) & (source == 0)] % 3
@@ -82,7 +124,8 @@ def main() -> None:
             r = results[task][controller] = evaluate(task, controller, args.episodes)
             print(f"{task:16s} {controller:11s} solved at end {r['solved_at_end']:.3f}  ever {r['solved_ever']:.3f}  "
                   f"reward/agent/step {r['reward_per_agent_step']:.3f}  "
-                  + " ".join(f"{k} {v}" for k, v in r.items() if k.endswith("cm") or k == "hops_at_start")
+                  + " ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items()
+                             if k.endswith("cm") or k in ("hops_at_start", "solved_up_to_symmetry_at_end"))
                   + f"  ({time.process_time() - t0:.1f} s CPU)")
     write_results({"episodes": args.episodes, "seed": 0, "version": thymio_swarm_env.__version__, "results": results}, args.out)
 
