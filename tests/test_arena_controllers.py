@@ -8,7 +8,7 @@ import torch
 
 from thymio_swarm_env import make_vec_env
 from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
-from thymio_swarm_env.tasks.spread import coverage_points
+from thymio_swarm_env.tasks.spread import coverage_cost, coverage_points
 
 
 def _run(task: str, controller: str, b: int = 16, steps: int | None = None, **kwargs) -> tuple:
@@ -17,6 +17,7 @@ def _run(task: str, controller: str, b: int = 16, steps: int | None = None, **kw
     policy = ArenaControllerPolicy(env, controller)
     core = env.core
     td = env.reset()
+    core.start = core.positions().copy()
     solved, rewards = [], []
     with torch.no_grad():
         for _ in range(steps or core.max_cycles):
@@ -34,13 +35,46 @@ def test_coverage_points_of_a_square_are_the_centres_of_its_quarters() -> None:
     np.testing.assert_allclose(points[order], expected, atol=1.0)
 
 
-def test_the_spread_expert_solves_every_arena_and_repel_only_spreads() -> None:
+# Mean distance from the points of a unit square to its centre: (sqrt(2) + asinh(1)) / 6.
+SQUARE_MEAN_DISTANCE = (np.sqrt(2) + np.arcsinh(1)) / 6
+
+
+def test_coverage_cost_is_the_mean_distance_to_the_nearest_robot() -> None:
+    # One robot at the centre of a 100 cm square, and four at the centres of its quarters (the
+    # second arena has a fifth, padding slot far away that the mask leaves out).
+    positions = np.array([
+        [(50.0, 50.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)],
+        [(25.0, 25.0), (75.0, 25.0), (25.0, 75.0), (75.0, 75.0), (1e4, 1e4)],
+    ])
+    mask = np.array([[True, False, False, False, False], [True, True, True, True, False]])
+    cost = coverage_cost(positions, mask, 100.0, 100.0)
+    np.testing.assert_allclose(cost, [100 * SQUARE_MEAN_DISTANCE, 50 * SQUARE_MEAN_DISTANCE], rtol=2e-3)
+    # Every arena of a batch on its own gives the same figure.
+    np.testing.assert_array_equal([coverage_cost(positions[i : i + 1], mask[i : i + 1], 100.0, 100.0)[0] for i in range(2)], cost)
+    with pytest.raises(ValueError, match="at least one robot"):
+        coverage_cost(positions, np.zeros_like(mask), 100.0, 100.0)
+
+
+def test_the_spread_expert_solves_every_arena_and_repel_covers_nearly_as_well() -> None:
     _, solved, _ = _run("spread", "omniscient", steps=60)
     assert solved[-1].all(), "16 cm/s covers the 27 cm of a start's mean distance well within 6 s"
-    _, solved, reward = _run("spread", "repel", steps=150)
-    assert not solved.any()
-    # It spreads the cluster (positive progress on average) without covering the arena.
-    assert reward > 0
+    points = coverage_cost(coverage_points(8, 120.0, 120.0)[None], np.ones((1, 8), bool), 120.0, 120.0)[0]
+    core, _, reward = _run("spread", "repel", terminate_when_solved=False)
+    start = coverage_cost(core.start, core.mask, 120.0, 120.0)
+    end = coverage_cost(core.positions(), core.mask, 120.0, 120.0)
+    # From a cluster (about 26 cm) to within 6 % of the centroidal Voronoi points' 16.5 cm on
+    # average and 10 % in every arena, from its own readings only; driving into the walls, as a
+    # controller that stops where it hears no one does, leaves about 21 cm.
+    assert start.min() > 1.4 * points and reward > 0
+    assert end.mean() < 1.06 * points and end.max() < 1.10 * points
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_repel_solves_four_robots_whose_partition_has_the_arena_s_symmetries(noise: bool) -> None:
+    # The four quarters of a square look the same from every side, so a controller without a
+    # compass can find them (the 8-point partition of the default arena it finds turned as often).
+    _, solved, _ = _run("spread", "repel", n_robots=4, width=80.0, height=80.0, sensor_noise=noise, motor_noise=noise)
+    assert solved.any(axis=0).mean() >= 0.8
 
 
 def test_majority_gossip_beats_silence_and_silence_solves_only_unanimous_starts() -> None:
