@@ -148,8 +148,8 @@ def repel_wheels(prox_values: np.ndarray, prox_comm: np.ndarray) -> tuple[np.nda
     Every sensor pushes the robot away along its axis: by `REPEL_WALL` times its proximity reading
     / 4505 (walls, obstacles and robots within about 11 cm) plus a push from the intensity it hears
     (other robots up to 48 cm), which is 0 below `REPEL_HEARD` of 4600 and grows quadratically to 1
-    at 4600. The sensors look only ahead and behind, and a neighbour is heard only while it faces
-    the robot, so the robot never stands still: it turns on the spot (`REPEL_SPIN_RAD_S`) so that
+    at 4600. The sensors look only ahead and behind, and a neighbour is heard only while the two
+    face each other, front or back, so the robot never stands still: it turns on the spot (`REPEL_SPIN_RAD_S`) so that
     its sensors sweep every direction, turns faster or slower to line its axis up with the push
     (`REPEL_ALIGN_RAD_S`), and drives forwards or backwards along its heading by the push's
     component on it (`REPEL_GAIN_CM_S`, within `REPEL_SPEED_CM_S`). Over a turn it moves, on
