@@ -16,7 +16,7 @@ stay spread), noise on unless told. Its scores per episode:
 | `solved_ever`           | all              | it held at some step                                       |
 | `final_reward`          | all              | mean reward per robot at the last step                     |
 | `reward_per_agent_step` | all              | mean reward per robot and step                             |
-| `coverage_cm`           | spread           | mean distance from a point of the arena to its nearest robot, at the end |
+| `coverage_cm`           | spread           | mean distance from a point of the arena to its nearest robot, at the end (`tasks.spread.coverage_cost`) |
 | `final_distance_cm`     | spread           | mean distance of a robot to its assigned Voronoi point, at the end |
 
 `HEADLINE` names the score each task is judged by, and whether higher is better.
@@ -37,6 +37,7 @@ from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy, ArenaVecE
 from thymio_swarm_env.tasks import get_task
 from thymio_swarm_env.tasks.arena_core import ArenaConfig, ArenaTask
 from thymio_swarm_env.tasks.layouts import ArenaSpec
+from thymio_swarm_env.tasks.spread import coverage_cost
 
 PolicyFactory = Callable[[ArenaVecEnv], Callable[[TensorDictBase], TensorDictBase]]
 
@@ -47,8 +48,6 @@ HEADLINE: dict[str, tuple[str, bool]] = {
     "majority_moving": ("solved_at_end", True),
     "hops": ("final_reward", True),
 }
-#: Spacing (cm) of the grid of arena points that `coverage_cm` averages over.
-COVERAGE_GRID_CM = 2.0
 
 
 def arena_tasks() -> tuple[str, ...]:
@@ -62,26 +61,17 @@ def controller(name: str) -> PolicyFactory:
 
 
 def coverage_cm(positions: np.ndarray, mask: np.ndarray, size: np.ndarray, obstacles: list[tuple] | None = None) -> np.ndarray:
-    """The coverage cost (B,) cm of each arena: the mean, over a grid of the free arena (every
-    `COVERAGE_GRID_CM`), of the distance from a point to its nearest robot; the locational cost a
-    centroidal Voronoi partition minimises, so lower is better.
+    """The coverage cost (B,) cm of arenas of any sizes: `tasks.spread.coverage_cost` of each, the
+    mean distance from a point of the free arena to its nearest robot (lower is better).
 
     Args:
         positions: (B, M, 2) robot centres in each arena's frame (cm); mask: (B, M) the real robots;
-        size: (B, 2) each arena's (width, height); obstacles: per arena, its static discs (objects
-            with x, y and radius), whose area is not arena to cover.
+        size: (B, 2) each arena's (width, height); obstacles: per arena, its static obstacles.
     """
-    out = np.empty(len(positions))
-    for b, (w, h) in enumerate(size):
-        xs = np.arange(COVERAGE_GRID_CM / 2, w, COVERAGE_GRID_CM)
-        ys = np.arange(COVERAGE_GRID_CM / 2, h, COVERAGE_GRID_CM)
-        grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-        for o in (obstacles[b] if obstacles else ()):
-            grid = grid[np.hypot(grid[:, 0] - o.x, grid[:, 1] - o.y) > o.radius]
-        robots = positions[b][mask[b]]
-        d = np.sqrt(((grid[:, None, :] - robots[None]) ** 2).sum(-1)).min(axis=1)
-        out[b] = d.mean()
-    return out
+    return np.array([
+        coverage_cost(positions[b : b + 1], mask[b : b + 1], float(w), float(h), tuple(obstacles[b]) if obstacles else ())[0]
+        for b, (w, h) in enumerate(size)
+    ])
 
 
 @dataclass
