@@ -101,7 +101,10 @@ def noisy_events(
     non-zero ones in order, the cut-off, integers; and each robot's largest intensity per sensor
     over its events (N, 7)."""
     received = intensities.copy()
-    prox_comm = np.zeros((n_robots, N_SENSORS))
+    prox_comm = np.empty((n_robots, N_SENSORS))
+    for i in range(n_robots):
+        for k in range(N_SENSORS):
+            prox_comm[i, k] = 0.0
     used = 0
     for e in range(len(received)):
         for k in range(N_SENSORS):
@@ -137,8 +140,11 @@ def behind_and_front(
     """Per robot, the payload of the strongest event (largest summed intensity; the later event of
     a tie) from behind, with a non-zero intensity on one of `back_sensors`, and of the strongest
     from the front, any other; 0 where none, (N,) each."""
-    payloads = np.zeros((2, n_robots), dtype=np.int64)
-    strongest = np.full((2, n_robots), -1.0)
+    payloads = np.empty((2, n_robots), dtype=np.int64)
+    strongest = np.empty((2, n_robots))
+    for side in range(2):
+        for r in range(n_robots):
+            payloads[side, r], strongest[side, r] = 0, -1.0
     for e in range(len(receiver)):
         side = 1
         for k in back_sensors:
@@ -282,12 +288,16 @@ def _receive(
             h += 1
     # Sorted by receiver (a counting sort), then sender (insertion: a robot hears few others).
     n = len(ray_distances)
-    start = np.zeros(n + 1, dtype=np.intp)
+    start = np.empty(n + 1, dtype=np.intp)
+    for i in range(n + 1):
+        start[i] = 0
     for q in range(h):
         start[receiver[heard[q]] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
-    fill = start[:-1].copy()
+    fill = np.empty(n, dtype=np.intp)
+    for i in range(n):
+        fill[i] = start[i]
     rows = np.empty(h, dtype=np.intp)
     for q in range(h):
         p = heard[q]
@@ -298,8 +308,14 @@ def _receive(
             rows[slot] = rows[slot - 1]
             slot -= 1
         rows[slot] = q
-    pairs = heard[rows]
-    return receiver[pairs], sender[pairs], heard_intensities[rows]
+    events_receiver, events_sender = np.empty(h, dtype=np.intp), np.empty(h, dtype=np.intp)
+    events_intensities = np.empty((h, N_SENSORS))
+    for q in range(h):
+        p = heard[rows[q]]
+        events_receiver[q], events_sender[q] = receiver[p], sender[p]
+        for r in range(N_SENSORS):
+            events_intensities[q, r] = heard_intensities[rows[q], r]
+    return events_receiver, events_sender, events_intensities
 
 
 def transmit(

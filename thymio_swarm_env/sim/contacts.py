@@ -171,7 +171,18 @@ def _doubles_at(typingctx, address):
     return sig, codegen
 
 
-@numba.njit(inline="always", **KERNEL)
+@intrinsic
+def _contact_count(typingctx, address):
+    """The contact count (a C int) at the start of the contact point set at `address`."""
+    sig = types.int32(types.intp)
+
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.IntType(32).as_pointer()))
+
+    return sig, codegen
+
+
+@numba.njit(**KERNEL)
 def _pose(shape: int, planes: int, x: float, y: float, angle: float) -> None:
     """Put the polygon `shape`, whose edges are at `planes`, at pose (x, y, angle), as pymunk's
     calls would: its body's transform, a rotation (cos, sin) and a translation less a centre of
@@ -247,10 +258,9 @@ def pair_contacts(
     bits are the arbiter's."""
     pairs = np.empty((len(first), 2), dtype=np.intp)
     counts = np.empty(len(first), dtype=np.int64)
-    floats = np.zeros((len(first), 4))
+    floats = np.empty((len(first), 4))
     contact_set = np.empty(_CONTACT_SET_WORDS)
     out = contact_set.ctypes.data
-    words = contact_set.view(np.int32)
     k = 0
     for q in range(len(first)):
         i, j = first[q], second[q]
@@ -266,11 +276,13 @@ def pair_contacts(
             continue
         pairs[k, 0], pairs[k, 1] = i, j
         counts[k] = 0
+        for c in range(4):
+            floats[k, c] = 0.0
         if not coincident:
             _pose(handles[0], handles[2], positions[i, 0], positions[i, 1], angles[i])
             _pose(handles[1], handles[3], positions[j, 0], positions[j, 1], angles[j])
             _shapes_collide(handles[4], handles[0], handles[1], out)
-            count = words[0]
+            count = _contact_count(out)
             counts[k] = count
             nx, ny = contact_set[_NORMAL_WORD], contact_set[_NORMAL_WORD + 1]
             floats[k, 0], floats[k, 1] = nx, ny
@@ -289,12 +301,16 @@ def _by_pair(a: np.ndarray, b: np.ndarray, m: int, n: int) -> np.ndarray:
     """The order of the first m pairs (a, b) of robots (of n) by a, then b: stable, as a counting
     sort by a and, within a robot's pairs, an insertion by b (a robot has few contacts). Plain
     loops, where numpy's argsort would cost seconds to compile."""
-    start = np.zeros(n + 1, dtype=np.intp)
+    start = np.empty(n + 1, dtype=np.intp)
+    for i in range(n + 1):
+        start[i] = 0
     for q in range(m):
         start[a[q] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
-    fill = start[:-1].copy()
+    fill = np.empty(n, dtype=np.intp)
+    for i in range(n):
+        fill[i] = start[i]
     order = np.empty(m, dtype=np.intp)
     for q in range(m):
         i = a[q]
@@ -344,7 +360,10 @@ def _separation(
         a[m], b[m], shift[m, 0], shift[m, 1] = i, j, sx, sy
         m += 1
     order = _by_pair(a, b, m, n)
-    moved = np.zeros((n, 2))
+    # Plain loops: numpy's array expressions and np.zeros would each be compiled along.
+    moved = np.empty((n, 2))
+    for i in range(n):
+        moved[i, 0], moved[i, 1] = 0.0, 0.0
     share = np.empty(m)
     for q in order:
         movable_a, movable_b = 0.0 if fixed[a[q]] else 1.0, 0.0 if fixed[b[q]] else 1.0
@@ -355,10 +374,14 @@ def _separation(
     for q in order:
         moved[b[q], 0] += shift[q, 0] * (1 - share[q])
         moved[b[q], 1] += shift[q, 1] * (1 - share[q])
-    involved = np.zeros(n, dtype=np.bool_)
+    involved = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        involved[i] = False
     for q in range(m):
         involved[a[q]] = involved[b[q]] = True
-    separated = positions + moved
+    separated = np.empty((n, 2))
+    for i in range(n):
+        separated[i, 0], separated[i, 1] = positions[i, 0] + moved[i, 0], positions[i, 1] + moved[i, 1]
     # For the next pass's neighbour list: how far the farthest robot that moved is from its
     # position in `reference`.
     drift2 = 0.0
@@ -419,10 +442,11 @@ def _push_out(
     computed from the positions at the start of the pass. `handles` are those of a `Hulls`."""
     n = len(positions)
     separated = positions.copy()
-    touched = np.zeros(n, dtype=np.bool_)
+    touched = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        touched[i] = False
     contact_set = np.empty(_CONTACT_SET_WORDS)
     out = contact_set.ctypes.data
-    words = contact_set.view(np.int32)
     count = 0
     drift2 = 0.0
     for i in range(n):
@@ -446,7 +470,7 @@ def _push_out(
             # distance has the wrong sign when it swapped the shapes (a circle comes first).
             nx, ny = contact_set[_NORMAL_WORD], contact_set[_NORMAL_WORD + 1]
             deepest = 0.0
-            for p in range(words[0]):
+            for p in range(_contact_count(out)):
                 w = _POINTS_WORD + _POINT_WORDS * p
                 ax, ay, bx, by = contact_set[w], contact_set[w + 1], contact_set[w + 2], contact_set[w + 3]
                 deepest = min(deepest, (bx - ax) * nx + (by - ay) * ny)
@@ -464,7 +488,6 @@ def _push_out(
     return count, separated, touched, math.sqrt(drift2)
 
 
-@numba.njit(**KERNEL)
 def separate(
     first: np.ndarray,
     second: np.ndarray,
@@ -488,22 +511,35 @@ def separate(
     With walls (`walls_kind`, `walls`) or obstacles (`bounds`, `obstacles`: see `_push_out`),
     each pass also pushes the robots out of them.
 
-    Stops when no pair overlaps and no robot overlaps a wall or an obstacle, after `max_passes`, or after a pass that moved a robot farther
-    than `skin` from its reference position (the list may then miss a pair). Returns the
-    positions, the robots of the last pass's contacts, the number of passes made and whether the
-    robots are settled (no pair overlaps)."""
+    Stops when no pair overlaps and no robot overlaps a wall or an obstacle, after `max_passes`,
+    or after a pass that moved a robot farther than `skin` from its reference position (the list
+    may then miss a pair). Returns the positions, the robots of the last pass's contacts, the
+    number of passes made and whether the robots are settled (no pair overlaps).
+
+    A loop in Python over the kernels of a pass: a world without walls or obstacles never
+    compiles `_push_out`, and a pass costs a few microseconds more than in a kernel (most steps
+    make one or two)."""
     reference = positions
     drift = 0.0
-    arena = walls_kind != WALLS_NONE or len(bounds) > 0
+    arena = bool(walls_kind != WALLS_NONE or len(bounds) > 0)
     for done in range(max_passes):
         pairs, counts, floats = pair_contacts(first, second, involved, positions, angles, handles)
         if len(pairs) == 0 and not arena:
             return positions, involved, done, True
-        count, separated, involved, moved = _separation(pairs, counts, floats, fixed, positions, reference)
+        if len(pairs):
+            count, separated, involved, moved = _separation(pairs, counts, floats, fixed, positions, reference)
+        else:
+            # What `_separation` gives for no pairs (x + 0.0, as its sums), without compiling it
+            # in a world where no robots touch yet.
+            count, separated, involved, moved = 0, positions + 0.0, np.zeros(len(positions), dtype=np.bool_), 0.0
+        # Read-only, as the world's own positions are: numba types the two kinds apart, and each
+        # kernel is compiled for one.
+        separated.flags.writeable = False
         if arena:
             pushed, separated, touched, pushed_drift = _push_out(
                 separated, angles, fixed, reference, walls_kind, walls, bounds, obstacles, handles
             )
+            separated.flags.writeable = False
             count += pushed
             involved |= touched
             moved = max(moved, pushed_drift)

@@ -77,61 +77,86 @@ def sensor_frames(positions: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray
     return cos, sin, points, axes
 
 
-@numba.njit(**KERNEL)
+def pairs_within(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (i, j), i < j, of robots whose centres are at most `radius` apart, as two index
+    arrays (M,).
+
+    Up to `DENSE_NEIGHBOUR_LIMIT` robots every pair is tested; above, the pairs come from a grid
+    of square cells of side `radius` (each robot against the robots of its own and the 8 cells
+    around), or, where that grid would have more than `SPARSE_CELLS_PER_ROBOT` cells per robot
+    (robots far apart, such as rows stacked far from each other), a sweep along the longer side
+    of the scene. Either way the cost grows with the pairs near each robot, not with N^2. The
+    order of the pairs differs between the three; nothing that uses them depends on it. The two
+    searches are separate kernels, so that a small world compiles only the first.
+    """
+    find = _dense_pairs if len(positions) <= DENSE_NEIGHBOUR_LIMIT else _spread_pairs
+    # Room for a few pairs per robot; where there are more, a second search fills arrays of the
+    # right size.
+    pairs = np.empty((2, 4 * len(positions) + 16), dtype=np.intp)
+    found = find(positions, radius, pairs)
+    if found > pairs.shape[1]:
+        pairs = np.empty((2, found), dtype=np.intp)
+        find(positions, radius, pairs)
+    return pairs[0, :found], pairs[1, :found]
+
+
 def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs (i, j), i != j, of robots whose centres are at most `radius` apart.
 
-    Returns the two index arrays, of even length 2M: the first M pairs have i < j and the last M
-    are the same pairs reversed, so pair q and pair (q + M) % 2M look at each other. Above
-    `DENSE_NEIGHBOUR_LIMIT` robots the pairs come from a grid of square cells of side `radius`
-    (each robot against the robots of its own and the 8 cells around), or, where that grid would
-    have more than `SPARSE_CELLS_PER_ROBOT` cells per robot (robots far apart, such as rows
-    stacked far from each other), a sweep along the longer side of the scene. Either way the cost
-    grows with the pairs near each robot, not with N^2. The order of the pairs differs between the
-    three; nothing that uses them depends on it.
+    Returns the two index arrays, of even length 2M: the first M pairs have i < j (those of
+    `pairs_within`) and the last M are the same pairs reversed, so pair q and pair (q + M) % 2M
+    look at each other.
     """
-    # Room for a few pairs per robot; where there are more, a second search fills an array of
-    # the right size.
-    pairs = np.empty((4 * len(positions) + 16, 2), dtype=np.intp)
-    found = _find_pairs(positions, radius, pairs)
-    if found > len(pairs):
-        pairs = np.empty((found, 2), dtype=np.intp)
-        _find_pairs(positions, radius, pairs)
-    return _both_ways(pairs, found)
+    first, second = pairs_within(positions, radius)
+    return np.concatenate((first, second)), np.concatenate((second, first))
 
 
 @numba.njit(**KERNEL)
-def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
-    """The pairs (i, j), i < j, of `neighbour_pairs`, written into `pairs` (M, 2) as far as they
-    fit; returns how many there are."""
+def _dense_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
+    """The pairs (i, j), i < j, of `pairs_within` among few robots, every pair tested, written
+    into the columns of `pairs` (2, M) as far as they fit; returns how many there are."""
     n = len(positions)
     r2 = radius * radius
     found = 0
-    if n <= DENSE_NEIGHBOUR_LIMIT:
-        for i in range(n):
-            for j in range(i + 1, n):
-                dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
-                if dx * dx + dy * dy <= r2:
-                    if found < len(pairs):
-                        pairs[found, 0], pairs[found, 1] = i, j
-                    found += 1
-        return found
-    x, y = positions[:, 0], positions[:, 1]
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
+            if dx * dx + dy * dy <= r2:
+                if found < pairs.shape[1]:
+                    pairs[0, found], pairs[1, found] = i, j
+                found += 1
+    return found
+
+
+@numba.njit(**KERNEL)
+def _spread_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
+    """`_dense_pairs` among many robots: from a grid of cells or a sweep (`pairs_within`)."""
+    n = len(positions)
+    r2 = radius * radius
+    found = 0
+    # Plain loops: numpy's min and max would each be compiled along.
+    x0, y0, x1, y1 = np.inf, np.inf, -np.inf, -np.inf
+    for i in range(n):
+        x0, x1 = min(x0, positions[i, 0]), max(x1, positions[i, 0])
+        y0, y1 = min(y0, positions[i, 1]), max(y1, positions[i, 1])
     # Wider than the radius by far more than rounding, so that two robots within it always lie in
     # the same or neighbouring cells.
     side = radius * (1 + 1e-9)
-    x0, y0 = x.min(), y.min()
-    columns_f, rows_f = math.floor((x.max() - x0) / side) + 1.0, math.floor((y.max() - y0) / side) + 1.0
+    columns_f, rows_f = math.floor((x1 - x0) / side) + 1.0, math.floor((y1 - y0) / side) + 1.0
     if columns_f * rows_f <= SPARSE_CELLS_PER_ROBOT * n:
         columns, rows = int(columns_f), int(rows_f)
         cell = np.empty(n, dtype=np.intp)
-        start = np.zeros(columns * rows + 1, dtype=np.intp)
+        start = np.empty(columns * rows + 1, dtype=np.intp)
+        for c in range(columns * rows + 1):
+            start[c] = 0
         for i in range(n):
-            cell[i] = int((x[i] - x0) / side) * rows + int((y[i] - y0) / side)
+            cell[i] = int((positions[i, 0] - x0) / side) * rows + int((positions[i, 1] - y0) / side)
             start[cell[i] + 1] += 1
         for c in range(columns * rows):
             start[c + 1] += start[c]
-        fill = start[:-1].copy()
+        fill = np.empty(columns * rows, dtype=np.intp)
+        for c in range(columns * rows):
+            fill[c] = start[c]
         members = np.empty(n, dtype=np.intp)
         for i in range(n):
             members[fill[cell[i]]] = i
@@ -147,12 +172,11 @@ def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
                             continue
                         dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                         if dx * dx + dy * dy <= r2:
-                            if found < len(pairs):
-                                pairs[found, 0], pairs[found, 1] = i, j
+                            if found < pairs.shape[1]:
+                                pairs[0, found], pairs[1, found] = i, j
                             found += 1
     else:
-        x, y = positions[:, 0], positions[:, 1]
-        axis = 0 if x.max() - x.min() >= y.max() - y.min() else 1
+        axis = 0 if x1 - x0 >= y1 - y0 else 1
         order = _stable_order(positions, axis)
         for a in range(n):
             i = order[a]
@@ -162,8 +186,8 @@ def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
                     break
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    if found < len(pairs):
-                        pairs[found, 0], pairs[found, 1] = min(i, j), max(i, j)
+                    if found < pairs.shape[1]:
+                        pairs[0, found], pairs[1, found] = min(i, j), max(i, j)
                     found += 1
     return found
 
@@ -198,16 +222,6 @@ def _stable_order(positions: np.ndarray, axis: int) -> np.ndarray:
 
 
 @numba.njit(**KERNEL)
-def _both_ways(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs pairs[:m] (i, j), then the same pairs reversed (j, i), as two index arrays."""
-    owner, target = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
-    for q in range(m):
-        owner[q], target[q] = pairs[q, 0], pairs[q, 1]
-        owner[q + m], target[q + m] = pairs[q, 1], pairs[q, 0]
-    return owner, target
-
-
-@numba.njit(**KERNEL)
 def cone_culls(
     points: np.ndarray,
     axes: np.ndarray,
@@ -226,7 +240,7 @@ def cone_culls(
     certainly not; True means perhaps (the exact tests come later).
     """
     h_count = len(cos_sin)
-    masks = np.zeros((h_count, len(owner), N_SENSORS), dtype=np.bool_)
+    masks = np.empty((h_count, len(owner), N_SENSORS), dtype=np.bool_)
     reach = length + radius
     for p in range(len(owner)):
         i, j = owner[p], target[p]
@@ -234,6 +248,8 @@ def cone_culls(
             wx, wy = positions[j, 0] - points[i, k, 0], positions[j, 1] - points[i, k, 1]
             ax, ay = axes[i, k, 0], axes[i, k, 1]
             if not wx * wx + wy * wy <= reach * reach:
+                for h in range(h_count):
+                    masks[h, p, k] = False
                 continue
             along = wx * ax + wy * ay
             across = abs(wx * ay - wy * ax)
@@ -302,12 +318,16 @@ def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray)
     """The pairs' indices grouped by owner and, within each owner's, by the distance between the
     two centres, nearest first."""
     n, m = len(positions), len(owner)
-    start = np.zeros(n + 1, dtype=np.intp)
+    start = np.empty(n + 1, dtype=np.intp)
+    for i in range(n + 1):
+        start[i] = 0
     for p in range(m):
         start[owner[p] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
-    fill = start[:-1].copy()
+    fill = np.empty(n, dtype=np.intp)
+    for i in range(n):
+        fill[i] = start[i]
     order = np.empty(m, dtype=np.intp)
     key = np.empty(m)
     for p in range(m):
@@ -344,7 +364,11 @@ def ray_distances(
     minimum over the targets whatever their order.
     """
     n = len(positions)
-    d = np.full((n, N_SENSORS, N_RAYS), max_range)
+    d = np.empty((n, N_SENSORS, N_RAYS))
+    for i in range(n):
+        for k in range(N_SENSORS):
+            for q in range(N_RAYS):
+                d[i, k, q] = max_range
     for p in _nearest_first(owner, target, positions):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]

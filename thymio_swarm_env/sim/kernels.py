@@ -124,16 +124,19 @@ def warm_up() -> None:
     spawned ones find them cached, instead of each compiling them at the same time on a first run.
     About 0.6 s of CPU where the kernels are cached (loading them)."""
     from .arena import Circle
+    from .geometry import DENSE_NEIGHBOUR_LIMIT
     from .world import World
 
+    many = DENSE_NEIGHBOUR_LIMIT + 1  # beyond the search that tests every pair
     worlds = (
         (World(seed=0), [[0.0, 0.0], [9.0, 0.5], [1.0, 9.0]]),
+        (World(seed=0), [[12.0 * i, 0.0] for i in range(many)]),
         (World(60.0, 40.0, seed=0, obstacles=[Circle(50.0, 20.0, 3.0)]), [[5.0, 5.0], [14.0, 5.5], [44.0, 20.0]]),
         (World(30.0, seed=0), [[-24.0, 0.0], [-15.0, 0.5], [0.0, 9.0]]),
     )
     for world, positions in worlds:
         # Close enough to touch: the separation passes run too.
-        world.add_robots(positions, [0.0, 3.0, 1.0])
+        world.add_robots(positions, [0.0, 3.0, 1.0] * (len(positions) // 3) + [0.0] * (len(positions) % 3))
         world.comm_enabled[:] = True
         world.motor_targets[:] = 10.0
         for _ in range(2):

@@ -40,9 +40,10 @@ def proximity_response(d: np.ndarray) -> np.ndarray:
     within 28 cm gives the central ray the cosine of the incidence angle on the segment between
     the two hits; it keeps the larger of the two.
     """
-    v = np.zeros((len(d), N_SENSORS))
+    v = np.empty((len(d), N_SENSORS))
     for i in range(len(d)):
         for k in range(N_SENSORS):
+            v[i, k] = 0.0
             nearest = d[i, k, 0]
             for q in range(1, N_RAYS):
                 nearest = min(nearest, d[i, k, q])
@@ -71,12 +72,13 @@ def apply_cutoff(v: float) -> float:
 def noisy_readings(prox: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, int]:
     """The published readings (N, 7): the noise (or nothing) added to the non-zero readings in
     order, then the cut-off; and how many noise values that took."""
-    values = prox.copy()
-    flat = values.reshape(-1)
+    values = np.empty((len(prox), N_SENSORS))
     used = 0
-    for q in range(len(flat)):
-        if len(noise) and flat[q] > 0:
-            flat[q] += noise[used]
-            used += 1
-        flat[q] = apply_cutoff(flat[q])
+    for i in range(len(prox)):
+        for k in range(N_SENSORS):
+            v = prox[i, k]
+            if len(noise) and v > 0:
+                v += noise[used]
+                used += 1
+            values[i, k] = apply_cutoff(v)
     return values, used

@@ -118,15 +118,17 @@ def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
 @numba.njit(**KERNEL)
 def _inputs_valid(targets: np.ndarray, tx: np.ndarray, led: np.ndarray) -> bool:
     """Whether the motor targets are finite, the payloads in 0 ... 2047 and the LED channels in [0, 1]."""
-    for v in targets.flat:
-        if not np.isfinite(v):
-            return False
+    for i in range(targets.shape[0]):
+        for w in range(targets.shape[1]):
+            if not np.isfinite(targets[i, w]):
+                return False
     for v in tx:
         if v < 0 or v > MAX_PAYLOAD:
             return False
-    for v in led.flat:
-        if not 0 <= v <= 1:
-            return False
+    for i in range(led.shape[0]):
+        for c in range(led.shape[1]):
+            if not 0 <= led[i, c] <= 1:
+                return False
     return True
 
 
@@ -409,10 +411,9 @@ class World:
         passes = 0
         while passes < COLLISION_PASSES:
             positions = self.positions
-            first, second = geometry.neighbour_pairs(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
-            half = len(first) // 2
+            first, second = geometry.pairs_within(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
             positions, involved, done, settled = contacts.separate(
-                first[:half], second[:half], involved, self.fixed, positions, self.angles, self._hulls.handles,
+                first, second, involved, self.fixed, positions, self.angles, self._hulls.handles,
                 _CONTACT_SKIN_CM, COLLISION_PASSES - passes, arena.walls_kind, arena.walls, arena.bounds,
                 self._obstacle_shapes.handles,
             )
