@@ -441,7 +441,10 @@ def _push_out(
     pymunk's narrow phase finds overlapping its hull, the minimum translation vector, all
     computed from the positions at the start of the pass. `handles` are those of a `Hulls`."""
     n = len(positions)
-    separated = positions.copy()
+    # x + 0.0, as `_separation`'s sums give it (-0.0 becomes 0.0), where it was not called.
+    separated = np.empty((n, 2))
+    for i in range(n):
+        separated[i, 0], separated[i, 1] = positions[i, 0] + 0.0, positions[i, 1] + 0.0
     touched = np.empty(n, dtype=np.bool_)
     for i in range(n):
         touched[i] = False
@@ -524,24 +527,24 @@ def separate(
     arena = bool(walls_kind != WALLS_NONE or len(bounds) > 0)
     for done in range(max_passes):
         pairs, counts, floats = pair_contacts(first, second, involved, positions, angles, handles)
-        if len(pairs) == 0 and not arena:
-            return positions, involved, done, True
         if len(pairs):
             count, separated, involved, moved = _separation(pairs, counts, floats, fixed, positions, reference)
+            # Read-only, as the world's own positions are: numba types the two kinds apart, and
+            # each kernel is compiled for one.
+            separated.flags.writeable = False
+        elif not arena:
+            return positions, involved, done, True
         else:
-            # What `_separation` gives for no pairs (x + 0.0, as its sums), without compiling it
-            # in a world where no robots touch yet.
-            count, separated, involved, moved = 0, positions + 0.0, np.zeros(len(positions), dtype=np.bool_), 0.0
-        # Read-only, as the world's own positions are: numba types the two kinds apart, and each
-        # kernel is compiled for one.
-        separated.flags.writeable = False
+            # No pair touches: `_separation` is not needed (nor compiled, in a world where no
+            # robots touch yet); `_push_out` starts from the positions as it would have.
+            count, separated, involved, moved = 0, positions, None, 0.0
         if arena:
             pushed, separated, touched, pushed_drift = _push_out(
                 separated, angles, fixed, reference, walls_kind, walls, bounds, obstacles, handles
             )
             separated.flags.writeable = False
             count += pushed
-            involved |= touched
+            involved = touched if involved is None else involved | touched
             moved = max(moved, pushed_drift)
         if count == 0:
             return positions, involved, done + 1, True

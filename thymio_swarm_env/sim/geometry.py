@@ -77,6 +77,20 @@ def sensor_frames(positions: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray
     return cos, sin, points, axes
 
 
+def _search(positions: np.ndarray, radius: float, both_ways: bool) -> tuple[np.ndarray, int]:
+    """The pairs of `pairs_within` in the columns of an array (2, >= 2M), then, if `both_ways`,
+    the same pairs reversed; and M."""
+    find = _dense_pairs if len(positions) <= DENSE_NEIGHBOUR_LIMIT else _spread_pairs
+    # Room for a few pairs per robot (twice, for the reversed ones); where there are more, a
+    # second search fills an array of the right size.
+    pairs = np.empty((2, 8 * len(positions) + 32), dtype=np.intp)
+    found = find(positions, radius, pairs, both_ways)
+    if 2 * found > pairs.shape[1]:
+        pairs = np.empty((2, 2 * found), dtype=np.intp)
+        find(positions, radius, pairs, both_ways)
+    return pairs, found
+
+
 def pairs_within(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """The pairs (i, j), i < j, of robots whose centres are at most `radius` apart, as two index
     arrays (M,).
@@ -89,14 +103,7 @@ def pairs_within(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.n
     order of the pairs differs between the three; nothing that uses them depends on it. The two
     searches are separate kernels, so that a small world compiles only the first.
     """
-    find = _dense_pairs if len(positions) <= DENSE_NEIGHBOUR_LIMIT else _spread_pairs
-    # Room for a few pairs per robot; where there are more, a second search fills arrays of the
-    # right size.
-    pairs = np.empty((2, 4 * len(positions) + 16), dtype=np.intp)
-    found = find(positions, radius, pairs)
-    if found > pairs.shape[1]:
-        pairs = np.empty((2, found), dtype=np.intp)
-        find(positions, radius, pairs)
+    pairs, found = _search(positions, radius, False)
     return pairs[0, :found], pairs[1, :found]
 
 
@@ -107,14 +114,22 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
     `pairs_within`) and the last M are the same pairs reversed, so pair q and pair (q + M) % 2M
     look at each other.
     """
-    first, second = pairs_within(positions, radius)
-    return np.concatenate((first, second)), np.concatenate((second, first))
+    pairs, found = _search(positions, radius, True)
+    return pairs[0, : 2 * found], pairs[1, : 2 * found]
 
 
 @numba.njit(**KERNEL)
-def _dense_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
+def _mirror(pairs: np.ndarray, found: int) -> None:
+    """Write the reversed pairs (j, i) of the first `found` columns of `pairs` after them."""
+    for q in range(found):
+        pairs[0, found + q], pairs[1, found + q] = pairs[1, q], pairs[0, q]
+
+
+@numba.njit(**KERNEL)
+def _dense_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray, both_ways: bool) -> int:
     """The pairs (i, j), i < j, of `pairs_within` among few robots, every pair tested, written
-    into the columns of `pairs` (2, M) as far as they fit; returns how many there are."""
+    into the columns of `pairs` (2, 2M) where they fit, then (`both_ways`) the same pairs
+    reversed; returns M."""
     n = len(positions)
     r2 = radius * radius
     found = 0
@@ -122,14 +137,16 @@ def _dense_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int
         for j in range(i + 1, n):
             dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
             if dx * dx + dy * dy <= r2:
-                if found < pairs.shape[1]:
+                if 2 * found < pairs.shape[1]:
                     pairs[0, found], pairs[1, found] = i, j
                 found += 1
+    if both_ways and 2 * found <= pairs.shape[1]:
+        _mirror(pairs, found)
     return found
 
 
 @numba.njit(**KERNEL)
-def _spread_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
+def _spread_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray, both_ways: bool) -> int:
     """`_dense_pairs` among many robots: from a grid of cells or a sweep (`pairs_within`)."""
     n = len(positions)
     r2 = radius * radius
@@ -172,7 +189,7 @@ def _spread_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> in
                             continue
                         dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                         if dx * dx + dy * dy <= r2:
-                            if found < pairs.shape[1]:
+                            if 2 * found < pairs.shape[1]:
                                 pairs[0, found], pairs[1, found] = i, j
                             found += 1
     else:
@@ -186,9 +203,11 @@ def _spread_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> in
                     break
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    if found < pairs.shape[1]:
+                    if 2 * found < pairs.shape[1]:
                         pairs[0, found], pairs[1, found] = min(i, j), max(i, j)
                     found += 1
+    if both_ways and 2 * found <= pairs.shape[1]:
+        _mirror(pairs, found)
     return found
 
 
@@ -314,32 +333,41 @@ def ray_to_hull(
 
 
 @numba.njit(**KERNEL)
-def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """The pairs' indices grouped by owner and, within each owner's, by the distance between the
-    two centres, nearest first."""
+def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray, sees: np.ndarray) -> np.ndarray:
+    """The indices of the pairs of which at least one sensor may see the target (`sees` (P, 7)),
+    grouped by owner and, within each owner's, by the distance between the two centres, nearest
+    first."""
     n, m = len(positions), len(owner)
     start = np.empty(n + 1, dtype=np.intp)
     for i in range(n + 1):
         start[i] = 0
+    seen = np.empty(m, dtype=np.bool_)
     for p in range(m):
-        start[owner[p] + 1] += 1
+        seen[p] = False
+        for k in range(N_SENSORS):
+            seen[p] |= sees[p, k]
+        if seen[p]:
+            start[owner[p] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
     fill = np.empty(n, dtype=np.intp)
     for i in range(n):
         fill[i] = start[i]
-    order = np.empty(m, dtype=np.intp)
-    key = np.empty(m)
+    order = np.empty(start[n], dtype=np.intp)
+    key = np.empty(start[n])
     for p in range(m):
+        if not seen[p]:
+            continue
         i, j = owner[p], target[p]
         dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+        d2 = dx * dx + dy * dy
         slot = fill[i]
         fill[i] += 1
         # Insertion into the owner's sorted run: each robot has few neighbours.
-        while slot > start[i] and key[slot - 1] > dx * dx + dy * dy:
+        while slot > start[i] and key[slot - 1] > d2:
             order[slot], key[slot] = order[slot - 1], key[slot - 1]
             slot -= 1
-        order[slot], key[slot] = p, dx * dx + dy * dy
+        order[slot], key[slot] = p, d2
     return order
 
 
@@ -369,7 +397,7 @@ def ray_distances(
         for k in range(N_SENSORS):
             for q in range(N_RAYS):
                 d[i, k, q] = max_range
-    for p in _nearest_first(owner, target, positions):
+    for p in _nearest_first(owner, target, positions, sees):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
         outer_x, outer_y = cx + c * _OUTER_X, cy + s * _OUTER_X

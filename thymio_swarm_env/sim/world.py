@@ -160,6 +160,34 @@ def _motion(
     return speeds, new_positions, new_angles
 
 
+@numba.njit(**KERNEL)
+def _same_poses_and_senders(
+    positions: np.ndarray, angles: np.ndarray, enabled: np.ndarray, old_positions: np.ndarray,
+    old_angles: np.ndarray, old_enabled: np.ndarray,
+) -> bool:
+    """Whether the poses and who transmits equal the old ones (as `np.array_equal` has it)."""
+    n = len(angles)
+    if len(old_angles) != n or len(positions) != n or len(old_positions) != n or len(enabled) != len(old_enabled):
+        return False
+    for i in range(n):
+        if positions[i, 0] != old_positions[i, 0] or positions[i, 1] != old_positions[i, 1] or angles[i] != old_angles[i]:
+            return False
+    for i in range(len(enabled)):
+        if enabled[i] != old_enabled[i]:
+            return False
+    return True
+
+
+def _same_configuration(old: tuple, key: tuple) -> bool:
+    """Whether `key` (positions, angles, comm_enabled, comm_angular_weights) equals `old`."""
+    if old[3] != key[3]:
+        return False
+    if _is_array(key[2], (len(key[1]),), np.bool_) and key[2].shape == old[2].shape:
+        return _same_poses_and_senders(key[0], key[1], key[2], old[0], old[1], old[2])
+    # A rebound comm_enabled that is not yet a bool array (the next step converts it).
+    return all(np.array_equal(a, b) for a, b in zip(old, key))
+
+
 class World:
     """A 2-D world of Thymio II robots: physics, proximity sensing and infrared communication.
 
@@ -450,8 +478,9 @@ class World:
         cached = self._exact
         # Sensing depends on the poses and on who transmits only: robots that stand still (all of
         # them in task "colour") reuse it, and only the noise is drawn anew.
-        if cached is None or not all(np.array_equal(a, b) for a, b in zip(cached[0], key)):
-            cached = self._exact = (tuple(np.copy(k) for k in key), *self._sense_exactly())
+        if cached is None or not _same_configuration(cached[0], key):
+            # The poses are published read-only and replaced, never written: kept as they are.
+            cached = self._exact = ((key[0], key[1], np.copy(key[2]), key[3]), *self._sense_exactly())
         _, self.ray_distances, prox, receiver, sender, intensities, n_nonzero = cached
         # A zero reading plus noise stays far below both cut-offs (1000 and 1400) and reads 0
         # again, so noise is drawn for the non-zero readings only: the cost changes, not the
