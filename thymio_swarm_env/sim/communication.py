@@ -203,6 +203,13 @@ def _candidates(
     """
     n_pairs = len(sender)
     half = n_pairs // 2
+    # Each emitter's longest slice radius, once per sensor rather than once per pair.
+    longest = np.empty((len(ray_distances), N_SENSORS))
+    for i in range(len(ray_distances)):
+        for e in range(N_SENSORS):
+            longest[i, e] = slice_radius(ray_distances, i, e, 0)
+            for k in range(1, N_SLICES):
+                longest[i, e] = max(longest[i, e], slice_radius(ray_distances, i, e, k))
     t = 0
     for p in range(n_pairs):
         i, j = sender[p], receiver[p]
@@ -212,22 +219,22 @@ def _candidates(
         for e in range(N_SENSORS):
             if not emits[p, e]:
                 continue
-            longest = slice_radius(ray_distances, i, e, 0)
-            for k in range(1, N_SLICES):
-                longest = max(longest, slice_radius(ray_distances, i, e, k))
             ex, ey = axes[i, e, 0], axes[i, e, 1]
+            px, py = points[i, e, 0], points[i, e, 1]
             for r in range(N_SENSORS):
                 if not hears[back, r]:
                     continue
-                vx = points[j, r, 0] - points[i, e, 0]
-                vy = points[j, r, 1] - points[i, e, 1]
-                rx, ry = axes[j, r, 0], axes[j, r, 1]
+                vx = points[j, r, 0] - px
+                vy = points[j, r, 1] - py
                 emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
+                if not abs(emit_y) <= _EMIT_TAN * emit_x:
+                    continue
+                rx, ry = axes[j, r, 0], axes[j, r, 1]
                 recv_x, recv_y = -(rx * vx + ry * vy), ry * vx - rx * vy
-                if not (abs(emit_y) <= _EMIT_TAN * emit_x and abs(recv_y) <= _RECV_TAN * recv_x):
+                if not abs(recv_y) <= _RECV_TAN * recv_x:
                     continue
                 d = np.sqrt(vx * vx + vy * vy)
-                if d <= COMM_RANGE_CM and d <= longest and not _occluded(ray_distances, i, e, emit_x, emit_y, d):
+                if d <= COMM_RANGE_CM and d <= longest[i, e] and not _occluded(ray_distances, i, e, emit_x, emit_y, d):
                     index[t, 0], index[t, 1], index[t, 2] = p, e, r
                     line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
                     t += 1

@@ -9,7 +9,7 @@ goes through Python per pair, and a world needs two pymunk shapes, not one body 
 
 Only pairs whose hulls may overlap reach pymunk: centres close enough, and no separating axis
 found with a margin (`_hulls_apart`). Overlapping robots are pushed apart as Enki does (`_separation`),
-pass after pass (`separate`), all in compiled code. In an arena each pass also pushes robots out of
+pass after pass (`separate`: compiled kernels, a pass loop in Python). In an arena each pass also pushes robots out of
 the walls (by their half-planes or circle) and out of the static obstacles, whose pymunk shapes
 (`ObstacleShapes`) sit at their place in the world (`_push_out`).
 """

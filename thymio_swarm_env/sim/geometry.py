@@ -17,7 +17,16 @@ from numba.extending import intrinsic
 
 from .arena import WALLS_CIRCLE, WALLS_RECTANGLE
 from .kernels import KERNEL
-from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
+from .robot import (
+    HULL_CM,
+    N_RAYS,
+    N_SENSORS,
+    RAY_OFFSETS_RAD,
+    RECEIVER_HALF_ANGLE_RAD,
+    SENSOR_AXIS_RAD,
+    SENSOR_POS_CM,
+    hull_edges,
+)
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
 N_EDGES = len(HULL_CM)
@@ -34,6 +43,19 @@ _INNER_R2 = (float(np.min(_HULL_OFFSETS - _HULL_NORMALS[:, 0] * _INNER_X)) - 1e-
 #: The order in which a ray is clipped by the hull's edges (any order gives the same result): the
 #: long back and side edges first, which end most misses soonest.
 _EDGE_ORDER = np.array([5, 11, 10, 12, 0, 9, 1, 8, 2, 7, 3, 6, 4], dtype=np.intp)
+#: The widest cone a sensor sees or hears in: its rays and emitter slices, or its receiver.
+CONE_HALF_ANGLE_RAD = max(float(np.abs(RAY_OFFSETS_RAD).max()), RECEIVER_HALF_ANGLE_RAD)
+#: Each sensor's cones point forward (+1: every direction within `CONE_HALF_ANGLE_RAD` of its axis
+#: has a positive component along the robot's heading), backward (-1) or neither (0); so a disc
+#: wholly behind the line x = (the sensor's x) in the robot's frame (ahead of it, for -1) meets
+#: none of them.
+_AXIS_WRAPPED = np.angle(np.exp(1j * SENSOR_AXIS_RAD))
+_SENSOR_SIDE = np.where(
+    np.abs(_AXIS_WRAPPED) + CONE_HALF_ANGLE_RAD < np.pi / 2, 1, np.where(np.abs(_AXIS_WRAPPED) - CONE_HALF_ANGLE_RAD > np.pi / 2, -1, 0)
+).astype(np.int64)
+_SENSOR_X = SENSOR_POS_CM[:, 0].copy()
+#: Far above the rounding of a robot-frame coordinate (cm).
+_SIDE_MARGIN_CM = 1e-6
 #: Below this many robots every pair is tested; above, a grid of cells or a sweep.
 DENSE_NEIGHBOUR_LIMIT = 64
 #: Above this many cells per robot the neighbour search sweeps instead of filling a grid.
@@ -245,6 +267,8 @@ def cone_culls(
     points: np.ndarray,
     axes: np.ndarray,
     positions: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
     owner: np.ndarray,
     target: np.ndarray,
     cos_sin: np.ndarray,
@@ -254,16 +278,27 @@ def cone_culls(
     """Conservative tests: may the disc of `radius` around robot target[p] meet a cone of sensor k
     of robot owner[p]?
 
-    Each cone opens one of the half-angles whose (cos, sin) are the rows of `cos_sin` (H, 2)
-    either side of the sensor's axis and is `length` long. Returns masks (H, P, 7): False means
-    certainly not; True means perhaps (the exact tests come later).
+    Each cone opens one of the half-angles whose (cos, sin) are the rows of `cos_sin` (H, 2; at
+    most `CONE_HALF_ANGLE_RAD`) either side of the sensor's axis and is `length` long. `cos`,
+    `sin` (N,) are the robots' headings. Returns masks (H, P, 7): False means certainly not; True
+    means perhaps (the exact tests come later). A disc behind a forward sensor, or ahead of a
+    backward one (`_SENSOR_SIDE`), is out of its cones at once.
     """
     h_count = len(cos_sin)
     masks = np.empty((h_count, len(owner), N_SENSORS), dtype=np.bool_)
     reach = length + radius
     for p in range(len(owner)):
         i, j = owner[p], target[p]
+        # The target's centre along the owner's heading, in the owner's frame.
+        ahead = (positions[j, 0] - positions[i, 0]) * cos[i] + (positions[j, 1] - positions[i, 1]) * sin[i]
         for k in range(N_SENSORS):
+            side = _SENSOR_SIDE[k]
+            if (side > 0 and ahead + radius < _SENSOR_X[k] - _SIDE_MARGIN_CM) or (
+                side < 0 and ahead - radius > _SENSOR_X[k] + _SIDE_MARGIN_CM
+            ):
+                for h in range(h_count):
+                    masks[h, p, k] = False
+                continue
             wx, wy = positions[j, 0] - points[i, k, 0], positions[j, 1] - points[i, k, 1]
             ax, ay = axes[i, k, 0], axes[i, k, 1]
             if not wx * wx + wy * wy <= reach * reach:

@@ -11,8 +11,11 @@ command load the kernels in a fraction of a second, and a change to any file of 
 constant of `robot.py` frozen into a kernel, say) compiles them anew. Where that folder cannot be
 written, numba's own places are used (beside the sources, or its per-user folder).
 
-Compiling them all takes some seconds (benchmarks/first_step.py measures it), so the first kernel
-that has to be compiled in a process says so on stderr, once.
+A kernel is compiled when it is first called, so a process compiles only what its worlds step
+with: a world without walls never compiles the arena's kernels, a small one not the neighbour
+search for many robots, one where no robots touch not the separation pass. The first step of a
+world compiles in some seconds (benchmarks/first_step.py measures it), so the first kernel that
+has to be compiled in a process says so on stderr, once. `warm_up` compiles them all.
 """
 
 from __future__ import annotations
@@ -103,7 +106,7 @@ class _CompilingNotice(event.Listener):
         where = getattr(getattr(dispatcher, "_cache", None), "cache_path", None)
         print(
             f"{_PACKAGE}: compiling the simulator's kernels for this machine, once "
-            f"(about 20 s of CPU; later processes load them from numba's cache{f' in {where}' if where else ''})",
+            f"(some seconds; later processes load them from numba's cache{f' in {where}' if where else ''})",
             file=sys.stderr,
             flush=True,
         )
@@ -118,7 +121,8 @@ event.register("numba:compile", compiling_notice)
 
 
 def warm_up() -> None:
-    """Compile, or load from the cache, every kernel a world steps with, now.
+    """Compile, or load from the cache, every kernel a world steps with, now: in rows and in
+    arenas, few and many robots, touching or not.
 
     For a parent about to start worker processes: forked workers then find the kernels compiled,
     spawned ones find them cached, instead of each compiling them at the same time on a first run.

@@ -60,6 +60,7 @@ INTERACTION_RANGE_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM) + 2 * HULL_BOUNDING_RAD
 RAY_SPREAD_RAD = float(np.abs(RAY_OFFSETS_RAD).max())
 #: (cos, sin) of the half-angles of the culling cones: the rays and emitter slices, the receivers.
 _CULL_CONES = np.array([[np.cos(h), np.sin(h)] for h in (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD)])
+assert RAY_SPREAD_RAD <= geometry.CONE_HALF_ANGLE_RAD and RECEIVER_HALF_ANGLE_RAD <= geometry.CONE_HALF_ANGLE_RAD
 _CULL_LENGTH_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM)
 #: Longest step (s): at 16.6 cm/s a longer one can carry a robot through another between two
 #: collision checks.
@@ -503,7 +504,7 @@ class World:
         # Conservative culls: which sensors of each robot may see (rays, emitter slices) and hear
         # (receiver sectors) each of its neighbours.
         sees, hears = geometry.cone_culls(
-            points, axes, positions, owner, target, _CULL_CONES, _CULL_LENGTH_CM, HULL_BOUNDING_RADIUS_CM
+            points, axes, positions, cos, sin, owner, target, _CULL_CONES, _CULL_LENGTH_CM, HULL_BOUNDING_RADIUS_CM
         )
         ray_distances = geometry.ray_distances(points, axes, positions, cos, sin, owner, target, sees, RAY_LENGTH_CM)
         arena = self.arena
