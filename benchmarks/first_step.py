@@ -136,12 +136,18 @@ def run_child(
     env = {k: v for k, v in os.environ.items() if k not in drop}
     env |= env_extra | {"PYTHONPATH": f"{source}{os.pathsep}{helper}", "FIRST_STEP_WORKERS": str(workers)}
     env["FIRST_STEP_SCENE"] = SCENES[scene]
-    proc = subprocess.run([python, "-c", CHILD], check=False, env=env, capture_output=True, text=True, timeout=900)
+    # Run in the helper folder: `python -c` puts the working directory first on the path, where
+    # another checkout of the package would shadow `source`.
+    proc = subprocess.run(
+        [python, "-c", CHILD], check=False, env=env, capture_output=True, text=True, timeout=900, cwd=helper
+    )
     shutil.rmtree(helper, ignore_errors=True)
     line = next((x for x in proc.stdout.splitlines() if x.startswith("FIRST_STEP ")), None)
     if proc.returncode or line is None:
         raise SystemExit(f"child failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
     result = json.loads(line.removeprefix("FIRST_STEP "))
+    if not Path(result["module"]).resolve().is_relative_to(Path(source).resolve()):
+        raise SystemExit(f"child imported {result['module']}, not the package of {source}")
     result["notice"] = [x for x in proc.stderr.splitlines() if "compiling the simulator's kernels" in x]
     return result
 
