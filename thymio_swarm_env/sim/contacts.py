@@ -526,7 +526,11 @@ def separate(
     drift = 0.0
     arena = bool(walls_kind != WALLS_NONE or len(bounds) > 0)
     for done in range(max_passes):
-        pairs, counts, floats = pair_contacts(first, second, involved, positions, angles, handles)
+        # No robots near enough to touch: nothing to ask pymunk (nor to compile, in a world whose
+        # robots start apart).
+        pairs, counts, floats = (
+            pair_contacts(first, second, involved, positions, angles, handles) if len(first) else ((), None, None)
+        )
         if len(pairs):
             count, separated, involved, moved = _separation(pairs, counts, floats, fixed, positions, reference)
             # Read-only, as the world's own positions are: numba types the two kinds apart, and

@@ -140,7 +140,7 @@ def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, n
     return pairs[0, : 2 * found], pairs[1, : 2 * found]
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _mirror(pairs: np.ndarray, found: int) -> None:
     """Write the reversed pairs (j, i) of the first `found` columns of `pairs` after them."""
     for q in range(found):
