@@ -54,10 +54,10 @@ BASELINES = {
 #: that records a new figure shows it without a change here.
 BENCHMARKS = {
     "sim_speed.json": ("Simulator speed", "python benchmarks/sim_speed.py --repeats 5 --seconds 0.3 --sizes 5 10 50 200"),
-    "arena_speed.json": ("Simulator speed in an arena", "python benchmarks/arena_speed.py"),
+    "arena_speed.json": ("Simulator speed in an arena", "python benchmarks/arena_speed.py --repeats 7 --baseline-src <an older tree>"),
     "arena_env_speed.json": ("The batched 2-D env on the arena scene", "python benchmarks/arena_env_speed.py"),
     "arena_controllers.json": ("The 2-D tasks' controllers", "python benchmarks/arena_controllers.py"),
-    "first_step.json": ("The first step", "python benchmarks/first_step.py --repeats 3 --venv --read-only"),
+    "first_step.json": ("The first step", "python benchmarks/first_step.py --repeats 3 --workers 2 --baseline-src <an older tree>"),
     "vs_vmas.json": ("Batched env against VMAS", "python benchmarks/vs_vmas.py --repeats 5 --steps 50 --breakdown"),
     "env_speed.json": ("Environment speed", "python benchmarks/env_speed.py --repeats 5 --steps 400"),
     "collect_speed.json": ("Collection speed", "python benchmarks/collect_speed.py --quick --repeats 5"),

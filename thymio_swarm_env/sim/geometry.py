@@ -17,7 +17,16 @@ from numba.extending import intrinsic
 
 from .arena import WALLS_CIRCLE, WALLS_RECTANGLE
 from .kernels import KERNEL
-from .robot import HULL_CM, N_RAYS, N_SENSORS, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM, hull_edges
+from .robot import (
+    HULL_CM,
+    N_RAYS,
+    N_SENSORS,
+    RAY_OFFSETS_RAD,
+    RECEIVER_HALF_ANGLE_RAD,
+    SENSOR_AXIS_RAD,
+    SENSOR_POS_CM,
+    hull_edges,
+)
 
 _HULL_NORMALS, _HULL_OFFSETS = hull_edges()
 N_EDGES = len(HULL_CM)
@@ -34,6 +43,19 @@ _INNER_R2 = (float(np.min(_HULL_OFFSETS - _HULL_NORMALS[:, 0] * _INNER_X)) - 1e-
 #: The order in which a ray is clipped by the hull's edges (any order gives the same result): the
 #: long back and side edges first, which end most misses soonest.
 _EDGE_ORDER = np.array([5, 11, 10, 12, 0, 9, 1, 8, 2, 7, 3, 6, 4], dtype=np.intp)
+#: The widest cone a sensor sees or hears in: its rays and emitter slices, or its receiver.
+CONE_HALF_ANGLE_RAD = max(float(np.abs(RAY_OFFSETS_RAD).max()), RECEIVER_HALF_ANGLE_RAD)
+#: Each sensor's cones point forward (+1: every direction within `CONE_HALF_ANGLE_RAD` of its axis
+#: has a positive component along the robot's heading), backward (-1) or neither (0); so a disc
+#: wholly behind the line x = (the sensor's x) in the robot's frame (ahead of it, for -1) meets
+#: none of them.
+_AXIS_WRAPPED = np.angle(np.exp(1j * SENSOR_AXIS_RAD))
+_SENSOR_SIDE = np.where(
+    np.abs(_AXIS_WRAPPED) + CONE_HALF_ANGLE_RAD < np.pi / 2, 1, np.where(np.abs(_AXIS_WRAPPED) - CONE_HALF_ANGLE_RAD > np.pi / 2, -1, 0)
+).astype(np.int64)
+_SENSOR_X = SENSOR_POS_CM[:, 0].copy()
+#: Far above the rounding of a robot-frame coordinate (cm).
+_SIDE_MARGIN_CM = 1e-6
 #: Below this many robots every pair is tested; above, a grid of cells or a sweep.
 DENSE_NEIGHBOUR_LIMIT = 64
 #: Above this many cells per robot the neighbour search sweeps instead of filling a grid.
@@ -77,61 +99,103 @@ def sensor_frames(positions: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray
     return cos, sin, points, axes
 
 
-@numba.njit(**KERNEL)
+def _search(positions: np.ndarray, radius: float, both_ways: bool) -> tuple[np.ndarray, int]:
+    """The pairs of `pairs_within` in the columns of an array (2, >= 2M), then, if `both_ways`,
+    the same pairs reversed; and M."""
+    find = _dense_pairs if len(positions) <= DENSE_NEIGHBOUR_LIMIT else _spread_pairs
+    # Room for a few pairs per robot (twice, for the reversed ones); where there are more, a
+    # second search fills an array of the right size.
+    pairs = np.empty((2, 8 * len(positions) + 32), dtype=np.intp)
+    found = find(positions, radius, pairs, both_ways)
+    if 2 * found > pairs.shape[1]:
+        pairs = np.empty((2, 2 * found), dtype=np.intp)
+        find(positions, radius, pairs, both_ways)
+    return pairs, found
+
+
+def pairs_within(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (i, j), i < j, of robots whose centres are at most `radius` apart, as two index
+    arrays (M,).
+
+    Up to `DENSE_NEIGHBOUR_LIMIT` robots every pair is tested; above, the pairs come from a grid
+    of square cells of side `radius` (each robot against the robots of its own and the 8 cells
+    around), or, where that grid would have more than `SPARSE_CELLS_PER_ROBOT` cells per robot
+    (robots far apart, such as rows stacked far from each other), a sweep along the longer side
+    of the scene. Either way the cost grows with the pairs near each robot, not with N^2. The
+    order of the pairs differs between the three; nothing that uses them depends on it. The two
+    searches are separate kernels, so that a small world compiles only the first.
+    """
+    pairs, found = _search(positions, radius, False)
+    return pairs[0, :found], pairs[1, :found]
+
+
 def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs (i, j), i != j, of robots whose centres are at most `radius` apart.
 
-    Returns the two index arrays, of even length 2M: the first M pairs have i < j and the last M
-    are the same pairs reversed, so pair q and pair (q + M) % 2M look at each other. Above
-    `DENSE_NEIGHBOUR_LIMIT` robots the pairs come from a grid of square cells of side `radius`
-    (each robot against the robots of its own and the 8 cells around), or, where that grid would
-    have more than `SPARSE_CELLS_PER_ROBOT` cells per robot (robots far apart, such as rows
-    stacked far from each other), a sweep along the longer side of the scene. Either way the cost
-    grows with the pairs near each robot, not with N^2. The order of the pairs differs between the
-    three; nothing that uses them depends on it.
+    Returns the two index arrays, of even length 2M: the first M pairs have i < j (those of
+    `pairs_within`) and the last M are the same pairs reversed, so pair q and pair (q + M) % 2M
+    look at each other.
     """
-    # Room for a few pairs per robot; where there are more, a second search fills an array of
-    # the right size.
-    pairs = np.empty((4 * len(positions) + 16, 2), dtype=np.intp)
-    found = _find_pairs(positions, radius, pairs)
-    if found > len(pairs):
-        pairs = np.empty((found, 2), dtype=np.intp)
-        _find_pairs(positions, radius, pairs)
-    return _both_ways(pairs, found)
+    pairs, found = _search(positions, radius, True)
+    return pairs[0, : 2 * found], pairs[1, : 2 * found]
+
+
+@numba.njit(inline="always", **KERNEL)
+def _mirror(pairs: np.ndarray, found: int) -> None:
+    """Write the reversed pairs (j, i) of the first `found` columns of `pairs` after them."""
+    for q in range(found):
+        pairs[0, found + q], pairs[1, found + q] = pairs[1, q], pairs[0, q]
 
 
 @numba.njit(**KERNEL)
-def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
-    """The pairs (i, j), i < j, of `neighbour_pairs`, written into `pairs` (M, 2) as far as they
-    fit; returns how many there are."""
+def _dense_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray, both_ways: bool) -> int:
+    """The pairs (i, j), i < j, of `pairs_within` among few robots, every pair tested, written
+    into the columns of `pairs` (2, 2M) where they fit, then (`both_ways`) the same pairs
+    reversed; returns M."""
     n = len(positions)
     r2 = radius * radius
     found = 0
-    if n <= DENSE_NEIGHBOUR_LIMIT:
-        for i in range(n):
-            for j in range(i + 1, n):
-                dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
-                if dx * dx + dy * dy <= r2:
-                    if found < len(pairs):
-                        pairs[found, 0], pairs[found, 1] = i, j
-                    found += 1
-        return found
-    x, y = positions[:, 0], positions[:, 1]
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
+            if dx * dx + dy * dy <= r2:
+                if 2 * found < pairs.shape[1]:
+                    pairs[0, found], pairs[1, found] = i, j
+                found += 1
+    if both_ways and 2 * found <= pairs.shape[1]:
+        _mirror(pairs, found)
+    return found
+
+
+@numba.njit(**KERNEL)
+def _spread_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray, both_ways: bool) -> int:
+    """`_dense_pairs` among many robots: from a grid of cells or a sweep (`pairs_within`)."""
+    n = len(positions)
+    r2 = radius * radius
+    found = 0
+    # Plain loops: numpy's min and max would each be compiled along.
+    x0, y0, x1, y1 = np.inf, np.inf, -np.inf, -np.inf
+    for i in range(n):
+        x0, x1 = min(x0, positions[i, 0]), max(x1, positions[i, 0])
+        y0, y1 = min(y0, positions[i, 1]), max(y1, positions[i, 1])
     # Wider than the radius by far more than rounding, so that two robots within it always lie in
     # the same or neighbouring cells.
     side = radius * (1 + 1e-9)
-    x0, y0 = x.min(), y.min()
-    columns_f, rows_f = math.floor((x.max() - x0) / side) + 1.0, math.floor((y.max() - y0) / side) + 1.0
+    columns_f, rows_f = math.floor((x1 - x0) / side) + 1.0, math.floor((y1 - y0) / side) + 1.0
     if columns_f * rows_f <= SPARSE_CELLS_PER_ROBOT * n:
         columns, rows = int(columns_f), int(rows_f)
         cell = np.empty(n, dtype=np.intp)
-        start = np.zeros(columns * rows + 1, dtype=np.intp)
+        start = np.empty(columns * rows + 1, dtype=np.intp)
+        for c in range(columns * rows + 1):
+            start[c] = 0
         for i in range(n):
-            cell[i] = int((x[i] - x0) / side) * rows + int((y[i] - y0) / side)
+            cell[i] = int((positions[i, 0] - x0) / side) * rows + int((positions[i, 1] - y0) / side)
             start[cell[i] + 1] += 1
         for c in range(columns * rows):
             start[c + 1] += start[c]
-        fill = start[:-1].copy()
+        fill = np.empty(columns * rows, dtype=np.intp)
+        for c in range(columns * rows):
+            fill[c] = start[c]
         members = np.empty(n, dtype=np.intp)
         for i in range(n):
             members[fill[cell[i]]] = i
@@ -147,12 +211,11 @@ def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
                             continue
                         dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                         if dx * dx + dy * dy <= r2:
-                            if found < len(pairs):
-                                pairs[found, 0], pairs[found, 1] = i, j
+                            if 2 * found < pairs.shape[1]:
+                                pairs[0, found], pairs[1, found] = i, j
                             found += 1
     else:
-        x, y = positions[:, 0], positions[:, 1]
-        axis = 0 if x.max() - x.min() >= y.max() - y.min() else 1
+        axis = 0 if x1 - x0 >= y1 - y0 else 1
         order = _stable_order(positions, axis)
         for a in range(n):
             i = order[a]
@@ -162,9 +225,11 @@ def _find_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray) -> int:
                     break
                 dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
                 if dx * dx + dy * dy <= r2:
-                    if found < len(pairs):
-                        pairs[found, 0], pairs[found, 1] = min(i, j), max(i, j)
+                    if 2 * found < pairs.shape[1]:
+                        pairs[0, found], pairs[1, found] = min(i, j), max(i, j)
                     found += 1
+    if both_ways and 2 * found <= pairs.shape[1]:
+        _mirror(pairs, found)
     return found
 
 
@@ -198,20 +263,12 @@ def _stable_order(positions: np.ndarray, axis: int) -> np.ndarray:
 
 
 @numba.njit(**KERNEL)
-def _both_ways(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs pairs[:m] (i, j), then the same pairs reversed (j, i), as two index arrays."""
-    owner, target = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
-    for q in range(m):
-        owner[q], target[q] = pairs[q, 0], pairs[q, 1]
-        owner[q + m], target[q + m] = pairs[q, 1], pairs[q, 0]
-    return owner, target
-
-
-@numba.njit(**KERNEL)
 def cone_culls(
     points: np.ndarray,
     axes: np.ndarray,
     positions: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
     owner: np.ndarray,
     target: np.ndarray,
     cos_sin: np.ndarray,
@@ -221,19 +278,32 @@ def cone_culls(
     """Conservative tests: may the disc of `radius` around robot target[p] meet a cone of sensor k
     of robot owner[p]?
 
-    Each cone opens one of the half-angles whose (cos, sin) are the rows of `cos_sin` (H, 2)
-    either side of the sensor's axis and is `length` long. Returns masks (H, P, 7): False means
-    certainly not; True means perhaps (the exact tests come later).
+    Each cone opens one of the half-angles whose (cos, sin) are the rows of `cos_sin` (H, 2; at
+    most `CONE_HALF_ANGLE_RAD`) either side of the sensor's axis and is `length` long. `cos`,
+    `sin` (N,) are the robots' headings. Returns masks (H, P, 7): False means certainly not; True
+    means perhaps (the exact tests come later). A disc behind a forward sensor, or ahead of a
+    backward one (`_SENSOR_SIDE`), is out of its cones at once.
     """
     h_count = len(cos_sin)
-    masks = np.zeros((h_count, len(owner), N_SENSORS), dtype=np.bool_)
+    masks = np.empty((h_count, len(owner), N_SENSORS), dtype=np.bool_)
     reach = length + radius
     for p in range(len(owner)):
         i, j = owner[p], target[p]
+        # The target's centre along the owner's heading, in the owner's frame.
+        ahead = (positions[j, 0] - positions[i, 0]) * cos[i] + (positions[j, 1] - positions[i, 1]) * sin[i]
         for k in range(N_SENSORS):
+            side = _SENSOR_SIDE[k]
+            if (side > 0 and ahead + radius < _SENSOR_X[k] - _SIDE_MARGIN_CM) or (
+                side < 0 and ahead - radius > _SENSOR_X[k] + _SIDE_MARGIN_CM
+            ):
+                for h in range(h_count):
+                    masks[h, p, k] = False
+                continue
             wx, wy = positions[j, 0] - points[i, k, 0], positions[j, 1] - points[i, k, 1]
             ax, ay = axes[i, k, 0], axes[i, k, 1]
             if not wx * wx + wy * wy <= reach * reach:
+                for h in range(h_count):
+                    masks[h, p, k] = False
                 continue
             along = wx * ax + wy * ay
             across = abs(wx * ay - wy * ax)
@@ -298,28 +368,41 @@ def ray_to_hull(
 
 
 @numba.njit(**KERNEL)
-def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """The pairs' indices grouped by owner and, within each owner's, by the distance between the
-    two centres, nearest first."""
+def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray, sees: np.ndarray) -> np.ndarray:
+    """The indices of the pairs of which at least one sensor may see the target (`sees` (P, 7)),
+    grouped by owner and, within each owner's, by the distance between the two centres, nearest
+    first."""
     n, m = len(positions), len(owner)
-    start = np.zeros(n + 1, dtype=np.intp)
+    start = np.empty(n + 1, dtype=np.intp)
+    for i in range(n + 1):
+        start[i] = 0
+    seen = np.empty(m, dtype=np.bool_)
     for p in range(m):
-        start[owner[p] + 1] += 1
+        seen[p] = False
+        for k in range(N_SENSORS):
+            seen[p] |= sees[p, k]
+        if seen[p]:
+            start[owner[p] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
-    fill = start[:-1].copy()
-    order = np.empty(m, dtype=np.intp)
-    key = np.empty(m)
+    fill = np.empty(n, dtype=np.intp)
+    for i in range(n):
+        fill[i] = start[i]
+    order = np.empty(start[n], dtype=np.intp)
+    key = np.empty(start[n])
     for p in range(m):
+        if not seen[p]:
+            continue
         i, j = owner[p], target[p]
         dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+        d2 = dx * dx + dy * dy
         slot = fill[i]
         fill[i] += 1
         # Insertion into the owner's sorted run: each robot has few neighbours.
-        while slot > start[i] and key[slot - 1] > dx * dx + dy * dy:
+        while slot > start[i] and key[slot - 1] > d2:
             order[slot], key[slot] = order[slot - 1], key[slot - 1]
             slot -= 1
-        order[slot], key[slot] = p, dx * dx + dy * dy
+        order[slot], key[slot] = p, d2
     return order
 
 
@@ -344,8 +427,12 @@ def ray_distances(
     minimum over the targets whatever their order.
     """
     n = len(positions)
-    d = np.full((n, N_SENSORS, N_RAYS), max_range)
-    for p in _nearest_first(owner, target, positions):
+    d = np.empty((n, N_SENSORS, N_RAYS))
+    for i in range(n):
+        for k in range(N_SENSORS):
+            for q in range(N_RAYS):
+                d[i, k, q] = max_range
+    for p in _nearest_first(owner, target, positions, sees):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
         outer_x, outer_y = cx + c * _OUTER_X, cy + s * _OUTER_X

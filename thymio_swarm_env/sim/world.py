@@ -60,6 +60,7 @@ INTERACTION_RANGE_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM) + 2 * HULL_BOUNDING_RAD
 RAY_SPREAD_RAD = float(np.abs(RAY_OFFSETS_RAD).max())
 #: (cos, sin) of the half-angles of the culling cones: the rays and emitter slices, the receivers.
 _CULL_CONES = np.array([[np.cos(h), np.sin(h)] for h in (RAY_SPREAD_RAD, RECEIVER_HALF_ANGLE_RAD)])
+assert RAY_SPREAD_RAD <= geometry.CONE_HALF_ANGLE_RAD and RECEIVER_HALF_ANGLE_RAD <= geometry.CONE_HALF_ANGLE_RAD
 _CULL_LENGTH_CM = max(RAY_LENGTH_CM, COMM_RANGE_CM)
 #: Longest step (s): at 16.6 cm/s a longer one can carry a robot through another between two
 #: collision checks.
@@ -118,15 +119,17 @@ def _is_array(value: object, shape: tuple[int, ...], dtype: type) -> bool:
 @numba.njit(**KERNEL)
 def _inputs_valid(targets: np.ndarray, tx: np.ndarray, led: np.ndarray) -> bool:
     """Whether the motor targets are finite, the payloads in 0 ... 2047 and the LED channels in [0, 1]."""
-    for v in targets.flat:
-        if not np.isfinite(v):
-            return False
+    for i in range(targets.shape[0]):
+        for w in range(targets.shape[1]):
+            if not np.isfinite(targets[i, w]):
+                return False
     for v in tx:
         if v < 0 or v > MAX_PAYLOAD:
             return False
-    for v in led.flat:
-        if not 0 <= v <= 1:
-            return False
+    for i in range(led.shape[0]):
+        for c in range(led.shape[1]):
+            if not 0 <= led[i, c] <= 1:
+                return False
     return True
 
 
@@ -156,6 +159,34 @@ def _motion(
         new_positions[i, 1] = positions[i, 1] + (vy + 0.0) * dt
         new_angles[i] = angles[i] + (omega + 0.0) * dt
     return speeds, new_positions, new_angles
+
+
+@numba.njit(**KERNEL)
+def _same_poses_and_senders(
+    positions: np.ndarray, angles: np.ndarray, enabled: np.ndarray, old_positions: np.ndarray,
+    old_angles: np.ndarray, old_enabled: np.ndarray,
+) -> bool:
+    """Whether the poses and who transmits equal the old ones (as `np.array_equal` has it)."""
+    n = len(angles)
+    if len(old_angles) != n or len(positions) != n or len(old_positions) != n or len(enabled) != len(old_enabled):
+        return False
+    for i in range(n):
+        if positions[i, 0] != old_positions[i, 0] or positions[i, 1] != old_positions[i, 1] or angles[i] != old_angles[i]:
+            return False
+    for i in range(len(enabled)):
+        if enabled[i] != old_enabled[i]:
+            return False
+    return True
+
+
+def _same_configuration(old: tuple, key: tuple) -> bool:
+    """Whether `key` (positions, angles, comm_enabled, comm_angular_weights) equals `old`."""
+    if old[3] != key[3]:
+        return False
+    if _is_array(key[2], (len(key[1]),), np.bool_) and key[2].shape == old[2].shape:
+        return _same_poses_and_senders(key[0], key[1], key[2], old[0], old[1], old[2])
+    # A rebound comm_enabled that is not yet a bool array (the next step converts it).
+    return all(np.array_equal(a, b) for a, b in zip(old, key))
 
 
 class World:
@@ -409,10 +440,9 @@ class World:
         passes = 0
         while passes < COLLISION_PASSES:
             positions = self.positions
-            first, second = geometry.neighbour_pairs(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
-            half = len(first) // 2
+            first, second = geometry.pairs_within(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
             positions, involved, done, settled = contacts.separate(
-                first[:half], second[:half], involved, self.fixed, positions, self.angles, self._hulls.handles,
+                first, second, involved, self.fixed, positions, self.angles, self._hulls.handles,
                 _CONTACT_SKIN_CM, COLLISION_PASSES - passes, arena.walls_kind, arena.walls, arena.bounds,
                 self._obstacle_shapes.handles,
             )
@@ -449,8 +479,9 @@ class World:
         cached = self._exact
         # Sensing depends on the poses and on who transmits only: robots that stand still (all of
         # them in task "colour") reuse it, and only the noise is drawn anew.
-        if cached is None or not all(np.array_equal(a, b) for a, b in zip(cached[0], key)):
-            cached = self._exact = (tuple(np.copy(k) for k in key), *self._sense_exactly())
+        if cached is None or not _same_configuration(cached[0], key):
+            # The poses are published read-only and replaced, never written: kept as they are.
+            cached = self._exact = ((key[0], key[1], np.copy(key[2]), key[3]), *self._sense_exactly())
         _, self.ray_distances, prox, receiver, sender, intensities, n_nonzero = cached
         # A zero reading plus noise stays far below both cut-offs (1000 and 1400) and reads 0
         # again, so noise is drawn for the non-zero readings only: the cost changes, not the
@@ -473,7 +504,7 @@ class World:
         # Conservative culls: which sensors of each robot may see (rays, emitter slices) and hear
         # (receiver sectors) each of its neighbours.
         sees, hears = geometry.cone_culls(
-            points, axes, positions, owner, target, _CULL_CONES, _CULL_LENGTH_CM, HULL_BOUNDING_RADIUS_CM
+            points, axes, positions, cos, sin, owner, target, _CULL_CONES, _CULL_LENGTH_CM, HULL_BOUNDING_RADIUS_CM
         )
         ray_distances = geometry.ray_distances(points, axes, positions, cos, sin, owner, target, sees, RAY_LENGTH_CM)
         arena = self.arena
