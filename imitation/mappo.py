@@ -1,16 +1,24 @@
 """MAPPO (and IPPO) on the batched env `make_vec_env`, built from torchrl's parts: the learner of the
-reproduction's baselines (`imitation.experiments.rl_baseline`, docs/rl.md).
+reproduction's baselines, on the row tasks (`imitation.experiments.rl_baseline`, docs/rl.md) and on the
+2-D tasks (`imitation.experiments.arena_mappo`).
 
 * `PPOConfig`: the networks' and PPO's settings and the budget, checked once;
 * `make_mappo`: one MLP policy shared by the agents and a centralised (or per-agent) critic, with
   PPO's clipped loss and GAE;
 * `make_training_env`: the vector env it trains on, with flat observations and actions;
 * `train_mappo`: the PPO loop, validating and keeping the best weights;
-* `mappo_controller`: the trained actor as a per-robot `Controller` for `imitation.evaluation.closed_loop`;
-* `save_mappo` / `load_mappo`: the policy file.
+* `mappo_controller`: a row task's trained actor as a per-robot `Controller` for
+  `imitation.evaluation.closed_loop`; `mappo_policy`: a 2-D task's as a policy factory for
+  `imitation.arena_evaluation.evaluate`;
+* `save_mappo` / `load_mappo` / `load_mappo_policy`: the policy file.
 
-examples/rl_mappo_distribute.py and examples/rl_mappo_colour.py write the same method out top to
-bottom, for reading; this module is the one the reproduction runs and tests.
+A 2-D agent reads its flat observation, each field scaled to [0, 1] by its bound and the payloads
+heard (and its own last one) one-hot; it acts with a tanh-squashed Gaussian over its two wheels
+(where the task has wheels) and one categorical over (colour, message) pairs, the message one of
+`vocabulary` payloads 1 ... vocabulary (0 stays "nothing heard").
+
+examples/rl_mappo_distribute.py, examples/rl_mappo_colour.py and examples/rl_mappo_spread.py write
+the same method out top to bottom, for reading; this module is the one the reproduction runs and tests.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -36,9 +45,14 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from tqdm.auto import tqdm
 
 from thymio_swarm_env import __version__, make_vec_env
+from thymio_swarm_env.envs.arena_torchrl import ArenaVecEnv
 from thymio_swarm_env.sim.robot import MAX_PAYLOAD, MAX_WHEEL_SPEED_CM_S, N_SENSORS
+from thymio_swarm_env.tasks import get_task
+from thymio_swarm_env.tasks.arena_core import ArenaConfig, ArenaTask
+from thymio_swarm_env.tasks.layouts import ArenaSpec
 from thymio_swarm_env.tasks.rows import RowSpec
 
+from .arena_evaluation import PolicyFactory
 from .evaluation import Controller
 from .features import SENSOR_SCALE
 from .files import write_atomic
@@ -52,14 +66,26 @@ OBSERVATION_SIZE = READINGS + 2
 #: The most payloads a policy may choose from: every payload the robots can send.
 MAX_VOCABULARY = MAX_PAYLOAD + 1
 CONTROLLER = "mappo"
+ROW_TASKS = ("distribute", "colour")
+#: The 2-D tasks MAPPO learns (those `imitation.arena_evaluation.HEADLINE` scores).
+ARENA_TASKS = ("spread", "majority", "majority_moving", "hops")
+#: PPO's settings of each 2-D task beside `PPOConfig`'s defaults: the colour tasks those of the row
+#: colour baseline (a colour or a message helps the team, not only the robot that shows or sends it).
+_ARENA_DEFAULTS: dict[str, dict[str, object]] = {
+    "spread": {},
+    "majority": {"gamma": 0.9, "entropy_coeff": 1e-2, "team_reward": True},
+    "majority_moving": {"gamma": 0.9, "entropy_coeff": 1e-2, "team_reward": True},
+    "hops": {"gamma": 0.9, "entropy_coeff": 1e-2, "team_reward": True},
+}
 
 @dataclass(frozen=True)
 class PPOConfig:
     """MAPPO's networks, PPO's hyper-parameters and the training budget (docs/rl.md).
 
-    `iterations` x `frames_per_batch` row-steps of training; `vocabulary` (task "colour") is the
-    number of payloads an agent may send; with `team_reward` each agent learns from the mean reward
-    of its row's agents (a message helps the neighbour that hears it, not the sender).
+    `iterations` x `frames_per_batch` env-steps (row- or arena-steps) of training; `vocabulary`
+    (task "colour" and the 2-D tasks) is the number of payloads an agent may send; with
+    `team_reward` each agent learns from the mean reward of its row's (or arena's) agents (a
+    message helps the neighbour that hears it, not the sender).
     """
 
     task: str
@@ -80,17 +106,22 @@ class PPOConfig:
 
     @classmethod
     def for_task(cls, task: str, iterations: int, **overrides: object) -> PPOConfig:
-        """The settings of docs/rl.md for `task` (those of the two examples), with `overrides`."""
+        """The settings of docs/rl.md for `task` (those of the row examples; a 2-D task's
+        `_ARENA_DEFAULTS`), with `overrides`."""
         if task == "colour":
             defaults: dict[str, object] = {"gamma": 0.9, "entropy_coeff": 1e-2, "team_reward": True}
         elif task == "distribute":
             defaults = {}
+        elif task in ARENA_TASKS:
+            defaults = _ARENA_DEFAULTS[task]
         else:
-            raise ValueError(f"task must be 'distribute' or 'colour', got {task!r}")
+            raise ValueError(_TASK_ERROR.format(task=task))
         return cls(task, iterations, **{**defaults, **overrides}).checked()  # type: ignore[arg-type]
 
     def checked(self) -> PPOConfig:
         """This config, or ValueError naming the first setting out of range."""
+        if self.task not in ROW_TASKS + ARENA_TASKS:
+            raise ValueError(_TASK_ERROR.format(task=self.task))
         ints = {"iterations": 0, "num_envs": 1, "frames_per_batch": 1, "epochs": 1, "minibatch_size": 1,
                 "validate_every": 1, "validation_runs": 1}  # fmt: skip
         for key, low in ints.items():
@@ -106,9 +137,18 @@ class PPOConfig:
                 raise ValueError(f"{key} must be in [0, 1], got {getattr(self, key)!r}")
         if not self.lr > 0 or not self.entropy_coeff >= 0:
             raise ValueError(f"lr must be > 0 and entropy_coeff >= 0, got {self.lr!r} and {self.entropy_coeff!r}")
-        if not 2 <= self.vocabulary <= MAX_VOCABULARY:
-            raise ValueError(f"vocabulary must be an integer in 2 ... {MAX_VOCABULARY}, got {self.vocabulary!r}")
+        # A 2-D robot sends payload 1 + its choice: 0 says nothing.
+        top = MAX_PAYLOAD if self.task in ARENA_TASKS else MAX_VOCABULARY
+        if isinstance(self.vocabulary, bool) or not isinstance(self.vocabulary, int) or not 2 <= self.vocabulary <= top:
+            raise ValueError(f"vocabulary must be an integer in 2 ... {top}, got {self.vocabulary!r}")
+        for key in ("team_reward", "centralised_critic"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"{key} must be True or False, got {getattr(self, key)!r}")  # noqa: TRY004
         return self
+
+
+_TASK_ERROR = ("task must be 'distribute' or 'colour' (a row task) or a 2-D task "
+               f"({', '.join(map(repr, ARENA_TASKS))}), got {{task!r}}")  # fmt: skip
 
 
 #: The baseline's budget per preset, as `PPOConfig` settings: 150 iterations of 2,560 row-steps (the
@@ -176,13 +216,15 @@ class _ChoiceToAction(nn.Module):
 @dataclass
 class Mappo:
     """MAPPO's parts: `actor` (the stochastic per-agent policy), `policy` (the actor followed by the
-    env's flat action, for a collector), `critic`, and `loss` (PPO's, with GAE)."""
+    env's flat action, for a collector), `critic`, `loss` (PPO's, with GAE), the key of the actor's
+    sample and the agent slots the networks were built for."""
 
     actor: ProbabilisticActor
     policy: TensorDictSequential
     critic: TensorDictModule
     loss: ClipPPOLoss
     action_key: str
+    n_agents: int
 
     def state_dict(self) -> dict:
         """The weights of the actor and the critic."""
@@ -194,17 +236,185 @@ class Mappo:
         self.critic.load_state_dict(state["critic"])
 
 
+class _ArenaFeatures(nn.Module):
+    """A 2-D agent's flat observation as the networks read it: each field divided by its bound (to
+    [0, 1]), except the payloads (heard per sensor, and its own last one), one-hot over 0 (nothing),
+    the vocabulary's 1 ... vocabulary, and one slot for any other payload."""
+
+    def __init__(self, task: type[ArenaTask], vocabulary: int) -> None:
+        super().__init__()
+        self.vocabulary = vocabulary
+        self.parts: list[tuple[int, int, bool]] = []
+        scale, start = [], 0
+        for f in task.observation_fields:
+            payload = f.name in _PAYLOAD_FIELDS
+            self.parts.append((start, start + f.width, payload))
+            scale += [1.0 / f.high] * f.width
+            start += f.width
+        self.register_buffer("scale", torch.tensor(scale), persistent=False)
+        self.width = sum((b - a) * (vocabulary + 2 if payload else 1) for a, b, payload in self.parts)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        scaled = obs * self.scale
+        out = []
+        for a, b, payload in self.parts:
+            if payload:
+                heard = obs[..., a:b].long().clamp(0, self.vocabulary + 1)
+                out.append(nn.functional.one_hot(heard, self.vocabulary + 2).flatten(-2).float())
+            else:
+                out.append(scaled[..., a:b])
+        return torch.cat(out, dim=-1)
+
+
+#: The observation fields that hold payloads (one-hot for the networks).
+_PAYLOAD_FIELDS = ("message_payload", "sent")
+
+
+class _WheelsAndChoice(torch.distributions.Distribution):
+    """Two wheel speeds (a tanh-squashed Gaussian over [low, high]) and one categorical choice,
+    independent; a value is (left, right, choice) with the choice as a float."""
+
+    arg_constraints: ClassVar[dict] = {}
+    has_rsample = False
+
+    def __init__(self, loc: torch.Tensor, scale: torch.Tensor, logits: torch.Tensor, low: float, high: float) -> None:
+        self.wheels = TanhNormal(loc, scale, low=low, high=high)
+        self.choice = torch.distributions.Categorical(logits=logits)
+        super().__init__(self.choice.batch_shape, torch.Size([3]), validate_args=False)
+
+    def _join(self, wheels: torch.Tensor, choice: torch.Tensor) -> torch.Tensor:
+        return torch.cat([wheels, choice.unsqueeze(-1).to(wheels.dtype)], dim=-1)
+
+    def sample(self, sample_shape: torch.Size = torch.Size()) -> torch.Tensor:  # noqa: B008
+        with torch.no_grad():
+            return self._join(self.wheels.sample(sample_shape), self.choice.sample(sample_shape))
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        return self.wheels.log_prob(value[..., :2]) + self.choice.log_prob(value[..., 2].long())
+
+    def entropy(self) -> torch.Tensor:
+        # The categorical's exactly; the squashed Gaussian's from one draw, as PPO's loss estimates
+        # a TanhNormal's alone.
+        return self.choice.entropy() - self.wheels.log_prob(self.wheels.rsample())
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self._join(self.wheels.deterministic_sample, self.choice.probs.argmax(-1))
+
+
+class _Heads(nn.Module):
+    """The actor MLP's outputs as (loc, scale) of the two wheels and the choice's logits."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.normal = NormalParamExtractor()
+
+    def forward(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        loc, scale = self.normal(out[..., :4])
+        return loc, scale, out[..., 4:]
+
+
+class _ArenaToAction(nn.Module):
+    """The env's flat action of a 2-D task (its action fields in order) from the policy's sample:
+    (left, right, choice) or the choice alone, the choice being colour * vocabulary + message index."""
+
+    def __init__(self, task: type[ArenaTask], vocabulary: int) -> None:
+        super().__init__()
+        self.names = [f.name for f in task.action_fields]
+        self.vocabulary = vocabulary
+
+    def forward(self, sample: torch.Tensor) -> torch.Tensor:
+        return torch.stack([v.float() for v in _arena_fields(sample, self.names, self.vocabulary).values()], dim=-1)
+
+
+def _arena_fields(sample: torch.Tensor, names: list[str], vocabulary: int) -> dict[str, torch.Tensor]:
+    """The action fields `names` (of left, right, colour, message, in this order) of a 2-D policy's
+    sample. The message is the payload 1 + its index."""
+    wheels = "left" in names
+    choice = sample[..., 2].long() if wheels else sample.long()
+    out = {"left": sample[..., 0], "right": sample[..., 1]} if wheels else {}
+    if "colour" in names:
+        out["colour"] = choice // vocabulary
+    out["message"] = 1 + choice % vocabulary
+    return out
+
+
+def _arena_layout(task: str) -> tuple[type[ArenaTask], bool, int]:
+    """The 2-D task's class, whether it has wheels, and its colours (1 where it has none)."""
+    arena = get_task(task)
+    fields = {f.name: f for f in arena.action_fields}
+    if list(fields)[-1] != "message" or ("left" in fields) != ("right" in fields) or not set(fields) <= {"left", "right", "colour", "message"}:
+        raise ValueError(f"task {task!r}: MAPPO acts on (left, right, colour, message) in this order, got {list(fields)}")
+    colours = int(fields["colour"].high) + 1 if "colour" in fields else 1
+    return arena, "left" in fields, colours
+
+
+#: The actor's and the critic's MLP (2 x 64, tanh), shared by the agents.
+_MLP = {"depth": 2, "num_cells": 64, "activation_class": nn.Tanh, "share_params": True}
+
+
+def _arena_actor(config: PPOConfig, n_agents: int) -> tuple[ProbabilisticActor, nn.Module, str]:
+    """A 2-D task's actor for `n_agents` slots, the module that maps its sample to the env's flat
+    action, and the key of its sample."""
+    arena, wheels, colours = _arena_layout(config.task)
+    features = _ArenaFeatures(arena, config.vocabulary)
+    choices = colours * config.vocabulary
+    net = nn.Sequential(features, MultiAgentMLP(features.width, 4 * wheels + choices, n_agents, centralised=False, **_MLP))
+    obs = [(GROUP, "observation")]
+    if wheels:
+        action_key = "wheels_choice"
+        actor = ProbabilisticActor(
+            TensorDictModule(nn.Sequential(net, _Heads()), in_keys=obs, out_keys=[(GROUP, "loc"), (GROUP, "scale"), (GROUP, "logits")]),
+            in_keys=[(GROUP, "loc"), (GROUP, "scale"), (GROUP, "logits")],
+            out_keys=[(GROUP, action_key)],
+            distribution_class=_WheelsAndChoice,
+            distribution_kwargs={"low": -MAX_WHEEL_SPEED_CM_S, "high": MAX_WHEEL_SPEED_CM_S},
+            return_log_prob=True,
+        )  # fmt: skip
+    else:
+        action_key = "choice"
+        actor = ProbabilisticActor(
+            TensorDictModule(net, in_keys=obs, out_keys=[(GROUP, "logits")]),
+            in_keys=[(GROUP, "logits")],
+            out_keys=[(GROUP, action_key)],
+            distribution_class=torch.distributions.Categorical,
+            return_log_prob=True,
+        )
+    return actor, _ArenaToAction(arena, config.vocabulary), action_key
+
+
+def _ppo(config: PPOConfig, actor: ProbabilisticActor, to_action: nn.Module, critic: TensorDictModule, action_key: str, n_agents: int) -> Mappo:
+    """The policy (actor, then the env's action) and PPO's clipped loss with GAE over `actor` and `critic`."""
+    policy = TensorDictSequential(
+        actor, TensorDictModule(to_action, in_keys=[(GROUP, action_key)], out_keys=[(GROUP, "action")])
+    )
+    loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2,
+                       entropy_coeff=config.entropy_coeff, normalize_advantage=False)  # fmt: skip
+    loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, action_key), value=(GROUP, "state_value"),
+                  done=(GROUP, "done"), terminated=(GROUP, "terminated"),
+                  sample_log_prob=(GROUP, f"{action_key}_log_prob"))  # fmt: skip
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda)
+    return Mappo(actor, policy, critic, loss, action_key, n_agents)
+
+
 def make_mappo(config: PPOConfig, n_agents: int) -> Mappo:
     """MAPPO for `config.task` with `n_agents` agent slots: one MLP (2 x 64, tanh) shared by the agents;
-    a tanh-squashed Gaussian over the speed range (distribute, message 0) or a categorical over
-    (colour, message) pairs (colour); a critic that sees every agent's observation (or, without
-    `centralised_critic`, only its own: IPPO). Draws the initial weights from torch's global generator."""
+    a tanh-squashed Gaussian over the speed range (distribute, message 0), a categorical over
+    (colour, message) pairs (colour), or for a 2-D task a tanh-squashed Gaussian over its wheels
+    where it has wheels and a categorical over its (colour, message) pairs; a critic that sees
+    every agent's observation (or, without `centralised_critic`, only its own: IPPO). Draws the
+    initial weights from torch's global generator."""
+    if config.task in ARENA_TASKS:
+        actor, to_action, action_key = _arena_actor(config, n_agents)
+        features = _ArenaFeatures(get_task(config.task), config.vocabulary)
+        critic_net = nn.Sequential(features, MultiAgentMLP(features.width, 1, n_agents, centralised=config.centralised_critic, **_MLP))
+        critic = TensorDictModule(critic_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+        return _ppo(config, actor, to_action, critic, action_key, n_agents)
     colour = config.task == "colour"
     features: nn.Module = _Features(config.vocabulary) if colour else _Scale()
     width = READINGS + 2 * (config.vocabulary + 1) if colour else OBSERVATION_SIZE
     outputs = 2 * config.vocabulary if colour else 2
-    mlp = {"depth": 2, "num_cells": 64, "activation_class": nn.Tanh, "share_params": True}
-    actor_net = nn.Sequential(features, MultiAgentMLP(width, outputs, n_agents, centralised=False, **mlp))
+    actor_net = nn.Sequential(features, MultiAgentMLP(width, outputs, n_agents, centralised=False, **_MLP))
     if colour:
         action_key = "choice"
         actor = ProbabilisticActor(
@@ -227,29 +437,30 @@ def make_mappo(config: PPOConfig, n_agents: int) -> Mappo:
             return_log_prob=True,
         )  # fmt: skip
         to_action = _SpeedToAction()
-    policy = TensorDictSequential(
-        actor, TensorDictModule(to_action, in_keys=[(GROUP, action_key)], out_keys=[(GROUP, "action")])
-    )
     critic_net = nn.Sequential(
         _Features(config.vocabulary) if colour else _Scale(),
-        MultiAgentMLP(width, 1, n_agents, centralised=config.centralised_critic, **mlp),
+        MultiAgentMLP(width, 1, n_agents, centralised=config.centralised_critic, **_MLP),
     )
     critic = TensorDictModule(critic_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
-    loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2,
-                       entropy_coeff=config.entropy_coeff, normalize_advantage=False)  # fmt: skip
-    loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, action_key), value=(GROUP, "state_value"),
-                  done=(GROUP, "done"), terminated=(GROUP, "terminated"),
-                  sample_log_prob=(GROUP, f"{action_key}_log_prob"))  # fmt: skip
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda)
-    return Mappo(actor, policy, critic, loss, action_key)
+    return _ppo(config, actor, to_action, critic, action_key, n_agents)
 
 
 # ---------------------------------------------------------------------- training
-def make_training_env(config: PPOConfig, rows: RowSpec, seed: int) -> EnvBase:
-    """`config.num_envs` rows of `rows` from seed `seed`, flat observations and actions, 40-step episodes.
+def make_training_env(config: PPOConfig, rows: RowSpec | ArenaSpec, seed: int) -> EnvBase:
+    """`config.num_envs` rows of `rows` (or arenas of a 2-D task's layout) from seed `seed`, flat
+    observations and actions.
 
-    A "distribute" row ends when solved (what comes after does not count in the closed-loop
-    figures); a "colour" row runs its 40 steps, since a row must stay right, not be right once."""
+    A row runs 40 steps. A "distribute" row ends when solved (what comes after does not count in
+    the closed-loop figures); a "colour" row runs its 40 steps, since a row must stay right, not be
+    right once. A 2-D arena runs the task's `max_cycles` with noise and is never ended when solved,
+    as `imitation.arena_evaluation` scores it (a decision must hold, a spread stay spread)."""
+    if config.task in ARENA_TASKS:
+        if not isinstance(rows, ArenaSpec):
+            raise ValueError(f"rows of 2-D task {config.task!r} must be an ArenaSpec (its layout), got {type(rows).__name__}")
+        arena = ArenaConfig(layout=rows, terminate_when_solved=False, clip_actions=True, flat_observation=True, flat_action=True)
+        return make_vec_env(config.task, config.num_envs, seed=seed, config=arena)
+    if not isinstance(rows, RowSpec):
+        raise ValueError(f"rows of row task {config.task!r} must be a RowSpec, got {type(rows).__name__}")  # noqa: TRY004
     return make_vec_env(config.task, config.num_envs, seed=seed, n_robots=rows.n_robots, avg_gap=rows.avg_gap,
                         max_cycles=DEFAULT_MAX_STEPS, flat_observation=True, flat_action=True,
                         terminate_when_solved=config.task == "distribute", clip_actions=True)  # fmt: skip
@@ -383,11 +594,67 @@ class _Deployed(nn.Module):
 
 
 def mappo_controller(mappo: Mappo, config: PPOConfig) -> Controller:
-    """The trained policy as a `Controller` for `closed_loop` (the ends send 0, as in training)."""
+    """The trained policy of a row task as a `Controller` for `closed_loop` (the ends send 0, as in training)."""
+    if config.task not in ROW_TASKS:
+        raise ValueError(f"mappo_controller runs a row task's policy; for 2-D task {config.task!r} use mappo_policy")
     out_keys = ["speed", "message"] if config.task == "distribute" else ["colour", "message"]
     module = TensorDictModule(_Deployed(mappo, config), in_keys=["prox_values", "prox_comm", "messages", "inner"],
                               out_keys=out_keys)  # fmt: skip
     return Controller(CONTROLLER, module, "zero", 0)
+
+
+class _ArenaDeployed:
+    """A 2-D task's trained actor on an `ArenaVecEnv` (``td -> td``): every agent's most likely
+    action from its observation (flat, or the fields concatenated in the task's order, which is
+    the flat one), written as the env takes actions; absent agents get zero actions."""
+
+    def __init__(self, actor: ProbabilisticActor, config: PPOConfig, env: ArenaVecEnv) -> None:
+        self.actor = actor
+        self.env = env
+        _, self.wheels, _ = _arena_layout(config.task)
+        self.vocabulary = config.vocabulary
+        self.key = "wheels_choice" if self.wheels else "choice"
+        self.fields = [f.name for f in env.task.observation_fields]
+        self.actions = [f.name for f in env.task.action_fields]
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        obs = td[GROUP, "observation"]
+        if isinstance(obs, TensorDictBase):
+            obs = torch.cat([obs[name] for name in self.fields], dim=-1)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            sample = self.actor(TensorDict({GROUP: {"observation": obs}}, batch_size=td.batch_size))[GROUP, self.key]
+        fields = _arena_fields(sample, self.actions, self.vocabulary)
+        present = td.get((GROUP, "mask"), None)
+        if present is not None:
+            fields = {k: torch.where(present, v, torch.zeros_like(v)) for k, v in fields.items()}
+        if self.env.flat_action:
+            td[GROUP, "action"] = torch.stack([v.float() for v in fields.values()], dim=-1)
+        else:
+            td[GROUP, "action"] = TensorDict({k: v if k in ("colour", "message") else v.float() for k, v in fields.items()},
+                                             batch_size=obs.shape[:-1])  # fmt: skip
+        return td
+
+
+def mappo_policy(mappo: Mappo, config: PPOConfig) -> PolicyFactory:
+    """A 2-D task's trained policy as a policy factory for `imitation.arena_evaluation.evaluate`
+    (``env -> (td -> td)``): its most likely action, from each agent's own observation. On an env of
+    another agent count (another N) it runs a copy of the actor built for it, with the same weights."""
+    if config.task not in ARENA_TASKS:
+        raise ValueError(f"mappo_policy runs a 2-D task's policy; for row task {config.task!r} use mappo_controller")
+
+    def factory(env: ArenaVecEnv) -> Callable[[TensorDictBase], TensorDictBase]:
+        if env.task.name != config.task:
+            raise ValueError(f"the policy was trained on task {config.task!r}, not on {env.task.name!r}")
+        actor = mappo.actor
+        if env.n_agents != mappo.n_agents:
+            # The agents share one set of weights: only the slots the actor checks for differ. Built
+            # without drawing from torch's global generator, whose draws training owns.
+            with torch.random.fork_rng():
+                actor, _, _ = _arena_actor(config, env.n_agents)
+            actor.load_state_dict(mappo.actor.state_dict())
+        return _ArenaDeployed(actor, config, env)
+
+    return factory
 
 
 def save_mappo(mappo: Mappo, config: PPOConfig, n_agents: int, path: str | Path, **extra: object) -> None:
@@ -406,4 +673,9 @@ def load_mappo(path: str | Path) -> tuple[Mappo, PPOConfig]:
     mappo = make_mappo(config, saved["n_agents"])
     mappo.load_state_dict(saved["state_dict"])
     return mappo, config
+
+
+def load_mappo_policy(path: str | Path) -> PolicyFactory:
+    """The policy factory (`mappo_policy`) of a 2-D task's policy file written by `save_mappo`."""
+    return mappo_policy(*load_mappo(path))
 
