@@ -118,13 +118,19 @@ def run_arena_mappo(
     layout, evals = _layouts(task, layout, eval_layouts)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with locked(out, "training MAPPO in"):
-        done = finished_arena_mappo(out, identity)
-        if done is not None:
-            return done
-        # What is there is of another run or unfinished: it must not pass for this one's.
-        (out / "results.json").unlink(missing_ok=True)
-        return _run(identity, task, budget, seed, layout, evals if eval_runs else {}, out, progress)
+    # The networks are tiny: intra-op threads only add synchronisation, many times slower on busy cores.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with locked(out, "training MAPPO in"):
+            done = finished_arena_mappo(out, identity)
+            if done is not None:
+                return done
+            # What is there is of another run or unfinished: it must not pass for this one's.
+            (out / "results.json").unlink(missing_ok=True)
+            return _run(identity, task, budget, seed, layout, evals if eval_runs else {}, out, progress)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _run(identity: dict, task: str, budget: Budget, seed: int, layout: ArenaSpec, evals: dict[str, ArenaSpec], out: Path,
