@@ -18,7 +18,7 @@ reproduction runs that module; with the same settings both train the same weight
   categorical over the vocabulary (it sends payload 1 + its choice), independent.
 * Episodes run the task's 250 steps, never ended when solved: a spread must stay spread.
 
-    python examples/rl_mappo_spread.py                      # about 3 CPU minutes
+    python examples/rl_mappo_spread.py                      # about 2.5 CPU minutes
     python examples/rl_mappo_spread.py --iterations 200
 
 It prints the learning curve, and ends with the learned policy (its most likely action) against the
