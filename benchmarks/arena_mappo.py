@@ -5,7 +5,9 @@ For each task at its default layout and reproduction seed `--seed`, MAPPO trains
 iterations of the default `Budget` (64 arenas x 40 steps), keeps its best weights on the validation
 arenas, and is scored with `arena_evaluation.evaluate` on `--eval-runs` arenas of
 `seeds.evaluation(seed)`, beside the task's omniscient expert and its hand-written protocol on the same
-arenas. One process, one thread (as a grid worker runs); training CPU seconds exclude validation.
+arenas (and its silent controller, where it has one). One process, one thread (as a grid worker runs).
+A run's CPU seconds are those of the whole `run_arena_mappo` call: training with its validations, and
+the evaluation; the training alone is the last point of its curve.
 
     python benchmarks/arena_mappo.py --iterations 200
     python benchmarks/arena_mappo.py --iterations 600 --tasks hops
@@ -27,6 +29,7 @@ from imitation import seeds
 from imitation.arena_evaluation import HEADLINE, controller, evaluate, headline
 from imitation.experiments.arena_mappo import run_arena_mappo
 from imitation.mappo import ARENA_TASKS, Budget
+from thymio_swarm_env.tasks import get_task
 
 #: Each task's hand-written protocol (its table's decentralised controller).
 PROTOCOL = {"spread": "repel", "majority": "gossip", "majority_moving": "gossip", "hops": "relay"}
@@ -47,22 +50,24 @@ def main() -> None:
         out = Path(args.out) / f"{task}-it{args.iterations}-seed{args.seed}"
         r = run_arena_mappo(task, budget, args.seed, out, eval_runs=args.eval_runs, progress=True)
         scores = {"mappo": r["evaluation"]["train"]["headline"]}
-        for name in ("omniscient", PROTOCOL[task]):
+        others = ("omniscient", PROTOCOL[task], *(("silent",) if "silent" in get_task(task).controllers else ()))
+        for name in others:
             t = time.process_time()
             scores[name] = headline(task, evaluate(task, controller(name), runs=args.eval_runs, seed=seeds.evaluation(args.seed)))
             print(f"{task}: {name} evaluated in {time.process_time() - t:.1f} CPU s", flush=True)
         rows.append({"task": task, "score": HEADLINE[task][0], "higher_is_better": HEADLINE[task][1], "frames": r["frames"],
-                     "train_cpu_seconds": r["train_cpu_seconds"], "cpu_seconds": r["cpu_seconds"], "seconds": r["seconds"],
+                     "train_cpu_seconds": r["curve"][-1]["cpu_seconds"] if r["curve"] else 0.0, "cpu_seconds": r["cpu_seconds"],
                      "best_validation": r["best_validation"], "scores": scores,
                      "curve": [(p["iteration"], p["validation"]) for p in r["curve"] if "validation" in p]})  # fmt: skip
     print(f"\nMAPPO, {args.iterations} iterations of 2,560 arena-steps, seed {args.seed}, {args.eval_runs} evaluation arenas")
-    print("| task | score | MAPPO | omniscient | protocol | training CPU s | run CPU s (with validation, evaluation) |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("| task | score | MAPPO | omniscient | protocol | silent | training CPU s | run CPU s (with validation, evaluation) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for row in rows:
         s = row["scores"]
         protocol = PROTOCOL[row["task"]]
+        silent = f"{s['silent']:.3f}" if "silent" in s else "-"
         print(f"| {row['task']} | {row['score']} | {s['mappo']:.3f} | {s['omniscient']:.3f} | {s[protocol]:.3f} ({protocol}) "
-              f"| {row['train_cpu_seconds']:.0f} | {row['cpu_seconds']:.0f} |")  # fmt: skip
+              f"| {silent} | {row['train_cpu_seconds']:.0f} | {row['cpu_seconds']:.0f} |")  # fmt: skip
     path = write_results({"iterations": args.iterations, "seed": args.seed, "eval_runs": args.eval_runs, "rows": rows},
                          name=f"arena_mappo_{args.iterations}")  # fmt: skip
     print(f"wrote {path}")
