@@ -40,8 +40,10 @@ import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
+from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
 from thymio_swarm_env.sim.kernels import warm_up
 
+from .arena_rollouts import arena_env, record_episode
 from .dataset import FORMAT_VERSION, DatasetConfig, data_checksum, load_dataset, write_dataset
 from .experts import end_payload, expert_policy
 from .files import FolderLocked, removed_on_error, take_lock, write_atomic, write_memmap
@@ -131,35 +133,51 @@ def _collect_chunks(
 ) -> None:
     """Simulate and write the given chunks; `report(k, runs)` after each chunk is on disk.
 
-    A chunk's rows and noise depend only on (seed, its first run, batch size), so any split of the
-    chunks over processes gives the same data. Consecutive chunks share one vector env, whose rows
-    are the chunk's runs: each episode of the env (all rows reset at once) is one chunk. With
+    A chunk's rows (or arenas) and noise depend only on (seed, its first run, batch size), so any
+    split of the chunks over processes gives the same data. Consecutive chunks share one vector env,
+    whose rows are the chunk's runs: each episode of the env (all rows reset at once) is one chunk. With
     `stop_when_done` a row terminates once solved and the episode ends once every row of the chunk
     has been; the steps it did not simulate are padded as not recorded.
     """
     size = min(config.batch_rows, config.runs)
     groups = np.split(np.asarray(chunks), np.flatnonzero(np.diff(chunks) != 1) + 1) if chunks else []
     for group in groups:
-        env = make_env(
-            config.task,
-            config.rows,
-            size,
-            config.seed,
-            first_run=int(group[0]) * size,
-            max_steps=config.max_steps,
-            end_payload=end_payload(config.task, config.controller),
-            terminate_when_solved=config.stop_when_done,
-        )
-        policy = RobotPolicy(expert_policy(config.task, config.controller), env)
+        episode = _episodes(config, size, int(group[0]) * size)
         for k in group.tolist():
-            states, _ = rollout_records(env, policy, config.max_steps, stop_when_solved=config.stop_when_done)
-            entries = _record(states, config)[: config.runs - k * size]
+            entries = episode()[: config.runs - k * size]
             tmp = partial / f"tmp_{k:05d}"
             _remove(tmp)
             with removed_on_error(tmp):
                 _write_chunk(tmp, config, k, entries)
                 tmp.rename(_chunk_path(partial, k))
             report(k, len(entries))
+
+
+def _episodes(config: DatasetConfig, size: int, first_run: int) -> Callable[[], TensorDict]:
+    """The source of a group of consecutive chunks: each call simulates the next chunk's runs (one
+    episode of the env, whose rows or arenas are the chunk's runs) and returns its entries (runs,
+    steps). Only the env and the record differ between row and 2-D tasks."""
+    if config.arena:
+        env = arena_env(config.task, config.rows, size, config.seed, first_run=first_run, max_steps=config.max_steps)
+        controller = ArenaControllerPolicy(env, config.controller)
+        return lambda: record_episode(env, controller, config.max_steps)
+    env = make_env(
+        config.task,
+        config.rows,
+        size,
+        config.seed,
+        first_run=first_run,
+        max_steps=config.max_steps,
+        end_payload=end_payload(config.task, config.controller),
+        terminate_when_solved=config.stop_when_done,
+    )
+    policy = RobotPolicy(expert_policy(config.task, config.controller), env)
+
+    def episode() -> TensorDict:
+        states, _ = rollout_records(env, policy, config.max_steps, stop_when_solved=config.stop_when_done)
+        return _record(states, config)
+
+    return episode
 
 
 def _chunk_path(partial: Path, k: int) -> Path:

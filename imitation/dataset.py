@@ -26,21 +26,27 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
 from tensordict import TensorDict
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks import TASKS as REGISTERED
+from thymio_swarm_env.tasks import get_task
+from thymio_swarm_env.tasks.arena_core import ArenaTask
 from thymio_swarm_env.tasks.arguments import check_int
+from thymio_swarm_env.tasks.layouts import ArenaSpec
 from thymio_swarm_env.tasks.rows import RowSpec
 
 from .experts import CONTROLLERS
 from .files import write_atomic, write_memmap
 from .rollouts import DEFAULT_MAX_STEPS, TASKS
+
+#: The 2-D tasks a dataset can hold (every registered `ArenaTask`).
+ARENA_TASKS = tuple(name for name, cls in REGISTERED.items() if issubclass(cls, ArenaTask))
 
 #: Version 3: the checksum covers the manifest as well as the data (version 2 covered the data only,
 #: so an edited meta.json went unnoticed). Version 2: the steps of a run after it is solved are
@@ -71,31 +77,57 @@ class DatasetConfig:
     """What to collect.
 
     Attributes:
-        task: "distribute" or "colour".
-        rows: how the initial rows are drawn.
-        controller: the demonstrating expert, "omniscient" or "manual" (docs/controllers.md).
+        task: a row task ("distribute" or "colour") or a 2-D task ("majority", "majority_moving",
+            "hops", "spread": any registered `ArenaTask`).
+        rows: how the starts are drawn: a `RowSpec` for a row task, an `ArenaSpec` for a 2-D task;
+            None takes `RowSpec()`, or the 2-D task's default layout.
+        controller: the demonstrating controller: "omniscient" or "manual" for a row task
+            (docs/controllers.md), a name of the 2-D task's table ("omniscient", "gossip", ...).
         runs: number of runs (>= 3, so that each split gets one).
         seed: seeds the rows, the noise and the split.
-        max_steps: steps per run (40 = 4 s at dt 0.1).
+        max_steps: steps per run; None takes 40 (4 s at dt 0.1) for a row task, the 2-D task's
+            `max_cycles` (its whole episode) for a 2-D task.
         stop_when_done: record a run only until it is solved, as the thesis did; by default for
             task "distribute" only (colour demonstrations run the full episode, docs/tasks.md#episode-length-and-success).
-        batch_rows: rows simulated together in one world (a chunk of the collection).
+            A 2-D task is always recorded over whole episodes (False), as it is evaluated.
+        batch_rows: rows (2-D: arenas) simulated together in one world (a chunk of the collection).
     """
 
-    task: Literal["distribute", "colour"]
-    rows: RowSpec = field(default_factory=RowSpec)
-    controller: Literal["omniscient", "manual"] = "omniscient"
+    task: str
+    rows: RowSpec | ArenaSpec | None = None
+    controller: str = "omniscient"
     runs: int = 1000
     seed: int = 0
-    max_steps: int = DEFAULT_MAX_STEPS
+    max_steps: int | None = None
     stop_when_done: bool | None = None
     batch_rows: int = 100
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        arena = self.task in ARENA_TASKS
+        if self.task not in TASKS and not arena:
+            raise ValueError(f"task must be one of {TASKS + ARENA_TASKS}, got {self.task!r}")
+        if arena:
+            task = get_task(self.task)
+            if self.rows is None:
+                object.__setattr__(self, "rows", task.default_layout)
+            if not isinstance(self.rows, ArenaSpec):
+                raise ValueError(f"rows of the 2-D task {self.task!r} must be an ArenaSpec, got {type(self.rows).__name__}")
+            if self.controller not in task.controllers:
+                raise ValueError(f"controller of task {self.task!r} must be one of {tuple(task.controllers)}, got {self.controller!r}")
+            if self.max_steps is None:
+                object.__setattr__(self, "max_steps", task.max_cycles)
+            if self.stop_when_done:
+                raise ValueError(f"stop_when_done must be False for the 2-D task {self.task!r}: its runs are recorded whole, as they are evaluated")
+            object.__setattr__(self, "stop_when_done", False)
+        else:
+            if self.rows is None:
+                object.__setattr__(self, "rows", RowSpec())
+            if not isinstance(self.rows, RowSpec):
+                raise ValueError(f"rows of the row task {self.task!r} must be a RowSpec, got {type(self.rows).__name__}")
+            if self.controller not in CONTROLLERS:
+                raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+            if self.max_steps is None:
+                object.__setattr__(self, "max_steps", DEFAULT_MAX_STEPS)
         if not isinstance(self.runs, int) or self.runs < 3:
             raise ValueError(f"runs must be an integer >= 3 (one run at least per split), got {self.runs!r}")
         # The core's rule, checked here so that a bad seed fails before the collection starts.
@@ -108,17 +140,22 @@ class DatasetConfig:
             object.__setattr__(self, "stop_when_done", self.task == "distribute")
 
     @property
+    def arena(self) -> bool:
+        """Whether the task is a 2-D one (rows an `ArenaSpec`)."""
+        return self.task in ARENA_TASKS
+
+    @property
     def name(self) -> str:
         """The dataset's folder name: every setting that changes the data is in it, exactly, so that
         two configurations never share a folder (a gap of 10.1234561 cm is not one of 10.12345)."""
-        return self._name(exact_label(self.rows))
+        return self._name(arena_label(self.rows) if self.arena else exact_label(self.rows))
 
     @property
     def legacy_name(self) -> str:
         """The name that earlier releases gave this configuration: with the rows' `RowSpec.label`,
         whose 6 significant digits made different gaps (and robot counts >= 10**6) share a name. A
         folder of that name still loads; `collect` writes only `name`."""
-        return self._name(self.rows.label())
+        return self.name if self.arena else self._name(self.rows.label())
 
     def _name(self, rows: str) -> str:
         stop = (
@@ -136,7 +173,7 @@ class DatasetConfig:
         mine, theirs = self.to_json(), other.to_json()
         mine.update(mine.pop("rows"))
         theirs.update(theirs.pop("rows"))
-        return [f"{k} {mine[k]!r}, not {theirs[k]!r}" for k in mine if mine[k] != theirs[k]]
+        return [f"{k} {mine[k]!r}, not {theirs.get(k)!r}" for k in mine if mine[k] != theirs.get(k)]
 
     def to_json(self) -> dict:
         """The configuration as JSON-able values (ranges as lists)."""
@@ -147,8 +184,23 @@ class DatasetConfig:
     @classmethod
     def from_json(cls, d: dict) -> DatasetConfig:
         """Inverse of `to_json`."""
-        rows = RowSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rows"].items()})
+        spec = ArenaSpec if d.get("task") in ARENA_TASKS else RowSpec
+        rows = spec(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rows"].items()})
         return cls(**{**d, "rows": rows})
+
+
+def arena_label(rows: ArenaSpec) -> str:
+    """A 2-D layout's part of a dataset name, every value exact: 'n9_w100_h100_o0_cluster'."""
+
+    def part(v: float | tuple) -> str:
+        if isinstance(v, tuple):
+            return "-".join(part(x) for x in v)
+        if isinstance(v, (int, np.integer)):
+            return str(int(v))
+        short = f"{v:g}"
+        return short if float(short) == v else repr(float(v))
+
+    return f"n{part(rows.n_robots)}_w{part(rows.width)}_h{part(rows.height)}_o{part(rows.obstacles)}_{rows.start}"
 
 
 def exact_label(rows: RowSpec) -> str:

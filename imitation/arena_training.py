@@ -1,0 +1,283 @@
+"""Behavioural cloning of a 2-D task's expert by the pooled-message network (`imitation.arena_models`).
+
+Every batch is a set of whole recorded episodes, unrolled step by step through the recorded links
+(`ArenaNet.unroll`): the messages are a latent variable, learnt by back-propagation through time
+and across robots; the loss is the imitation of the expert's actions only, the mean squared error
+of the wheel targets (in units of the largest wheel speed) and the cross-entropy of the colour,
+over the real robots and every step. The twin (`communicate=False`) trains on the same data.
+
+A run writes into its output folder, as the row networks' training does (`imitation.training`):
+
+    train_config.json   the configuration, the dataset it was trained on, the package version
+    losses.csv          epoch, train_loss, val_loss, seconds
+    checkpoint.pt       the latest epoch (weights, optimiser, random state, history), to resume
+    model.pt            the weights with the lowest loss on the dataset's val split so far
+
+Every file is replaced atomically, under the folder's lock; the same configuration and data give
+the same files, bit for bit; a run killed at any moment resumes from its last finished epoch.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+from tqdm.auto import tqdm
+
+from thymio_swarm_env import __version__
+from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S
+
+from .arena_models import ENCODER, HIDDEN, ArenaNet, arena_task, make_arena_model, save_arena_model
+from .arena_rollouts import expert_key
+from .files import locked, torch_bytes, write_atomic
+from .models import state_dict_mismatch
+from .training import CheckpointError, TrainResult
+
+#: The fields a resumed run may change: it goes on to more epochs.
+RESUMABLE = ("epochs",)
+
+
+@dataclass(frozen=True)
+class ArenaTrainConfig:
+    """How to train one 2-D network.
+
+    Attributes:
+        task: the 2-D task ("majority", "majority_moving", "hops", "spread").
+        communicate: False trains the no-communication twin.
+        hidden, encoder: the network's sizes (`ArenaNet`).
+        epochs: passes over the training episodes (1 ... 100000).
+        batch_size: episodes per gradient step (1 ... 100000).
+        lr: Adam's learning rate, in (0, 1).
+        seed: seeds the weights and the shuffling (an integer >= 0).
+        bptt: None back-propagates through whole episodes; k cuts the messages' gradient every k
+            steps (truncated back-propagation through time, 1 ... 100000).
+        clip: the largest norm of a step's gradient (> 0), which keeps long unrolls stable.
+    """
+
+    task: str
+    communicate: bool = True
+    hidden: int = HIDDEN
+    encoder: int = ENCODER
+    epochs: int = 40
+    batch_size: int = 16
+    lr: float = 3e-3
+    seed: int = 0
+    bptt: int | None = None
+    clip: float = 1.0
+
+    def __post_init__(self) -> None:
+        arena_task(self.task)
+        if type(self.communicate) is not bool:
+            raise ValueError(f"communicate must be True or False, got {self.communicate!r}")
+        for name, low, high in (("hidden", 4, 1024), ("encoder", 1, 256), ("epochs", 1, 100_000), ("batch_size", 1, 100_000)):
+            _integer(name, getattr(self, name), low, high)
+        if self.bptt is not None:
+            _integer("bptt", self.bptt, 1, 100_000)
+        _integer("seed", self.seed, 0, 2**63 - 2)
+        for name, high in (("lr", 1.0), ("clip", math.inf)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < high:
+                raise ValueError(f"{name} must be a number in (0, {high:g}), got {value!r}")
+
+    @property
+    def kind(self) -> str:
+        """The network's kind: "arena-comm", or "arena-silent" for the twin."""
+        return "arena-comm" if self.communicate else "arena-silent"
+
+    def model(self) -> ArenaNet:
+        """A new network of this configuration (weights from torch's generator)."""
+        return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, d: dict) -> ArenaTrainConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def _integer(name: str, value: object, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in {low} ... {high}, got {value!r}")
+    return value
+
+
+#: The chosen settings per task (chosen on the datasets' val split and `seeds.dagger_validation`
+#: rows, docs/dataset.md#2-d-imitation); `dataclasses.replace` sets the seed and the twin.
+ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
+    "majority": ArenaTrainConfig("majority", epochs=40, batch_size=16, lr=3e-3),
+    "majority_moving": ArenaTrainConfig("majority_moving", epochs=40, batch_size=16, lr=3e-3),
+    "hops": ArenaTrainConfig("hops", epochs=60, batch_size=16, lr=3e-3),
+    "spread": ArenaTrainConfig("spread", epochs=30, batch_size=16, lr=3e-3),
+}
+
+
+class Demonstrations(Protocol):
+    """What training reads of a dataset (`imitation.dataset.Dataset` or an aggregate of DAgger's)."""
+
+    meta: dict
+
+    @property
+    def task(self) -> str: ...
+
+    def split(self, name: str) -> TensorDict: ...
+
+
+# ---------------------------------------------------------------------- the loss
+def columns(td: TensorDict, model: ArenaNet) -> dict[str, torch.Tensor]:
+    """The columns of a split's entries (runs, steps, ...) that the unroll and the loss read."""
+    keep = {"prox_values", "prox_comm", "message_intensity", "message_sender", "mask", *(n for n, _ in model.extras)}
+    keep |= {expert_key(n) for n in model.action_names if n != "message"}
+    missing = sorted(keep - set(td.keys()))
+    if missing:
+        raise ValueError(f"the dataset lacks {missing}: it is not a 2-D dataset of task {model.task!r}")
+    return {k: torch.as_tensor(td.get(k)).clone() for k in sorted(keep)}
+
+
+def imitation_loss(model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | None = None) -> torch.Tensor:
+    """The imitation loss of episodes `batch` (B, T, M, ...): the mean over real robots and steps of
+    the squared wheel error / MAX_WHEEL_SPEED^2 (both wheels) plus the colour's cross-entropy."""
+    out = model.unroll(batch, quantise=True, bptt=bptt)
+    mask = batch["mask"].float()
+    total = torch.zeros(())
+    if model.has_wheels:
+        target = torch.stack([batch[expert_key("left")], batch[expert_key("right")]], dim=-1).float()
+        err = ((out["wheels"] - target) / MAX_WHEEL_SPEED_CM_S) ** 2
+        total = total + (err.sum(-1) * mask).sum()
+    if model.colours:
+        logits = out["colour_logits"]
+        target = batch[expert_key("colour")].long().clamp(0, model.colours - 1)
+        ce = F.cross_entropy(logits.reshape(-1, model.colours), target.reshape(-1), reduction="none").view(mask.shape)
+        total = total + (ce * mask).sum()
+    return total / mask.sum().clamp(min=1.0)
+
+
+# ---------------------------------------------------------------------- training
+@dataclass
+class ArenaTrainResult(TrainResult):
+    """What a 2-D training run produced (`TrainResult`'s fields)."""
+
+
+def train_arena(
+    dataset: Demonstrations, config: ArenaTrainConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True
+) -> ArenaTrainResult:
+    """Train `config`'s network on the train split of `dataset`, keeping the weights of the lowest
+    val-split loss (module docstring); with `resume`, go on from `out_dir/checkpoint.pt`."""
+    if dataset.task != config.task:
+        raise ValueError(f"the {config.kind} network learns task {config.task!r}, but the dataset holds {dataset.task!r} demonstrations")
+    out = Path(out_dir)
+    record = {"config": config.to_json(), "dataset": dataset.meta["name"], "dataset_checksum": dataset.meta["checksum_sha256"],
+              "package_version": __version__}  # fmt: skip
+    ckpt = _load_checkpoint(out / "checkpoint.pt", record) if resume else None
+    threads = torch.get_num_threads()
+    # The networks are small: intra-op threads only add synchronisation on busy cores.
+    torch.set_num_threads(1)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with locked(out, "training into"):
+            return _train(dataset, config, out, record, ckpt, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record: dict, ckpt: dict | None, progress: bool) -> ArenaTrainResult:
+    torch.manual_seed(config.seed)
+    model = config.model()
+    generator = torch.Generator().manual_seed(config.seed)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
+    history: list[dict] = []
+    best, start = (math.inf, -1), 0
+    if ckpt is not None:
+        mismatch = state_dict_mismatch(model, ckpt["model"])
+        if mismatch:
+            raise CheckpointError(f"{out / 'checkpoint.pt'} does not match the {config.kind} network: {mismatch}; use a new output folder")
+        model.load_state_dict(ckpt["model"])
+        optimiser.load_state_dict(ckpt["optimiser"])
+        generator.set_state(ckpt["generator"])
+        history, best, start = ckpt["history"], tuple(ckpt["best"]), ckpt["epoch"] + 1
+    else:
+        for stale in ("checkpoint.pt", "model.pt", "losses.csv"):
+            (out / stale).unlink(missing_ok=True)
+    write_atomic(out / "train_config.json", json.dumps(record, indent=1))
+    train_set = columns(dataset.split("train"), model)
+    val_set = columns(dataset.split("val"), model)
+    runs = len(train_set["mask"])
+    bar = tqdm(range(start, config.epochs), total=config.epochs, initial=start, disable=not progress, unit="epoch",
+               desc=f"train {config.kind} {config.task}")  # fmt: skip
+    for epoch in bar:
+        t0 = time.process_time()
+        model.train()
+        order = torch.randperm(runs, generator=generator)
+        total = 0.0
+        for first in range(0, runs, config.batch_size):
+            picked = order[first : first + config.batch_size]
+            loss = imitation_loss(model, {k: v[picked] for k, v in train_set.items()}, config.bptt)
+            optimiser.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip)
+            optimiser.step()
+            total += float(loss) * len(picked)
+        model.eval()
+        with torch.no_grad():
+            val = float(imitation_loss(model, val_set))
+        row = {"epoch": epoch, "train_loss": total / runs, "val_loss": val, "seconds": time.process_time() - t0}
+        history.append(row)
+        if val < best[0]:
+            best = (val, epoch)
+            save_arena_model(model, out / "model.pt", {"train": record, "epoch": epoch, "val_loss": val})
+        checkpoint = {"record": record, "model": model.state_dict(), "optimiser": optimiser.state_dict(),
+                      "generator": generator.get_state(), "history": history, "best": list(best), "epoch": epoch}  # fmt: skip
+        write_atomic(out / "checkpoint.pt", torch_bytes(checkpoint))
+        _write_losses(out / "losses.csv", history)
+        bar.set_postfix(train=f"{row['train_loss']:.4g}", val=f"{val:.4g}")
+    bar.close()
+    return ArenaTrainResult(out / "model.pt", best[1], best[0], history, sum(h["seconds"] for h in history))
+
+
+def _load_checkpoint(path: Path, record: dict) -> dict:
+    """The checkpoint at `path`, checked to be of this run (but for `RESUMABLE` settings)."""
+    if not path.is_file():
+        raise CheckpointError(f"nothing to resume: {path.parent} has no checkpoint.pt; train without --resume to start afresh")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        keys = {"record", "model", "optimiser", "generator", "history", "best", "epoch"}
+        if not isinstance(ckpt, dict) or not keys <= set(ckpt):
+            raise ValueError("it lacks " + str(sorted(keys - set(ckpt)) if isinstance(ckpt, dict) else keys))
+    except Exception as err:  # noqa: BLE001 (torch raises many kinds of errors for broken files)
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise CheckpointError(f"{path} is not a readable checkpoint ({type(err).__name__}: {first}); delete it to train "
+                              "afresh, or use a new output folder") from None  # fmt: skip
+    old = ckpt["record"]
+    strip = lambda r: {**r, "config": {k: v for k, v in r.get("config", {}).items() if k not in RESUMABLE}, "package_version": None}
+    if not isinstance(old, dict) or strip(old) != strip(record):
+        changed = sorted(k for k in set(strip(old)["config"]) | set(strip(record)["config"])
+                         if strip(old)["config"].get(k) != strip(record)["config"].get(k)) if isinstance(old, dict) else []  # fmt: skip
+        what = f"its configuration differs ({', '.join(changed)})" if changed else "its dataset differs"
+        raise CheckpointError(f"{path} is of another run: {what}; use a new output folder")
+    return ckpt
+
+
+def _write_losses(path: Path, history: list[dict]) -> None:
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=["epoch", "train_loss", "val_loss", "seconds"])
+    writer.writeheader()
+    writer.writerows(history)
+    write_atomic(path, text.getvalue())
+
+
+def twin(config: ArenaTrainConfig) -> ArenaTrainConfig:
+    """The no-communication twin's configuration of `config`."""
+    return replace(config, communicate=False)
+
+
+__all__ = ["ARENA_TRAINING", "ArenaTrainConfig", "ArenaTrainResult", "imitation_loss", "train_arena", "twin"]
