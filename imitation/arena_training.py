@@ -226,7 +226,7 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip)
             optimiser.step()
-            total += float(loss) * len(picked)
+            total += loss.item() * len(picked)
         model.eval()
         with torch.no_grad():
             val = float(imitation_loss(model, val_set))

@@ -1,0 +1,212 @@
+"""2-D imitation: datasets of the 2-D tasks, the pooled-message network, its training and deployment
+(imitation.dataset, imitation.collect, imitation.arena_rollouts, imitation.arena_models,
+imitation.arena_training), on real files, the real simulator and the real env."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from imitation.arena_evaluation import controller, evaluate
+from imitation.arena_models import (
+    ArenaPolicy,
+    arena_policy,
+    decode_message,
+    encode_message,
+    load_arena_model,
+    make_arena_model,
+    save_arena_model,
+)
+from imitation.arena_rollouts import arena_env, record_episode
+from imitation.arena_training import ArenaTrainConfig, train_arena
+from imitation.collect import _collect_chunks, collect
+from imitation.dataset import DatasetConfig, DatasetError, load_dataset
+from imitation.training import CheckpointError
+from thymio_swarm_env.envs.torchrl import GROUP
+from thymio_swarm_env.tasks import get_task
+from thymio_swarm_env.tasks.layouts import ArenaSpec
+
+HOPS = DatasetConfig("hops", ArenaSpec(n_robots=6, width=110.0, height=60.0, start="chain"), runs=6, seed=3, batch_rows=3,
+                     max_steps=12)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def hops_dataset(tmp_path_factory) -> Path:
+    return collect(HOPS, tmp_path_factory.mktemp("hops"), progress=False, workers=1)
+
+
+def test_a_2d_dataset_holds_the_record_and_the_experts_actions(hops_dataset: Path) -> None:
+    ds = load_dataset(hops_dataset)
+    assert ds.config == HOPS and ds.task == "hops" and ds.config.arena
+    assert tuple(ds.data.batch_size) == (6, 12) and ds.meta["shape"] == [6, 12, 6]
+    d = ds.data
+    for key in ("prox_values", "prox_comm", "message_payload", "message_intensity", "source", "message_sender", "positions",
+                "angles", "colours", "messages", "hops", "arena", "index", "mask", "expert_colour", "expert_message",
+                "run_id", "step", "solved", "valid"):  # fmt: skip
+        assert key in d.keys(), key  # noqa: SIM118 (a TensorDict iterates its batch)
+    assert d["run_id"][:, 0].tolist() == list(range(6)) and d["step"][0].tolist() == list(range(12))
+    assert bool(d["valid"].all())
+    # The omniscient expert shows the colour of the true hop distance of the recorded links.
+    hops = d["hops"].long()
+    assert torch.equal(d["expert_colour"], torch.where(hops >= 0, hops % 3, 0))
+    # The links point at robots of the same arena, and a robot heard at a sensor was sensed there.
+    sender = d["message_sender"]
+    assert int(sender.max()) < 6 and bool(((sender >= 0) == (d["message_intensity"] > 0)).all())
+
+
+def test_a_2d_dataset_is_the_same_for_any_workers_and_refuses_an_edit(hops_dataset: Path, tmp_path: Path) -> None:
+    two = collect(HOPS, tmp_path / "two", progress=False, workers=2)
+    assert load_dataset(two).meta["checksum_sha256"] == load_dataset(hops_dataset).meta["checksum_sha256"]
+    target = two / "data" / "positions.memmap"
+    raw = bytearray(target.read_bytes())
+    raw[len(raw) // 2] ^= 0x01
+    target.write_bytes(bytes(raw))
+    with pytest.raises(DatasetError, match="checksum"):
+        load_dataset(two)
+
+
+def test_an_interrupted_2d_collection_resumes_from_its_chunks(hops_dataset: Path, tmp_path: Path, caplog) -> None:
+    clean = load_dataset(hops_dataset).meta["checksum_sha256"]
+    for case in ("kept", "damaged"):
+        # What a collection stopped after its first chunk leaves.
+        root = tmp_path / case
+        partial = root / f"{HOPS.name}.partial"
+        partial.mkdir(parents=True)
+        _collect_chunks(HOPS, partial, [0], lambda k, runs: None)
+        if case == "damaged":
+            target = partial / "chunk_00000" / "data" / "message_sender.memmap"
+            target.write_bytes(target.read_bytes()[:-8])
+        caplog.clear()
+        done = collect(HOPS, root, progress=False, workers=1)
+        assert load_dataset(done).meta["checksum_sha256"] == clean and not partial.exists()
+        assert ("chunk_00000 fails its check" in caplog.text) == (case == "damaged")
+
+
+def test_the_demonstrations_replayed_score_as_the_expert(tmp_path: Path) -> None:
+    # One chunk of the task's whole episode: the collection's env is the evaluation's, arena for arena.
+    task = get_task("majority")
+    config = DatasetConfig("majority", ArenaSpec(n_robots=5, width=70.0, height=70.0), runs=4, seed=2, batch_rows=4,
+                           max_steps=task.max_cycles)  # fmt: skip
+    ds = load_dataset(collect(config, tmp_path, progress=False, workers=1))
+
+    class Replay:
+        def __init__(self, env) -> None:
+            self.t = 0
+
+        def __call__(self, td):
+            action = {k: ds.data[f"expert_{k}"][:, self.t].clone() for k in ("colour", "message")}
+            td.set((GROUP, "action"), TensorDict(action, batch_size=td.get((GROUP, "observation")).batch_size))
+            self.t += 1
+            return td
+
+    replayed = evaluate("majority", Replay, runs=4, seed=2, layout=config.rows)
+    expert = evaluate("majority", controller("omniscient"), runs=4, seed=2, layout=config.rows)
+    assert replayed.scores["solved_at_end"].tolist() == expert.scores["solved_at_end"].tolist() == [1.0] * 4
+    assert np.array_equal(replayed.scores["reward_per_agent_step"], expert.scores["reward_per_agent_step"])
+    assert ds.data["solved"][:, -1].tolist() == [True] * 4
+
+
+def test_2d_dataset_configs_check_their_settings() -> None:
+    with pytest.raises(ValueError, match="controller of task 'hops' must be one of"):
+        DatasetConfig("hops", controller="manual")
+    with pytest.raises(ValueError, match="must be an ArenaSpec"):
+        DatasetConfig("spread", rows=HOPS.rows.n_robots)
+    with pytest.raises(ValueError, match="stop_when_done must be False"):
+        DatasetConfig("spread", stop_when_done=True)
+    assert DatasetConfig("spread").max_steps == 250 and DatasetConfig("spread").rows == get_task("spread").default_layout
+    assert DatasetConfig.from_json(json.loads(json.dumps(HOPS.to_json()))) == HOPS
+
+
+def test_payloads_code_messages_apart_from_nothing_said() -> None:
+    m = torch.tensor([0.0, 0.3, 1.0])
+    assert encode_message(m).tolist() == [1, 1 + round(0.3 * 1024), 1025]
+    assert decode_message(torch.tensor([0, 1, 1025])).tolist() == [0.0, 0.0, 1.0]
+
+
+@pytest.mark.parametrize("task", ["majority_moving", "hops"])
+def test_the_training_unroll_is_what_the_robots_run(task: str) -> None:
+    """Unrolled through the recorded links, the network computes, step for step, the actions and
+    messages it took in closed loop: the links, the timing of messages, `sent` and the quantisation
+    of training are deployment's."""
+    torch.manual_seed(0)
+    model = make_arena_model(task)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.mul_(3.0)  # messages that vary over robots and time
+    env = arena_env(task, get_task(task).default_layout, 2, 0, max_steps=15)
+    episode = record_episode(env, ArenaPolicy(model, env), 15)
+    with torch.no_grad():
+        out = model.unroll(episode.to_dict())
+    assert len(set(episode["expert_message"].flatten().tolist())) > 10
+    assert torch.equal(encode_message(out["message"]), episode["expert_message"])
+    assert torch.equal(out["colour_logits"].argmax(-1), episode["expert_colour"])
+    if task == "majority_moving":
+        assert torch.equal(out["wheels"][..., 0], episode["expert_left"])
+
+
+def test_the_twin_never_hears_a_message() -> None:
+    torch.manual_seed(1)
+    twin = make_arena_model("majority", communicate=False)
+    env = arena_env("majority", get_task("majority").default_layout, 2, 0, max_steps=5)
+    episode = record_episode(env, ArenaPolicy(twin, env), 5).to_dict()
+    noisy = {**episode, "message_payload": torch.randint(1, 1025, episode["message_payload"].shape).float()}
+    with torch.no_grad():
+        assert torch.equal(twin.observe(episode)["colour_logits"], twin.observe(noisy)["colour_logits"])
+    assert int(episode["expert_message"].abs().sum()) == 0
+
+
+def test_a_model_file_records_its_task_and_is_checked(tmp_path: Path) -> None:
+    model = make_arena_model("hops", hidden=8, encoder=4)
+    save_arena_model(model, tmp_path / "model.pt")
+    back = load_arena_model(tmp_path / "model.pt", task="hops")
+    assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), back.state_dict().values()))
+    with pytest.raises(ValueError, match="expected task 'spread'"):
+        load_arena_model(tmp_path / "model.pt", task="spread")
+    payload = torch.load(tmp_path / "model.pt", weights_only=True)
+    torch.save({**payload, "format_version": 99}, tmp_path / "future.pt")
+    with pytest.raises(ValueError, match="format 99"):
+        load_arena_model(tmp_path / "future.pt")
+    torch.save({**payload, "hidden": 9}, tmp_path / "resized.pt")
+    with pytest.raises(ValueError, match="does not match"):
+        load_arena_model(tmp_path / "resized.pt")
+
+
+def test_training_configs_name_the_bad_setting() -> None:
+    for change, name in (({"lr": 0}, "lr"), ({"epochs": 0}, "epochs"), ({"bptt": 0}, "bptt"), ({"hidden": 2}, "hidden"),
+                         ({"task": "distribute"}, "task"), ({"communicate": 1}, "communicate")):  # fmt: skip
+        with pytest.raises(ValueError, match=name):
+            ArenaTrainConfig(**{"task": "hops", **change})
+
+
+def test_training_is_seeded_keeps_the_best_weights_and_resumes(hops_dataset: Path, tmp_path: Path) -> None:
+    ds = load_dataset(hops_dataset)
+    config = ArenaTrainConfig("hops", hidden=8, encoder=4, epochs=4, batch_size=2)
+    a = train_arena(ds, config, tmp_path / "a", progress=False)
+    b = train_arena(ds, config, tmp_path / "b", progress=False)
+    assert (tmp_path / "a" / "model.pt").read_bytes() == (tmp_path / "b" / "model.pt").read_bytes()
+    assert a.history[-1]["train_loss"] < a.history[0]["train_loss"]
+    assert a.best_val_loss == min(h["val_loss"] for h in a.history)
+    assert json.loads((tmp_path / "a" / "train_config.json").read_text())["dataset"] == ds.meta["name"]
+    # Two epochs, then two more on resume: the same bits as four at once.
+    train_arena(ds, dataclasses.replace(config, epochs=2), tmp_path / "c", progress=False)
+    train_arena(ds, config, tmp_path / "c", resume=True, progress=False)
+    assert all(torch.equal(x, y) for x, y in zip(load_arena_model(tmp_path / "c" / "model.pt").state_dict().values(),
+                                                 load_arena_model(b.model_path).state_dict().values()))  # fmt: skip
+    with pytest.raises(CheckpointError, match="lr"):
+        train_arena(ds, dataclasses.replace(config, lr=0.1), tmp_path / "c", resume=True, progress=False)
+
+
+def test_a_trained_network_runs_in_the_evaluation(hops_dataset: Path, tmp_path: Path) -> None:
+    ds = load_dataset(hops_dataset)
+    result = train_arena(ds, ArenaTrainConfig("hops", hidden=8, encoder=4, epochs=1), tmp_path, progress=False)
+    episodes = evaluate("hops", arena_policy(load_arena_model(result.model_path)), runs=3, seed=5, layout=HOPS.rows, record=True)
+    assert set(np.unique(episodes.colours)) <= {-1, 0, 1, 2}
+    assert episodes.messages.min() >= 1  # every robot says something, 1 + round(m * 1024)
+    with pytest.raises(ValueError, match="task 'hops'"):
+        arena_policy(load_arena_model(result.model_path))(arena_env("spread", get_task("spread").default_layout, 1, 0))
