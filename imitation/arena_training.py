@@ -20,6 +20,7 @@ the same files, bit for bit; a run killed at any moment resumes from its last fi
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -36,7 +37,15 @@ from tqdm.auto import tqdm
 from thymio_swarm_env import __version__
 from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S
 
-from .arena_models import ENCODER, HIDDEN, ArenaNet, arena_task, make_arena_model, save_arena_model
+from .arena_models import (
+    ENCODER,
+    HIDDEN,
+    ArenaNet,
+    arena_task,
+    load_arena_model,
+    make_arena_model,
+    save_arena_model,
+)
 from .arena_rollouts import expert_key
 from .files import locked, torch_bytes, write_atomic
 from .models import state_dict_mismatch
@@ -61,6 +70,8 @@ class ArenaTrainConfig:
         bptt: None back-propagates through whole episodes; k cuts the messages' gradient every k
             steps (truncated back-propagation through time, 1 ... 100000).
         clip: the largest norm of a step's gradient (> 0), which keeps long unrolls stable.
+        init: a model.pt of the same network whose weights start the training (DAgger's warm
+            start); None starts from random weights.
     """
 
     task: str
@@ -73,6 +84,7 @@ class ArenaTrainConfig:
     seed: int = 0
     bptt: int | None = None
     clip: float = 1.0
+    init: str | None = None
 
     def __post_init__(self) -> None:
         arena_task(self.task)
@@ -87,6 +99,8 @@ class ArenaTrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < high:
                 raise ValueError(f"{name} must be a number in (0, {high:g}), got {value!r}")
+        if self.init is not None and not isinstance(self.init, str):
+            raise ValueError(f"init must be the path of a model.pt (a str) or None, got {self.init!r}")
 
     @property
     def kind(self) -> str:
@@ -178,6 +192,9 @@ def train_arena(
     out = Path(out_dir)
     record = {"config": config.to_json(), "dataset": dataset.meta["name"], "dataset_checksum": dataset.meta["checksum_sha256"],
               "package_version": __version__}  # fmt: skip
+    if config.init is not None:
+        # The starting weights are part of the run: another file at the same path is another run.
+        record["init_sha256"] = hashlib.sha256(Path(config.init).read_bytes()).hexdigest()
     ckpt = _load_checkpoint(out / "checkpoint.pt", record) if resume else None
     threads = torch.get_num_threads()
     # The networks are small: intra-op threads only add synchronisation on busy cores.
@@ -193,6 +210,12 @@ def train_arena(
 def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record: dict, ckpt: dict | None, progress: bool) -> ArenaTrainResult:
     torch.manual_seed(config.seed)
     model = config.model()
+    if config.init is not None:
+        start_from = load_arena_model(config.init, task=config.task)
+        mismatch = state_dict_mismatch(model, start_from.state_dict())
+        if mismatch:
+            raise ValueError(f"init {config.init} does not fit the {config.kind} network of {config.task!r}: {mismatch}")
+        model.load_state_dict(start_from.state_dict())
     generator = torch.Generator().manual_seed(config.seed)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
     history: list[dict] = []

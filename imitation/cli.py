@@ -15,6 +15,7 @@ file, a folder another process is collecting into, a failed worker, or a disk th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import re
@@ -26,12 +27,15 @@ from typing import NoReturn, TextIO
 import torch
 
 from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks import get_task
 from thymio_swarm_env.tasks.arguments import check_int
+from thymio_swarm_env.tasks.layouts import STARTS, ArenaSpec
 from thymio_swarm_env.tasks.rows import RowSpec
 
+from .arena_models import ARENA_KINDS
 from .collect import CollectError, collect
 from .dagger import SELECTIONS, DaggerConfig, dagger
-from .dataset import DatasetConfig, DatasetError, load_dataset
+from .dataset import ARENA_TASKS, DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
 from .experiments.grid import resolve
 from .experiments.ray_backend import RayBackendError, RayRunner, require_ray
@@ -41,6 +45,7 @@ from .experts import CONTROLLERS
 from .features import INPUTS, LINKS
 from .files import WRITE_ERRNOS, FolderLocked, write_atomic
 from .models import MODEL_KINDS
+from .rollouts import TASKS
 from .seeds import check_seed
 from .training import CheckpointError, train
 
@@ -90,14 +95,40 @@ def _path(text: str) -> Path:
 
 
 def _rows(args: argparse.Namespace) -> RowSpec:
-    return RowSpec(args.n_robots, args.avg_gap)
+    given = [f"--{k.replace('_', '-')}" for k in ARENA_OPTIONS if getattr(args, k, None) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} set a 2-D layout: a row task takes --n-robots and --avg-gap")
+    return RowSpec(5 if args.n_robots is None else args.n_robots, 8.0 if args.avg_gap is None else args.avg_gap)
+
+
+def _layout(args: argparse.Namespace, task: str) -> ArenaSpec:
+    """The 2-D layout of the options, over the task's default one."""
+    if args.avg_gap is not None:
+        raise ValueError("--avg-gap sets a row's gaps: a 2-D task takes --n-robots, --width, --height, --obstacles and --start")
+    given = {k: getattr(args, k) for k in ("n_robots", *ARENA_OPTIONS) if getattr(args, k, None) is not None}
+    return dataclasses.replace(get_task(task).default_layout, **given)
 
 
 def _add_rows(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--n-robots", type=lambda t: _int_or_range(t, "--n-robots", True), default=5,
-                   help="robots per row, ends included: an integer >= 3, or a range LO-HI drawn per run (default 5)")  # fmt: skip
-    p.add_argument("--avg-gap", type=lambda t: _int_or_range(t, "--avg-gap", False), default=8.0,
+    p.add_argument("--n-robots", type=lambda t: _int_or_range(t, "--n-robots", True), default=None,
+                   help="robots per row, ends included: an integer >= 3, or a range LO-HI drawn per run (default 5); "
+                        "for a 2-D task, robots per arena (default: the task's)")  # fmt: skip
+    p.add_argument("--avg-gap", type=lambda t: _int_or_range(t, "--avg-gap", False), default=None,
                    help="mean free gap between robots in cm, or an integer range LO-HI drawn per run (default 8)")  # fmt: skip
+
+
+#: The options of a 2-D layout beside --n-robots (tasks/layouts.py, `ArenaSpec`).
+ARENA_OPTIONS = ("width", "height", "obstacles", "start")
+
+
+def _add_arena(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--width", type=lambda t: _int_or_range(t, "--width", False), default=None,
+                   help="2-D tasks: the arena's width in cm, or an integer range LO-HI drawn per run (default: the task's)")
+    p.add_argument("--height", type=lambda t: _int_or_range(t, "--height", False), default=None,
+                   help="2-D tasks: the arena's height in cm, or a range LO-HI (default: the task's)")
+    p.add_argument("--obstacles", type=lambda t: _int_or_range(t, "--obstacles", True), default=None,
+                   help="2-D tasks: random disc obstacles, an integer >= 0 or a range LO-HI (default: the task's)")
+    p.add_argument("--start", choices=STARTS, default=None, help="2-D tasks: how the robots start (default: the task's)")
 
 
 def _printable(text: str, stream: TextIO) -> str:
@@ -133,13 +164,15 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("collect", help="collect expert demonstrations into a dataset folder",
                        description="Collect demonstrations with a torchrl collector and store them as a memory-mapped dataset.")  # fmt: skip
-    p.add_argument("--task", choices=("distribute", "colour"), required=True, help="the task to demonstrate")
+    p.add_argument("--task", choices=(*TASKS, *ARENA_TASKS), required=True,
+                   help="the task to demonstrate: a row task, or a 2-D task (docs/dataset.md#2-d-datasets)")
     _add_rows(p)
+    _add_arena(p)
     p.add_argument(
         "--controller",
-        choices=CONTROLLERS,
         default="omniscient",
-        help="the demonstrating expert (default omniscient)",
+        help=f"the demonstrating controller: {' or '.join(CONTROLLERS)} for a row task, a name of a 2-D task's "
+             "table (omniscient, gossip, ...) (default omniscient)",
     )
     p.add_argument("--runs", type=int, default=1000, help="number of runs, >= 3 (default 1000)")
     p.add_argument(
@@ -148,7 +181,8 @@ def _parser() -> argparse.ArgumentParser:
         default=0,
         help="seeds the rows, the noise and the train/val/test split (default 0)",
     )
-    p.add_argument("--max-steps", type=int, default=40, help="steps of 0.1 s per run (default 40)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="steps of 0.1 s per run (default 40; a 2-D task's whole episode, its max_cycles)")
     p.add_argument(
         "--batch-rows",
         type=int,
@@ -171,7 +205,11 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a network on a dataset",
                        description="Behavioural cloning of the expert; writes losses.csv, checkpoint.pt and the best model.pt.")  # fmt: skip
     p.add_argument("--dataset", type=_path, required=True, help="a dataset folder made by `collect`")
-    p.add_argument("--model", choices=MODEL_KINDS, required=True, help="the network to train")
+    p.add_argument("--model", choices=(*MODEL_KINDS, *ARENA_KINDS), required=True,
+                   help="the network to train: a row network, or for a 2-D dataset arena-comm (the pooled-message "
+                        "network) or arena-silent (its no-communication twin)")  # fmt: skip
+    p.add_argument("--bptt", type=int, default=None, metavar="K",
+                   help="2-D networks: cut the messages' gradient every K steps (default: whole episodes)")
     p.add_argument("--input", choices=(*INPUTS, "messages"), default=None,
                    help="the sensing the network reads (default all_sensors; the colour network reads messages)")  # fmt: skip
     p.add_argument(
@@ -225,11 +263,13 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="run a trained model and the experts in closed loop on the same rows",
                        description="Closed-loop evaluation on the same initial rows for every controller; writes results.json and plots.")  # fmt: skip
-    p.add_argument("--model", type=_path, required=True, help="a model.pt made by `train`")
+    p.add_argument("--model", type=_path, required=True, help="a model.pt made by `train` (a row or a 2-D network)")
     _add_rows(p)
+    _add_arena(p)
     p.add_argument("--runs", type=int, default=200, help="closed-loop runs per controller (default 200)")
     p.add_argument("--seed", type=int, default=10_000, help="seeds the evaluation rows (default 10000)")
-    p.add_argument("--max-steps", type=int, default=40, help="steps per run (default 40)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="steps per run (default 40; a 2-D evaluation runs the task's whole episode)")
     p.add_argument("--out", type=_path, help="output folder (default: next to the model, evaluation/)")
 
     p = sub.add_parser("plot", help="redraw the plots of an evaluation or experiment from its results.json",
@@ -280,7 +320,7 @@ def _parser() -> argparse.ArgumentParser:
 def _cmd_collect(args: argparse.Namespace) -> None:
     config = DatasetConfig(
         args.task,
-        _rows(args),
+        _layout(args, args.task) if args.task in ARENA_TASKS else _rows(args),
         args.controller,
         args.runs,
         args.seed,
@@ -304,11 +344,12 @@ def _outside_datasets(path: Path, option: str) -> Path:
 def _load_model(path: Path):
     """The model in `path`, as `models.load_model` reads it, checked to have only finite weights;
     ValueError (one line) for any file it is not."""
+    from .arena_models import ARENA_KINDS, load_arena_model
     from .export import check_finite
     from .models import load_model
 
     try:
-        model = load_model(path)
+        model = load_arena_model(path) if _file_kind(path) in ARENA_KINDS else load_model(path)
     except (ValueError, FileNotFoundError):
         raise
     except Exception as err:  # noqa: BLE001 (whatever a damaged file makes torch or the network raise)
@@ -317,10 +358,24 @@ def _load_model(path: Path):
     return model
 
 
+def _file_kind(path: Path) -> str | None:
+    """The network kind a model file records, or None where it records none (the loaders then say why)."""
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001 (the loader reports the file's problem)
+        return None
+    return payload.get("kind") if isinstance(payload, dict) else None
+
+
 def _cmd_train(args: argparse.Namespace) -> None:
     # The core's rule for seeds, as collect and evaluate apply it.
     check_int("seed", args.seed, 0, MAX_SEED)
     dataset = load_dataset(args.dataset)
+    if dataset.config.arena or args.model in ARENA_KINDS:
+        _cmd_train_arena(args, dataset)
+        return
+    if args.bptt is not None:
+        raise ValueError("--bptt is for the 2-D networks; the row networks take --unroll")
     input_name = args.input or ("messages" if args.model == "colour" else "all_sensors")
     config = RUN_PRESETS[args.preset].training.config(
         args.model, input_name, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
@@ -334,12 +389,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
     _outside_datasets(out, "--out")
     args.writes_to = out
     if args.dagger_rounds:
-        if args.dagger_rounds < 0:
-            raise ValueError(f"--dagger-rounds must be an integer >= 0, got {args.dagger_rounds}")
-        runs = dataset.config.runs if args.dagger_runs is None else args.dagger_runs
-        plan = DaggerConfig(args.dagger_rounds, runs, args.dagger_beta0, args.dagger_decay,
-                            warm_start=args.dagger_warm_start, round_epochs=args.dagger_round_epochs,
-                            select=args.dagger_select, validation_runs=args.dagger_validation_runs)  # fmt: skip
+        plan = _dagger_plan(args, dataset)
         result = dagger(dataset, config, plan, out)
         final = result.rounds[result.selected]
         score = "" if final["validation"] is None else f", closed-loop validation {final['validation']:.4g}"
@@ -352,11 +402,86 @@ def _cmd_train(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_train_arena(args: argparse.Namespace, dataset) -> None:
+    """`train` of a 2-D network (imitation.arena_training, imitation.arena_dagger)."""
+    from .arena_dagger import arena_dagger
+    from .arena_training import ARENA_TRAINING, train_arena
+
+    task = dataset.task
+    if not dataset.config.arena:
+        raise ValueError(f"--model {args.model} is a 2-D network, but {args.dataset} holds {task!r} (row) demonstrations")
+    if args.model not in ARENA_KINDS:
+        raise ValueError(f"{args.dataset} holds 2-D {task!r} demonstrations: --model must be one of {ARENA_KINDS}")
+    rows_only = {"--input": args.input, "--unroll": args.unroll, "--quantise": args.quantise, "--links": args.links,
+                 "--end-message": args.end_message}  # fmt: skip
+    given = [k for k, v in rows_only.items() if v is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} set the row networks' training; a 2-D network takes --epochs, --batch-size, "
+                         "--lr, --hidden, --bptt, --seed and --init")  # fmt: skip
+    changes = {k: v for k, v in {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "hidden": args.hidden,
+                                 "bptt": args.bptt, "init": None if args.init is None else str(args.init)}.items() if v is not None}  # fmt: skip
+    config = dataclasses.replace(ARENA_TRAINING[task], communicate=args.model == ARENA_KINDS[0], seed=args.seed, **changes)
+    out = args.out or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}"
+    _outside_datasets(out, "--out")
+    args.writes_to = out
+    if args.dagger_rounds:
+        plan = _dagger_plan(args, dataset)
+        result = arena_dagger(dataset, config, plan, out)
+        final = result.rounds[result.selected]
+        score = "" if final["validation"] is None else f", closed-loop validation {final['validation']:.4g}"
+        _print(f"DAgger round {final['round']} of {plan.rounds}: best epoch {final['best_epoch']}, "
+               f"validation loss {final['best_val_loss']:.5g}{score}: {final['model']}")
+        return
+    result = train_arena(dataset, config, out, resume=args.resume)
+    _print(f"best epoch {result.best_epoch}, validation loss {result.best_val_loss:.5g}, {result.seconds:.1f} s: {result.model_path}")
+
+
+def _dagger_plan(args: argparse.Namespace, dataset) -> DaggerConfig:
+    if args.dagger_rounds < 0:
+        raise ValueError(f"--dagger-rounds must be an integer >= 0, got {args.dagger_rounds}")
+    runs = dataset.config.runs if args.dagger_runs is None else args.dagger_runs
+    return DaggerConfig(args.dagger_rounds, runs, args.dagger_beta0, args.dagger_decay, warm_start=args.dagger_warm_start,
+                        round_epochs=args.dagger_round_epochs, select=args.dagger_select,
+                        validation_runs=args.dagger_validation_runs)  # fmt: skip
+
+
+def _cmd_evaluate_arena(args: argparse.Namespace, model) -> None:
+    """`evaluate` of a 2-D network: it and every controller of its task's table on the same rows."""
+    from .arena_evaluation import HEADLINE, controller, evaluate
+    from .arena_models import arena_policy
+
+    if args.max_steps is not None:
+        raise ValueError("--max-steps: a 2-D evaluation runs the task's whole episode (its max_cycles)")
+    check_int("runs", args.runs, 1)
+    check_int("seed", args.seed, 0)
+    layout = _layout(args, model.task)
+    out = _outside_datasets(args.out or args.model.parent / "evaluation", "--out")
+    policies = {name: controller(name) for name in get_task(model.task).controllers}
+    policies[model.kind] = arena_policy(model)
+    summaries = {name: evaluate(model.task, p, runs=args.runs, seed=args.seed, layout=layout).summary() for name, p in policies.items()}
+    score = HEADLINE[model.task][0]
+    results = {"model": str(args.model), "task": model.task, "layout": DatasetConfig(model.task, layout).to_json()["rows"],
+               "runs": args.runs, "seed": args.seed, "headline": score, "package_version": __version__,
+               "closed_loop": summaries}  # fmt: skip
+    args.writes_to = out
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "results.json", json.dumps(results, indent=1))
+    for name, s in summaries.items():
+        _print(f"{name}: {score} {s[score]:.4g}")
+    _print(out / "results.json")
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> None:
     from . import plots
+    from .arena_models import ArenaNet
     from .evaluation import closed_loop, closed_loop_summary, make_controller
 
     model = _load_model(args.model)
+    if isinstance(model, ArenaNet):
+        _cmd_evaluate_arena(args, model)
+        return
+    if args.max_steps is None:
+        args.max_steps = 40
     task = "colour" if model.kind == "colour" else "distribute"
     rows = _rows(args)
     sensing = model.input_name if task == "distribute" else "all_sensors"

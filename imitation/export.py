@@ -4,6 +4,13 @@ The exported graph is one robot's control step: input `x` (batch, S) for the dis
 (batch, S + 2) [sensing / 1000, message from behind, message from front] for the communication
 network, (batch, 2) [messages] for the colour network; outputs `speed` (or `p_blue`) and, for the
 communicating networks, `message` in (0, 1) (send int(message * 1024)).
+
+A 2-D network (`imitation.arena_models.ArenaNet`) exports its step from the robot's observation
+fields as the env gives them (`step_input_names`: `prox_values`, `prox_comm`, `message_payload`,
+`message_intensity` (batch, 7) each, then the task's fields such as `opinion` or `source` and
+`sent` (batch, 1)), payloads as received; its outputs are `wheels` (batch, 2) cm/s where the task
+has wheels, `colour_logits` (batch, C) where it has a colour (show the argmax), and `message`
+(batch,) in (0, 1) (send 1 + round(message * 1024); the twin's is 0).
 """
 
 from __future__ import annotations
@@ -16,6 +23,9 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from thymio_swarm_env.sim.robot import N_SENSORS
+
+from .arena_models import ArenaNet
 from .files import check_writable, write_atomic
 from .models import DistributedNet, input_size
 
@@ -30,6 +40,34 @@ class _Step(nn.Module):
             return self.model(x)
         out = self.model.net(x)
         return self.model.output(out[..., 0]), torch.sigmoid(out[..., 1])
+
+
+class _ArenaStep(nn.Module):
+    def __init__(self, model: ArenaNet) -> None:
+        super().__init__()
+        self.model = model
+        self.names = step_input_names(model)
+
+    def forward(self, *fields: torch.Tensor):
+        out = self.model.observe(dict(zip(self.names, fields)))
+        return tuple(out[k] for k in step_output_names(self.model))
+
+
+def step_input_names(model: ArenaNet) -> list[str]:
+    """The inputs of a 2-D network's exported step, in order: the observation fields it reads."""
+    return ["prox_values", "prox_comm", "message_payload", "message_intensity", *(n for n, _ in model.extras),
+            *(["sent"] if model.has_sent else [])]  # fmt: skip
+
+
+def step_output_names(model: ArenaNet) -> list[str]:
+    """The outputs of a 2-D network's exported step, in order."""
+    return [*(["wheels"] if model.has_wheels else []), *(["colour_logits"] if model.colours else []), "message"]
+
+
+def step_example(model: ArenaNet, batch: int = 1) -> tuple[torch.Tensor, ...]:
+    """Zero inputs (batch, width) of a 2-D network's exported step."""
+    widths = {"sent": 1, **dict(model.extras)}
+    return tuple(torch.zeros(batch, widths.get(name, N_SENSORS)) for name in step_input_names(model))
 
 
 def step_input_size(model: nn.Module) -> int:
@@ -60,12 +98,19 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
     if path.is_dir():
         raise ValueError(f"{path} is a folder: give the path of the .onnx file to write")
     check_writable(path)  # in milliseconds, not after seconds of export
-    outputs = (
-        ["speed"]
-        if isinstance(model, DistributedNet)
-        else (["p_blue", "message"] if model.kind == "colour" else ["speed", "message"])
-    )
-    example = torch.zeros(1, step_input_size(model))
+    if isinstance(model, ArenaNet):
+        step, inputs, outputs, example = _ArenaStep(model), step_input_names(model), step_output_names(model), step_example(model)
+        # forward(*fields): one parameter, whose shapes are a tuple of the fields'.
+        shapes = lambda dim: (tuple({0: dim} for _ in example),)
+    else:
+        outputs = (
+            ["speed"]
+            if isinstance(model, DistributedNet)
+            else (["p_blue", "message"] if model.kind == "colour" else ["speed", "message"])
+        )
+        step, inputs, example = _Step(model), ["x"], (torch.zeros(1, step_input_size(model)),)
+        shapes = lambda dim: ({0: dim},)
+    batch = torch.export.Dim("batch")
     # The exporter logs a warning for every torchvision operator it cannot register; none is used here.
     onnx_logger = logging.getLogger("torch.onnx")
     level = onnx_logger.level
@@ -74,12 +119,14 @@ def export_onnx(model: nn.Module, path: str | Path) -> Path:
         with warnings.catch_warnings():
             # torch's exporter warns about its own use of a deprecated pytree class.
             warnings.simplefilter("ignore", FutureWarning)
+            # Every input of a 2-D step shares the batch axis, which the exporter names once.
+            warnings.filterwarnings("ignore", message=".*axis name.*shares the same shape constraints", category=UserWarning)
             program = torch.onnx.export(
-                _Step(model).eval(),
-                (example,),
-                input_names=["x"],
+                step.eval(),
+                example,
+                input_names=inputs,
                 output_names=outputs,
-                dynamic_shapes=({0: torch.export.Dim("batch")},),
+                dynamic_shapes=shapes(batch),
                 dynamo=True,
                 verbose=False,
             )
