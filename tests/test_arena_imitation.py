@@ -210,3 +210,83 @@ def test_a_trained_network_runs_in_the_evaluation(hops_dataset: Path, tmp_path: 
     assert episodes.messages.min() >= 1  # every robot says something, 1 + round(m * 1024)
     with pytest.raises(ValueError, match="task 'hops'"):
         arena_policy(load_arena_model(result.model_path))(arena_env("spread", get_task("spread").default_layout, 1, 0))
+
+
+def test_the_exported_step_runs_in_onnxruntime_as_in_torch(tmp_path: Path) -> None:
+    task = "majority_moving"  # wheels, colour, the task's own field and `sent`
+    ort = pytest.importorskip("onnxruntime")
+    from imitation.export import export_onnx, step_input_names, step_output_names
+
+    torch.manual_seed(2)
+    model = make_arena_model(task)
+    env = arena_env(task, get_task(task).default_layout, 2, 0, max_steps=8)
+    episode = record_episode(env, ArenaPolicy(model, env), 8)
+    path = export_onnx(model, tmp_path / "step.onnx")
+    session = ort.InferenceSession(str(path))
+    # Observations the robots met, one robot and step per row of the batch.
+    flat = {k: episode[k].reshape(-1, *episode[k].shape[3:]).float() for k in step_input_names(model)}
+    flat = {k: v[:, None] if v.dim() == 1 else v for k, v in flat.items()}
+    outputs = session.run(None, {k: v.numpy() for k, v in flat.items()})
+    with torch.no_grad():
+        expected = model.observe(flat)
+    for name, got in zip(step_output_names(model), outputs):
+        np.testing.assert_allclose(got, expected[name].numpy(), rtol=1e-5, atol=1e-5)
+    # What the robots sent is what the exported graph's message encodes to.
+    sent = encode_message(torch.as_tensor(outputs[-1]))
+    assert torch.equal(sent, episode["expert_message"].reshape(-1))
+
+
+def test_a_dagger_round_records_the_learners_states_with_the_experts_labels(tmp_path: Path) -> None:
+    from imitation.arena_dagger import collect_arena_round
+
+    ds = load_dataset(collect(HOPS, tmp_path / "demos", progress=False, workers=1))
+    torch.manual_seed(0)
+    save_arena_model(make_arena_model("hops", hidden=8, encoder=4), tmp_path / "model.pt")
+    rounds = {b: collect_arena_round(tmp_path / "model.pt", ds, tmp_path / f"round_{b}", k=1, beta_=b, seed=20_001, runs=3,
+                                     batch_rows=3) for b in (0.0, 1.0)}  # fmt: skip
+    for b, r in rounds.items():
+        d = r.data
+        assert r.meta["dagger"]["beta"] == b and d["expert_colour"].shape == (3, 12, 6)
+        hops = d["hops"].long()
+        assert torch.equal(d["expert_colour"], torch.where(hops >= 0, hops % 3, 0))  # the expert labels every state
+        shown = d["colours"][:, 1:].long()  # the colour shown at t + 1 is the one chosen at t
+        agrees = float((shown == d["expert_colour"][:, :-1]).float().mean())
+        assert (agrees == 1.0) == (b == 1.0), agrees
+        # The messages are the learner's, whoever drives.
+        assert int(d["messages"][:, 1:].min()) >= 1
+    # The same round again is reused; a round of another schedule in its folder is refused.
+    from imitation.dagger import DaggerError
+
+    again = collect_arena_round(tmp_path / "model.pt", ds, tmp_path / "round_1.0", k=1, beta_=1.0, seed=20_001, runs=3, batch_rows=3)
+    assert again.meta["checksum_sha256"] == rounds[1.0].meta["checksum_sha256"]
+    with pytest.raises(DaggerError):
+        collect_arena_round(tmp_path / "model.pt", ds, tmp_path / "round_1.0", k=1, beta_=0.5, seed=20_001, runs=3, batch_rows=3)
+
+
+def test_the_command_collects_trains_evaluates_and_exports_a_2d_network(tmp_path: Path, capsys) -> None:
+    from imitation.cli import main
+
+    root = tmp_path / "datasets"
+    base = ["--n-robots", "5", "--width", "100", "--height", "60"]
+    assert main(["collect", "--task", "hops", *base, "--runs", "3", "--batch-rows", "3", "--max-steps", "6", "--root", str(root),
+                 "--workers", "1"]) == 0  # fmt: skip
+    dataset = capsys.readouterr().out.strip().splitlines()[-1]
+    assert load_dataset(dataset).config.rows == ArenaSpec(5, 100.0, 60.0, 0, "chain")
+    out = tmp_path / "model"
+    assert main(["train", "--dataset", dataset, "--model", "arena-silent", "--epochs", "1", "--hidden", "8", "--out", str(out)]) == 0
+    assert not load_arena_model(out / "model.pt", task="hops").communicate
+    assert main(["evaluate", "--model", str(out / "model.pt"), *base, "--runs", "2", "--seed", "7"]) == 0
+    results = json.loads((out / "evaluation" / "results.json").read_text())
+    assert set(results["closed_loop"]) == {"omniscient", "relay", "silent", "arena-silent"} and results["seed"] == 7
+    assert results["closed_loop"]["omniscient"]["final_reward"] == 1.0
+    assert main(["export", "--model", str(out / "model.pt")]) == 0 and (out / "model.onnx").is_file()
+    capsys.readouterr()
+    for argv, message in ((["collect", "--task", "hops", "--controller", "gossip", "--root", str(root)], "controller of task 'hops'"),
+                          (["collect", "--task", "hops", "--avg-gap", "8", "--root", str(root)], "--avg-gap sets a row's gaps"),
+                          (["train", "--dataset", dataset, "--model", "colour"], "--model must be one of"),
+                          (["evaluate", "--model", str(out / "model.pt"), "--width", "3"], "width must be a number of cm"),
+                          (["evaluate", "--model", str(out / "model.pt"), "--max-steps", "5"], "whole episode")):  # fmt: skip
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and message in err and len(err.strip().splitlines()) == 1, err
