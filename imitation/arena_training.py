@@ -51,6 +51,8 @@ from .files import locked, torch_bytes, write_atomic
 from .models import state_dict_mismatch
 from .training import CheckpointError, TrainResult
 
+#: How the loss weighs the steps of an episode (`ArenaTrainConfig.weighting`).
+WEIGHTINGS = ("uniform", "ramp")
 #: The fields a resumed run may change: it goes on to more epochs.
 RESUMABLE = ("epochs",)
 
@@ -70,6 +72,9 @@ class ArenaTrainConfig:
         bptt: None back-propagates through whole episodes; k cuts the messages' gradient every k
             steps (truncated back-propagation through time, 1 ... 100000).
         clip: the largest norm of a step's gradient (> 0), which keeps long unrolls stable.
+        weighting: how the loss weighs the steps of an episode: "uniform", or "ramp", in proportion
+            to t + 1, so that the end of an episode, where the score is taken and the expert's
+            knowledge can have reached every robot, counts most.
         init: a model.pt of the same network whose weights start the training (DAgger's warm
             start); None starts from random weights.
     """
@@ -84,6 +89,7 @@ class ArenaTrainConfig:
     seed: int = 0
     bptt: int | None = None
     clip: float = 1.0
+    weighting: str = "uniform"
     init: str | None = None
 
     def __post_init__(self) -> None:
@@ -99,6 +105,8 @@ class ArenaTrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < high:
                 raise ValueError(f"{name} must be a number in (0, {high:g}), got {value!r}")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
         if self.init is not None and not isinstance(self.init, str):
             raise ValueError(f"init must be the path of a model.pt (a str) or None, got {self.init!r}")
 
@@ -158,11 +166,15 @@ def columns(td: TensorDict, model: ArenaNet) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(td.get(k)).clone() for k in sorted(keep)}
 
 
-def imitation_loss(model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | None = None) -> torch.Tensor:
-    """The imitation loss of episodes `batch` (B, T, M, ...): the mean over real robots and steps of
-    the squared wheel error / MAX_WHEEL_SPEED^2 (both wheels) plus the colour's cross-entropy."""
+def imitation_loss(model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | None = None, weighting: str = "uniform") -> torch.Tensor:
+    """The imitation loss of episodes `batch` (B, T, M, ...): the mean over real robots and steps
+    (weighed by `weighting`) of the squared wheel error / MAX_WHEEL_SPEED^2 (both wheels) plus the
+    colour's cross-entropy."""
     out = model.unroll(batch, quantise=True, bptt=bptt)
     mask = batch["mask"].float()
+    if weighting == "ramp":
+        steps = mask.shape[1]
+        mask = mask * (torch.arange(1, steps + 1, dtype=torch.float32) * (2.0 / (steps + 1))).view(1, steps, 1)
     total = torch.zeros(())
     if model.has_wheels:
         target = torch.stack([batch[expert_key("left")], batch[expert_key("right")]], dim=-1).float()
@@ -244,7 +256,7 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
         total = 0.0
         for first in range(0, runs, config.batch_size):
             picked = order[first : first + config.batch_size]
-            loss = imitation_loss(model, {k: v[picked] for k, v in train_set.items()}, config.bptt)
+            loss = imitation_loss(model, {k: v[picked] for k, v in train_set.items()}, config.bptt, config.weighting)
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip)
@@ -252,7 +264,7 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
             total += loss.item() * len(picked)
         model.eval()
         with torch.no_grad():
-            val = float(imitation_loss(model, val_set))
+            val = float(imitation_loss(model, val_set, weighting=config.weighting))
         row = {"epoch": epoch, "train_loss": total / runs, "val_loss": val, "seconds": time.process_time() - t0}
         history.append(row)
         if val < best[0]:
