@@ -101,9 +101,13 @@ class ArenaNet(nn.Module):
         hidden: units of each of the two hidden layers (4 ... 1024).
         encoder: units of the per-receiver encoder (1 ... 256).
         communicate: False makes the no-communication twin.
+        gated: the message is a gated update of the robot's own last one (`sent`), m = z sent +
+            (1 - z) c, with the gate z and the candidate c in (0, 1) from the network, so that
+            holding and averaging a value across steps is easy to learn; only for tasks that
+            observe `sent`.
     """
 
-    def __init__(self, task: str, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True) -> None:
+    def __init__(self, task: str, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True, gated: bool = False) -> None:
         super().__init__()
         cls = arena_task(task)
         self.task = task
@@ -112,10 +116,15 @@ class ArenaNet(nn.Module):
         if type(communicate) is not bool:
             raise ValueError(f"communicate must be True or False, got {communicate!r}")
         self.communicate = communicate
+        if type(gated) is not bool:
+            raise ValueError(f"gated must be True or False, got {gated!r}")
         observed = list(cls.observation_fields)
         #: The task's own observation fields beside the sensing and `sent` (their widths).
         self.extras = tuple((f.name, f.width) for f in observed if f.name not in _SENSING and f.name != "sent")
         self.has_sent = any(f.name == "sent" for f in observed)
+        if gated and not self.has_sent:
+            raise ValueError(f"gated must be False for task {task!r}, whose robots do not observe the message they sent")
+        self.gated = gated
         names = [f.name for f in cls.action_fields]
         self.has_wheels = "left" in names
         colour = next((f for f in cls.action_fields if f.name == "colour"), None)
@@ -126,7 +135,7 @@ class ArenaNet(nn.Module):
         self.receiver = nn.Linear(RECEIVER_INPUTS, encoder)
         self.layer1 = nn.Linear(n_own + 2 * encoder, hidden)
         self.layer2 = nn.Linear(hidden, hidden)
-        self.out = nn.Linear(hidden, 2 * int(self.has_wheels) + self.colours + 1)
+        self.out = nn.Linear(hidden, 2 * int(self.has_wheels) + self.colours + 1 + int(gated))
         angles = torch.as_tensor(SENSOR_AXIS_RAD, dtype=torch.float32)
         self.register_buffer("directions", torch.stack([torch.cos(angles), torch.sin(angles)], dim=-1), persistent=False)
 
@@ -137,7 +146,7 @@ class ArenaNet(nn.Module):
 
     def settings(self) -> dict[str, Any]:
         """What `make_arena_model` needs to build this network again."""
-        return {"task": self.task, "hidden": self.hidden, "encoder": self.encoder, "communicate": self.communicate}
+        return {"task": self.task, "hidden": self.hidden, "encoder": self.encoder, "communicate": self.communicate, "gated": self.gated}
 
     # ------------------------------------------------------------------ inputs
     def own_inputs(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
@@ -184,9 +193,17 @@ class ArenaNet(nn.Module):
         h = torch.tanh(self.layer1(torch.cat(x, dim=-1)))
         return self.out(torch.tanh(self.layer2(h)))
 
-    def heads(self, raw: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The named outputs of raw outputs (..., K): `wheels` (..., 2) cm/s, `colour_logits`
-        (..., C), `message` (...) in (0, 1) (the twin's is 0)."""
+    def message_of(self, raw: torch.Tensor, sent: torch.Tensor) -> torch.Tensor:
+        """The message (...) in (0, 1) of raw outputs (..., K) at a step whose `sent` is `sent` (...)."""
+        m = torch.sigmoid(raw[..., -1])
+        if self.gated:
+            z = torch.sigmoid(raw[..., -2])
+            m = z * sent + (1.0 - z) * m
+        return m if self.communicate else torch.zeros_like(m)
+
+    def heads(self, raw: torch.Tensor, sent: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The named outputs of raw outputs (..., K) at steps whose `sent` is `sent` (...):
+        `wheels` (..., 2) cm/s, `colour_logits` (..., C), `message` (...) in (0, 1) (the twin's is 0)."""
         out: dict[str, torch.Tensor] = {}
         i = 0
         if self.has_wheels:
@@ -194,8 +211,7 @@ class ArenaNet(nn.Module):
             i = 2
         if self.colours:
             out["colour_logits"] = raw[..., i : i + self.colours]
-        m = torch.sigmoid(raw[..., -1])
-        out["message"] = m if self.communicate else torch.zeros_like(m)
+        out["message"] = self.message_of(raw, sent)
         return out
 
     def observe(self, obs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -203,7 +219,7 @@ class ArenaNet(nn.Module):
         receivers, heard = self.receiver_inputs(obs["message_intensity"])
         received = decode_message(obs["message_payload"])
         sent = decode_message(obs["sent"][..., 0]) if self.has_sent else torch.zeros(heard.shape[:-1])
-        return self.heads(self(self.own_inputs(obs), receivers, heard, received, sent))
+        return self.heads(self(self.own_inputs(obs), receivers, heard, received, sent), sent)
 
     def unroll(self, episodes: Mapping[str, torch.Tensor], quantise: bool = True, bptt: int | None = None) -> dict[str, torch.Tensor]:
         """The outputs (`heads`, (B, T, M, ...)) over recorded episodes (B, T, M, ...), messages
@@ -216,27 +232,28 @@ class ArenaNet(nn.Module):
         b, steps, m = heard.shape[:3]
         if not self.communicate:
             zero = torch.zeros(heard.shape, dtype=torch.float32)
-            return self.heads(self(own, receivers, heard, zero, zero[..., 0]))
+            return self.heads(self(own, receivers, heard, zero, zero[..., 0]), zero[..., 0])
         sender = episodes["message_sender"]
         # Flat indices of the senders in (B * M), so that one gather per step serves every arena.
         flat = (sender.clamp(min=0) + (torch.arange(b) * m).view(b, 1, 1, 1)).reshape(b, steps, -1)
         mask = episodes["mask"].float()
         message = torch.zeros(b, m)
-        raws = []
+        raws, sents = [], []
         for t in range(steps):
             if bptt is not None and t % bptt == 0:
                 message = message.detach()
             received = message.reshape(-1)[flat[:, t]].view(b, m, N_SENSORS)
             raw = self(own[:, t], receivers[:, t], heard[:, t], received, message)
             raws.append(raw)
-            sent = torch.sigmoid(raw[..., -1])
-            message = (quantise_straight_through(sent) if quantise else sent) * mask[:, t]
-        return self.heads(torch.stack(raws, dim=1))
+            sents.append(message)
+            new = self.message_of(raw, message)
+            message = (quantise_straight_through(new) if quantise else new) * mask[:, t]
+        return self.heads(torch.stack(raws, dim=1), torch.stack(sents, dim=1))
 
 
-def make_arena_model(task: str, *, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True) -> ArenaNet:
+def make_arena_model(task: str, *, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True, gated: bool = False) -> ArenaNet:
     """A new network of task `task` (the twin with communicate=False), weights from torch's generator."""
-    return ArenaNet(task, hidden, encoder, communicate)
+    return ArenaNet(task, hidden, encoder, communicate, gated)
 
 
 def save_arena_model(model: ArenaNet, path: str | Path, extra: dict | None = None) -> None:
@@ -262,13 +279,13 @@ def arena_model_from_payload(payload: dict, path: str | Path, task: str | None =
     if payload.get("format_version") != ARENA_MODEL_FORMAT_VERSION:
         raise ValueError(f"{path} is a 2-D model of format {payload.get('format_version')!r}, this version reads format "
                          f"{ARENA_MODEL_FORMAT_VERSION}: train it again")  # fmt: skip
-    missing = [k for k in ("task", "task_version", "hidden", "encoder", "communicate", "state_dict") if k not in payload]
+    missing = [k for k in ("task", "task_version", "hidden", "encoder", "communicate", "gated", "state_dict") if k not in payload]
     if missing:
         raise ValueError(f"{path} is not a 2-D model file: it lacks {missing}")
     if task is not None and payload["task"] != task:
         raise ValueError(f"{path} holds a network of task {payload['task']!r}, expected task {task!r}")
     try:
-        model = ArenaNet(payload["task"], payload["hidden"], payload["encoder"], payload["communicate"])
+        model = ArenaNet(payload["task"], payload["hidden"], payload["encoder"], payload["communicate"], payload["gated"])
     except ValueError as err:
         raise ValueError(f"{path} names no 2-D network of this package: {err}") from None
     version = int(get_task(model.task).version)

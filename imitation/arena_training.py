@@ -64,7 +64,7 @@ class ArenaTrainConfig:
     Attributes:
         task: the 2-D task ("majority", "majority_moving", "hops", "spread").
         communicate: False trains the no-communication twin.
-        hidden, encoder: the network's sizes (`ArenaNet`).
+        hidden, encoder, gated: the network's sizes and message update (`ArenaNet`).
         epochs: passes over the training episodes (1 ... 100000).
         batch_size: episodes per gradient step (1 ... 100000).
         lr: Adam's learning rate, in (0, 1).
@@ -83,6 +83,7 @@ class ArenaTrainConfig:
     communicate: bool = True
     hidden: int = HIDDEN
     encoder: int = ENCODER
+    gated: bool = False
     epochs: int = 40
     batch_size: int = 16
     lr: float = 3e-3
@@ -94,8 +95,11 @@ class ArenaTrainConfig:
 
     def __post_init__(self) -> None:
         arena_task(self.task)
-        if type(self.communicate) is not bool:
-            raise ValueError(f"communicate must be True or False, got {self.communicate!r}")
+        for name in ("communicate", "gated"):
+            if type(getattr(self, name)) is not bool:
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.gated and not any(f.name == "sent" for f in arena_task(self.task).observation_fields):
+            raise ValueError(f"gated must be False for task {self.task!r}, whose robots do not observe the message they sent")
         for name, low, high in (("hidden", 4, 1024), ("encoder", 1, 256), ("epochs", 1, 100_000), ("batch_size", 1, 100_000)):
             _integer(name, getattr(self, name), low, high)
         if self.bptt is not None:
@@ -117,7 +121,7 @@ class ArenaTrainConfig:
 
     def model(self) -> ArenaNet:
         """A new network of this configuration (weights from torch's generator)."""
-        return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate)
+        return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate, gated=self.gated)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -139,7 +143,7 @@ def _integer(name: str, value: object, low: int, high: int) -> int:
 ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     "majority": ArenaTrainConfig("majority", epochs=40, batch_size=16, lr=3e-3),
     "majority_moving": ArenaTrainConfig("majority_moving", epochs=40, batch_size=16, lr=3e-3),
-    "hops": ArenaTrainConfig("hops", epochs=60, batch_size=16, lr=3e-3),
+    "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
     "spread": ArenaTrainConfig("spread", epochs=30, batch_size=16, lr=3e-3),
 }
 

@@ -129,13 +129,13 @@ def test_payloads_code_messages_apart_from_nothing_said() -> None:
     assert decode_message(torch.tensor([0, 1, 1025])).tolist() == [0.0, 0.0, 1.0]
 
 
-@pytest.mark.parametrize("task", ["majority_moving", "hops"])
-def test_the_training_unroll_is_what_the_robots_run(task: str) -> None:
+@pytest.mark.parametrize(("task", "gated"), [("majority_moving", True), ("hops", False)])
+def test_the_training_unroll_is_what_the_robots_run(task: str, gated: bool) -> None:
     """Unrolled through the recorded links, the network computes, step for step, the actions and
     messages it took in closed loop: the links, the timing of messages, `sent` and the quantisation
     of training are deployment's."""
     torch.manual_seed(0)
-    model = make_arena_model(task)
+    model = make_arena_model(task, gated=gated)
     with torch.no_grad():
         for p in model.parameters():
             p.mul_(3.0)  # messages that vary over robots and time
@@ -179,7 +179,8 @@ def test_a_model_file_records_its_task_and_is_checked(tmp_path: Path) -> None:
 
 def test_training_configs_name_the_bad_setting() -> None:
     for change, name in (({"lr": 0}, "lr"), ({"epochs": 0}, "epochs"), ({"bptt": 0}, "bptt"), ({"hidden": 2}, "hidden"),
-                         ({"task": "distribute"}, "task"), ({"communicate": 1}, "communicate")):  # fmt: skip
+                         ({"task": "distribute"}, "task"), ({"communicate": 1}, "communicate"),
+                         ({"gated": True}, "gated must be False for task 'hops'"), ({"weighting": "late"}, "weighting")):  # fmt: skip
         with pytest.raises(ValueError, match=name):
             ArenaTrainConfig(**{"task": "hops", **change})
 
