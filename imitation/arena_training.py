@@ -141,8 +141,11 @@ def _integer(name: str, value: object, low: int, high: int) -> int:
 #: The chosen settings per task (chosen on the datasets' val split and `seeds.dagger_validation`
 #: rows, docs/dataset.md#2-d-imitation); `dataclasses.replace` sets the seed and the twin.
 ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
-    "majority": ArenaTrainConfig("majority", epochs=40, batch_size=16, lr=3e-3),
-    "majority_moving": ArenaTrainConfig("majority_moving", epochs=40, batch_size=16, lr=3e-3),
+    # A gated message and a loss weighed towards the end of the episode: the plain network settles
+    # into fixed messages within 10 steps (val split: 52 % of runs right at the end against 53 %
+    # gated, but the gated one's share of right robots still grows after step 10).
+    "majority": ArenaTrainConfig("majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
+    "majority_moving": ArenaTrainConfig("majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
     "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
     "spread": ArenaTrainConfig("spread", epochs=30, batch_size=16, lr=3e-3),
 }
