@@ -142,8 +142,8 @@ def _integer(name: str, value: object, low: int, high: int) -> int:
 #: rows, docs/dataset.md#2-d-imitation); `dataclasses.replace` sets the seed and the twin.
 ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     # A gated message and a loss weighed towards the end of the episode: the plain network settles
-    # into fixed messages within 10 steps (val split: 52 % of runs right at the end against 53 %
-    # gated, but the gated one's share of right robots still grows after step 10).
+    # into fixed messages within 10 steps, its share of right robots on the val split stuck at 84 %
+    # from step 10 on; the gated one's goes on growing (79 % at step 10, 87 % at the end; 300 runs).
     "majority": ArenaTrainConfig("majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
     "majority_moving": ArenaTrainConfig("majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
     "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),

@@ -56,7 +56,8 @@ def test_bad_values_name_the_option(capsys, tmp_path):
     assert not any(tmp_path.iterdir())  # nothing left behind
     # argparse's own errors are one line too, with where to look.
     err = _fails(["collect", "--task", "foo"], capsys)
-    expected = ("thymio-swarm collect: error: argument --task: invalid choice: 'foo' (choose from 'distribute', 'colour') "
+    expected = ("thymio-swarm collect: error: argument --task: invalid choice: 'foo' (choose from 'distribute', 'colour', "
+                "'spread', 'majority', 'majority_moving', 'hops') "
                 "(see thymio-swarm collect --help)")
     assert err.splitlines() == [expected]
     assert len(_fails(["reproduce"], capsys).splitlines()) == 1
