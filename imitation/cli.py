@@ -3,6 +3,7 @@
 thymio-swarm reproduce all --quick          # the whole grid, small, in a few minutes
 thymio-swarm reproduce c1 d1 --preset fast  # two experiments at full size
 thymio-swarm reproduce c10 d10 r10          # and the MAPPO baseline on their rows
+thymio-swarm reproduce all-2d               # the 2-D grid: four tasks at N and 2N, in under an hour
 thymio-swarm collect --task distribute --n-robots 5 --avg-gap 8
 thymio-swarm train --dataset runs/datasets/<name> --model communication --input prox_values
 thymio-swarm evaluate --model runs/models/<name>/model.pt --avg-gap 8
@@ -33,10 +34,8 @@ from .collect import CollectError, collect
 from .dagger import SELECTIONS, DaggerConfig, dagger
 from .dataset import DatasetConfig, DatasetError, load_dataset
 from .experiments.grid import PRESETS as RUN_PRESETS
-from .experiments.grid import resolve
 from .experiments.ray_backend import RayBackendError, RayRunner, require_ray
-from .experiments.rl_baseline import split_names
-from .experiments.run import reproduce
+from .experiments.run import reproduce, resolve_names
 from .experts import CONTROLLERS
 from .features import INPUTS, LINKS
 from .files import WRITE_ERRNOS, FolderLocked, write_atomic
@@ -245,7 +244,8 @@ def _parser() -> argparse.ArgumentParser:
                        description="Collect, train and evaluate experiments of docs/experiment-grid.md and write <root>/report.md "
                                    "with our figures beside the thesis's (docs/thesis-results.md).")  # fmt: skip
     p.add_argument("experiments", nargs="+", metavar="NAME", help="d1 ... d18, c1 ... c18, v1 ... v9, or all; "
-                   "the MAPPO baselines r10, r18, rv9, or rl for the three (docs/imitation.md)")
+                   "the MAPPO baselines r10, r18, rv9, or rl for the three (docs/imitation.md); the 2-D experiments "
+                   "spread, majority, majority_moving, hops, or all-2d (docs/reproduction-2d.md)")
     p.add_argument("--preset", choices=tuple(RUN_PRESETS), default="fast",
                    help="sizes: thesis (the thesis's hyper-parameters and data), thesis-bptt (the same, the communicating networks "
                         "unrolled over whole runs), thesis-fixed (thesis-bptt on whole-episode data), fast (default: "
@@ -425,8 +425,7 @@ def _cmd_export(args: argparse.Namespace) -> None:
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
     preset = RUN_PRESETS["quick" if args.quick else args.preset]
-    grid_names, rl_names = split_names(args.experiments)
-    names = [*(resolve(grid_names) if grid_names else []), *rl_names]
+    names = resolve_names(args.experiments)
     root = args.root or DEFAULT_ROOT / preset.name
     args.writes_to = root
     seeds = None if args.seeds is None else list(dict.fromkeys(s for group in args.seeds for s in group))

@@ -14,6 +14,8 @@ import numpy as np
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
+from thymio_swarm_env.tasks.arena_core import LED_RGB
+
 from .features import MESSAGE_SCALE
 from .files import write_atomic
 
@@ -197,6 +199,109 @@ def scaling(s: dict, task: str, path: Path) -> None:
     ax.set(xlabel="N", ylabel=s["metric"], title=f"scaling, task {task}")
     ax.legend()
     _save(fig, path, {"n": s["n"], **series})
+
+
+# ---------------------------------------------------------------------- 2-D arenas
+#: Fill of a robot whose LED is off.
+LED_OFF = "0.85"
+
+
+def _led(code: int) -> tuple | str:
+    """The matplotlib colour of a 2-D task's LED code (tasks/arena_core.py: -1 off, 0 red, 1 blue, 2 green)."""
+    return LED_OFF if code < 0 else tuple(LED_RGB[code])
+
+
+def arena_trajectories(panels: dict[str, dict], path: Path, *, title: str = "") -> None:
+    """One arena per controller, side by side: its walls and obstacles, every robot's path from its
+    start (a ring) to its end (a disc in its final LED colour).
+
+    Args:
+        panels: per controller, one recorded episode: `positions` (T + 1, M, 2) cm, `colours` (T, M)
+            LED codes, `mask` (M,) the real robots, `size` (2,) the arena's sides (cm), and optionally
+            `obstacles`, discs with x, y and radius.
+    """
+    n = len(panels)
+    aspect = max(float(p["size"][1]) / float(p["size"][0]) for p in panels.values())
+    # Long arenas (the hops chain) one above the other, the others side by side.
+    if aspect < 0.5:
+        fig, axes = plt.subplots(n, 1, figsize=(8.0, n * 8.0 * aspect + 1.2), squeeze=False)
+    else:
+        fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.2 * aspect + 1.0), squeeze=False)
+    columns: dict[str, np.ndarray] = {}
+    for ax, (name, p) in zip(axes.ravel(), panels.items()):
+        width, height = (float(v) for v in p["size"])
+        ax.add_patch(plt.Rectangle((0, 0), width, height, fill=False, edgecolor="black", linewidth=2))
+        for o in p.get("obstacles", ()):
+            ax.add_patch(plt.Circle((o.x, o.y), o.radius, facecolor="0.45", edgecolor="black"))
+        xy = p["positions"]
+        for i in np.flatnonzero(p["mask"]):
+            line = ax.plot(xy[:, i, 0], xy[:, i, 1], linewidth=0.9, alpha=0.8)[0]
+            ax.plot(*xy[0, i], "o", markerfacecolor="none", markeredgecolor=line.get_color(), markersize=4)
+            ax.add_patch(plt.Circle(tuple(xy[-1, i]), 4.5, facecolor=_led(int(p["colours"][-1, i])), edgecolor="black",
+                                    linewidth=0.7, zorder=3))  # fmt: skip
+            columns[f"{name}_x{i}"] = xy[:, i, 0]
+            columns[f"{name}_y{i}"] = xy[:, i, 1]
+        ax.set_aspect("equal")
+        ax.set_xlim(-5, width + 5)
+        ax.set_ylim(-5, height + 5)
+        ax.set_title(name, fontsize=9)
+        ax.tick_params(labelsize=7)
+    fig.supylabel("y (cm)", fontsize=9)
+    fig.supxlabel("x (cm)", fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    _save(fig, path, {"step": np.arange(max((len(v) for v in columns.values()), default=0)), **columns})
+
+
+def arena_messages(panels: dict[str, dict], path: Path, *, title: str = "") -> None:
+    """The payload each robot sends at each step, one heat map (robots x steps) per controller.
+
+    Args:
+        panels: per controller, one recorded episode: `messages` (T, M) payloads, `mask` (M,).
+    """
+    n = len(panels)
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.1 + 1.3 * n), squeeze=False, sharex=True)
+    columns: dict[str, np.ndarray] = {}
+    for ax, (name, p) in zip(axes[:, 0], panels.items()):
+        robots = np.flatnonzero(p["mask"])
+        values = p["messages"][:, robots].T
+        image = ax.imshow(values, aspect="auto", interpolation="nearest", cmap="viridis", origin="lower",
+                          extent=(0.5, values.shape[1] + 0.5, -0.5, len(robots) - 0.5))  # fmt: skip
+        fig.colorbar(image, ax=ax, label="payload", pad=0.01)
+        ax.set_ylabel(f"{name}\nrobot", fontsize=8)
+        ax.tick_params(labelsize=7)
+        for i, row in zip(robots, values):
+            columns[f"{name}_robot{i}"] = row
+    axes[-1, 0].set_xlabel("step")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    _save(fig, path, {"step": np.arange(1, max((len(v) for v in columns.values()), default=0) + 1), **columns})
+
+
+def success_against_n(series: dict[str, list[tuple[int, float, float | None, float | None]]], path: Path, *,
+                      ylabel: str, title: str = "") -> None:  # fmt: skip
+    """The headline score of every controller against N, with its confidence interval as error bars.
+
+    Args:
+        series: per controller, (N, mean, low, high) at each N (low, high None: no interval).
+    """
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    columns: dict[str, list] = {}
+    ns = sorted({n for points in series.values() for n, *_ in points})
+    spread = 0.04 * (max(ns) - min(ns) or 1)
+    for k, (name, points) in enumerate(series.items()):
+        shift = (k - (len(series) - 1) / 2) * spread / max(1, len(series) - 1) * 2
+        x = np.array([n for n, *_ in points], dtype=float) + shift
+        mean = np.array([m for _, m, _, _ in points], dtype=float)
+        low = np.array([m if lo is None else lo for _, m, lo, _ in points], dtype=float)
+        high = np.array([m if hi is None else hi for _, m, _, hi in points], dtype=float)
+        ax.errorbar(x, mean, yerr=[mean - low, high - mean], marker="o", capsize=3, label=name)
+        columns[f"{name}_n"] = [n for n, *_ in points]
+        columns[f"{name}_mean"], columns[f"{name}_low"], columns[f"{name}_high"] = list(mean), list(low), list(high)
+    ax.set_xticks(ns)
+    ax.set(xlabel="N (robots)", ylabel=ylabel, title=title)
+    ax.legend(fontsize=8)
+    _save(fig, path, columns)
 
 
 # ---------------------------------------------------------------------- results.json

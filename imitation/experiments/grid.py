@@ -1,10 +1,14 @@
-"""The thesis's experiment grid (docs/experiment-grid.md): the experiments by name, and the presets that size a reproduction."""
+"""The experiment grids: the thesis's (docs/experiment-grid.md) and the 2-D one (docs/reproduction-2d.md),
+the experiments by name, and the presets that size a reproduction."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from thymio_swarm_env.tasks import get_task
+from thymio_swarm_env.tasks.layouts import ArenaSpec
 from thymio_swarm_env.tasks.rows import RowSpec
 
 from .. import seeds
@@ -62,6 +66,141 @@ EXPERIMENTS = _grid()
 SCALING = ("d18", "c18", "v9")
 
 
+# ---------------------------------------------------------------------- the 2-D grid
+#: The controllers of a 2-D experiment, in the report's order: the task's omniscient expert, its
+#: hand-written protocol, its silent controller (where it has one), the communication network, its
+#: no-communication twin and MAPPO.
+ARENA_CONTROLLERS = ("expert", "hand-written", "silent", "communication", "twin", "mappo")
+#: The jobs of a 2-D experiment, each with a folder and a results.json of its own, so that they run
+#: in parallel and are reused one by one: the task's own controllers, the two networks, MAPPO.
+ARENA_PARTS = ("controllers", "communication", "twin", "mappo")
+#: The two settings of N of a 2-D experiment: the training layout, and twice as many robots on
+#: twice the area (`doubled`).
+ARENA_SETTINGS = ("N", "2N")
+#: The name that stands for every 2-D experiment in `reproduce`'s list.
+ALL_2D = "all-2d"
+
+
+def doubled(spec: ArenaSpec) -> ArenaSpec:
+    """`spec` with twice the robots on twice the area, so that the density stays: both sides x √2,
+    or for a "chain" start, which stretches the swarm along x, the length doubled instead."""
+    def scale(value: float | tuple[float, float], factor: float) -> float | tuple[float, float]:
+        return tuple(factor * v for v in value) if isinstance(value, tuple) else factor * value
+
+    n = spec.n_robots
+    twice = (2 * n[0], 2 * n[1]) if isinstance(n, tuple) else 2 * n
+    if spec.start == "chain":
+        return replace(spec, n_robots=twice, width=scale(spec.width, 2.0))
+    return replace(spec, n_robots=twice, width=scale(spec.width, math.sqrt(2)), height=scale(spec.height, math.sqrt(2)))
+
+
+@dataclass(frozen=True)
+class ArenaExperiment:
+    """One 2-D experiment: a task (tasks/arena_core.py), trained at its default layout and evaluated
+    there and at `doubled` of it, with the names of the task's own controllers in its table."""
+
+    name: str
+    hand_written: str
+    silent: str | None = None
+    expert: str = "omniscient"
+
+    @property
+    def task(self) -> str:
+        """The task (the experiment is named after it)."""
+        return self.name
+
+    def layouts(self) -> dict[str, ArenaSpec]:
+        """The layout of each setting of `ARENA_SETTINGS`."""
+        base = get_task(self.task).default_layout
+        return {"N": base, "2N": doubled(base)}
+
+    def own_controllers(self) -> dict[str, str]:
+        """The task's own controllers that the experiment scores, by their row of `ARENA_CONTROLLERS`."""
+        out = {"expert": self.expert, "hand-written": self.hand_written}
+        return out | ({"silent": self.silent} if self.silent else {})
+
+    def controllers(self) -> tuple[str, ...]:
+        """Its rows of `ARENA_CONTROLLERS`."""
+        return tuple(c for c in ARENA_CONTROLLERS if c != "silent" or self.silent)
+
+    def describe(self) -> str:
+        """A one-line description, e.g. 'majority, N = 9 on 100 x 100 cm and 18 on 141 x 141 cm'."""
+        lay = self.layouts()
+        return f"{self.task}, N = " + " and ".join(f"{s.n_robots} on {_side(s.width)} x {_side(s.height)} cm" for s in lay.values())
+
+
+def _side(value: float | tuple[float, float]) -> str:
+    return "-".join(f"{v:.0f}" for v in value) if isinstance(value, tuple) else f"{value:.0f}"
+
+
+ARENA_EXPERIMENTS = {
+    e.name: e
+    for e in (
+        ArenaExperiment("spread", hand_written="repel"),
+        ArenaExperiment("majority", hand_written="gossip", silent="silent"),
+        ArenaExperiment("majority_moving", hand_written="gossip", silent="silent"),
+        ArenaExperiment("hops", hand_written="relay", silent="silent"),
+    )
+}
+
+
+def arena_job(name: str, part: str) -> str:
+    """The job (and folder under experiments/) of part `part` of 2-D experiment `name`: 'hops/twin'."""
+    return f"{name}/{part}"
+
+
+#: Every job of the 2-D grid, in its order.
+ARENA_JOBS = tuple(arena_job(n, p) for n in ARENA_EXPERIMENTS for p in ARENA_PARTS)
+
+
+def split_job(job: str) -> tuple[ArenaExperiment, str]:
+    """The 2-D experiment and part of a job of `ARENA_JOBS`."""
+    name, part = job.split("/")
+    return ARENA_EXPERIMENTS[name], part
+
+
+@dataclass(frozen=True)
+class ArenaSizes:
+    """How a preset sizes the 2-D grid.
+
+    Attributes:
+        runs: demonstration episodes of each task's expert.
+        eval_runs: episodes of `seeds.evaluation(seed)` each controller is scored on, at each N.
+        epochs: epochs of the networks' behavioural cloning.
+        dagger_rounds: DAgger rounds after it (0: behavioural cloning alone).
+        dagger_runs: episodes each DAgger round collects.
+        rl: MAPPO's budget (the rule of the row baselines, `imitation.mappo.Budget`).
+        recorded: episodes of each evaluation whose positions, colours and messages are kept for
+            the plots (`recording.npz` beside the results).
+    """
+
+    runs: int
+    eval_runs: int
+    epochs: int
+    dagger_rounds: int = 0
+    dagger_runs: int = 100
+    rl: Budget = field(default_factory=Budget)
+    recorded: int = 2
+
+    def __post_init__(self) -> None:
+        for name, low in (("runs", 3), ("eval_runs", 1), ("epochs", 1), ("dagger_rounds", 0), ("dagger_runs", 3),
+                          ("recorded", 1)):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if self.dagger_rounds >= MAX_ROUNDS:
+            raise ValueError(f"dagger_rounds must be an integer in 0 ... {MAX_ROUNDS - 1}, got {self.dagger_rounds!r}")
+        if not isinstance(self.rl, Budget):
+            raise TypeError(f"rl must be a Budget (imitation.mappo), got {self.rl!r}")
+
+
+#: The 2-D grid in well under an hour on 2 cores for one seed (docs/reproduction-2d.md#presets).
+ARENA_FAST = ArenaSizes(runs=200, eval_runs=100, epochs=30, dagger_rounds=2, dagger_runs=100, rl=Budget(iterations=60))
+#: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
+ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=0, rl=Budget(iterations=1, num_envs=2,
+                         frames_per_batch=8, minibatch_size=8, validation_runs=2), recorded=1)  # fmt: skip
+
+
 def _rounds_pair(pair: object) -> bool:
     """Whether `pair` is an (experiment of task "distribute", rounds 0 ... MAX_ROUNDS - 1) tuple."""
     if not isinstance(pair, tuple) or len(pair) != 2:
@@ -106,6 +245,8 @@ class Preset:
       is the one the tables give).
 
     `rl` sizes the MAPPO baselines (`imitation.experiments.rl_baseline`); it changes no imitation result.
+    `arena` sizes the 2-D grid (`ARENA_EXPERIMENTS`), whose results record it themselves; it changes
+    no result of the thesis's grid.
     """
 
     name: str
@@ -125,6 +266,7 @@ class Preset:
     long_experiments: tuple[str, ...] = ("d18", "c18", "v9")
     scaling_steps: tuple[int, ...] = (40,)
     rl: Budget = field(default_factory=Budget)
+    arena: ArenaSizes = ARENA_FAST
 
     def __post_init__(self) -> None:
         if not isinstance(self.training, TrainingPreset):
@@ -133,6 +275,8 @@ class Preset:
             raise TypeError(f"dagger must be a DaggerConfig (imitation.dagger) or None, got {self.dagger!r}")
         if not isinstance(self.rl, Budget):
             raise TypeError(f"rl must be a Budget (imitation.mappo), got {self.rl!r}")
+        if not isinstance(self.arena, ArenaSizes):
+            raise TypeError(f"arena must be ArenaSizes (imitation.experiments.grid), got {self.arena!r}")
         if type(self.long_steps) is not int or self.long_steps < 2:
             raise ValueError(f"long_steps must be an integer >= 2, got {self.long_steps!r}")
         steps = self.scaling_steps
@@ -185,7 +329,7 @@ class Preset:
         have held since before the preset composed its parts: the fields beyond the thesis's recipe
         only where they are not at their defaults, so that a preset without them records what it
         recorded before they existed, and its results stay reusable. The RL budget is left out:
-        the baselines record their whole PPO configuration."""
+        the baselines record their whole PPO configuration, and the 2-D experiments their sizes."""
         values = {"name": self.name, "runs": self.runs, "train": self.training.name, "eval_runs": self.eval_runs,
                   "scaling_ns": self.scaling_ns, "scaling_runs": self.scaling_runs, "full_episodes": self.full_episodes,
                   "response_samples": self.response_samples, **_dagger_record(self.dagger, self.eval_runs)}  # fmt: skip
@@ -255,7 +399,7 @@ PRESETS = {
         Preset("thesis-fixed", 1000, THESIS_BPTT, 200, _FULL_SCALING, 100, full_episodes=True),
         Preset("fast", 1000, FAST, 200, _FULL_SCALING, 100, full_episodes=True),
         Preset("quick", 200, QUICK, 50, (5, 10, 20, 50), 20, full_episodes=True, response_samples=20,
-               rl=Budget(iterations=20)),
+               rl=Budget(iterations=20), arena=ARENA_QUICK),
         # Beyond the thesis (docs/reproduction.md#the-beyond-preset), as measurements chose it: `fast`
         # with DAgger for the distribute networks (five rounds, each training on from the last, and the
         # best of them on validation rows; eight for d18 and c18, whose rows of 5 - 10 robots gain from

@@ -10,7 +10,8 @@ from thymio_swarm_env import __version__
 
 from ..files import write_atomic
 from ..seeds import EVALUATION
-from .grid import EXPERIMENTS, SCALING, Preset, order
+from . import arena_report
+from .grid import ARENA_JOBS, EXPERIMENTS, SCALING, Preset, order
 from .rl_report import comparison_lines, comparison_rows
 from .stats import LEVEL, beats, t_interval
 
@@ -110,11 +111,26 @@ def platform_lines(records: list[dict]) -> list[str]:
     return [line, ""]
 
 
+def _split(results: dict[str, dict]) -> tuple[dict[str, dict], dict[str, dict]]:
+    """The results of the thesis's grid and its MAPPO baselines, and those of the 2-D jobs."""
+    return ({k: v for k, v in results.items() if k not in ARENA_JOBS}, {k: v for k, v in results.items() if k in ARENA_JOBS})
+
+
 def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: float, ran: int) -> Path:
     """A Markdown report: our figures beside the thesis's (docs/thesis-results.md), with links to the
-    plots. `seconds` is the wall time of the command, which ran `ran` of the experiments and reused
-    the others."""
-    own = sum(r.get("seconds", 0.0) for r in results.values())
+    plots, and the 2-D grid's section (`arena_report`) where 2-D jobs ran. `seconds` is the wall
+    time of the command, which ran `ran` of the experiments and reused the others."""
+    results, arena = _split(results)
+    own = sum(r.get("seconds", 0.0) for r in [*results.values(), *arena.values()])
+    if not results:
+        lines = [f"# Reproduction report (preset `{preset.name}`)", "",
+                 (f"{len(arena)} jobs of the 2-D grid. This command ran {ran} of them in {seconds:.0f} s wall time"
+                  f"{' and reused the others' if ran < len(arena) else ''}; the jobs' own wall times add up to {own:.0f} s."),
+                 "", *platform_lines(platforms(list(arena.values())))]  # fmt: skip
+        lines += arena_report.lines({seed_of(arena): arena}, root, preset, {seed_of(arena): root})
+        path = root / "report.md"
+        write_atomic(path, "\n".join(lines) + "\n")
+        return path
     lines = [
         f"# Reproduction report (preset `{preset.name}`)",
         "",
@@ -161,6 +177,8 @@ def write_report(results: dict[str, dict], root: Path, preset: Preset, seconds: 
         for png in sorted((root / "experiments" / name).glob("*.png")):
             lines.append(f"![{name} {png.stem}](experiments/{name}/{png.name})")
         lines.append("")
+    if arena:
+        lines += arena_report.lines({seed_of(arena): arena}, root, preset, {seed_of(arena): root})
     path = root / "report.md"
     write_atomic(path, "\n".join(lines) + "\n")
     return path
@@ -294,17 +312,22 @@ def write_seeds_report(
     claims. `seconds` is the wall time of the command, which ran `ran` (experiment, seed) pairs and
     reused the others."""
     seeds = list(by_seed)
+    split = {s: _split(r) for s, r in by_seed.items()}
+    arena = {s: a for s, (_, a) in split.items() if a}
+    by_seed = {s: r for s, (r, _) in split.items()}
     agg, claims = aggregate(by_seed), pair_claims(by_seed)
-    pairs = sum(len(v) for v in by_seed.values())
-    own = sum(r.get("seconds", 0.0) for v in by_seed.values() for r in v.values())
+    pairs = sum(len(v) for v in by_seed.values()) + sum(len(v) for v in arena.values())
+    own = sum(r.get("seconds", 0.0) for v in [*by_seed.values(), *arena.values()] for r in v.values())
     seed_text = ", ".join(str(s) for s in seeds)
-    made_on = platforms([r for v in by_seed.values() for r in v.values()])
+    made_on = platforms([r for v in [*by_seed.values(), *arena.values()] for r in v.values()])
     lines = [
         f"# Reproduction report (preset `{preset.name}`, seeds {seed_text})",
         "",
         (
-            f"{len(agg)} experiments over {len(seeds)} seeds, {preset.runs} demonstration runs each, {preset.eval_runs} "
-            f"closed-loop runs per controller on the same rows. This command ran {ran} of the {pairs} (experiment, "
+            (f"{len(agg)} experiments over {len(seeds)} seeds, {preset.runs} demonstration runs each, {preset.eval_runs} "
+             "closed-loop runs per controller on the same rows" if agg else
+             f"{sum(len(v) for v in arena.values())} jobs of the 2-D grid over {len(seeds)} seeds")
+            + f". This command ran {ran} of the {pairs} (experiment, "
             f"seed) pairs in {seconds:.0f} s wall time{' and reused the others' if ran < pairs else ''}; the "
             "experiments' own wall times add up "
             f"to {own:.0f} s. Each seed is a replicate "
@@ -386,17 +409,21 @@ def write_seeds_report(
     columns = compared_columns(preset, by_seed, root)
     lines += comparison(preset, columns, root)
     lines += comparison_lines(by_seed)
-    lines += ["", f"## Figures (seed {seeds[0]})", ""]
+    if agg:
+        lines += ["", f"## Figures (seed {seeds[0]})", ""]
     for name in agg:
         folder = f"seed-{seeds[0]}/experiments/{name}"
         lines += [f"### {name}: {agg[name]['description']}", ""]
         lines += [f"![{name} {png.stem}]({folder}/{png.name})" for png in sorted((root / folder).glob("*.png"))]
         lines.append("")
+    if arena:
+        lines += arena_report.lines(arena, root, preset, {s: root / f"seed-{s}" for s in arena})
     record = {"preset": preset.name, "preset_config": preset.record(), "package_version": __version__,
               "seeds": seeds, "platforms": made_on, "seconds": seconds, "ran": ran, "experiment_seconds": own, "level": LEVEL,
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
               "experiments": agg, "pairs": claims, "imitation_vs_rl": comparison_rows(by_seed),
-              "side_by_side": side_by_side(preset, columns)}  # fmt: skip
+              "side_by_side": side_by_side(preset, columns),
+              **({"arena": arena_report.record(arena), "arena_sizes": arena_report.sizes(preset)} if arena else {})}  # fmt: skip
     write_atomic(root / "report.json", json.dumps(record, indent=1))
     path = root / "report.md"
     write_atomic(path, "\n".join(lines) + "\n")

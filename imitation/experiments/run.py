@@ -24,6 +24,7 @@ import contextlib
 import dataclasses
 import functools
 import json
+import math
 import multiprocessing
 import multiprocessing.context
 import multiprocessing.popen_spawn_posix
@@ -62,12 +63,17 @@ from ..models import load_model
 from ..provenance import platform_record
 from ..seeds import check_seed, evaluation
 from ..training import OPTIONAL, TrainConfig, TrainResult, train_seeds
-from . import rl_baseline
+from . import arena_run, rl_baseline
 from .grid import (
+    ALL_2D,
+    ARENA_EXPERIMENTS,
+    ARENA_JOBS,
+    ARENA_PARTS,
     EXPERIMENTS,
     SCALING,
     Experiment,
     Preset,
+    arena_job,
     dataset_config,
     long_dataset_config,
     order,
@@ -76,7 +82,7 @@ from .grid import (
 )
 from .probes import response_to_position, response_to_sensing, scaling
 from .report import metrics, summary_rows, write_report, write_seeds_report
-from .rl_baseline import RL_EXPERIMENTS, run_rl_experiment, split_names
+from .rl_baseline import ALL_RL, RL_EXPERIMENTS, run_rl_experiment, split_names
 
 
 def run_experiment(
@@ -343,9 +349,58 @@ def _cancelled_on_interrupt(pool: ProcessPoolExecutor) -> Iterator[None]:
         raise KeyboardInterrupt from None
 
 
-def collect_dataset(config: DatasetConfig, root: Path) -> Path:
-    """Collect (or reuse) the dataset `config` under the reproduction folder `root`."""
-    return collect(config, root / "datasets", progress=False)
+def collect_dataset(config: object, root: Path) -> Path:
+    """Collect (or reuse) the dataset `config` (of the thesis's grid, or of a 2-D job:
+    `job_dataset`) under the reproduction folder `root`."""
+    if isinstance(config, DatasetConfig):
+        return collect(config, root / "datasets", progress=False)
+    return arena_run.collect_dataset(config, root)
+
+
+def job_dataset(name: str, preset: Preset, seed: int) -> object | None:
+    """The dataset that job `name` (an experiment of the thesis's grid or a 2-D job) trains on, to
+    collect before it (several jobs share one, and no two processes may collect one at once); None
+    for a job without demonstrations."""
+    if name in ARENA_JOBS:
+        return arena_run.dataset(name, preset, seed)
+    return dataset_config(EXPERIMENTS[name], preset, seed)
+
+
+def run_job(name: str, preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True) -> dict:
+    """Run job `name`: an experiment of the thesis's grid (`run_experiment`) or a 2-D job
+    (`arena_run.run_arena_job`)."""
+    if name in ARENA_JOBS:
+        return arena_run.run_arena_job(name, preset, root, seed=seed, progress=progress)
+    return run_experiment(name, preset, root, seed=seed, progress=progress)
+
+
+def resolve_names(names: list[str] | tuple[str, ...]) -> list[str]:
+    """Every job that `names` stand for, checked, in order: the thesis's grid (d1 ... d18, c1 ... c18,
+    v1 ... v9, or all), the MAPPO baselines (r10, r18, rv9, or rl) and the 2-D jobs (a task's name for
+    its four, such as hops; one of them as hops/twin; all-2d for every one). "all" is the thesis's
+    grid alone: the 2-D grid is another study, with its own sizes (`Preset.arena`) and hour."""
+    if not names:
+        raise ValueError(f"name at least one experiment (d1 ... d18, c1 ... c18, v1 ... v9, 'all', "
+                         f"{', '.join(RL_EXPERIMENTS)}, {ALL_RL!r}, {', '.join(ARENA_EXPERIMENTS)} or {ALL_2D!r})")  # fmt: skip
+    rows: list[str] = []
+    arena: set[str] = set()
+    for name in names:
+        if name == ALL_2D:
+            arena.update(ARENA_JOBS)
+        elif name in ARENA_EXPERIMENTS:
+            arena.update(arena_job(name, part) for part in ARENA_PARTS)
+        elif name in ARENA_JOBS:
+            arena.add(name)
+        elif name in ("all", ALL_RL) or name in EXPERIMENTS or name in RL_EXPERIMENTS:
+            rows.append(name)
+        else:
+            raise ValueError(
+                f"unknown experiment {name!r}: choose from d1 ... d18, c1 ... c18, v1 ... v9, 'all', the MAPPO "
+                f"baselines {', '.join(RL_EXPERIMENTS)} or {ALL_RL!r}, the 2-D experiments "
+                f"{', '.join(ARENA_EXPERIMENTS)} (or one part, e.g. 'hops/twin') or {ALL_2D!r}"
+            )
+    grid, rl = split_names(rows)
+    return [*(resolve(grid) if grid else []), *rl, *(j for j in ARENA_JOBS if j in arena)]
 
 
 def seed_root(root: str | Path, seed: int) -> Path:
@@ -360,6 +415,8 @@ def identity(name: str, preset: Preset, seed: int) -> dict:
     seed) and the package version."""
     if name in RL_EXPERIMENTS:
         return rl_baseline.identity(RL_EXPERIMENTS[name], preset, seed)
+    if name in ARENA_JOBS:
+        return arena_run.identity(name, preset, seed)
     exp = EXPERIMENTS[name]
     return _as_json({"experiment": name, "preset": preset.name, "dataset": dataset_config(exp, preset, seed).name,
                      "package_version": __version__, "preset_config": relevant(preset.record(), exp),
@@ -401,11 +458,15 @@ def finished(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
         return None
     wanted = identity(name, preset, seed)
     try:
-        if any(_recorded(r, key, value, name) != value for key, value in wanted.items()):
+        if name in ARENA_JOBS:
+            # A 2-D job records its identity whole, as it states it.
+            if any(r.get(key) != value for key, value in wanted.items()):
+                return None
+        elif any(_recorded(r, key, value, name) != value for key, value in wanted.items()):
             return None
     except (TypeError, KeyError, AttributeError, IndexError, ValueError, RecursionError):
         return None
-    outputs = rl_baseline.OUTPUTS if name in RL_EXPERIMENTS else ()
+    outputs = rl_baseline.OUTPUTS if name in RL_EXPERIMENTS else arena_run.OUTPUTS if name in ARENA_JOBS else ()
     return r if all((out / f).is_file() for f in outputs) else None
 
 
@@ -415,6 +476,8 @@ def reusable(name: str, preset: Preset, root: str | Path, seed: int) -> dict | N
     r = finished(name, preset, root, seed)
     if r is None or name in RL_EXPERIMENTS:
         return r
+    if name in ARENA_JOBS:
+        return r if arena_run.usable(r, name) else None
     try:
         return r if _usable(r, name, seed) else None
     except (ValueError, TypeError, KeyError, AttributeError, IndexError):
@@ -450,11 +513,20 @@ def _as_json(value: object) -> object:
 Runner = Callable[..., dict[tuple[str, int], dict]]
 
 
+def _run_seeds(name: str, preset: Preset, roots: dict[int, Path], progress: bool) -> dict[int, dict]:
+    """Job `name` for the seeds of `roots`: an experiment's together (`run_experiment_seeds`), a 2-D job's one by one."""
+    if name in ARENA_JOBS:
+        return {s: arena_run.run_arena_job(name, preset, root, seed=s, progress=progress) for s, root in roots.items()}
+    return run_experiment_seeds(name, preset, roots, progress=progress)
+
+
 def _expected_cost(name: str, preset: Preset) -> tuple:
     """A sort key, longest first: the experiments with the most DAgger rounds first, and among
     those with as many, the communication networks, which train longest, then the colour ones (with
     DAgger, they come last: they train without it); the scaling studies and the longer rows add to
-    both training and evaluation."""
+    both training and evaluation. The 2-D jobs come first, in `arena_run.expected_cost`'s order."""
+    if name in ARENA_JOBS:
+        return (-math.inf, *arena_run.expected_cost(name))
     exp = EXPERIMENTS[name]
     return (-preset.rounds_for(name), {"communication": 0, "colour": 1}.get(exp.model, 2), name not in SCALING,
             -exp.rows.n_max)  # fmt: skip
@@ -471,15 +543,17 @@ def run_local(
     groups: dict[str, list[int]] = {}
     for name, s in todo:
         groups.setdefault(name, []).append(s)
-    tasks = [(n, ss) for n, seeds in groups.items() for ss in ([seeds] if batch_seeds else [[s] for s in seeds])]
+    # A 2-D job trains one network (or none) per seed: its seeds run one by one.
+    tasks = [(n, ss) for n, seeds in groups.items()
+             for ss in ([seeds] if batch_seeds and n not in ARENA_JOBS else [[s] for s in seeds])]  # fmt: skip
     results: dict[tuple[str, int], dict] = {}
     if jobs == 1:
         for name, seeds in tasks:
-            for s, r in run_experiment_seeds(name, preset, {s: where[s] for s in seeds}, progress=progress).items():
+            for s, r in _run_seeds(name, preset, {s: where[s] for s in seeds}, progress).items():
                 results[(name, s)] = r
     else:
         # Datasets first, each once (experiments share them), so that no two workers write one dataset.
-        configs = list(dict.fromkeys((dataset_config(EXPERIMENTS[n], preset, s), where[s]) for n, s in todo))
+        configs = list(dict.fromkeys((c, where[s]) for n, s in todo if (c := job_dataset(n, preset, s)) is not None))
         context = _pool_context()
         with ProcessPoolExecutor(
             jobs, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
@@ -489,7 +563,7 @@ def run_local(
                 pass
             # Longest first, so that the grid does not end on one long job beside idle workers.
             futures = {
-                pool.submit(run_experiment_seeds, n, preset, {s: where[s] for s in seeds}, progress=False): n
+                pool.submit(_run_seeds, n, preset, {s: where[s] for s in seeds}, False): n
                 for n, seeds in sorted(tasks, key=lambda job: _expected_cost(job[0], preset))
             }
             # Closed on an interrupt too, so that the one line the command ends with stands on its own.
@@ -527,8 +601,10 @@ def reproduce(
     results the same as alone (docs/networks.md#training-seeds-together); False runs each
     (experiment, seed) on its own.
     """
-    names, rl_names = split_names(names)
-    names = resolve(names) if names or not rl_names else []
+    every = resolve_names(names)
+    arena_names = [n for n in every if n in ARENA_JOBS]
+    names = [n for n in every if n in EXPERIMENTS]
+    rl_names = [n for n in every if n in RL_EXPERIMENTS]
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     if seeds is not None and (len(seeds) == 0 or seed != 0):
@@ -538,7 +614,7 @@ def reproduce(
     where = {s: root if seeds is None else seed_root(root, s) for s in seed_list}
     t0 = time.perf_counter()
     results: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
-    todo = [(n, s) for s in seed_list for n in names if force or reusable(n, preset, where[s], s) is None]
+    todo = [(n, s) for s in seed_list for n in [*names, *arena_names] if force or reusable(n, preset, where[s], s) is None]
     rl_todo = [(n, s) for s in seed_list for n in rl_names if force or reusable(n, preset, where[s], s) is None]
     runner = functools.partial(run_local, batch_seeds=batch_seeds) if runner is None else runner
     for (name, s), r in (runner(todo, preset, where, jobs=jobs, progress=progress) if todo else {}).items():
@@ -547,7 +623,7 @@ def reproduce(
     for name, s in rl_todo:
         results[s][name] = run_rl_experiment(name, preset, where[s], seed=s, progress=progress)
     for s in seed_list:
-        for name in [*order(), *RL_EXPERIMENTS]:
+        for name in [*order(), *RL_EXPERIMENTS, *ARENA_JOBS]:
             if name not in results[s] and (r := reusable(name, preset, where[s], s)) is not None:
                 results[s][name] = r
     seconds = time.perf_counter() - t0

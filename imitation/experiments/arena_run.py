@@ -1,0 +1,155 @@
+"""Running the 2-D grid's jobs (`grid.ARENA_JOBS`): each scores its controllers of one task at both N.
+
+A 2-D experiment (`grid.ARENA_EXPERIMENTS`, named after its task) is four jobs, each with its own
+folder `root/experiments/<task>/<part>/`, so that they run in parallel and are reused one by one:
+
+| part            | trains                                                     | scores                         |
+| --------------- | ---------------------------------------------------------- | ------------------------------ |
+| `controllers`   | nothing                                                    | expert, hand-written, silent   |
+| `communication` | the communication network: behavioural cloning, DAgger     | it                             |
+| `twin`          | its no-communication twin on the same demonstrations       | it                             |
+| `mappo`         | MAPPO from reward (the row baselines' budget rule)         | it                             |
+
+Every score comes from `arena_evaluation.evaluate`, on the `eval_runs` episodes of
+`seeds.evaluation(seed)` at each setting of `grid.ARENA_SETTINGS` (the task's default layout and
+`grid.doubled` of it), noise on. A job writes `results.json` (its identity: experiment, part, preset,
+seed, sizes, layouts, package version, results format; every episode's scores; timings) and
+`recording.npz` (positions, colours and messages over time of the first `recorded` episodes of each
+evaluation, for the plots), both atomically, under the folder's lock.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from thymio_swarm_env import __version__
+from thymio_swarm_env.tasks import get_task
+
+from .. import arena_evaluation, seeds
+from ..files import locked, write_atomic
+from ..provenance import platform_record
+from .grid import ARENA_JOBS, ARENA_SETTINGS, ArenaExperiment, Preset, split_job
+
+#: Results format of the 2-D jobs.
+RESULTS_FORMAT = 1
+#: The files a finished job leaves beside its results.json.
+OUTPUTS = ("recording.npz",)
+#: What each part's results depend on among `ArenaSizes`' fields.
+_SIZES = {
+    "controllers": ("eval_runs", "recorded"),
+    "communication": ("runs", "epochs", "dagger_rounds", "dagger_runs", "eval_runs", "recorded"),
+    "twin": ("runs", "epochs", "dagger_rounds", "dagger_runs", "eval_runs", "recorded"),
+    "mappo": ("rl", "eval_runs", "recorded"),
+}
+
+
+def identity(job: str, preset: Preset, seed: int) -> dict:
+    """What a results.json of 2-D job `job` must record for a run of `preset` and `seed` to reuse
+    it (`run.finished`): the sizes of `preset.arena` that its results depend on, its layouts, the
+    seed, the package version and the results format."""
+    exp, part = split_job(job)
+    sizes = asdict(preset.arena)
+    return json.loads(json.dumps({
+        "experiment": exp.name, "part": part, "preset": preset.name, "seed": seed, "package_version": __version__,
+        "results_format": RESULTS_FORMAT, "sizes": {k: sizes[k] for k in _SIZES[part]},
+        "layouts": {s: asdict(lay) for s, lay in exp.layouts().items()},
+    }))  # fmt: skip
+
+
+def run_arena_job(job: str, preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True) -> dict:
+    """Run 2-D job `job` (of `grid.ARENA_JOBS`) of the reproduction seeded `seed` under `root`; write
+    and return its results. One process at a time runs a job into its folder (`imitation.files.locked`)."""
+    if job not in ARENA_JOBS:
+        raise ValueError(f"unknown 2-D job {job!r}: choose from {', '.join(ARENA_JOBS)}")
+    seed = seeds.check_seed(seed)
+    exp, part = split_job(job)
+    out = Path(root) / "experiments" / job
+    out.mkdir(parents=True, exist_ok=True)
+    with locked(out, "running an experiment in"):
+        return _run(exp, part, preset, Path(root), out, seed, progress)
+
+
+def _run(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path, seed: int, progress: bool) -> dict:
+    t0 = time.perf_counter()
+    sizes = preset.arena
+    results: dict = {**identity(f"{exp.name}/{part}", preset, seed), "task": exp.task, "description": exp.describe(),
+                     "platform": platform_record(), "evaluation_seed": seeds.evaluation(seed)}  # fmt: skip
+    if part == "controllers":
+        policies = {row: arena_evaluation.controller(name) for row, name in exp.own_controllers().items()}
+        results["controllers"] = exp.own_controllers()
+    else:
+        raise ValueError(f"the {part} part of the 2-D grid is not wired into this build")
+    evaluated, recordings = {}, {}
+    for row, policy in policies.items():
+        evaluated[row] = {}
+        for setting, layout in exp.layouts().items():
+            episodes = arena_evaluation.evaluate(exp.task, policy, runs=sizes.eval_runs, seed=seeds.evaluation(seed),
+                                                 layout=layout, record=True)  # fmt: skip
+            evaluated[row][setting] = {k: v.tolist() for k, v in episodes.scores.items()}
+            keep = slice(0, sizes.recorded)
+            for key in ("positions", "colours", "messages", "mask", "size"):
+                recordings[f"{row}/{setting}/{key}"] = getattr(episodes, key)[keep]
+    results["scores"] = evaluated
+    results["headline"] = {row: {s: float(np.mean(v[s][arena_evaluation.HEADLINE[exp.task][0]])) for s in ARENA_SETTINGS}
+                           for row, v in evaluated.items()}  # fmt: skip
+    results["seconds"] = time.perf_counter() - t0
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **recordings)
+    write_atomic(out / "recording.npz", buffer.getvalue())
+    write_atomic(out / "results.json", json.dumps(results, indent=1))
+    return results
+
+
+def recording(folder: Path) -> dict[str, dict[str, dict[str, np.ndarray]]]:
+    """A job's recording.npz as {controller row: {setting: {positions, colours, messages, mask, size}}}."""
+    out: dict = {}
+    with np.load(folder / "recording.npz") as data:
+        for key in data.files:
+            row, setting, name = key.split("/")
+            out.setdefault(row, {}).setdefault(setting, {})[name] = data[key]
+    return out
+
+
+def expected_cost(job: str) -> tuple:
+    """A sort key of the 2-D jobs, longest first: MAPPO, the two networks, the controllers; within a
+    part, the tasks of the most robot-steps per episode first."""
+    exp, part = split_job(job)
+    task = get_task(exp.task)
+    return ("mappo", "communication", "twin", "controllers").index(part), -task.max_cycles * task.default_layout.n_max
+
+
+def usable(results: dict, job: str) -> bool:
+    """Whether the report and the plots can read the results of 2-D job `job`: every controller of
+    its part has every score at both settings, one number per evaluation episode."""
+    exp, part = split_job(job)
+    rows = [c for c in exp.own_controllers()] if part == "controllers" else [part]
+    scores = results.get("scores")
+    if not isinstance(scores, dict) or set(scores) != set(rows):
+        return False
+    runs = results.get("sizes", {}).get("eval_runs")
+    headline = arena_evaluation.HEADLINE[exp.task][0]
+    for row in rows:
+        by_setting = scores[row]
+        if not isinstance(by_setting, dict) or set(by_setting) != set(ARENA_SETTINGS):
+            return False
+        for values in by_setting.values():
+            v = values.get(headline) if isinstance(values, dict) else None
+            if not isinstance(v, list) or len(v) != runs or not all(isinstance(x, (int, float)) and np.isfinite(x) for x in v):
+                return False
+    return True
+
+
+def dataset(job: str, preset: Preset, seed: int) -> object | None:
+    """The demonstrations job `job` trains on (the two networks of a task share them), or None."""
+    return None
+
+
+def collect_dataset(config: object, root: Path) -> Path:
+    """Collect (or reuse) a 2-D job's demonstrations `config` under the reproduction folder `root`."""
+    raise ValueError(f"no 2-D demonstrations in this build: {config!r}")
