@@ -166,7 +166,8 @@ class ArenaSizes:
     Attributes:
         runs: demonstration episodes of each task's expert.
         eval_runs: episodes of `seeds.evaluation(seed)` each controller is scored on, at each N.
-        epochs: epochs of the networks' behavioural cloning.
+        epochs: epochs of the networks' behavioural cloning (None: the task's own, chosen on
+            validation rows: `imitation.arena_training.ARENA_TRAINING`).
         dagger_rounds: DAgger rounds after it (0: behavioural cloning alone).
         dagger_runs: episodes each DAgger round collects.
         rl: MAPPO's budget (the rule of the row baselines, `imitation.mappo.Budget`).
@@ -176,7 +177,7 @@ class ArenaSizes:
 
     runs: int
     eval_runs: int
-    epochs: int
+    epochs: int | None = None
     dagger_rounds: int = 0
     dagger_runs: int = 100
     rl: Budget = field(default_factory=Budget)
@@ -186,6 +187,8 @@ class ArenaSizes:
         for name, low in (("runs", 3), ("eval_runs", 1), ("epochs", 1), ("dagger_rounds", 0), ("dagger_runs", 3),
                           ("recorded", 1)):  # fmt: skip
             value = getattr(self, name)
+            if name == "epochs" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
         if self.dagger_rounds >= MAX_ROUNDS:
