@@ -30,10 +30,9 @@ from tqdm.auto import tqdm
 
 from thymio_swarm_env.sim.kernels import warm_up
 
-from ..dataset import DatasetConfig
 from ..files import write_atomic
-from .grid import EXPERIMENTS, Preset, dataset_config
-from .run import collect_dataset, run_experiment
+from .grid import Preset
+from .run import collect_dataset, job_dataset, run_job
 
 #: Attempts after the first that Ray makes when a task's worker process dies.
 RETRIES = 3
@@ -68,24 +67,25 @@ def _check_shared(root: str, run_id: str) -> None:
         )
 
 
-def _collect_task(config: DatasetConfig, root: str, run_id: str) -> str:
+def _collect_task(config: object, root: str, run_id: str) -> str:
     _check_shared(root, run_id)
     torch.set_num_threads(1)
     return str(collect_dataset(config, Path(root)))
 
 
 def _experiment_task(
-    name: str, preset: Preset, root: str, seed: int, run_id: str, dataset: str
+    name: str, preset: Preset, root: str, seed: int, run_id: str, dataset: str | None
 ) -> tuple[str, dict]:
-    # `dataset` is the result of the collection task: passing it makes Ray start this one after it.
+    # `dataset` is the result of the collection task (None for a job without one): passing it makes
+    # Ray start this one after it.
     _check_shared(root, run_id)
     attempts = Path(root) / _ATTEMPTS
     attempts.mkdir(parents=True, exist_ok=True)
     host = socket.gethostname()
-    write_atomic(attempts / f"{name}.{host}.{os.getpid()}.json",
+    write_atomic(attempts / f"{name.replace('/', '_')}.{host}.{os.getpid()}.json",
                  json.dumps({"experiment": name, "seed": seed, "host": host, "pid": os.getpid()}))  # fmt: skip
     torch.set_num_threads(1)
-    return host, run_experiment(name, preset, root, seed=seed, progress=False)
+    return host, run_job(name, preset, root, seed=seed, progress=False)
 
 
 def _cause(err: Exception) -> str:
@@ -179,11 +179,12 @@ class RayRunner:
                 # Ray's pattern for a limit on pending tasks: submit up to `jobs`, wait for one.
                 while pending and len(running) < jobs:
                     name, seed = pending.pop(0)
-                    key = (dataset_config(EXPERIMENTS[name], preset, seed), where[seed])
-                    if key not in datasets:
-                        datasets[key] = collect_remote.remote(key[0], str(key[1]), run_id)
+                    config = job_dataset(name, preset, seed)
+                    key = (config, where[seed])
+                    if config is not None and key not in datasets:
+                        datasets[key] = collect_remote.remote(config, str(where[seed]), run_id)
                     ref = experiment_remote.remote(
-                        name, preset, str(where[seed]), seed, run_id, datasets[key]
+                        name, preset, str(where[seed]), seed, run_id, datasets.get(key)
                     )
                     running[ref] = (name, seed)
                 bar.set_postfix(running=len(running), failed=len(failed))

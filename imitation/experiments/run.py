@@ -559,7 +559,7 @@ def run_local(
             jobs, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
         ) as pool, _cancelled_on_interrupt(pool):
             done = pool.map(collect_dataset, [c for c, _ in configs], [w for _, w in configs])
-            for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress):
+            for _ in tqdm(done, total=len(configs), desc="collect", unit="dataset", disable=not progress or not configs):
                 pass
             # Longest first, so that the grid does not end on one long job beside idle workers.
             futures = {
