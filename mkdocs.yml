@@ -82,6 +82,7 @@ nav:
       - "RL: settings and measurements": rl.md
       - Imitation learning: imitation.md
       - Reproducing the thesis: reproduction.md
+      - The 2-D grid: reproduction-2d.md
       - Running on a cluster: cluster.md
       - Rendering: rendering.md
   - Reference:
