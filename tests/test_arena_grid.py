@@ -21,6 +21,7 @@ import pytest
 from scipy import stats as scipy_stats
 
 from imitation import arena_evaluation, seeds
+from imitation.cli import main
 from imitation.experiments import arena_report
 from imitation.experiments.grid import (
     ARENA_EXPERIMENTS,
@@ -39,6 +40,7 @@ ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.e
 
 
 def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """`thymio-swarm ARGS` in a process of its own."""
     return subprocess.run([sys.executable, "-m", "imitation.cli", *args], check=False, capture_output=True, text=True,
                           env=ENV, timeout=timeout, cwd=REPO)  # fmt: skip
 
@@ -168,8 +170,7 @@ def test_tiny_preset_writes_results_plots_and_report(tiny):
 
 def test_a_second_call_reuses_every_job(tiny):
     before = {job: (tiny / "experiments" / job / "results.json").stat().st_mtime_ns for job in resolve_names(["hops"])}
-    done = _cli(*_reproduce_argv(tiny))
-    assert done.returncode == 0, done.stderr
+    assert main(_reproduce_argv(tiny)) == 0
     assert "ran 0 of them" in (tiny / "report.md").read_text()
     assert before == {job: (tiny / "experiments" / job / "results.json").stat().st_mtime_ns for job in before}
 
@@ -191,8 +192,7 @@ def test_a_run_killed_with_sigkill_resumes(tmp_path):
             child.kill()
     kept = first.stat().st_mtime_ns
     assert not (root / "report.md").exists()
-    done = _cli(*_reproduce_argv(root))
-    assert done.returncode == 0, done.stderr
+    assert main(_reproduce_argv(root)) == 0
     assert first.stat().st_mtime_ns == kept
     report = (root / "report.md").read_text()
     ran = int(report.split("This command ran ")[1].split(" ")[0])
@@ -200,8 +200,10 @@ def test_a_run_killed_with_sigkill_resumes(tmp_path):
     assert all((root / "experiments" / job / "results.json").is_file() for job in resolve_names(["hops"]))
 
 
-def test_a_bad_experiment_name_is_one_line_and_status_2(tmp_path):
-    done = _cli("reproduce", "hops", "sprad", "--quick", "--root", str(tmp_path / "runs"), timeout=120)
-    assert done.returncode == 2
-    assert done.stderr.count("\n") == 1 and "unknown experiment 'sprad'" in done.stderr and "all-2d" in done.stderr
+def test_a_bad_experiment_name_is_one_line_and_status_2(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["reproduce", "hops", "sprad", "--quick", "--root", str(tmp_path / "runs")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2
+    assert err.count("\n") == 1 and "unknown experiment 'sprad'" in err and "all-2d" in err
     assert not (tmp_path / "runs").exists()

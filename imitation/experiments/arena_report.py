@@ -40,7 +40,7 @@ HEADLINE_TEXT = {
 #: The paired claims of the communication network, each against one other controller: (against,
 #: what it means). Against the expert on "spread", the claim is "within 10 %" (`WITHIN`).
 CLAIMS = (("twin", "beats its no-communication twin"), ("hand-written", "beats the hand-written protocol"),
-          ("mappo", "beats MAPPO"), ("expert", "matches the omniscient expert"))  # fmt: skip
+          ("mappo", "beats MAPPO"), ("expert", "against the omniscient expert"))  # fmt: skip
 #: Spread's target: the communication network's coverage within this fraction of the expert's.
 WITHIN = 0.10
 
