@@ -23,7 +23,7 @@ from __future__ import annotations
 import io
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +32,10 @@ from thymio_swarm_env import __version__
 from thymio_swarm_env.tasks import get_task
 
 from .. import arena_evaluation, seeds
+from ..arena_models import load_arena_policy
+from ..arena_training import ARENA_TRAINING, ArenaTrainConfig, train_arena
+from ..collect import collect
+from ..dataset import DatasetConfig, load_dataset
 from ..files import locked, write_atomic
 from ..provenance import platform_record
 from .grid import ARENA_JOBS, ARENA_SETTINGS, ArenaExperiment, Preset, split_job
@@ -83,6 +87,9 @@ def _run(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path,
     if part == "controllers":
         policies = {row: arena_evaluation.controller(name) for row, name in exp.own_controllers().items()}
         results["controllers"] = exp.own_controllers()
+    elif part in ("communication", "twin"):
+        model_path, results["train"] = _train_network(exp, part, preset, root, out, seed, progress)
+        policies = {part: load_arena_policy(model_path)}
     else:
         raise ValueError(f"the {part} part of the 2-D grid is not wired into this build")
     evaluated, recordings = {}, {}
@@ -145,11 +152,42 @@ def usable(results: dict, job: str) -> bool:
     return True
 
 
-def dataset(job: str, preset: Preset, seed: int) -> object | None:
-    """The demonstrations job `job` trains on (the two networks of a task share them), or None."""
-    return None
+def dataset(job: str, preset: Preset, seed: int) -> DatasetConfig | None:
+    """The demonstrations job `job` trains on (the two networks of a task share them), or None:
+    the expert's whole episodes at the training layout, `ArenaSizes.runs` of them, drawn from
+    `seeds.demonstrations(seed)`."""
+    exp, part = split_job(job)
+    if part not in ("communication", "twin"):
+        return None
+    return DatasetConfig(exp.task, runs=preset.arena.runs, seed=seeds.demonstrations(seed), stop_when_done=False)
 
 
-def collect_dataset(config: object, root: Path) -> Path:
+def collect_dataset(config: DatasetConfig, root: Path) -> Path:
     """Collect (or reuse) a 2-D job's demonstrations `config` under the reproduction folder `root`."""
-    raise ValueError(f"no 2-D demonstrations in this build: {config!r}")
+    return collect(config, root / "datasets", progress=False, workers=1)
+
+
+def train_config(exp: ArenaExperiment, part: str, preset: Preset, seed: int) -> ArenaTrainConfig:
+    """How the network of part `part` ("communication" or "twin") of `exp` trains: the task's own
+    settings (`ARENA_TRAINING`), seeded `seed`, with the preset's epochs where it sets them."""
+    config = replace(ARENA_TRAINING[exp.task], communicate=part == "communication", seed=seed)
+    return config if preset.arena.epochs is None else replace(config, epochs=preset.arena.epochs)
+
+
+def _train_network(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path, seed: int,
+                   progress: bool) -> tuple[Path, dict]:  # fmt: skip
+    """Collect (or reuse) the task's demonstrations and train the network of `part` into
+    `out/model/`: behavioural cloning, then the preset's DAgger rounds (the best round on
+    `seeds.dagger_validation(seed)` rows). Resumes where a killed run stopped."""
+    t0 = time.perf_counter()
+    demos = load_dataset(collect_dataset(dataset(f"{exp.name}/{part}", preset, seed), root))
+    config, sizes = train_config(exp, part, preset, seed), preset.arena
+    record: dict = {"config": asdict(config), "dataset": demos.meta["name"]}
+    if sizes.dagger_rounds:
+        raise ValueError("DAgger rounds of the 2-D networks are not in this build: set ArenaSizes.dagger_rounds to 0")
+    else:
+        trained = train_arena(demos, config, out / "model", resume=(out / "model" / "checkpoint.pt").is_file(),
+                              progress=progress)  # fmt: skip
+    record.update(best_epoch=trained.best_epoch, best_val_loss=trained.best_val_loss, history=trained.history,
+                  seconds=time.perf_counter() - t0)  # fmt: skip
+    return trained.model_path, record

@@ -197,8 +197,10 @@ class ArenaSizes:
             raise TypeError(f"rl must be a Budget (imitation.mappo), got {self.rl!r}")
 
 
-#: The 2-D grid in well under an hour on 2 cores for one seed (docs/reproduction-2d.md#presets).
-ARENA_FAST = ArenaSizes(runs=200, eval_runs=100, epochs=30, dagger_rounds=2, dagger_runs=100, rl=Budget(iterations=60))
+#: The 2-D grid in under an hour on 2 cores for one seed (docs/reproduction-2d.md#presets): as many
+#: demonstrations as the thesis grid's `fast`, the tasks' own epochs, and MAPPO with the row
+#: baselines' budget of `fast` (150 iterations of 2560 env-steps).
+ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=200, rl=Budget())
 #: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
 ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=0, rl=Budget(iterations=1, num_envs=2,
                          frames_per_batch=8, minibatch_size=8, validation_runs=2), recorded=1)  # fmt: skip
