@@ -56,14 +56,16 @@ _SIZES = {
 def identity(job: str, preset: Preset, seed: int) -> dict:
     """What a results.json of 2-D job `job` must record for a run of `preset` and `seed` to reuse
     it (`run.finished`): the sizes of `preset.arena` that its results depend on, its layouts, the
-    seed, the package version and the results format."""
+    seed, the package version, the results format, and a network's whole training configuration."""
     exp, part = split_job(job)
     sizes = asdict(preset.arena)
-    return json.loads(json.dumps({
-        "experiment": exp.name, "part": part, "preset": preset.name, "seed": seed, "package_version": __version__,
-        "results_format": RESULTS_FORMAT, "sizes": {k: sizes[k] for k in _SIZES[part]},
-        "layouts": {s: asdict(lay) for s, lay in exp.layouts().items()},
-    }))  # fmt: skip
+    record = {"experiment": exp.name, "part": part, "preset": preset.name, "seed": seed, "package_version": __version__,
+              "results_format": RESULTS_FORMAT, "sizes": {k: sizes[k] for k in _SIZES[part]},
+              "layouts": {s: asdict(lay) for s, lay in exp.layouts().items()}}  # fmt: skip
+    if part in ("communication", "twin"):
+        # The task's own training settings may be chosen anew: results of others are redone.
+        record["train_config"] = asdict(train_config(exp, part, preset, seed))
+    return json.loads(json.dumps(record))
 
 
 def run_arena_job(job: str, preset: Preset, root: str | Path, *, seed: int = 0, progress: bool = True) -> dict:

@@ -336,13 +336,13 @@ def write_seeds_report(
         ),
         "",
         *platform_lines(made_on),
-        (
-            f"Figures are the mean over seeds ± the half-width of its {100 * LEVEL:.0f} % confidence interval, "
+        *([] if not agg else [
+            (f"Figures are the mean over seeds ± the half-width of its {100 * LEVEL:.0f} % confidence interval, "
             "Student t with n - 1 degrees of freedom (mean ± t · s / √n over the n seeds); a figure without ± "
             "comes from one seed. A threshold some seeds never reach is averaged over the others, with the count "
             "of those that never did. `report.json` holds every seed's values. Distances are the closed-loop "
-            'median over runs of each run\'s median |x - goal| (the honest statistic); "R²" is the thesis\'s score.'
-        ),
+            'median over runs of each run\'s median |x - goal| (the honest statistic); "R²" is the thesis\'s score.')
+        ]),
     ]
     dist = [n for n in agg if agg[n]["task"] == "distribute"]
     colour = [n for n in agg if agg[n]["task"] == "colour"]
