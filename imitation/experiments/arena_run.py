@@ -82,7 +82,7 @@ def run_arena_job(job: str, preset: Preset, root: str | Path, *, seed: int = 0, 
 
 
 def _run(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path, seed: int, progress: bool) -> dict:
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     sizes = preset.arena
     results: dict = {**identity(f"{exp.name}/{part}", preset, seed), "task": exp.task, "description": exp.describe(),
                      "platform": platform_record(), "evaluation_seed": seeds.evaluation(seed)}  # fmt: skip
@@ -107,7 +107,8 @@ def _run(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path,
     results["scores"] = evaluated
     results["headline"] = {row: {s: float(np.mean(v[s][arena_evaluation.HEADLINE[exp.task][0]])) for s in ARENA_SETTINGS}
                            for row, v in evaluated.items()}  # fmt: skip
-    results["seconds"] = time.perf_counter() - t0
+    # Wall time on a shared machine says little of the cost: the CPU time of this process says it.
+    results["seconds"], results["cpu_seconds"] = time.perf_counter() - t0, time.process_time() - cpu0
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **recordings)
     write_atomic(out / "recording.npz", buffer.getvalue())
