@@ -37,7 +37,9 @@ from ..arena_training import ARENA_TRAINING, ArenaTrainConfig, train_arena
 from ..collect import collect
 from ..dataset import DatasetConfig, load_dataset
 from ..files import locked, write_atomic
+from ..mappo import load_mappo_policy
 from ..provenance import platform_record
+from .arena_mappo import run_arena_mappo
 from .grid import ARENA_JOBS, ARENA_SETTINGS, ArenaExperiment, Preset, split_job
 
 #: Results format of the 2-D jobs.
@@ -65,6 +67,8 @@ def identity(job: str, preset: Preset, seed: int) -> dict:
     if part in ("communication", "twin"):
         # The task's own training settings may be chosen anew: results of others are redone.
         record["train_config"] = asdict(train_config(exp, part, preset, seed))
+    elif part == "mappo":
+        record["ppo"] = asdict(preset.arena.rl.config(exp.task))
     return json.loads(json.dumps(record))
 
 
@@ -93,7 +97,8 @@ def _run(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path,
         model_path, results["train"] = _train_network(exp, part, preset, root, out, seed, progress)
         policies = {part: load_arena_policy(model_path)}
     else:
-        raise ValueError(f"the {part} part of the 2-D grid is not wired into this build")
+        policy_path, results["train"] = _train_mappo(exp, preset, out, seed, progress)
+        policies = {"mappo": load_mappo_policy(policy_path)}
     evaluated, recordings = {}, {}
     for row, policy in policies.items():
         evaluated[row] = {}
@@ -194,3 +199,13 @@ def _train_network(exp: ArenaExperiment, part: str, preset: Preset, root: Path, 
     record.update(best_epoch=trained.best_epoch, best_val_loss=trained.best_val_loss, history=trained.history,
                   seconds=time.perf_counter() - t0)  # fmt: skip
     return trained.model_path, record
+
+
+def _train_mappo(exp: ArenaExperiment, preset: Preset, out: Path, seed: int, progress: bool) -> tuple[Path, dict]:
+    """Train MAPPO for the preset's budget into `out/policy/` (`arena_mappo.run_arena_mappo`: trained
+    on `seeds.rl_training(seed)`, its best weights kept on `seeds.rl_validation(seed)`, a finished run
+    of the same identity reused); the grid scores it itself, as every controller."""
+    r = run_arena_mappo(exp.task, preset.arena.rl, seed, out / "policy", progress=progress)
+    keep = ("ppo", "frames", "train_seconds", "train_cpu_seconds", "best_validation", "curve", "training_seed",
+            "validation_seed")  # fmt: skip
+    return out / "policy" / "policy.pt", {k: r[k] for k in keep if k in r}
