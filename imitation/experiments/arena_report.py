@@ -27,7 +27,7 @@ from thymio_swarm_env import __version__
 from .. import plots
 from ..arena_evaluation import HEADLINE
 from ..files import write_atomic
-from .arena_run import recording
+from .arena_run import expected_cost, recording
 from .grid import ARENA_EXPERIMENTS, ARENA_SETTINGS, ArenaExperiment, Preset, arena_job
 from .stats import LEVEL, beats, t_interval
 
@@ -208,6 +208,27 @@ def lines(by_seed: dict[int, dict[str, dict]], root: Path, preset: Preset, where
     goals = targets(agg)
     if goals:
         out += ["", "### Targets", "", *[f"- {g}" for g in goals]]
+    return out + cost_lines(by_seed)
+
+
+def cost_lines(by_seed: dict[int, dict[str, dict]]) -> list[str]:
+    """The 2-D jobs' wall and CPU times (the demonstrations' collection before them not included),
+    and what they ask of two cores: on a shared machine the wall time says little, the CPU time of
+    each job (one process, one thread) says what it costs."""
+    jobs = [(s, job, r) for s, results in by_seed.items() for job, r in results.items() if "cpu_seconds" in r]
+    if not jobs:
+        return []
+    cpu = [r["cpu_seconds"] for _, _, r in jobs]
+    # The pool's order (longest expected first), each job to the core that frees first.
+    cores = [0.0, 0.0]
+    for _, job, r in sorted(jobs, key=lambda j: expected_cost(j[1])):
+        cores[cores.index(min(cores))] += r["cpu_seconds"]
+    out = ["", "### Cost", "",
+           (f"{len(jobs)} jobs, {sum(cpu):.0f} s of CPU time in all (the longest {max(cpu):.0f} s). Run as `reproduce` "
+            f"runs them, longest expected first, on two cores of their own they take {max(cores) / 60:.1f} min, "
+            "besides collecting the demonstrations. Wall times are those of this run, on a machine it may have shared."),
+           "", "| seed | job | wall (s) | CPU (s) |", "|---|---|---|---|"]  # fmt: skip
+    out += [f"| {s} | {job} | {r['seconds']:.0f} | {r['cpu_seconds']:.0f} |" for s, job, r in jobs]
     return out
 
 
