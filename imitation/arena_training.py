@@ -20,6 +20,7 @@ the same files, bit for bit; a run killed at any moment resumes from its last fi
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -36,12 +37,22 @@ from tqdm.auto import tqdm
 from thymio_swarm_env import __version__
 from thymio_swarm_env.sim.robot import MAX_WHEEL_SPEED_CM_S
 
-from .arena_models import ENCODER, HIDDEN, ArenaNet, arena_task, make_arena_model, save_arena_model
+from .arena_models import (
+    ENCODER,
+    HIDDEN,
+    ArenaNet,
+    arena_task,
+    load_arena_model,
+    make_arena_model,
+    save_arena_model,
+)
 from .arena_rollouts import expert_key
 from .files import locked, torch_bytes, write_atomic
 from .models import state_dict_mismatch
 from .training import CheckpointError, TrainResult
 
+#: How the loss weighs the steps of an episode (`ArenaTrainConfig.weighting`).
+WEIGHTINGS = ("uniform", "ramp")
 #: The fields a resumed run may change: it goes on to more epochs.
 RESUMABLE = ("epochs",)
 
@@ -53,7 +64,7 @@ class ArenaTrainConfig:
     Attributes:
         task: the 2-D task ("majority", "majority_moving", "hops", "spread").
         communicate: False trains the no-communication twin.
-        hidden, encoder: the network's sizes (`ArenaNet`).
+        hidden, encoder, gated: the network's sizes and message update (`ArenaNet`).
         epochs: passes over the training episodes (1 ... 100000).
         batch_size: episodes per gradient step (1 ... 100000).
         lr: Adam's learning rate, in (0, 1).
@@ -61,23 +72,34 @@ class ArenaTrainConfig:
         bptt: None back-propagates through whole episodes; k cuts the messages' gradient every k
             steps (truncated back-propagation through time, 1 ... 100000).
         clip: the largest norm of a step's gradient (> 0), which keeps long unrolls stable.
+        weighting: how the loss weighs the steps of an episode: "uniform", or "ramp", in proportion
+            to t + 1, so that the end of an episode, where the score is taken and the expert's
+            knowledge can have reached every robot, counts most.
+        init: a model.pt of the same network whose weights start the training (DAgger's warm
+            start); None starts from random weights.
     """
 
     task: str
     communicate: bool = True
     hidden: int = HIDDEN
     encoder: int = ENCODER
+    gated: bool = False
     epochs: int = 40
     batch_size: int = 16
     lr: float = 3e-3
     seed: int = 0
     bptt: int | None = None
     clip: float = 1.0
+    weighting: str = "uniform"
+    init: str | None = None
 
     def __post_init__(self) -> None:
         arena_task(self.task)
-        if type(self.communicate) is not bool:
-            raise ValueError(f"communicate must be True or False, got {self.communicate!r}")
+        for name in ("communicate", "gated"):
+            if type(getattr(self, name)) is not bool:
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.gated and not any(f.name == "sent" for f in arena_task(self.task).observation_fields):
+            raise ValueError(f"gated must be False for task {self.task!r}, whose robots do not observe the message they sent")
         for name, low, high in (("hidden", 4, 1024), ("encoder", 1, 256), ("epochs", 1, 100_000), ("batch_size", 1, 100_000)):
             _integer(name, getattr(self, name), low, high)
         if self.bptt is not None:
@@ -87,6 +109,10 @@ class ArenaTrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < high:
                 raise ValueError(f"{name} must be a number in (0, {high:g}), got {value!r}")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+        if self.init is not None and not isinstance(self.init, str):
+            raise ValueError(f"init must be the path of a model.pt (a str) or None, got {self.init!r}")
 
     @property
     def kind(self) -> str:
@@ -95,7 +121,7 @@ class ArenaTrainConfig:
 
     def model(self) -> ArenaNet:
         """A new network of this configuration (weights from torch's generator)."""
-        return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate)
+        return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate, gated=self.gated)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -115,9 +141,12 @@ def _integer(name: str, value: object, low: int, high: int) -> int:
 #: The chosen settings per task (chosen on the datasets' val split and `seeds.dagger_validation`
 #: rows, docs/dataset.md#2-d-imitation); `dataclasses.replace` sets the seed and the twin.
 ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
-    "majority": ArenaTrainConfig("majority", epochs=40, batch_size=16, lr=3e-3),
-    "majority_moving": ArenaTrainConfig("majority_moving", epochs=40, batch_size=16, lr=3e-3),
-    "hops": ArenaTrainConfig("hops", epochs=60, batch_size=16, lr=3e-3),
+    # A gated message and a loss weighed towards the end of the episode: the plain network settles
+    # into fixed messages within 10 steps, its share of right robots on the val split stuck at 84 %
+    # from step 10 on; the gated one's goes on growing (79 % at step 10, 87 % at the end; 300 runs).
+    "majority": ArenaTrainConfig("majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
+    "majority_moving": ArenaTrainConfig("majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
+    "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
     "spread": ArenaTrainConfig("spread", epochs=30, batch_size=16, lr=3e-3),
 }
 
@@ -144,11 +173,15 @@ def columns(td: TensorDict, model: ArenaNet) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(td.get(k)).clone() for k in sorted(keep)}
 
 
-def imitation_loss(model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | None = None) -> torch.Tensor:
-    """The imitation loss of episodes `batch` (B, T, M, ...): the mean over real robots and steps of
-    the squared wheel error / MAX_WHEEL_SPEED^2 (both wheels) plus the colour's cross-entropy."""
+def imitation_loss(model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | None = None, weighting: str = "uniform") -> torch.Tensor:
+    """The imitation loss of episodes `batch` (B, T, M, ...): the mean over real robots and steps
+    (weighed by `weighting`) of the squared wheel error / MAX_WHEEL_SPEED^2 (both wheels) plus the
+    colour's cross-entropy."""
     out = model.unroll(batch, quantise=True, bptt=bptt)
     mask = batch["mask"].float()
+    if weighting == "ramp":
+        steps = mask.shape[1]
+        mask = mask * (torch.arange(1, steps + 1, dtype=torch.float32) * (2.0 / (steps + 1))).view(1, steps, 1)
     total = torch.zeros(())
     if model.has_wheels:
         target = torch.stack([batch[expert_key("left")], batch[expert_key("right")]], dim=-1).float()
@@ -178,6 +211,9 @@ def train_arena(
     out = Path(out_dir)
     record = {"config": config.to_json(), "dataset": dataset.meta["name"], "dataset_checksum": dataset.meta["checksum_sha256"],
               "package_version": __version__}  # fmt: skip
+    if config.init is not None:
+        # The starting weights are part of the run: another file at the same path is another run.
+        record["init_sha256"] = hashlib.sha256(Path(config.init).read_bytes()).hexdigest()
     ckpt = _load_checkpoint(out / "checkpoint.pt", record) if resume else None
     threads = torch.get_num_threads()
     # The networks are small: intra-op threads only add synchronisation on busy cores.
@@ -193,6 +229,12 @@ def train_arena(
 def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record: dict, ckpt: dict | None, progress: bool) -> ArenaTrainResult:
     torch.manual_seed(config.seed)
     model = config.model()
+    if config.init is not None:
+        start_from = load_arena_model(config.init, task=config.task)
+        mismatch = state_dict_mismatch(model, start_from.state_dict())
+        if mismatch:
+            raise ValueError(f"init {config.init} does not fit the {config.kind} network of {config.task!r}: {mismatch}")
+        model.load_state_dict(start_from.state_dict())
     generator = torch.Generator().manual_seed(config.seed)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
     history: list[dict] = []
@@ -221,7 +263,7 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
         total = 0.0
         for first in range(0, runs, config.batch_size):
             picked = order[first : first + config.batch_size]
-            loss = imitation_loss(model, {k: v[picked] for k, v in train_set.items()}, config.bptt)
+            loss = imitation_loss(model, {k: v[picked] for k, v in train_set.items()}, config.bptt, config.weighting)
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip)
@@ -229,7 +271,7 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
             total += loss.item() * len(picked)
         model.eval()
         with torch.no_grad():
-            val = float(imitation_loss(model, val_set))
+            val = float(imitation_loss(model, val_set, weighting=config.weighting))
         row = {"epoch": epoch, "train_loss": total / runs, "val_loss": val, "seconds": time.process_time() - t0}
         history.append(row)
         if val < best[0]:
