@@ -32,9 +32,11 @@ from thymio_swarm_env import __version__
 from thymio_swarm_env.tasks import get_task
 
 from .. import arena_evaluation, seeds
+from ..arena_dagger import arena_dagger
 from ..arena_models import load_arena_policy
 from ..arena_training import ARENA_TRAINING, ArenaTrainConfig, train_arena
 from ..collect import collect
+from ..dagger import DaggerConfig
 from ..dataset import DatasetConfig, load_dataset
 from ..files import locked, write_atomic
 from ..mappo import load_mappo_policy
@@ -67,6 +69,8 @@ def identity(job: str, preset: Preset, seed: int) -> dict:
     if part in ("communication", "twin"):
         # The task's own training settings may be chosen anew: results of others are redone.
         record["train_config"] = asdict(train_config(exp, part, preset, seed))
+        if preset.arena.dagger_rounds:
+            record["dagger"] = asdict(dagger_plan(preset))
     elif part == "mappo":
         record["ppo"] = asdict(preset.arena.rl.config(exp.task))
     return json.loads(json.dumps(record))
@@ -182,6 +186,15 @@ def train_config(exp: ArenaExperiment, part: str, preset: Preset, seed: int) -> 
     return config if preset.arena.epochs is None else replace(config, epochs=preset.arena.epochs)
 
 
+def dagger_plan(preset: Preset) -> DaggerConfig:
+    """The DAgger schedule of the preset's 2-D networks: `ArenaSizes.dagger_rounds` rounds of
+    `dagger_runs` episodes, each training on from the last for `dagger_epochs` epochs, and the round
+    whose network scores best on `eval_runs` episodes of `seeds.dagger_validation(seed)` kept."""
+    sizes = preset.arena
+    return DaggerConfig(rounds=sizes.dagger_rounds, runs=sizes.dagger_runs, warm_start=True, round_epochs=sizes.dagger_epochs,
+                        select="best", validation_runs=sizes.eval_runs)  # fmt: skip
+
+
 def _train_network(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path, seed: int,
                    progress: bool) -> tuple[Path, dict]:  # fmt: skip
     """Collect (or reuse) the task's demonstrations and train the network of `part` into
@@ -192,7 +205,12 @@ def _train_network(exp: ArenaExperiment, part: str, preset: Preset, root: Path, 
     config, sizes = train_config(exp, part, preset, seed), preset.arena
     record: dict = {"config": asdict(config), "dataset": demos.meta["name"]}
     if sizes.dagger_rounds:
-        raise ValueError("DAgger rounds of the 2-D networks are not in this build: set ArenaSizes.dagger_rounds to 0")
+        plan = dagger_plan(preset)
+        result = arena_dagger(demos, config, plan, out / "model", progress=progress)
+        trained = result.result
+        record["dagger"] = {**asdict(plan), "selected_round": result.selected,
+                            "rounds": [{k: r[k] for k in ("round", "beta", "best_epoch", "best_val_loss", "validation")}
+                                       for r in result.rounds]}  # fmt: skip
     else:
         trained = train_arena(demos, config, out / "model", resume=(out / "model" / "checkpoint.pt").is_file(),
                               progress=progress)  # fmt: skip

@@ -170,6 +170,8 @@ class ArenaSizes:
             validation rows: `imitation.arena_training.ARENA_TRAINING`).
         dagger_rounds: DAgger rounds after it (0: behavioural cloning alone).
         dagger_runs: episodes each DAgger round collects.
+        dagger_epochs: epochs of each DAgger round, which trains on from the last round's weights
+            (`arena_run.dagger_plan`).
         rl: MAPPO's budget (the rule of the row baselines, `imitation.mappo.Budget`).
         recorded: episodes of each evaluation whose positions, colours and messages are kept for
             the plots (`recording.npz` beside the results).
@@ -180,12 +182,13 @@ class ArenaSizes:
     epochs: int | None = None
     dagger_rounds: int = 0
     dagger_runs: int = 100
+    dagger_epochs: int = 10
     rl: Budget = field(default_factory=Budget)
     recorded: int = 2
 
     def __post_init__(self) -> None:
         for name, low in (("runs", 3), ("eval_runs", 1), ("epochs", 1), ("dagger_rounds", 0), ("dagger_runs", 3),
-                          ("recorded", 1)):  # fmt: skip
+                          ("dagger_epochs", 1), ("recorded", 1)):  # fmt: skip
             value = getattr(self, name)
             if name == "epochs" and value is None:
                 continue
@@ -202,7 +205,7 @@ class ArenaSizes:
 #: baselines' budget of `fast` (150 iterations of 2560 env-steps).
 ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=200, rl=Budget())
 #: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
-ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=0, rl=Budget(iterations=1, num_envs=2,
+ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=1, dagger_runs=3, dagger_epochs=1, rl=Budget(iterations=1, num_envs=2,
                          frames_per_batch=8, minibatch_size=8, validation_runs=2), recorded=1)  # fmt: skip
 
 
