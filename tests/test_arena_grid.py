@@ -160,6 +160,12 @@ def test_tiny_preset_writes_results_plots_and_report(tiny):
     # The expert reads the true hop counts: every robot right at the end; a silent robot knows only
     # whether it is the source, so it cannot be right everywhere.
     assert r["headline"]["expert"]["N"] == 1.0 and r["headline"]["silent"]["N"] < 1.0
+    # The networks train by behavioural cloning and the tiny preset's DAgger round, the best round kept.
+    net = json.loads((tiny / "experiments" / "hops" / "communication" / "results.json").read_text())
+    assert net["train"]["dagger"]["rounds"] == sizes.dagger_rounds == 1
+    assert net["train"]["dagger"]["selected_round"] in (0, 1) and net["train_config"]["communicate"] is True
+    twin = json.loads((tiny / "experiments" / "hops" / "twin" / "results.json").read_text())
+    assert twin["train_config"]["communicate"] is False and twin["train"]["dataset"] == net["train"]["dataset"]
     summary = json.loads((tiny / "experiments" / "hops" / "results.json").read_text())
     assert summary["package_version"] == __version__ and summary["seeds"] == [0]
     for png in summary["plots"]:

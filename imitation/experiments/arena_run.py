@@ -209,7 +209,7 @@ def _train_network(exp: ArenaExperiment, part: str, preset: Preset, root: Path, 
         result = arena_dagger(demos, config, plan, out / "model", progress=progress)
         trained = result.result
         record["dagger"] = {**asdict(plan), "selected_round": result.selected,
-                            "rounds": [{k: r[k] for k in ("round", "beta", "best_epoch", "best_val_loss", "validation")}
+                            "per_round": [{k: r[k] for k in ("round", "beta", "best_epoch", "best_val_loss", "validation")}
                                        for r in result.rounds]}  # fmt: skip
     else:
         trained = train_arena(demos, config, out / "model", resume=(out / "model" / "checkpoint.pt").is_file(),
