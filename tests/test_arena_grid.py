@@ -213,3 +213,17 @@ def test_a_bad_experiment_name_is_one_line_and_status_2(tmp_path, capsys):
     assert stop.value.code == 2
     assert err.count("\n") == 1 and "unknown experiment 'sprad'" in err and "all-2d" in err
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_job_of_other_sizes_trains_afresh_in_the_same_folder(tmp_path):
+    # The networks resume from their checkpoints; one left by other sizes is another's training.
+    from dataclasses import replace
+
+    from imitation.experiments.run import reproduce
+
+    quick = PRESETS["quick"]
+    longer = replace(quick, arena=replace(quick.arena, epochs=2))
+    reproduce(["hops/twin"], quick, tmp_path, progress=False)
+    reproduce(["hops/twin"], longer, tmp_path, progress=False)
+    r = json.loads((tmp_path / "experiments" / "hops" / "twin" / "results.json").read_text())
+    assert r["train_config"]["epochs"] == 2 and len(r["train"]["history"]) == 2

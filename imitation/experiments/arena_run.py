@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -86,7 +87,23 @@ def run_arena_job(job: str, preset: Preset, root: str | Path, *, seed: int = 0, 
     out = Path(root) / "experiments" / job
     out.mkdir(parents=True, exist_ok=True)
     with locked(out, "running an experiment in"):
+        _claim(out, identity(job, preset, seed))
         return _run(exp, part, preset, Path(root), out, seed, progress)
+
+
+def _claim(out: Path, wanted: dict) -> None:
+    """Make `out` the folder of a job of identity `wanted`: what an interrupted run of the same
+    identity left (a checkpoint, DAgger's rounds, MAPPO's run) resumes; what a run of another
+    identity, or of none recorded, left is removed, since its training is another's."""
+    stamp = out / "identity.json"
+    try:
+        left = json.loads(stamp.read_text())
+    except (OSError, ValueError):
+        left = None
+    if left != wanted:
+        for name in ("model", "policy"):
+            shutil.rmtree(out / name, ignore_errors=True)
+        write_atomic(stamp, json.dumps(wanted, indent=1))
 
 
 def _run(exp: ArenaExperiment, part: str, preset: Preset, root: Path, out: Path, seed: int, progress: bool) -> dict:
