@@ -42,6 +42,12 @@ REPORTS = {
     "beyond": "thymio-swarm reproduce all --preset beyond --seeds 0 1 2 --root runs/beyond",
 }
 
+#: The 2-D grid's reports, by name: the command that writes each one's report.json.
+ARENA_REPORTS = {
+    "reproduction_2d_fast.json": "thymio-swarm reproduce all-2d --seeds 0 --root runs/fast-2d "
+    "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast.json",
+}
+
 #: The MAPPO baselines of the `fast` preset, seed 0: each experiment's own results.json.
 BASELINES = {
     name: f"thymio-swarm reproduce r10 r18 rv9 --preset fast --root runs/fast "
@@ -75,6 +81,7 @@ SOURCES = {
     **{f"reproduction_{preset}.json": f"{command} && cp {command.split('--root ')[1]}/report.json "
        f"docs/results/reproduction_{preset}.json" for preset, command in REPORTS.items()},
     **{f"mappo_fast_{name}.json": command for name, command in BASELINES.items()},
+    **ARENA_REPORTS,
     "rl_mappo_distribute.json": "python examples/rl_mappo_distribute.py --out runs/rl "
     "&& cp runs/rl/rl_mappo_distribute.json docs/results/",
     "rl_mappo_colour.json": "python examples/rl_mappo_colour.py --out runs/rl "
@@ -532,6 +539,8 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
                   "writes one ([reproducing the thesis](reproduction.md))."), "",
                   *(f"- `{n.removeprefix('reproduction_').removesuffix('.json')}`: `{SOURCES[n]}`" for n in missing),
                   ""]  # fmt: skip
+    for name in ARENA_REPORTS:
+        lines += arena_grid(name, load.get(name))
     lines += baselines(load)
     if "rl_mappo_distribute.json" in load:
         lines += mappo_distribute(load["rl_mappo_distribute.json"], figures)
@@ -547,6 +556,48 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
         lines += ["## MAPPO on task colour", "", *_not_measured("rl_mappo_colour.json", "the example")]
     lines += benchmarks(load)
     return "\n".join(lines).rstrip() + "\n", figures
+
+
+def arena_grid(name: str, report: dict | None) -> list[str]:
+    """The 2-D grid's section: per task, each controller's headline score at N and 2 N with its
+    interval, the communication network's paired claims, and the issue's targets as the report states them."""
+    from imitation.experiments.arena_report import HEADLINE_TEXT, targets
+
+    lines = ["## The 2-D grid, preset `fast`", ""]
+    if report is None or not report.get("arena"):
+        return lines + _not_measured(name, "the 2-D grid's report")
+    agg = report["arena"]
+    seeds = sorted({s for e in agg.values() for f in e["figures"].values() for c in f.values() for s in c["seeds"]})
+    lines += [*_source(name), "",
+              (f"Seeds {', '.join(map(str, seeds))}. Each score is a mean over the evaluation episodes of the seed plan's "
+               "evaluation rows, with its 95 % interval (over seeds with several, else over episodes). "
+               "[The 2-D grid](reproduction-2d.md) says what each row is."), ""]  # fmt: skip
+    for task, e in agg.items():
+        label, digits, scale, _ = HEADLINE_TEXT[e["headline"]]
+        n, big = e["n"]["N"], e["n"]["2N"]
+        lines += [f"### {task}", "", f"{e['description']}. Headline: {label}.", "",
+                  f"| controller | N = {n} | N = {big} |", "|---|---:|---:|"]  # fmt: skip
+        for controller, f in e["figures"].items():
+            cells = []
+            for setting in ("N", "2N"):
+                c = f.get(setting)
+                if c is None:
+                    cells.append("–")
+                    continue
+                half = "" if c["low"] is None else f" ± {scale * (c['high'] - c['low']) / 2:.{digits}f}"
+                cells.append(f"{scale * c['mean']:.{digits}f}{half}")
+            lines.append(f"| {controller} | {cells[0]} | {cells[1]} |")
+        if e["claims"]:
+            lines += ["", "| the communication network ... | N | difference [95 % CI] | verdict |", "|---|---|---|---|"]
+            for c in e["claims"]:
+                d = c["difference"]
+                ci = "" if d["low"] is None else f" [{scale * d['low']:.{digits}f}, {scale * d['high']:.{digits}f}]"
+                lines.append(f"| {c['claim']} | {e['n'][c['setting']]} | {scale * d['mean']:.{digits}f}{ci} | {c['verdict']} |")
+        lines.append("")
+    goals = targets(agg)
+    if goals:
+        lines += ["### The targets", "", *[f"- {g}" for g in goals], ""]
+    return lines
 
 
 def differences(page: str, figures: dict[str, bytes], docs: Path = DOCS) -> list[str]:
