@@ -568,7 +568,7 @@ def arena_grid(name: str, report: dict | None) -> list[str]:
         return lines + _not_measured(name, "the 2-D grid's report")
     agg = report["arena"]
     seeds = sorted({s for e in agg.values() for f in e["figures"].values() for c in f.values() for s in c["seeds"]})
-    lines += [*_source(name), "",
+    lines += [*_source(name),
               (f"Seeds {', '.join(map(str, seeds))}. Each score is a mean over the evaluation episodes of the seed plan's "
                "evaluation rows, with its 95 % interval (over seeds with several, else over episodes). "
                "[The 2-D grid](reproduction-2d.md) says what each row is."), ""]  # fmt: skip

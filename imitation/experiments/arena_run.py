@@ -20,6 +20,8 @@ evaluation, for the plots), both atomically, under the folder's lock.
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import io
 import json
 import shutil
@@ -61,12 +63,14 @@ _SIZES = {
 def identity(job: str, preset: Preset, seed: int) -> dict:
     """What a results.json of 2-D job `job` must record for a run of `preset` and `seed` to reuse
     it (`run.finished`): the sizes of `preset.arena` that its results depend on, its layouts, the
-    seed, the package version, the results format, and a network's whole training configuration."""
+    seed, the package version, the results format, a network's whole training configuration, and
+    the SHA-256 of the task's file (its rules and controllers: a changed controller is scored anew)."""
     exp, part = split_job(job)
     sizes = asdict(preset.arena)
     record = {"experiment": exp.name, "part": part, "preset": preset.name, "seed": seed, "package_version": __version__,
               "results_format": RESULTS_FORMAT, "sizes": {k: sizes[k] for k in _SIZES[part]},
-              "layouts": {s: asdict(lay) for s, lay in exp.layouts().items()}}  # fmt: skip
+              "layouts": {s: asdict(lay) for s, lay in exp.layouts().items()},
+              "task_source_sha256": hashlib.sha256(Path(inspect.getsourcefile(get_task(exp.task))).read_bytes()).hexdigest()}  # fmt: skip
     if part in ("communication", "twin"):
         # The task's own training settings may be chosen anew: results of others are redone.
         record["train_config"] = asdict(train_config(exp, part, preset, seed))
