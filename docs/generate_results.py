@@ -42,10 +42,14 @@ REPORTS = {
     "beyond": "thymio-swarm reproduce all --preset beyond --seeds 0 1 2 --root runs/beyond",
 }
 
-#: The 2-D grid's reports, by name: the command that writes each one's report.json.
+#: The 2-D grid's reports, by file: the section's title and the command that writes its report.json.
 ARENA_REPORTS = {
-    "reproduction_2d_fast.json": "thymio-swarm reproduce all-2d --seeds 0 --root runs/fast-2d "
-    "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast.json",
+    "reproduction_2d_fast.json": ("The 2-D grid, preset `fast`, seed 0",
+                                  ("thymio-swarm reproduce all-2d --seeds 0 --root runs/fast-2d "
+                                  "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast.json")),
+    "reproduction_2d_fast_seeds.json": ("The 2-D grid, preset `fast`, hops and majority over seeds 0, 1, 2",
+                                        ("thymio-swarm reproduce hops majority --seeds 0 1 2 --root runs/fast-2d "
+                                        "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast_seeds.json")),
 }
 
 #: The MAPPO baselines of the `fast` preset, seed 0: each experiment's own results.json.
@@ -81,7 +85,7 @@ SOURCES = {
     **{f"reproduction_{preset}.json": f"{command} && cp {command.split('--root ')[1]}/report.json "
        f"docs/results/reproduction_{preset}.json" for preset, command in REPORTS.items()},
     **{f"mappo_fast_{name}.json": command for name, command in BASELINES.items()},
-    **ARENA_REPORTS,
+    **{name: command for name, (_, command) in ARENA_REPORTS.items()},
     "rl_mappo_distribute.json": "python examples/rl_mappo_distribute.py --out runs/rl "
     "&& cp runs/rl/rl_mappo_distribute.json docs/results/",
     "rl_mappo_colour.json": "python examples/rl_mappo_colour.py --out runs/rl "
@@ -539,8 +543,8 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
                   "writes one ([reproducing the thesis](reproduction.md))."), "",
                   *(f"- `{n.removeprefix('reproduction_').removesuffix('.json')}`: `{SOURCES[n]}`" for n in missing),
                   ""]  # fmt: skip
-    for name in ARENA_REPORTS:
-        lines += arena_grid(name, load.get(name))
+    for name, (title, _) in ARENA_REPORTS.items():
+        lines += arena_grid(name, title, load.get(name))
     lines += baselines(load)
     if "rl_mappo_distribute.json" in load:
         lines += mappo_distribute(load["rl_mappo_distribute.json"], figures)
@@ -558,12 +562,12 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
     return "\n".join(lines).rstrip() + "\n", figures
 
 
-def arena_grid(name: str, report: dict | None) -> list[str]:
+def arena_grid(name: str, title: str, report: dict | None) -> list[str]:
     """The 2-D grid's section: per task, each controller's headline score at N and 2 N with its
     interval, the communication network's paired claims, and the issue's targets as the report states them."""
     from imitation.experiments.arena_report import HEADLINE_TEXT, targets
 
-    lines = ["## The 2-D grid, preset `fast`", ""]
+    lines = [f"## {title}", ""]
     if report is None or not report.get("arena"):
         return lines + _not_measured(name, "the 2-D grid's report")
     agg = report["arena"]
@@ -575,7 +579,7 @@ def arena_grid(name: str, report: dict | None) -> list[str]:
     for task, e in agg.items():
         label, digits, scale, _ = HEADLINE_TEXT[e["headline"]]
         n, big = e["n"]["N"], e["n"]["2N"]
-        lines += [f"### {task}", "", f"{e['description']}. Headline: {label}.", "",
+        lines += [f"### {task}" + (f" (seeds {', '.join(map(str, seeds))})" if len(seeds) > 1 else ""), "", f"{e['description']}. Headline: {label}.", "",
                   f"| controller | N = {n} | N = {big} |", "|---|---:|---:|"]  # fmt: skip
         for controller, f in e["figures"].items():
             cells = []
