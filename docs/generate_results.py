@@ -47,8 +47,8 @@ ARENA_REPORTS = {
     "reproduction_2d_fast.json": ("The 2-D grid, preset `fast`, seed 0",
                                   ("thymio-swarm reproduce all-2d --seeds 0 --root runs/fast-2d "
                                   "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast.json")),
-    "reproduction_2d_fast_seeds.json": ("The 2-D grid, preset `fast`, hops and majority over seeds 0, 1, 2",
-                                        ("thymio-swarm reproduce hops majority --seeds 0 1 2 --root runs/fast-2d "
+    "reproduction_2d_fast_seeds.json": ("The 2-D grid, preset `fast`, hops over seeds 0, 1, 2",
+                                        ("thymio-swarm reproduce hops --seeds 0 1 2 --root runs/fast-2d "
                                         "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast_seeds.json")),
 }
 
