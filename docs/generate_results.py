@@ -181,8 +181,7 @@ def reproduction(name: str, report: dict, figures: dict[str, bytes]) -> list[str
             f"{seeds}, {config['runs']} demonstration runs each and "
             f"{config['eval_runs']} closed-loop runs per controller on the same rows; "
             f"{report['seconds']:.0f} s wall time for the experiments it ran ({report['experiment_seconds']:.0f} s "
-            f"of experiments' own wall time) on {platform.get('processor', 'an unnamed processor')} "
-            f"(torch {platform.get('torch', '?')}, package {report['package_version']}). "
+            f"of experiments' own wall time; torch {platform.get('torch', '?')}, package {report['package_version']}). "
             "The final distance is the median over runs of each run's median distance to goal at the "
             "end; \"R²\" is the thesis's score ([the evaluation](evaluation.md)); the thesis's own "
             "figures are in [what the thesis reports](thesis-results.md)."
@@ -564,7 +563,7 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
 
 def arena_grid(name: str, title: str, report: dict | None) -> list[str]:
     """The 2-D grid's section: per task, each controller's headline score at N and 2 N with its
-    interval, the communication network's paired claims, and the issue's targets as the report states them."""
+    interval, the communication network's paired claims, and the 2-D targets as the report states them."""
     from imitation.experiments.arena_report import HEADLINE_TEXT, targets
 
     lines = [f"## {title}", ""]

@@ -1,5 +1,5 @@
 """The 2-D grid's part of the report: per task, every controller's headline score at both N with its
-interval, the paired claims of the communication network, the issue's targets, and the plots.
+interval, the paired claims of the communication network, the 2-D targets, and the plots.
 
 A controller's figure in a seed is its mean headline score (`arena_evaluation.HEADLINE`) over that
 seed's evaluation episodes. Over several seeds the interval is Student t over the seeds' figures and a
@@ -112,7 +112,7 @@ def claims(by_seed: dict[int, dict[str, dict]], exp: ArenaExperiment) -> list[di
 
 
 def targets(agg: dict[str, dict]) -> list[str]:
-    """The issue's targets, each with what was measured: majority ≥ 99 % solved at the training N and
+    """The 2-D targets, each with what was measured: majority ≥ 99 % solved at the training N and
     no worse than the hand-written protocol at 2 N; spread within 10 % of the expert; the third task's
     (hops) network beats its twin beyond the interval, and MAPPO, or by how much it falls short."""
     lines = []
