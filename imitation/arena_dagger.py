@@ -47,7 +47,7 @@ from .arena_models import ArenaPolicy, arena_policy, load_arena_model
 from .arena_rollouts import arena_env, record_episode
 from .arena_training import ArenaTrainConfig, train_arena
 from .collect import _lock
-from .dagger import AggregatedDataset, DaggerConfig, DaggerResult, _check_round, file_sha256
+from .dagger import AggregatedDataset, DaggerConfig, DaggerResult, _check_round, file_sha256, start_round
 from .dataset import Dataset, DatasetConfig, load_dataset, write_dataset
 from .files import removed_on_error, write_atomic, write_memmap
 from .seeds import check_seed, dagger_round, dagger_validation
@@ -107,13 +107,7 @@ def collect_arena_round(
     partial = folder.with_name(folder.name + ".partial")
     fd = _lock(partial)
     try:
-        # Chunks left by a stopped collection are reused only if they are of this very round.
-        wanted = json.dumps({"config": config.to_json(), **record, "policy": None}, sort_keys=True)
-        started = partial / "round.json"
-        if not started.is_file() or started.read_text() != wanted:
-            for old in partial.glob("chunk_*"):
-                shutil.rmtree(old)
-            write_atomic(started, wanted)
+        start_round(partial, config, record)
         model = load_arena_model(model_path, task=config.task)
         size = min(batch_rows, runs)
         n_chunks = math.ceil(runs / size)

@@ -253,13 +253,7 @@ def collect_round(
     partial = folder.with_name(folder.name + ".partial")
     fd = _lock(partial)
     try:
-        # Chunks left by a stopped collection are reused only if they are of this very round.
-        wanted = json.dumps({"config": config.to_json(), **record, "policy": None}, sort_keys=True)
-        started = partial / "round.json"
-        if not started.is_file() or started.read_text() != wanted:
-            for old in partial.glob("chunk_*"):
-                shutil.rmtree(old)
-            write_atomic(started, wanted)
+        start_round(partial, config, record)
         model = load_model(model_path)
         learner = deploy(model)
         size = min(batch_rows, runs)
@@ -292,6 +286,17 @@ def collect_round(
     finally:
         os.close(fd)
     return load_dataset(folder, task=config.task)
+
+
+def start_round(partial: Path, config: DatasetConfig, record: dict) -> None:
+    """Mark `partial` as the staging folder of the round `record` of `config`: chunks left there by a
+    stopped collection are reused only if they are of this very round, else removed."""
+    wanted = json.dumps({"config": config.to_json(), **record, "policy": None}, sort_keys=True)
+    started = partial / "round.json"
+    if not started.is_file() or started.read_text() != wanted:
+        for old in partial.glob("chunk_*"):
+            shutil.rmtree(old)
+        write_atomic(started, wanted)
 
 
 def _check_round(folder: Path, config: DatasetConfig, record: dict) -> Dataset:
