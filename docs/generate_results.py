@@ -80,6 +80,13 @@ BENCHMARKS = {
     "ray_quick_grid.json": ("The quick grid on Ray", "python benchmarks/ray_quick_grid.py"),
 }  # fmt: skip
 
+#: The research scripts (studies/*.py) whose results file the page shows, by that file (written to
+#: studies/results/ and copied from there): a title and the command.
+STUDIES = {
+    "majority_reach.json": ("What messages can tell in majority ([majority](majority.md#what-messages-can-tell))",
+                            "python studies/majority_reach.py"),
+}  # fmt: skip
+
 #: Every results file the page can read, and the command that wrote it. Only those present are read.
 SOURCES = {
     **{f"reproduction_{preset}.json": f"{command} && cp {command.split('--root ')[1]}/report.json "
@@ -91,6 +98,7 @@ SOURCES = {
     "rl_mappo_colour.json": "python examples/rl_mappo_colour.py --out runs/rl "
     "&& cp runs/rl/rl_mappo_colour.json docs/results/",
     **{name: f"{command} && cp benchmarks/results/{name} docs/results/" for name, (_, command) in BENCHMARKS.items()},
+    **{name: f"{command} && cp studies/results/{name} docs/results/" for name, (_, command) in STUDIES.items()},
 }  # fmt: skip
 
 
@@ -424,10 +432,13 @@ def _cell(value: object) -> str | None:
 
 
 def _flat(row: dict) -> dict[str, str]:
-    """A row's scalar fields as cells, a mapping's fields one level down as "key.field"."""
+    """A row's scalar fields as cells, a mean with its interval ({"mean", "ci95"}) as "mean ± ci95", and
+    a mapping's other fields one level down as "key.field"."""
     out = {}
     for key, value in row.items():
-        if isinstance(value, dict):
+        if isinstance(value, dict) and set(value) == {"mean", "ci95"} and _cell(value["mean"]) and _cell(value["ci95"]):
+            out[key] = f"{_cell(value['mean'])} ± {_cell(value['ci95'])}"
+        elif isinstance(value, dict):
             out.update({f"{key}.{k}": c for k, v in value.items() if (c := _cell(v)) is not None})
         elif (c := _cell(value)) is not None:
             out[key] = c
@@ -544,6 +555,8 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
                   ""]  # fmt: skip
     for name, (title, _) in ARENA_REPORTS.items():
         lines += arena_grid(name, title, load.get(name))
+    for name, (title, _) in STUDIES.items():
+        lines += [f"## {title}", "", *([*_source(name), *benchmark(load[name])] if name in load else _not_measured(name, "this study"))]
     lines += baselines(load)
     if "rl_mappo_distribute.json" in load:
         lines += mappo_distribute(load["rl_mappo_distribute.json"], figures)

@@ -102,6 +102,23 @@ def test_a_benchmark_file_shows_every_field_it_records(generator, tmp_path: Path
     assert "| 10 | 20,817 | 0.25 |" in section and "| 50 | 14,829 |  |" in section
 
 
+def test_a_mean_with_its_interval_is_one_cell(generator) -> None:
+    record = {"results": [{"task": "majority", "bound": {"mean": 0.8503, "ci95": 0.01174}, "split": {"a": 1}}]}
+    lines = generator.benchmark(record)
+    assert "| task | bound | split.a |" in lines and "| majority | 0.8503 ± 0.01174 | 1 |" in lines
+
+
+def test_the_majority_bound_on_the_page_is_the_studys() -> None:
+    """Read back from the page: the bound on the runs any controller solves, per task and setting."""
+    page = PAGE.read_text()
+    record = json.loads((RESULTS / "majority_reach.json").read_text())
+    for row in record["results"]:
+        bound = row["bound_on_solved"]
+        match = re.search(rf"^\| {row['task']} \| {row['setting']} \|.* ([\d.]+) ± ([\d.]+) \|$", page, re.MULTILINE)
+        assert float(match.group(1)) == pytest.approx(bound["mean"], rel=1e-3)
+        assert float(match.group(2)) == pytest.approx(bound["ci95"], rel=1e-3)
+
+
 def test_the_baselines_table_is_the_files_figures() -> None:
     """Read back from the page, independently of the generator: MAPPO's row of each baseline."""
     page = PAGE.read_text()

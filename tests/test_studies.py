@@ -9,6 +9,7 @@ import runpy
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imitation import seeds
@@ -18,8 +19,8 @@ STUDIES = sorted((ROOT / "studies").glob("*.py"))
 SCRIPTS = {p.stem for p in STUDIES} | {p.stem for p in (ROOT / "benchmarks").glob("*.py")} | {p.stem for p in (ROOT / "examples").glob("*.py")}
 
 
-def test_the_studies_are_the_three_analyses():
-    assert [p.stem for p in STUDIES] == ["beyond_limits", "beyond_settle", "colour_reach"]
+def test_the_studies_are_the_four_analyses():
+    assert [p.stem for p in STUDIES] == ["beyond_limits", "beyond_settle", "colour_reach", "majority_reach"]
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
@@ -63,3 +64,24 @@ def test_colour_reach_the_counting_protocol_is_right_wherever_every_link_is_hear
     assert out["seed"] == seeds.evaluation(0)
     assert sum(out["robots_by_reach"].values()) == out["inner_robots"] > 0
     assert out["controllers"]["manual"]["wrong_in_rows_all_heard"] == 0
+
+
+def test_majority_reach_best_chances_follow_from_the_tasks_draw():
+    study = runpy.run_path(str(ROOT / "studies" / "majority_reach.py"))
+    vectors, weight, majority = study["prior"](9)
+    assert weight.sum() == pytest.approx(1.0) and (weight[majority == 1].sum() == pytest.approx(0.5))
+    alone, everyone = ([i == 0 for i in range(9)], [True] * 9)
+    # Alone, a robot is right when it holds the majority's opinion: 1 - E[k] / N with k uniform in 0 ... 4.
+    assert study["best_chance"](np.array(alone), vectors, weight, majority) == pytest.approx(1 - 2 / 9)
+    assert study["best_chance"](np.array(everyone), vectors, weight, majority) == pytest.approx(1.0)
+
+
+def test_majority_reach_runs_on_the_evaluation_rows(tmp_path, monkeypatch):
+    out = _run("majority_reach", "--tasks", "majority", "--settings", "N", "--runs", "3", tmp_path=tmp_path, monkeypatch=monkeypatch)
+    assert out["rows_seed"] == seeds.evaluation(0) and out["seed"] == 0
+    (row,) = out["results"]
+    assert row["n_robots"] == 9 and row["runs"] == 3
+    # Every robot knows at least its own opinion, so no bound falls below a lone robot's chance.
+    assert 1 - 2 / 9 - 1e-9 <= row["bound_on_solved"]["mean"] <= 1.0
+    # Where the heard opinions fix the majority, showing the likelier colour is right.
+    assert row["majority_determined_for_every_robot"]["mean"] <= row["flooding_solved"]["mean"]
