@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,7 @@ from scipy import stats as scipy_stats
 
 from imitation import arena_evaluation, seeds
 from imitation.cli import main
-from imitation.experiments import arena_report
+from imitation.experiments import arena_report, arena_run
 from imitation.experiments.grid import (
     ARENA_EXPERIMENTS,
     ARENA_JOBS,
@@ -88,6 +89,22 @@ def test_sizes_refuse_bad_values_naming_them():
         ArenaSizes(runs=10, eval_runs=0)
     with pytest.raises(ValueError, match="dagger_rounds must be an integer in 0 ... 99"):
         ArenaSizes(runs=10, eval_runs=2, dagger_rounds=100)
+    for bad in ((("sprad", 2),), (("spread", 100),), (("spread", 2), ("spread", 3)), (("spread", True),), [("spread", 2)]):
+        with pytest.raises(ValueError, match=r"dagger_rounds_for must be a tuple of \(2-D task of .*rounds 0 ... 99\)"):
+            ArenaSizes(runs=10, eval_runs=2, dagger_rounds_for=bad)
+
+
+def test_a_task_of_its_own_dagger_rounds_trains_and_records_them_alone():
+    quick = PRESETS["quick"]
+    own = replace(quick, arena=replace(quick.arena, dagger_rounds=0, dagger_rounds_for=(("spread", 3),)))
+    assert own.arena.rounds("spread") == 3 and own.arena.rounds("hops") == 0
+    spread = arena_run.identity("spread/communication", own, 0)
+    assert spread["sizes"]["dagger_rounds"] == 3 and spread["dagger"]["rounds"] == 3
+    assert arena_run.dagger_plan(own, "spread").rounds == 3
+    # The other tasks' jobs are those of a preset without the pairs: their results are reused.
+    none = replace(quick, arena=replace(quick.arena, dagger_rounds=0))
+    assert arena_run.identity("hops/communication", own, 0) == arena_run.identity("hops/communication", none, 0)
+    assert "dagger" not in arena_run.identity("hops/twin", own, 0)
 
 
 def test_the_2d_sizes_leave_the_thesis_grids_records_alone():

@@ -66,7 +66,7 @@ def identity(job: str, preset: Preset, seed: int) -> dict:
     seed, the package version, the results format, a network's whole training configuration, and
     the SHA-256 of the task's file (its rules and controllers: a changed controller is scored anew)."""
     exp, part = split_job(job)
-    sizes = asdict(preset.arena)
+    sizes = {**asdict(preset.arena), "dagger_rounds": preset.arena.rounds(exp.task)}
     record = {"experiment": exp.name, "part": part, "preset": preset.name, "seed": seed, "package_version": __version__,
               "results_format": RESULTS_FORMAT, "sizes": {k: sizes[k] for k in _SIZES[part]},
               "layouts": {s: asdict(lay) for s, lay in exp.layouts().items()},
@@ -74,8 +74,8 @@ def identity(job: str, preset: Preset, seed: int) -> dict:
     if part in ("communication", "twin"):
         # The task's own training settings may be chosen anew: results of others are redone.
         record["train_config"] = asdict(train_config(exp, part, preset, seed))
-        if preset.arena.dagger_rounds:
-            record["dagger"] = asdict(dagger_plan(preset))
+        if preset.arena.rounds(exp.task):
+            record["dagger"] = asdict(dagger_plan(preset, exp.task))
     elif part == "mappo":
         record["ppo"] = asdict(preset.arena.rl.config(exp.task))
     return json.loads(json.dumps(record))
@@ -207,12 +207,12 @@ def train_config(exp: ArenaExperiment, part: str, preset: Preset, seed: int) -> 
     return config if preset.arena.epochs is None else replace(config, epochs=preset.arena.epochs)
 
 
-def dagger_plan(preset: Preset) -> DaggerConfig:
-    """The DAgger schedule of the preset's 2-D networks: `ArenaSizes.dagger_rounds` rounds of
+def dagger_plan(preset: Preset, task: str) -> DaggerConfig:
+    """The DAgger schedule of the preset's networks of 2-D task `task`: `ArenaSizes.rounds(task)` rounds of
     `dagger_runs` episodes, each training on from the last for `dagger_epochs` epochs, and the round
     whose network scores best on `eval_runs` episodes of `seeds.dagger_validation(seed)` kept."""
     sizes = preset.arena
-    return DaggerConfig(rounds=sizes.dagger_rounds, runs=sizes.dagger_runs, warm_start=True, round_epochs=sizes.dagger_epochs,
+    return DaggerConfig(rounds=sizes.rounds(task), runs=sizes.dagger_runs, warm_start=True, round_epochs=sizes.dagger_epochs,
                         select="best", validation_runs=sizes.eval_runs)  # fmt: skip
 
 
@@ -225,8 +225,8 @@ def _train_network(exp: ArenaExperiment, part: str, preset: Preset, root: Path, 
     demos = load_dataset(collect_dataset(dataset(f"{exp.name}/{part}", preset, seed), root))
     config, sizes = train_config(exp, part, preset, seed), preset.arena
     record: dict = {"config": asdict(config), "dataset": demos.meta["name"]}
-    if sizes.dagger_rounds:
-        plan = dagger_plan(preset)
+    if sizes.rounds(exp.task):
+        plan = dagger_plan(preset, exp.task)
         result = arena_dagger(demos, config, plan, out / "model", progress=progress)
         trained = result.result
         record["dagger"] = {**asdict(plan), "selected_round": result.selected,

@@ -169,6 +169,9 @@ class ArenaSizes:
         epochs: epochs of the networks' behavioural cloning (None: the task's own, chosen on
             validation rows: `imitation.arena_training.ARENA_TRAINING`).
         dagger_rounds: DAgger rounds after it (0: behavioural cloning alone).
+        dagger_rounds_for: (task, rounds) pairs that give named 2-D tasks their own number of
+            DAgger rounds (0: none), each task once: rounds where they are measured to help,
+            without paying for them in every task's networks (`rounds`).
         dagger_runs: episodes each DAgger round collects.
         dagger_epochs: epochs of each DAgger round, which trains on from the last round's weights
             (`arena_run.dagger_plan`).
@@ -183,6 +186,7 @@ class ArenaSizes:
     dagger_rounds: int = 0
     dagger_runs: int = 100
     dagger_epochs: int = 10
+    dagger_rounds_for: tuple[tuple[str, int], ...] = ()
     rl: Budget = field(default_factory=Budget)
     recorded: int = 2
 
@@ -198,12 +202,28 @@ class ArenaSizes:
             raise ValueError(f"dagger_rounds must be an integer in 0 ... {MAX_ROUNDS - 1}, got {self.dagger_rounds!r}")
         if not isinstance(self.rl, Budget):
             raise TypeError(f"rl must be a Budget (imitation.mappo), got {self.rl!r}")
+        pairs = self.dagger_rounds_for
+        tasks = sorted({e.task for e in ARENA_EXPERIMENTS.values()})
+        allowed = f"a tuple of (2-D task of {tasks}, rounds 0 ... {MAX_ROUNDS - 1}) tuples, each task once"
+        good = isinstance(pairs, tuple) and all(
+            isinstance(p, tuple) and len(p) == 2 and p[0] in tasks and type(p[1]) is int and 0 <= p[1] < MAX_ROUNDS for p in pairs
+        )
+        if not good or len({p[0] for p in pairs}) != len(pairs):
+            raise ValueError(f"dagger_rounds_for must be {allowed}, got {pairs!r}")
+
+    def rounds(self, task: str) -> int:
+        """The DAgger rounds of task `task`'s networks: its own from `dagger_rounds_for`, else `dagger_rounds`."""
+        return dict(self.dagger_rounds_for).get(task, self.dagger_rounds)
 
 
 #: The 2-D grid in under an hour on 2 cores for one seed (docs/reproduction-2d.md#presets): as many
 #: demonstrations as the thesis grid's `fast`, the tasks' own epochs, and MAPPO with the row
 #: baselines' budget of `fast` (150 iterations of 2560 env-steps).
-ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=200, rl=Budget())
+#: Spread's networks go on by 3 DAgger rounds of 100 episodes: cloned alone, the network drifts off
+#: the expert's states; on the 200 episodes of `seeds.dagger_validation(0)` its coverage goes from
+#: 21.97 cm to 20.75 cm (the expert's: 16.47 cm) for 500 CPU-s, where 30 more epochs of cloning
+#: instead reach 21.44 cm for 390 CPU-s.
+ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=100, dagger_rounds_for=(("spread", 3),), rl=Budget())
 #: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
 ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=1, dagger_runs=3, dagger_epochs=1, rl=Budget(iterations=1, num_envs=2,
                          frames_per_batch=8, minibatch_size=8, validation_runs=2), recorded=1)  # fmt: skip
