@@ -219,11 +219,13 @@ class ArenaSizes:
 #: The 2-D grid in under an hour on 2 cores for one seed (docs/reproduction-2d.md#presets): as many
 #: demonstrations as the thesis grid's `fast`, the tasks' own epochs, and MAPPO with the row
 #: baselines' budget of `fast` (150 iterations of 2560 env-steps).
-#: Spread's networks go on by 3 DAgger rounds of 100 episodes: cloned alone, the network drifts off
-#: the expert's states; on the 200 episodes of `seeds.dagger_validation(0)` its coverage goes from
-#: 21.97 cm to 20.75 cm (the expert's: 16.47 cm) for 500 CPU-s, where 30 more epochs of cloning
-#: instead reach 21.44 cm for 390 CPU-s.
-ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=100, dagger_rounds_for=(("spread", 3),), rl=Budget())
+ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=200, rl=Budget())
+#: `beyond`'s: `fast`'s, and spread's networks go on by 3 DAgger rounds of 100 episodes. Cloned
+#: alone, the network drifts off the expert's states: on the 200 episodes of
+#: `seeds.dagger_validation(0)` its coverage goes from 21.97 cm to 20.75 cm (the expert's: 16.47
+#: cm) for 500 CPU-s, where 30 more epochs of cloning instead reach 21.44 cm for 390 CPU-s. The
+#: other tasks' networks gained nothing measurable (majority: 61 % -> 62.5 % solved in two rounds).
+ARENA_BEYOND = replace(ARENA_FAST, dagger_runs=100, dagger_rounds_for=(("spread", 3),))
 #: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
 ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=1, dagger_runs=3, dagger_epochs=1, rl=Budget(iterations=1, num_envs=2,
                          frames_per_batch=8, minibatch_size=8, validation_runs=2), recorded=1)  # fmt: skip
@@ -438,7 +440,7 @@ PRESETS = {
             "beyond", 1000, BEYOND, 200, _FULL_SCALING, 100, full_episodes=True,
             dagger=DaggerConfig(rounds=5, runs=500, warm_start=True, round_epochs=20, select="best", validation_runs=200),
             dagger_rounds_for=(("d18", 8), ("c18", 8)), long_rows=RowSpec((5, 50), VARIABLE_GAP), long_steps=40,
-            long_init=True, long_epochs=120, long_experiments=("v9",), scaling_steps=(40, 100, 200),
+            long_init=True, long_epochs=120, long_experiments=("v9",), scaling_steps=(40, 100, 200), arena=ARENA_BEYOND,
         ),
     )
 }  # fmt: skip
