@@ -214,3 +214,20 @@ def test_the_record_names_who_was_heard() -> None:
     expected = torch.gather(sent, 1, sender.clamp_min(0).flatten(1)).view_as(sender)
     assert (payload[heard] == expected[heard]).all() and (payload[heard] > 0).all()
     assert (sender[heard] != torch.arange(sender.shape[1])[None, :, None].expand_as(sender)[heard]).all()
+
+
+def test_a_chain_start_that_walks_into_a_dead_end_is_drawn_anew() -> None:
+    # Run 694 of seed 7 is the one start in 3000 of hops' layout whose first chain walks too near
+    # the far wall to place its last robots.
+    from thymio_swarm_env.tasks.hops import Hops
+    from thymio_swarm_env.tasks.layouts import ROBOT_CLEARANCE_CM
+
+    spec = Hops.default_layout
+    start = spec.draw(7, 694)
+    positions = np.asarray(start.positions)
+    assert positions.shape == (12, 2)
+    half = ROBOT_CLEARANCE_CM / 2
+    assert np.all((positions >= half) & (positions <= np.array([spec.width, spec.height]) - half))
+    gaps = np.hypot(*(positions[:, None] - positions[None]).transpose(2, 0, 1))[np.triu_indices(12, 1)]
+    assert gaps.min() >= ROBOT_CLEARANCE_CM
+    np.testing.assert_array_equal(np.asarray(spec.draw(7, 694).positions), positions)

@@ -42,6 +42,8 @@ CHAIN_LINK_CM = (18.0, 26.0)
 #: Chain robots face along the arena's x-axis, either way, give or take this much (rad).
 CHAIN_HEADING_RAD = np.pi / 6
 _TRIES = 20_000
+#: Whole draws of a start's robots before it is found not to fit (`_place`).
+_ATTEMPTS = 5
 
 FloatRange = tuple[float, float]
 
@@ -154,7 +156,20 @@ def _free(p: np.ndarray, placed: list[np.ndarray], width: float, height: float, 
 
 
 def _place(rng: np.random.Generator, n: int, width: float, height: float, obstacles: list[Circle], start: Start) -> np.ndarray:
-    """Robot centres (n, 2), drawn one after the other by rejection."""
+    """Robot centres (n, 2), drawn one after the other by rejection.
+
+    A chain can walk into a dead end (too near the far wall for the robots still to place), about
+    one start in 3000 of hops' layout: then it is drawn anew from where the generator stands, up to
+    `_ATTEMPTS` times, so that every start that fitted at the first attempt stays what it was."""
+    for _ in range(_ATTEMPTS):
+        placed = _draw_centres(rng, n, width, height, obstacles, start)
+        if len(placed) == n:
+            return np.array(placed)
+    raise ValueError(f"n_robots: {n} robots do not fit a {start!r} start in a {width:g} x {height:g} cm arena; use fewer or a larger arena")
+
+
+def _draw_centres(rng: np.random.Generator, n: int, width: float, height: float, obstacles: list[Circle], start: Start) -> list[np.ndarray]:
+    """Up to n robot centres, drawn one after the other by rejection within `_TRIES` draws."""
     placed: list[np.ndarray] = []
     half = ROBOT_CLEARANCE_CM / 2
     if start == "cluster":
@@ -182,9 +197,7 @@ def _place(rng: np.random.Generator, n: int, width: float, height: float, obstac
             p = q + d * np.array([math.cos(a), math.sin(a)])
         if _free(p, placed, width, height, obstacles):
             placed.append(p)
-    if len(placed) < n:
-        raise ValueError(f"n_robots: {n} robots do not fit a {start!r} start in a {width:g} x {height:g} cm arena; use fewer or a larger arena")
-    return np.array(placed)
+    return placed
 
 
 def task_rng(seed: int, run: int) -> np.random.Generator:
