@@ -44,12 +44,9 @@ REPORTS = {
 
 #: The 2-D grid's reports, by file: the section's title and the command that writes its report.json.
 ARENA_REPORTS = {
-    "reproduction_2d_fast.json": ("The 2-D grid, preset `fast`, seed 0",
-                                  ("thymio-swarm reproduce all-2d --seeds 0 --root runs/fast-2d "
+    "reproduction_2d_fast.json": ("The 2-D grid, preset `fast`, seeds 0, 1, 2",
+                                  ("thymio-swarm reproduce all-2d --seeds 0 1 2 --root runs/fast-2d "
                                   "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast.json")),
-    "reproduction_2d_fast_seeds.json": ("The 2-D grid, preset `fast`, hops over seeds 0, 1, 2",
-                                        ("thymio-swarm reproduce hops --seeds 0 1 2 --root runs/fast-2d "
-                                        "&& cp runs/fast-2d/report.json docs/results/reproduction_2d_fast_seeds.json")),
 }
 
 #: The MAPPO baselines of the `fast` preset, seed 0: each experiment's own results.json.
@@ -554,7 +551,7 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
                   *(f"- `{n.removeprefix('reproduction_').removesuffix('.json')}`: `{SOURCES[n]}`" for n in missing),
                   ""]  # fmt: skip
     for name, (title, _) in ARENA_REPORTS.items():
-        lines += arena_grid(name, title, load.get(name))
+        lines += arena_grid(name, title, load.get(name), figures)
     for name, (title, _) in STUDIES.items():
         lines += [f"## {title}", "", *([*_source(name), *benchmark(load[name])] if name in load else _not_measured(name, "this study"))]
     lines += baselines(load)
@@ -574,7 +571,7 @@ def generate(results: Path = RESULTS) -> tuple[str, dict[str, bytes]]:
     return "\n".join(lines).rstrip() + "\n", figures
 
 
-def arena_grid(name: str, title: str, report: dict | None) -> list[str]:
+def arena_grid(name: str, title: str, report: dict | None, figures: dict[str, bytes]) -> list[str]:
     """The 2-D grid's section: per task, each controller's headline score at N and 2 N with its
     interval, the communication network's paired claims, and the 2-D targets as the report states them."""
     from imitation.experiments.arena_report import HEADLINE_TEXT, targets
@@ -610,10 +607,35 @@ def arena_grid(name: str, title: str, report: dict | None) -> list[str]:
                 ci = "" if d["low"] is None else f" [{scale * d['low']:.{digits}f}, {scale * d['high']:.{digits}f}]"
                 lines.append(f"| {c['claim']} | {e['n'][c['setting']]} | {scale * d['mean']:.{digits}f}{ci} | {c['verdict']} |")
         lines.append("")
+    figure = name.removesuffix(".json") + ".png"
+    figures[figure] = _arena_figure(agg)
+    lines += [f"![Every controller's headline score at N and 2 N, per task](results/{figure})", ""]
     goals = targets(agg)
     if goals:
         lines += ["### The targets", "", *[f"- {g}" for g in goals], ""]
     return lines
+
+
+def _arena_figure(agg: dict) -> bytes:
+    """One panel per 2-D task: each controller's headline score at N and at 2 N, with its interval."""
+    from imitation.experiments.arena_report import HEADLINE_TEXT
+
+    fig, axes = plt.subplots(1, len(agg), figsize=(3.2 * len(agg), 3.2), squeeze=False)
+    for ax, (task, e) in zip(axes[0], agg.items()):
+        label, _, scale, _ = HEADLINE_TEXT[e["headline"]]
+        controllers = list(e["figures"])
+        for k, setting in enumerate(("N", "2N")):
+            cells = [e["figures"][c].get(setting) for c in controllers]
+            x = [i + (k - 0.5) * 0.38 for i, c in enumerate(cells) if c is not None]
+            mean = [scale * c["mean"] for c in cells if c is not None]
+            half = [0.0 if c["low"] is None else scale * (c["high"] - c["low"]) / 2 for c in cells if c is not None]
+            ax.bar(x, mean, width=0.38, yerr=half, capsize=2, label=f"N = {e['n'][setting]}")
+        ax.set_xticks(range(len(controllers)), controllers, rotation=45, ha="right", fontsize=8)
+        ax.set_title(task, fontsize=10)
+        ax.set_ylabel(label, fontsize=8)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _png(fig)
 
 
 def differences(page: str, figures: dict[str, bytes], docs: Path = DOCS) -> list[str]:
