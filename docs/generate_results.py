@@ -613,6 +613,11 @@ def arena_grid(name: str, title: str, report: dict | None, figures: dict[str, by
     goals = targets(agg)
     if goals:
         lines += ["### The targets", "", *[f"- {g}" for g in goals], ""]
+    if cost := report.get("arena_cost"):
+        lines += ["### Cost", "",
+                  (f"{cost['jobs']} jobs, {cost['cpu_seconds']:,.0f} CPU-s in all (the longest {cost['longest_cpu_seconds']:,.0f} s): "
+                   f"{cost['two_cores_minutes']:.1f} min on two cores of their own in the order `reproduce` runs them, "
+                   "besides collecting the demonstrations."), ""]  # fmt: skip
     return lines
 
 

@@ -147,6 +147,17 @@ def test_intervals_and_claims_over_seeds_are_student_t_of_the_seed_means():
     assert not any(c["against"] == "mappo" for c in agg["spread"]["claims"])
 
 
+def test_the_cost_is_the_jobs_cpu_time_packed_longest_first_on_two_cores():
+    # MAPPO, the communication network, the twin, the controllers, each to the core that frees first
+    # (the first on a tie): 300 | 200, then 300 | 300, then 400 | 300: 400 s, 6.67 min.
+    by_seed = {0: {"hops/mappo": {"cpu_seconds": 300.0}, "hops/communication": {"cpu_seconds": 200.0},
+                   "hops/twin": {"cpu_seconds": 100.0}, "hops/controllers": {"cpu_seconds": 100.0}},
+               1: {"hops/controllers": {"seconds": 5.0}}}  # fmt: skip
+    cost = arena_report.cost(by_seed)
+    assert cost == {"jobs": 4, "cpu_seconds": 700.0, "longest_cpu_seconds": 300.0, "two_cores_minutes": 400.0 / 60}
+    assert arena_report.cost({0: {}}) is None
+
+
 def test_one_seed_gives_intervals_over_its_episodes_paired_by_episode():
     comm, gossip = [1.0, 1.0, 1.0, 0.0], [1.0, 0.0, 1.0, 0.0]
     agg = arena_report.aggregate(_fake_results("majority", {"communication": [comm], "hand-written": [gossip]}))

@@ -211,22 +211,33 @@ def lines(by_seed: dict[int, dict[str, dict]], root: Path, preset: Preset, where
     return out + cost_lines(by_seed)
 
 
-def cost_lines(by_seed: dict[int, dict[str, dict]]) -> list[str]:
-    """The 2-D jobs' wall and CPU times (the demonstrations' collection before them not included),
-    and what they ask of two cores: on a shared machine the wall time says little, the CPU time of
-    each job (one process, one thread) says what it costs."""
-    jobs = [(s, job, r) for s, results in by_seed.items() for job, r in results.items() if "cpu_seconds" in r]
-    if not jobs:
-        return []
-    cpu = [r["cpu_seconds"] for _, _, r in jobs]
-    # The pool's order (longest expected first), each job to the core that frees first.
+def cost(by_seed: dict[int, dict[str, dict]]) -> dict | None:
+    """What the 2-D jobs cost (the demonstrations' collection before them not included): their
+    number, their CPU seconds in all and the longest's, and the minutes they take on two cores of
+    their own in the pool's order (longest expected first, each job to the core that frees first).
+    On a shared machine the wall time says little; the CPU time of each job (one process, one
+    thread) says what it asks of a core. None when no job recorded its CPU time."""
+    cpu = [(job, r["cpu_seconds"]) for results in by_seed.values() for job, r in results.items() if "cpu_seconds" in r]
+    if not cpu:
+        return None
     cores = [0.0, 0.0]
-    for _, job, r in sorted(jobs, key=lambda j: expected_cost(j[1])):
-        cores[cores.index(min(cores))] += r["cpu_seconds"]
+    for _, seconds in sorted(cpu, key=lambda j: expected_cost(j[0])):
+        cores[cores.index(min(cores))] += seconds
+    return {"jobs": len(cpu), "cpu_seconds": sum(s for _, s in cpu), "longest_cpu_seconds": max(s for _, s in cpu),
+            "two_cores_minutes": max(cores) / 60}  # fmt: skip
+
+
+def cost_lines(by_seed: dict[int, dict[str, dict]]) -> list[str]:
+    """The report's section on what the 2-D jobs cost (`cost`), with each job's wall and CPU time."""
+    total = cost(by_seed)
+    if total is None:
+        return []
+    jobs = [(s, job, r) for s, results in by_seed.items() for job, r in results.items() if "cpu_seconds" in r]
     out = ["", "### Cost", "",
-           (f"{len(jobs)} jobs, {sum(cpu):.0f} s of CPU time in all (the longest {max(cpu):.0f} s). Run as `reproduce` "
-            f"runs them, longest expected first, on two cores of their own they take {max(cores) / 60:.1f} min, "
-            "besides collecting the demonstrations. Wall times are those of this run, on a machine it may have shared."),
+           (f"{total['jobs']} jobs, {total['cpu_seconds']:.0f} s of CPU time in all (the longest "
+            f"{total['longest_cpu_seconds']:.0f} s). Run as `reproduce` runs them, longest expected first, on two cores of "
+            f"their own they take {total['two_cores_minutes']:.1f} min, besides collecting the demonstrations. Wall times "
+            "are those of this run, on a machine it may have shared."),
            "", "| seed | job | wall (s) | CPU (s) |", "|---|---|---|---|"]  # fmt: skip
     out += [f"| {s} | {job} | {r['seconds']:.0f} | {r['cpu_seconds']:.0f} |" for s, job, r in jobs]
     return out

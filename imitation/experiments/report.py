@@ -423,7 +423,8 @@ def write_seeds_report(
               "interval": "Student t over seeds: mean ± t(n - 1) · s / √n",
               "experiments": agg, "pairs": claims, "imitation_vs_rl": comparison_rows(by_seed),
               "side_by_side": side_by_side(preset, columns),
-              **({"arena": arena_report.record(arena), "arena_sizes": arena_report.sizes(preset)} if arena else {})}  # fmt: skip
+              **({"arena": arena_report.record(arena), "arena_sizes": arena_report.sizes(preset),
+                  "arena_cost": arena_report.cost(arena)} if arena else {})}  # fmt: skip
     write_atomic(root / "report.json", json.dumps(record, indent=1))
     path = root / "report.md"
     write_atomic(path, "\n".join(lines) + "\n")
