@@ -35,10 +35,10 @@ PAGE = DOCS / "results.md"
 #: not here is listed on the page as not measured.
 REPORTS = {
     "quick": "thymio-swarm reproduce all rl --quick --seeds 0 --root runs/quick",
-    "fast": "thymio-swarm reproduce all rl --preset fast --root runs/fast",
-    "thesis-fixed": "thymio-swarm reproduce all --preset thesis-fixed --root runs/thesis-fixed",
-    "thesis-bptt": "thymio-swarm reproduce all --preset thesis-bptt --root runs/thesis-bptt",
-    "thesis": "thymio-swarm reproduce all --preset thesis --root runs/thesis",
+    "fast": "thymio-swarm reproduce all rl --preset fast --seeds 0 --root runs/fast",
+    "thesis-fixed": "thymio-swarm reproduce all --preset thesis-fixed --seeds 0 --root runs/thesis-fixed",
+    "thesis-bptt": "thymio-swarm reproduce all --preset thesis-bptt --seeds 0 --root runs/thesis-bptt",
+    "thesis": "thymio-swarm reproduce all --preset thesis --seeds 0 --root runs/thesis",
     "beyond": "thymio-swarm reproduce all --preset beyond --seeds 0 1 2 --root runs/beyond",
 }
 
