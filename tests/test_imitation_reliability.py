@@ -284,8 +284,11 @@ def _interrupt(argv: list[str], ready: Callable[[], bool]) -> tuple[int, list[st
     """Run the command line in a process group of its own, send the group SIGINT (what Ctrl-C does)
     once `ready()`, and return the exit status and the lines of stderr that are not progress bars."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(Path(__file__).parents[1]), os.environ.get("PYTHONPATH")]))}
+    # A shell's background job (`pytest ... &`) starts with SIGINT ignored, and Python keeps an
+    # ignored SIGINT ignored: the child gets the terminal's default, as a command typed at a prompt has.
     child = subprocess.Popen([sys.executable, "-m", "imitation.cli", *argv], stderr=subprocess.PIPE, text=True,
-                             env=env, start_new_session=True)  # fmt: skip
+                             env=env, start_new_session=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # noqa: PLW1509  # fmt: skip
     try:
         deadline = time.monotonic() + 120
         while not ready() and time.monotonic() < deadline and child.poll() is None:
