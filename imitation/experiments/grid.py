@@ -159,6 +159,29 @@ def split_job(job: str) -> tuple[ArenaExperiment, str]:
     return ARENA_EXPERIMENTS[name], part
 
 
+def _check_rounds_for(pairs: object, names: Iterable[str], what: str, each: str) -> None:
+    """Check a `dagger_rounds_for`: a tuple of (name of `names`, rounds 0 ... MAX_ROUNDS - 1) tuples,
+    each name once, or a ValueError that says so (`what` names a name, `each` its kind)."""
+    allowed = f"a tuple of ({what}, rounds 0 ... {MAX_ROUNDS - 1}) tuples, each {each} once"
+    names = set(names)
+
+    def good(pair: object) -> bool:
+        return (isinstance(pair, tuple) and len(pair) == 2 and isinstance(pair[0], str) and pair[0] in names
+                and type(pair[1]) is int and 0 <= pair[1] < MAX_ROUNDS)  # fmt: skip
+
+    bad = next((p for p in pairs if not good(p)), None) if isinstance(pairs, tuple) else pairs
+    if bad is not None:
+        where = "" if bad is pairs else f"{bad!r} in "
+        raise ValueError(f"dagger_rounds_for must be {allowed}, got {where}{pairs!r}")
+    if len({name for name, _ in pairs}) != len(pairs):
+        raise ValueError(f"dagger_rounds_for must be {allowed}, got {pairs!r}")
+
+
+def _own_rounds(dagger_rounds: int, dagger_rounds_for: Iterable[Sequence], name: str) -> int:
+    """Experiment `name`'s DAgger rounds: its own from `dagger_rounds_for`, else the preset's."""
+    return {n: k for n, k in dagger_rounds_for}.get(name, dagger_rounds)
+
+
 @dataclass(frozen=True)
 class ArenaSizes:
     """How a preset sizes the 2-D grid.
@@ -202,18 +225,12 @@ class ArenaSizes:
             raise ValueError(f"dagger_rounds must be an integer in 0 ... {MAX_ROUNDS - 1}, got {self.dagger_rounds!r}")
         if not isinstance(self.rl, Budget):
             raise TypeError(f"rl must be a Budget (imitation.mappo), got {self.rl!r}")
-        pairs = self.dagger_rounds_for
         tasks = sorted({e.task for e in ARENA_EXPERIMENTS.values()})
-        allowed = f"a tuple of (2-D task of {tasks}, rounds 0 ... {MAX_ROUNDS - 1}) tuples, each task once"
-        good = isinstance(pairs, tuple) and all(
-            isinstance(p, tuple) and len(p) == 2 and p[0] in tasks and type(p[1]) is int and 0 <= p[1] < MAX_ROUNDS for p in pairs
-        )
-        if not good or len({p[0] for p in pairs}) != len(pairs):
-            raise ValueError(f"dagger_rounds_for must be {allowed}, got {pairs!r}")
+        _check_rounds_for(self.dagger_rounds_for, tasks, f"2-D task of {tasks}", "task")
 
     def rounds(self, task: str) -> int:
         """The DAgger rounds of task `task`'s networks: its own from `dagger_rounds_for`, else `dagger_rounds`."""
-        return dict(self.dagger_rounds_for).get(task, self.dagger_rounds)
+        return _own_rounds(self.dagger_rounds, self.dagger_rounds_for, task)
 
 
 #: The 2-D grid in under an hour on 2 cores for one seed (docs/reproduction-2d.md#presets): as many
@@ -229,22 +246,6 @@ ARENA_BEYOND = replace(ARENA_FAST, dagger_runs=100, dagger_rounds_for=(("spread"
 #: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
 ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=1, dagger_runs=3, dagger_epochs=1, rl=Budget(iterations=1, num_envs=2,
                          frames_per_batch=8, minibatch_size=8, validation_runs=2), recorded=1)  # fmt: skip
-
-
-def _rounds_pair(pair: object) -> bool:
-    """Whether `pair` is an (experiment of task "distribute", rounds 0 ... MAX_ROUNDS - 1) tuple."""
-    if not isinstance(pair, tuple) or len(pair) != 2:
-        return False
-    name, rounds = pair
-    return (
-        isinstance(name, str) and name in EXPERIMENTS and EXPERIMENTS[name].task == "distribute"
-        and type(rounds) is int and 0 <= rounds < MAX_ROUNDS
-    )  # fmt: skip
-
-
-def _own_rounds(dagger_rounds: int, dagger_rounds_for: Iterable[Sequence], name: str) -> int:
-    """Experiment `name`'s DAgger rounds: its own from `dagger_rounds_for`, else the preset's."""
-    return {n: k for n, k in dagger_rounds_for}.get(name, dagger_rounds)
 
 
 @dataclass(frozen=True)
@@ -317,17 +318,10 @@ class Preset:
             or list(steps) != sorted(set(steps))
         ):
             raise ValueError(f"scaling_steps must be a non-empty increasing tuple of integers >= 1, got {steps!r}")
-        pairs = self.dagger_rounds_for
-        allowed = f"a tuple of (experiment of task 'distribute', rounds 0 ... {MAX_ROUNDS - 1}) tuples, each experiment once"
-        bad = next((p for p in pairs if not _rounds_pair(p)), None) if isinstance(pairs, tuple) else pairs
-        if bad is not None:
-            where = "" if bad is pairs else f"{bad!r} in "
-            raise ValueError(f"dagger_rounds_for must be {allowed}, got {where}{pairs!r}")
-        names = [name for name, _ in pairs]
-        if len(set(names)) != len(names):
-            raise ValueError(f"dagger_rounds_for must be {allowed}, got {pairs!r}")
-        if pairs and self.dagger is None:
-            raise ValueError(f"dagger_rounds_for needs a DAgger schedule: dagger is None, got {pairs!r}")
+        distribute = [name for name, e in EXPERIMENTS.items() if e.task == "distribute"]
+        _check_rounds_for(self.dagger_rounds_for, distribute, "experiment of task 'distribute'", "experiment")
+        if self.dagger_rounds_for and self.dagger is None:
+            raise ValueError(f"dagger_rounds_for needs a DAgger schedule: dagger is None, got {self.dagger_rounds_for!r}")
         if self.long_epochs is not None and (type(self.long_epochs) is not int or self.long_epochs < 1):
             raise ValueError(f"long_epochs must be an integer >= 1 or None (the training preset's), got {self.long_epochs!r}")
         if not isinstance(self.long_experiments, tuple) or not set(self.long_experiments) <= set(SCALING):
