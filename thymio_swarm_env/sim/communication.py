@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .geometry import lowest_bit
 from .kernels import KERNEL
 from .robot import (
     COMM_CUTOFF,
@@ -20,6 +21,7 @@ from .robot import (
     N_SENSORS,
     RAY_OFFSETS_RAD,
     RECEIVER_HALF_ANGLE_RAD,
+    SENSOR_POS_CM,
     SLICE_MARGIN_CM,
 )
 
@@ -36,6 +38,10 @@ _EMIT_TAN = np.tan(float(np.abs(RAY_OFFSETS_RAD).max()) + EDGE_TOLERANCE_RAD + _
 _RECV_TAN = np.tan(RECEIVER_HALF_ANGLE_RAD + _PRETEST_MARGIN_RAD)
 _COS_RAYS, _SIN_RAYS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
 _SIN_MARGIN = np.sin(EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
+#: A margin (cm) far above rounding, for the pre-tests on distances.
+_PRETEST_MARGIN_CM = 1e-6
+#: No sensor lies farther than this from its robot's centre (cm).
+_SENSOR_REACH_CM = float(np.hypot(SENSOR_POS_CM[:, 0], SENSOR_POS_CM[:, 1]).max())
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,11 @@ class Scratch:
 
     def __init__(self) -> None:
         self._arrays: dict[str, np.ndarray] = {}
+
+    def kept(self, name: str, shape: tuple[int, ...], dtype: type) -> np.ndarray:
+        """The working array `name` with all the rows it has (none before the first `take`)."""
+        have = self._arrays.get(name)
+        return np.empty((0, *shape), dtype) if have is None else have
 
     def take(self, name: str, rows: int, shape: tuple[int, ...], dtype: type) -> np.ndarray:
         """The working array `name`: `rows` rows of `shape`, contents undefined."""
@@ -163,23 +174,24 @@ def behind_and_front(
 @numba.njit(**KERNEL)
 def _room(sender: np.ndarray, emits: np.ndarray, hears: np.ndarray, enabled: np.ndarray) -> int:
     """How many triples `_candidates` may find at most: the pairs' emitting sensors times their
-    receiving sensors that the culls leave."""
+    receiving sensors that the culls leave (the bits of `emits` and `hears`)."""
     n_pairs = len(sender)
     half = n_pairs // 2
     room = 0
     for p in range(n_pairs):
-        if enabled[sender[p]]:
+        if emits[p] and enabled[sender[p]]:
             back = (p + half) % n_pairs
             n_emit, n_hear = 0, 0
             for k in range(N_SENSORS):
-                n_emit += emits[p, k]
-                n_hear += hears[back, k]
+                n_emit += (emits[p] >> k) & 1
+                n_hear += (hears[back] >> k) & 1
             room += n_emit * n_hear
     return room
 
 
 @numba.njit(**KERNEL)
 def _candidates(
+    positions: np.ndarray,
     points: np.ndarray,
     axes: np.ndarray,
     ray_distances: np.ndarray,
@@ -194,7 +206,7 @@ def _candidates(
     """The (pair, emitting sensor, receiving sensor) triples that may count, in that order, with
     the line between the two sensors in the emitter's frame and in the receiver's (x towards the
     other sensor when it lies ahead) and its length, written into the first T rows of `index`
-    (`_room` rows, 3) and `line` (`_room` rows, 5); returns T.
+    (`_room` rows, 3) and `line` (`_room` rows, 5) where they fit; returns T.
 
     A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
     the sender (the culls), both within range, a conservative test on the tangents (with a
@@ -213,17 +225,28 @@ def _candidates(
     t = 0
     for p in range(n_pairs):
         i, j = sender[p], receiver[p]
-        if not enabled[i]:
+        if not emits[p] or not enabled[i]:
             continue
         back = (p + half) % n_pairs  # the pair (j, i): what j's sensors may hear of i
-        for e in range(N_SENSORS):
-            if not emits[p, e]:
+        heard_by = hears[back]
+        if not heard_by:
+            continue
+        emitting = np.int64(emits[p])
+        while emitting:
+            e = lowest_bit(emitting)
+            emitting &= emitting - 1
+            px, py = points[i, e, 0], points[i, e, 1]
+            # No receiving sensor lies farther from its robot's centre than `_SENSOR_REACH_CM`:
+            # a receiver beyond the emitter's reach by more than that hears none of it.
+            reach = min(longest[i, e], COMM_RANGE_CM)
+            cx, cy = positions[j, 0] - px, positions[j, 1] - py
+            if cx * cx + cy * cy > (reach + _SENSOR_REACH_CM + _PRETEST_MARGIN_CM) ** 2:
                 continue
             ex, ey = axes[i, e, 0], axes[i, e, 1]
-            px, py = points[i, e, 0], points[i, e, 1]
-            for r in range(N_SENSORS):
-                if not hears[back, r]:
-                    continue
+            hearing = np.int64(heard_by)
+            while hearing:
+                r = lowest_bit(hearing)
+                hearing &= hearing - 1
                 vx = points[j, r, 0] - px
                 vy = points[j, r, 1] - py
                 emit_x, emit_y = ex * vx + ey * vy, ex * vy - ey * vx
@@ -235,8 +258,9 @@ def _candidates(
                     continue
                 d = np.sqrt(vx * vx + vy * vy)
                 if d <= COMM_RANGE_CM and d <= longest[i, e] and not _occluded(ray_distances, i, e, emit_x, emit_y, d):
-                    index[t, 0], index[t, 1], index[t, 2] = p, e, r
-                    line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
+                    if t < len(index) and t < len(line):
+                        index[t, 0], index[t, 1], index[t, 2] = p, e, r
+                        line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
                     t += 1
     return t
 
@@ -326,6 +350,7 @@ def _receive(
 
 
 def transmit(
+    positions: np.ndarray,
     points: np.ndarray,
     axes: np.ndarray,
     ray_distances: np.ndarray,
@@ -340,12 +365,14 @@ def transmit(
     """Noise-free reception of every enabled robot's broadcast by its neighbours.
 
     Args:
+        positions: the robots' centres, (N, 2).
         points: world positions of the sensors, (N, 7, 2); axes: the sensors' axes as unit
             vectors, (N, 7, 2).
         ray_distances: the proximity rays' distances (N, 7, 5), which bound the emitter slices.
         sender, receiver: the robot pairs of `geometry.neighbour_pairs`.
-        emits, hears: (P, 7), False where sensor k of pair p's first robot certainly cannot emit to
-            (or hear) the second robot (conservative culls, see `geometry.cone_culls`).
+        emits, hears: bit masks (P,), bit k clear where sensor k of pair p's first robot certainly
+            cannot emit to (or hear) the second robot (conservative culls, see
+            `geometry.cone_culls`).
         enabled: which robots transmit, (N,).
         angular_weights: use Enki's intended cos^18 * cos^9 weights instead of the weights of 1
             that the thesis's build had.
@@ -358,9 +385,15 @@ def transmit(
         that did not receive.
     """
     scratch = Scratch() if scratch is None else scratch
-    room = _room(sender, emits, hears, enabled)
-    index, line = scratch.take("index", room, (3,), np.intp), scratch.take("line", room, (5,), np.float64)
-    t = _candidates(points, axes, ray_distances, sender, receiver, emits, hears, enabled, index, line)
+    args = positions, points, axes, ray_distances, sender, receiver, emits, hears, enabled
+    # As much room as the largest call yet had (the triples that count are far fewer than the
+    # culls' bound), and where that is too little, the bound and a second search.
+    index, line = scratch.kept("index", (3,), np.intp), scratch.kept("line", (5,), np.float64)
+    t = _candidates(*args, index, line)
+    if t > len(index):
+        room = _room(sender, emits, hears, enabled)
+        index, line = scratch.take("index", room, (3,), np.intp), scratch.take("line", room, (5,), np.float64)
+        t = _candidates(*args, index, line)
     index, line = index[:t], line[:t]
     # The angles go through numpy's arctan2 and power, whose results the kernels' libm calls do
     # not match to the last bit.

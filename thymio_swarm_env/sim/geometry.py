@@ -53,9 +53,10 @@ _AXIS_WRAPPED = np.angle(np.exp(1j * SENSOR_AXIS_RAD))
 _SENSOR_SIDE = np.where(
     np.abs(_AXIS_WRAPPED) + CONE_HALF_ANGLE_RAD < np.pi / 2, 1, np.where(np.abs(_AXIS_WRAPPED) - CONE_HALF_ANGLE_RAD > np.pi / 2, -1, 0)
 ).astype(np.int64)
-_SENSOR_X = SENSOR_POS_CM[:, 0].copy()
-#: Far above the rounding of a robot-frame coordinate (cm).
-_SIDE_MARGIN_CM = 1e-6
+_SENSOR_X, _SENSOR_Y = SENSOR_POS_CM[:, 0].copy(), SENSOR_POS_CM[:, 1].copy()
+_AXIS_COS, _AXIS_SIN = np.cos(SENSOR_AXIS_RAD), np.sin(SENSOR_AXIS_RAD)
+#: Far above the rounding of a robot-frame coordinate (cm): the culls' tests are widened by it.
+_CULL_MARGIN_CM = 1e-6
 #: Below this many robots every pair is tested; above, a grid of cells or a sweep.
 DENSE_NEIGHBOUR_LIMIT = 64
 #: Above this many cells per robot the neighbour search sweeps instead of filling a grid.
@@ -80,6 +81,22 @@ def fma(typingctx, a, b, c):
     return sig, codegen
 
 
+@intrinsic
+def lowest_bit(typingctx, bits):
+    """The index of the lowest set bit of a non-zero integer (LLVM's count of trailing zeros):
+    a loop over the set bits of a sensor mask, `k = lowest_bit(m); m &= m - 1`, branches once
+    per set bit, where a test of each of the 7 bits would mispredict on masks that vary."""
+    sig = bits(bits)
+
+    def codegen(context, builder, signature, args):
+        [value] = args
+        fnty = ir.FunctionType(value.type, [value.type, ir.IntType(1)])
+        fn = builder.module.declare_intrinsic("llvm.cttz", [value.type], fnty)
+        return builder.call(fn, [value, ir.Constant(ir.IntType(1), 1)])
+
+    return sig, codegen
+
+
 @numba.njit(**KERNEL)
 def sensor_frames(positions: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, ...]:
     """cos and sin of the headings (N,), the sensors' world positions (N, 7, 2) and their axes
@@ -99,13 +116,13 @@ def sensor_frames(positions: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray
     return cos, sin, points, axes
 
 
-def _search(positions: np.ndarray, radius: float, both_ways: bool) -> tuple[np.ndarray, int]:
+def _search(positions: np.ndarray, radius: float, both_ways: bool, room: int) -> tuple[np.ndarray, int]:
     """The pairs of `pairs_within` in the columns of an array (2, >= 2M), then, if `both_ways`,
     the same pairs reversed; and M."""
     find = _dense_pairs if len(positions) <= DENSE_NEIGHBOUR_LIMIT else _spread_pairs
-    # Room for a few pairs per robot (twice, for the reversed ones); where there are more, a
-    # second search fills an array of the right size.
-    pairs = np.empty((2, 8 * len(positions) + 32), dtype=np.intp)
+    # Room for a few pairs per robot, or for `room` (twice, for the reversed ones); where there
+    # are more, a second search fills an array of the right size.
+    pairs = np.empty((2, 2 * max(4 * len(positions) + 16, room)), dtype=np.intp)
     found = find(positions, radius, pairs, both_ways)
     if 2 * found > pairs.shape[1]:
         pairs = np.empty((2, 2 * found), dtype=np.intp)
@@ -113,9 +130,10 @@ def _search(positions: np.ndarray, radius: float, both_ways: bool) -> tuple[np.n
     return pairs, found
 
 
-def pairs_within(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def pairs_within(positions: np.ndarray, radius: float, room: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The pairs (i, j), i < j, of robots whose centres are at most `radius` apart, as two index
-    arrays (M,).
+    arrays (M,). `room` is how many pairs to expect (the last step's M, say): where more than
+    that and a few per robot are found, the search is run a second time into more room.
 
     Up to `DENSE_NEIGHBOUR_LIMIT` robots every pair is tested; above, the pairs come from a grid
     of square cells of side `radius` (each robot against the robots of its own and the 8 cells
@@ -125,18 +143,18 @@ def pairs_within(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.n
     order of the pairs differs between the three; nothing that uses them depends on it. The two
     searches are separate kernels, so that a small world compiles only the first.
     """
-    pairs, found = _search(positions, radius, False)
+    pairs, found = _search(positions, radius, False, room)
     return pairs[0, :found], pairs[1, :found]
 
 
-def neighbour_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_pairs(positions: np.ndarray, radius: float, room: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs (i, j), i != j, of robots whose centres are at most `radius` apart.
 
     Returns the two index arrays, of even length 2M: the first M pairs have i < j (those of
     `pairs_within`) and the last M are the same pairs reversed, so pair q and pair (q + M) % 2M
-    look at each other.
+    look at each other. `room` is as for `pairs_within`.
     """
-    pairs, found = _search(positions, radius, True)
+    pairs, found = _search(positions, radius, True, room)
     return pairs[0, : 2 * found], pairs[1, : 2 * found]
 
 
@@ -264,53 +282,54 @@ def _stable_order(positions: np.ndarray, axis: int) -> np.ndarray:
 
 @numba.njit(**KERNEL)
 def cone_culls(
-    points: np.ndarray,
-    axes: np.ndarray,
     positions: np.ndarray,
     cos: np.ndarray,
     sin: np.ndarray,
     owner: np.ndarray,
     target: np.ndarray,
-    cos_sin: np.ndarray,
+    cones: np.ndarray,
     length: float,
-    radius: float,
-) -> np.ndarray:
-    """Conservative tests: may the disc of `radius` around robot target[p] meet a cone of sensor k
-    of robot owner[p]?
+) -> tuple[np.ndarray, np.ndarray]:
+    """Conservative tests: may the hull of robot target[p] (its smallest enclosing circle, which
+    holds its sensors too) meet a cone of sensor k of robot owner[p]?
 
-    Each cone opens one of the half-angles whose (cos, sin) are the rows of `cos_sin` (H, 2; at
-    most `CONE_HALF_ANGLE_RAD`) either side of the sensor's axis and is `length` long. `cos`,
-    `sin` (N,) are the robots' headings. Returns masks (H, P, 7): False means certainly not; True
-    means perhaps (the exact tests come later). A disc behind a forward sensor, or ahead of a
-    backward one (`_SENSOR_SIDE`), is out of its cones at once.
+    There are two cones per sensor, of the half-angles whose (cos, sin) are the rows of `cones`
+    (2, 2; at most `CONE_HALF_ANGLE_RAD`) either side of the sensor's axis, each `length` long.
+    `cos`, `sin` (N,) are the robots' headings. Returns a bit mask (P,) of uint8 per cone, bit k
+    for sensor k: clear means certainly not; set means perhaps (the exact tests come later). A
+    disc behind a forward sensor, or ahead of a backward one (`_SENSOR_SIDE`), is out of its cones
+    at once.
+
+    The tests run in the owner's frame, where the sensors' places and axes are constants; they
+    are widened by `_CULL_MARGIN_CM`, far above the rounding by which that frame's coordinates
+    differ from the world's, so that no cone the world-frame rays reach is ever dropped.
     """
-    h_count = len(cos_sin)
-    masks = np.empty((h_count, len(owner), N_SENSORS), dtype=np.bool_)
-    reach = length + radius
+    first, second = np.empty(len(owner), dtype=np.uint8), np.empty(len(owner), dtype=np.uint8)
+    reach2 = (length + _OUTER_R + _CULL_MARGIN_CM) ** 2
+    near = _OUTER_R + _CULL_MARGIN_CM
+    cos0, sin0, cos1, sin1 = cones[0, 0], cones[0, 1], cones[1, 0], cones[1, 1]
     for p in range(len(owner)):
         i, j = owner[p], target[p]
-        # The target's centre along the owner's heading, in the owner's frame.
-        ahead = (positions[j, 0] - positions[i, 0]) * cos[i] + (positions[j, 1] - positions[i, 1]) * sin[i]
+        dx = (positions[j, 0] + _OUTER_X * cos[j]) - positions[i, 0]
+        dy = (positions[j, 1] + _OUTER_X * sin[j]) - positions[i, 1]
+        # The centre of the target's enclosing circle in the owner's frame.
+        ahead, left = dx * cos[i] + dy * sin[i], dy * cos[i] - dx * sin[i]
+        bits0, bits1 = 0, 0
+        # Without branches (& of comparisons, unrolled over the constant sensors): which tests
+        # fail varies from pair to pair, and mispredicted branches cost more than the arithmetic.
         for k in range(N_SENSORS):
-            side = _SENSOR_SIDE[k]
-            if (side > 0 and ahead + radius < _SENSOR_X[k] - _SIDE_MARGIN_CM) or (
-                side < 0 and ahead - radius > _SENSOR_X[k] + _SIDE_MARGIN_CM
-            ):
-                for h in range(h_count):
-                    masks[h, p, k] = False
-                continue
-            wx, wy = positions[j, 0] - points[i, k, 0], positions[j, 1] - points[i, k, 1]
-            ax, ay = axes[i, k, 0], axes[i, k, 1]
-            if not wx * wx + wy * wy <= reach * reach:
-                for h in range(h_count):
-                    masks[h, p, k] = False
-                continue
-            along = wx * ax + wy * ay
-            across = abs(wx * ay - wy * ax)
-            # Distance from the centre to the line of the cone's nearer edge.
-            for h in range(h_count):
-                masks[h, p, k] = across * cos_sin[h, 0] - along * cos_sin[h, 1] <= radius
-    return masks
+            wx, wy = ahead - _SENSOR_X[k], left - _SENSOR_Y[k]
+            along = wx * _AXIS_COS[k] + wy * _AXIS_SIN[k]
+            across = abs(wx * _AXIS_SIN[k] - wy * _AXIS_COS[k])
+            on_side = (_SENSOR_SIDE[k] <= 0 or ahead + near >= _SENSOR_X[k]) and (
+                _SENSOR_SIDE[k] >= 0 or ahead - near <= _SENSOR_X[k]
+            )
+            within = on_side & (wx * wx + wy * wy <= reach2)
+            # No farther from the line of the cone's nearer edge than `near`.
+            bits0 |= (within & (across * cos0 - along * sin0 <= near)) << k
+            bits1 |= (within & (across * cos1 - along * sin1 <= near)) << k
+        first[p], second[p] = bits0, bits1
+    return first, second
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -369,19 +388,15 @@ def ray_to_hull(
 
 @numba.njit(**KERNEL)
 def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray, sees: np.ndarray) -> np.ndarray:
-    """The indices of the pairs of which at least one sensor may see the target (`sees` (P, 7)),
-    grouped by owner and, within each owner's, by the distance between the two centres, nearest
-    first."""
+    """The indices of the pairs of which at least one sensor may see the target (bit masks `sees`
+    (P,)), grouped by owner and, within each owner's, by the distance between the two centres,
+    nearest first."""
     n, m = len(positions), len(owner)
     start = np.empty(n + 1, dtype=np.intp)
     for i in range(n + 1):
         start[i] = 0
-    seen = np.empty(m, dtype=np.bool_)
     for p in range(m):
-        seen[p] = False
-        for k in range(N_SENSORS):
-            seen[p] |= sees[p, k]
-        if seen[p]:
+        if sees[p]:
             start[owner[p] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
@@ -391,7 +406,7 @@ def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray,
     order = np.empty(start[n], dtype=np.intp)
     key = np.empty(start[n])
     for p in range(m):
-        if not seen[p]:
+        if not sees[p]:
             continue
         i, j = owner[p], target[p]
         dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
@@ -421,10 +436,10 @@ def ray_distances(
     """Distance (N, 7, 5) along each sensor's five rays to the nearest hull of another robot.
 
     max_range where nothing is hit, 0 where the sensor lies inside another hull. Only the robot
-    pairs (owner, target) are tested, and of those only the sensors that may see the target,
-    `sees` (P, 7). Each robot's targets are taken nearest first, so that a ray soon has a short
-    hit and the farther hulls, which cannot beat it, are rejected cheaply; the result is the
-    minimum over the targets whatever their order.
+    pairs (owner, target) are tested, and of those only the sensors that may see the target (the
+    bits of `sees` (P,), `cone_culls`). Each robot's targets are taken nearest first, so that a
+    ray soon has a short hit and the farther hulls, which cannot beat it, are rejected cheaply;
+    the result is the minimum over the targets whatever their order.
     """
     n = len(positions)
     d = np.empty((n, N_SENSORS, N_RAYS))
@@ -436,9 +451,10 @@ def ray_distances(
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
         outer_x, outer_y = cx + c * _OUTER_X, cy + s * _OUTER_X
-        for k in range(N_SENSORS):
-            if not sees[p, k]:
-                continue
+        seen = np.int64(sees[p])
+        while seen:
+            k = lowest_bit(seen)
+            seen &= seen - 1
             ox, oy = points[i, k, 0], points[i, k, 1]
             # No point of the hull's enclosing circle is nearer than any ray's hit so far: none
             # of the rays can gain (the common case behind the nearest neighbours).

@@ -241,6 +241,8 @@ class World:
         self.time = 0.0
         self._hulls = contacts.Hulls()
         self._scratch = communication.Scratch()
+        # How many pairs the last neighbour searches found, for the next ones (`neighbour_pairs`).
+        self._neighbour_room = self._contact_room = 0
         self._publish_poses(np.empty((0, 2)), np.empty(0))
         self.motor_targets = np.empty((0, 2))
         self.wheel_speeds = np.empty((0, 2))
@@ -440,7 +442,10 @@ class World:
         passes = 0
         while passes < COLLISION_PASSES:
             positions = self.positions
-            first, second = geometry.pairs_within(positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM)
+            first, second = geometry.pairs_within(
+                positions, contacts.CONTACT_REACH_CM + 2 * _CONTACT_SKIN_CM, self._contact_room
+            )
+            self._contact_room = len(first)
             positions, involved, done, settled = contacts.separate(
                 first, second, involved, self.fixed, positions, self.angles, self._hulls.handles,
                 _CONTACT_SKIN_CM, COLLISION_PASSES - passes, arena.walls_kind, arena.walls, arena.bounds,
@@ -500,11 +505,13 @@ class World:
         readings."""
         positions = self.positions
         cos, sin, points, axes = geometry.sensor_frames(positions, self.angles)
-        owner, target = geometry.neighbour_pairs(positions, INTERACTION_RANGE_CM)
+        # Room for as many pairs as last time: robots move little from one step to the next.
+        owner, target = geometry.neighbour_pairs(positions, INTERACTION_RANGE_CM, self._neighbour_room)
+        self._neighbour_room = len(owner) // 2
         # Conservative culls: which sensors of each robot may see (rays, emitter slices) and hear
         # (receiver sectors) each of its neighbours.
         sees, hears = geometry.cone_culls(
-            points, axes, positions, cos, sin, owner, target, _CULL_CONES, _CULL_LENGTH_CM, HULL_BOUNDING_RADIUS_CM
+            positions, cos, sin, owner, target, _CULL_CONES, _CULL_LENGTH_CM
         )
         ray_distances = geometry.ray_distances(points, axes, positions, cos, sin, owner, target, sees, RAY_LENGTH_CM)
         arena = self.arena
@@ -515,7 +522,7 @@ class World:
             )
         prox = proximity.proximity_response(ray_distances)
         receiver, sender, intensities = communication.transmit(
-            points, axes, ray_distances, owner, target, sees, hears, self.comm_enabled, self.comm_angular_weights,
+            positions, points, axes, ray_distances, owner, target, sees, hears, self.comm_enabled, self.comm_angular_weights,
             self._scratch,
         )
         exact = ray_distances, prox, receiver, sender, intensities
