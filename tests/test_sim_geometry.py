@@ -130,3 +130,62 @@ def crowd(seed: int, junk: int) -> bytes:
 def test_crowded_scenes_are_bit_identical_under_a_seed():
     assert crowd(3, 0) == crowd(3, 7) == crowd(3, 2)
     assert crowd(3, 0) != crowd(4, 0)
+
+
+def test_the_guessed_entry_edge_gives_the_clipped_distance_bit_for_bit():
+    # The hull kernel first guesses the edge a ray enters by and accepts it only when the entry
+    # point lies well inside the neighbouring edges; otherwise it clips against all 13 edges.
+    # Against that clipping alone (Cyrus-Beck, written out here), rays aimed at points on the
+    # edges and within 1e-3 ... 1e-13 cm of the vertices, from all around, agree bit for bit.
+    import numba
+
+    from thymio_swarm_env.sim import geometry
+
+    normals, offsets = geometry._HULL_NORMALS, geometry._HULL_OFFSETS
+
+    @numba.njit
+    def clipped(lx, ly, dx, dy, limit):
+        t_enter, t_exit = -np.inf, np.inf
+        for e in range(len(offsets)):
+            num = offsets[e] - geometry.fma(normals[e, 1], ly, normals[e, 0] * lx)
+            den = geometry.fma(normals[e, 1], dy, normals[e, 0] * dx)
+            if den == 0:
+                if num < 0:
+                    return limit
+                continue
+            if den < 0:
+                t_enter = max(t_enter, num / den)
+            else:
+                t_exit = min(t_exit, num / den)
+        if t_enter > t_exit or t_exit < 0 or t_enter >= limit:
+            return limit
+        return min(max(t_enter, 0.0), limit)
+
+    rng = np.random.default_rng(3)
+    n = 60_000
+    vertex = rng.integers(0, len(HULL_CM), n)
+    along = rng.uniform(0, 1, n)
+    # A third at vertices (nudged by 10^-3 ... 10^-13 cm), the rest anywhere on an edge.
+    along[: n // 3] = 10.0 ** rng.uniform(-13, -3, n // 3) * rng.choice([-1, 1], n // 3)
+    aim = HULL_CM[vertex] + along[:, None] * (np.roll(HULL_CM, -1, axis=0)[vertex] - HULL_CM[vertex])
+    bearing = rng.uniform(-np.pi, np.pi, n)
+    origin = aim + rng.uniform(0.5, 40.0, n)[:, None] * np.column_stack([np.cos(bearing), np.sin(bearing)])
+    heading = rng.uniform(-np.pi, np.pi, n)
+    guessed = fast = 0
+    for k in range(n):
+        # The target at (cx, cy) with heading `heading`: the ray in the world frame.
+        c, s = np.cos(heading[k]), np.sin(heading[k])
+        cx, cy = rng.uniform(-50, 50, 2)
+        d = aim[k] - origin[k]
+        d /= np.hypot(*d)
+        ox, oy = cx + c * origin[k, 0] - s * origin[k, 1], cy + s * origin[k, 0] + c * origin[k, 1]
+        ux, uy = c * d[0] - s * d[1], s * d[0] + c * d[1]
+        wx, wy = cx - ox, cy - oy
+        lx, ly = -(c * wx + s * wy), s * wx - c * wy
+        dx, dy = c * ux + s * uy, c * uy - s * ux
+        got = geometry.ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, RAY_LENGTH_CM)
+        assert got == clipped(lx, ly, dx, dy, RAY_LENGTH_CM), k
+        guessed += geometry._entry_guess(lx, ly, dx, dy) >= 0
+        fast += got < RAY_LENGTH_CM
+    # The rays did come through the guess, and most hit.
+    assert guessed > 0.9 * n and fast > 0.9 * n

@@ -43,6 +43,39 @@ _INNER_R2 = (float(np.min(_HULL_OFFSETS - _HULL_NORMALS[:, 0] * _INNER_X)) - 1e-
 #: The order in which a ray is clipped by the hull's edges (any order gives the same result): the
 #: long back and side edges first, which end most misses soonest.
 _EDGE_ORDER = np.array([5, 11, 10, 12, 0, 9, 1, 8, 2, 7, 3, 6, 4], dtype=np.intp)
+#: The guess of the edge a ray enters the hull by (`_entry_guess`): the front is the arc of
+#: edges 0 ... 9 between vertices on the circle of radius `_ARC_R_CM` (x >= `_ARC_X_CM`, the
+#: interior vertices at heights `_ARC_Y_CM`); edges 10, 11 and 12 are the left side, the back and
+#: the right side, at |y| = `_SIDE_Y_CM`.
+_ARC_R_CM = 8.0
+_ARC_X_CM = float(HULL_CM[0, 0])
+_ARC_Y_CM = HULL_CM[1:10, 1].copy()
+_SIDE_Y_CM = float(HULL_CM[10, 1])
+_LEFT_SIDE, _BACK, _RIGHT_SIDE = 10, 11, 12
+_PREVIOUS_EDGE = np.roll(np.arange(len(HULL_CM)), 1)
+_NEXT_EDGE = np.roll(np.arange(len(HULL_CM)), -1)
+#: A guessed entry point must lie this far inside both neighbouring edges' lines (cm): far above
+#: the rounding of the point, so that the guessed edge is certainly the one the ray enters by.
+_ENTRY_MARGIN_CM = 1e-7
+
+
+def _least_margin_to_other_edges() -> float:
+    """The least distance from an edge's end points to the line of an edge not next to it (cm)."""
+    n = len(HULL_CM)
+    return min(
+        float(_HULL_OFFSETS[e] - _HULL_NORMALS[e] @ HULL_CM[v])
+        for g in range(n)
+        for v in (g, (g + 1) % n)
+        for e in range(n)
+        if e not in (g, (g - 1) % n, (g + 1) % n)
+    )
+
+
+# An entry point inside edge g's neighbours' lines by the margin lies inside every other edge's
+# line by far more than rounding: so the guessed edge's parameter is the largest of the entering
+# edges', as Cyrus-Beck has it.
+assert _least_margin_to_other_edges() > 1e3 * _ENTRY_MARGIN_CM
+assert np.all(np.abs(np.hypot(HULL_CM[:11, 0], HULL_CM[:11, 1]) - _ARC_R_CM) < 1e-5)
 #: The widest cone a sensor sees or hears in: its rays and emitter slices, or its receiver.
 CONE_HALF_ANGLE_RAD = max(float(np.abs(RAY_OFFSETS_RAD).max()), RECEIVER_HALF_ANGLE_RAD)
 #: Each sensor's cones point forward (+1: every direction within `CONE_HALF_ANGLE_RAD` of its axis
@@ -333,6 +366,25 @@ def cone_culls(
 
 
 @numba.njit(inline="always", **KERNEL)
+def _entry_guess(lx: float, ly: float, dx: float, dy: float) -> int:
+    """A guess of the edge by which the ray from (lx, ly) in the unit direction (dx, dy), in the
+    hull's frame, enters it: by where it first crosses the circle of the front arc's vertices. -1
+    where it misses that circle. Only a guess: `ray_to_hull` checks it."""
+    b = lx * dx + ly * dy
+    disc = b * b - (lx * lx + ly * ly - _ARC_R_CM * _ARC_R_CM)
+    if disc < 0:
+        return -1
+    t = -b - math.sqrt(disc)
+    x, y = lx + t * dx, ly + t * dy
+    if x >= _ARC_X_CM:
+        g = 0
+        for m in range(len(_ARC_Y_CM)):
+            g += y > _ARC_Y_CM[m]
+        return g
+    return _LEFT_SIDE if y >= _SIDE_Y_CM else (_RIGHT_SIDE if y <= -_SIDE_Y_CM else _BACK)
+
+
+@numba.njit(inline="always", **KERNEL)
 def ray_to_hull(
     ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, c: float, s: float, limit: float
 ) -> float:
@@ -352,6 +404,22 @@ def ray_to_hull(
     # cross, or the entry reaches the limit, the answer is known.
     lx, ly = -(c * wx + s * wy), s * wx - c * wy
     dx, dy = c * ux + s * uy, c * uy - s * ux
+    # Most rays that get this far hit the hull. Guess the edge they enter by and check that the
+    # entry point lies inside its neighbours' lines: then that edge's parameter is the entry, the
+    # very one the clipping below would give, for one division instead of up to 13.
+    g = _entry_guess(lx, ly, dx, dy)
+    if g >= 0:
+        nx, ny = _HULL_NORMALS[g, 0], _HULL_NORMALS[g, 1]
+        den = fma(ny, dy, nx * dx)
+        if den < 0:
+            t = (_HULL_OFFSETS[g] - fma(ny, ly, nx * lx)) / den
+            if t >= 0:
+                px, py = lx + t * dx, ly + t * dy
+                a, b = _PREVIOUS_EDGE[g], _NEXT_EDGE[g]
+                if (_HULL_NORMALS[a, 0] * px + _HULL_NORMALS[a, 1] * py < _HULL_OFFSETS[a] - _ENTRY_MARGIN_CM) and (
+                    _HULL_NORMALS[b, 0] * px + _HULL_NORMALS[b, 1] * py < _HULL_OFFSETS[b] - _ENTRY_MARGIN_CM
+                ):
+                    return min(t, limit)
     t_enter, t_exit = -np.inf, np.inf
     ix, iy = _INNER_X - lx, -ly
     inner_along = ix * dx + iy * dy
