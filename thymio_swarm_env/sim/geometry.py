@@ -337,31 +337,33 @@ def cone_culls(
     are widened by `_CULL_MARGIN_CM`, far above the rounding by which that frame's coordinates
     differ from the world's, so that no cone the world-frame rays reach is ever dropped.
     """
-    first, second = np.empty(len(owner), dtype=np.uint8), np.empty(len(owner), dtype=np.uint8)
+    n_pairs = len(owner)
     reach2 = (length + _OUTER_R + _CULL_MARGIN_CM) ** 2
     near = _OUTER_R + _CULL_MARGIN_CM
-    cos0, sin0, cos1, sin1 = cones[0, 0], cones[0, 1], cones[1, 0], cones[1, 1]
-    for p in range(len(owner)):
+    # The centre of each target's enclosing circle in its owner's frame.
+    ahead, left = np.empty(n_pairs), np.empty(n_pairs)
+    for p in range(n_pairs):
         i, j = owner[p], target[p]
         dx = (positions[j, 0] + _OUTER_X * cos[j]) - positions[i, 0]
         dy = (positions[j, 1] + _OUTER_X * sin[j]) - positions[i, 1]
-        # The centre of the target's enclosing circle in the owner's frame.
-        ahead, left = dx * cos[i] + dy * sin[i], dy * cos[i] - dx * sin[i]
-        bits0, bits1 = 0, 0
-        # Without branches (& of comparisons, unrolled over the constant sensors): which tests
-        # fail varies from pair to pair, and mispredicted branches cost more than the arithmetic.
-        for k in range(N_SENSORS):
-            wx, wy = ahead - _SENSOR_X[k], left - _SENSOR_Y[k]
-            along = wx * _AXIS_COS[k] + wy * _AXIS_SIN[k]
-            across = abs(wx * _AXIS_SIN[k] - wy * _AXIS_COS[k])
-            on_side = (_SENSOR_SIDE[k] <= 0 or ahead + near >= _SENSOR_X[k]) and (
-                _SENSOR_SIDE[k] >= 0 or ahead - near <= _SENSOR_X[k]
-            )
-            within = on_side & (wx * wx + wy * wy <= reach2)
+        ahead[p], left[p] = dx * cos[i] + dy * sin[i], dy * cos[i] - dx * sin[i]
+    first, second = np.zeros(n_pairs, dtype=np.uint8), np.zeros(n_pairs, dtype=np.uint8)
+    cos0, sin0, cos1, sin1 = cones[0, 0], cones[0, 1], cones[1, 0], cones[1, 1]
+    # One sensor at a time over all the pairs, without branches: the compiler runs several pairs
+    # side by side (SIMD), about 4 times faster than a loop over each pair's sensors.
+    for k in range(N_SENSORS):
+        sx, sy, ax, ay = _SENSOR_X[k], _SENSOR_Y[k], _AXIS_COS[k], _AXIS_SIN[k]
+        lowest = sx - near if _SENSOR_SIDE[k] > 0 else -np.inf
+        highest = sx + near if _SENSOR_SIDE[k] < 0 else np.inf
+        bit = np.uint8(1 << k)
+        for p in range(n_pairs):
+            wx, wy = ahead[p] - sx, left[p] - sy
+            along = wx * ax + wy * ay
+            across = abs(wx * ay - wy * ax)
+            within = (ahead[p] >= lowest) & (ahead[p] <= highest) & (wx * wx + wy * wy <= reach2)
             # No farther from the line of the cone's nearer edge than `near`.
-            bits0 |= (within & (across * cos0 - along * sin0 <= near)) << k
-            bits1 |= (within & (across * cos1 - along * sin1 <= near)) << k
-        first[p], second[p] = bits0, bits1
+            first[p] |= bit * np.uint8(within & (across * cos0 - along * sin0 <= near))
+            second[p] |= bit * np.uint8(within & (across * cos1 - along * sin1 <= near))
     return first, second
 
 
