@@ -192,6 +192,16 @@ def neighbour_pairs(positions: np.ndarray, radius: float, room: int = 0) -> tupl
 
 
 @numba.njit(inline="always", **KERNEL)
+def _keep(pairs: np.ndarray, found: int, i: int, j: int) -> None:
+    """Write the candidate pair (i, j) into column `found` of `pairs` where it fits; the caller
+    then counts it only if it is a pair. Writing every candidate and counting the pairs, rather
+    than branching on each test, spares the mispredicted branches (which candidates are pairs
+    varies from robot to robot); a candidate that is not a pair is overwritten by the next."""
+    if 2 * found < pairs.shape[1]:
+        pairs[0, found], pairs[1, found] = i, j
+
+
+@numba.njit(inline="always", **KERNEL)
 def _mirror(pairs: np.ndarray, found: int) -> None:
     """Write the reversed pairs (j, i) of the first `found` columns of `pairs` after them."""
     for q in range(found):
@@ -209,10 +219,8 @@ def _dense_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray, both_w
     for i in range(n):
         for j in range(i + 1, n):
             dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
-            if dx * dx + dy * dy <= r2:
-                if 2 * found < pairs.shape[1]:
-                    pairs[0, found], pairs[1, found] = i, j
-                found += 1
+            _keep(pairs, found, i, j)
+            found += dx * dx + dy * dy <= r2
     if both_ways and 2 * found <= pairs.shape[1]:
         _mirror(pairs, found)
     return found
@@ -261,10 +269,8 @@ def _spread_pairs(positions: np.ndarray, radius: float, pairs: np.ndarray, both_
                         if j <= i:
                             continue
                         dx, dy = positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1]
-                        if dx * dx + dy * dy <= r2:
-                            if 2 * found < pairs.shape[1]:
-                                pairs[0, found], pairs[1, found] = i, j
-                            found += 1
+                        _keep(pairs, found, i, j)
+                        found += dx * dx + dy * dy <= r2
     else:
         axis = 0 if x1 - x0 >= y1 - y0 else 1
         order = _stable_order(positions, axis)
