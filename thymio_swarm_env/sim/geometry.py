@@ -18,6 +18,7 @@ from numba.extending import intrinsic
 from .arena import WALLS_CIRCLE, WALLS_RECTANGLE
 from .kernels import KERNEL
 from .robot import (
+    HULL_BOUNDING_RADIUS_CM,
     HULL_CM,
     N_RAYS,
     N_SENSORS,
@@ -90,6 +91,8 @@ _SENSOR_X, _SENSOR_Y = SENSOR_POS_CM[:, 0].copy(), SENSOR_POS_CM[:, 1].copy()
 _AXIS_COS, _AXIS_SIN = np.cos(SENSOR_AXIS_RAD), np.sin(SENSOR_AXIS_RAD)
 #: Far above the rounding of a robot-frame coordinate (cm): the culls' tests are widened by it.
 _CULL_MARGIN_CM = 1e-6
+#: Rings of distance by which each robot's neighbours are taken, nearest first, for the rays.
+_RINGS = 8
 #: Below this many robots every pair is tested; above, a grid of cells or a sweep.
 DENSE_NEIGHBOUR_LIMIT = 64
 #: Above this many cells per robot the neighbour search sweeps instead of filling a grid.
@@ -353,7 +356,9 @@ def cone_culls(
         dx = (positions[j, 0] + _OUTER_X * cos[j]) - positions[i, 0]
         dy = (positions[j, 1] + _OUTER_X * sin[j]) - positions[i, 1]
         ahead[p], left[p] = dx * cos[i] + dy * sin[i], dy * cos[i] - dx * sin[i]
-    first, second = np.zeros(n_pairs, dtype=np.uint8), np.zeros(n_pairs, dtype=np.uint8)
+    first, second = np.empty(n_pairs, dtype=np.uint8), np.empty(n_pairs, dtype=np.uint8)
+    for p in range(n_pairs):
+        first[p], second[p] = 0, 0
     cos0, sin0, cos1, sin1 = cones[0, 0], cones[0, 1], cones[1, 0], cones[1, 1]
     # One sensor at a time over all the pairs, without branches: the compiler runs several pairs
     # side by side (SIMD), about 4 times faster than a loop over each pair's sensors.
@@ -463,37 +468,30 @@ def ray_to_hull(
 
 
 @numba.njit(**KERNEL)
-def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray, sees: np.ndarray) -> np.ndarray:
+def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray, sees: np.ndarray, reach: float) -> np.ndarray:
     """The indices of the pairs of which at least one sensor may see the target (bit masks `sees`
-    (P,)), grouped by owner and, within each owner's, by the distance between the two centres,
-    nearest first."""
+    (P,)), grouped by owner and, within each owner's, by the distance between the two centres in
+    `_RINGS` rings out to `reach`, nearest first (a counting sort: any order within a ring gives
+    the same rays, and the rings already take the nearer hulls first)."""
     n, m = len(positions), len(owner)
-    start = np.empty(n + 1, dtype=np.intp)
-    for i in range(n + 1):
-        start[i] = 0
+    ring_cm = reach / _RINGS
+    ring = np.empty(m, dtype=np.intp)
+    start = np.empty(n * _RINGS + 1, dtype=np.intp)
+    for b in range(n * _RINGS + 1):
+        start[b] = 0
     for p in range(m):
-        if sees[p]:
-            start[owner[p] + 1] += 1
-    for i in range(n):
-        start[i + 1] += start[i]
-    fill = np.empty(n, dtype=np.intp)
-    for i in range(n):
-        fill[i] = start[i]
-    order = np.empty(start[n], dtype=np.intp)
-    key = np.empty(start[n])
-    for p in range(m):
-        if not sees[p]:
-            continue
         i, j = owner[p], target[p]
         dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
-        d2 = dx * dx + dy * dy
-        slot = fill[i]
-        fill[i] += 1
-        # Insertion into the owner's sorted run: each robot has few neighbours.
-        while slot > start[i] and key[slot - 1] > d2:
-            order[slot], key[slot] = order[slot - 1], key[slot - 1]
-            slot -= 1
-        order[slot], key[slot] = p, d2
+        ring[p] = i * _RINGS + min(int(math.sqrt(dx * dx + dy * dy) / ring_cm), _RINGS - 1)
+        if sees[p]:
+            start[ring[p] + 1] += 1
+    for b in range(n * _RINGS):
+        start[b + 1] += start[b]
+    order = np.empty(start[n * _RINGS], dtype=np.intp)
+    for p in range(m):
+        if sees[p]:
+            order[start[ring[p]]] = p
+            start[ring[p]] += 1
     return order
 
 
@@ -523,7 +521,7 @@ def ray_distances(
         for k in range(N_SENSORS):
             for q in range(N_RAYS):
                 d[i, k, q] = max_range
-    for p in _nearest_first(owner, target, positions, sees):
+    for p in _nearest_first(owner, target, positions, sees, max_range + 2 * HULL_BOUNDING_RADIUS_CM):
         i, j = owner[p], target[p]
         cx, cy, c, s = positions[j, 0], positions[j, 1], cos[j], sin[j]
         outer_x, outer_y = cx + c * _OUTER_X, cy + s * _OUTER_X
