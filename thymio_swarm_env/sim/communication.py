@@ -172,24 +172,6 @@ def behind_and_front(
 
 
 @numba.njit(**KERNEL)
-def _room(sender: np.ndarray, emits: np.ndarray, hears: np.ndarray, enabled: np.ndarray) -> int:
-    """How many triples `_candidates` may find at most: the pairs' emitting sensors times their
-    receiving sensors that the culls leave (the bits of `emits` and `hears`)."""
-    n_pairs = len(sender)
-    half = n_pairs // 2
-    room = 0
-    for p in range(n_pairs):
-        if emits[p] and enabled[sender[p]]:
-            back = (p + half) % n_pairs
-            n_emit, n_hear = 0, 0
-            for k in range(N_SENSORS):
-                n_emit += (emits[p] >> k) & 1
-                n_hear += (hears[back] >> k) & 1
-            room += n_emit * n_hear
-    return room
-
-
-@numba.njit(**KERNEL)
 def _candidates(
     positions: np.ndarray,
     points: np.ndarray,
@@ -206,7 +188,7 @@ def _candidates(
     """The (pair, emitting sensor, receiving sensor) triples that may count, in that order, with
     the line between the two sensors in the emitter's frame and in the receiver's (x towards the
     other sensor when it lies ahead) and its length, written into the first T rows of `index`
-    (`_room` rows, 3) and `line` (`_room` rows, 5) where they fit; returns T.
+    (R, 3) and `line` (R, 5) where they fit (T <= R); returns T.
 
     A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
     the sender (the culls), both within range, a conservative test on the tangents (with a
@@ -386,13 +368,12 @@ def transmit(
     """
     scratch = Scratch() if scratch is None else scratch
     args = positions, points, axes, ray_distances, sender, receiver, emits, hears, enabled
-    # As much room as the largest call yet had (the triples that count are far fewer than the
-    # culls' bound), and where that is too little, the bound and a second search.
+    # As much room as the largest call yet needed, and where that is too little, as much as this
+    # call needs and a second search.
     index, line = scratch.kept("index", (3,), np.intp), scratch.kept("line", (5,), np.float64)
     t = _candidates(*args, index, line)
     if t > len(index):
-        room = _room(sender, emits, hears, enabled)
-        index, line = scratch.take("index", room, (3,), np.intp), scratch.take("line", room, (5,), np.float64)
+        index, line = scratch.take("index", t, (3,), np.intp), scratch.take("line", t, (5,), np.float64)
         t = _candidates(*args, index, line)
     index, line = index[:t], line[:t]
     # The angles go through numpy's arctan2 and power, whose results the kernels' libm calls do
