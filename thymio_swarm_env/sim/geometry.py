@@ -404,14 +404,31 @@ def ray_to_hull(
     """Distance along the ray from (ox, oy) in the unit direction (ux, uy) to the hull of the robot
     at (cx, cy) with heading cos c, sin s, 0 if the origin lies inside, if that is less than
     `limit`; otherwise `limit` (a miss, or a hit no nearer than an earlier one)."""
-    wx, wy = cx - ox, cy - oy
-    # Cheap rejection: the ray must pass within the hull's smallest enclosing circle, nearer than
-    # the limit.
-    qx, qy = wx + c * _OUTER_X, wy + s * _OUTER_X
+    if not may_hit_hull(ox, oy, ux, uy, cx, cy, c, s, limit):
+        return limit
+    return clip_to_hull(ox, oy, ux, uy, cx, cy, c, s, limit)
+
+
+@numba.njit(inline="always", **KERNEL)
+def may_hit_hull(
+    ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, c: float, s: float, limit: float
+) -> bool:
+    """The cheap rejection of `ray_to_hull`: False where the ray certainly misses the hull or hits
+    it no nearer than `limit`, for it passes outside the hull's smallest enclosing circle, or
+    beyond the limit. Without branches (& of comparisons), so that a sensor tests its five rays
+    with one branch on the result."""
+    qx, qy = (cx - ox) + c * _OUTER_X, (cy - oy) + s * _OUTER_X
     along = qx * ux + qy * uy
     outer = _OUTER_R2 - ((qx * qx + qy * qy) - along * along)
-    if not (outer >= 0 and along >= -_OUTER_R and along <= limit + _OUTER_R):
-        return limit
+    return (outer >= 0) & (along >= -_OUTER_R) & (along <= limit + _OUTER_R)
+
+
+@numba.njit(inline="always", **KERNEL)
+def clip_to_hull(
+    ox: float, oy: float, ux: float, uy: float, cx: float, cy: float, c: float, s: float, limit: float
+) -> float:
+    """`ray_to_hull` for a ray that `may_hit_hull`: the exact distance, or `limit`."""
+    wx, wy = cx - ox, cy - oy
     # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. The
     # entering parameter only grows and the exiting one only shrinks, edge by edge: once they
     # cross, or the entry reaches the limit, the answer is known.
@@ -539,11 +556,20 @@ def ray_distances(
             if wx * wx + wy * wy > (farthest + _OUTER_R) * (farthest + _OUTER_R):
                 continue
             # The rays' directions, made anew for each target: cheaper than keeping them in memory.
+            # The five cheap rejections first, without branches, then only the rays they leave:
+            # which rays pass varies from target to target.
             ax, ay = axes[i, k, 0], axes[i, k, 1]
+            may = 0
             for q in range(N_RAYS):
                 ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
                 uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
-                d[i, k, q] = ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
+                may |= may_hit_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q]) << q
+            while may:
+                q = lowest_bit(may)
+                may &= may - 1
+                ux = ax * _COS_OFFSETS[q] - ay * _SIN_OFFSETS[q]
+                uy = ay * _COS_OFFSETS[q] + ax * _SIN_OFFSETS[q]
+                d[i, k, q] = clip_to_hull(ox, oy, ux, uy, cx, cy, c, s, d[i, k, q])
     return d
 
 
