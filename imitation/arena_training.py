@@ -2,9 +2,11 @@
 
 Every batch is a set of whole recorded episodes, unrolled step by step through the recorded links
 (`ArenaNet.unroll`): the messages are a latent variable, learnt by back-propagation through time
-and across robots; the loss is the imitation of the expert's actions only, the mean squared error
+and across robots; the loss is the imitation of the expert's actions, the mean squared error
 of the wheel targets (in units of the largest wheel speed) and the cross-entropy of the colour,
-over the real robots and every step. The twin (`communicate=False`) trains on the same data.
+over the real robots and every step; with `agreement` > 0, a term for the colour agreement of
+robots that hear each other is added (`agreement_loss`). The twin (`communicate=False`) trains on
+the same data.
 
 A run writes into its output folder, as the row networks' training does (`imitation.training`):
 
@@ -77,6 +79,10 @@ class ArenaTrainConfig:
             knowledge can have reached every robot, counts most.
         init: a model.pt of the same network whose weights start the training (DAgger's warm
             start); None starts from random weights.
+        agreement: the weight (>= 0) of `agreement_loss`, added to the imitation loss (and to the
+            val loss that picks the epoch); 0 trains on the imitation loss alone, as before the
+            term existed (and leaves it out of the written configuration, so that such runs' files
+            stay what they were).
     """
 
     task: str
@@ -92,6 +98,7 @@ class ArenaTrainConfig:
     clip: float = 1.0
     weighting: str = "uniform"
     init: str | None = None
+    agreement: float = 0.0
 
     def __post_init__(self) -> None:
         arena_task(self.task)
@@ -111,6 +118,10 @@ class ArenaTrainConfig:
                 raise ValueError(f"{name} must be a number in (0, {high:g}), got {value!r}")
         if self.weighting not in WEIGHTINGS:
             raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+        if isinstance(self.agreement, bool) or not isinstance(self.agreement, (int, float)) or not 0 <= self.agreement < math.inf:
+            raise ValueError(f"agreement must be a number >= 0 (the weight of the agreement term), got {self.agreement!r}")
+        if self.agreement and not any(f.name == "colour" for f in arena_task(self.task).action_fields):
+            raise ValueError(f"agreement must be 0 for task {self.task!r}, whose robots show no colour")
         if self.init is not None and not isinstance(self.init, str):
             raise ValueError(f"init must be the path of a model.pt (a str) or None, got {self.init!r}")
 
@@ -124,7 +135,10 @@ class ArenaTrainConfig:
         return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate, gated=self.gated)
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        if not self.agreement:
+            del d["agreement"]
+        return d
 
     @classmethod
     def from_json(cls, d: dict) -> ArenaTrainConfig:
@@ -176,15 +190,24 @@ def columns(td: TensorDict, model: ArenaNet) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(td.get(k)).clone() for k in sorted(keep)}
 
 
-def imitation_loss(model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | None = None, weighting: str = "uniform") -> torch.Tensor:
-    """The imitation loss of episodes `batch` (B, T, M, ...): the mean over real robots and steps
-    (weighed by `weighting`) of the squared wheel error / MAX_WHEEL_SPEED^2 (both wheels) plus the
-    colour's cross-entropy."""
-    out = model.unroll(batch, quantise=True, bptt=bptt)
-    mask = batch["mask"].float()
+def step_weights(mask: torch.Tensor, weighting: str = "uniform") -> torch.Tensor:
+    """The weight (B, T, M) of every robot and step in the loss: the real robots' `mask`, times
+    (t + 1) * 2 / (T + 1) with "ramp" (mean 1 over the steps)."""
+    mask = mask.float()
     if weighting == "ramp":
         steps = mask.shape[1]
         mask = mask * (torch.arange(1, steps + 1, dtype=torch.float32) * (2.0 / (steps + 1))).view(1, steps, 1)
+    return mask
+
+
+def imitation_loss(
+    model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | None = None, weighting: str = "uniform", agreement: float = 0.0
+) -> torch.Tensor:
+    """The imitation loss of episodes `batch` (B, T, M, ...): the mean over real robots and steps
+    (weighed by `weighting`) of the squared wheel error / MAX_WHEEL_SPEED^2 (both wheels) plus the
+    colour's cross-entropy; plus `agreement` times `agreement_loss` where `agreement` > 0."""
+    out = model.unroll(batch, quantise=True, bptt=bptt)
+    mask = step_weights(batch["mask"], weighting)
     total = torch.zeros(())
     if model.has_wheels:
         target = torch.stack([batch[expert_key("left")], batch[expert_key("right")]], dim=-1).float()
@@ -195,7 +218,34 @@ def imitation_loss(model: ArenaNet, batch: dict[str, torch.Tensor], bptt: int | 
         target = batch[expert_key("colour")].long().clamp(0, model.colours - 1)
         ce = F.cross_entropy(logits.reshape(-1, model.colours), target.reshape(-1), reduction="none").view(mask.shape)
         total = total + (ce * mask).sum()
-    return total / mask.sum().clamp(min=1.0)
+    loss = total / mask.sum().clamp(min=1.0)
+    if agreement:
+        loss = loss + agreement * agreement_loss(out["colour_logits"], batch["message_sender"], mask)
+    return loss
+
+
+def agreement_loss(colour_logits: torch.Tensor, sender: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """How much robots that hear each other disagree about the colour, in [0, 1].
+
+    The per-robot imitation loss scores each robot alone: a swarm whose robots are each right 9
+    times in 10, independently, scores as well as one whose robots are right or wrong together,
+    though only the second solves most runs. This term rewards agreement itself: for every
+    recorded link (robot i hears robot j = `sender[b, t, i, s]` at sensor s, -1 none), half the
+    squared distance between their colour probabilities at step t, 0 when they agree and 1 when
+    each is sure of another colour, averaged over the links with robot i's step weight `weights`
+    (B, T, M), so that with "ramp" the later steps count most. A neighbour heard at several sensors
+    counts at each. The gradient reaches both robots, and through the unroll their messages.
+
+    Args:
+        colour_logits: (B, T, M, C) the network's colour logits; sender: (B, T, M, 7) the links.
+    """
+    p = torch.softmax(colour_logits, dim=-1)
+    b, steps, m, c = p.shape
+    flat = (sender.clamp(min=0) + (torch.arange(b * steps) * m).view(b, steps, 1, 1)).reshape(-1)
+    heard = p.reshape(-1, c)[flat].view(*sender.shape, c)
+    gap = 0.5 * ((p[..., None, :] - heard) ** 2).sum(-1)
+    w = weights[..., None] * (sender >= 0).float()
+    return (gap * w).sum() / w.sum().clamp(min=1e-12)
 
 
 # ---------------------------------------------------------------------- training
@@ -266,7 +316,7 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
         total = 0.0
         for first in range(0, runs, config.batch_size):
             picked = order[first : first + config.batch_size]
-            loss = imitation_loss(model, {k: v[picked] for k, v in train_set.items()}, config.bptt, config.weighting)
+            loss = imitation_loss(model, {k: v[picked] for k, v in train_set.items()}, config.bptt, config.weighting, config.agreement)
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip)
@@ -274,7 +324,7 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
             total += loss.item() * len(picked)
         model.eval()
         with torch.no_grad():
-            val = float(imitation_loss(model, val_set, weighting=config.weighting))
+            val = float(imitation_loss(model, val_set, weighting=config.weighting, agreement=config.agreement))
         row = {"epoch": epoch, "train_loss": total / runs, "val_loss": val, "seconds": time.process_time() - t0}
         history.append(row)
         if val < best[0]:
@@ -325,4 +375,4 @@ def twin(config: ArenaTrainConfig) -> ArenaTrainConfig:
     return replace(config, communicate=False)
 
 
-__all__ = ["ARENA_TRAINING", "ArenaTrainConfig", "ArenaTrainResult", "imitation_loss", "train_arena", "twin"]
+__all__ = ["ARENA_TRAINING", "ArenaTrainConfig", "ArenaTrainResult", "agreement_loss", "imitation_loss", "step_weights", "train_arena", "twin"]

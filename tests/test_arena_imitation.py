@@ -24,7 +24,13 @@ from imitation.arena_models import (
     save_arena_model,
 )
 from imitation.arena_rollouts import arena_env, record_episode
-from imitation.arena_training import ArenaTrainConfig, train_arena
+from imitation.arena_training import (
+    ArenaTrainConfig,
+    agreement_loss,
+    imitation_loss,
+    step_weights,
+    train_arena,
+)
 from imitation.collect import _collect_chunks, collect
 from imitation.dataset import DatasetConfig, DatasetError, load_dataset
 from imitation.training import CheckpointError
@@ -180,9 +186,39 @@ def test_a_model_file_records_its_task_and_is_checked(tmp_path: Path) -> None:
 def test_training_configs_name_the_bad_setting() -> None:
     for change, name in (({"lr": 0}, "lr"), ({"epochs": 0}, "epochs"), ({"bptt": 0}, "bptt"), ({"hidden": 2}, "hidden"),
                          ({"task": "distribute"}, "task"), ({"communicate": 1}, "communicate"),
-                         ({"gated": True}, "gated must be False for task 'hops'"), ({"weighting": "late"}, "weighting")):  # fmt: skip
+                         ({"gated": True}, "gated must be False for task 'hops'"), ({"weighting": "late"}, "weighting"),
+                         ({"agreement": -0.5}, "agreement"), ({"task": "spread", "agreement": 1.0}, "no colour")):  # fmt: skip
         with pytest.raises(ValueError, match=name):
             ArenaTrainConfig(**{"task": "hops", **change})
+
+
+def test_the_agreement_term_counts_the_links_whose_robots_disagree() -> None:
+    """At step 0 robots 0 and 2 are sure of colour 0, robot 1 of colour 1; at step 1 all of colour
+    0. 0 hears 1, 1 hears 0 and 2, 2 hears 0 (at two sensors); robot 3 is padding and its links do
+    not count: of the ten links, the three of step 0 that join robot 1 to another disagree."""
+    first = torch.tensor([[30.0, 0.0], [0.0, 30.0], [30.0, 0.0], [0.0, 30.0]])
+    logits = torch.stack([first, torch.tensor([30.0, 0.0]).expand(4, 2)]).view(1, 2, 4, 2)
+    sender = torch.full((1, 2, 4, 7), -1)
+    sender[0, :, 0, 0], sender[0, :, 1, :2], sender[0, :, 2, 3:5], sender[0, :, 3, 0] = 1, torch.tensor([0, 2]), 0, 1
+    mask = torch.tensor([1.0, 1.0, 1.0, 0.0]).expand(1, 2, 4)
+    assert float(agreement_loss(logits, sender, mask)) == pytest.approx(3 / 10)
+    assert float(agreement_loss(torch.zeros(1, 2, 4, 2), sender, mask)) == 0.0  # all unsure: all agree
+
+
+def test_the_agreement_option_adds_its_term_and_is_left_out_at_zero() -> None:
+    torch.manual_seed(0)
+    model = make_arena_model("majority", gated=True)
+    env = arena_env("majority", get_task("majority").default_layout, 2, 0, max_steps=8)
+    episode = record_episode(env, ArenaPolicy(model, env), 8).to_dict()
+    with torch.no_grad():
+        plain = imitation_loss(model, episode, weighting="ramp")
+        both = imitation_loss(model, episode, weighting="ramp", agreement=2.0)
+        term = agreement_loss(model.unroll(episode)["colour_logits"], episode["message_sender"], step_weights(episode["mask"], "ramp"))
+    assert float(term) > 0
+    assert float(both) == pytest.approx(float(plain) + 2.0 * float(term), rel=1e-6)
+    assert "agreement" not in ArenaTrainConfig("majority").to_json()  # the files of runs without it are unchanged
+    config = ArenaTrainConfig("majority", agreement=2.0)
+    assert ArenaTrainConfig.from_json(config.to_json()) == config
 
 
 def test_training_is_seeded_keeps_the_best_weights_and_resumes(hops_dataset: Path, tmp_path: Path) -> None:
