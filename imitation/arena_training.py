@@ -158,7 +158,11 @@ ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     # A gated message and a loss weighed towards the end of the episode: the plain network settles
     # into fixed messages within 10 steps, its share of right robots on the val split stuck at 84 %
     # from step 10 on; the gated one's goes on growing (79 % at step 10, 87 % at the end; 300 runs).
-    "majority": ArenaTrainConfig("majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
+    # And an agreement term of weight 10: on 200 episodes of `seeds.dagger_validation(0)` it solves
+    # 70.0 % of majority's runs at N = 9 and 67.0 % at 18, against 61.0 % and 60.5 % without
+    # (weights 1 and 3: 61.0 / 57.5 % and 66.5 / 68.0 %); the robots each right about as often,
+    # they now are right or wrong together.
+    "majority": ArenaTrainConfig("majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3, agreement=10.0),
     "majority_moving": ArenaTrainConfig("majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
     "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
     # Not majority's gated message and ramp: on 200 episodes of `seeds.dagger_validation(0)` they
