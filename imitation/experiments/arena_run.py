@@ -73,7 +73,7 @@ def identity(job: str, preset: Preset, seed: int) -> dict:
               "task_source_sha256": hashlib.sha256(Path(inspect.getsourcefile(get_task(exp.task))).read_bytes()).hexdigest()}  # fmt: skip
     if part in ("communication", "twin"):
         # The task's own training settings may be chosen anew: results of others are redone.
-        record["train_config"] = asdict(train_config(exp, part, preset, seed))
+        record["train_config"] = train_config(exp, part, preset, seed).to_json()
         if preset.arena.rounds(exp.task):
             record["dagger"] = asdict(dagger_plan(preset, exp.task))
     elif part == "mappo":
@@ -224,7 +224,7 @@ def _train_network(exp: ArenaExperiment, part: str, preset: Preset, root: Path, 
     t0 = time.perf_counter()
     demos = load_dataset(collect_dataset(dataset(f"{exp.name}/{part}", preset, seed), root))
     config, sizes = train_config(exp, part, preset, seed), preset.arena
-    record: dict = {"config": asdict(config), "dataset": demos.meta["name"]}
+    record: dict = {"config": config.to_json(), "dataset": demos.meta["name"]}
     if sizes.rounds(exp.task):
         plan = dagger_plan(preset, exp.task)
         result = arena_dagger(demos, config, plan, out / "model", progress=progress)
