@@ -107,6 +107,18 @@ def test_a_task_of_its_own_dagger_rounds_trains_and_records_them_alone():
     assert "dagger" not in arena_run.identity("hops/twin", own, 0)
 
 
+def test_a_training_option_at_its_default_leaves_a_jobs_identity_as_it_was():
+    # The agreement term came after the grid's results: at 0 it is left out of a job's identity,
+    # which lists the training configuration's fields as they were, so those results are reused;
+    # majority's networks, which train with it, record it.
+    fields = {"task", "communicate", "hidden", "encoder", "gated", "epochs", "batch_size", "lr", "bptt",
+              "seed", "clip", "weighting", "init"}  # fmt: skip
+    hops = arena_run.identity("hops/communication", PRESETS["fast"], 0)["train_config"]
+    assert set(hops) == fields
+    majority = arena_run.identity("majority/communication", PRESETS["fast"], 0)["train_config"]
+    assert set(majority) == fields | {"agreement"} and majority["agreement"] == 10.0
+
+
 def test_the_2d_sizes_leave_the_thesis_grids_records_alone():
     # A row result records its preset; the 2-D sizes must not make earlier row results look foreign.
     for preset in PRESETS.values():
