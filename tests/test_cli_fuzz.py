@@ -108,7 +108,10 @@ def command_lines(draw, files: dict[str, Path]) -> list[str]:
 
 
 @pytest.fixture
-def no_work(monkeypatch):
+def no_work(monkeypatch, tmp_path):
+    # In an empty folder: a command's default paths (`reproduce`'s runs/quick, say) must not find
+    # the outputs of an earlier run in the checkout, which would end its work at once, with 0.
+    monkeypatch.chdir(tmp_path)
     import imitation.evaluation
     import imitation.experiments.run
     import imitation.export
