@@ -171,7 +171,7 @@ def test_the_guessed_entry_edge_gives_the_clipped_distance_bit_for_bit():
     bearing = rng.uniform(-np.pi, np.pi, n)
     origin = aim + rng.uniform(0.5, 40.0, n)[:, None] * np.column_stack([np.cos(bearing), np.sin(bearing)])
     heading = rng.uniform(-np.pi, np.pi, n)
-    guessed = fast = 0
+    guessed = hits = 0
     for k in range(n):
         # The target at (cx, cy) with heading `heading`: the ray in the world frame.
         c, s = np.cos(heading[k]), np.sin(heading[k])
@@ -186,6 +186,6 @@ def test_the_guessed_entry_edge_gives_the_clipped_distance_bit_for_bit():
         got = geometry.ray_to_hull(ox, oy, ux, uy, cx, cy, c, s, RAY_LENGTH_CM)
         assert got == clipped(lx, ly, dx, dy, RAY_LENGTH_CM), k
         guessed += geometry._entry_guess(lx, ly, dx, dy) >= 0
-        fast += got < RAY_LENGTH_CM
-    # The rays did come through the guess, and most hit.
-    assert guessed > 0.9 * n and fast > 0.9 * n
+        hits += got < RAY_LENGTH_CM
+    # Most rays reach the guess (a first crossing of the arc's circle), and most hit.
+    assert guessed > 0.9 * n and hits > 0.9 * n

@@ -339,8 +339,8 @@ def cone_culls(
     (2, 2; at most `CONE_HALF_ANGLE_RAD`) either side of the sensor's axis, each `length` long.
     `cos`, `sin` (N,) are the robots' headings. Returns a bit mask (P,) of uint8 per cone, bit k
     for sensor k: clear means certainly not; set means perhaps (the exact tests come later). A
-    disc behind a forward sensor, or ahead of a backward one (`_SENSOR_SIDE`), is out of its cones
-    at once.
+    circle behind a forward sensor, or ahead of a backward one (`_SENSOR_SIDE`), is out of its
+    cones at once.
 
     The tests run in the owner's frame, where the sensors' places and axes are constants; they
     are widened by `_CULL_MARGIN_CM`, far above the rounding by which that frame's coordinates
@@ -429,9 +429,7 @@ def clip_to_hull(
 ) -> float:
     """`ray_to_hull` for a ray that `may_hit_hull`: the exact distance, or `limit`."""
     wx, wy = cx - ox, cy - oy
-    # Cyrus-Beck clipping in the target's frame, where the hull's edges are constants. The
-    # entering parameter only grows and the exiting one only shrinks, edge by edge: once they
-    # cross, or the entry reaches the limit, the answer is known.
+    # The ray in the target's frame, where the hull's edges are constants.
     lx, ly = -(c * wx + s * wy), s * wx - c * wy
     dx, dy = c * ux + s * uy, c * uy - s * ux
     # Most rays that get this far hit the hull. Guess the edge they enter by and check that the
@@ -450,6 +448,8 @@ def clip_to_hull(
                     _HULL_NORMALS[b, 0] * px + _HULL_NORMALS[b, 1] * py < _HULL_OFFSETS[b] - _ENTRY_MARGIN_CM
                 ):
                     return min(t, limit)
+    # Cyrus-Beck clipping. The entering parameter only grows and the exiting one only shrinks, edge
+    # by edge: once they cross, or the entry reaches the limit, the answer is known.
     t_enter, t_exit = -np.inf, np.inf
     ix, iy = _INNER_X - lx, -ly
     inner_along = ix * dx + iy * dy
@@ -497,10 +497,10 @@ def _nearest_first(owner: np.ndarray, target: np.ndarray, positions: np.ndarray,
     for b in range(n * _RINGS + 1):
         start[b] = 0
     for p in range(m):
-        i, j = owner[p], target[p]
-        dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
-        ring[p] = i * _RINGS + min(int(math.sqrt(dx * dx + dy * dy) / ring_cm), _RINGS - 1)
         if sees[p]:
+            i, j = owner[p], target[p]
+            dx, dy = positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]
+            ring[p] = i * _RINGS + min(int(math.sqrt(dx * dx + dy * dy) / ring_cm), _RINGS - 1)
             start[ring[p] + 1] += 1
     for b in range(n * _RINGS):
         start[b + 1] += start[b]
