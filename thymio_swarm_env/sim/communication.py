@@ -38,6 +38,10 @@ _EMIT_TAN = np.tan(float(np.abs(RAY_OFFSETS_RAD).max()) + EDGE_TOLERANCE_RAD + _
 _RECV_TAN = np.tan(RECEIVER_HALF_ANGLE_RAD + _PRETEST_MARGIN_RAD)
 _COS_RAYS, _SIN_RAYS = np.cos(RAY_OFFSETS_RAD), np.sin(RAY_OFFSETS_RAD)
 _SIN_MARGIN = np.sin(EDGE_TOLERANCE_RAD + _PRETEST_MARGIN_RAD)
+#: A receiving sensor within this tangent of its axis, less the margin, certainly hears the line.
+_RECV_TAN_INSIDE = np.tan(RECEIVER_HALF_ANGLE_RAD - _PRETEST_MARGIN_RAD)
+#: `_slice_of` where the line lies outside every slice, or too near an edge to say which.
+_OUTSIDE, _NEAR_EDGE = -2, -1
 #: A margin (cm) far above rounding, for the pre-tests on distances.
 _PRETEST_MARGIN_CM = 1e-6
 #: No sensor lies farther than this from its robot's centre (cm).
@@ -128,20 +132,21 @@ def noisy_events(
 
 
 @numba.njit(inline="always", **KERNEL)
-def _occluded(ray_distances: np.ndarray, robot: int, sensor: int, x: float, y: float, d: float) -> bool:
-    """Whether the line (x, y) of length d in the emitter's frame (x > 0) certainly has weight 0:
-    it lies outside every slice, or inside one slice only (clear of the edges, where slices
-    overlap, by `_PRETEST_MARGIN_RAD`) and beyond that slice's radius. The sign of the cross
-    product with each ray direction, sin(angle - offset) * d, places the line without its angle."""
+def _slice_of(x: float, y: float, d: float) -> int:
+    """Where the line (x, y) of length d in the emitter's frame (x > 0) lies among the emitter's
+    slices: the slice k whose inside it lies in, clear of both edges (where slices overlap) by
+    `_PRETEST_MARGIN_RAD`; `_OUTSIDE` where it lies outside every slice; `_NEAR_EDGE` otherwise.
+    The sign of the cross product with each ray direction, sin(angle - offset) * d, places the line
+    without its angle."""
     sin_margin = _SIN_MARGIN * d
     if y * _COS_RAYS[0] - x * _SIN_RAYS[0] < -sin_margin or x * _SIN_RAYS[-1] - y * _COS_RAYS[-1] < -sin_margin:
-        return True
+        return _OUTSIDE
     for k in range(N_SLICES):
         above_lo = y * _COS_RAYS[k] - x * _SIN_RAYS[k]
         below_hi = x * _SIN_RAYS[k + 1] - y * _COS_RAYS[k + 1]
         if above_lo > sin_margin and below_hi > sin_margin:
-            return d > slice_radius(ray_distances, robot, sensor, k)
-    return False
+            return k
+    return _NEAR_EDGE
 
 
 @numba.njit(**KERNEL)
@@ -182,18 +187,24 @@ def _candidates(
     emits: np.ndarray,
     hears: np.ndarray,
     enabled: np.ndarray,
+    weights_of_one: bool,
     index: np.ndarray,
     line: np.ndarray,
 ) -> int:
     """The (pair, emitting sensor, receiving sensor) triples that may count, in that order, with
     the line between the two sensors in the emitter's frame and in the receiver's (x towards the
     other sensor when it lies ahead) and its length, written into the first T rows of `index`
-    (R, 3) and `line` (R, 5) where they fit (T <= R); returns T.
+    (R, 4) and `line` (R, 5) where they fit (T <= R); returns T.
 
     A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
     the sender (the culls), both within range, a conservative test on the tangents (with a
-    margin far above rounding) passes and the line is not certainly occluded (`_occluded`); the
-    rest have weight 0.
+    margin far above rounding) passes and the line is not certainly occluded (outside every slice,
+    or inside one only and beyond its radius, `_slice_of`); the rest have weight 0.
+
+    With `weights_of_one` (no angular weights), `index[t, 3]` is 1 where the triple's weight is
+    certainly 1: the line lies inside one slice, within its radius, and inside the receiver's
+    half-angle, each clear of the edges by far more than the angles' rounding. The reception then
+    needs no angle for it. Elsewhere it is 0.
     """
     n_pairs = len(sender)
     half = n_pairs // 2
@@ -239,11 +250,16 @@ def _candidates(
                 if not abs(recv_y) <= _RECV_TAN * recv_x:
                     continue
                 d = np.sqrt(vx * vx + vy * vy)
-                if d <= COMM_RANGE_CM and d <= longest[i, e] and not _occluded(ray_distances, i, e, emit_x, emit_y, d):
-                    if t < len(index) and t < len(line):
-                        index[t, 0], index[t, 1], index[t, 2] = p, e, r
-                        line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
-                    t += 1
+                if not (d <= COMM_RANGE_CM and d <= longest[i, e]):
+                    continue
+                k = _slice_of(emit_x, emit_y, d)
+                if k == _OUTSIDE or (k >= 0 and d > slice_radius(ray_distances, i, e, k)):
+                    continue
+                if t < len(index) and t < len(line):
+                    index[t, 0], index[t, 1], index[t, 2] = p, e, r
+                    index[t, 3] = weights_of_one and k >= 0 and abs(recv_y) <= _RECV_TAN_INSIDE * recv_x
+                    line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
+                t += 1
     return t
 
 
@@ -261,15 +277,17 @@ def _receive(
     heard_intensities: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sum the slice weights of the triples per (pair, receiving sensor) and keep the pairs heard on
-    at least one sensor, sorted by receiver, then sender. `angular` holds each triple's angular
-    weight, or nothing for weights of 1; `line` (T, 5) the triples' lines, as `_candidates` wrote
-    them (the length last). The triples come grouped by pair (`_candidates`), so
-    each pair's sums are made and read before the next pair's. `heard` (T,) and
-    `heard_intensities` (T, 7) are working arrays, overwritten."""
+    at least one sensor, sorted by receiver, then sender. `index` (T, 4) and `line` (T, 5) hold the
+    triples as `_candidates` wrote them (the length last). `a_emit`, `a_recv` hold the angles of
+    the lines of the triples whose weight is not certainly 1 (`index[t, 3]` 0), in order, and
+    `angular` their angular weights, or nothing for weights of 1. The triples come grouped by pair
+    (`_candidates`), so each pair's sums are made and read before the next pair's. `heard` (T,)
+    and `heard_intensities` (T, 7) are working arrays, overwritten."""
     n_triples = len(index)
     s = np.empty(N_SENSORS)
     h = 0
     t = 0
+    u = 0  # the next angle
     while t < n_triples:
         p = index[t, 0]
         s[:] = 0.0
@@ -277,13 +295,17 @@ def _receive(
         while t < n_triples and index[t, 0] == p:
             e, r = index[t, 1], index[t, 2]
             d = line[t, 4]
-            count = 0.0
-            for k in range(N_SLICES):
-                if _SLICE_LO[k] <= a_emit[t] <= _SLICE_HI[k] and d <= slice_radius(ray_distances, sender[p], e, k):
-                    count += 1.0
-            weight = count if abs(a_recv[t]) <= RECEIVER_HALF_ANGLE_RAD and d <= COMM_RANGE_CM else 0.0
-            if len(angular):
-                weight = weight * angular[t]
+            if index[t, 3]:
+                weight = 1.0
+            else:
+                count = 0.0
+                for k in range(N_SLICES):
+                    if _SLICE_LO[k] <= a_emit[u] <= _SLICE_HI[k] and d <= slice_radius(ray_distances, sender[p], e, k):
+                        count += 1.0
+                weight = count if abs(a_recv[u]) <= RECEIVER_HALF_ANGLE_RAD and d <= COMM_RANGE_CM else 0.0
+                if len(angular):
+                    weight = weight * angular[u]
+                u += 1
             # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
             gap = max(d - COMM_D_OFFSET_CM, 1e-9)
             s[r] += weight / (gap * gap)
@@ -367,19 +389,22 @@ def transmit(
         that did not receive.
     """
     scratch = Scratch() if scratch is None else scratch
-    args = positions, points, axes, ray_distances, sender, receiver, emits, hears, enabled
+    args = positions, points, axes, ray_distances, sender, receiver, emits, hears, enabled, not angular_weights
     # As much room as the largest call yet needed, and where that is too little, as much as this
     # call needs and a second search.
-    index, line = scratch.kept("index", (3,), np.intp), scratch.kept("line", (5,), np.float64)
+    index, line = scratch.kept("index", (4,), np.intp), scratch.kept("line", (5,), np.float64)
     t = _candidates(*args, index, line)
     if t > len(index):
-        index, line = scratch.take("index", t, (3,), np.intp), scratch.take("line", t, (5,), np.float64)
+        index, line = scratch.take("index", t, (4,), np.intp), scratch.take("line", t, (5,), np.float64)
         t = _candidates(*args, index, line)
     index, line = index[:t], line[:t]
-    # The angles go through numpy's arctan2 and power, whose results the kernels' libm calls do
-    # not match to the last bit.
-    a_emit = np.arctan2(line[:, 1], line[:, 0], out=scratch.take("a_emit", t, (), np.float64))
-    a_recv = np.arctan2(line[:, 3], line[:, 2], out=scratch.take("a_recv", t, (), np.float64))
+    # The angles, of the triples whose weight is not certainly 1, go through numpy's arctan2 and
+    # power, whose results the kernels' libm calls do not match to the last bit. The lines keep
+    # their layout (columns of a (U, 5) array), so that numpy takes the same loop for them.
+    unsure = line if angular_weights else line[index[:, 3] == 0]
+    u = len(unsure)
+    a_emit = np.arctan2(unsure[:, 1], unsure[:, 0], out=scratch.take("a_emit", u, (), np.float64))
+    a_recv = np.arctan2(unsure[:, 3], unsure[:, 2], out=scratch.take("a_recv", u, (), np.float64))
     angular = (
         np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT
         if angular_weights
