@@ -190,11 +190,12 @@ def _candidates(
     weights_of_one: bool,
     index: np.ndarray,
     line: np.ndarray,
-) -> int:
+) -> tuple[int, int]:
     """The (pair, emitting sensor, receiving sensor) triples that may count, in that order, with
     the line between the two sensors in the emitter's frame and in the receiver's (x towards the
     other sensor when it lies ahead) and its length, written into the first T rows of `index`
-    (R, 4) and `line` (R, 5) where they fit (T <= R); returns T.
+    (R, 4) and `line` (R, 5) where they fit (T <= R); returns T and how many of them need their
+    angles (below).
 
     A triple counts only if the emitter may face the receiving robot, the receiving sensor may face
     the sender (the culls), both within range, a conservative test on the tangents (with a
@@ -215,7 +216,7 @@ def _candidates(
             longest[i, e] = slice_radius(ray_distances, i, e, 0)
             for k in range(1, N_SLICES):
                 longest[i, e] = max(longest[i, e], slice_radius(ray_distances, i, e, k))
-    t = 0
+    t = unsure = 0
     for p in range(n_pairs):
         i, j = sender[p], receiver[p]
         if not emits[p] or not enabled[i]:
@@ -255,12 +256,13 @@ def _candidates(
                 k = _slice_of(emit_x, emit_y, d)
                 if k == _OUTSIDE or (k >= 0 and d > slice_radius(ray_distances, i, e, k)):
                     continue
+                sure = weights_of_one and k >= 0 and abs(recv_y) <= _RECV_TAN_INSIDE * recv_x
                 if t < len(index) and t < len(line):
-                    index[t, 0], index[t, 1], index[t, 2] = p, e, r
-                    index[t, 3] = weights_of_one and k >= 0 and abs(recv_y) <= _RECV_TAN_INSIDE * recv_x
+                    index[t, 0], index[t, 1], index[t, 2], index[t, 3] = p, e, r, sure
                     line[t, 0], line[t, 1], line[t, 2], line[t, 3], line[t, 4] = emit_x, emit_y, recv_x, recv_y, d
                 t += 1
-    return t
+                unsure += not sure
+    return t, unsure
 
 
 @numba.njit(**KERNEL)
@@ -393,18 +395,19 @@ def transmit(
     # As much room as the largest call yet needed, and where that is too little, as much as this
     # call needs and a second search.
     index, line = scratch.kept("index", (4,), np.intp), scratch.kept("line", (5,), np.float64)
-    t = _candidates(*args, index, line)
+    t, u = _candidates(*args, index, line)
     if t > len(index):
         index, line = scratch.take("index", t, (4,), np.intp), scratch.take("line", t, (5,), np.float64)
-        t = _candidates(*args, index, line)
+        t, u = _candidates(*args, index, line)
     index, line = index[:t], line[:t]
-    # The angles, of the triples whose weight is not certainly 1, go through numpy's arctan2 and
-    # power, whose results the kernels' libm calls do not match to the last bit. The lines keep
-    # their layout (columns of a (U, 5) array), so that numpy takes the same loop for them.
-    unsure = line if angular_weights else line[index[:, 3] == 0]
-    u = len(unsure)
-    a_emit = np.arctan2(unsure[:, 1], unsure[:, 0], out=scratch.take("a_emit", u, (), np.float64))
-    a_recv = np.arctan2(unsure[:, 3], unsure[:, 2], out=scratch.take("a_recv", u, (), np.float64))
+    # The angles, of the triples whose weight is not certainly 1 (usually none), go through numpy's
+    # arctan2 and power, whose results the kernels' libm calls do not match to the last bit. Their
+    # lines keep their layout (columns of a (U, 5) array), so that numpy takes the same loop.
+    a_emit = a_recv = line[:0, 0]
+    if u:
+        unsure = line if u == t else line[index[:, 3] == 0]
+        a_emit = np.arctan2(unsure[:, 1], unsure[:, 0], out=scratch.take("a_emit", u, (), np.float64))
+        a_recv = np.arctan2(unsure[:, 3], unsure[:, 2], out=scratch.take("a_recv", u, (), np.float64))
     angular = (
         np.cos(a_emit) ** COMM_EMITTER_EXPONENT * np.cos(a_recv) ** COMM_RECEIVER_EXPONENT
         if angular_weights
