@@ -66,6 +66,9 @@ BENCHMARKS = {
     "arena_controllers.json": ("The 2-D tasks' controllers", "python benchmarks/arena_controllers.py"),
     "first_step.json": ("The first step", "python benchmarks/first_step.py --repeats 3 --workers 2 --baseline-src <an older tree>"),
     "vs_vmas.json": ("Batched env against VMAS", "python benchmarks/vs_vmas.py --repeats 5 --steps 50 --breakdown"),
+    "vs_vmas_16.json": ("Batched env against VMAS at 16 agents",
+                        ("python benchmarks/vs_vmas.py --repeats 7 --steps 30 --envs 256 --sizes 18 --rows 256 "
+                         "--out benchmarks/results/vs_vmas_16.json")),
     "env_speed.json": ("Environment speed", "python benchmarks/env_speed.py --repeats 5 --steps 400"),
     "collect_speed.json": ("Collection speed", "python benchmarks/collect_speed.py --quick --repeats 5"),
     "train_speed.json": ("Training speed", "python benchmarks/train_speed.py"),
