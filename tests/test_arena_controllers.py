@@ -77,15 +77,22 @@ def test_repel_solves_four_robots_whose_partition_has_the_arena_s_symmetries(noi
     assert solved.any(axis=0).mean() >= 0.8
 
 
-def test_majority_gossip_beats_silence_and_silence_solves_only_unanimous_starts() -> None:
-    _, solved, expert = _run("majority", "omniscient", steps=20)
+@pytest.mark.parametrize("task", ["majority", "majority_moving"])
+def test_majority_gossip_beats_silence_and_silence_solves_only_unanimous_starts(task: str) -> None:
+    _, solved, expert = _run(task, "omniscient", steps=20)
     assert solved.all() and expert == 1.0
-    core, solved, silent = _run("majority", "silent", steps=20)
+    core, solved, silent = _run(task, "silent", steps=20)
     opinions = core.opinion[..., 0]
     unanimous = np.array([len(set(opinions[b, : core.n[b]].tolist())) == 1 for b in range(core.num_envs)])
     np.testing.assert_array_equal(solved[-1], unanimous)
-    _, solved, gossip = _run("majority", "gossip", steps=100)
-    assert gossip > silent + 0.05 and solved[-1].mean() > unanimous.mean()
+    _, solved, gossip = _run(task, "gossip", steps=100)
+    # Gossip ends right in runs that silence cannot solve (here 0.69 and 0.50 of them, against
+    # 0.19 unanimous starts).
+    assert solved[-1].mean() >= unanimous.mean() + 0.25
+    if task == "majority":
+        # Standing robots hear each other from the start, so gossip is ahead over the whole
+        # episode; moving ones meet later, and their reward over it is only about silence's.
+        assert gossip > silent + 0.05
 
 
 @pytest.mark.parametrize("noise", [False, True])

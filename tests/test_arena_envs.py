@@ -35,7 +35,7 @@ def test_parallel_and_aec_api(task: str) -> None:
 
 
 @QUIET
-@pytest.mark.parametrize("task", ["spread", "hops"])
+@pytest.mark.parametrize("task", TASKS)
 def test_seed_and_render(task: str) -> None:
     parallel_seed_test(lambda: ThymioArenaEnv(task, max_cycles=8, **SMALL[task]), num_cycles=10)
     render_test(lambda render_mode=None: parallel_to_aec(ThymioArenaEnv(task, max_cycles=3, render_mode=render_mode, **SMALL[task])))
@@ -56,7 +56,11 @@ def test_frames_show_walls_leds_and_messages() -> None:
     assert observations
 
 
-@pytest.mark.parametrize(("task", "n"), [("spread", 4), ("spread", (3, 6)), ("majority", (4, 7)), ("hops", 6)])
+@pytest.mark.parametrize(
+    ("task", "n"),
+    [("spread", 4), ("spread", (3, 6)), ("majority", 5), ("majority", (4, 7)), ("majority_moving", 5), ("majority_moving", (4, 7)),
+     ("hops", 6), ("hops", (5, 8))],
+)
 @pytest.mark.parametrize("flat", [False, True])
 def test_vector_env_specs(task: str, n, flat: bool) -> None:
     kwargs = {**SMALL[task], "n_robots": n}
