@@ -15,6 +15,8 @@ task's actions: wheel targets (cm/s) where the task has wheels, colour logits wh
 and the message to send, sigmoid in (0, 1), broadcast as the payload `encode_message(m)` =
 1 + round(m * 1024): payload 0 is what a robot sends before its first step (nothing said), and
 `decode_message` reads both back, 0 for payload 0.
+With `gated`, the message is an update of the robot's own last one; with `averaging` as well, the
+update can mix in the mean of the messages heard (`ArenaNet`).
 
 The no-communication twin (`communicate=False`) is the same network with every received message
 and `sent` held at 0: it still senses its neighbours' presence (intensities), never what they say.
@@ -105,9 +107,15 @@ class ArenaNet(nn.Module):
             (1 - z) c, with the gate z and the candidate c in (0, 1) from the network, so that
             holding and averaging a value across steps is easy to learn; only for tasks that
             observe `sent`.
+        averaging: (gated only) the candidate mixes in the mean of the messages heard
+            (`heard_mean`), c = a mean + (1 - a) c', with a and c' in (0, 1) from the network: the
+            update can then be an exact convex combination of the robot's own message and its
+            neighbours', as a gossip average is.
     """
 
-    def __init__(self, task: str, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True, gated: bool = False) -> None:
+    def __init__(
+        self, task: str, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True, gated: bool = False, averaging: bool = False
+    ) -> None:
         super().__init__()
         cls = arena_task(task)
         self.task = task
@@ -125,6 +133,11 @@ class ArenaNet(nn.Module):
         if gated and not self.has_sent:
             raise ValueError(f"gated must be False for task {task!r}, whose robots do not observe the message they sent")
         self.gated = gated
+        if type(averaging) is not bool:
+            raise ValueError(f"averaging must be True or False, got {averaging!r}")
+        if averaging and not gated:
+            raise ValueError("averaging must be False unless gated is True: the mean heard enters the gated update of the message")
+        self.averaging = averaging
         names = [f.name for f in cls.action_fields]
         self.has_wheels = "left" in names
         colour = next((f for f in cls.action_fields if f.name == "colour"), None)
@@ -135,7 +148,7 @@ class ArenaNet(nn.Module):
         self.receiver = nn.Linear(RECEIVER_INPUTS, encoder)
         self.layer1 = nn.Linear(n_own + 2 * encoder, hidden)
         self.layer2 = nn.Linear(hidden, hidden)
-        self.out = nn.Linear(hidden, 2 * int(self.has_wheels) + self.colours + 1 + int(gated))
+        self.out = nn.Linear(hidden, 2 * int(self.has_wheels) + self.colours + 1 + int(gated) + int(averaging))
         angles = torch.as_tensor(SENSOR_AXIS_RAD, dtype=torch.float32)
         self.register_buffer("directions", torch.stack([torch.cos(angles), torch.sin(angles)], dim=-1), persistent=False)
 
@@ -146,7 +159,8 @@ class ArenaNet(nn.Module):
 
     def settings(self) -> dict[str, Any]:
         """What `make_arena_model` needs to build this network again."""
-        return {"task": self.task, "hidden": self.hidden, "encoder": self.encoder, "communicate": self.communicate, "gated": self.gated}
+        return {"task": self.task, "hidden": self.hidden, "encoder": self.encoder, "communicate": self.communicate, "gated": self.gated,
+                "averaging": self.averaging}  # fmt: skip
 
     # ------------------------------------------------------------------ inputs
     def own_inputs(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
@@ -193,17 +207,32 @@ class ArenaNet(nn.Module):
         h = torch.tanh(self.layer1(torch.cat(x, dim=-1)))
         return self.out(torch.tanh(self.layer2(h)))
 
-    def message_of(self, raw: torch.Tensor, sent: torch.Tensor) -> torch.Tensor:
-        """The message (...) in (0, 1) of raw outputs (..., K) at a step whose `sent` is `sent` (...)."""
+    def heard_mean(self, received: torch.Tensor, heard: torch.Tensor, sent: torch.Tensor) -> torch.Tensor:
+        """The mean (...) of the decoded messages `received` (..., 7) over the sensors that `heard`
+        one (..., 7), or the robot's own last message `sent` (...) where none did: what an
+        averaging network's message mixes in (a neighbour heard at several sensors counts at each)."""
+        w = heard.float()
+        count = w.sum(-1)
+        return torch.where(count > 0, (received * w).sum(-1) / count.clamp(min=1.0), sent)
+
+    def message_of(self, raw: torch.Tensor, sent: torch.Tensor, heard_mean: torch.Tensor | None = None) -> torch.Tensor:
+        """The message (...) in (0, 1) of raw outputs (..., K) at a step whose `sent` is `sent` (...)
+        and, for an averaging network, whose `heard_mean` is `heard_mean` (...)."""
         m = torch.sigmoid(raw[..., -1])
+        if self.averaging:
+            if heard_mean is None:
+                raise ValueError("an averaging network's message needs the mean of the messages heard (heard_mean)")
+            a = torch.sigmoid(raw[..., -3])
+            m = a * heard_mean + (1.0 - a) * m
         if self.gated:
             z = torch.sigmoid(raw[..., -2])
             m = z * sent + (1.0 - z) * m
         return m if self.communicate else torch.zeros_like(m)
 
-    def heads(self, raw: torch.Tensor, sent: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The named outputs of raw outputs (..., K) at steps whose `sent` is `sent` (...):
-        `wheels` (..., 2) cm/s, `colour_logits` (..., C), `message` (...) in (0, 1) (the twin's is 0)."""
+    def heads(self, raw: torch.Tensor, sent: torch.Tensor, heard_mean: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """The named outputs of raw outputs (..., K) at steps whose `sent` is `sent` (...) (and
+        `heard_mean`, `message_of`): `wheels` (..., 2) cm/s, `colour_logits` (..., C), `message`
+        (...) in (0, 1) (the twin's is 0)."""
         out: dict[str, torch.Tensor] = {}
         i = 0
         if self.has_wheels:
@@ -211,7 +240,7 @@ class ArenaNet(nn.Module):
             i = 2
         if self.colours:
             out["colour_logits"] = raw[..., i : i + self.colours]
-        out["message"] = self.message_of(raw, sent)
+        out["message"] = self.message_of(raw, sent, heard_mean)
         return out
 
     def observe(self, obs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -219,7 +248,8 @@ class ArenaNet(nn.Module):
         receivers, heard = self.receiver_inputs(obs["message_intensity"])
         received = decode_message(obs["message_payload"])
         sent = decode_message(obs["sent"][..., 0]) if self.has_sent else torch.zeros(heard.shape[:-1])
-        return self.heads(self(self.own_inputs(obs), receivers, heard, received, sent), sent)
+        mean = self.heard_mean(received, heard, sent) if self.averaging else None
+        return self.heads(self(self.own_inputs(obs), receivers, heard, received, sent), sent, mean)
 
     def unroll(self, episodes: Mapping[str, torch.Tensor], quantise: bool = True, bptt: int | None = None) -> dict[str, torch.Tensor]:
         """The outputs (`heads`, (B, T, M, ...)) over recorded episodes (B, T, M, ...), messages
@@ -232,28 +262,32 @@ class ArenaNet(nn.Module):
         b, steps, m = heard.shape[:3]
         if not self.communicate:
             zero = torch.zeros(heard.shape, dtype=torch.float32)
-            return self.heads(self(own, receivers, heard, zero, zero[..., 0]), zero[..., 0])
+            return self.heads(self(own, receivers, heard, zero, zero[..., 0]), zero[..., 0], zero[..., 0])
         sender = episodes["message_sender"]
         # Flat indices of the senders in (B * M), so that one gather per step serves every arena.
         flat = (sender.clamp(min=0) + (torch.arange(b) * m).view(b, 1, 1, 1)).reshape(b, steps, -1)
         mask = episodes["mask"].float()
         message = torch.zeros(b, m)
-        raws, sents = [], []
+        raws, sents, means = [], [], []
         for t in range(steps):
             if bptt is not None and t % bptt == 0:
                 message = message.detach()
             received = message.reshape(-1)[flat[:, t]].view(b, m, N_SENSORS)
             raw = self(own[:, t], receivers[:, t], heard[:, t], received, message)
+            mean = self.heard_mean(received, heard[:, t], message) if self.averaging else None
             raws.append(raw)
             sents.append(message)
-            new = self.message_of(raw, message)
+            means.append(mean)
+            new = self.message_of(raw, message, mean)
             message = (quantise_straight_through(new) if quantise else new) * mask[:, t]
-        return self.heads(torch.stack(raws, dim=1), torch.stack(sents, dim=1))
+        return self.heads(torch.stack(raws, dim=1), torch.stack(sents, dim=1), torch.stack(means, dim=1) if self.averaging else None)
 
 
-def make_arena_model(task: str, *, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True, gated: bool = False) -> ArenaNet:
+def make_arena_model(
+    task: str, *, hidden: int = HIDDEN, encoder: int = ENCODER, communicate: bool = True, gated: bool = False, averaging: bool = False
+) -> ArenaNet:
     """A new network of task `task` (the twin with communicate=False), weights from torch's generator."""
-    return ArenaNet(task, hidden, encoder, communicate, gated)
+    return ArenaNet(task, hidden, encoder, communicate, gated, averaging)
 
 
 def save_arena_model(model: ArenaNet, path: str | Path, extra: dict | None = None) -> None:
@@ -285,7 +319,9 @@ def arena_model_from_payload(payload: dict, path: str | Path, task: str | None =
     if task is not None and payload["task"] != task:
         raise ValueError(f"{path} holds a network of task {payload['task']!r}, expected task {task!r}")
     try:
-        model = ArenaNet(payload["task"], payload["hidden"], payload["encoder"], payload["communicate"], payload["gated"])
+        # Files from before the averaging message have no "averaging": theirs is the plain one.
+        model = ArenaNet(payload["task"], payload["hidden"], payload["encoder"], payload["communicate"], payload["gated"],
+                         payload.get("averaging", False))  # fmt: skip
     except ValueError as err:
         raise ValueError(f"{path} names no 2-D network of this package: {err}") from None
     version = int(get_task(model.task).version)

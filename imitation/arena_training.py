@@ -66,7 +66,9 @@ class ArenaTrainConfig:
     Attributes:
         task: the 2-D task ("majority", "majority_moving", "hops", "spread").
         communicate: False trains the no-communication twin.
-        hidden, encoder, gated: the network's sizes and message update (`ArenaNet`).
+        hidden, encoder, gated, averaging: the network's sizes and message update (`ArenaNet`);
+            averaging False, the default, is left out of the written configuration, as for
+            `agreement`.
         epochs: passes over the training episodes (1 ... 100000).
         batch_size: episodes per gradient step (1 ... 100000).
         lr: Adam's learning rate, in (0, 1).
@@ -99,14 +101,17 @@ class ArenaTrainConfig:
     weighting: str = "uniform"
     init: str | None = None
     agreement: float = 0.0
+    averaging: bool = False
 
     def __post_init__(self) -> None:
         arena_task(self.task)
-        for name in ("communicate", "gated"):
+        for name in ("communicate", "gated", "averaging"):
             if type(getattr(self, name)) is not bool:
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if self.gated and not any(f.name == "sent" for f in arena_task(self.task).observation_fields):
             raise ValueError(f"gated must be False for task {self.task!r}, whose robots do not observe the message they sent")
+        if self.averaging and not self.gated:
+            raise ValueError("averaging must be False unless gated is True: the mean heard enters the gated update of the message")
         for name, low, high in (("hidden", 4, 1024), ("encoder", 1, 256), ("epochs", 1, 100_000), ("batch_size", 1, 100_000)):
             _integer(name, getattr(self, name), low, high)
         if self.bptt is not None:
@@ -132,12 +137,14 @@ class ArenaTrainConfig:
 
     def model(self) -> ArenaNet:
         """A new network of this configuration (weights from torch's generator)."""
-        return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate, gated=self.gated)
+        return make_arena_model(self.task, hidden=self.hidden, encoder=self.encoder, communicate=self.communicate, gated=self.gated,
+                                averaging=self.averaging)  # fmt: skip
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
-        if not self.agreement:
-            del d["agreement"]
+        for name in ("agreement", "averaging"):
+            if not d[name]:
+                del d[name]
         return d
 
     @classmethod
@@ -162,7 +169,15 @@ ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     # 70.0 % of majority's runs at N = 9 and 67.0 % at 18, against 61.0 % and 60.5 % without
     # (weights 1 and 3: 61.0 / 57.5 % and 66.5 / 68.0 %); the robots each right about as often,
     # they now are right or wrong together.
-    "majority": ArenaTrainConfig("majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3, agreement=10.0),
+    # And the averaging message (`ArenaNet`), which can mix the mean heard into the robot's own:
+    # a run's messages end closer together (their spread over the robots at the last step, 0.08
+    # against 0.12 at N = 18), and the swarm agrees on the majority at some step from step 30 on in
+    # 78.5 % of the runs at 18 (gossip's 78.5 %) against 70.5 %. On the same rows it solves 73.5 % at
+    # N = 9 and 75.5 % at 18 (gossip: 71.0 and 78.5 %), +8.5 points [+4.1, +12.9] at 18 against the
+    # plain message, paired.
+    "majority": ArenaTrainConfig(
+        "majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3, agreement=10.0, averaging=True
+    ),
     "majority_moving": ArenaTrainConfig("majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
     "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
     # Not majority's gated message and ramp: on 200 episodes of `seeds.dagger_validation(0)` they
@@ -375,8 +390,9 @@ def _write_losses(path: Path, history: list[dict]) -> None:
 
 
 def twin(config: ArenaTrainConfig) -> ArenaTrainConfig:
-    """The no-communication twin's configuration of `config`."""
-    return replace(config, communicate=False)
+    """The no-communication twin's configuration of `config`: it hears no message, so it has no
+    mean heard to average either (`averaging` False)."""
+    return replace(config, communicate=False, averaging=False)
 
 
 __all__ = ["ARENA_TRAINING", "ArenaTrainConfig", "ArenaTrainResult", "agreement_loss", "imitation_loss", "step_weights", "train_arena", "twin"]

@@ -31,6 +31,7 @@ from imitation.experiments.grid import (
     PRESETS,
     ArenaSizes,
     doubled,
+    split_job,
 )
 from imitation.experiments.run import resolve_names
 from thymio_swarm_env import __version__
@@ -108,15 +109,20 @@ def test_a_task_of_its_own_dagger_rounds_trains_and_records_them_alone():
 
 
 def test_a_training_option_at_its_default_leaves_a_jobs_identity_as_it_was():
-    # The agreement term came after the grid's results: at 0 it is left out of a job's identity,
-    # which lists the training configuration's fields as they were, so those results are reused;
-    # majority's networks, which train with it, record it.
+    # The agreement term and the averaging message came after the grid's results: at their defaults
+    # they are left out of a job's identity, which lists the training configuration's fields as
+    # they were, so those results are reused; majority's networks, which train with the term, and
+    # its communication network, which averages (its twin hears nothing to average), record them.
     fields = {"task", "communicate", "hidden", "encoder", "gated", "epochs", "batch_size", "lr", "bptt",
               "seed", "clip", "weighting", "init"}  # fmt: skip
-    hops = arena_run.identity("hops/communication", PRESETS["fast"], 0)["train_config"]
-    assert set(hops) == fields
+    for job in ARENA_JOBS:
+        exp, part = split_job(job)
+        if part in ("communication", "twin"):
+            config = arena_run.identity(job, PRESETS["fast"], 0)["train_config"]
+            own = {"agreement", "averaging"} if job == "majority/communication" else {"agreement"} if exp.task == "majority" else set()
+            assert set(config) == fields | own, job
     majority = arena_run.identity("majority/communication", PRESETS["fast"], 0)["train_config"]
-    assert set(majority) == fields | {"agreement"} and majority["agreement"] == 10.0
+    assert majority["agreement"] == 10.0 and majority["averaging"] is True
 
 
 def test_the_2d_sizes_leave_the_thesis_grids_records_alone():

@@ -135,13 +135,13 @@ def test_payloads_code_messages_apart_from_nothing_said() -> None:
     assert decode_message(torch.tensor([0, 1, 1025])).tolist() == [0.0, 0.0, 1.0]
 
 
-@pytest.mark.parametrize(("task", "gated"), [("majority_moving", True), ("hops", False)])
-def test_the_training_unroll_is_what_the_robots_run(task: str, gated: bool) -> None:
+@pytest.mark.parametrize(("task", "gated", "averaging"), [("majority_moving", True, False), ("hops", False, False), ("majority", True, True)])
+def test_the_training_unroll_is_what_the_robots_run(task: str, gated: bool, averaging: bool) -> None:
     """Unrolled through the recorded links, the network computes, step for step, the actions and
-    messages it took in closed loop: the links, the timing of messages, `sent` and the quantisation
-    of training are deployment's."""
+    messages it took in closed loop: the links, the timing of messages, `sent` (and the mean
+    heard) and the quantisation of training are deployment's."""
     torch.manual_seed(0)
-    model = make_arena_model(task, gated=gated)
+    model = make_arena_model(task, gated=gated, averaging=averaging)
     with torch.no_grad():
         for p in model.parameters():
             p.mul_(3.0)  # messages that vary over robots and time
@@ -154,6 +154,25 @@ def test_the_training_unroll_is_what_the_robots_run(task: str, gated: bool) -> N
     assert torch.equal(out["colour_logits"].argmax(-1), episode["expert_colour"])
     if task == "majority_moving":
         assert torch.equal(out["wheels"][..., 0], episode["expert_left"])
+
+
+def test_an_averaging_message_is_the_mean_heard_where_the_network_says_so() -> None:
+    """With its gate shut (z = 0) and its mix at the mean (a = 1), an averaging network sends the
+    mean of the messages it hears, over the sensors that hear one, and its own last message where
+    none does; with the mix at 0 it sends the plain gated network's message."""
+    torch.manual_seed(3)
+    model = make_arena_model("majority", gated=True, averaging=True)
+    payload = torch.tensor([[1 + 256, 0, 1 + 768, 0, 0, 1 + 512, 0], [0] * 7])
+    obs = {"prox_values": torch.zeros(2, 7), "prox_comm": torch.zeros(2, 7), "message_payload": payload,
+           "message_intensity": (payload > 0) * 3000.0, "opinion": torch.tensor([[1.0], [0.0]]), "sent": torch.tensor([[1.0 + 900], [1.0 + 100]])}  # fmt: skip
+    with torch.no_grad():
+        model.out.bias[-3], model.out.bias[-2] = 50.0, -50.0  # a -> 1, z -> 0
+        m = model.observe(obs)["message"]
+        assert m.tolist() == pytest.approx([0.5, 100 / 1024], abs=1e-6)  # (0.25 + 0.75 + 0.5) / 3; nothing heard: its own
+        model.out.bias[-3] = -50.0  # a -> 0: the candidate alone, as the plain network's
+        plain = make_arena_model("majority", gated=True)
+        plain.load_state_dict({k: v if v.shape == plain.state_dict()[k].shape else torch.cat([v[:-3], v[-2:]]) for k, v in model.state_dict().items()})
+        assert torch.allclose(model.observe(obs)["message"], plain.observe(obs)["message"], atol=1e-6)
 
 
 def test_the_twin_never_hears_a_message() -> None:
@@ -187,7 +206,8 @@ def test_training_configs_name_the_bad_setting() -> None:
     for change, name in (({"lr": 0}, "lr"), ({"epochs": 0}, "epochs"), ({"bptt": 0}, "bptt"), ({"hidden": 2}, "hidden"),
                          ({"task": "distribute"}, "task"), ({"communicate": 1}, "communicate"),
                          ({"gated": True}, "gated must be False for task 'hops'"), ({"weighting": "late"}, "weighting"),
-                         ({"agreement": -0.5}, "agreement"), ({"task": "spread", "agreement": 1.0}, "no colour")):  # fmt: skip
+                         ({"agreement": -0.5}, "agreement"), ({"task": "spread", "agreement": 1.0}, "no colour"),
+                         ({"task": "majority", "averaging": True}, "averaging must be False unless gated"), ({"averaging": 1}, "averaging")):  # fmt: skip
         with pytest.raises(ValueError, match=name):
             ArenaTrainConfig(**{"task": "hops", **change})
 
@@ -221,6 +241,20 @@ def test_the_agreement_option_adds_its_term_and_is_left_out_at_zero() -> None:
     assert ArenaTrainConfig.from_json(config.to_json()) == config
 
 
+def test_the_averaging_option_is_left_out_at_its_default_and_kept_in_model_files(tmp_path: Path) -> None:
+    assert "averaging" not in ArenaTrainConfig("majority", gated=True).to_json()  # the files of runs without it are unchanged
+    config = ArenaTrainConfig("majority", gated=True, averaging=True)
+    assert ArenaTrainConfig.from_json(config.to_json()) == config and config.model().averaging
+    save_arena_model(config.model(), tmp_path / "averaging.pt")
+    assert load_arena_model(tmp_path / "averaging.pt").averaging
+    # A file written before the option existed has no "averaging": it is the plain network.
+    payload = torch.load(tmp_path / "averaging.pt", weights_only=True)
+    plain = make_arena_model("majority", gated=True)
+    del payload["averaging"]
+    torch.save({**payload, "state_dict": plain.state_dict()}, tmp_path / "older.pt")
+    assert not load_arena_model(tmp_path / "older.pt").averaging
+
+
 def test_training_is_seeded_keeps_the_best_weights_and_resumes(hops_dataset: Path, tmp_path: Path) -> None:
     ds = load_dataset(hops_dataset)
     config = ArenaTrainConfig("hops", hidden=8, encoder=4, epochs=4, batch_size=2)
@@ -249,13 +283,14 @@ def test_a_trained_network_runs_in_the_evaluation(hops_dataset: Path, tmp_path: 
         arena_policy(load_arena_model(result.model_path))(arena_env("spread", get_task("spread").default_layout, 1, 0))
 
 
-def test_the_exported_step_runs_in_onnxruntime_as_in_torch(tmp_path: Path) -> None:
-    task = "majority_moving"  # wheels, colour, the task's own field and `sent`
+# majority_moving: wheels, colour, the task's own field and `sent`; majority: the averaging message.
+@pytest.mark.parametrize(("task", "settings"), [("majority_moving", {}), ("majority", {"gated": True, "averaging": True})])
+def test_the_exported_step_runs_in_onnxruntime_as_in_torch(tmp_path: Path, task: str, settings: dict) -> None:
     ort = pytest.importorskip("onnxruntime")
     from imitation.export import export_onnx, step_input_names, step_output_names
 
     torch.manual_seed(2)
-    model = make_arena_model(task)
+    model = make_arena_model(task, **settings)
     env = arena_env(task, get_task(task).default_layout, 2, 0, max_steps=8)
     episode = record_episode(env, ArenaPolicy(model, env), 8)
     path = export_onnx(model, tmp_path / "step.onnx")

@@ -37,7 +37,7 @@ from thymio_swarm_env.tasks import get_task
 from .. import arena_evaluation, seeds
 from ..arena_dagger import arena_dagger
 from ..arena_models import load_arena_policy
-from ..arena_training import ARENA_TRAINING, ArenaTrainConfig, train_arena
+from ..arena_training import ARENA_TRAINING, ArenaTrainConfig, train_arena, twin
 from ..collect import collect
 from ..dagger import DaggerConfig
 from ..dataset import DatasetConfig, load_dataset
@@ -203,7 +203,8 @@ def collect_dataset(config: DatasetConfig, root: Path) -> Path:
 def train_config(exp: ArenaExperiment, part: str, preset: Preset, seed: int) -> ArenaTrainConfig:
     """How the network of part `part` ("communication" or "twin") of `exp` trains: the task's own
     settings (`ARENA_TRAINING`), seeded `seed`, with the preset's epochs where it sets them."""
-    config = replace(ARENA_TRAINING[exp.task], communicate=part == "communication", seed=seed)
+    config = replace(ARENA_TRAINING[exp.task], seed=seed)
+    config = config if part == "communication" else twin(config)
     return config if preset.arena.epochs is None else replace(config, epochs=preset.arena.epochs)
 
 
