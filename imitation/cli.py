@@ -405,7 +405,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
 def _cmd_train_arena(args: argparse.Namespace, dataset) -> None:
     """`train` of a 2-D network (imitation.arena_training, imitation.arena_dagger)."""
     from .arena_dagger import arena_dagger
-    from .arena_training import ARENA_TRAINING, train_arena
+    from .arena_training import ARENA_TRAINING, train_arena, twin
 
     task = dataset.task
     if not dataset.config.arena:
@@ -420,7 +420,8 @@ def _cmd_train_arena(args: argparse.Namespace, dataset) -> None:
                          "--lr, --hidden, --bptt, --seed and --init")  # fmt: skip
     changes = {k: v for k, v in {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "hidden": args.hidden,
                                  "bptt": args.bptt, "init": None if args.init is None else str(args.init)}.items() if v is not None}  # fmt: skip
-    config = dataclasses.replace(ARENA_TRAINING[task], communicate=args.model == ARENA_KINDS[0], seed=args.seed, **changes)
+    config = dataclasses.replace(ARENA_TRAINING[task], seed=args.seed, **changes)
+    config = config if args.model == ARENA_KINDS[0] else twin(config)
     out = args.out or DEFAULT_ROOT / "models" / f"{dataset.meta['name']}_{args.model}"
     _outside_datasets(out, "--out")
     args.writes_to = out
