@@ -178,7 +178,12 @@ ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     "majority": ArenaTrainConfig(
         "majority", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3, agreement=10.0, averaging=True
     ),
-    "majority_moving": ArenaTrainConfig("majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3),
+    # The same two for the moving robots: on 200 episodes of `seeds.dagger_validation(0)` they solve
+    # 64.5 % at N = 9 and 60.0 % at 18 against 50.5 % and 40.0 % without, +14.0 [+7.3, +20.7] and
+    # +20.0 [+13.4, +26.6] points paired (gossip: 70.0 and 64.0 %).
+    "majority_moving": ArenaTrainConfig(
+        "majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3, agreement=10.0, averaging=True
+    ),
     "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
     # Not majority's gated message and ramp: on 200 episodes of `seeds.dagger_validation(0)` they
     # leave spread's network at 23.35 cm of coverage against the plain one's 21.97 cm (the expert's:

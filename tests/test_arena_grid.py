@@ -111,18 +111,21 @@ def test_a_task_of_its_own_dagger_rounds_trains_and_records_them_alone():
 def test_a_training_option_at_its_default_leaves_a_jobs_identity_as_it_was():
     # The agreement term and the averaging message came after the grid's results: at their defaults
     # they are left out of a job's identity, which lists the training configuration's fields as
-    # they were, so those results are reused; majority's networks, which train with the term, and
-    # its communication network, which averages (its twin hears nothing to average), record them.
+    # they were, so those results are reused; the collective decision's networks (majority and
+    # majority_moving), which train with the term, and their communication networks, which average
+    # (the twins hear nothing to average), record them.
     fields = {"task", "communicate", "hidden", "encoder", "gated", "epochs", "batch_size", "lr", "bptt",
               "seed", "clip", "weighting", "init"}  # fmt: skip
     for job in ARENA_JOBS:
         exp, part = split_job(job)
         if part in ("communication", "twin"):
             config = arena_run.identity(job, PRESETS["fast"], 0)["train_config"]
-            own = {"agreement", "averaging"} if job == "majority/communication" else {"agreement"} if exp.task == "majority" else set()
+            decision = exp.task in ("majority", "majority_moving")
+            own = ({"agreement", "averaging"} if part == "communication" else {"agreement"}) if decision else set()
             assert set(config) == fields | own, job
-    majority = arena_run.identity("majority/communication", PRESETS["fast"], 0)["train_config"]
-    assert majority["agreement"] == 10.0 and majority["averaging"] is True
+    for task in ("majority", "majority_moving"):
+        config = arena_run.identity(f"{task}/communication", PRESETS["fast"], 0)["train_config"]
+        assert config["agreement"] == 10.0 and config["averaging"] is True
 
 
 def test_the_2d_sizes_leave_the_thesis_grids_records_alone():
