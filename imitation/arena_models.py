@@ -137,6 +137,8 @@ class ArenaNet(nn.Module):
             raise ValueError(f"averaging must be True or False, got {averaging!r}")
         if averaging and not gated:
             raise ValueError("averaging must be False unless gated is True: the mean heard enters the gated update of the message")
+        if averaging and not communicate:
+            raise ValueError("averaging must be False for the no-communication twin (communicate=False), which hears no message")
         self.averaging = averaging
         names = [f.name for f in cls.action_fields]
         self.has_wheels = "left" in names
@@ -159,8 +161,9 @@ class ArenaNet(nn.Module):
 
     def settings(self) -> dict[str, Any]:
         """What `make_arena_model` needs to build this network again."""
-        return {"task": self.task, "hidden": self.hidden, "encoder": self.encoder, "communicate": self.communicate, "gated": self.gated,
-                "averaging": self.averaging}  # fmt: skip
+        settings = {"task": self.task, "hidden": self.hidden, "encoder": self.encoder, "communicate": self.communicate, "gated": self.gated}
+        # Only where it is on: a plain network's file stays byte for byte what it was before the option.
+        return settings | {"averaging": True} if self.averaging else settings
 
     # ------------------------------------------------------------------ inputs
     def own_inputs(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:

@@ -112,6 +112,8 @@ class ArenaTrainConfig:
             raise ValueError(f"gated must be False for task {self.task!r}, whose robots do not observe the message they sent")
         if self.averaging and not self.gated:
             raise ValueError("averaging must be False unless gated is True: the mean heard enters the gated update of the message")
+        if self.averaging and not self.communicate:
+            raise ValueError("averaging must be False for the no-communication twin (communicate=False), which hears no message")
         for name, low, high in (("hidden", 4, 1024), ("encoder", 1, 256), ("epochs", 1, 100_000), ("batch_size", 1, 100_000)):
             _integer(name, getattr(self, name), low, high)
         if self.bptt is not None:
@@ -160,7 +162,7 @@ def _integer(name: str, value: object, low: int, high: int) -> int:
 
 
 #: The chosen settings per task (chosen on the datasets' val split and `seeds.dagger_validation`
-#: rows, docs/dataset.md#2-d-imitation); `dataclasses.replace` sets the seed and the twin.
+#: rows, docs/dataset.md#2-d-networks-and-their-training); `dataclasses.replace` sets the seed, `twin` the twin.
 ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     # A gated message and a loss weighed towards the end of the episode: the plain network settles
     # into fixed messages within 10 steps, its share of right robots on the val split stuck at 84 %

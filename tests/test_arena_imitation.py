@@ -207,7 +207,8 @@ def test_training_configs_name_the_bad_setting() -> None:
                          ({"task": "distribute"}, "task"), ({"communicate": 1}, "communicate"),
                          ({"gated": True}, "gated must be False for task 'hops'"), ({"weighting": "late"}, "weighting"),
                          ({"agreement": -0.5}, "agreement"), ({"task": "spread", "agreement": 1.0}, "no colour"),
-                         ({"task": "majority", "averaging": True}, "averaging must be False unless gated"), ({"averaging": 1}, "averaging")):  # fmt: skip
+                         ({"task": "majority", "averaging": True}, "averaging must be False unless gated"), ({"averaging": 1}, "averaging"),
+                         ({"task": "majority", "gated": True, "averaging": True, "communicate": False}, "no-communication twin")):  # fmt: skip
         with pytest.raises(ValueError, match=name):
             ArenaTrainConfig(**{"task": "hops", **change})
 
@@ -253,6 +254,9 @@ def test_the_averaging_option_is_left_out_at_its_default_and_kept_in_model_files
     del payload["averaging"]
     torch.save({**payload, "state_dict": plain.state_dict()}, tmp_path / "older.pt")
     assert not load_arena_model(tmp_path / "older.pt").averaging
+    # And a plain network writes no such key, as before the option.
+    save_arena_model(plain, tmp_path / "plain.pt")
+    assert "averaging" not in torch.load(tmp_path / "plain.pt", weights_only=True)
 
 
 def test_training_is_seeded_keeps_the_best_weights_and_resumes(hops_dataset: Path, tmp_path: Path) -> None:

@@ -7,7 +7,20 @@ import numpy as np
 import pytest
 
 from thymio_swarm_env.sim import World
-from thymio_swarm_env.sim.robot import HULL_CM, RAY_LENGTH_CM, RAY_OFFSETS_RAD, SENSOR_AXIS_RAD, SENSOR_POS_CM
+from thymio_swarm_env.sim.robot import (
+    COMM_CUTOFF,
+    COMM_D_OFFSET_CM,
+    COMM_GAIN,
+    COMM_MAX,
+    COMM_RANGE_CM,
+    HULL_CM,
+    RAY_LENGTH_CM,
+    RAY_OFFSETS_RAD,
+    RECEIVER_HALF_ANGLE_RAD,
+    SENSOR_AXIS_RAD,
+    SENSOR_POS_CM,
+    SLICE_MARGIN_CM,
+)
 
 
 def random_scene(rng: np.random.Generator, n: int, spread: float) -> tuple[np.ndarray, np.ndarray]:
@@ -97,6 +110,45 @@ def head_on_pair(angle: float) -> np.ndarray:
 @pytest.mark.parametrize("angle", [0.3, np.pi / 2, np.pi, -2.0])
 def test_a_sensor_on_a_slice_edge_is_in_both_slices_at_any_heading(angle):
     np.testing.assert_allclose(head_on_pair(angle), head_on_pair(0.0), atol=1)
+
+
+def _wrapped(a: float) -> float:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def test_head_on_intensities_are_the_model_s_sums_on_and_off_the_slice_edges():
+    """The pair of `head_on_pair`, its intensities written out from the model: receiving sensor r
+    sums w / (d - 0.2)^2 over the emitting sensors, w the number of the emitter's slices (edges
+    included, radius the farther edge ray's hit + 0.5 cm) whose angles hold the line, 0 outside
+    the receiver's half-angle. The scene has lines on a slice edge (w = 2) and lines inside one
+    slice in the same call, which the simulator settles in two ways (with and without their angles)."""
+    length = 20.0 + 16.0
+    world = World(seed=0, sensor_noise=False, motor_noise=False)
+    world.add_robots([(0.0, 0.0), (length, 0.0)], [0.0, np.pi])
+    world.comm_enabled[:] = True
+    world.sense()
+    points, axes = world.sensor_frames()
+    rays = world.ray_distances
+    sums, weights = np.zeros(7), []
+    for e in range(7):
+        for r in range(7):
+            v = points[1, r] - points[0, e]
+            d = float(np.hypot(*v))
+            a = _wrapped(np.arctan2(v[1], v[0]) - axes[0, e])
+            b = _wrapped(np.arctan2(-v[1], -v[0]) - axes[1, r])
+            w = sum(
+                RAY_OFFSETS_RAD[k] - 1e-9 <= a <= RAY_OFFSETS_RAD[k + 1] + 1e-9
+                and d <= max(rays[0, e, k], rays[0, e, k + 1]) + SLICE_MARGIN_CM
+                for k in range(4)
+            )
+            w *= abs(b) <= RECEIVER_HALF_ANGLE_RAD and d <= COMM_RANGE_CM
+            weights.append(w)
+            sums[r] += w / (d - COMM_D_OFFSET_CM) ** 2
+    assert 2 in weights and 1 in weights
+    with np.errstate(divide="ignore"):
+        expected = np.trunc(COMM_MAX / (1 + 1 / (sums * COMM_GAIN)))
+    expected[expected < COMM_CUTOFF] = 0.0
+    np.testing.assert_allclose(world.comm_intensities[world.comm_receiver == 1][0], expected, atol=1)
 
 
 @pytest.mark.parametrize("angle", [0.3, np.pi / 2, np.pi, -2.0])

@@ -289,7 +289,7 @@ def _receive(
     s = np.empty(N_SENSORS)
     h = 0
     t = 0
-    u = 0  # the next angle
+    next_angle = 0
     while t < n_triples:
         p = index[t, 0]
         s[:] = 0.0
@@ -302,12 +302,12 @@ def _receive(
             else:
                 count = 0.0
                 for k in range(N_SLICES):
-                    if _SLICE_LO[k] <= a_emit[u] <= _SLICE_HI[k] and d <= slice_radius(ray_distances, sender[p], e, k):
+                    if _SLICE_LO[k] <= a_emit[next_angle] <= _SLICE_HI[k] and d <= slice_radius(ray_distances, sender[p], e, k):
                         count += 1.0
-                weight = count if abs(a_recv[u]) <= RECEIVER_HALF_ANGLE_RAD and d <= COMM_RANGE_CM else 0.0
+                weight = count if abs(a_recv[next_angle]) <= RECEIVER_HALF_ANGLE_RAD and d <= COMM_RANGE_CM else 0.0
                 if len(angular):
-                    weight = weight * angular[u]
-                u += 1
+                    weight = weight * angular[next_angle]
+                next_angle += 1
             # Sensor points closer than the offset only occur between overlapping hulls; keep S finite.
             gap = max(d - COMM_D_OFFSET_CM, 1e-9)
             s[r] += weight / (gap * gap)
