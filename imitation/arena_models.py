@@ -86,6 +86,22 @@ def _check_size(name: str, value: object, low: int, high: int) -> int:
     return value
 
 
+def check_message_options(task: str, communicate: object, gated: object, averaging: object) -> None:
+    """ValueError naming the option, unless `communicate`, `gated` and `averaging` are booleans that
+    fit together and fit task `task` (`ArenaNet`): a gated message needs a task whose robots observe
+    what they sent, and averaging needs a gated message that hears others."""
+    observed = arena_task(task).observation_fields
+    for name, value in (("communicate", communicate), ("gated", gated), ("averaging", averaging)):
+        if type(value) is not bool:
+            raise ValueError(f"{name} must be True or False, got {value!r}")
+    if gated and not any(f.name == "sent" for f in observed):
+        raise ValueError(f"gated must be False for task {task!r}, whose robots do not observe the message they sent")
+    if averaging and not gated:
+        raise ValueError("averaging must be False unless gated is True: the mean heard enters the gated update of the message")
+    if averaging and not communicate:
+        raise ValueError("averaging must be False for the no-communication twin (communicate=False), which hears no message")
+
+
 def arena_task(task: str) -> type[ArenaTask]:
     """The class of the 2-D task `task`; ValueError naming the 2-D tasks for any other name."""
     from .dataset import ARENA_TASKS
@@ -121,25 +137,12 @@ class ArenaNet(nn.Module):
         self.task = task
         self.hidden = _check_size("hidden", hidden, 4, 1024)
         self.encoder = _check_size("encoder", encoder, 1, 256)
-        if type(communicate) is not bool:
-            raise ValueError(f"communicate must be True or False, got {communicate!r}")
-        self.communicate = communicate
-        if type(gated) is not bool:
-            raise ValueError(f"gated must be True or False, got {gated!r}")
+        check_message_options(task, communicate, gated, averaging)
+        self.communicate, self.gated, self.averaging = communicate, gated, averaging
         observed = list(cls.observation_fields)
         #: The task's own observation fields beside the sensing and `sent` (their widths).
         self.extras = tuple((f.name, f.width) for f in observed if f.name not in _SENSING and f.name != "sent")
         self.has_sent = any(f.name == "sent" for f in observed)
-        if gated and not self.has_sent:
-            raise ValueError(f"gated must be False for task {task!r}, whose robots do not observe the message they sent")
-        self.gated = gated
-        if type(averaging) is not bool:
-            raise ValueError(f"averaging must be True or False, got {averaging!r}")
-        if averaging and not gated:
-            raise ValueError("averaging must be False unless gated is True: the mean heard enters the gated update of the message")
-        if averaging and not communicate:
-            raise ValueError("averaging must be False for the no-communication twin (communicate=False), which hears no message")
-        self.averaging = averaging
         names = [f.name for f in cls.action_fields]
         self.has_wheels = "left" in names
         colour = next((f for f in cls.action_fields if f.name == "colour"), None)

@@ -44,6 +44,7 @@ from .arena_models import (
     HIDDEN,
     ArenaNet,
     arena_task,
+    check_message_options,
     load_arena_model,
     make_arena_model,
     save_arena_model,
@@ -104,16 +105,7 @@ class ArenaTrainConfig:
     averaging: bool = False
 
     def __post_init__(self) -> None:
-        arena_task(self.task)
-        for name in ("communicate", "gated", "averaging"):
-            if type(getattr(self, name)) is not bool:
-                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        if self.gated and not any(f.name == "sent" for f in arena_task(self.task).observation_fields):
-            raise ValueError(f"gated must be False for task {self.task!r}, whose robots do not observe the message they sent")
-        if self.averaging and not self.gated:
-            raise ValueError("averaging must be False unless gated is True: the mean heard enters the gated update of the message")
-        if self.averaging and not self.communicate:
-            raise ValueError("averaging must be False for the no-communication twin (communicate=False), which hears no message")
+        check_message_options(self.task, self.communicate, self.gated, self.averaging)
         for name, low, high in (("hidden", 4, 1024), ("encoder", 1, 256), ("epochs", 1, 100_000), ("batch_size", 1, 100_000)):
             _integer(name, getattr(self, name), low, high)
         if self.bptt is not None:
