@@ -8,7 +8,8 @@ import torch
 
 from thymio_swarm_env import make_vec_env
 from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
-from thymio_swarm_env.tasks.spread import coverage_cost, coverage_points
+from thymio_swarm_env.sim.arena import Circle
+from thymio_swarm_env.tasks.spread import cell_centroids, coverage_cost, coverage_points
 
 
 def _run(task: str, controller: str, b: int = 16, steps: int | None = None, **kwargs) -> tuple:
@@ -55,10 +56,41 @@ def test_coverage_cost_is_the_mean_distance_to_the_nearest_robot() -> None:
         coverage_cost(positions, np.zeros_like(mask), 100.0, 100.0)
 
 
-def test_the_spread_expert_solves_every_arena_and_repel_covers_nearly_as_well() -> None:
-    _, solved, _ = _run("spread", "omniscient", steps=60)
-    assert solved[-1].all(), "16 cm/s covers the 27 cm of a start's mean distance well within 6 s"
+def test_cell_centroids_are_the_centroids_of_the_voronoi_cells() -> None:
+    # A 100 cm square: one robot's cell is the square (centre 50, 50); two robots side by side
+    # split it into halves; two in opposite corners split it along the other diagonal into
+    # triangles, whose centroids stand at a third and two thirds of it. The padding slot of the
+    # first arena keeps its position.
+    positions = np.array([
+        [(10.0, 80.0), (1e4, 1e4)],
+        [(30.0, 40.0), (70.0, 40.0)],
+        [(10.0, 10.0), (90.0, 90.0)],
+    ])
+    mask = np.array([[True, False], [True, True], [True, True]])
+    got = cell_centroids(positions, mask, 100.0, 100.0)
+    third = 100.0 / 3
+    expected = [[(50.0, 50.0), (1e4, 1e4)], [(25.0, 50.0), (75.0, 50.0)], [(third, third), (2 * third, 2 * third)]]
+    # The 2 cm samples on the diagonal go to the first robot: a shift of about 1 / 3 cm.
+    np.testing.assert_allclose(got, expected, atol=0.5)
+    # An obstacle is no part of a cell: a disc of radius 20 cm at (80, 50) moves the right cell's
+    # centroid (75, 50) left, to the mean of the cell's area less the disc's.
+    disc, right, hole = (Circle(80.0, 50.0, 20.0),), 50.0 * 100.0, np.pi * 20.0**2
+    x = (right * 75.0 - hole * 80.0) / (right - hole)
+    np.testing.assert_allclose(cell_centroids(positions[1:2], mask[1:2], 100.0, 100.0, disc)[0], [(25.0, 50.0), (x, 50.0)], atol=0.1)
+
+
+def test_the_spread_expert_reaches_a_centroidal_configuration_and_repel_covers_nearly_as_well() -> None:
+    core, _, reward = _run("spread", "omniscient", steps=150, terminate_when_solved=False)
+    off = np.hypot(*(core.positions() - cell_centroids(core.positions(), core.mask, 120.0, 120.0)).transpose(2, 0, 1))
     points = coverage_cost(coverage_points(8, 120.0, 120.0)[None], np.ones((1, 8), bool), 120.0, 120.0)[0]
+    end = coverage_cost(core.positions(), core.mask, 120.0, 120.0)
+    # Lloyd's descent ends at a centroidal Voronoi configuration within 15 s, from a start's 27 cm
+    # of mean distance at a few cm/s along the heading of a robot that turns on the spot: every
+    # robot near its own cell's centroid, and the arena covered about as well as by the centroidal
+    # Voronoi points themselves (another such configuration, turned or locally different, scores
+    # up to a few % more).
+    assert off.max() < 3.0 and reward > 0
+    assert end.mean() < 1.01 * points and end.max() < 1.03 * points
     core, _, reward = _run("spread", "repel", terminate_when_solved=False)
     start = coverage_cost(core.start, core.mask, 120.0, 120.0)
     end = coverage_cost(core.positions(), core.mask, 120.0, 120.0)

@@ -114,7 +114,8 @@ def test_registered_on_import(task: str) -> None:
         ("distribute-v0", "distribute-v1", r"\(seed, r\)"),
         ("colour-v0", "colour-v2", r"\(seed, r\).*terminate_when_solved=True"),
         ("colour-v1", "colour-v2", "terminate_when_solved=True for v1's episodes"),
-        ("spread-v0", "spread-v1", "adds the payload a robot broadcasts"),
+        ("spread-v0", "spread-v2", "adds the payload a robot broadcasts.*centroid of its Voronoi cell"),
+        ("spread-v1", "spread-v2", "centroid of its current Voronoi cell"),
     ],
 )
 def test_retired_versions_name_the_current_one_and_what_changed(old: str, current: str, changed: str) -> None:

@@ -5,7 +5,7 @@ Importing the package registers the tasks with PettingZoo::
     import pettingzoo, thymio_swarm_env
     env = pettingzoo.make("parallel", "thymio/distribute-v1", n_robots=5, avg_gap=8)
     aec = pettingzoo.make("aec", "thymio/colour-v2", end_message=1)
-    arena = pettingzoo.make("parallel", "thymio/spread-v1", n_robots=(6, 10), width=(100, 140))
+    arena = pettingzoo.make("parallel", "thymio/spread-v2", n_robots=(6, 10), width=(100, 140))
 
 and offers many rows at once as one torchrl env (docs/vec_env.md)::
 

@@ -3,8 +3,9 @@
 One file: the task's tables and rules (`Spread`, whose docstring is the env's reference) and its
 controllers, each a vectorised function over robots:
 
-* `drive_to(positions, angles, goals)`: the omniscient expert's wheels, towards the goal each
-  robot is assigned to (an optimal assignment to the centroidal Voronoi points of the arena);
+* `lloyd_wheels(positions, angles, centroids)`: the omniscient expert's wheels: Lloyd's descent
+  to a centroidal Voronoi configuration, each robot towards the centroid of its current Voronoi
+  cell (`cell_centroids`), moving as the hand-written controller does (turning on the spot);
 * `repel_wheels(prox_values, prox_comm)`: the hand-written decentralised controller, which turns on
   the spot to sweep its sensors and drives away from what they sense;
 * `coverage_cost(positions, mask, width, height)`: how evenly robots cover an arena (the spreading
@@ -16,6 +17,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Mapping
 
+import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -38,8 +40,14 @@ COVER_TOLERANCE = 0.25
 #: Lloyd iterations and sample spacing (cm) of the centroidal Voronoi points.
 LLOYD_ITERATIONS = 80
 LLOYD_SAMPLE_CM = 2.0
-#: Expert: forward gain (1/s) and turning gain (1/s); it stops within 0.5 cm of its goal.
-DRIVE_GAIN, TURN_GAIN, STOP_CM = 2.0, 4.0, 0.5
+#: Expert ("omniscient", `lloyd_wheels`): it turns on the spot at `EXPERT_SPIN_RAD_S`, plus up to
+#: `EXPERT_ALIGN_RAD_S` towards the axis through its cell's centroid (fully from `EXPERT_ALIGN_CM`
+#: away), and drives along its heading at `EXPERT_GAIN` (1/s) times the centroid's component on
+#: it, within what the turn leaves of the wheels' range.
+EXPERT_SPIN_RAD_S = 2.0
+EXPERT_ALIGN_RAD_S = 2.0
+EXPERT_ALIGN_CM = 5.0
+EXPERT_GAIN = 2.0
 #: Hand-written controller ("repel", `repel_wheels`): it turns on the spot at `REPEL_SPIN_RAD_S`,
 #: plus up to `REPEL_ALIGN_RAD_S` towards the axis of the push it senses (fully from a push of
 #: `REPEL_ALIGN_PUSH`), and drives along its heading at `REPEL_GAIN_CM_S` times the push's
@@ -122,6 +130,47 @@ def coverage_cost(positions: np.ndarray, mask: np.ndarray, width: float, height:
     return out
 
 
+@numba.njit(cache=True)
+def _cell_sums(grid: np.ndarray, positions: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per arena and robot, the number of samples of `grid` (P, 2) nearest to it among the real
+    robots of its arena, and their sum (B, M, 2): one pass over the samples, the first robot of
+    equal distances winning (as `np.argmin`)."""
+    b, m = mask.shape
+    counts = np.zeros((b, m))
+    sums = np.zeros((b, m, 2))
+    for a in range(b):
+        for g in range(len(grid)):
+            x, y = grid[g, 0], grid[g, 1]
+            best, nearest = np.inf, -1
+            for r in range(m):
+                if mask[a, r]:
+                    d = (x - positions[a, r, 0]) ** 2 + (y - positions[a, r, 1]) ** 2
+                    if d < best:
+                        best, nearest = d, r
+            if nearest >= 0:
+                counts[a, nearest] += 1.0
+                sums[a, nearest, 0] += x
+                sums[a, nearest, 1] += y
+    return counts, sums
+
+
+def cell_centroids(positions: np.ndarray, mask: np.ndarray, width: float, height: float, obstacles: tuple = ()) -> np.ndarray:
+    """The centroid (B, M, 2) of each robot's Voronoi cell in the free arena: the mean of the
+    `free_grid` samples nearer to it than to any other robot of its arena (its own position where
+    no sample is, and for padding robots, ``~mask``).
+
+    Args:
+        positions: (B, M, 2) robot centres in the arena's frame (cm); mask: (B, M) the real robots;
+        width, height, obstacles: the arena, the same for the B arenas.
+    """
+    positions = np.ascontiguousarray(positions, dtype=float)
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    if positions.ndim != 3 or positions.shape[2] != 2 or mask.shape != positions.shape[:2]:
+        raise ValueError(f"positions must be (B, M, 2) and mask (B, M), got {positions.shape} and {mask.shape}")
+    counts, sums = _cell_sums(free_grid(float(width), float(height), tuple(obstacles)), positions, mask)
+    return np.where(counts[..., None] > 0, sums / np.maximum(counts, 1.0)[..., None], positions)
+
+
 def assign(positions: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Each robot's point (N, 2) under the assignment of least total squared distance."""
     cost = ((positions[:, None, :] - points[None]) ** 2).sum(-1)
@@ -132,21 +181,29 @@ def assign(positions: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------- controllers
-def drive_to(positions: np.ndarray, angles: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Wheel targets (left, right) (K,) cm/s that drive each robot to its goal: turn towards it,
-    and drive forward in proportion to the distance times the cosine of the heading error."""
-    d = goals - positions
+def lloyd_wheels(positions: np.ndarray, angles: np.ndarray, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel targets (left, right) (K,) cm/s of the omniscient expert, from each robot's pose and
+    the centroid of its current Voronoi cell (K, 2) (`cell_centroids`).
+
+    Every robot moves towards its centroid, so the swarm runs Lloyd's algorithm and settles at a
+    centroidal Voronoi configuration. It moves as `repel_wheels` does, for its sensors' sake: it
+    turns on the spot (`EXPERT_SPIN_RAD_S`), faster or slower to line the nearer end of its axis
+    up with the centroid (`EXPERT_ALIGN_RAD_S`), and drives forwards or backwards along its heading
+    by the centroid's component on it (`EXPERT_GAIN`). A robot that turned towards its goal and
+    drove straight at it would hold its 7 sensors, which look only ahead and behind, in one
+    direction, and what it then does depends on neighbours it does not sense: decentralised
+    networks imitate this expert much more closely (docs/spread.md#controllers).
+    """
+    d = centroids - positions
     dist = np.hypot(d[:, 0], d[:, 1])
-    error = (np.arctan2(d[:, 1], d[:, 0]) - angles + np.pi) % (2 * np.pi) - np.pi
-    forward = np.clip(DRIVE_GAIN * dist, 0, MAX_WHEEL_SPEED_CM_S) * np.maximum(np.cos(error), 0.0)
-    turn = TURN_GAIN * error * WHEEL_DISTANCE_CM / 2
-    left, right = forward - turn, forward + turn
-    # Scaled together, so that a saturated wheel keeps the turn's ratio.
-    scale = np.maximum(1.0, np.maximum(np.abs(left), np.abs(right)) / MAX_WHEEL_SPEED_CM_S)
-    stop = dist < STOP_CM
-    # Clipped after the scaling, whose rounding can pass the bound by an ulp.
-    clip = lambda v: np.clip(np.where(stop, 0.0, v / scale), -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
-    return clip(left), clip(right)
+    error = np.arctan2(d[:, 1], d[:, 0]) - angles
+    # sin(2 error) turns the nearer end of the robot's axis, front or back, towards the centroid.
+    rate = EXPERT_SPIN_RAD_S + EXPERT_ALIGN_RAD_S * np.sin(2 * error) * np.minimum(1.0, dist / EXPERT_ALIGN_CM)
+    turn = rate * WHEEL_DISTANCE_CM / 2
+    room = np.maximum(MAX_WHEEL_SPEED_CM_S - np.abs(turn), 0.0)
+    forward = np.clip(EXPERT_GAIN * dist * np.cos(error), -room, room)
+    clip = lambda v: np.clip(v, -MAX_WHEEL_SPEED_CM_S, MAX_WHEEL_SPEED_CM_S)
+    return clip(forward - turn), clip(forward + turn)
 
 
 def repel_wheels(prox_values: np.ndarray, prox_comm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,7 +234,7 @@ def repel_wheels(prox_values: np.ndarray, prox_comm: np.ndarray) -> tuple[np.nda
 
 
 def _expert(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    left, right = drive_to(inputs["positions"], inputs["angles"], inputs["goals"])
+    left, right = lloyd_wheels(inputs["positions"], inputs["angles"], inputs["centroids"])
     return {"left": left, "right": right, "message": np.zeros(len(left), dtype=np.int64)}
 
 
@@ -221,7 +278,8 @@ class Spread(ArenaTask):
     Each robot is assigned a point of the arena's centroidal Voronoi partition (N points), by the
     assignment of least total squared distance, recomputed every step. The reward is the decrease
     of the robot's distance to its point in the step (cm): within ±1.66 cm for a robot that drives
-    freely; the points go to the state (``goals``) and infos.
+    freely; the points go to the state (``goals``) and infos, and so does the centroid of each
+    robot's current Voronoi cell of the free arena (``centroids``, `cell_centroids`).
 
     ## Starting state
     The robots in a disc around a random point, not overlapping, with random headings; arena
@@ -234,22 +292,27 @@ class Spread(ArenaTask):
     default True); truncation after `max_cycles` steps (default 250, 25 s).
 
     ## Controllers
-    ``"omniscient"`` (reads poses and goals; `drive_to`) and ``"repel"`` (reads its own sensing;
-    `repel_wheels`).
+    ``"omniscient"`` (reads poses and cell centroids; `lloyd_wheels`: Lloyd's descent, every
+    robot's step depending only on where it and its Voronoi neighbours stand) and ``"repel"``
+    (reads its own sensing; `repel_wheels`).
 
     ## Version history
+    * v2: the omniscient expert runs Lloyd's descent (each robot towards the centroid of its current
+      Voronoi cell, ``centroids``, a new state field) turning on the spot as ``"repel"`` does,
+      instead of driving straight to its point of a global assignment: decentralised networks
+      imitate it much more closely. The rules are the same.
     * v1: the robots choose the payload they broadcast (`message`) and observe the last one they
       sent (`sent`), so that a controller can learn to communicate while it spreads.
     * v0: first version (every robot broadcast payload 0).
     """
 
     name = "spread"
-    version = 1
+    version = 2
     action_fields = (LEFT_FIELD, RIGHT_FIELD, ARENA_MESSAGE_FIELD)
     observation_fields = (*ARENA_SENSING, SENT_FIELD)
-    state_fields = (("goals", 2, -np.inf, np.inf),)
+    state_fields = (("goals", 2, -np.inf, np.inf), ("centroids", 2, -np.inf, np.inf))
     controllers: Mapping[str, Controller] = {
-        "omniscient": Controller(_expert, ("positions", "angles", "goals"), doc="drives to its assigned Voronoi point"),
+        "omniscient": Controller(_expert, ("positions", "angles", "centroids"), doc="turns on the spot and drives to its Voronoi cell's centroid"),
         "repel": Controller(_repel, ("prox_values", "prox_comm"), doc="turns on the spot and drives away from what it senses"),
     }
     default_layout = ArenaSpec(n_robots=8, width=120.0, height=120.0, start="cluster")
@@ -271,6 +334,15 @@ class Spread(ArenaTask):
             core.tolerance = np.zeros(core.num_envs)
         core.goals[rows] = self._assign(core, core.positions())[rows]
         core.tolerance[rows] = COVER_TOLERANCE * np.sqrt(core.size[rows].prod(axis=1) / core.n[rows])
+
+    def observed(self, core: ArenaCore) -> None:
+        core.centroids = np.zeros((core.num_envs, core.n_max, 2))
+        positions = core.positions()
+        groups: dict = {}
+        for b, lay in enumerate(core.layouts):
+            groups.setdefault((lay.width, lay.height, lay.obstacles), []).append(b)
+        for (w, h, obstacles), rows in groups.items():
+            core.centroids[rows] = cell_centroids(positions[rows], core.mask[rows], w, h, obstacles)
 
     def rewards(self, core: ArenaCore, before: np.ndarray) -> np.ndarray:
         after = core.positions()
