@@ -31,6 +31,7 @@ def test_mappo_spread_trains_and_compares_with_the_controllers(tmp_path: Path, m
     summary = json.loads((tmp_path / "rl_mappo_spread.json").read_text())
     assert [p["frames"] for p in summary["curve"]] == [200, 400]
     assert set(summary["eval"]) == {"mappo", "repel", "omniscient"}
-    # The expert covers every arena; two iterations of training do not.
-    assert summary["eval"]["omniscient"]["solved"] == 1.0
-    assert summary["eval"]["mappo"]["mean_final_distance_cm"] > summary["eval"]["omniscient"]["mean_final_distance_cm"]
+    # The expert covers the arena as well as its 8 centroidal Voronoi points (16.5 cm); two
+    # iterations of training do not.
+    assert summary["eval"]["omniscient"]["coverage_cm"] < 1.02 * 16.47
+    assert summary["eval"]["mappo"]["coverage_cm"] > summary["eval"]["omniscient"]["coverage_cm"]
