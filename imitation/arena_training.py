@@ -180,8 +180,8 @@ ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     ),
     "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
     # Not majority's gated message and ramp: on 200 episodes of `seeds.dagger_validation(0)` they
-    # leave spread's network at 23.35 cm of coverage against the plain one's 21.97 cm (the expert's:
-    # 16.47 cm); what helps it is DAgger (`imitation.experiments.grid.ARENA_BEYOND`).
+    # left spread v1's network at 23.35 cm of coverage against the plain one's 21.97 cm (the
+    # expert's: 16.47 cm); v2's, cloned from its Lloyd expert, reaches 18.41 cm (16.48 cm).
     "spread": ArenaTrainConfig("spread", epochs=30, batch_size=16, lr=3e-3),
 }
 

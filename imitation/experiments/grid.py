@@ -239,9 +239,10 @@ class ArenaSizes:
 ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=200, rl=Budget())
 #: `beyond`'s: `fast`'s, and spread's networks go on by 3 DAgger rounds of 100 episodes. Cloned
 #: alone, the network drifts off the expert's states: on the 200 episodes of
-#: `seeds.dagger_validation(0)` its coverage goes from 21.97 cm to 20.75 cm (the expert's: 16.47
-#: cm) for 500 CPU-s, where 30 more epochs of cloning instead reach 21.44 cm for 390 CPU-s. The
-#: other tasks' networks gained nothing measurable (majority: 61 % -> 62.5 % solved in two rounds).
+#: `seeds.dagger_validation(0)` its coverage goes from 18.41 cm to 18.21 cm (the expert's: 16.48
+#: cm) for 440 CPU-s (spread v1, whose expert drove to its assigned point: from 21.97 to 20.75 cm,
+#: where 30 more epochs of cloning instead reached 21.44 cm). The other tasks' networks gained
+#: nothing measurable (majority: 61 % -> 62.5 % solved in two rounds).
 ARENA_BEYOND = replace(ARENA_FAST, dagger_runs=100, dagger_rounds_for=(("spread", 3),))
 #: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
 ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=1, dagger_runs=3, dagger_epochs=1, rl=Budget(iterations=1, num_envs=2,
