@@ -8,9 +8,9 @@ which terminates when solved, the share solved at all and the median steps to it
 reward per agent and step. Every arena is stepped for the whole max_cycles, past its termination.
 "spread" also reports the coverage cost (`coverage_cost`, cm) at the start, at the episode's end
 (its termination, or truncation) and after max_cycles, with that of the coverage points themselves,
-and the share of arenas that end within the tolerance of the coverage points turned or mirrored by
-one of the arena's symmetries (which a controller without a compass cannot tell apart). "hops"
-also reports the hop distances of its starts. Results go to benchmarks/results/arena_controllers.json.
+and the robots' mean distance to their assigned points (which the rewards follow) and to their own
+Voronoi cells' centroids (which the success test asks to be within its tolerance). "hops" also
+reports the hop distances of its starts. Results go to benchmarks/results/arena_controllers.json.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from results_file import RESULTS_DIR, write_results
 import thymio_swarm_env
 from thymio_swarm_env import make_vec_env
 from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
-from thymio_swarm_env.tasks.spread import assign, coverage_cost, coverage_points
+from thymio_swarm_env.tasks.spread import coverage_cost, coverage_points
 
 
 def arena_coverage(core, positions: np.ndarray) -> np.ndarray:
@@ -35,23 +35,6 @@ def arena_coverage(core, positions: np.ndarray) -> np.ndarray:
         coverage_cost(positions[b : b + 1, : core.n[b]], core.mask[b : b + 1, : core.n[b]], *core.size[b], core.layouts[b].obstacles)[0]
         for b in range(core.num_envs)
     ])
-
-
-def solved_up_to_symmetry(core) -> np.ndarray:
-    """(B,) bool: every robot within the tolerance of the coverage points mapped by one of the
-    arena's symmetries (mirrors, and for a square its quarter turns), with no obstacles."""
-    out = np.zeros(core.num_envs, dtype=bool)
-    positions = core.positions()
-    for b, lay in enumerate(core.layouts):
-        if lay.obstacles:
-            continue
-        n, (w, h) = core.n[b], core.size[b]
-        images = [coverage_points(n, lay.width, lay.height) * s + (w, h) * (s < 0) for s in np.array([(1, 1), (-1, 1), (1, -1), (-1, -1)])]
-        if w == h:
-            images += [p[:, ::-1] for p in images]
-        p = positions[b, :n]
-        out[b] = any(np.hypot(*(p - assign(p, q)).T).max() <= core.tolerance[b] for q in images)
-    return out
 
 
 def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
@@ -95,7 +78,7 @@ def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
         out["coverage_at_episode_end_cm"] = float(arena_coverage(core, at_end).mean())
         out["coverage_after_max_cycles_cm"] = float(arena_coverage(core, core.positions()).mean())
         out["coverage_of_the_points_cm"] = float(arena_coverage(core, points).mean())
-        out["solved_up_to_symmetry_at_end"] = float(solved_up_to_symmetry(core).mean())
+        out["final_distance_to_centroid_cm"] = float(np.hypot(*(core.positions() - core.centroids).transpose(2, 0, 1))[core.mask].mean())
     if hops is not None:
         reached = hops[hops >= 0]
         others = hops[(hops >= 0) & (source == 0)] % 3
@@ -125,7 +108,7 @@ def main() -> None:
             print(f"{task:16s} {controller:11s} solved at end {r['solved_at_end']:.3f}  ever {r['solved_ever']:.3f}  "
                   f"reward/agent/step {r['reward_per_agent_step']:.3f}  "
                   + " ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items()
-                             if k.endswith("cm") or k in ("hops_at_start", "solved_up_to_symmetry_at_end"))
+                             if k.endswith("cm") or k == "hops_at_start")
                   + f"  ({time.process_time() - t0:.1f} s CPU)")
     write_results({"episodes": args.episodes, "seed": 0, "version": thymio_swarm_env.__version__, "results": results}, args.out)
 

@@ -147,7 +147,8 @@ class DatasetConfig:
     @property
     def name(self) -> str:
         """The dataset's folder name: every setting that changes the data is in it, exactly, so that
-        two configurations never share a folder (a gap of 10.1234561 cm is not one of 10.12345)."""
+        two configurations never share a folder (a gap of 10.1234561 cm is not one of 10.12345),
+        and for a 2-D task its version (``spread-v2_omniscient_...``)."""
         return self._name(arena_label(self.rows) if self.arena else exact_label(self.rows))
 
     @property
@@ -163,8 +164,11 @@ class DatasetConfig:
             if self.stop_when_done == (self.task == "distribute")
             else ("_stop" if self.stop_when_done else "_full")
         )
+        # A 2-D task's version is in the name: demonstrations of another version's expert or rules
+        # are another dataset, never reused.
+        task = f"{self.task}-v{get_task(self.task).version}" if self.arena else self.task
         return (
-            f"{self.task}_{self.controller}_{rows}_runs{self.runs}_steps{self.max_steps}"
+            f"{task}_{self.controller}_{rows}_runs{self.runs}_steps{self.max_steps}"
             f"_b{self.batch_rows}_seed{self.seed}{stop}_v{FORMAT_VERSION}"
         )
 

@@ -9,7 +9,13 @@ import torch
 from thymio_swarm_env import make_vec_env
 from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
 from thymio_swarm_env.sim.arena import Circle
-from thymio_swarm_env.tasks.spread import cell_centroids, coverage_cost, coverage_points
+from thymio_swarm_env.tasks.spread import (
+    COVER_MARGIN,
+    coverage_cost,
+    coverage_points,
+    points_cost,
+    voronoi_cells,
+)
 
 
 def _run(task: str, controller: str, b: int = 16, steps: int | None = None, **kwargs) -> tuple:
@@ -56,7 +62,7 @@ def test_coverage_cost_is_the_mean_distance_to_the_nearest_robot() -> None:
         coverage_cost(positions, np.zeros_like(mask), 100.0, 100.0)
 
 
-def test_cell_centroids_are_the_centroids_of_the_voronoi_cells() -> None:
+def test_voronoi_cells_have_the_cells_centroids_and_the_arena_s_coverage_cost() -> None:
     # A 100 cm square: one robot's cell is the square (centre 50, 50); two robots side by side
     # split it into halves; two in opposite corners split it along the other diagonal into
     # triangles, whose centroids stand at a third and two thirds of it. The padding slot of the
@@ -67,7 +73,8 @@ def test_cell_centroids_are_the_centroids_of_the_voronoi_cells() -> None:
         [(10.0, 10.0), (90.0, 90.0)],
     ])
     mask = np.array([[True, False], [True, True], [True, True]])
-    got = cell_centroids(positions, mask, 100.0, 100.0)
+    got, cost = voronoi_cells(positions, mask, 100.0, 100.0)
+    np.testing.assert_array_equal(cost, coverage_cost(positions, mask, 100.0, 100.0))
     third = 100.0 / 3
     expected = [[(50.0, 50.0), (1e4, 1e4)], [(25.0, 50.0), (75.0, 50.0)], [(third, third), (2 * third, 2 * third)]]
     # The 2 cm samples on the diagonal go to the first robot: a shift of about 1 / 3 cm.
@@ -76,21 +83,22 @@ def test_cell_centroids_are_the_centroids_of_the_voronoi_cells() -> None:
     # centroid (75, 50) left, to the mean of the cell's area less the disc's.
     disc, right, hole = (Circle(80.0, 50.0, 20.0),), 50.0 * 100.0, np.pi * 20.0**2
     x = (right * 75.0 - hole * 80.0) / (right - hole)
-    np.testing.assert_allclose(cell_centroids(positions[1:2], mask[1:2], 100.0, 100.0, disc)[0], [(25.0, 50.0), (x, 50.0)], atol=0.1)
+    np.testing.assert_allclose(voronoi_cells(positions[1:2], mask[1:2], 100.0, 100.0, disc)[0][0], [(25.0, 50.0), (x, 50.0)], atol=0.1)
 
 
 def test_the_spread_expert_reaches_a_centroidal_configuration_and_repel_covers_nearly_as_well() -> None:
-    core, _, reward = _run("spread", "omniscient", steps=150, terminate_when_solved=False)
-    off = np.hypot(*(core.positions() - cell_centroids(core.positions(), core.mask, 120.0, 120.0)).transpose(2, 0, 1))
+    core, solved, reward = _run("spread", "omniscient", steps=150, terminate_when_solved=False)
+    off = np.hypot(*(core.positions() - voronoi_cells(core.positions(), core.mask, 120.0, 120.0)[0]).transpose(2, 0, 1))
     points = coverage_cost(coverage_points(8, 120.0, 120.0)[None], np.ones((1, 8), bool), 120.0, 120.0)[0]
     end = coverage_cost(core.positions(), core.mask, 120.0, 120.0)
     # Lloyd's descent ends at a centroidal Voronoi configuration within 15 s, from a start's 27 cm
     # of mean distance at a few cm/s along the heading of a robot that turns on the spot: every
     # robot near its own cell's centroid, and the arena covered about as well as by the centroidal
     # Voronoi points themselves (another such configuration, turned or locally different, scores
-    # up to a few % more).
+    # up to a few % more). So every arena passes the success test, which no clustered start does.
     assert off.max() < 3.0 and reward > 0
     assert end.mean() < 1.01 * points and end.max() < 1.03 * points
+    assert solved[-1].all() and not solved[0].any()
     core, _, reward = _run("spread", "repel", terminate_when_solved=False)
     start = coverage_cost(core.start, core.mask, 120.0, 120.0)
     end = coverage_cost(core.positions(), core.mask, 120.0, 120.0)
@@ -99,6 +107,30 @@ def test_the_spread_expert_reaches_a_centroidal_configuration_and_repel_covers_n
     # controller that stops where it hears no one does, leaves about 21 cm.
     assert start.min() > 1.4 * points and reward > 0
     assert end.mean() < 1.06 * points and end.max() < 1.10 * points
+
+
+def test_spread_is_solved_at_a_turned_pattern_and_not_with_a_robot_astray_or_in_stripes() -> None:
+    # The success test takes any centroidal Voronoi configuration of low cost. The default arena's
+    # 8 points turned by a quarter about its centre pass, though no robot is near its own point.
+    # One robot moved 10 cm off (a quarter of a cell's side) stands 4.6 cm from its new cell's
+    # centroid, beyond a tenth of the side; 8 robots at the centres of 8 vertical stripes are
+    # centroidal, but cover the arena 80 % worse.
+    env = make_vec_env("spread", 4, seed=0, terminate_when_solved=False)
+    env.reset()
+    core = env.core
+    points = coverage_points(8, 120.0, 120.0)
+    turned = np.column_stack([120.0 - points[:, 1], points[:, 0]])
+    astray = points.copy()
+    astray[0, 0] += 10.0 if points[0, 0] < 60.0 else -10.0
+    stripes = np.column_stack([np.arange(7.5, 120.0, 15.0), np.full(8, 60.0)])
+    scenes = np.stack([points, turned, astray, stripes])
+    # Each arena's robots teleported there (the world holds the arenas side by side).
+    shift = core.world.positions[core.flat] - core.positions()
+    core.world.set_poses(core.flat.ravel(), (scenes + shift).reshape(-1, 2))
+    core.task.observed(core)
+    np.testing.assert_array_equal(core.task.solved(core), [True, True, False, False])
+    assert np.hypot(*(turned - points).T).min() > 10.0
+    assert core.coverage[3] > 1.8 * points_cost(8, 120.0, 120.0) and core.coverage[1] < (1 + COVER_MARGIN) * core.coverage[0]
 
 
 @pytest.mark.parametrize("noise", [False, True])

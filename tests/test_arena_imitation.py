@@ -118,6 +118,17 @@ def test_the_demonstrations_replayed_score_as_the_expert(tmp_path: Path) -> None
     assert ds.data["solved"][:, -1].tolist() == [True] * 4
 
 
+def test_a_new_version_of_a_task_collects_its_own_demonstrations(hops_dataset: Path, monkeypatch) -> None:
+    # A 2-D dataset's name carries its task's version, so a release whose expert or rules changed
+    # never trains on the demonstrations of the one before, collected into the same root.
+    assert hops_dataset.name.startswith("hops-v0_omniscient_")
+    before = (hops_dataset / "meta.json").read_bytes()
+    monkeypatch.setattr(get_task("hops"), "version", 1)
+    again = collect(HOPS, hops_dataset.parent, progress=False, workers=1)
+    assert again.parent == hops_dataset.parent and again.name == hops_dataset.name.replace("hops-v0_", "hops-v1_", 1)
+    assert load_dataset(again).config == HOPS and (hops_dataset / "meta.json").read_bytes() == before
+
+
 def test_2d_dataset_configs_check_their_settings() -> None:
     with pytest.raises(ValueError, match="controller of task 'hops' must be one of"):
         DatasetConfig("hops", controller="manual")

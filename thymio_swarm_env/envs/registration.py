@@ -28,11 +28,12 @@ RETIRED = {
     "that (docs/colour.md, version history)",
     ("spread", 0): "v1 adds the payload a robot broadcasts to its action (`message`) and the last one it "
     "sent to its observation (`sent`); v2's omniscient expert drives each robot to the centroid of its "
-    "Voronoi cell (`centroids` in the state) instead of an assigned point; the rules are the same "
-    "(docs/spread.md, version history)",
+    "Voronoi cell (`centroids` in the state) instead of an assigned point, and an arena is solved at "
+    "any centroidal Voronoi configuration of low cost, however turned (docs/spread.md, version history)",
     ("spread", 1): "v2's omniscient expert drives each robot to the centroid of its current Voronoi cell "
-    "(`centroids`, new in the state and infos) instead of to the point of a global assignment; the "
-    "rules are the same (docs/spread.md, version history)",
+    "(`centroids`, new in the state and infos) instead of to the point of a global assignment, and an "
+    "arena is solved at any centroidal Voronoi configuration of low cost, however turned (v1: every robot "
+    "near its assigned point); the rewards are the same (docs/spread.md, version history)",
     ("colour", 1): "v2 no longer ends an episode when every robot shows its goal colour: pass "
     "terminate_when_solved=True for v1's episodes (docs/colour.md, version history)",
 }

@@ -5,7 +5,7 @@ controllers, each a vectorised function over robots:
 
 * `lloyd_wheels(positions, angles, centroids)`: the omniscient expert's wheels: Lloyd's descent
   to a centroidal Voronoi configuration, each robot towards the centroid of its current Voronoi
-  cell (`cell_centroids`), moving as the hand-written controller does (turning on the spot);
+  cell (`voronoi_cells`), moving as the hand-written controller does (turning on the spot);
 * `repel_wheels(prox_values, prox_comm)`: the hand-written decentralised controller, which turns on
   the spot to sweep its sensors and drives away from what they sense;
 * `coverage_cost(positions, mask, width, height)`: how evenly robots cover an arena (the spreading
@@ -34,9 +34,14 @@ from .arena_core import (
 from .layouts import ArenaSpec
 from .task import Controller
 
-#: A robot within this fraction of a Voronoi cell's side (sqrt(area / N)) of its assigned point
-#: covers its cell; the arena is covered when every robot does.
-COVER_TOLERANCE = 0.25
+#: The arena is covered at a centroidal Voronoi configuration of low cost, whichever way its pattern
+#: is turned: every robot within `COVER_TOLERANCE` of a cell's side (sqrt(area / N)) of the
+#: centroid of its own Voronoi cell, and the coverage cost within `COVER_MARGIN` above that of
+#: robots at the centroidal Voronoi points (`points_cost`), which rules out the poor centroidal
+#: configurations (robots in a line of stripes, say). The expert ends within 0.05 cell sides and
+#: 3 % (docs/spread.md#episode-end).
+COVER_TOLERANCE = 0.1
+COVER_MARGIN = 0.05
 #: Lloyd iterations and sample spacing (cm) of the centroidal Voronoi points.
 LLOYD_ITERATIONS = 80
 LLOYD_SAMPLE_CM = 2.0
@@ -113,31 +118,37 @@ def coverage_cost(positions: np.ndarray, mask: np.ndarray, width: float, height:
     Returns:
         (B,) float, cm.
     """
-    positions = np.asarray(positions, dtype=float)
-    mask = np.asarray(mask, dtype=bool)
-    if positions.ndim != 3 or positions.shape[2] != 2 or mask.shape != positions.shape[:2]:
-        raise ValueError(f"positions must be (B, M, 2) and mask (B, M), got {positions.shape} and {mask.shape}")
+    positions, mask = _checked(positions, mask)
     if not mask.any(axis=1).all():
         raise ValueError("mask: every arena needs at least one robot")
     grid = free_grid(float(width), float(height), tuple(obstacles))
-    out = np.empty(len(positions))
-    # In chunks of arenas, so that the (arenas, points, robots) distances stay small.
-    step = max(1, 2**22 // (len(grid) * positions.shape[1]))
-    for start in range(0, len(positions), step):
-        p, m = positions[start : start + step], mask[start : start + step]
-        d = np.hypot(grid[None, :, None, 0] - p[:, None, :, 0], grid[None, :, None, 1] - p[:, None, :, 1])
-        out[start : start + step] = np.where(m[:, None, :], d, np.inf).min(axis=2).mean(axis=1)
-    return out
+    return _cells(grid, positions, mask)[2] / len(grid)
+
+
+@functools.lru_cache(maxsize=256)
+def points_cost(n: int, width: float, height: float, obstacles: tuple = ()) -> float:
+    """The coverage cost (cm) of robots at the arena's `coverage_points`: the success test's reference."""
+    return float(coverage_cost(coverage_points(n, width, height, obstacles)[None], np.ones((1, n), dtype=bool), width, height, obstacles)[0])
+
+
+def _checked(positions: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    positions = np.ascontiguousarray(positions, dtype=float)
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    if positions.ndim != 3 or positions.shape[2] != 2 or mask.shape != positions.shape[:2]:
+        raise ValueError(f"positions must be (B, M, 2) and mask (B, M), got {positions.shape} and {mask.shape}")
+    return positions, mask
 
 
 @numba.njit(cache=True)
-def _cell_sums(grid: np.ndarray, positions: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per arena and robot, the number of samples of `grid` (P, 2) nearest to it among the real
-    robots of its arena, and their sum (B, M, 2): one pass over the samples, the first robot of
-    equal distances winning (as `np.argmin`)."""
+def _cells(grid: np.ndarray, positions: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One pass over the samples `grid` (P, 2): per arena and robot, the number of samples nearest
+    to it among the real robots of its arena and their sum (B, M, 2), the first robot of equal
+    distances winning (as `np.argmin`); per arena, the sum of the samples' distances to their
+    nearest robot (B,)."""
     b, m = mask.shape
     counts = np.zeros((b, m))
     sums = np.zeros((b, m, 2))
+    distances = np.zeros(b)
     for a in range(b):
         for g in range(len(grid)):
             x, y = grid[g, 0], grid[g, 1]
@@ -151,24 +162,24 @@ def _cell_sums(grid: np.ndarray, positions: np.ndarray, mask: np.ndarray) -> tup
                 counts[a, nearest] += 1.0
                 sums[a, nearest, 0] += x
                 sums[a, nearest, 1] += y
-    return counts, sums
+                distances[a] += np.sqrt(best)
+    return counts, sums, distances
 
 
-def cell_centroids(positions: np.ndarray, mask: np.ndarray, width: float, height: float, obstacles: tuple = ()) -> np.ndarray:
-    """The centroid (B, M, 2) of each robot's Voronoi cell in the free arena: the mean of the
+def voronoi_cells(positions: np.ndarray, mask: np.ndarray, width: float, height: float, obstacles: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+    """The centroid (B, M, 2) of each robot's Voronoi cell in the free arena, the mean of the
     `free_grid` samples nearer to it than to any other robot of its arena (its own position where
-    no sample is, and for padding robots, ``~mask``).
+    no sample is, and for padding robots, ``~mask``), and each arena's `coverage_cost` (B,), from
+    one pass over the samples.
 
     Args:
         positions: (B, M, 2) robot centres in the arena's frame (cm); mask: (B, M) the real robots;
         width, height, obstacles: the arena, the same for the B arenas.
     """
-    positions = np.ascontiguousarray(positions, dtype=float)
-    mask = np.ascontiguousarray(mask, dtype=bool)
-    if positions.ndim != 3 or positions.shape[2] != 2 or mask.shape != positions.shape[:2]:
-        raise ValueError(f"positions must be (B, M, 2) and mask (B, M), got {positions.shape} and {mask.shape}")
-    counts, sums = _cell_sums(free_grid(float(width), float(height), tuple(obstacles)), positions, mask)
-    return np.where(counts[..., None] > 0, sums / np.maximum(counts, 1.0)[..., None], positions)
+    positions, mask = _checked(positions, mask)
+    grid = free_grid(float(width), float(height), tuple(obstacles))
+    counts, sums, distances = _cells(grid, positions, mask)
+    return np.where(counts[..., None] > 0, sums / np.maximum(counts, 1.0)[..., None], positions), distances / len(grid)
 
 
 def assign(positions: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -183,7 +194,7 @@ def assign(positions: np.ndarray, points: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------- controllers
 def lloyd_wheels(positions: np.ndarray, angles: np.ndarray, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Wheel targets (left, right) (K,) cm/s of the omniscient expert, from each robot's pose and
-    the centroid of its current Voronoi cell (K, 2) (`cell_centroids`).
+    the centroid of its current Voronoi cell (K, 2) (`voronoi_cells`).
 
     Every robot moves towards its centroid, so the swarm runs Lloyd's algorithm and settles at a
     centroidal Voronoi configuration. It moves as `repel_wheels` does, for its sensors' sake: it
@@ -279,7 +290,7 @@ class Spread(ArenaTask):
     assignment of least total squared distance, recomputed every step. The reward is the decrease
     of the robot's distance to its point in the step (cm): within ±1.66 cm for a robot that drives
     freely; the points go to the state (``goals``) and infos, and so does the centroid of each
-    robot's current Voronoi cell of the free arena (``centroids``, `cell_centroids`).
+    robot's current Voronoi cell of the free arena (``centroids``, `voronoi_cells`).
 
     ## Starting state
     The robots in a disc around a random point, not overlapping, with random headings; arena
@@ -287,9 +298,12 @@ class Spread(ArenaTask):
     depends only on (seed, r).
 
     ## Episode end
-    Solved when every robot is within 0.25 sqrt(w h / N) of its point (a quarter of a cell's side:
-    10.6 cm for 8 robots in 120 x 120 cm); termination when solved (``terminate_when_solved``,
-    default True); truncation after `max_cycles` steps (default 250, 25 s).
+    Solved at a centroidal Voronoi configuration, whichever way its pattern is turned: every robot
+    within 0.1 sqrt(w h / N) of the centroid of its own Voronoi cell (a tenth of a cell's side: 4.2
+    cm for 8 robots in 120 x 120 cm), and the arena's coverage cost (`coverage_cost`) within 5 %
+    above that of robots at its N points (`points_cost`: 17.29 cm there); termination when
+    solved (``terminate_when_solved``, default True); truncation after `max_cycles` steps (default
+    250, 25 s).
 
     ## Controllers
     ``"omniscient"`` (reads poses and cell centroids; `lloyd_wheels`: Lloyd's descent, every
@@ -300,7 +314,10 @@ class Spread(ArenaTask):
     * v2: the omniscient expert runs Lloyd's descent (each robot towards the centroid of its current
       Voronoi cell, ``centroids``, a new state field) turning on the spot as ``"repel"`` does,
       instead of driving straight to its point of a global assignment: decentralised networks
-      imitate it much more closely. The rules are the same.
+      imitate it much more closely. Solved at a centroidal configuration (every robot within a
+      tenth of a cell's side of its own cell's centroid, the coverage cost within 5 % of the
+      points'); v1 asked every robot to be within a quarter of a cell's side of its assigned point,
+      which a configuration as good but turned or mirrored fails. The rewards are the same.
     * v1: the robots choose the payload they broadcast (`message`) and observe the last one they
       sent (`sent`), so that a controller can learn to communicate while it spreads.
     * v0: first version (every robot broadcast payload 0).
@@ -331,18 +348,22 @@ class Spread(ArenaTask):
     def reset_rows(self, core: ArenaCore, rows: np.ndarray) -> None:
         if not hasattr(core, "goals"):
             core.goals = np.zeros((core.num_envs, core.n_max, 2))
+            core.cover_limit = np.zeros(core.num_envs)
             core.tolerance = np.zeros(core.num_envs)
         core.goals[rows] = self._assign(core, core.positions())[rows]
         core.tolerance[rows] = COVER_TOLERANCE * np.sqrt(core.size[rows].prod(axis=1) / core.n[rows])
+        limits = [(1 + COVER_MARGIN) * points_cost(lay.n_robots, lay.width, lay.height, lay.obstacles) for lay in core.layouts]
+        core.cover_limit[rows] = np.asarray(limits)[rows]
 
     def observed(self, core: ArenaCore) -> None:
         core.centroids = np.zeros((core.num_envs, core.n_max, 2))
+        core.coverage = np.zeros(core.num_envs)
         positions = core.positions()
         groups: dict = {}
         for b, lay in enumerate(core.layouts):
             groups.setdefault((lay.width, lay.height, lay.obstacles), []).append(b)
         for (w, h, obstacles), rows in groups.items():
-            core.centroids[rows] = cell_centroids(positions[rows], core.mask[rows], w, h, obstacles)
+            core.centroids[rows], core.coverage[rows] = voronoi_cells(positions[rows], core.mask[rows], w, h, obstacles)
 
     def rewards(self, core: ArenaCore, before: np.ndarray) -> np.ndarray:
         after = core.positions()
@@ -350,5 +371,5 @@ class Spread(ArenaTask):
         return np.hypot(*(before - core.goals).transpose(2, 0, 1)) - np.hypot(*(after - core.goals).transpose(2, 0, 1))
 
     def solved(self, core: ArenaCore) -> np.ndarray:
-        dist = np.hypot(*(core.positions() - core.goals).transpose(2, 0, 1))
-        return ~np.any(core.mask & (dist > core.tolerance[:, None]), axis=1)
+        off = np.hypot(*(core.positions() - core.centroids).transpose(2, 0, 1))
+        return ~np.any(core.mask & (off > core.tolerance[:, None]), axis=1) & (core.coverage <= core.cover_limit)
