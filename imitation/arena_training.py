@@ -179,10 +179,11 @@ ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
         "majority_moving", gated=True, weighting="ramp", epochs=40, batch_size=16, lr=3e-3, agreement=10.0, averaging=True
     ),
     "hops": ArenaTrainConfig("hops", epochs=100, batch_size=16, lr=3e-3),
-    # Not majority's gated message and ramp: on 200 episodes of `seeds.dagger_validation(0)` they
-    # left spread v1's network at 23.35 cm of coverage against the plain one's 21.97 cm (the
-    # expert's: 16.47 cm); v2's, cloned from its Lloyd expert, reaches 18.41 cm (16.48 cm).
-    "spread": ArenaTrainConfig("spread", epochs=30, batch_size=16, lr=3e-3),
+    # 100 epochs: on 200 episodes of `seeds.dagger_validation(0)` the network's coverage goes from
+    # 18.41 cm after 30 epochs to 18.17 after 60 and 18.09 after 100 (the expert's: 16.48 cm; the
+    # best epoch was still the last but a few). Not majority's gated message and ramp: they left
+    # spread v1's network at 23.35 cm against the plain one's 21.97 cm.
+    "spread": ArenaTrainConfig("spread", epochs=100, batch_size=16, lr=3e-3),
 }
 
 

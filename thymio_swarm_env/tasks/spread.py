@@ -9,7 +9,10 @@ controllers, each a vectorised function over robots:
 * `repel_wheels(prox_values, prox_comm)`: the hand-written decentralised controller, which turns on
   the spot to sweep its sensors and drives away from what they sense;
 * `coverage_cost(positions, mask, width, height)`: how evenly robots cover an arena (the spreading
-  score that the expert's figure is the reference of).
+  score that the expert's figure is the reference of), and `points_cost`, its value at the
+  arena's coverage points (the success test's reference);
+* `voronoi_cells(positions, mask, width, height)`: each robot's Voronoi cell centroid and the
+  coverage cost, from one pass of a compiled kernel over the arena's samples.
 """
 
 from __future__ import annotations
@@ -38,8 +41,8 @@ from .task import Controller
 #: is turned: every robot within `COVER_TOLERANCE` of a cell's side (sqrt(area / N)) of the
 #: centroid of its own Voronoi cell, and the coverage cost within `COVER_MARGIN` above that of
 #: robots at the centroidal Voronoi points (`points_cost`), which rules out the poor centroidal
-#: configurations (robots in a line of stripes, say). The expert ends within 0.05 cell sides and
-#: 3 % (docs/spread.md#episode-end).
+#: configurations (robots in a line of stripes, say). The expert ends within about 0.05 cell sides
+#: and 3 % (docs/spread.md#episode-end).
 COVER_TOLERANCE = 0.1
 COVER_MARGIN = 0.05
 #: Lloyd iterations and sample spacing (cm) of the centroidal Voronoi points.
