@@ -53,6 +53,9 @@ ARENA_TASKS = tuple(name for name, cls in REGISTERED.items() if issubclass(cls, 
 #: padded, not simulated (with stop_when_done); version 1 held the simulated state there. Versions
 #: are not read across: collect again.
 FORMAT_VERSION = 3
+#: Each 2-D task's version when dataset names did not carry it yet: a folder of a name without the
+#: version holds that version's demonstrations.
+UNVERSIONED = {"spread": 1, "majority": 0, "majority_moving": 0, "hops": 0}
 #: The manifest's keys and the JSON types of their values.
 MANIFEST_KEYS = {
     "format_version": int,
@@ -153,12 +156,23 @@ class DatasetConfig:
 
     @property
     def legacy_name(self) -> str:
-        """The name that earlier releases gave this configuration: with the rows' `RowSpec.label`,
-        whose 6 significant digits made different gaps (and robot counts >= 10**6) share a name. A
-        folder of that name still loads; `collect` writes only `name`."""
-        return self.name if self.arena else self._name(self.rows.label())
+        """The name that earlier releases gave this configuration. A row task's: with the rows'
+        `RowSpec.label`, whose 6 significant digits made different gaps (and robot counts >= 10**6)
+        share a name. A 2-D task's: without the task's version, where the task is still at the
+        version it had then (`UNVERSIONED`). A folder of that name still loads; `collect` writes
+        only `name`."""
+        if not self.arena:
+            return self._name(self.rows.label())
+        if get_task(self.task).version == UNVERSIONED.get(self.task):
+            return self._name(arena_label(self.rows), versioned=False)
+        return self.name
 
-    def _name(self, rows: str) -> str:
+    @property
+    def unversioned_name(self) -> str:
+        """A 2-D configuration's name as releases before `UNVERSIONED` wrote it, whatever the version."""
+        return self._name(arena_label(self.rows), versioned=False)
+
+    def _name(self, rows: str, versioned: bool = True) -> str:
         stop = (
             ""
             if self.stop_when_done == (self.task == "distribute")
@@ -166,7 +180,7 @@ class DatasetConfig:
         )
         # A 2-D task's version is in the name: demonstrations of another version's expert or rules
         # are another dataset, never reused.
-        task = f"{self.task}-v{get_task(self.task).version}" if self.arena else self.task
+        task = f"{self.task}-v{get_task(self.task).version}" if self.arena and versioned else self.task
         return (
             f"{task}_{self.controller}_{rows}_runs{self.runs}_steps{self.max_steps}"
             f"_b{self.batch_rows}_seed{self.seed}{stop}_v{FORMAT_VERSION}"
@@ -361,6 +375,11 @@ def check_manifest(meta: object, meta_path: Path) -> DatasetConfig:
     except (TypeError, ValueError, KeyError, AttributeError) as err:
         raise bad(f"'config' is not a dataset configuration ({type(err).__name__}: {err})") from None
     if meta["name"] not in (config.name, config.legacy_name):
+        if config.arena and meta["name"] == config.unversioned_name:
+            raise bad(
+                f"it holds demonstrations of {config.task} v{UNVERSIONED[config.task]} (its name carries no version), "
+                f"and this package runs {config.task} v{get_task(config.task).version}, whose expert or rules differ"
+            )
         raise bad(f"'name' is {meta['name']!r}, but its configuration is named {config.name!r}")
     if meta["seed"] != config.seed:
         raise bad(f"'seed' is {meta['seed']}, but its configuration has seed {config.seed}")

@@ -13,6 +13,7 @@ from thymio_swarm_env.tasks.spread import (
     COVER_MARGIN,
     coverage_cost,
     coverage_points,
+    free_grid,
     points_cost,
     voronoi_cells,
 )
@@ -74,7 +75,10 @@ def test_voronoi_cells_have_the_cells_centroids_and_the_arena_s_coverage_cost() 
     ])
     mask = np.array([[True, False], [True, True], [True, True]])
     got, cost = voronoi_cells(positions, mask, 100.0, 100.0)
-    np.testing.assert_array_equal(cost, coverage_cost(positions, mask, 100.0, 100.0))
+    # The coverage cost beside them, against numpy's brute force over the same 2 cm samples.
+    grid = free_grid(100.0, 100.0)
+    brute = [np.hypot(*(grid[:, None] - p[m][None]).transpose(2, 0, 1)).min(axis=1).mean() for p, m in zip(positions, mask)]
+    np.testing.assert_allclose(cost, brute, rtol=1e-12)
     third = 100.0 / 3
     expected = [[(50.0, 50.0), (1e4, 1e4)], [(25.0, 50.0), (75.0, 50.0)], [(third, third), (2 * third, 2 * third)]]
     # The 2 cm samples on the diagonal go to the first robot: a shift of about 1 / 3 cm.
@@ -84,6 +88,24 @@ def test_voronoi_cells_have_the_cells_centroids_and_the_arena_s_coverage_cost() 
     disc, right, hole = (Circle(80.0, 50.0, 20.0),), 50.0 * 100.0, np.pi * 20.0**2
     x = (right * 75.0 - hole * 80.0) / (right - hole)
     np.testing.assert_allclose(voronoi_cells(positions[1:2], mask[1:2], 100.0, 100.0, disc)[0][0], [(25.0, 50.0), (x, 50.0)], atol=0.1)
+
+
+def test_the_task_s_centroids_and_coverage_are_each_arena_s_own() -> None:
+    # Arenas of different robot counts (padding slots), sizes and obstacles in one batch: after the
+    # reset and after a step, each arena's centroids and coverage cost are those of it alone.
+    env = make_vec_env("spread", 6, seed=2, n_robots=(5, 9), width=(100.0, 140.0), obstacles=(0, 3))
+    policy = ArenaControllerPolicy(env, "omniscient")
+    td = env.reset()
+    core = env.core
+    assert len({(lay.n_robots, lay.width, lay.obstacles) for lay in core.layouts}) > 1
+    for _ in range(2):
+        for b, lay in enumerate(core.layouts):
+            n = lay.n_robots
+            centroids, cost = voronoi_cells(core.positions()[b : b + 1, :n], core.mask[b : b + 1, :n], lay.width, lay.height, lay.obstacles)
+            np.testing.assert_array_equal(core.centroids[b, :n], centroids[0])
+            assert core.coverage[b] == cost[0]
+        with torch.no_grad():
+            td = env.step(policy(td))["next"]
 
 
 def test_the_spread_expert_reaches_a_centroidal_configuration_and_repel_covers_nearly_as_well() -> None:

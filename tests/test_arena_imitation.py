@@ -32,7 +32,7 @@ from imitation.arena_training import (
     train_arena,
 )
 from imitation.collect import _collect_chunks, collect
-from imitation.dataset import DatasetConfig, DatasetError, load_dataset
+from imitation.dataset import DatasetConfig, DatasetError, check_manifest, load_dataset
 from imitation.training import CheckpointError
 from thymio_swarm_env.envs.torchrl import GROUP
 from thymio_swarm_env.tasks import get_task
@@ -127,6 +127,14 @@ def test_a_new_version_of_a_task_collects_its_own_demonstrations(hops_dataset: P
     again = collect(HOPS, hops_dataset.parent, progress=False, workers=1)
     assert again.parent == hops_dataset.parent and again.name == hops_dataset.name.replace("hops-v0_", "hops-v1_", 1)
     assert load_dataset(again).config == HOPS and (hops_dataset / "meta.json").read_bytes() == before
+    # A folder named as before names carried versions holds the version of that time (hops v0):
+    # its manifest passes while the task is at v0 and is refused, naming both versions, after.
+    meta = {**json.loads(before), "name": HOPS.unversioned_name}
+    with pytest.raises(DatasetError, match="demonstrations of hops v0 .* this package runs hops v1"):
+        check_manifest(meta, hops_dataset / "meta.json")
+    monkeypatch.setattr(get_task("hops"), "version", 0)
+    assert HOPS.legacy_name == HOPS.unversioned_name != HOPS.name
+    assert check_manifest(meta, hops_dataset / "meta.json") == HOPS
 
 
 def test_2d_dataset_configs_check_their_settings() -> None:

@@ -122,8 +122,6 @@ def coverage_cost(positions: np.ndarray, mask: np.ndarray, width: float, height:
         (B,) float, cm.
     """
     positions, mask = _checked(positions, mask)
-    if not mask.any(axis=1).all():
-        raise ValueError("mask: every arena needs at least one robot")
     grid = free_grid(float(width), float(height), tuple(obstacles))
     return _cells(grid, positions, mask)[2] / len(grid)
 
@@ -139,6 +137,8 @@ def _checked(positions: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
     mask = np.ascontiguousarray(mask, dtype=bool)
     if positions.ndim != 3 or positions.shape[2] != 2 or mask.shape != positions.shape[:2]:
         raise ValueError(f"positions must be (B, M, 2) and mask (B, M), got {positions.shape} and {mask.shape}")
+    if not mask.any(axis=1).all():
+        raise ValueError("mask: every arena needs at least one robot")
     return positions, mask
 
 
@@ -293,7 +293,10 @@ class Spread(ArenaTask):
     assignment of least total squared distance, recomputed every step. The reward is the decrease
     of the robot's distance to its point in the step (cm): within ±1.66 cm for a robot that drives
     freely; the points go to the state (``goals``) and infos, and so does the centroid of each
-    robot's current Voronoi cell of the free arena (``centroids``, `voronoi_cells`).
+    robot's current Voronoi cell of the free arena (``centroids``, `voronoi_cells`). The reward
+    follows the assigned points, the success test the cells' centroids: a swarm that settles at
+    the points' pattern turned is solved, but its robots stand off their points (the expert's end
+    8.6 cm from them on average), so its rewards sum to less than the start's distance.
 
     ## Starting state
     The robots in a disc around a random point, not overlapping, with random headings; arena
@@ -304,9 +307,9 @@ class Spread(ArenaTask):
     Solved at a centroidal Voronoi configuration, whichever way its pattern is turned: every robot
     within 0.1 sqrt(w h / N) of the centroid of its own Voronoi cell (a tenth of a cell's side: 4.2
     cm for 8 robots in 120 x 120 cm), and the arena's coverage cost (`coverage_cost`) within 5 %
-    above that of robots at its N points (`points_cost`: 17.29 cm there); termination when
-    solved (``terminate_when_solved``, default True); truncation after `max_cycles` steps (default
-    250, 25 s).
+    above that of robots at its N points (`points_cost`: 16.47 cm there, a limit of 17.29 cm);
+    termination when solved (``terminate_when_solved``, default True); truncation after
+    `max_cycles` steps (default 250, 25 s).
 
     ## Controllers
     ``"omniscient"`` (reads poses and cell centroids; `lloyd_wheels`: Lloyd's descent, every
@@ -355,8 +358,9 @@ class Spread(ArenaTask):
             core.tolerance = np.zeros(core.num_envs)
         core.goals[rows] = self._assign(core, core.positions())[rows]
         core.tolerance[rows] = COVER_TOLERANCE * np.sqrt(core.size[rows].prod(axis=1) / core.n[rows])
-        limits = [(1 + COVER_MARGIN) * points_cost(lay.n_robots, lay.width, lay.height, lay.obstacles) for lay in core.layouts]
-        core.cover_limit[rows] = np.asarray(limits)[rows]
+        for b in np.flatnonzero(rows):
+            lay = core.layouts[b]
+            core.cover_limit[b] = (1 + COVER_MARGIN) * points_cost(lay.n_robots, lay.width, lay.height, lay.obstacles)
 
     def observed(self, core: ArenaCore) -> None:
         core.centroids = np.zeros((core.num_envs, core.n_max, 2))
