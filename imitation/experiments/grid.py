@@ -237,12 +237,11 @@ class ArenaSizes:
 #: demonstrations as the thesis grid's `fast`, the tasks' own epochs, and MAPPO with the row
 #: baselines' budget of `fast` (150 iterations of 2560 env-steps).
 ARENA_FAST = ArenaSizes(runs=1000, eval_runs=200, dagger_rounds=0, dagger_runs=200, rl=Budget())
-#: `beyond`'s: `fast`'s, and spread's networks go on by 3 DAgger rounds of 100 episodes. Cloned
-#: alone, the network drifts off the expert's states: on the 200 episodes of
-#: `seeds.dagger_validation(0)` its coverage goes from 18.41 cm to 18.21 cm (the expert's: 16.48
-#: cm) for 440 CPU-s (spread v1, whose expert drove to its assigned point: from 21.97 to 20.75 cm,
-#: where 30 more epochs of cloning instead reached 21.44 cm). The other tasks' networks gained
-#: nothing measurable (majority: 61 % -> 62.5 % solved in two rounds).
+#: `beyond`'s: `fast`'s, and spread's networks go on by 3 DAgger rounds of 100 episodes. On the 200
+#: episodes of `seeds.dagger_validation(0)`, on which the round is chosen, they take the cloned
+#: network's coverage from 18.09 cm to 18.02 cm (the expert's: 16.48 cm) for 505 CPU-s; after 30
+#: epochs of cloning, from 18.41 to 18.21 cm. The other tasks' networks gained nothing measurable
+#: (majority: 61 % -> 62.5 % solved in two rounds).
 ARENA_BEYOND = replace(ARENA_FAST, dagger_runs=100, dagger_rounds_for=(("spread", 3),))
 #: A smoke run of the 2-D grid in seconds (the tests'): its figures mean nothing.
 ARENA_QUICK = ArenaSizes(runs=4, eval_runs=2, epochs=1, dagger_rounds=1, dagger_runs=3, dagger_epochs=1, rl=Budget(iterations=1, num_envs=2,
