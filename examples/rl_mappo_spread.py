@@ -1,7 +1,8 @@
 """MAPPO on the 2-D task "spread", from torchrl's parts, on the batched env `make_vec_env`.
 
 Eight robots start in a cluster in a 120 x 120 cm arena and must spread until they cover it as a
-centroidal Voronoi configuration does, each within 4.2 cm of its cell's centroid (docs/spread.md). Each agent sees
+centroidal Voronoi configuration does: each within 4.2 cm of its cell's centroid, the coverage cost
+within 5 % of the coverage points' (docs/spread.md). Each agent sees
 only its own 29 readings (prox_values, prox_comm, per sensor the payload and intensity heard
 strongest, and the payload it sent last) and sets its two wheels and the payload it sends; its
 reward is the decrease of its distance to its assigned point in the step (cm). One policy is shared

@@ -182,7 +182,7 @@ ARENA_TRAINING: dict[str, ArenaTrainConfig] = {
     # 100 epochs: on 200 episodes of `seeds.dagger_validation(0)` the network's coverage goes from
     # 18.41 cm after 30 epochs to 18.17 after 60 and 18.09 after 100 (the expert's: 16.48 cm; the
     # best epoch was still the last but a few). Not majority's gated message and ramp: they left
-    # spread v1's network at 23.35 cm against the plain one's 21.97 cm.
+    # spread v1's network at 23.35 cm against the plain one's 21.97 cm (not measured again on v2).
     "spread": ArenaTrainConfig("spread", epochs=100, batch_size=16, lr=3e-3),
 }
 
