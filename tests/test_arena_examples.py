@@ -10,6 +10,8 @@ from pathlib import Path
 import imageio.v3 as iio
 import pytest
 
+from thymio_swarm_env.tasks.spread import points_cost
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
@@ -31,7 +33,8 @@ def test_mappo_spread_trains_and_compares_with_the_controllers(tmp_path: Path, m
     summary = json.loads((tmp_path / "rl_mappo_spread.json").read_text())
     assert [p["frames"] for p in summary["curve"]] == [200, 400]
     assert set(summary["eval"]) == {"mappo", "repel", "omniscient"}
-    # The expert covers the arena as well as its 8 centroidal Voronoi points (16.5 cm); two
-    # iterations of training do not.
-    assert summary["eval"]["omniscient"]["coverage_cm"] < 1.02 * 16.47
+    # The expert covers the arena as well as its 8 centroidal Voronoi points and solves every
+    # arena; two iterations of training do not.
+    assert summary["eval"]["omniscient"]["coverage_cm"] < 1.02 * points_cost(8, 120.0, 120.0)
+    assert summary["eval"]["omniscient"]["solved"] == 1.0
     assert summary["eval"]["mappo"]["coverage_cm"] > summary["eval"]["omniscient"]["coverage_cm"]
