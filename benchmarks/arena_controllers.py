@@ -24,17 +24,10 @@ import torch
 from results_file import RESULTS_DIR, write_results
 
 import thymio_swarm_env
+from imitation.arena_evaluation import coverage_cm
 from thymio_swarm_env import make_vec_env
 from thymio_swarm_env.envs.arena_torchrl import ArenaControllerPolicy
-from thymio_swarm_env.tasks.spread import coverage_cost, coverage_points
-
-
-def arena_coverage(core, positions: np.ndarray) -> np.ndarray:
-    """The coverage cost (B,) cm of `positions` (B, M, 2), each arena with its own geometry."""
-    return np.array([
-        coverage_cost(positions[b : b + 1, : core.n[b]], core.mask[b : b + 1, : core.n[b]], *core.size[b], core.layouts[b].obstacles)[0]
-        for b in range(core.num_envs)
-    ])
+from thymio_swarm_env.tasks.spread import points_cost
 
 
 def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
@@ -71,13 +64,11 @@ def evaluate(task: str, controller: str, episodes: int, seed: int = 0) -> dict:
         out["tolerance_cm"] = float(core.tolerance.mean())
         goals = core.task._assign(core, start)
         out["start_mean_distance_cm"] = float(np.hypot(*(start - goals).transpose(2, 0, 1))[core.mask].mean())
-        points = np.zeros_like(start)
-        for b, lay in enumerate(core.layouts):
-            points[b, : core.n[b]] = coverage_points(int(core.n[b]), lay.width, lay.height, lay.obstacles)
-        out["start_coverage_cm"] = float(arena_coverage(core, start).mean())
-        out["coverage_at_episode_end_cm"] = float(arena_coverage(core, at_end).mean())
-        out["coverage_after_max_cycles_cm"] = float(arena_coverage(core, core.positions()).mean())
-        out["coverage_of_the_points_cm"] = float(arena_coverage(core, points).mean())
+        obstacles = [lay.obstacles for lay in core.layouts]
+        out["start_coverage_cm"] = float(coverage_cm(start, core.mask, core.size, obstacles).mean())
+        out["coverage_at_episode_end_cm"] = float(coverage_cm(at_end, core.mask, core.size, obstacles).mean())
+        out["coverage_after_max_cycles_cm"] = float(core.coverage.mean())
+        out["coverage_of_the_points_cm"] = float(np.mean([points_cost(lay.n_robots, lay.width, lay.height, lay.obstacles) for lay in core.layouts]))
         out["final_distance_to_centroid_cm"] = float(np.hypot(*(core.positions() - core.centroids).transpose(2, 0, 1))[core.mask].mean())
     if hops is not None:
         reached = hops[hops >= 0]

@@ -163,9 +163,7 @@ class DatasetConfig:
         only `name`."""
         if not self.arena:
             return self._name(self.rows.label())
-        if get_task(self.task).version == UNVERSIONED.get(self.task):
-            return self._name(arena_label(self.rows), versioned=False)
-        return self.name
+        return self.unversioned_name if get_task(self.task).version == UNVERSIONED.get(self.task) else self.name
 
     @property
     def unversioned_name(self) -> str:
