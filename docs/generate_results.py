@@ -80,11 +80,19 @@ BENCHMARKS = {
     "ray_quick_grid.json": ("The quick grid on Ray", "python benchmarks/ray_quick_grid.py"),
 }  # fmt: skip
 
+#: The runs of studies/spread_training.py behind docs/reproduction-2d.md's table: variant and settings.
+SPREAD_VARIANTS = (
+    "grid", "cosine --schedule cosine", "h128 --hidden 128", "cosine-h128 --schedule cosine --hidden 128",
+    "grid --seed 1", "cosine-h128 --schedule cosine --hidden 128 --seed 1",
+)  # fmt: skip
+
 #: The research scripts (studies/*.py) whose results file the page shows, by that file (written to
 #: studies/results/ and copied from there): a title and the command.
 STUDIES = {
     "majority_reach.json": ("What messages can tell in majority ([majority](majority.md#what-messages-can-tell))",
                             "python studies/majority_reach.py"),
+    "spread_training.json": ("Spread's training on the validation rows ([2-D reproduction](reproduction-2d.md#presets))",
+                             " && ".join(f"python studies/spread_training.py --variant {v}" for v in SPREAD_VARIANTS)),
 }  # fmt: skip
 
 #: Every results file the page can read, and the command that wrote it. Only those present are read.

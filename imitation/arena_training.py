@@ -56,6 +56,8 @@ from .training import CheckpointError, TrainResult
 
 #: How the loss weighs the steps of an episode (`ArenaTrainConfig.weighting`).
 WEIGHTINGS = ("uniform", "ramp")
+#: How the learning rate goes over the epochs (`ArenaTrainConfig.schedule`, `learning_rate`).
+SCHEDULES = ("constant", "cosine")
 #: The fields a resumed run may change: it goes on to more epochs.
 RESUMABLE = ("epochs",)
 
@@ -72,7 +74,11 @@ class ArenaTrainConfig:
             `agreement`.
         epochs: passes over the training episodes (1 ... 100000).
         batch_size: episodes per gradient step (1 ... 100000).
-        lr: Adam's learning rate, in (0, 1).
+        lr: Adam's learning rate, in (0, 1): the rate throughout, or at the first epoch.
+        schedule: "constant", or "cosine": the rate of epoch e is lr * (1 + cos(pi e / epochs)) / 2,
+            from lr down to nearly 0 at the last epoch (`learning_rate`), so that the last epochs
+            settle where a constant rate keeps jumping about. "constant" is left out of the
+            written configuration, so that such runs' files stay what they were.
         seed: seeds the weights and the shuffling (an integer >= 0).
         bptt: None back-propagates through whole episodes; k cuts the messages' gradient every k
             steps (truncated back-propagation through time, 1 ... 100000).
@@ -103,6 +109,7 @@ class ArenaTrainConfig:
     init: str | None = None
     agreement: float = 0.0
     averaging: bool = False
+    schedule: str = "constant"
 
     def __post_init__(self) -> None:
         check_message_options(self.task, self.communicate, self.gated, self.averaging)
@@ -115,6 +122,8 @@ class ArenaTrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < high:
                 raise ValueError(f"{name} must be a number in (0, {high:g}), got {value!r}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         if self.weighting not in WEIGHTINGS:
             raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
         if isinstance(self.agreement, bool) or not isinstance(self.agreement, (int, float)) or not 0 <= self.agreement < math.inf:
@@ -139,12 +148,21 @@ class ArenaTrainConfig:
         for name in ("agreement", "averaging"):
             if not d[name]:
                 del d[name]
+        if d["schedule"] == "constant":
+            del d["schedule"]
         return d
 
     @classmethod
     def from_json(cls, d: dict) -> ArenaTrainConfig:
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def learning_rate(config: ArenaTrainConfig, epoch: int) -> float:
+    """Adam's learning rate in epoch `epoch` (0 ... epochs - 1) of `config`'s schedule."""
+    if config.schedule == "cosine":
+        return config.lr * (1 + math.cos(math.pi * epoch / config.epochs)) / 2
+    return config.lr
 
 
 def _integer(name: str, value: object, low: int, high: int) -> int:
@@ -330,6 +348,8 @@ def _train(dataset: Demonstrations, config: ArenaTrainConfig, out: Path, record:
                desc=f"train {config.kind} {config.task}")  # fmt: skip
     for epoch in bar:
         t0 = time.process_time()
+        for group in optimiser.param_groups:
+            group["lr"] = learning_rate(config, epoch)
         model.train()
         order = torch.randperm(runs, generator=generator)
         total = 0.0
@@ -372,7 +392,9 @@ def _load_checkpoint(path: Path, record: dict) -> dict:
         raise CheckpointError(f"{path} is not a readable checkpoint ({type(err).__name__}: {first}); delete it to train "
                               "afresh, or use a new output folder") from None  # fmt: skip
     old = ckpt["record"]
-    strip = lambda r: {**r, "config": {k: v for k, v in r.get("config", {}).items() if k not in RESUMABLE}, "package_version": None}
+    # A schedule's rates follow the number of epochs: going on to more would change the past ones.
+    resumable = RESUMABLE if "schedule" not in record["config"] else ()
+    strip = lambda r: {**r, "config": {k: v for k, v in r.get("config", {}).items() if k not in resumable}, "package_version": None}
     if not isinstance(old, dict) or strip(old) != strip(record):
         changed = sorted(k for k in set(strip(old)["config"]) | set(strip(record)["config"])
                          if strip(old)["config"].get(k) != strip(record)["config"].get(k)) if isinstance(old, dict) else []  # fmt: skip
@@ -395,4 +417,7 @@ def twin(config: ArenaTrainConfig) -> ArenaTrainConfig:
     return replace(config, communicate=False, averaging=False)
 
 
-__all__ = ["ARENA_TRAINING", "ArenaTrainConfig", "ArenaTrainResult", "agreement_loss", "imitation_loss", "step_weights", "train_arena", "twin"]
+__all__ = [
+    "ARENA_TRAINING", "ArenaTrainConfig", "ArenaTrainResult", "agreement_loss", "imitation_loss", "learning_rate", "step_weights",
+    "train_arena", "twin",
+]  # fmt: skip

@@ -28,6 +28,7 @@ from imitation.arena_training import (
     ArenaTrainConfig,
     agreement_loss,
     imitation_loss,
+    learning_rate,
     step_weights,
     train_arena,
 )
@@ -227,6 +228,7 @@ def test_training_configs_name_the_bad_setting() -> None:
                          ({"gated": True}, "gated must be False for task 'hops'"), ({"weighting": "late"}, "weighting"),
                          ({"agreement": -0.5}, "agreement"), ({"task": "spread", "agreement": 1.0}, "no colour"),
                          ({"task": "majority", "averaging": True}, "averaging must be False unless gated"), ({"averaging": 1}, "averaging"),
+                         ({"schedule": "linear"}, "schedule must be one of"),
                          ({"task": "majority", "gated": True, "averaging": True, "communicate": False}, "no-communication twin")):  # fmt: skip
         with pytest.raises(ValueError, match=name):
             ArenaTrainConfig(**{"task": "hops", **change})
@@ -294,6 +296,26 @@ def test_training_is_seeded_keeps_the_best_weights_and_resumes(hops_dataset: Pat
                                                  load_arena_model(b.model_path).state_dict().values()))  # fmt: skip
     with pytest.raises(CheckpointError, match="lr"):
         train_arena(ds, dataclasses.replace(config, lr=0.1), tmp_path / "c", resume=True, progress=False)
+
+
+def test_a_cosine_schedule_lowers_the_rate_to_nearly_0_and_fixes_the_epochs(hops_dataset: Path, tmp_path: Path) -> None:
+    config = ArenaTrainConfig("hops", hidden=8, encoder=4, epochs=4, batch_size=2, lr=0.01, schedule="cosine")
+    # lr (1 + cos(pi e / 4)) / 2 for e = 0 ... 3
+    assert [learning_rate(config, e) for e in range(4)] == pytest.approx([0.01, 0.0085355, 0.005, 0.0014645], rel=1e-4)
+    assert learning_rate(dataclasses.replace(config, schedule="constant"), 3) == 0.01
+    assert "schedule" not in ArenaTrainConfig("hops").to_json()  # the files of runs without it are unchanged
+    assert ArenaTrainConfig.from_json(config.to_json()) == config
+    ds = load_dataset(hops_dataset)
+    cosine = train_arena(ds, config, tmp_path / "cosine", progress=False)
+    constant = train_arena(ds, dataclasses.replace(config, schedule="constant"), tmp_path / "constant", progress=False)
+    # The same first epoch, at the same rate; then the rates part.
+    assert cosine.history[0]["train_loss"] == constant.history[0]["train_loss"]
+    assert cosine.history[-1]["train_loss"] != constant.history[-1]["train_loss"]
+    state = torch.load(tmp_path / "cosine" / "checkpoint.pt", weights_only=True)["optimiser"]
+    assert state["param_groups"][0]["lr"] == pytest.approx(learning_rate(config, 3))
+    # Going on to more epochs would change the rates of those already run: refused.
+    with pytest.raises(CheckpointError, match="epochs"):
+        train_arena(ds, dataclasses.replace(config, epochs=6), tmp_path / "cosine", resume=True, progress=False)
 
 
 def test_a_trained_network_runs_in_the_evaluation(hops_dataset: Path, tmp_path: Path) -> None:

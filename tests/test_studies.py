@@ -13,14 +13,15 @@ import numpy as np
 import pytest
 
 from imitation import seeds
+from thymio_swarm_env.tasks.spread import COVER_MARGIN, points_cost
 
 ROOT = Path(__file__).resolve().parent.parent
 STUDIES = sorted((ROOT / "studies").glob("*.py"))
 SCRIPTS = {p.stem for p in STUDIES} | {p.stem for p in (ROOT / "benchmarks").glob("*.py")} | {p.stem for p in (ROOT / "examples").glob("*.py")}
 
 
-def test_the_studies_are_the_four_analyses():
-    assert [p.stem for p in STUDIES] == ["beyond_limits", "beyond_settle", "colour_reach", "majority_reach"]
+def test_the_studies_are_the_five_analyses():
+    assert [p.stem for p in STUDIES] == ["beyond_limits", "beyond_settle", "colour_reach", "majority_reach", "spread_training"]
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
@@ -85,3 +86,19 @@ def test_majority_reach_runs_on_the_evaluation_rows(tmp_path, monkeypatch):
     assert 1 - 2 / 9 - 1e-9 <= row["bound_on_solved"]["mean"] <= 1.0
     # Where the heard opinions fix the majority, showing the likelier colour is right.
     assert row["majority_determined_for_every_robot"]["mean"] <= row["flooding_solved"]["mean"]
+
+
+def test_spread_training_scores_a_variant_beside_the_expert_on_the_validation_rows(tmp_path, monkeypatch):
+    args = ("--preset", "quick", "--runs", "2", "--root", str(tmp_path / "root"))
+    cosine = ("--variant", "cosine", "--schedule", "cosine", *args)
+    out = _run("spread_training", *cosine, tmp_path=tmp_path, monkeypatch=monkeypatch)
+    (row,) = out["results"]
+    assert row["rows_seed"] == seeds.dagger_validation(0) and row["schedule"] == "cosine" and row["epochs"] == 1
+    # The expert solves every start: it ends within the success test's margin of the coverage points' cost.
+    assert 0 < row["expert N"]["mean"] <= (1 + COVER_MARGIN) * points_cost(8, 120.0, 120.0)
+    assert row["network / expert N"] == pytest.approx(row["network N"]["mean"] / row["expert N"]["mean"])
+    # Another variant joins the file; a finished training is only scored again, to the same figures.
+    _run("spread_training", "--variant", "grid", *args, tmp_path=tmp_path, monkeypatch=monkeypatch)
+    again = _run("spread_training", *cosine, tmp_path=tmp_path, monkeypatch=monkeypatch)
+    assert [r["variant"] for r in again["results"]] == ["cosine", "grid"]
+    assert again["results"][0] == row and again["results"][1]["schedule"] == "constant"
