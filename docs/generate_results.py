@@ -84,6 +84,7 @@ BENCHMARKS = {
 SPREAD_VARIANTS = (
     "grid", "cosine --schedule cosine", "h128 --hidden 128", "cosine-h128 --schedule cosine --hidden 128",
     "grid --seed 1", "cosine-h128 --schedule cosine --hidden 128 --seed 1",
+    "grid --seed 2", "cosine-h128 --schedule cosine --hidden 128 --seed 2",
 )  # fmt: skip
 
 #: The research scripts (studies/*.py) whose results file the page shows, by that file (written to
