@@ -84,7 +84,7 @@ def main() -> None:
     policies = {"expert": controller(EXPERIMENT.expert), "network": load_arena_policy(trained.model_path)}
     rows = seeds.dagger_validation(seed)
     record = {"variant": args.variant, "seed": seed, "rows_seed": rows,
-              **{k: config.to_json().get(k, "constant") for k in ("epochs", "hidden", "lr", "schedule", "weighting")},
+              **{k: getattr(config, k) for k in ("epochs", "hidden", "lr", "schedule", "weighting")},
               "best_epoch": trained.best_epoch, "best_val_loss": trained.best_val_loss, "train_cpu_s": round(trained.seconds, 1)}  # fmt: skip
     for setting, layout in EXPERIMENT.layouts().items():
         coverage = {name: evaluate("spread", p, runs=args.runs, seed=rows, layout=layout).scores["coverage_cm"]

@@ -99,6 +99,9 @@ def test_spread_training_scores_a_variant_beside_the_expert_on_the_validation_ro
     assert row["network / expert N"] == pytest.approx(row["network N"]["mean"] / row["expert N"]["mean"])
     # Another variant joins the file; a finished training is only scored again, to the same figures.
     _run("spread_training", "--variant", "grid", *args, tmp_path=tmp_path, monkeypatch=monkeypatch)
+    model = tmp_path / "root" / "seed-0" / "cosine" / "model.pt"
+    written = model.stat().st_mtime_ns
     again = _run("spread_training", *cosine, tmp_path=tmp_path, monkeypatch=monkeypatch)
+    assert model.stat().st_mtime_ns == written  # not trained again
     assert [r["variant"] for r in again["results"]] == ["cosine", "grid"]
     assert again["results"][0] == row and again["results"][1]["schedule"] == "constant"
